@@ -1,0 +1,146 @@
+"""Applying decisions and moving workers: the one implementation of the floor's dynamics.
+
+* ``apply_action``: assign sets the worker's pending route to the batch's route; charge
+  (idle AGVs only) starts a charge mission for this epoch; hold leaves the plan as it is
+  (an idle worker stays where it is; a charge mission ends).
+* ``advance``: moves a worker ``dt`` minutes node by node along the next-hop table,
+  picking up the head of its route on arrival, dropping everything on board at the
+  drop-off once nothing is left to pick, and for AGVs draining ``battery_drain`` %/min
+  except while charging at ``charge_rate`` %/min (capped at 100) after reaching the
+  nearest charger on a charge mission.
+* Safety charge: an idle AGV whose battery would fall below what it needs to reach its
+  nearest charger by the end of the epoch heads for the charger on its own. With the
+  batch battery rule this keeps every battery at or above zero.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from app.domain.model import Action, ActionKind, Order, Worker, WorkerKind
+from app.domain.warehouse import Warehouse
+
+EPS = 1e-9
+
+
+class InvalidDecision(ValueError):
+    """A decision that the worker cannot carry out."""
+
+
+def apply_action(wh: Warehouse, worker: Worker, action: Action) -> Worker:
+    """The worker's plan after ``action`` (no time passes)."""
+    if action.kind is ActionKind.ASSIGN:
+        if action.batch is None or not action.batch.orders:
+            raise InvalidDecision(f"worker {worker.id}: assign without orders")
+        return worker.with_(pending=action.batch.route, charging=False)
+    if action.kind is ActionKind.CHARGE:
+        if worker.kind is not WorkerKind.AGV:
+            raise InvalidDecision(f"worker {worker.id}: only AGVs charge")
+        if not worker.idle:
+            raise InvalidDecision(f"worker {worker.id}: cannot charge while it has orders")
+        return worker.with_(charging=True)
+    return worker.with_(charging=False) if worker.charging else worker
+
+
+@dataclass(slots=True)
+class StepResult:
+    worker: Worker
+    picked: list[tuple[Order, float]] = field(default_factory=list)
+    delivered: list[tuple[Order, float]] = field(default_factory=list)
+    charge_minutes: float = 0.0
+    travel_minutes: float = 0.0
+    safety_charge: bool = False
+
+
+def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
+    """Move ``worker`` for ``dt`` minutes from minute ``now`` following its plan."""
+    sc = wh.scenario
+    em = wh.edge_minutes[worker.kind]
+    nh = wh.next_hop_list
+    lengths = wh.edge_length
+    drop = wh.dropoff
+    is_agv = worker.kind is WorkerKind.AGV
+    pending = list(worker.pending)
+    onboard = list(worker.onboard)
+    charging = worker.charging
+    node, nxt, rem = worker.node, worker.next_node, worker.to_next
+    res = StepResult(worker)
+    t = 0.0
+
+    def arrive(at: int, time: float) -> None:
+        while pending and pending[0].node == at:
+            o = pending.pop(0)
+            onboard.append(o)
+            res.picked.append((o, now + time))
+        if at == drop and not pending and onboard:
+            res.delivered.extend((o, now + time) for o in onboard)
+            onboard.clear()
+
+    if rem > EPS:
+        if rem > dt + EPS:
+            rem -= dt
+            t = dt
+            res.travel_minutes = dt
+        else:
+            t = rem
+            res.travel_minutes = rem
+            node, rem, nxt = nxt, 0.0, -1
+            arrive(node, t)
+    else:
+        rem, nxt = 0.0, -1
+        arrive(node, 0.0)
+
+    charge_minutes = 0.0
+    while t < dt - EPS:
+        if pending:
+            target = pending[0].node
+        elif onboard:
+            target = drop
+        elif is_agv:
+            if not charging and sc.battery_drain > 0:
+                battery_now = worker.battery - sc.battery_drain * t
+                need = wh.battery_to_charger(node)
+                if battery_now - sc.battery_drain * (dt - t) < need - EPS:
+                    charging = True
+                    res.safety_charge = True
+            if not charging:
+                break
+            target = wh.charger_for(node)
+            if node == target:
+                charge_minutes = dt - t
+                t = dt
+                break
+        else:
+            break
+        if node == target:  # an order picked at the node the worker stands on
+            arrive(node, t)
+            continue
+        step = nh[node][target]
+        e = lengths[(node, step)] * em
+        if t + e > dt + EPS:
+            res.travel_minutes += dt - t
+            nxt, rem = step, t + e - dt
+            t = dt
+            break
+        t += e
+        res.travel_minutes += e
+        node = step
+        arrive(node, t)
+
+    battery = worker.battery
+    if is_agv:
+        battery = battery - sc.battery_drain * (dt - charge_minutes)
+        if charge_minutes > 0:
+            battery = min(100.0, battery + sc.charge_rate * charge_minutes)
+        battery = max(0.0, battery) if battery > -1e-6 else battery
+    res.charge_minutes = charge_minutes
+    res.worker = worker.with_(
+        node=node,
+        next_node=nxt if rem > EPS else -1,
+        to_next=rem if rem > EPS else 0.0,
+        pending=tuple(pending),
+        onboard=tuple(onboard),
+        battery=battery,
+        charging=charging and not pending and not onboard,
+    )
+    return res

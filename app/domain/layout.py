@@ -1,0 +1,419 @@
+"""Warehouse graphs: node kinds, edges, shortest travel distances and next-hop tables.
+
+A layout is a connected undirected graph. Every edge has a *length* in edge units (1 for
+a plain hop); a worker of a kind takes ``length * edge_minutes[kind]`` minutes for it, so
+shortest paths are the same for every kind and one next-hop table serves the whole
+fleet. Distances and next hops are computed once per layout (numpy arrays).
+
+Tie rule for equally short paths: the table is built by a shortest-path search *from the
+target*, expanding each node's neighbours in a fixed order (for nodes with grid
+coordinates: left, up, right, down; otherwise by node id) and keeping the first
+predecessor found. On the ``grid-10x10`` preset this reproduces the authors' reference
+next-hop table exactly, so workers stand where the reference simulator's workers stand.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class NodeKind(StrEnum):
+    """What a node of the warehouse graph is."""
+
+    SHELF = "shelf"  # a pick-up location
+    AISLE = "aisle"  # a pathway node
+    DROPOFF = "dropoff"
+    CHARGER = "charger"
+
+
+_KIND_ALIASES = {
+    "S": NodeKind.SHELF,
+    "shelf": NodeKind.SHELF,
+    "pickup": NodeKind.SHELF,
+    "P": NodeKind.AISLE,
+    "aisle": NodeKind.AISLE,
+    "pathway": NodeKind.AISLE,
+    "D": NodeKind.DROPOFF,
+    "dropoff": NodeKind.DROPOFF,
+    "C": NodeKind.CHARGER,
+    "charger": NodeKind.CHARGER,
+    "charging": NodeKind.CHARGER,
+}
+
+
+class LayoutError(ValueError):
+    """A layout definition that cannot be used."""
+
+
+@dataclass(frozen=True, slots=True)
+class Node:
+    """One node of the graph; ``row``/``col`` are optional grid coordinates."""
+
+    id: int
+    kind: NodeKind
+    row: int | None = None
+    col: int | None = None
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A validated warehouse graph with its distance and next-hop tables.
+
+    Node ids must be ``0..n-1`` (they index the matrices). ``edges`` are
+    ``(a, b, length)`` triples with ``length > 0``.
+    """
+
+    name: str
+    nodes: tuple[Node, ...]
+    edges: tuple[tuple[int, int, float], ...]
+    dropoff: int
+    chargers: tuple[int, ...]
+    description: str = ""
+    _adjacency: tuple[tuple[tuple[int, float], ...], ...] = field(
+        init=False, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        n = len(self.nodes)
+        if n == 0:
+            raise LayoutError(f"layout {self.name!r}: it has no nodes")
+        for i, node in enumerate(self.nodes):
+            if node.id != i:
+                raise LayoutError(
+                    f"layout {self.name!r}: node ids must be 0..{n - 1} in order; "
+                    f"position {i} holds node {node.id}"
+                )
+        adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
+        seen: set[tuple[int, int]] = set()
+        for a, b, length in self.edges:
+            for end in (a, b):
+                if not 0 <= end < n:
+                    raise LayoutError(f"layout {self.name!r}: edge ({a}, {b}) references unknown node {end}")
+            if a == b:
+                raise LayoutError(f"layout {self.name!r}: edge ({a}, {b}) is a self-loop")
+            if not (length > 0 and np.isfinite(length)):
+                raise LayoutError(
+                    f"layout {self.name!r}: edge ({a}, {b}) has non-positive travel time {length}"
+                )
+            key = (min(a, b), max(a, b))
+            if key in seen:
+                raise LayoutError(f"layout {self.name!r}: edge ({a}, {b}) is listed twice")
+            seen.add(key)
+            adj[a].append((b, float(length)))
+            adj[b].append((a, float(length)))
+        if not 0 <= self.dropoff < n:
+            raise LayoutError(f"layout {self.name!r}: drop-off references unknown node {self.dropoff}")
+        if self.nodes[self.dropoff].kind is not NodeKind.DROPOFF:
+            raise LayoutError(f"layout {self.name!r}: drop-off node {self.dropoff} is not of kind 'dropoff'")
+        for c in self.chargers:
+            if not 0 <= c < n:
+                raise LayoutError(f"layout {self.name!r}: charger references unknown node {c}")
+        if not self.shelf_nodes:
+            raise LayoutError(f"layout {self.name!r}: it has no shelf (pick-up) nodes")
+        for i, lst in enumerate(adj):
+            lst.sort(key=lambda nb, i=i: self._neighbour_rank(i, nb[0]))
+        object.__setattr__(self, "_adjacency", tuple(tuple(lst) for lst in adj))
+        # connectivity
+        reached = {0}
+        stack = [0]
+        while stack:
+            u = stack.pop()
+            for v, _ in self._adjacency[u]:
+                if v not in reached:
+                    reached.add(v)
+                    stack.append(v)
+        if len(reached) != n:
+            missing = sorted(set(range(n)) - reached)
+            raise LayoutError(
+                f"layout {self.name!r}: the graph is disconnected; "
+                f"nodes {missing[:10]}{'...' if len(missing) > 10 else ''} cannot be reached from node 0"
+            )
+
+    def _neighbour_rank(self, u: int, v: int) -> tuple[int, int]:
+        a, b = self.nodes[u], self.nodes[v]
+        if a.row is not None and a.col is not None and b.row is not None and b.col is not None:
+            dr, dc = b.row - a.row, b.col - a.col
+            if dc < 0:
+                return (0, v)
+            if dr < 0:
+                return (1, v)
+            if dc > 0:
+                return (2, v)
+            return (3, v)
+        return (0, v)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n(self) -> int:
+        return len(self.nodes)
+
+    @cached_property
+    def shelf_nodes(self) -> tuple[int, ...]:
+        return tuple(nd.id for nd in self.nodes if nd.kind is NodeKind.SHELF)
+
+    def neighbours(self, u: int) -> tuple[tuple[int, float], ...]:
+        return self._adjacency[u]
+
+    @cached_property
+    def _tables(self) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n
+        dist = np.full((n, n), np.inf)
+        nxt = np.zeros((n, n), dtype=np.int64)
+        for target in range(n):
+            d = dist[:, target]
+            d[target] = 0.0
+            nxt[target, target] = target
+            settled = np.zeros(n, dtype=bool)
+            heap: list[tuple[float, int, int]] = [(0.0, 0, target)]
+            seq = 1
+            while heap:
+                du, _, u = heapq.heappop(heap)
+                if settled[u]:
+                    continue
+                settled[u] = True
+                for v, length in self._adjacency[u]:
+                    nd = du + length
+                    if nd < d[v] - 1e-9:
+                        d[v] = nd
+                        nxt[v, target] = u
+                        heapq.heappush(heap, (nd, seq, v))
+                        seq += 1
+        return dist, nxt
+
+    @property
+    def distance(self) -> np.ndarray:
+        """``distance[a, b]``: shortest path length from a to b in edge units."""
+        return self._tables[0]
+
+    @property
+    def next_hop(self) -> np.ndarray:
+        """``next_hop[a, b]``: first node after a on the path followed from a to b."""
+        return self._tables[1]
+
+    @cached_property
+    def nearest_charger(self) -> np.ndarray:
+        """Per node, the nearest charger (-1 when the layout has none)."""
+        if not self.chargers:
+            return np.full(self.n, -1, dtype=np.int64)
+        ch = np.array(self.chargers)
+        return ch[np.argmin(self.distance[:, ch], axis=1)]
+
+    @cached_property
+    def to_charger(self) -> np.ndarray:
+        """Per node, the distance (edge units) to its nearest charger (inf when none)."""
+        if not self.chargers:
+            return np.full(self.n, np.inf)
+        return self.distance[:, list(self.chargers)].min(axis=1)
+
+    def edge_length(self, a: int, b: int) -> float:
+        for v, length in self._adjacency[a]:
+            if v == b:
+                return length
+        raise LayoutError(f"layout {self.name!r}: no edge between {a} and {b}")
+
+    # ------------------------------------------------------------------ (de)serialise
+    def to_dict(self) -> dict[str, Any]:
+        """The documented JSON layout format (see ``docs/layouts.md``)."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "nodes": [
+                {k: v for k, v in (("id", nd.id), ("kind", nd.kind.value), ("row", nd.row), ("col", nd.col)) if v is not None}
+                for nd in self.nodes
+            ],
+            "edges": [[a, b] if length == 1.0 else [a, b, length] for a, b, length in self.edges],
+            "dropoff": self.dropoff,
+            "chargers": list(self.chargers),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, name: str | None = None) -> Layout:
+        """Build a layout from the documented JSON format (also reads the authors' layout.json)."""
+        try:
+            raw_nodes = data["nodes"]
+            raw_edges = data["edges"]
+        except (KeyError, TypeError) as exc:
+            raise LayoutError(f"layout: missing field {exc}") from None
+        nodes: list[Node] = []
+        try:
+            for i, rn in enumerate(sorted(raw_nodes, key=lambda r: int(r["id"]))):
+                kind_raw = rn.get("kind", rn.get("type"))
+                if kind_raw not in _KIND_ALIASES:
+                    raise LayoutError(f"layout: node {rn.get('id')} has unknown kind {kind_raw!r}")
+                nodes.append(
+                    Node(
+                        id=int(rn["id"]),
+                        kind=_KIND_ALIASES[kind_raw],
+                        row=None if rn.get("row") is None else int(rn["row"]),
+                        col=None if rn.get("col") is None else int(rn["col"]),
+                    )
+                )
+            edges = tuple(
+                (int(e[0]), int(e[1]), float(e[2]) if len(e) > 2 else 1.0) for e in raw_edges
+            )
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            if isinstance(exc, LayoutError):
+                raise
+            raise LayoutError(f"layout: malformed node or edge ({exc})") from None
+        dropoff = data.get("dropoff", data.get("dropoff_node"))
+        drops = [nd.id for nd in nodes if nd.kind is NodeKind.DROPOFF]
+        if dropoff is None:
+            if not drops:
+                raise LayoutError("layout: it has no drop-off node")
+            dropoff = drops[0]
+        chargers = data.get("chargers", data.get("charging_nodes"))
+        if chargers is None:
+            chargers = [nd.id for nd in nodes if nd.kind is NodeKind.CHARGER]
+        known = {nd.id for nd in nodes}
+        for c in chargers:
+            if int(c) not in known:
+                raise LayoutError(f"layout: charger references unknown node {c}")
+        if int(dropoff) not in known:
+            raise LayoutError(f"layout: drop-off references unknown node {dropoff}")
+        return cls(
+            name=str(name or data.get("name") or "custom"),
+            nodes=tuple(nodes),
+            edges=edges,
+            dropoff=int(dropoff),
+            chargers=tuple(int(c) for c in chargers),
+            description=str(data.get("description", "")),
+        )
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Layout:
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text())
+        except OSError as exc:
+            raise LayoutError(f"layout file {p}: cannot be read ({exc.strerror})") from None
+        except json.JSONDecodeError as exc:
+            raise LayoutError(f"layout file {p}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        return cls.from_dict(data, name=data.get("name") or p.stem)
+
+
+# ---------------------------------------------------------------------- presets
+def grid_layout(rows: int = 10, cols: int = 10) -> Layout:
+    """The authors' grid: rows 0 and ``rows-1`` are cross-aisles, rows between are shelves.
+
+    Node id = ``cols*row + col``; shelf nodes keep only vertical edges. Drop-off at node 0,
+    chargers at the other two corners of the cross-aisle ends (``cols-1`` and ``cols*(rows-1)``).
+    """
+    nodes: list[Node] = []
+    last = rows - 1
+    charger_ids = {cols - 1, cols * last}
+    for r in range(rows):
+        for c in range(cols):
+            nid = cols * r + c
+            if nid == 0:
+                kind = NodeKind.DROPOFF
+            elif nid in charger_ids:
+                kind = NodeKind.CHARGER
+            elif r in (0, last):
+                kind = NodeKind.AISLE
+            else:
+                kind = NodeKind.SHELF
+            nodes.append(Node(nid, kind, r, c))
+    edges: list[tuple[int, int, float]] = []
+    for r in range(rows):
+        for c in range(cols):
+            nid = cols * r + c
+            if r in (0, last) and c + 1 < cols:
+                edges.append((nid, nid + 1, 1.0))
+            if r + 1 < rows:
+                edges.append((nid, nid + cols, 1.0))
+    return Layout(
+        name=f"grid-{rows}x{cols}",
+        nodes=tuple(nodes),
+        edges=tuple(edges),
+        dropoff=0,
+        chargers=tuple(sorted(charger_ids)),
+        description=(
+            "The authors' implementation: a grid, rows 0 and last are cross-aisles, shelf nodes "
+            "joined only vertically; drop-off at node 0, chargers at the two other cross-aisle corners."
+        ),
+    )
+
+
+def corridor_layout(corridors: int = 9, locations: int = 20) -> Layout:
+    """The paper's text: ``corridors`` shelf corridors of ``locations`` pick-up nodes each.
+
+    Row 0 is the bottom cross-aisle, row ``locations+1`` the top one; column c is corridor c.
+    Drop-off bottom-left (row 0, col 0); chargers bottom-right (row 0, last col) and top-left
+    (top row, col 0). Node id = ``corridors*row + col``; 30 s per edge at the baseline.
+    """
+    rows = locations + 2
+    cols = corridors
+    nodes: list[Node] = []
+    top = rows - 1
+    chargers = {cols - 1, cols * top}
+    for r in range(rows):
+        for c in range(cols):
+            nid = cols * r + c
+            if nid == 0:
+                kind = NodeKind.DROPOFF
+            elif nid in chargers:
+                kind = NodeKind.CHARGER
+            elif r in (0, top):
+                kind = NodeKind.AISLE
+            else:
+                kind = NodeKind.SHELF
+            nodes.append(Node(nid, kind, r, c))
+    edges: list[tuple[int, int, float]] = []
+    for r in range(rows):
+        for c in range(cols):
+            nid = cols * r + c
+            if r in (0, top) and c + 1 < cols:
+                edges.append((nid, nid + 1, 1.0))
+            if r + 1 < rows:
+                edges.append((nid, nid + cols, 1.0))
+    return Layout(
+        name=f"corridors-{corridors}x{locations}",
+        nodes=tuple(nodes),
+        edges=tuple(edges),
+        dropoff=0,
+        chargers=tuple(sorted(chargers)),
+        description=(
+            "The paper's text: 9 shelf corridors x 20 pick-up locations between two cross-aisles; "
+            "drop-off bottom-left, chargers bottom-right and top-left."
+        ),
+    )
+
+
+_PRESETS = {"grid-10x10": grid_layout, "corridors-9x20": corridor_layout}
+_CACHE: dict[str, Layout] = {}
+
+PRESET_NAMES: tuple[str, ...] = tuple(_PRESETS)
+
+
+def load_layout(spec: str | Path) -> Layout:
+    """A preset by name (``grid-10x10``, ``corridors-9x20``) or a JSON layout file path.
+
+    Layouts are cached by spec, so their tables are computed once per process.
+    """
+    key = str(spec)
+    if key in _CACHE:
+        return _CACHE[key]
+    if key in _PRESETS:
+        layout = _PRESETS[key]()
+    elif key.endswith(".json") or Path(key).is_file():
+        layout = Layout.from_file(key)
+    else:
+        raise LayoutError(
+            f"unknown layout {key!r}: use a preset ({', '.join(PRESET_NAMES)}) or a path to a JSON layout file"
+        )
+    _CACHE[key] = layout
+    return layout
+
+
+def nodes_by_kind(layout: Layout, kinds: Iterable[NodeKind]) -> Sequence[int]:
+    wanted = set(kinds)
+    return [nd.id for nd in layout.nodes if nd.kind in wanted]

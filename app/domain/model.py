@@ -1,0 +1,108 @@
+"""Plain value types of the domain: orders, workers, actions."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from enum import StrEnum
+
+
+class WorkerKind(StrEnum):
+    HUMAN = "human"
+    AGV = "agv"
+
+
+@dataclass(frozen=True, slots=True)
+class Order:
+    """An order: where it is picked, when it arrived, its drop-off deadline (minutes)."""
+
+    id: str
+    node: int
+    arrival: float
+    deadline: float
+    human_only: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Worker:
+    """One worker's state at an instant.
+
+    The worker stands at ``node``; when ``to_next > 0`` it is travelling on the edge
+    ``node -> next_node`` and reaches ``next_node`` in ``to_next`` minutes (it cannot turn
+    back). ``pending`` are the orders still to pick, in visiting order; ``onboard`` the
+    orders carried. ``charging`` marks an AGV on a charge mission (heading to or at the
+    charger) that has no orders.
+    """
+
+    id: str
+    kind: WorkerKind
+    capacity: int
+    node: int
+    battery: float = 100.0
+    next_node: int = -1
+    to_next: float = 0.0
+    pending: tuple[Order, ...] = ()
+    onboard: tuple[Order, ...] = ()
+    charging: bool = False
+
+    @property
+    def is_agv(self) -> bool:
+        return self.kind is WorkerKind.AGV
+
+    @property
+    def load(self) -> int:
+        return len(self.pending) + len(self.onboard)
+
+    @property
+    def free(self) -> int:
+        return self.capacity - self.load
+
+    @property
+    def idle(self) -> bool:
+        return not self.pending and not self.onboard
+
+    @property
+    def start(self) -> tuple[int, float]:
+        """The node a new route starts from and the minutes until the worker stands there."""
+        if self.to_next > 0:
+            return self.next_node, self.to_next
+        return self.node, 0.0
+
+    def with_(self, **changes: object) -> Worker:
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+class ActionKind(StrEnum):
+    ASSIGN = "assign"
+    CHARGE = "charge"
+    HOLD = "hold"
+
+
+@dataclass(frozen=True, slots=True)
+class Batch:
+    """New orders for a worker and the full pick-up route that serves them.
+
+    ``route`` holds every pending order (old and new) in visiting order;
+    ``route_minutes`` is the time from now until the drop-off at the end of it.
+    """
+
+    orders: tuple[Order, ...]
+    route: tuple[Order, ...]
+    route_minutes: float
+
+    @property
+    def size(self) -> int:
+        return len(self.orders)
+
+
+@dataclass(frozen=True, slots=True)
+class Action:
+    kind: ActionKind
+    batch: Batch | None = None
+
+    @property
+    def orders(self) -> tuple[Order, ...]:
+        return self.batch.orders if self.batch is not None else ()
+
+
+HOLD = Action(ActionKind.HOLD)
+CHARGE = Action(ActionKind.CHARGE)

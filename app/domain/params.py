@@ -1,0 +1,201 @@
+"""Scenario parameters: one validated object, the paper's baseline by default, named presets.
+
+Every field is documented below; :func:`scenario` returns a preset by name, and
+:meth:`Scenario.from_file` reads TOML or JSON (a ``preset`` key may name the base that the
+other keys override). Bad values raise :class:`ScenarioError` naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from app.domain.layout import PRESET_NAMES as LAYOUT_PRESETS
+
+
+class ScenarioError(ValueError):
+    """Scenario parameters that cannot be used."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything that defines a simulated warehouse day (defaults: the paper's baseline)."""
+
+    name: str = "baseline"
+    #: layout preset name or path to a JSON layout file
+    layout: str = "grid-10x10"
+    #: fleet composition
+    humans: int = 5
+    agvs: int = 5
+    #: orders a worker can carry at once
+    human_capacity: int = 2
+    agv_capacity: int = 2
+    #: minutes per edge unit, per kind
+    human_edge_minutes: float = 0.5
+    agv_edge_minutes: float = 0.5
+    #: decision epoch length and horizon, minutes
+    epoch_minutes: float = 5.0
+    horizon_minutes: float = 1440.0
+    #: deadline = arrival + max_delay (minutes)
+    max_delay: float = 15.0
+    #: AGV battery drain (% per minute when not charging) and charging rate (% per minute)
+    battery_drain: float = 0.5
+    charge_rate: float = 5.0
+    #: share of orders only humans may pick (0..1)
+    human_only_share: float = 0.0
+    #: scale of the Beta(5,2) arrival profile (mean orders per epoch at density 1)
+    arrival_multiplier: float = 5.0
+    #: "sampled" (the authors' histogram method, the paper's numbers) or "exact" (smooth Beta pdf)
+    arrival_profile: str = "sampled"
+    #: beta of the immediate reward beta*orders - minutes to drop-off; None = max_delay * max capacity
+    reward_beta: float | None = None
+    description: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        def bad(field_name: str, why: str) -> ScenarioError:
+            return ScenarioError(f"scenario {self.name!r}: {field_name} {why}")
+
+        for f in ("humans", "agvs", "human_capacity", "agv_capacity"):
+            v = getattr(self, f)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise bad(f, f"must be a non-negative integer, got {v!r}")
+        if self.humans + self.agvs == 0:
+            raise bad("humans/agvs", "must give at least one worker")
+        if self.humans and self.human_capacity < 1:
+            raise bad("human_capacity", f"must be at least 1, got {self.human_capacity}")
+        if self.agvs and self.agv_capacity < 1:
+            raise bad("agv_capacity", f"must be at least 1, got {self.agv_capacity}")
+        if max(self.human_capacity, self.agv_capacity) > 5:
+            raise bad("capacity", "above 5 is not supported (feasibility checks every pick-up order)")
+        for f in (
+            "human_edge_minutes",
+            "agv_edge_minutes",
+            "epoch_minutes",
+            "horizon_minutes",
+            "max_delay",
+            "charge_rate",
+            "arrival_multiplier",
+        ):
+            v = getattr(self, f)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+                raise bad(f, f"must be a positive number, got {v!r}")
+        if not isinstance(self.battery_drain, (int, float)) or not math.isfinite(self.battery_drain) or self.battery_drain < 0:
+            raise bad("battery_drain", f"must be a non-negative number, got {self.battery_drain!r}")
+        if not 0.0 <= self.human_only_share <= 1.0:
+            raise bad("human_only_share", f"must lie in [0, 1], got {self.human_only_share!r}")
+        if self.horizon_minutes < self.epoch_minutes:
+            raise bad("horizon_minutes", "must be at least one epoch long")
+        ratio = self.horizon_minutes / self.epoch_minutes
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise bad("horizon_minutes", f"must be a whole number of epochs ({self.epoch_minutes} min)")
+        if self.arrival_profile not in ("sampled", "exact"):
+            raise bad("arrival_profile", f"must be 'sampled' or 'exact', got {self.arrival_profile!r}")
+        if self.reward_beta is not None and not (math.isfinite(self.reward_beta) and self.reward_beta > 0):
+            raise bad("reward_beta", f"must be a positive number, got {self.reward_beta!r}")
+        if not isinstance(self.layout, str) or not self.layout:
+            raise bad("layout", "must be a preset name or a JSON file path")
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def epochs(self) -> int:
+        return round(self.horizon_minutes / self.epoch_minutes)
+
+    @property
+    def workers(self) -> int:
+        return self.humans + self.agvs
+
+    @property
+    def beta(self) -> float:
+        """The immediate-reward weight of one order (paper: max delay x max capacity)."""
+        if self.reward_beta is not None:
+            return self.reward_beta
+        return self.max_delay * max(self.human_capacity if self.humans else 0, self.agv_capacity if self.agvs else 0)
+
+    def replace(self, **changes: Any) -> Scenario:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Scenario:
+        data = dict(data)
+        base_name = data.pop("preset", None)
+        base = scenario(str(base_name)) if base_name else cls()
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ScenarioError(f"scenario: unknown field(s) {', '.join(unknown)}")
+        for k in ("humans", "agvs", "human_capacity", "agv_capacity"):
+            if k in data and isinstance(data[k], float) and data[k].is_integer():
+                data[k] = int(data[k])
+        try:
+            return dataclasses.replace(base, **data)
+        except TypeError as exc:
+            raise ScenarioError(f"scenario: {exc}") from None
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Scenario:
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise ScenarioError(f"scenario file {p}: cannot be read ({exc.strerror})") from None
+        try:
+            data = tomllib.loads(text) if p.suffix.lower() == ".toml" else json.loads(text)
+        except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+            raise ScenarioError(f"scenario file {p}: cannot be parsed ({exc})") from None
+        if not isinstance(data, dict):
+            raise ScenarioError(f"scenario file {p}: must hold a table/object of parameters")
+        data.setdefault("name", p.stem)
+        return cls.from_dict(data)
+
+
+BASELINE = Scenario(description="The paper's baseline: 5 humans + 5 AGVs, capacity 2, max delay 15 min, 0.5 min per edge.")
+
+#: Every row of the paper's sensitivity tables, by name.
+PRESETS: dict[str, Scenario] = {
+    "baseline": BASELINE,
+    "workers-10h-0a": BASELINE.replace(name="workers-10h-0a", humans=10, agvs=0, description="10 humans, 0 AGVs"),
+    "workers-0h-10a": BASELINE.replace(name="workers-0h-10a", humans=0, agvs=10, description="0 humans, 10 AGVs"),
+    "speed-h0.5-a1": BASELINE.replace(
+        name="speed-h0.5-a1", agv_edge_minutes=1.0, description="humans 0.5 min, AGVs 1 min per edge"
+    ),
+    "speed-h1-a0.5": BASELINE.replace(
+        name="speed-h1-a0.5", human_edge_minutes=1.0, description="humans 1 min, AGVs 0.5 min per edge"
+    ),
+    "delay-10": BASELINE.replace(name="delay-10", max_delay=10.0, description="max delay 10 min"),
+    "delay-15": BASELINE.replace(name="delay-15", description="max delay 15 min (the baseline)"),
+    "delay-20": BASELINE.replace(name="delay-20", max_delay=20.0, description="max delay 20 min"),
+    "capacity-a2-h3": BASELINE.replace(
+        name="capacity-a2-h3", human_capacity=3, description="capacity AGV 2, human 3"
+    ),
+    "capacity-a3-h2": BASELINE.replace(
+        name="capacity-a3-h2", agv_capacity=3, description="capacity AGV 3, human 2"
+    ),
+    "human-only-0": BASELINE.replace(name="human-only-0", description="0 % human-only orders (the baseline)"),
+    "human-only-20": BASELINE.replace(name="human-only-20", human_only_share=0.2, description="20 % human-only orders"),
+    "human-only-40": BASELINE.replace(name="human-only-40", human_only_share=0.4, description="40 % human-only orders"),
+    "corridors": BASELINE.replace(
+        name="corridors", layout="corridors-9x20", description="the baseline fleet on the paper's 9x20 corridor layout"
+    ),
+}
+
+
+def scenario(spec: str) -> Scenario:
+    """A preset by name, or a TOML/JSON scenario file path."""
+    if spec in PRESETS:
+        return PRESETS[spec]
+    p = Path(spec)
+    if p.suffix.lower() in (".toml", ".json"):
+        return Scenario.from_file(p)
+    raise ScenarioError(f"unknown scenario {spec!r}: use one of {', '.join(PRESETS)} or a .toml/.json file")
+
+
+__all__ = ["BASELINE", "LAYOUT_PRESETS", "PRESETS", "Scenario", "ScenarioError", "scenario"]

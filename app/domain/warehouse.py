@@ -1,0 +1,62 @@
+"""A warehouse = a layout + scenario parameters, with per-kind travel-time tables.
+
+This is the one implementation of travel times used by feasibility, movement, the
+simulator and the service.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.domain.layout import Layout, LayoutError, load_layout
+from app.domain.model import WorkerKind
+from app.domain.params import Scenario
+
+
+@dataclass(frozen=True)
+class Warehouse:
+    layout: Layout
+    scenario: Scenario
+    minutes: dict[WorkerKind, np.ndarray] = field(init=False, repr=False)
+    edge_minutes: dict[WorkerKind, float] = field(init=False, repr=False)
+    to_charger_minutes: dict[WorkerKind, np.ndarray] = field(init=False, repr=False)
+    next_hop_list: list[list[int]] = field(init=False, repr=False)
+    edge_length: dict[tuple[int, int], float] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        sc, lay = self.scenario, self.layout
+        if sc.agvs > 0 and not lay.chargers:
+            raise LayoutError(f"layout {lay.name!r}: the fleet has AGVs but the layout has no charger")
+        em = {WorkerKind.HUMAN: float(sc.human_edge_minutes), WorkerKind.AGV: float(sc.agv_edge_minutes)}
+        object.__setattr__(self, "edge_minutes", em)
+        object.__setattr__(self, "minutes", {k: lay.distance * v for k, v in em.items()})
+        object.__setattr__(self, "to_charger_minutes", {k: lay.to_charger * v for k, v in em.items()})
+        object.__setattr__(self, "next_hop_list", lay.next_hop.tolist())
+        lengths: dict[tuple[int, int], float] = {}
+        for a, b, length in lay.edges:
+            lengths[(a, b)] = length
+            lengths[(b, a)] = length
+        object.__setattr__(self, "edge_length", lengths)
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> Warehouse:
+        return cls(load_layout(scenario.layout), scenario)
+
+    @property
+    def dropoff(self) -> int:
+        return self.layout.dropoff
+
+    def capacity(self, kind: WorkerKind) -> int:
+        return self.scenario.human_capacity if kind is WorkerKind.HUMAN else self.scenario.agv_capacity
+
+    def travel(self, kind: WorkerKind, a: int, b: int) -> float:
+        return float(self.minutes[kind][a, b])
+
+    def charger_for(self, node: int) -> int:
+        return int(self.layout.nearest_charger[node])
+
+    def battery_to_charger(self, node: int) -> float:
+        """Battery (%) an AGV at ``node`` needs to reach its nearest charger."""
+        return float(self.scenario.battery_drain * self.to_charger_minutes[WorkerKind.AGV][node])

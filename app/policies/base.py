@@ -1,0 +1,109 @@
+"""The policy interface and the decision context handed to policies."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Protocol, runtime_checkable
+
+from app.domain.feasibility import BatchOptions, EpochOrders, enumerate_batches
+from app.domain.model import Action, Order, Worker
+from app.domain.warehouse import Warehouse
+
+
+@dataclass(frozen=True)
+class EpochState:
+    """What a policy sees at one decision epoch."""
+
+    warehouse: Warehouse
+    epoch: int
+    now: float
+    workers: tuple[Worker, ...]
+    orders: tuple[Order, ...]
+
+    @cached_property
+    def epoch_orders(self) -> EpochOrders:
+        return EpochOrders.of(self.orders)
+
+    @cached_property
+    def options(self) -> tuple[BatchOptions, ...]:
+        """Each worker's feasible batches (same order as ``workers``), computed once."""
+        return tuple(enumerate_batches(self.warehouse, w, self.epoch_orders, self.now) for w in self.workers)
+
+
+@dataclass
+class Decision:
+    """A policy's answer: one action per worker id, plus how it was reached."""
+
+    actions: Mapping[str, Action]
+    objective: float | None = None
+    solve_ms: float = 0.0
+    fallback: bool = False
+    optimal: bool = True
+    info: dict[str, object] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Anything with a name and ``decide(state) -> Decision``."""
+
+    name: str
+
+    def decide(self, state: EpochState) -> Decision: ...
+
+
+class HoldPolicy:
+    """Test policy: every worker always holds (no order is ever served)."""
+
+    name = "hold"
+
+    def decide(self, state: EpochState) -> Decision:
+        from app.domain.model import HOLD
+
+        return Decision({w.id: HOLD for w in state.workers})
+
+
+class GreedyNearestPolicy:
+    """Test policy: each order in arrival order goes to the feasible worker that drops it soonest.
+
+    Singles only (one new order per worker per epoch); idle AGVs at or below 30 % charge.
+    """
+
+    name = "greedy"
+
+    def __init__(self, charge_below: float = 30.0) -> None:
+        self.charge_below = charge_below
+
+    def decide(self, state: EpochState) -> Decision:
+        from app.domain.model import CHARGE, HOLD, ActionKind, WorkerKind
+
+        actions: dict[str, Action] = {}
+        taken: set[int] = set()
+        singles: list[dict[int, int]] = []
+        for opts in state.options:
+            singles.append({int(opts.members[j, 0]): j for j in range(len(opts)) if opts.sizes[j] == 1})
+        free = set(range(len(state.workers)))
+        for oi in range(len(state.orders)):
+            best: tuple[float, int] | None = None
+            for wi in sorted(free):
+                j = singles[wi].get(oi)
+                if j is None:
+                    continue
+                m = float(state.options[wi].minutes[j])
+                if best is None or m < best[0]:
+                    best = (m, wi)
+            if best is not None:
+                wi = best[1]
+                actions[state.workers[wi].id] = Action(ActionKind.ASSIGN, state.options[wi].batch(singles[wi][oi]))
+                free.discard(wi)
+                taken.add(oi)
+        for w in state.workers:
+            if w.id not in actions:
+                low = w.kind is WorkerKind.AGV and w.idle and w.battery <= self.charge_below
+                actions[w.id] = CHARGE if low else HOLD
+        return Decision(actions)
+
+
+def by_id(workers: Sequence[Worker]) -> dict[str, Worker]:
+    return {w.id: w for w in workers}

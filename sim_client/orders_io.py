@@ -1,0 +1,181 @@
+"""Order days to and from CSV.
+
+The project's format: ``day, epoch, minute, order_id, pickup_node, human_only, deadline``.
+Reading also recognises common WMS-export names (``epoch_index``, ``arrival_minute``,
+``node``, ``location``, ``id``, ...) and takes an explicit mapping of other names
+(``--columns epoch=slot,minute=t``). ``deadline`` may be absent: arrival + max delay.
+Errors name the file, line and column.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+from app.domain.model import Order
+from app.domain.warehouse import Warehouse
+
+COLUMNS = ("day", "epoch", "minute", "order_id", "pickup_node", "human_only", "deadline")
+ALIASES: dict[str, tuple[str, ...]] = {
+    "day": ("day", "day_index", "date"),
+    "epoch": ("epoch", "epoch_index", "period", "slot"),
+    "minute": ("minute", "arrival_minute", "arrival", "time", "arrival_time"),
+    "order_id": ("order_id", "id", "order", "orderid"),
+    "pickup_node": ("pickup_node", "node", "pickup", "location", "pickup_location"),
+    "human_only": ("human_only", "humanonly", "human"),
+    "deadline": ("deadline", "due", "due_minute"),
+}
+REQUIRED = ("day", "order_id", "pickup_node")
+
+
+class OrdersFileError(ValueError):
+    """An orders CSV that cannot be used."""
+
+
+def parse_column_map(spec: str | None) -> dict[str, str]:
+    """``"epoch=slot,minute=t"`` -> ``{"epoch": "slot", "minute": "t"}``."""
+    if not spec:
+        return {}
+    out: dict[str, str] = {}
+    for part in spec.split(","):
+        if "=" not in part:
+            raise OrdersFileError(f"column mapping {part!r}: expected FIELD=COLUMN")
+        k, v = (x.strip() for x in part.split("=", 1))
+        if k not in COLUMNS:
+            raise OrdersFileError(f"column mapping: unknown field {k!r} (fields: {', '.join(COLUMNS)})")
+        out[k] = v
+    return out
+
+
+def write_orders(path: str | Path, days: Iterable[tuple[int, list[list[Order]]]], epoch_minutes: float) -> int:
+    """Write days (``(day, epochs)`` pairs) in the project's format; returns the row count."""
+    rows = 0
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(COLUMNS)
+        for day, epochs in days:
+            for e, orders in enumerate(epochs):
+                for o in orders:
+                    w.writerow([day, e, _num(o.arrival), o.id, o.node, int(o.human_only), _num(o.deadline)])
+                    rows += 1
+    return rows
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else repr(float(x))
+
+
+def _bool(raw: str) -> bool:
+    v = raw.strip().lower()
+    if v in ("1", "true", "yes", "y", "t"):
+        return True
+    if v in ("0", "false", "no", "n", "f", ""):
+        return False
+    raise ValueError(f"not a boolean: {raw!r}")
+
+
+def read_orders(
+    path: str | Path, wh: Warehouse, columns: Mapping[str, str] | None = None
+) -> dict[int, list[list[Order]]]:
+    """Read an orders CSV into ``{day: [orders of epoch 0, epoch 1, ...]}``."""
+    p = Path(path)
+    sc = wh.scenario
+    try:
+        fh = open(p, newline="")
+    except OSError as exc:
+        raise OrdersFileError(f"orders file {p}: cannot be read ({exc.strerror})") from None
+    with fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise OrdersFileError(f"orders file {p}: it is empty") from None
+        except (csv.Error, UnicodeDecodeError) as exc:
+            raise OrdersFileError(f"orders file {p}: not a CSV file ({exc})") from None
+        lower = {h.lower(): i for i, h in enumerate(header)}
+        idx: dict[str, int] = {}
+        for field in COLUMNS:
+            if columns and field in columns:
+                name = columns[field]
+                if name.lower() not in lower:
+                    raise OrdersFileError(f"orders file {p}: mapped column {name!r} (for {field}) is missing")
+                idx[field] = lower[name.lower()]
+                continue
+            for alias in ALIASES[field]:
+                if alias in lower:
+                    idx[field] = lower[alias]
+                    break
+        missing = [f for f in REQUIRED if f not in idx]
+        if "epoch" not in idx and "minute" not in idx:
+            missing.append("epoch or minute")
+        if missing:
+            raise OrdersFileError(
+                f"orders file {p}: missing column(s) {', '.join(missing)} (header: {', '.join(header)})"
+            )
+        days: dict[int, list[list[Order]]] = {}
+        seen: dict[int, set[str]] = {}
+        n_nodes = wh.layout.n
+        line = 1
+        try:
+            for line, row in enumerate(reader, start=2):
+                if not row or all(not c.strip() for c in row):
+                    continue
+                if len(row) < len(header):
+                    raise OrdersFileError(f"orders file {p}, line {line}: {len(row)} fields, header has {len(header)}")
+                col = "day"
+                try:
+                    day = int(row[idx["day"]])
+                    if day < 0:
+                        raise ValueError("negative")
+                    col = "minute"
+                    if "minute" in idx:
+                        minute = float(row[idx["minute"]])
+                        if not math.isfinite(minute) or minute < 0:
+                            raise ValueError("negative or not finite")
+                    col = "epoch"
+                    if "epoch" in idx:
+                        epoch = int(row[idx["epoch"]])
+                        if epoch < 0:
+                            raise ValueError("negative")
+                        if "minute" not in idx:
+                            minute = epoch * sc.epoch_minutes
+                    else:
+                        epoch = int(minute // sc.epoch_minutes)
+                    if not 0 <= epoch < sc.epochs:
+                        raise ValueError(f"outside the day's {sc.epochs} epochs")
+                    col = "pickup_node"
+                    node = int(row[idx["pickup_node"]])
+                    if not 0 <= node < n_nodes:
+                        raise ValueError(f"unknown node (the layout has nodes 0..{n_nodes - 1})")
+                    col = "human_only"
+                    human = _bool(row[idx["human_only"]]) if "human_only" in idx else False
+                    col = "deadline"
+                    if "deadline" in idx and row[idx["deadline"]].strip():
+                        deadline = float(row[idx["deadline"]])
+                        if not math.isfinite(deadline) or deadline < minute:
+                            raise ValueError("before the arrival minute")
+                    else:
+                        deadline = minute + sc.max_delay
+                    col = "order_id"
+                    oid = row[idx["order_id"]].strip()
+                    if not oid:
+                        raise ValueError("empty")
+                except ValueError as exc:
+                    raise OrdersFileError(f"orders file {p}, line {line}, column {col}: bad value ({exc})") from None
+                ids = seen.setdefault(day, set())
+                if oid in ids:
+                    raise OrdersFileError(f"orders file {p}, line {line}: order id {oid!r} repeats on day {day}")
+                ids.add(oid)
+                epochs = days.get(day)
+                if epochs is None:
+                    epochs = days[day] = [[] for _ in range(sc.epochs)]
+                epochs[epoch].append(Order(oid, node, minute, deadline, human))
+        except csv.Error as exc:
+            raise OrdersFileError(f"orders file {p}, line {line}: {exc}") from None
+        except UnicodeDecodeError:
+            raise OrdersFileError(f"orders file {p}, line {line}: not UTF-8 text") from None
+    if not days:
+        raise OrdersFileError(f"orders file {p}: no orders")
+    return days

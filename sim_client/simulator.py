@@ -1,0 +1,168 @@
+"""The day simulator: plays the warehouse floor for any policy, epoch by epoch.
+
+Each epoch: the policy sees the workers and the epoch's new orders and answers one action
+per worker; the simulator checks every decision against the domain's feasibility rules
+(an infeasible or double assignment is a policy bug and raises), applies them, drops the
+orders left unassigned (lost), and moves every worker one epoch with the domain's
+dynamics. Orders still on board at the end of the horizon count as accepted, not filled.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+
+from app.domain.dynamics import InvalidDecision, advance, apply_action
+from app.domain.feasibility import plan_route
+from app.domain.model import HOLD, Action, ActionKind, Order, Worker, WorkerKind
+from app.domain.warehouse import Warehouse
+from app.policies.base import Decision, EpochState, Policy
+
+
+@dataclass
+class DayResult:
+    """Per-day metrics."""
+
+    day: int
+    seen: int
+    accepted: int
+    filled: int
+    filled_humans: int
+    filled_agvs: int
+    late: int
+    on_board_at_end: int
+    mean_delivery_minutes: float
+    mean_agv_battery: float
+    min_agv_battery: float
+    mean_agvs_charging: float
+    safety_charges: int
+    decide_ms_median: float
+    decide_ms_p99: float
+    fallbacks: int
+    wall_s: float
+
+    def to_dict(self) -> dict[str, float | int]:
+        return asdict(self)
+
+
+def _p99(xs: Sequence[float]) -> float:
+    if not xs:
+        return 0.0
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(round(0.99 * (len(s) - 1))))]
+
+
+def validate_decision(wh: Warehouse, state: EpochState, decision: Decision) -> dict[str, Action]:
+    """Check a policy's answer and return the actions to apply (routes re-planned by the domain)."""
+    ids = {w.id for w in state.workers}
+    unknown = set(decision.actions) - ids
+    if unknown:
+        raise InvalidDecision(f"epoch {state.epoch}: decisions for unknown workers {sorted(unknown)}")
+    offered = {o.id for o in state.orders}
+    used: set[str] = set()
+    out: dict[str, Action] = {}
+    for w in state.workers:
+        a = decision.actions.get(w.id, HOLD)
+        if a.kind is ActionKind.ASSIGN:
+            assert a.batch is not None
+            for o in a.batch.orders:
+                if o.id not in offered:
+                    raise InvalidDecision(f"epoch {state.epoch}: order {o.id} is not offered this epoch")
+                if o.id in used:
+                    raise InvalidDecision(f"epoch {state.epoch}: order {o.id} assigned twice")
+                used.add(o.id)
+            planned = plan_route(wh, w, a.batch.orders, state.now)
+            if planned is None:
+                raise InvalidDecision(f"epoch {state.epoch}: infeasible batch for worker {w.id}")
+            a = Action(ActionKind.ASSIGN, planned)
+        elif a.kind is ActionKind.CHARGE and (w.kind is not WorkerKind.AGV or not w.idle):
+            raise InvalidDecision(f"epoch {state.epoch}: worker {w.id} cannot charge now")
+        out[w.id] = a
+    return out
+
+
+def simulate_day(
+    wh: Warehouse,
+    policy: Policy,
+    epochs: Sequence[Sequence[Order]],
+    fleet: Sequence[Worker],
+    *,
+    day: int = 0,
+    on_epoch: Callable[[int], None] | None = None,
+) -> DayResult:
+    """Run one day of ``len(epochs)`` epochs and return its metrics."""
+    sc = wh.scenario
+    dt = sc.epoch_minutes
+    workers = list(fleet)
+    seen = accepted = filled = filled_h = filled_a = late = 0
+    delivery: list[float] = []
+    battery_sum = 0.0
+    battery_n = 0
+    min_battery = 100.0
+    charging_sum = 0
+    safety = 0
+    fallbacks = 0
+    decide_ms: list[float] = []
+    t0 = time.perf_counter()
+    n_epochs = min(len(epochs), sc.epochs)
+    for e in range(n_epochs):
+        now = e * dt
+        orders = tuple(epochs[e])
+        seen += len(orders)
+        state = EpochState(wh, e, now, tuple(workers), orders)
+        agvs = [w for w in workers if w.kind is WorkerKind.AGV]
+        if agvs:
+            battery_sum += sum(w.battery for w in agvs)
+            battery_n += len(agvs)
+        t = time.perf_counter()
+        decision = policy.decide(state)
+        decide_ms.append((time.perf_counter() - t) * 1000.0)
+        fallbacks += int(decision.fallback)
+        actions = validate_decision(wh, state, decision)
+        nxt: list[Worker] = []
+        for w in workers:
+            a = actions[w.id]
+            accepted += len(a.orders)
+            planned = apply_action(wh, w, a)
+            if planned.charging:
+                charging_sum += 1
+            step = advance(wh, planned, now, dt)
+            safety += int(step.safety_charge)
+            for o, at in step.delivered:
+                if at <= o.deadline + 1e-9:
+                    filled += 1
+                    if w.kind is WorkerKind.HUMAN:
+                        filled_h += 1
+                    else:
+                        filled_a += 1
+                    delivery.append(at - o.arrival)
+                else:
+                    late += 1
+            if w.kind is WorkerKind.AGV:
+                min_battery = min(min_battery, step.worker.battery)
+            nxt.append(step.worker)
+        workers = nxt
+        if on_epoch is not None:
+            on_epoch(e)
+    on_board = sum(w.load for w in workers)
+    return DayResult(
+        day=day,
+        seen=seen,
+        accepted=accepted,
+        filled=filled,
+        filled_humans=filled_h,
+        filled_agvs=filled_a,
+        late=late,
+        on_board_at_end=on_board,
+        mean_delivery_minutes=statistics.fmean(delivery) if delivery else 0.0,
+        mean_agv_battery=battery_sum / battery_n if battery_n else 0.0,
+        min_agv_battery=min_battery if battery_n else 0.0,
+        mean_agvs_charging=charging_sum / n_epochs if n_epochs else 0.0,
+        safety_charges=safety,
+        decide_ms_median=statistics.median(decide_ms) if decide_ms else 0.0,
+        decide_ms_p99=_p99(decide_ms),
+        fallbacks=fallbacks,
+        wall_s=time.perf_counter() - t0,
+    )
