@@ -4,7 +4,8 @@ Each epoch: the policy sees the workers and the epoch's new orders and answers o
 per worker; the simulator checks every decision against the domain's feasibility rules
 (an infeasible or double assignment is a policy bug and raises), applies them, drops the
 orders left unassigned (lost), and moves every worker one epoch with the domain's
-dynamics. Orders still on board at the end of the horizon count as accepted, not filled.
+dynamics. After the last epoch no order is offered, and the workers finish the routes
+they hold (``on_board_at_end`` counts the orders still on board at the horizon).
 """
 
 from __future__ import annotations
@@ -147,6 +148,26 @@ def simulate_day(
         if on_epoch is not None:
             on_epoch(e)
     on_board = sum(w.load for w in workers)
+    # After the horizon no order is offered, but workers finish the routes they were given.
+    t_end = n_epochs * dt
+    while any(not w.idle for w in workers):
+        nxt = []
+        for w in workers:
+            if w.idle:
+                nxt.append(w)
+                continue
+            step = advance(wh, w.with_(charging=False), t_end, dt)
+            for o, at in step.delivered:
+                if at <= o.deadline + 1e-9:
+                    filled += 1
+                    filled_h += w.kind is WorkerKind.HUMAN
+                    filled_a += w.kind is WorkerKind.AGV
+                    delivery.append(at - o.arrival)
+                else:
+                    late += 1
+            nxt.append(step.worker)
+        workers = nxt
+        t_end += dt
     return DayResult(
         day=day,
         seen=seen,

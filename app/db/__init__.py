@@ -1,0 +1,1 @@
+"""Persistence: SQLAlchemy 2 models, sessions and repositories (behind keyword-only functions)."""

@@ -1,0 +1,110 @@
+"""The paper's benchmark policies: Myopic-ILP and the Myopic-HF-x / Myopic-RF-x heuristics."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from app.domain.feasibility import BatchOptions, remaining_route_minutes
+from app.domain.model import CHARGE, HOLD, Action, ActionKind, WorkerKind
+from app.policies.base import Decision, EpochState
+from app.policies.ilp import Assignment, WorkerChoices, solve_assignment
+
+#: score of the charge action of an idle AGV under opportunity charging: above hold (0),
+#: far below any batch (beta - max delay > 0), so an AGV left without orders charges.
+OPPORTUNITY_CHARGE = 1e-3
+
+
+def immediate_scores(opts: BatchOptions, beta: float) -> np.ndarray:
+    """The paper's immediate reward of each batch: beta * new orders - minutes until drop-off."""
+    return beta * opts.sizes - opts.minutes
+
+
+def decision_from_assignment(state: EpochState, result: Assignment, policy_info: dict[str, object]) -> Decision:
+    actions: dict[str, Action] = {}
+    for w, opts, (kind, j) in zip(state.workers, state.options, result.choices, strict=True):
+        if kind == "assign":
+            actions[w.id] = Action(ActionKind.ASSIGN, opts.batch(j))
+        elif kind == "charge":
+            actions[w.id] = CHARGE
+        else:
+            actions[w.id] = HOLD
+    return Decision(
+        actions,
+        objective=result.objective,
+        solve_ms=result.solve_ms,
+        fallback=result.fallback,
+        optimal=result.optimal,
+        info={"status": result.status, **policy_info},
+    )
+
+
+class MyopicILP:
+    """Immediate rewards only, solved by the assignment ILP; idle AGVs charge (opportunity charging).
+
+    ``hold_reward``: ``"zero"`` scores holding 0 and a batch ``beta*n - minutes to drop-off``;
+    ``"route"`` also scores a busy worker's hold as ``-minutes to the drop-off of its current
+    route`` (so adding orders is scored by the minutes it adds).
+    """
+
+    def __init__(self, *, time_limit_s: float = 1.0, hold_reward: str = "zero", beta: float | None = None) -> None:
+        if hold_reward not in ("zero", "route"):
+            raise ValueError(f"hold_reward must be 'zero' or 'route', got {hold_reward!r}")
+        self.name = "myopic-ilp"
+        self.time_limit_s = time_limit_s
+        self.hold_reward = hold_reward
+        self.beta = beta
+
+    def choices(self, state: EpochState) -> list[WorkerChoices]:
+        beta = self.beta if self.beta is not None else state.warehouse.scenario.beta
+        out = []
+        for w, opts in zip(state.workers, state.options, strict=True):
+            hold = -remaining_route_minutes(state.warehouse, w) if self.hold_reward == "route" else 0.0
+            charge = hold + OPPORTUNITY_CHARGE if (w.kind is WorkerKind.AGV and w.idle) else None
+            out.append(WorkerChoices(opts.order_sets(), immediate_scores(opts, beta), hold, charge))
+        return out
+
+    def decide(self, state: EpochState) -> Decision:
+        result = solve_assignment(self.choices(state), time_limit_s=self.time_limit_s)
+        return decision_from_assignment(state, result, {"policy": self.name})
+
+
+class MyopicHeuristic:
+    """Myopic-HF-x (humans first) / Myopic-RF-x (robots first).
+
+    Workers in turn (the first kind, then the other, each by fleet order) take their best
+    remaining feasible batch: most new orders, then the earliest drop-off. An AGV with no
+    orders whose battery is at or below ``threshold`` % goes to charge instead (automatic
+    charging, decided before batches are handed out).
+    """
+
+    def __init__(self, first: str, threshold: float) -> None:
+        if first not in ("human", "agv"):
+            raise ValueError("first must be 'human' or 'agv'")
+        self.first = first
+        self.threshold = float(threshold)
+        self.name = f"{'hf' if first == 'human' else 'rf'}-{int(threshold)}"
+
+    def decide(self, state: EpochState) -> Decision:
+        t0 = time.perf_counter()
+        first = WorkerKind.HUMAN if self.first == "human" else WorkerKind.AGV
+        order = sorted(range(len(state.workers)), key=lambda i: (state.workers[i].kind is not first, i))
+        used = np.zeros(len(state.orders) + 1, dtype=bool)  # last slot: the -1 padding, never used
+        actions: dict[str, Action] = {}
+        for i in order:
+            w, opts = state.workers[i], state.options[i]
+            if w.kind is WorkerKind.AGV and w.idle and w.battery <= self.threshold:
+                actions[w.id] = CHARGE  # automatic charging comes before any new batch
+                continue
+            if len(opts):
+                ok = ~used[opts.members].any(axis=1)
+                if ok.any():
+                    idx = np.flatnonzero(ok)
+                    # most orders first, then shortest time; stable on enumeration order
+                    j = int(idx[np.lexsort((opts.minutes[idx], -opts.sizes[idx]))[0]])
+                    used[opts.members[j, : opts.sizes[j]]] = True
+                    actions[w.id] = Action(ActionKind.ASSIGN, opts.batch(j))
+                    continue
+            actions[w.id] = HOLD
+        return Decision(actions, solve_ms=(time.perf_counter() - t0) * 1e3, info={"policy": self.name})
