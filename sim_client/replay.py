@@ -1,0 +1,185 @@
+"""Replaying simulated days per policy: inputs, parallel execution, summaries.
+
+Seed convention: ``seed`` picks the order generator (arrival profile and per-epoch
+location weights: the warehouse's demand pattern); a day index picks the day. Test days
+are day indices 0..999,999 (a replay of ``--days N`` uses ``first_day .. first_day+N-1``,
+default from 0); training uses day indices from 1,000,000 up and its held-out evaluation
+days start at 500,000, so training never sees a test day.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from app.domain.model import Order, Worker
+from app.domain.params import Scenario
+from app.domain.warehouse import Warehouse
+from app.policies.base import Policy
+from app.policies.registry import make_policy
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet, load_fleets
+from sim_client.orders_io import read_orders
+from sim_client.simulator import DayResult, simulate_day
+
+TRAIN_DAY_BASE = 1_000_000
+EVAL_DAY_BASE = 500_000
+
+#: builds the decision maker of one day: (policy name, warehouse, day) -> Policy
+DispatcherFactory = Callable[[str, Warehouse, int], Policy]
+
+
+@dataclass
+class ReplaySpec:
+    """Everything that defines a replay (picklable, so days can run in worker processes)."""
+
+    scenario: Scenario
+    policies: list[str]
+    days: int
+    seed: int = 0
+    first_day: int = 0
+    orders_file: str | None = None
+    fleet_file: str | None = None
+    columns: dict[str, str] = field(default_factory=dict)
+    policy_kwargs: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+class DaySource:
+    """The orders and starting fleet of each replayed day (generated or read from files)."""
+
+    def __init__(self, spec: ReplaySpec) -> None:
+        self.spec = spec
+        self.wh = Warehouse.from_scenario(spec.scenario)
+        self._recorded: dict[int, list[list[Order]]] | None = None
+        self._day_keys: list[int] = []
+        if spec.orders_file:
+            self._recorded = read_orders(spec.orders_file, self.wh, spec.columns)
+            self._day_keys = sorted(self._recorded)
+            if spec.days > len(self._day_keys):
+                raise ValueError(
+                    f"--days {spec.days}: the orders file holds only {len(self._day_keys)} day(s)"
+                )
+        self._fleets = load_fleets(spec.fleet_file, self.wh) if spec.fleet_file else None
+        self._gen = OrderGenerator(spec.scenario, spec.seed)
+
+    def day_ids(self) -> list[int]:
+        if self._recorded is not None:
+            return self._day_keys[: self.spec.days]
+        return list(range(self.spec.first_day, self.spec.first_day + self.spec.days))
+
+    def day(self, i: int) -> tuple[int, list[list[Order]], list[Worker]]:
+        """The ``i``-th replayed day: (day id, orders per epoch, starting fleet)."""
+        day = self.day_ids()[i]
+        epochs = self._recorded[day] if self._recorded is not None else self._gen.day(day)
+        if self._fleets is not None:
+            fleet = self._fleets[i % len(self._fleets)]
+        else:
+            fleet = generate_fleet(self.wh, self.spec.seed, day)
+        return day, epochs, fleet
+
+
+# one DaySource per worker process (inputs are parsed once per process, not per day)
+_SOURCE: DaySource | None = None
+_SOURCE_KEY: str | None = None
+
+
+def _source(spec: ReplaySpec) -> DaySource:
+    global _SOURCE, _SOURCE_KEY
+    key = repr((spec.scenario, spec.days, spec.seed, spec.first_day, spec.orders_file, spec.fleet_file, spec.columns))
+    if _SOURCE is None or _SOURCE_KEY != key:
+        _SOURCE = DaySource(spec)
+        _SOURCE_KEY = key
+    return _SOURCE
+
+
+def run_one(spec: ReplaySpec, policy: str, i: int, factory: DispatcherFactory | None = None) -> DayResult:
+    """Simulate replayed day ``i`` under ``policy``."""
+    src = _source(spec)
+    day, epochs, fleet = src.day(i)
+    if factory is not None:
+        pol = factory(policy, src.wh, day)
+    else:
+        pol = make_policy(policy, **spec.policy_kwargs.get(policy, {}))
+    return simulate_day(src.wh, pol, epochs, fleet, day=day)
+
+
+def _run_task(args: tuple[ReplaySpec, str, int]) -> tuple[str, int, DayResult]:
+    spec, policy, i = args
+    return policy, i, run_one(spec, policy, i)
+
+
+def run_replay(
+    spec: ReplaySpec,
+    *,
+    jobs: int = 1,
+    factory: DispatcherFactory | None = None,
+    skip: Callable[[str, int], bool] | None = None,
+) -> Iterator[tuple[str, int, DayResult]]:
+    """Yield ``(policy, day index, result)`` as days finish (any order when ``jobs > 1``).
+
+    Results do not depend on ``jobs``: every day is simulated on its own from its inputs.
+    """
+    tasks = [(spec, p, i) for p in spec.policies for i in range(spec.days) if not (skip and skip(p, i))]
+    if jobs <= 1 or factory is not None or len(tasks) <= 1:
+        for _, p, i in tasks:
+            yield p, i, run_one(spec, p, i, factory)
+        return
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        # chunks keep per-process input parsing amortised; results stream back as they finish
+        yield from pool.map(_run_task, tasks, chunksize=1)
+
+
+# ---------------------------------------------------------------------- summaries
+@dataclass
+class PolicySummary:
+    policy: str
+    days: int
+    seen_mean: float
+    filled_mean: float
+    filled_std: float
+    filled_pct: float
+    delivery_mean: float
+    agv_battery_mean: float
+    agvs_charging_mean: float
+    decide_ms_median: float
+    decide_ms_p99: float
+    fallbacks: int
+    late: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return self.__dict__.copy()
+
+
+def summarise(policy: str, results: Sequence[DayResult]) -> PolicySummary:
+    filled = [r.filled for r in results]
+    seen = statistics.fmean(r.seen for r in results)
+    return PolicySummary(
+        policy=policy,
+        days=len(results),
+        seen_mean=seen,
+        filled_mean=statistics.fmean(filled),
+        filled_std=statistics.stdev(filled) if len(filled) > 1 else 0.0,
+        filled_pct=100.0 * statistics.fmean(filled) / seen if seen else 0.0,
+        delivery_mean=statistics.fmean(r.mean_delivery_minutes for r in results),
+        agv_battery_mean=statistics.fmean(r.mean_agv_battery for r in results),
+        agvs_charging_mean=statistics.fmean(r.mean_agvs_charging for r in results),
+        decide_ms_median=statistics.median(r.decide_ms_median for r in results),
+        decide_ms_p99=max(r.decide_ms_p99 for r in results),
+        fallbacks=sum(r.fallbacks for r in results),
+        late=sum(r.late for r in results),
+    )
+
+
+def pct_increase(a: PolicySummary, b: PolicySummary) -> float:
+    """The paper's "% increase" of a over b: (filled a - filled b) / orders seen x 100."""
+    seen = (a.seen_mean + b.seen_mean) / 2
+    return (a.filled_mean - b.filled_mean) / seen * 100.0 if seen else math.nan
+
+
+def orders_source(spec: ReplaySpec) -> str | None:
+    return str(Path(spec.orders_file).resolve()) if spec.orders_file else None
