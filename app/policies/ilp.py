@@ -50,6 +50,15 @@ class Assignment:
     fallback: bool
     solve_ms: float
     status: str
+    #: the solver's proven upper bound on the objective (== objective when optimal)
+    bound: float | None = None
+
+    @property
+    def gap(self) -> float:
+        """Relative optimality gap (0 when proven optimal)."""
+        if self.bound is None or self.optimal:
+            return 0.0
+        return max(0.0, self.bound - self.objective) / max(1e-9, abs(self.objective))
 
 
 def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str, int]], float]:
@@ -129,7 +138,8 @@ def solve_assignment(
             model.add_at_most_one(vs)
     if not lits:
         choices: list[tuple[str, int]] = [("hold", -1)] * len(workers)
-        return Assignment(choices, objective_of(workers, choices), True, False, (time.perf_counter() - t0) * 1e3, "TRIVIAL")
+        obj = objective_of(workers, choices)
+        return Assignment(choices, obj, True, False, (time.perf_counter() - t0) * 1e3, "TRIVIAL", obj)
     model.maximize(cp_model.LinearExpr.weighted_sum(lits, coefs))
     greedy, _ = greedy_assignment(workers)
     hinted = {(wi, k, j) for wi, (k, j) in enumerate(greedy) if k != "hold"}
@@ -150,6 +160,8 @@ def solve_assignment(
             if solver.boolean_value(v):
                 choices[wi] = (kind, j)
         obj = objective_of(workers, choices)
-        return Assignment(choices, obj, status == cp_model.OPTIMAL, False, (time.perf_counter() - t0) * 1e3, name)
+        hold_total = sum(wc.hold_score for wc in workers)
+        bound = solver.best_objective_bound / scale + hold_total
+        return Assignment(choices, obj, status == cp_model.OPTIMAL, False, (time.perf_counter() - t0) * 1e3, name, bound)
     obj = objective_of(workers, greedy)
-    return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name)
+    return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name, None)

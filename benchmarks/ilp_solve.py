@@ -1,0 +1,77 @@
+"""Assignment ILP (CP-SAT) solve times: a baseline day, and 50 workers x 100 orders per epoch.
+
+Run: .venv/bin/python benchmarks/ilp_solve.py [--limit 1.0]
+Prints per-epoch median/p99 (model build + solve) and, for the large case, status and gap.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import describe, p99, peak_epoch  # noqa: E402
+
+from app.domain.params import BASELINE  # noqa: E402
+from app.domain.warehouse import Warehouse  # noqa: E402
+from app.policies.base import EpochState  # noqa: E402
+from app.policies.ilp import solve_assignment  # noqa: E402
+from app.policies.myopic import MyopicILP  # noqa: E402
+from sim_client.arrivals import OrderGenerator  # noqa: E402
+from sim_client.fleet import generate_fleet  # noqa: E402
+from sim_client.simulator import simulate_day  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--limit", type=float, default=1.0, help="ILP time limit, seconds")
+    ap.add_argument("--days", type=int, default=2)
+    args = ap.parse_args()
+
+    wh = Warehouse.from_scenario(BASELINE)
+    gen = OrderGenerator(BASELINE, 0)
+    solve_ms: list[float] = []
+    decide_ms: list[float] = []
+    walls = []
+
+    class Recording(MyopicILP):
+        def decide(self, state):  # type: ignore[no-untyped-def]
+            t = time.perf_counter()
+            d = super().decide(state)
+            decide_ms.append((time.perf_counter() - t) * 1e3)
+            solve_ms.append(d.solve_ms)
+            return d
+
+    for day in range(args.days):
+        t = time.perf_counter()
+        simulate_day(wh, Recording(time_limit_s=args.limit), gen.day(day), generate_fleet(wh, 0, day), day=day)
+        walls.append(time.perf_counter() - t)
+    print(f"baseline Myopic-ILP, {args.days} day(s), limit {args.limit} s:")
+    print(f"  ILP build+solve per epoch: {describe(solve_ms)}")
+    print(f"  whole decision per epoch (enumeration + scores + ILP): {describe(decide_ms)}")
+    print(f"  one simulated day: median {statistics.median(walls):.2f} s -> 50 days ~ {50 * statistics.median(walls) / 60:.1f} min serial")
+
+    big = BASELINE.replace(name="big", humans=25, agvs=25)
+    for limit in (args.limit, 5.0):
+        rows = []
+        for seed in range(3):
+            wh_b, workers, orders = peak_epoch(big, 100, seed=seed)
+            state = EpochState(wh_b, 180, 900.0, tuple(workers), tuple(orders))
+            t = time.perf_counter()
+            choices = MyopicILP().choices(state)
+            prep = (time.perf_counter() - t) * 1e3
+            n_vars = sum(len(c.batches) for c in choices)
+            res = solve_assignment(choices, time_limit_s=limit)
+            rows.append((prep, res.solve_ms, res.status, res.gap, n_vars))
+        print(f"50 workers x 100 orders, limit {limit} s (3 epochs):")
+        for prep, ms, status, gap, n in rows:
+            print(f"  {n} batch variables: enumeration+scores {prep:.0f} ms, ILP build+solve {ms:.0f} ms, {status}, gap {gap:.4%}")
+        print(f"  ILP median {statistics.median(r[1] for r in rows):.0f} ms, max {p99([r[1] for r in rows]):.0f} ms")
+
+
+if __name__ == "__main__":
+    main()
