@@ -1,0 +1,1 @@
+"""The HTTP/WebSocket layer: routers, schemas, dependencies, the stream hub."""

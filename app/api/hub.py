@@ -1,0 +1,66 @@
+"""The WebSocket hub: per-subscriber bounded queues, so a slow subscriber never delays an epoch.
+
+``publish`` never waits: each subscriber has its own queue of ``maxsize`` messages; when it
+is full the oldest message is dropped (and counted, the subscriber sees ``dropped`` in the
+next message it gets). A subscriber's own task drains its queue into its socket.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(eq=False)
+class Subscriber:
+    warehouse_id: str
+    queue: asyncio.Queue[dict[str, Any] | None]
+    dropped: int = 0
+    delivered: int = field(default=0)
+
+
+class StreamHub:
+    """Fan-out of epoch messages to the subscribers of each warehouse."""
+
+    def __init__(self, maxsize: int = 64) -> None:
+        self.maxsize = maxsize
+        self._subs: dict[str, set[Subscriber]] = {}
+
+    def subscribe(self, warehouse_id: str) -> Subscriber:
+        sub = Subscriber(warehouse_id, asyncio.Queue(maxsize=self.maxsize))
+        self._subs.setdefault(warehouse_id, set()).add(sub)
+        return sub
+
+    def unsubscribe(self, sub: Subscriber) -> None:
+        subs = self._subs.get(sub.warehouse_id)
+        if subs is not None:
+            subs.discard(sub)
+            if not subs:
+                self._subs.pop(sub.warehouse_id, None)
+
+    def subscribers(self, warehouse_id: str) -> int:
+        return len(self._subs.get(warehouse_id, ()))
+
+    def publish(self, warehouse_id: str, message: dict[str, Any]) -> None:
+        """Queue ``message`` for every subscriber of the warehouse, dropping the oldest on overflow."""
+        for sub in list(self._subs.get(warehouse_id, ())):
+            self._put(sub, message)
+
+    def close(self, warehouse_id: str) -> None:
+        """Tell every subscriber of the warehouse that the stream ended (the warehouse was deleted)."""
+        for sub in list(self._subs.get(warehouse_id, ())):
+            self._put(sub, None)
+
+    @staticmethod
+    def _put(sub: Subscriber, message: dict[str, Any] | None) -> None:
+        while True:
+            try:
+                sub.queue.put_nowait(message)
+                return
+            except asyncio.QueueFull:
+                try:
+                    sub.queue.get_nowait()
+                    sub.dropped += 1
+                except asyncio.QueueEmpty:  # pragma: no cover - another consumer emptied it
+                    pass

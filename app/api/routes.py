@@ -1,0 +1,228 @@
+"""The routers: warehouses, epochs, reads, health, the live stream."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from typing import Any
+
+from fastapi import APIRouter, Query, Request, Response, WebSocket, WebSocketDisconnect, status
+from sqlalchemy import text
+
+from app.api.deps import ApiKey, ServiceDep, SettingsDep, key_ok, websocket_key
+from app.api.hub import StreamHub
+from app.api.schemas import (
+    EpochPage,
+    EpochRecord,
+    EpochRequest,
+    EpochResponse,
+    EpochSummary,
+    Metrics,
+    WarehouseCreate,
+    WarehouseList,
+    WarehouseOut,
+)
+from app.db import service_repo as repo
+from app.domain.model import WorkerKind
+from app.engine.core import WarehouseEngine
+from app.engine.errors import NotFound
+
+health = APIRouter(tags=["health"])
+api = APIRouter(prefix="/v1", dependencies=[ApiKey])
+default_epoch = APIRouter(dependencies=[ApiKey], tags=["epochs"])
+stream = APIRouter(tags=["stream"])
+
+Offset = Query(0, ge=0)
+Limit = Query(50, ge=1, le=500)
+
+
+def warehouse_out(eng: WarehouseEngine) -> WarehouseOut:
+    cfg, sc, lay = eng.config, eng.wh.scenario, eng.wh.layout
+    params = {
+        k: getattr(sc, k)
+        for k in (
+            "epoch_minutes",
+            "horizon_minutes",
+            "max_delay",
+            "battery_drain",
+            "charge_rate",
+            "human_edge_minutes",
+            "agv_edge_minutes",
+            "human_capacity",
+            "agv_capacity",
+        )
+    }
+    params["reward_beta"] = sc.beta
+    return WarehouseOut(
+        id=cfg.id,
+        name=cfg.name,
+        policy=cfg.policy,
+        model_version=eng.policy.model_version,
+        layout=sc.layout,
+        nodes=lay.n,
+        dropoff=lay.dropoff,
+        chargers=list(lay.chargers),
+        parameters=params,
+        fleet=[{"id": w.id, "kind": w.kind.value, "capacity": w.capacity, "node": w.node, "battery": w.battery} for w in cfg.fleet],
+        last_epoch=eng.state.last_epoch,
+        last_time=eng.state.last_time,
+    )
+
+
+# ---------------------------------------------------------------------- health
+@health.get("/healthz")
+async def healthz() -> dict[str, str]:
+    """Liveness: the process answers."""
+    return {"status": "ok"}
+
+
+@health.get("/readyz")
+async def readyz(service: ServiceDep, response: Response) -> dict[str, Any]:
+    """Readiness: the database answers and the stored warehouses are loaded."""
+    try:
+        await service.read(lambda s: s.execute(text("SELECT 1")).scalar())
+    except Exception:
+        response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
+        return {"status": "unavailable", "database": "unreachable"}
+    return {"status": "ready", "database": "ok", "warehouses": len(service.engines)}
+
+
+# ---------------------------------------------------------------------- warehouses
+@api.post("/warehouses", status_code=status.HTTP_201_CREATED, response_model=WarehouseOut, tags=["warehouses"])
+async def create_warehouse(body: WarehouseCreate, service: ServiceDep) -> WarehouseOut:
+    """Create a warehouse: layout, fleet, parameters and policy."""
+    import uuid
+
+    definition = body.model_dump(mode="json", exclude_none=True)
+    definition["id"] = body.id or f"wh-{uuid.uuid4().hex[:12]}"
+    eng = await service.create(definition)
+    return warehouse_out(eng)
+
+
+@api.get("/warehouses", response_model=WarehouseList, tags=["warehouses"])
+async def list_warehouses(service: ServiceDep, offset: int = Offset, limit: int = Limit) -> WarehouseList:
+    """Every served warehouse (paged)."""
+    engines = list(service.engines.values())
+    return WarehouseList(items=[warehouse_out(e) for e in engines[offset : offset + limit]], total=len(engines), offset=offset, limit=limit)
+
+
+@api.get("/warehouses/{warehouse_id}", response_model=WarehouseOut, tags=["warehouses"])
+async def get_warehouse(warehouse_id: str, service: ServiceDep) -> WarehouseOut:
+    """One warehouse's configuration and progress."""
+    return warehouse_out(service.get(warehouse_id))
+
+
+@api.delete("/warehouses/{warehouse_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["warehouses"])
+async def delete_warehouse(warehouse_id: str, service: ServiceDep, request: Request) -> Response:
+    """Delete a warehouse with its epochs, orders and worker states; its stream subscribers are disconnected."""
+    await service.delete(warehouse_id)
+    hub: StreamHub = request.app.state.hub
+    hub.close(warehouse_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+# ---------------------------------------------------------------------- epochs
+async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, response: Response) -> dict[str, Any]:
+    answer, replayed = await service.post_epoch(warehouse_id, body.model_dump(mode="json"), body.to_input())
+    response.headers["Idempotent-Replayed"] = "true" if replayed else "false"
+    return answer
+
+
+@api.post("/warehouses/{warehouse_id}/epoch", response_model=EpochResponse, tags=["epochs"])
+async def post_epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, response: Response) -> dict[str, Any]:
+    """Answer one decision epoch: new orders + worker telemetry in, one decision per worker out."""
+    return await _epoch(warehouse_id, body, service, response)
+
+
+@default_epoch.post("/epoch", response_model=EpochResponse)
+async def post_default_epoch(body: EpochRequest, service: ServiceDep, settings: SettingsDep, response: Response) -> dict[str, Any]:
+    """``POST /v1/warehouses/{DISPATCH_DEFAULT_WAREHOUSE_ID}/epoch``."""
+    return await _epoch(settings.default_warehouse_id, body, service, response)
+
+
+@api.get("/warehouses/{warehouse_id}/state", tags=["reads"])
+async def get_state(warehouse_id: str, service: ServiceDep) -> dict[str, Any]:
+    """Workers (position, battery, route with ETAs) and open orders after the last epoch."""
+    return service.get(warehouse_id).snapshot()
+
+
+@api.get("/warehouses/{warehouse_id}/epochs", response_model=EpochPage, tags=["reads"])
+async def list_epochs(warehouse_id: str, service: ServiceDep, offset: int = Offset, limit: int = Limit) -> EpochPage:
+    """The warehouse's answered epochs, oldest first (paged)."""
+    service.get(warehouse_id)
+    rows, total = await service.read(lambda s: repo.list_epochs(s, warehouse_id=warehouse_id, offset=offset, limit=limit))
+    items = [EpochSummary.model_validate(r, from_attributes=True) for r in rows]
+    return EpochPage(items=items, total=total, offset=offset, limit=limit)
+
+
+@api.get("/warehouses/{warehouse_id}/epochs/{epoch}", response_model=EpochRecord, tags=["reads"])
+async def get_epoch(warehouse_id: str, epoch: int, service: ServiceDep) -> EpochRecord:
+    """One answered epoch: the request as received and the stored answer."""
+    service.get(warehouse_id)
+    row = await service.read(lambda s: repo.get_epoch(s, warehouse_id=warehouse_id, epoch=epoch))
+    if row is None:
+        raise NotFound(f"warehouse {warehouse_id!r} has no epoch {epoch}")
+    return EpochRecord.model_validate(row, from_attributes=True)
+
+
+@api.get("/warehouses/{warehouse_id}/metrics", response_model=Metrics, tags=["reads"])
+async def get_metrics(warehouse_id: str, service: ServiceDep) -> Metrics:
+    """Orders seen, assigned, delivered, on time; delivery times; AGV battery and charging; solve times."""
+    eng = service.get(warehouse_id)
+    figures = await service.read(lambda s: repo.metrics(s, warehouse_id=warehouse_id))
+    agvs = [w for w in eng.state.workers if w.kind is WorkerKind.AGV]
+    return Metrics(
+        warehouse_id=warehouse_id,
+        agv_battery_now=[w.battery for w in agvs],
+        agvs_charging_now=sum(1 for w in agvs if w.charging),
+        **figures,
+    )
+
+
+# ---------------------------------------------------------------------- stream
+@stream.websocket("/v1/warehouses/{warehouse_id}/stream")
+async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
+    """Every epoch's decisions and a state summary, as JSON, to every subscriber (key: header or ``api_key`` query)."""
+    app = websocket.app
+    supplied = websocket_key(websocket)
+    if not key_ok(app.state.settings, supplied):
+        await websocket.close(code=1008 if supplied is None else 1008, reason="missing API key" if supplied is None else "invalid API key")
+        return
+    service = app.state.service
+    if warehouse_id not in service.engines:
+        await websocket.close(code=1008, reason="unknown warehouse")
+        return
+    hub = app.state.hub
+    sub = hub.subscribe(warehouse_id)
+    await websocket.accept()
+
+    async def drain_client() -> None:
+        with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+            while True:
+                await websocket.receive_text()
+
+    reader = asyncio.create_task(drain_client())
+    try:
+        eng = service.engines.get(warehouse_id)
+        if eng is not None:
+            snap = eng.snapshot()
+            await websocket.send_json({"type": "hello", "warehouse_id": warehouse_id, "last_epoch": snap["last_epoch"], "open_orders": len(snap["open_orders"])})
+        while True:
+            getter = asyncio.create_task(sub.queue.get())
+            done, _ = await asyncio.wait({getter, reader}, return_when=asyncio.FIRST_COMPLETED)
+            if getter not in done:
+                getter.cancel()
+                break
+            msg = getter.result()
+            if msg is None:
+                await websocket.close(code=1001, reason="warehouse deleted")
+                break
+            if sub.dropped:
+                msg = {**msg, "dropped": sub.dropped}
+            await websocket.send_json(msg)
+            sub.delivered += 1
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        hub.unsubscribe(sub)
+        reader.cancel()

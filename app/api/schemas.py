@@ -1,0 +1,211 @@
+"""Request and response schemas of the API (pydantic), and their conversion to engine inputs."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.engine.core import Delivery, EpochInput, OrderIn, Telemetry
+
+Id = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")
+Minutes = Field(ge=0, allow_inf_nan=False)
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# ---------------------------------------------------------------------- warehouses
+class WorkerSpec(Strict):
+    id: str = Id
+    kind: Literal["human", "agv"]
+    node: int = Field(ge=0)
+    capacity: int | None = Field(None, ge=1, le=5)
+    battery: float = Field(100.0, ge=0, le=100, allow_inf_nan=False)
+    edge_minutes: float | None = Field(None, gt=0, allow_inf_nan=False, description="minutes per edge unit for this kind")
+
+
+class ParametersSpec(Strict):
+    preset: str | None = Field(None, description="a scenario preset the other parameters override (default: the paper's baseline)")
+    epoch_minutes: float | None = Field(None, gt=0, allow_inf_nan=False)
+    horizon_minutes: float | None = Field(None, gt=0, allow_inf_nan=False)
+    max_delay: float | None = Field(None, gt=0, allow_inf_nan=False)
+    battery_drain: float | None = Field(None, ge=0, allow_inf_nan=False, description="% per minute while not charging")
+    charge_rate: float | None = Field(None, gt=0, allow_inf_nan=False, description="% per minute at a charger")
+    human_edge_minutes: float | None = Field(None, gt=0, allow_inf_nan=False)
+    agv_edge_minutes: float | None = Field(None, gt=0, allow_inf_nan=False)
+    human_capacity: int | None = Field(None, ge=1, le=5)
+    agv_capacity: int | None = Field(None, ge=1, le=5)
+    reward_beta: float | None = Field(None, gt=0, allow_inf_nan=False)
+
+
+class PolicySpec(Strict):
+    name: str = Field("myopic-ilp", description="neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, greedy or hold")
+    model: str | None = Field(None, description="NeurADP: a model file name in the model folder (default: the configured model)")
+    time_limit_s: float | None = Field(None, gt=0, le=60, allow_inf_nan=False)
+
+
+class WarehouseCreate(Strict):
+    id: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")
+    name: str | None = Field(None, max_length=128)
+    layout: str | dict[str, Any] = Field("grid-10x10", description="a preset (grid-10x10, corridors-9x20) or an inline graph")
+    parameters: ParametersSpec = Field(default_factory=ParametersSpec)
+    fleet: list[WorkerSpec] = Field(min_length=1, max_length=200)
+    policy: PolicySpec = Field(default_factory=PolicySpec)
+
+
+class WarehouseOut(BaseModel):
+    id: str
+    name: str
+    policy: str
+    model_version: str | None
+    layout: str
+    nodes: int
+    dropoff: int
+    chargers: list[int]
+    parameters: dict[str, Any]
+    fleet: list[dict[str, Any]]
+    last_epoch: int | None
+    last_time: float | None
+
+
+class WarehouseList(BaseModel):
+    items: list[WarehouseOut]
+    total: int
+    offset: int
+    limit: int
+
+
+# ---------------------------------------------------------------------- epochs
+class OrderSpec(Strict):
+    id: str = Id
+    node: int = Field(ge=0, description="pick-up node")
+    human_only: bool = False
+    deadline: float | None = Field(None, ge=0, allow_inf_nan=False, description="drop-off deadline (minutes); default arrival + max delay")
+    arrival: float | None = Field(None, ge=0, allow_inf_nan=False, description="arrival time (minutes); default the epoch time")
+
+
+class DeliverySpec(Strict):
+    id: str = Id
+    at: float | None = Field(None, ge=0, allow_inf_nan=False, description="minute of the drop-off, if known")
+
+
+class TelemetrySpec(Strict):
+    id: str = Id
+    node: int = Field(ge=0, description="the node the worker stands on, or the node it left")
+    next_node: int | None = Field(None, ge=0, description="the node it is heading to, when between nodes")
+    to_next: float = Field(0.0, ge=0, allow_inf_nan=False, description="minutes until it reaches next_node")
+    battery: float | None = Field(None, ge=0, le=100, allow_inf_nan=False, description="AGVs: battery %")
+    charging: bool | None = Field(None, description="AGVs: on a charge mission (heading to or at a charger)")
+    picked: list[str] = Field(default_factory=list, max_length=5, description="orders picked since the last epoch, in pick order")
+    delivered: list[str | DeliverySpec] = Field(default_factory=list, max_length=10, description="orders dropped since the last epoch")
+
+
+class EpochRequest(Strict):
+    epoch: int = Field(ge=0)
+    time: float = Field(ge=0, allow_inf_nan=False, description="minutes since the start of the day")
+    orders: list[OrderSpec] = Field(default_factory=list, max_length=2000)
+    workers: list[TelemetrySpec] = Field(default_factory=list, max_length=200)
+
+    def to_input(self) -> EpochInput:
+        return EpochInput(
+            epoch=self.epoch,
+            time=self.time,
+            orders=tuple(OrderIn(o.id, o.node, o.human_only, o.deadline, o.arrival) for o in self.orders),
+            workers=tuple(
+                Telemetry(
+                    t.id,
+                    t.node,
+                    t.next_node,
+                    t.to_next,
+                    t.battery,
+                    t.charging,
+                    tuple(t.picked),
+                    tuple(Delivery(d) if isinstance(d, str) else Delivery(d.id, d.at) for d in t.delivered),
+                )
+                for t in self.workers
+            ),
+        )
+
+
+class Stop(BaseModel):
+    order_id: str
+    node: int
+    eta: float
+
+
+class WorkerDecision(BaseModel):
+    worker_id: str
+    action: Literal["assign", "charge", "hold"]
+    new_order_ids: list[str]
+    route: list[Stop] = Field(description="every pending pick-up (old and new) in visiting order, with ETAs")
+    dropoff_eta: float | None
+    charger: int | None = Field(None, description="charge: the charger the AGV heads to")
+    rerouted: bool = Field(False, description="the worker was reported off its planned position and its route re-planned")
+
+
+class SolveInfo(BaseModel):
+    policy: str
+    model_version: str | None
+    objective: float | None
+    solve_ms: float
+    fallback: bool
+    optimal: bool
+    fallback_reason: str | None = None
+
+
+class EpochResponse(BaseModel):
+    warehouse_id: str
+    epoch: int
+    time: float
+    decisions: list[WorkerDecision]
+    unassigned_order_ids: list[str]
+    at_risk_order_ids: list[str]
+    solve: SolveInfo
+
+
+class EpochSummary(BaseModel):
+    epoch: int
+    time: float
+    new_orders: int
+    assigned_orders: int
+    agvs_charging: int
+    agv_battery_mean: float | None
+    solve_ms: float
+    fallback: bool
+
+
+class EpochPage(BaseModel):
+    items: list[EpochSummary]
+    total: int
+    offset: int
+    limit: int
+
+
+class EpochRecord(EpochSummary):
+    request: dict[str, Any]
+    response: EpochResponse
+
+
+class Metrics(BaseModel):
+    warehouse_id: str
+    epochs: int
+    orders_seen: int
+    orders_assigned: int
+    orders_rejected: int
+    orders_open: int
+    orders_delivered: int
+    orders_on_time: int
+    orders_late: int
+    orders_at_risk: int
+    delivery_minutes_mean: float | None
+    delivery_minutes_median: float | None
+    delivery_minutes_max: float | None
+    agv_battery_mean: float | None
+    agv_battery_now: list[float]
+    agvs_charging_mean: float | None
+    agvs_charging_now: int
+    solve_ms_median: float | None
+    solve_ms_p99: float | None
+    fallbacks: int

@@ -1,0 +1,106 @@
+"""Tables of the dispatch service: warehouses, their epochs, orders and worker states.
+
+A warehouse row holds its configuration (layout, parameters, fleet, policy) and the index
+and time of the last epoch it answered; every epoch writes one ``ServiceEpoch`` (request,
+its hash and the stored answer), upserts the orders and worker states it touched and
+advances the warehouse row, all in one transaction, so the service restarts from the
+last committed epoch.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Integer, String, UniqueConstraint
+from sqlalchemy.orm import Mapped, mapped_column
+
+from app.db.base import Base
+
+ORDER_STATUSES = ("assigned", "picked", "delivered", "rejected")
+
+
+def utcnow() -> datetime:
+    """The current time, timezone-aware UTC."""
+    return datetime.now(UTC)
+
+
+class ServiceWarehouse(Base):
+    """One served warehouse: its configuration and how far its day has gone."""
+
+    __tablename__ = "service_warehouses"
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    name: Mapped[str] = mapped_column(String(128))
+    config: Mapped[dict[str, Any]] = mapped_column(JSON)
+    policy: Mapped[str] = mapped_column(String(64))
+    last_epoch: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    last_time: Mapped[float | None] = mapped_column(Float, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow, onupdate=utcnow)
+
+
+class ServiceEpoch(Base):
+    """One answered epoch: the request as received, its hash, the stored answer and summary figures."""
+
+    __tablename__ = "service_epochs"
+    __table_args__ = (UniqueConstraint("warehouse_id", "epoch"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    warehouse_id: Mapped[str] = mapped_column(
+        String(64), ForeignKey("service_warehouses.id", ondelete="CASCADE"), index=True
+    )
+    epoch: Mapped[int] = mapped_column(Integer)
+    time: Mapped[float] = mapped_column(Float)
+    request_hash: Mapped[str] = mapped_column(String(64))
+    request: Mapped[dict[str, Any]] = mapped_column(JSON)
+    response: Mapped[dict[str, Any]] = mapped_column(JSON)
+    new_orders: Mapped[int] = mapped_column(Integer)
+    assigned_orders: Mapped[int] = mapped_column(Integer)
+    agvs_charging: Mapped[int] = mapped_column(Integer)
+    agv_battery_mean: Mapped[float | None] = mapped_column(Float, nullable=True)
+    solve_ms: Mapped[float] = mapped_column(Float)
+    fallback: Mapped[bool] = mapped_column(Boolean)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class ServiceOrder(Base):
+    """One order a warehouse received, with its life cycle (assigned, picked, delivered or rejected)."""
+
+    __tablename__ = "service_orders"
+
+    warehouse_id: Mapped[str] = mapped_column(
+        String(64), ForeignKey("service_warehouses.id", ondelete="CASCADE"), primary_key=True
+    )
+    order_id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    node: Mapped[int] = mapped_column(Integer)
+    arrival: Mapped[float] = mapped_column(Float)
+    deadline: Mapped[float] = mapped_column(Float)
+    human_only: Mapped[bool] = mapped_column(Boolean)
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    worker_id: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    epoch: Mapped[int] = mapped_column(Integer)
+    picked_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    delivered_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    at_risk: Mapped[bool] = mapped_column(Boolean, default=False)
+
+
+class ServiceWorker(Base):
+    """A worker's state after the last epoch: position, battery, charge mission and plan (order ids)."""
+
+    __tablename__ = "service_workers"
+
+    warehouse_id: Mapped[str] = mapped_column(
+        String(64), ForeignKey("service_warehouses.id", ondelete="CASCADE"), primary_key=True
+    )
+    worker_id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    position: Mapped[int] = mapped_column(Integer)  # fleet order
+    kind: Mapped[str] = mapped_column(String(8))
+    capacity: Mapped[int] = mapped_column(Integer)
+    node: Mapped[int] = mapped_column(Integer)
+    next_node: Mapped[int] = mapped_column(Integer)
+    to_next: Mapped[float] = mapped_column(Float)
+    battery: Mapped[float] = mapped_column(Float)
+    charging: Mapped[bool] = mapped_column(Boolean)
+    pending: Mapped[list[str]] = mapped_column(JSON)
+    onboard: Mapped[list[str]] = mapped_column(JSON)

@@ -1,0 +1,182 @@
+"""Repository functions for the service tables (keyword-only; the caller owns the transaction)."""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+from sqlalchemy import func, insert, select, update
+from sqlalchemy.orm import Session
+
+from app.db.service_models import ServiceEpoch, ServiceOrder, ServiceWarehouse, ServiceWorker, utcnow
+
+
+def _p99(xs: Sequence[float]) -> float | None:
+    if not xs:
+        return None
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(round(0.99 * (len(s) - 1))))]
+
+
+# ---------------------------------------------------------------------- warehouses
+def add_warehouse(
+    session: Session, *, warehouse_id: str, name: str, definition: Mapping[str, Any], policy: str, workers: Iterable[Mapping[str, Any]]
+) -> None:
+    """Insert a warehouse and its starting worker states."""
+    session.add(ServiceWarehouse(id=warehouse_id, name=name, config=dict(definition), policy=policy))
+    session.flush()
+    rows = [{"warehouse_id": warehouse_id, **w} for w in workers]
+    if rows:
+        session.execute(insert(ServiceWorker), rows)
+
+
+def get_warehouse(session: Session, *, warehouse_id: str) -> ServiceWarehouse | None:
+    return session.get(ServiceWarehouse, warehouse_id)
+
+
+def list_warehouses(session: Session, *, offset: int = 0, limit: int | None = None) -> list[ServiceWarehouse]:
+    q = select(ServiceWarehouse).order_by(ServiceWarehouse.created_at, ServiceWarehouse.id).offset(offset)
+    if limit is not None:
+        q = q.limit(limit)
+    return list(session.scalars(q))
+
+
+def count_warehouses(session: Session) -> int:
+    return int(session.scalar(select(func.count()).select_from(ServiceWarehouse)) or 0)
+
+
+def delete_warehouse(session: Session, *, warehouse_id: str) -> bool:
+    """Delete a warehouse and (by cascade) its epochs, orders and workers; False if it did not exist."""
+    row = session.get(ServiceWarehouse, warehouse_id)
+    if row is None:
+        return False
+    for model in (ServiceEpoch, ServiceOrder, ServiceWorker):
+        session.query(model).filter(model.warehouse_id == warehouse_id).delete(synchronize_session=False)
+    session.delete(row)
+    return True
+
+
+def load_workers(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]:
+    rows = session.scalars(select(ServiceWorker).where(ServiceWorker.warehouse_id == warehouse_id).order_by(ServiceWorker.position))
+    return [
+        {
+            "worker_id": r.worker_id,
+            "node": r.node,
+            "next_node": r.next_node,
+            "to_next": r.to_next,
+            "battery": r.battery,
+            "charging": r.charging,
+            "pending": list(r.pending),
+            "onboard": list(r.onboard),
+        }
+        for r in rows
+    ]
+
+
+def load_orders(session: Session, *, warehouse_id: str) -> list[ServiceOrder]:
+    return list(session.scalars(select(ServiceOrder).where(ServiceOrder.warehouse_id == warehouse_id)))
+
+
+# ---------------------------------------------------------------------- epochs
+def record_epoch(
+    session: Session,
+    *,
+    warehouse_id: str,
+    epoch: int,
+    time: float,
+    request_hash: str,
+    request: Mapping[str, Any],
+    response: Mapping[str, Any],
+    summary: Mapping[str, Any],
+    new_orders: Sequence[Mapping[str, Any]],
+    changed_orders: Sequence[Mapping[str, Any]],
+    workers: Sequence[Mapping[str, Any]],
+) -> None:
+    """Write one answered epoch: the request and answer, the orders and worker states, the warehouse's progress."""
+    session.add(
+        ServiceEpoch(
+            warehouse_id=warehouse_id,
+            epoch=epoch,
+            time=time,
+            request_hash=request_hash,
+            request=dict(request),
+            response=dict(response),
+            new_orders=int(summary["new_orders"]),
+            assigned_orders=int(summary["assigned_orders"]),
+            agvs_charging=int(summary["agvs_charging"]),
+            agv_battery_mean=summary["agv_battery_mean"],
+            solve_ms=float(summary["solve_ms"]),
+            fallback=bool(summary["fallback"]),
+        )
+    )
+    if new_orders:
+        session.execute(insert(ServiceOrder), [{"warehouse_id": warehouse_id, **o} for o in new_orders])
+    if changed_orders:
+        session.execute(update(ServiceOrder), [{"warehouse_id": warehouse_id, **o} for o in changed_orders])
+    if workers:
+        session.execute(update(ServiceWorker), [{"warehouse_id": warehouse_id, **w} for w in workers])
+    session.execute(
+        update(ServiceWarehouse)
+        .where(ServiceWarehouse.id == warehouse_id)
+        .values(last_epoch=epoch, last_time=time, updated_at=utcnow())
+    )
+
+
+def get_epoch(session: Session, *, warehouse_id: str, epoch: int) -> ServiceEpoch | None:
+    return session.scalar(select(ServiceEpoch).where(ServiceEpoch.warehouse_id == warehouse_id, ServiceEpoch.epoch == epoch))
+
+
+def list_epochs(session: Session, *, warehouse_id: str, offset: int, limit: int) -> tuple[list[ServiceEpoch], int]:
+    """One page of a warehouse's epochs (oldest first) and the total count."""
+    total = session.scalar(select(func.count()).select_from(ServiceEpoch).where(ServiceEpoch.warehouse_id == warehouse_id))
+    rows = session.scalars(
+        select(ServiceEpoch).where(ServiceEpoch.warehouse_id == warehouse_id).order_by(ServiceEpoch.epoch).offset(offset).limit(limit)
+    )
+    return list(rows), int(total or 0)
+
+
+def metrics(session: Session, *, warehouse_id: str) -> dict[str, Any]:
+    """Order and epoch figures of a warehouse: seen, assigned, delivered, on time, delivery times, battery, charging."""
+    status_counts = dict(
+        session.execute(
+            select(ServiceOrder.status, func.count()).where(ServiceOrder.warehouse_id == warehouse_id).group_by(ServiceOrder.status)
+        ).all()
+    )
+    delivered = session.execute(
+        select(ServiceOrder.arrival, ServiceOrder.deadline, ServiceOrder.delivered_at).where(
+            ServiceOrder.warehouse_id == warehouse_id, ServiceOrder.status == "delivered"
+        )
+    ).all()
+    at_risk = session.scalar(
+        select(func.count()).select_from(ServiceOrder).where(ServiceOrder.warehouse_id == warehouse_id, ServiceOrder.at_risk.is_(True))
+    )
+    times = [d - a for a, _, d in delivered]
+    on_time = sum(1 for _, dl, d in delivered if d <= dl + 1e-9)
+    ep = session.execute(
+        select(ServiceEpoch.agv_battery_mean, ServiceEpoch.agvs_charging, ServiceEpoch.solve_ms, ServiceEpoch.fallback).where(
+            ServiceEpoch.warehouse_id == warehouse_id
+        )
+    ).all()
+    batteries = [b for b, _, _, _ in ep if b is not None]
+    solve = [s for _, _, s, _ in ep]
+    seen = sum(status_counts.values())
+    return {
+        "epochs": len(ep),
+        "orders_seen": seen,
+        "orders_assigned": seen - status_counts.get("rejected", 0),
+        "orders_rejected": status_counts.get("rejected", 0),
+        "orders_open": status_counts.get("assigned", 0) + status_counts.get("picked", 0),
+        "orders_delivered": len(delivered),
+        "orders_on_time": on_time,
+        "orders_late": len(delivered) - on_time,
+        "orders_at_risk": int(at_risk or 0),
+        "delivery_minutes_mean": statistics.fmean(times) if times else None,
+        "delivery_minutes_median": statistics.median(times) if times else None,
+        "delivery_minutes_max": max(times) if times else None,
+        "agv_battery_mean": statistics.fmean(batteries) if batteries else None,
+        "agvs_charging_mean": statistics.fmean(c for _, c, _, _ in ep) if ep else None,
+        "solve_ms_median": statistics.median(solve) if solve else None,
+        "solve_ms_p99": _p99(solve),
+        "fallbacks": sum(1 for *_, f in ep if f),
+    }

@@ -1,0 +1,159 @@
+"""A warehouse definition (layout, parameters, fleet, policy) checked and turned into domain objects.
+
+The definition is plain JSON (what ``POST /v1/warehouses`` receives after schema
+validation, and what the database stores), so a warehouse is rebuilt the same way at
+start-up. Every semantic problem raises :class:`InputError` naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from app.domain.layout import PRESET_NAMES, Layout, LayoutError, load_layout
+from app.domain.model import Worker, WorkerKind
+from app.domain.params import PRESETS, Scenario, ScenarioError
+from app.domain.warehouse import Warehouse
+from app.engine.errors import InputError
+from app.policies.registry import policy_names
+
+#: scenario fields a warehouse definition may set under ``parameters``
+PARAMETER_FIELDS = (
+    "epoch_minutes",
+    "horizon_minutes",
+    "max_delay",
+    "battery_drain",
+    "charge_rate",
+    "human_edge_minutes",
+    "agv_edge_minutes",
+    "human_capacity",
+    "agv_capacity",
+    "reward_beta",
+)
+
+
+@dataclass(frozen=True)
+class WarehouseConfig:
+    """A validated warehouse: its domain objects, starting fleet and policy choice."""
+
+    id: str
+    name: str
+    warehouse: Warehouse
+    fleet: tuple[Worker, ...]
+    policy: str
+    model: str | None
+    time_limit_s: float | None
+    definition: dict[str, Any]
+
+
+def _layout(spec: Any) -> Layout:
+    if isinstance(spec, str):
+        if spec not in PRESET_NAMES:
+            raise InputError.at(("body", "layout"), f"unknown layout preset {spec!r}: use one of {', '.join(PRESET_NAMES)} or an inline graph")
+        return load_layout(spec)
+    if isinstance(spec, Mapping):
+        try:
+            return Layout.from_dict(spec)
+        except LayoutError as exc:
+            raise InputError.at(("body", "layout"), str(exc)) from None
+    raise InputError.at(("body", "layout"), "must be a preset name or an inline graph object")
+
+
+def _scenario_field(msg: str) -> str | None:
+    m = re.search(r"scenario '[^']*': (\w+)", msg)
+    return m.group(1) if m else None
+
+
+def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
+    """Check a warehouse definition and build its domain objects."""
+    d = dict(definition)
+    wid = str(d["id"])
+    layout = _layout(d.get("layout", "grid-10x10"))
+    params = dict(d.get("parameters") or {})
+    preset = params.pop("preset", None)
+    if preset is not None and preset not in PRESETS:
+        raise InputError.at(("body", "parameters", "preset"), f"unknown scenario preset {preset!r}")
+    base = PRESETS[preset] if preset else Scenario()
+    unknown = sorted(set(params) - set(PARAMETER_FIELDS))
+    if unknown:
+        raise InputError.at(("body", "parameters", unknown[0]), "unknown parameter")
+    overrides = {k: v for k, v in params.items() if v is not None}
+
+    fleet_raw = list(d.get("fleet") or [])
+    if not fleet_raw:
+        raise InputError.at(("body", "fleet"), "the fleet needs at least one worker")
+    errors: list[tuple[tuple[str | int, ...], str]] = []
+    seen: set[str] = set()
+    edge: dict[WorkerKind, float] = {}
+    caps: dict[WorkerKind, list[int]] = {WorkerKind.HUMAN: [], WorkerKind.AGV: []}
+    for i, w in enumerate(fleet_raw):
+        if w["id"] in seen:
+            errors.append((("body", "fleet", i, "id"), f"duplicate worker id {w['id']!r}"))
+        seen.add(w["id"])
+        kind = WorkerKind(w["kind"])
+        if not 0 <= int(w["node"]) < layout.n:
+            errors.append((("body", "fleet", i, "node"), f"unknown node {w['node']} (the layout has nodes 0..{layout.n - 1})"))
+        em = w.get("edge_minutes")
+        if em is not None:
+            if kind in edge and not math.isclose(edge[kind], float(em)):
+                errors.append((("body", "fleet", i, "edge_minutes"), f"every {kind.value} must share one edge time ({edge[kind]} vs {em})"))
+            edge[kind] = float(em)
+        if w.get("capacity") is not None:
+            caps[kind].append(int(w["capacity"]))
+    if errors:
+        raise InputError(errors)
+    for kind, key in ((WorkerKind.HUMAN, "human_edge_minutes"), (WorkerKind.AGV, "agv_edge_minutes")):
+        if kind in edge:
+            overrides[key] = edge[kind]
+    for kind, key in ((WorkerKind.HUMAN, "human_capacity"), (WorkerKind.AGV, "agv_capacity")):
+        if caps[kind] and key not in overrides:
+            overrides[key] = max(caps[kind])
+    humans = sum(1 for w in fleet_raw if w["kind"] == "human")
+    agvs = len(fleet_raw) - humans
+    layout_name = layout.name if isinstance(d.get("layout"), str) else f"inline:{layout.name}"
+    try:
+        sc = base.replace(name=d.get("name") or wid, layout=layout_name, humans=humans, agvs=agvs, **overrides)
+    except ScenarioError as exc:
+        field = _scenario_field(str(exc))
+        loc: tuple[str | int, ...] = ("body", "parameters", field) if field in PARAMETER_FIELDS else ("body", "parameters")
+        if field in ("humans/agvs", "capacity"):
+            loc = ("body", "fleet")
+        raise InputError.at(loc, str(exc)) from None
+    try:
+        wh = Warehouse(layout, sc)
+    except LayoutError as exc:
+        raise InputError.at(("body", "fleet"), str(exc)) from None
+
+    fleet: list[Worker] = []
+    for i, w in enumerate(fleet_raw):
+        kind = WorkerKind(w["kind"])
+        cap = int(w["capacity"]) if w.get("capacity") is not None else wh.capacity(kind)
+        if not 1 <= cap <= 5:
+            errors.append((("body", "fleet", i, "capacity"), f"must lie in 1..5, got {cap}"))
+        node = int(w["node"])
+        battery = float(w.get("battery", 100.0)) if kind is WorkerKind.AGV else 100.0
+        if kind is WorkerKind.AGV and battery + 1e-9 < wh.battery_to_charger(node):
+            errors.append(
+                (("body", "fleet", i, "battery"), f"{battery}% cannot reach a charger from node {node} (needs {wh.battery_to_charger(node):.3g}%)")
+            )
+        fleet.append(Worker(str(w["id"]), kind, cap, node, battery=battery))
+    if errors:
+        raise InputError(errors)
+
+    pol = d.get("policy") or {}
+    name = str(pol.get("name", "")).lower()
+    if name not in policy_names():
+        raise InputError.at(("body", "policy", "name"), f"unknown policy {pol.get('name')!r}: use one of {', '.join(policy_names())}")
+    return WarehouseConfig(
+        id=wid,
+        name=str(d.get("name") or wid),
+        warehouse=wh,
+        fleet=tuple(fleet),
+        policy=name,
+        model=pol.get("model"),
+        time_limit_s=pol.get("time_limit_s"),
+        definition=d,
+    )

@@ -1,0 +1,297 @@
+"""The dispatch service: every served warehouse's engine, its persistence and its stream.
+
+* ``create`` / ``delete`` warehouses (definition checked by ``build_config``, stored in one
+  transaction with the starting fleet);
+* ``post_epoch``: the idempotency rules (same index + same body -> the stored answer; same
+  index + another body, an older index, or a time that does not move forward -> 409), then
+  the engine's step in a worker thread, one database transaction for the request, answer,
+  orders, worker states and progress, and only after the commit the new state is swapped
+  in and the answer published on the stream;
+* ``load_all`` at start-up rebuilds every warehouse from the database (restart safety).
+
+Policies are built once per (name, model, time limit) and shared; each decides one epoch
+at a time. Warehouses are independent: each has its own lock, so epochs of different
+warehouses run side by side.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import logging
+import re
+import threading
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.db import service_repo as repo
+from app.db.service_models import ServiceOrder
+from app.domain.model import Order, Worker
+from app.engine.config import WarehouseConfig, build_config
+from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
+from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
+from app.policies.registry import make_policy
+from app.settings import Settings
+
+log = logging.getLogger("dispatch.service")
+
+Publish = Callable[[str, dict[str, Any]], None]
+
+
+def request_hash(body: Mapping[str, Any]) -> str:
+    """A stable hash of a request body (canonical JSON)."""
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def worker_row(w: Worker) -> dict[str, Any]:
+    return {
+        "worker_id": w.id,
+        "node": w.node,
+        "next_node": w.next_node,
+        "to_next": w.to_next,
+        "battery": w.battery,
+        "charging": w.charging,
+        "pending": [o.id for o in w.pending],
+        "onboard": [o.id for o in w.onboard],
+    }
+
+
+def order_row(r: OrderRecord) -> dict[str, Any]:
+    o = r.order
+    return {
+        "order_id": o.id,
+        "node": o.node,
+        "arrival": o.arrival,
+        "deadline": o.deadline,
+        "human_only": o.human_only,
+        "status": r.status,
+        "worker_id": r.worker_id,
+        "epoch": r.epoch,
+        "picked_at": r.picked_at,
+        "delivered_at": r.delivered_at,
+        "at_risk": r.at_risk,
+    }
+
+
+def _record(row: ServiceOrder) -> OrderRecord:
+    return OrderRecord(
+        Order(row.order_id, row.node, row.arrival, row.deadline, row.human_only),
+        row.status,
+        row.epoch,
+        worker_id=row.worker_id,
+        picked_at=row.picked_at,
+        delivered_at=row.delivered_at,
+        at_risk=row.at_risk,
+    )
+
+
+class PolicyProvider:
+    """Policies built once (value models loaded once) and shared by the warehouses that name them."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self._boxes: dict[tuple[str, str | None, float], PolicyBox] = {}
+        self._lock = threading.Lock()
+
+    def model_path(self, model: str | None) -> str:
+        base = Path(self.settings.model_path)
+        if model is None:
+            return str(base)
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", model) or model.startswith("."):
+            raise InputError.at(("body", "policy", "model"), "must be a model file name inside the model folder")
+        return str(base / model if base.is_dir() or not base.exists() else base.parent / model)
+
+    def get(self, name: str, model: str | None, time_limit_s: float | None) -> PolicyBox:
+        limit = float(time_limit_s or self.settings.solver_time_limit_s)
+        key = (name, model if name == "neuradp" else None, limit)
+        with self._lock:
+            box = self._boxes.get(key)
+            if box is not None:
+                return box
+            try:
+                if name == "myopic-ilp":
+                    policy = make_policy(name, time_limit_s=limit)
+                elif name == "neuradp":
+                    policy = make_policy(name, model_path=self.model_path(model))
+                    if hasattr(policy, "time_limit_s"):
+                        policy.time_limit_s = limit  # type: ignore[attr-defined]
+                else:
+                    policy = make_policy(name)
+            except InputError:
+                raise
+            except (ImportError, OSError, ValueError, KeyError, RuntimeError) as exc:
+                raise InputError.at(("body", "policy"), f"policy {name!r} cannot be loaded: {exc}") from None
+            version = getattr(policy, "model_version", None) or getattr(policy, "version", None)
+            box = PolicyBox(policy, None if version is None else str(version))
+            self._boxes[key] = box
+            return box
+
+
+class DispatchService:
+    """All served warehouses, backed by the database."""
+
+    def __init__(self, settings: Settings, sessions: sessionmaker[Session], publish: Publish | None = None) -> None:
+        self.settings = settings
+        self.sessions = sessions
+        self.publish = publish
+        self.policies = PolicyProvider(settings)
+        self.engines: dict[str, WarehouseEngine] = {}
+        self._last: dict[str, tuple[int, str, dict[str, Any]]] = {}
+        self._locks: dict[str, asyncio.Lock] = {}
+        self._registry_lock = asyncio.Lock()
+
+    # ------------------------------------------------------------------ start-up
+    def load_all(self) -> int:
+        """Rebuild every stored warehouse (configuration, plans, orders, last answer)."""
+        with self.sessions() as s:
+            rows = repo.list_warehouses(s)
+            for row in rows:
+                cfg = build_config(row.config)
+                box = self.policies.get(cfg.policy, cfg.model, cfg.time_limit_s)
+                records = [_record(o) for o in repo.load_orders(s, warehouse_id=row.id)]
+                state = restore_state(cfg.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
+                self.engines[row.id] = WarehouseEngine(cfg, box, state)
+                if row.last_epoch is not None:
+                    ep = repo.get_epoch(s, warehouse_id=row.id, epoch=row.last_epoch)
+                    if ep is not None:
+                        self._last[row.id] = (ep.epoch, ep.request_hash, ep.response)
+        return len(self.engines)
+
+    def ensure_default(self) -> None:
+        """Create the configured default warehouse if the database does not hold it yet."""
+        definition = self.settings.default_warehouse_config()
+        if definition is None:
+            return
+        wid = self.settings.default_warehouse_id
+        if wid in self.engines:
+            return
+        definition = {**definition, "id": wid}
+        cfg = build_config(definition)
+        self._create_sync(cfg)
+
+    # ------------------------------------------------------------------ warehouses
+    def get(self, warehouse_id: str) -> WarehouseEngine:
+        eng = self.engines.get(warehouse_id)
+        if eng is None:
+            raise UnknownWarehouse(warehouse_id)
+        return eng
+
+    def _lock(self, warehouse_id: str) -> asyncio.Lock:
+        lock = self._locks.get(warehouse_id)
+        if lock is None:
+            lock = self._locks[warehouse_id] = asyncio.Lock()
+        return lock
+
+    def _create_sync(self, cfg: WarehouseConfig) -> WarehouseEngine:
+        box = self.policies.get(cfg.policy, cfg.model, cfg.time_limit_s)
+        with self.sessions() as s, s.begin():
+            if repo.get_warehouse(s, warehouse_id=cfg.id) is not None:
+                raise WarehouseExists(cfg.id)
+            rows = [
+                {"position": i, "kind": w.kind.value, "capacity": w.capacity, **worker_row(w)} for i, w in enumerate(cfg.fleet)
+            ]
+            repo.add_warehouse(s, warehouse_id=cfg.id, name=cfg.name, definition=cfg.definition, policy=cfg.policy, workers=rows)
+        eng = WarehouseEngine(cfg, box, EngineState(cfg.fleet, {}))
+        self.engines[cfg.id] = eng
+        return eng
+
+    async def create(self, definition: Mapping[str, Any]) -> WarehouseEngine:
+        async with self._registry_lock:
+            if definition["id"] in self.engines:
+                raise WarehouseExists(str(definition["id"]))
+            cfg = build_config(definition)
+            return await asyncio.to_thread(self._create_sync, cfg)
+
+    async def delete(self, warehouse_id: str) -> None:
+        async with self._registry_lock:
+            self.get(warehouse_id)
+            async with self._lock(warehouse_id):
+
+                def _delete() -> None:
+                    with self.sessions() as s, s.begin():
+                        repo.delete_warehouse(s, warehouse_id=warehouse_id)
+
+                await asyncio.to_thread(_delete)
+                self.engines.pop(warehouse_id, None)
+                self._last.pop(warehouse_id, None)
+            self._locks.pop(warehouse_id, None)
+
+    # ------------------------------------------------------------------ epochs
+    async def post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput) -> tuple[dict[str, Any], bool]:
+        """Answer an epoch; returns (answer, replayed) where replayed marks a stored answer to a retry."""
+        self.get(warehouse_id)
+        async with self._lock(warehouse_id):
+            eng = self.get(warehouse_id)  # it may have been deleted while we waited
+            h = request_hash(body)
+            last = self._last.get(warehouse_id)
+            if last is not None:
+                last_epoch, last_hash, last_response = last
+                if inp.epoch == last_epoch:
+                    if h == last_hash:
+                        return last_response, True
+                    raise EpochConflict(f"epoch {inp.epoch} was already answered for a different request body")
+                if inp.epoch < last_epoch:
+                    raise EpochConflict(f"epoch {inp.epoch} is older than the last answered epoch {last_epoch}")
+            lt = eng.state.last_time
+            if lt is not None and inp.time <= lt:
+                raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
+            result = await asyncio.to_thread(self._step_and_commit, eng, body, h, inp)
+            eng.state = result.state
+            self._last[warehouse_id] = (inp.epoch, h, result.response)
+        if self.publish is not None:
+            self.publish(warehouse_id, self.stream_message(eng, result))
+        return result.response, False
+
+    def _step_and_commit(self, eng: WarehouseEngine, body: Mapping[str, Any], h: str, inp: EpochInput) -> StepResult:
+        result = eng.step(inp)
+        with self.sessions() as s, s.begin():
+            repo.record_epoch(
+                s,
+                warehouse_id=eng.config.id,
+                epoch=inp.epoch,
+                time=inp.time,
+                request_hash=h,
+                request=body,
+                response=result.response,
+                summary=result.summary,
+                new_orders=[order_row(r) for r in result.new_orders],
+                changed_orders=[order_row(r) for r in result.changed_orders],
+                workers=[worker_row(w) for w in result.state.workers],
+            )
+        return result
+
+    @staticmethod
+    def stream_message(eng: WarehouseEngine, result: StepResult) -> dict[str, Any]:
+        st = result.state
+        live = [r for r in st.orders.values() if r.live]
+        return {
+            "type": "epoch",
+            **result.response,
+            "summary": {
+                **result.summary,
+                "open_orders": len(live),
+                "workers": [
+                    {
+                        "id": w.id,
+                        "kind": w.kind.value,
+                        "node": w.node,
+                        "battery": w.battery,
+                        "load": w.load,
+                        "charging": w.charging,
+                    }
+                    for w in st.workers
+                ],
+            },
+        }
+
+    # ------------------------------------------------------------------ reads
+    def _read(self, fn: Callable[[Session], Any]) -> Any:
+        with self.sessions() as s:
+            return fn(s)
+
+    async def read(self, fn: Callable[[Session], Any]) -> Any:
+        return await asyncio.to_thread(self._read, fn)

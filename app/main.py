@@ -1,0 +1,186 @@
+"""The FastAPI application: ``create_app()`` builds it from settings; ``app`` is what uvicorn serves.
+
+Start-up (lifespan): read the settings, open the database and apply the Alembic migrations
+to head, build the service, load every stored warehouse (their policies and value models
+built once), create the configured default warehouse if it is missing. Run with
+``uvicorn app.main:app`` (the ``app`` object builds itself from ``DISPATCH_*`` variables
+on start-up) or ``sim_client serve``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator, Awaitable, Callable
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import Depends, FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import HTMLResponse, JSONResponse
+from sqlalchemy.exc import SQLAlchemyError
+
+from app.api.deps import require_api_key
+from app.api.hub import StreamHub
+from app.api.routes import api, default_epoch, health, stream
+from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory
+from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
+from app.engine.service import DispatchService
+from app.settings import DEV_API_KEY, Settings
+
+log = logging.getLogger("dispatch")
+
+ASGIApp = Callable[[dict[str, Any], Callable[[], Awaitable[dict[str, Any]]], Callable[[dict[str, Any]], Awaitable[None]]], Awaitable[None]]
+
+
+class BodyLimit:
+    """Pure ASGI middleware: a request body over ``limit`` bytes gets 413 (declared or streamed)."""
+
+    def __init__(self, app: ASGIApp, default: int = 2_000_000) -> None:
+        self.app = app
+        self.default = default
+
+    async def __call__(self, scope, receive, send):  # type: ignore[no-untyped-def]
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        state = getattr(scope.get("app"), "state", None)
+        limit = getattr(state, "body_limit", self.default)
+        for name, value in scope.get("headers", ()):
+            if name == b"content-length":
+                try:
+                    declared = int(value)
+                except ValueError:
+                    declared = 0
+                if declared > limit:
+                    return await self._refuse(send, limit)
+        seen = 0
+        too_big = False
+
+        async def limited():  # type: ignore[no-untyped-def]
+            nonlocal seen, too_big
+            msg = await receive()
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > limit:
+                    too_big = True
+                    raise _TooLarge
+            return msg
+
+        started = False
+
+        async def tracking_send(msg):  # type: ignore[no-untyped-def]
+            nonlocal started
+            if msg["type"] == "http.response.start":
+                started = True
+            await send(msg)
+
+        try:
+            await self.app(scope, limited, tracking_send)
+        except _TooLarge:
+            if not started:
+                await self._refuse(send, limit)
+        except Exception:
+            if too_big and not started:
+                await self._refuse(send, limit)
+            else:
+                raise
+
+    @staticmethod
+    async def _refuse(send, limit):  # type: ignore[no-untyped-def]
+        body = b'{"detail":"request body too large (limit %d bytes)"}' % limit
+        await send({"type": "http.response.start", "status": 413, "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send({"type": "http.response.body", "body": body})
+
+
+class _TooLarge(Exception):
+    pass
+
+
+def _errors(errors: list[tuple[tuple[str | int, ...], str]]) -> list[dict[str, Any]]:
+    return [{"loc": list(loc), "msg": msg, "type": "value_error"} for loc, msg in errors]
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the application; the settings default to the ``DISPATCH_*`` environment, read at start-up."""
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        cfg = settings or Settings()
+        logging.basicConfig(level=cfg.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+        log.setLevel(cfg.log_level.upper())
+        if cfg.api_key == DEV_API_KEY:
+            log.warning("DISPATCH_API_KEY is not set: using the development key %r", DEV_API_KEY)
+        url = cfg.resolved_database_url()
+        engine = make_engine(url)  # applies the Alembic migrations to head
+        hub = StreamHub(cfg.stream_queue)
+        service = DispatchService(cfg, session_factory(engine), publish=hub.publish)
+        n = service.load_all()
+        service.ensure_default()
+        app.state.settings = cfg
+        app.state.hub = hub
+        app.state.service = service
+        app.state.body_limit = cfg.max_body_bytes
+        log.info("dispatch service ready: database %s, %d warehouse(s) restored", safe_url(url), n)
+        yield
+
+    app = FastAPI(
+        title="Mixed human/AGV dispatch service",
+        version="0.1.0",
+        description="Answers each decision epoch of a warehouse with one decision per worker (NeurADP or benchmark policies).",
+        lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
+        openapi_url=None,
+    )
+    app.add_middleware(BodyLimit)  # type: ignore[arg-type]  # limit: app.state.body_limit, set at start-up
+    app.include_router(health)
+    app.include_router(api)
+    app.include_router(default_epoch)
+    app.include_router(stream)
+
+    @app.get("/openapi.json", include_in_schema=False, dependencies=[Depends(require_api_key)])
+    async def openapi() -> JSONResponse:
+        return JSONResponse(app.openapi())
+
+    @app.get("/docs", include_in_schema=False, dependencies=[Depends(require_api_key)])
+    async def docs(request: Request) -> HTMLResponse:
+        key = request.headers.get("x-api-key") or request.query_params.get("api_key") or ""
+        from urllib.parse import quote
+
+        return get_swagger_ui_html(openapi_url=f"/openapi.json?api_key={quote(key)}", title="dispatch API")
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+        detail = [{k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in exc.errors()]
+        return JSONResponse(status_code=422, content={"detail": jsonable_encoder(detail)})
+
+    @app.exception_handler(InputError)
+    async def _input(_: Request, exc: InputError) -> JSONResponse:
+        return JSONResponse(status_code=422, content={"detail": _errors(exc.errors)})
+
+    @app.exception_handler(NotFound)
+    async def _not_found(_: Request, exc: NotFound) -> JSONResponse:
+        return JSONResponse(status_code=404, content={"detail": str(exc).strip("'\"")})
+
+    @app.exception_handler(EpochConflict)
+    async def _conflict(_: Request, exc: EpochConflict) -> JSONResponse:
+        return JSONResponse(status_code=409, content={"detail": exc.reason})
+
+    @app.exception_handler(WarehouseExists)
+    async def _exists(_: Request, exc: WarehouseExists) -> JSONResponse:
+        return JSONResponse(status_code=409, content={"detail": str(exc)})
+
+    @app.exception_handler(SQLAlchemyError)
+    async def _db(_: Request, exc: SQLAlchemyError) -> JSONResponse:
+        log.error("database error: %s", type(exc).__name__)
+        return JSONResponse(status_code=503, content={"detail": "database unavailable"})
+
+    @app.exception_handler(DatabaseUnavailable)
+    async def _db2(_: Request, exc: DatabaseUnavailable) -> JSONResponse:
+        return JSONResponse(status_code=503, content={"detail": "database unavailable"})
+
+    return app
+
+
+app = create_app()
