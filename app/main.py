@@ -19,12 +19,13 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse
+from sqlalchemy import Engine, event
 from sqlalchemy.exc import SQLAlchemyError
 
 from app.api.deps import require_api_key
 from app.api.hub import StreamHub
 from app.api.routes import api, default_epoch, health, stream
-from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory
+from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory, sqlite_file_path
 from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
 from app.settings import DEV_API_KEY, Settings
@@ -97,6 +98,25 @@ class _TooLarge(Exception):
     pass
 
 
+def _sqlite_pragmas(dbapi_connection, _record) -> None:  # type: ignore[no-untyped-def]
+    cursor = dbapi_connection.cursor()
+    try:
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute("PRAGMA synchronous=NORMAL")
+    finally:
+        cursor.close()
+
+
+def tune_sqlite(engine: Engine) -> None:
+    """WAL journal + ``synchronous=NORMAL`` on a SQLite file: a commit stays durable across a
+    process crash (SIGKILL) and costs about a millisecond instead of two fsyncs."""
+    if engine.dialect.name != "sqlite" or sqlite_file_path(engine.url) is None:
+        return
+    if not event.contains(engine, "connect", _sqlite_pragmas):
+        event.listen(engine, "connect", _sqlite_pragmas)
+        engine.dispose()  # pooled connections were opened before the listener: reopen them tuned
+
+
 def _errors(errors: list[tuple[tuple[str | int, ...], str]]) -> list[dict[str, Any]]:
     return [{"loc": list(loc), "msg": msg, "type": "value_error"} for loc, msg in errors]
 
@@ -113,6 +133,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             log.warning("DISPATCH_API_KEY is not set: using the development key %r", DEV_API_KEY)
         url = cfg.resolved_database_url()
         engine = make_engine(url)  # applies the Alembic migrations to head
+        tune_sqlite(engine)
         hub = StreamHub(cfg.stream_queue)
         service = DispatchService(cfg, session_factory(engine), publish=hub.publish)
         n = service.load_all()

@@ -38,6 +38,9 @@ class ParametersSpec(Strict):
     human_capacity: int | None = Field(None, ge=1, le=5)
     agv_capacity: int | None = Field(None, ge=1, le=5)
     reward_beta: float | None = Field(None, gt=0, allow_inf_nan=False)
+    human_only_share: float | None = Field(None, ge=0, le=1, allow_inf_nan=False, description="expected share of human-only orders")
+    arrival_multiplier: float | None = Field(None, gt=0, allow_inf_nan=False, description="expected demand scale (mean orders per epoch at density 1)")
+    arrival_profile: Literal["sampled", "exact"] | None = None
 
 
 class PolicySpec(Strict):

@@ -6,7 +6,7 @@ import statistics
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from sqlalchemy import func, insert, select, update
+from sqlalchemy import bindparam, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.db.service_models import ServiceEpoch, ServiceOrder, ServiceWarehouse, ServiceWorker, utcnow
@@ -79,6 +79,14 @@ def load_orders(session: Session, *, warehouse_id: str) -> list[ServiceOrder]:
 
 
 # ---------------------------------------------------------------------- epochs
+def _update_by_key(table: Any, keys: tuple[str, ...], rows: Sequence[Mapping[str, Any]]) -> Any:
+    """A Core UPDATE of ``rows`` (executemany) matched on the primary-key columns ``keys``."""
+    cols = [c for c in rows[0] if c not in keys]
+    stmt = update(table).where(*(table.c[k] == bindparam(f"k_{k}") for k in keys)).values({c: bindparam(f"v_{c}") for c in cols})
+    params = [{**{f"k_{k}": r[k] for k in keys}, **{f"v_{c}": r[c] for c in cols}} for r in rows]
+    return stmt, params
+
+
 def record_epoch(
     session: Session,
     *,
@@ -93,33 +101,42 @@ def record_epoch(
     changed_orders: Sequence[Mapping[str, Any]],
     workers: Sequence[Mapping[str, Any]],
 ) -> None:
-    """Write one answered epoch: the request and answer, the orders and worker states, the warehouse's progress."""
-    session.add(
-        ServiceEpoch(
-            warehouse_id=warehouse_id,
-            epoch=epoch,
-            time=time,
-            request_hash=request_hash,
-            request=dict(request),
-            response=dict(response),
-            new_orders=int(summary["new_orders"]),
-            assigned_orders=int(summary["assigned_orders"]),
-            agvs_charging=int(summary["agvs_charging"]),
-            agv_battery_mean=summary["agv_battery_mean"],
-            solve_ms=float(summary["solve_ms"]),
-            fallback=bool(summary["fallback"]),
-        )
-    )
-    if new_orders:
-        session.execute(insert(ServiceOrder), [{"warehouse_id": warehouse_id, **o} for o in new_orders])
-    if changed_orders:
-        session.execute(update(ServiceOrder), [{"warehouse_id": warehouse_id, **o} for o in changed_orders])
-    if workers:
-        session.execute(update(ServiceWorker), [{"warehouse_id": warehouse_id, **w} for w in workers])
+    """Write one answered epoch: the request and answer, the orders and worker states, the warehouse's progress.
+
+    Plain Core statements (one executemany per table): this runs on every epoch.
+    """
+    now = utcnow()
     session.execute(
-        update(ServiceWarehouse)
-        .where(ServiceWarehouse.id == warehouse_id)
-        .values(last_epoch=epoch, last_time=time, updated_at=utcnow())
+        insert(ServiceEpoch.__table__),
+        {
+            "warehouse_id": warehouse_id,
+            "epoch": epoch,
+            "time": time,
+            "request_hash": request_hash,
+            "request": dict(request),
+            "response": dict(response),
+            "new_orders": int(summary["new_orders"]),
+            "assigned_orders": int(summary["assigned_orders"]),
+            "agvs_charging": int(summary["agvs_charging"]),
+            "agv_battery_mean": summary["agv_battery_mean"],
+            "solve_ms": float(summary["solve_ms"]),
+            "fallback": bool(summary["fallback"]),
+            "created_at": now,
+        },
+    )
+    orders = ServiceOrder.__table__
+    if new_orders:
+        session.execute(insert(orders), [{"warehouse_id": warehouse_id, **o} for o in new_orders])
+    if changed_orders:
+        stmt, params = _update_by_key(orders, ("warehouse_id", "order_id"), [{"warehouse_id": warehouse_id, **o} for o in changed_orders])
+        session.execute(stmt, params)
+    if workers:
+        stmt, params = _update_by_key(ServiceWorker.__table__, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers])
+        session.execute(stmt, params)
+    session.execute(
+        update(ServiceWarehouse.__table__)
+        .where(ServiceWarehouse.__table__.c.id == warehouse_id)
+        .values(last_epoch=epoch, last_time=time, updated_at=now)
     )
 
 

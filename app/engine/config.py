@@ -32,6 +32,9 @@ PARAMETER_FIELDS = (
     "human_capacity",
     "agv_capacity",
     "reward_beta",
+    "human_only_share",
+    "arrival_multiplier",
+    "arrival_profile",
 )
 
 

@@ -1,0 +1,290 @@
+"""The simulator talks to the dispatch service through one interface, embedded or over HTTP.
+
+:class:`ServiceDispatcher` has a ``name`` and ``decide(state) -> Decision``, so it plugs into
+``simulate_day`` exactly where a policy goes. On a day's first epoch it creates a warehouse
+on the service (the scenario's parameters, the layout, the floor's fleet, the policy
+name); then every epoch it posts the floor's telemetry (positions, batteries, charge
+flags, what each worker picked and dropped since the last epoch) and the new orders, and
+turns the answer into a ``Decision``. The floor (``simulate_day``) checks and applies it
+as it does any policy's, so both transports and the direct policy call give the same day.
+
+* ``embedded``: the real application in-process: ``create_app()`` with its lifespan
+  (migrations, warehouse loading) on a background event loop, reached through an
+  ``httpx.Client`` whose transport hands each request to the ASGI app; the database is a
+  temporary SQLite file unless one is named.
+* ``http``: an ``httpx.Client`` on ``--url http://HOST:PORT`` (a running service).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import shutil
+import tempfile
+import threading
+import time
+import uuid
+from collections.abc import Coroutine, Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import httpx
+
+from app.domain.layout import PRESET_NAMES, load_layout
+from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order
+from app.domain.warehouse import Warehouse
+from app.policies.base import Decision, EpochState
+
+T = TypeVar("T")
+
+MODES = ("embedded", "http")
+
+
+class TransportError(RuntimeError):
+    """The service refused a request or could not be reached."""
+
+
+class _ASGIBridge(httpx.BaseTransport):
+    """A synchronous httpx transport that runs an ASGI app (and its lifespan) on a background event loop."""
+
+    def __init__(self, asgi_app: Any) -> None:
+        self._app = asgi_app
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, name="embedded-service", daemon=True)
+        self._thread.start()
+        self._inner = httpx.ASGITransport(app=asgi_app)
+        self._lifespan = asgi_app.router.lifespan_context(asgi_app)
+        try:
+            self._run(self._lifespan.__aenter__())
+        except BaseException:
+            self._stop()
+            raise
+
+    def _run(self, coro: Coroutine[Any, Any, T]) -> T:
+        return asyncio.run_coroutine_threadsafe(coro, self._loop).result()
+
+    def handle_request(self, request: httpx.Request) -> httpx.Response:
+        content = request.read()
+
+        async def go() -> tuple[int, list[tuple[bytes, bytes]], bytes]:
+            req = httpx.Request(request.method, request.url, headers=request.headers, content=content)
+            resp = await self._inner.handle_async_request(req)
+            body = await resp.aread()
+            await resp.aclose()
+            return resp.status_code, resp.headers.raw, body
+
+        status, headers, body = self._run(go())
+        return httpx.Response(status, headers=headers, content=body, request=request)
+
+    def _stop(self) -> None:
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(timeout=10)
+        self._loop.close()
+
+    def close(self) -> None:
+        if self._loop.is_closed():
+            return
+        try:
+            self._run(self._lifespan.__aexit__(None, None, None))
+        finally:
+            self._stop()
+
+
+def embedded_client(*, database_url: str | None = None, api_key: str = "embedded", settings: Mapping[str, Any] | None = None) -> tuple[httpx.Client, str | None]:
+    """An ``httpx.Client`` on an in-process service; returns (client, temp folder to remove or None)."""
+    from app.main import create_app
+    from app.settings import Settings
+
+    tmp = None
+    if database_url is None:
+        tmp = tempfile.mkdtemp(prefix="dispatch-embedded-")
+        database_url = f"sqlite:///{Path(tmp) / 'dispatch.db'}"
+    cfg = Settings(database_url=database_url, api_key=api_key, log_level="warning", **dict(settings or {}))
+    transport = _ASGIBridge(create_app(cfg))
+    return httpx.Client(transport=transport, base_url="http://embedded", headers={"X-API-Key": api_key}, timeout=60.0), tmp
+
+
+def warehouse_definition(wh: Warehouse, state: EpochState, policy: str, policy_options: Mapping[str, Any] | None, warehouse_id: str) -> dict[str, Any]:
+    """The service's warehouse definition of the simulated floor: layout, parameters, fleet, policy."""
+    sc = wh.scenario
+    layout: Any = sc.layout if sc.layout in PRESET_NAMES and load_layout(sc.layout) == wh.layout else wh.layout.to_dict()
+    params: dict[str, Any] = {
+        k: getattr(sc, k)
+        for k in (
+            "epoch_minutes",
+            "horizon_minutes",
+            "max_delay",
+            "battery_drain",
+            "charge_rate",
+            "human_edge_minutes",
+            "agv_edge_minutes",
+            "human_capacity",
+            "agv_capacity",
+            "human_only_share",
+            "arrival_multiplier",
+            "arrival_profile",
+        )
+    }
+    if sc.reward_beta is not None:
+        params["reward_beta"] = sc.reward_beta
+    fleet = [{"id": w.id, "kind": w.kind.value, "node": w.node, "capacity": w.capacity, "battery": w.battery} for w in state.workers]
+    return {
+        "id": warehouse_id,
+        "name": sc.name,
+        "layout": layout,
+        "parameters": params,
+        "fleet": fleet,
+        "policy": {"name": policy, **dict(policy_options or {})},
+    }
+
+
+class ServiceDispatcher:
+    """A policy stand-in that asks the dispatch service (embedded or over HTTP) for every epoch's decisions."""
+
+    def __init__(
+        self,
+        client: httpx.Client,
+        policy: str,
+        *,
+        mode: str = "http",
+        policy_options: Mapping[str, Any] | None = None,
+        warehouse_prefix: str = "sim",
+        cleanup_dir: str | None = None,
+    ) -> None:
+        self.client = client
+        self.policy = policy
+        self.name = policy
+        self.mode = mode
+        self.policy_options = dict(policy_options or {})
+        self.prefix = warehouse_prefix
+        self.warehouse_id: str | None = None
+        self.warehouse_ids: list[str] = []
+        self.latencies_ms: list[float] = []
+        self._carried: dict[str, list[str]] = {}
+        self._onboard: dict[str, set[str]] = {}
+        self._cleanup_dir = cleanup_dir
+
+    # ------------------------------------------------------------------ protocol
+    def decide(self, state: EpochState) -> Decision:
+        if state.epoch == 0 or self.warehouse_id is None:
+            self._start_day(state)
+        body = self.epoch_body(state)
+        t0 = time.perf_counter()
+        resp = self._post(f"/v1/warehouses/{self.warehouse_id}/epoch", body)
+        self.latencies_ms.append((time.perf_counter() - t0) * 1000.0)
+        return self._decision(state, resp)
+
+    # ------------------------------------------------------------------ pieces
+    def _post(self, path: str, body: dict[str, Any]) -> dict[str, Any]:
+        try:
+            r = self.client.post(path, json=body)
+        except httpx.HTTPError as exc:
+            raise TransportError(f"{self.mode} service: {path}: {exc}") from exc
+        if r.status_code >= 400:
+            raise TransportError(f"{self.mode} service: {path}: {r.status_code} {r.text[:500]}")
+        return r.json()
+
+    def _start_day(self, state: EpochState) -> None:
+        wid = f"{self.prefix}-{self.policy}-{uuid.uuid4().hex[:10]}"
+        self._post("/v1/warehouses", warehouse_definition(state.warehouse, state, self.policy, self.policy_options, wid))
+        self.warehouse_id = wid
+        self.warehouse_ids.append(wid)
+        self._carried = {w.id: [] for w in state.workers}
+        self._onboard = {w.id: set() for w in state.workers}
+
+    def epoch_body(self, state: EpochState) -> dict[str, Any]:
+        """The floor's telemetry and the epoch's new orders, as the service's epoch request."""
+        workers = []
+        for w in state.workers:
+            now_ids = {o.id for o in w.pending} | {o.id for o in w.onboard}
+            prev_onboard = self._onboard.get(w.id, set())
+            picked = [o.id for o in w.onboard if o.id not in prev_onboard]
+            delivered = [i for i in self._carried.get(w.id, []) if i not in now_ids]
+            t: dict[str, Any] = {"id": w.id, "node": w.node, "battery": w.battery, "charging": w.charging}
+            if w.to_next > 0:
+                t["next_node"] = w.next_node
+                t["to_next"] = w.to_next
+            if picked:
+                t["picked"] = picked
+            if delivered:
+                t["delivered"] = delivered
+            workers.append(t)
+        orders = []
+        for o in state.orders:
+            item: dict[str, Any] = {"id": o.id, "node": o.node, "human_only": o.human_only, "deadline": o.deadline}
+            if o.arrival != state.now:
+                item["arrival"] = o.arrival
+            orders.append(item)
+        return {"epoch": state.epoch, "time": state.now, "orders": orders, "workers": workers}
+
+    def _decision(self, state: EpochState, resp: Mapping[str, Any]) -> Decision:
+        known: dict[str, Order] = {o.id: o for o in state.orders}
+        for w in state.workers:
+            for o in w.pending + w.onboard:
+                known[o.id] = o
+        actions: dict[str, Action] = {}
+        by_worker = {w.id: w for w in state.workers}
+        for d in resp["decisions"]:
+            wid = d["worker_id"]
+            kind = ActionKind(d["action"])
+            if kind is ActionKind.ASSIGN:
+                new = tuple(known[i] for i in d["new_order_ids"])
+                route = tuple(known[s["order_id"]] for s in d["route"])
+                minutes = float(d["dropoff_eta"]) - state.now if d["dropoff_eta"] is not None else 0.0
+                actions[wid] = Action(ActionKind.ASSIGN, Batch(new, route, minutes))
+            else:
+                actions[wid] = CHARGE if kind is ActionKind.CHARGE else HOLD
+            w = by_worker[wid]
+            self._onboard[wid] = {o.id for o in w.onboard}
+            self._carried[wid] = [o.id for o in w.pending + w.onboard] + list(d["new_order_ids"])
+        solve = resp["solve"]
+        return Decision(
+            actions,
+            objective=solve.get("objective"),
+            solve_ms=float(solve.get("solve_ms", 0.0)),
+            fallback=bool(solve.get("fallback", False)),
+            optimal=bool(solve.get("optimal", True)),
+            info={"transport": self.mode, "latency_ms": self.latencies_ms[-1], "model_version": solve.get("model_version")},
+        )
+
+    # ------------------------------------------------------------------ life cycle
+    def close(self) -> None:
+        self.client.close()
+        if self._cleanup_dir is not None:
+            shutil.rmtree(self._cleanup_dir, ignore_errors=True)
+            self._cleanup_dir = None
+
+    def __enter__(self) -> ServiceDispatcher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def make_dispatcher(
+    policy_name: str,
+    mode: str = "embedded",
+    url: str | None = None,
+    *,
+    api_key: str | None = None,
+    database_url: str | None = None,
+    policy_options: Mapping[str, Any] | None = None,
+    timeout_s: float = 60.0,
+) -> ServiceDispatcher:
+    """A dispatcher for ``simulate_day`` that asks the service: ``mode`` ``embedded`` (in-process app,
+    temporary SQLite file unless ``database_url``) or ``http`` (``url`` of a running service).
+
+    ``api_key`` defaults to ``$DISPATCH_API_KEY`` (http) or a private key (embedded);
+    ``policy_options`` go into the warehouse's policy (``model``, ``time_limit_s``). Close it
+    (or use it as a context manager) to stop the embedded service.
+    """
+    if mode not in MODES:
+        raise ValueError(f"transport must be one of {', '.join(MODES)}, got {mode!r}")
+    if mode == "http":
+        if not url:
+            raise ValueError("the http transport needs --url http://HOST:PORT")
+        key = api_key or os.environ.get("DISPATCH_API_KEY", "dev-key")
+        client = httpx.Client(base_url=url.rstrip("/"), headers={"X-API-Key": key}, timeout=timeout_s)
+        return ServiceDispatcher(client, policy_name, mode="http", policy_options=policy_options)
+    client, tmp = embedded_client(database_url=database_url, api_key=api_key or "embedded")
+    return ServiceDispatcher(client, policy_name, mode="embedded", policy_options=policy_options, cleanup_dir=tmp)
