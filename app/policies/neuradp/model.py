@@ -1,0 +1,171 @@
+"""The per-worker value network and its checkpoint format.
+
+Architecture ``ARCH_VERSION`` ("mlp-emb-v1"): each path slot's node (position, then the
+pending pick-ups in visiting order) goes through a learned node embedding (``emb_dim``);
+the slot embeddings are concatenated with the normalised scalar features (deadline slack
+per slot, time of day, load, kind, battery, fleet context; see :mod:`.features`) and read
+by two dense ELU layers (``hidden``) and one linear output, times ``value_scale``.
+
+Departure from the authors' network (100-d embeddings, LSTM 200, dense 300+300, ~435k
+parameters): the path here has at most ``1 + capacity`` slots (3 at the baseline), so a
+concatenation of slot embeddings carries the same information as an LSTM over it with
+no recurrence; 16-d embeddings and 128-unit layers (~30k parameters) keep one batched
+forward pass over ~800 candidate actions at well under a millisecond on one CPU core
+and let the network learn from the few training days this budget allows. Every input
+is normalised (see :mod:`.features`) and the output is scaled by ``value_scale`` so the
+network regresses values of order 1.
+
+A checkpoint (``.pt``) holds the weights and the :class:`ModelConfig`; beside it a
+``.json`` holds the metadata (scenario, versions, training days, seeds, eval figures,
+code version). :func:`load_model` refuses a model whose scenario or feature version
+does not match the warehouse unless ``allow_mismatch=True``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from app.domain.warehouse import Warehouse
+from app.policies.neuradp.features import FEATURE_VERSION, max_capacity, n_float
+
+ARCH_VERSION = "mlp-emb-v1"
+DEFAULT_MODEL = Path(__file__).resolve().parents[3] / "models" / "neuradp-baseline.pt"
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Shape of the value network (fixed by the warehouse, plus sizes)."""
+
+    n_nodes: int
+    slots: int
+    n_float: int
+    emb_dim: int = 16
+    hidden: int = 128
+    value_scale: float = 100.0
+
+    @classmethod
+    def for_warehouse(cls, wh: Warehouse, **kw: Any) -> ModelConfig:
+        return cls(n_nodes=wh.layout.n, slots=1 + max_capacity(wh), n_float=n_float(wh), **kw)
+
+
+class ValueNet(nn.Module):
+    """V(post-decision state of one worker, fleet context)."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.emb = nn.Embedding(cfg.n_nodes + 1, cfg.emb_dim)  # last index = padding
+        d_in = cfg.slots * cfg.emb_dim + cfg.n_float
+        self.mlp = nn.Sequential(
+            nn.Linear(d_in, cfg.hidden),
+            nn.ELU(),
+            nn.Linear(cfg.hidden, cfg.hidden),
+            nn.ELU(),
+            nn.Linear(cfg.hidden, 1),
+        )
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(self, nodes: torch.Tensor, floats: torch.Tensor) -> torch.Tensor:
+        e = self.emb(nodes).flatten(1)
+        return self.mlp(torch.cat([e, floats], dim=1)).squeeze(1) * self.cfg.value_scale
+
+
+def value_of(net: ValueNet, nodes: Any, floats: Any) -> Any:
+    """Values (numpy float64) of feature rows (numpy arrays), without gradients."""
+    import numpy as np
+
+    if len(nodes) == 0:
+        return np.zeros(0)
+    with torch.inference_mode():
+        v = net(torch.from_numpy(nodes), torch.from_numpy(floats))
+    return v.numpy().astype(np.float64)
+
+
+def scenario_key(wh: Warehouse) -> dict[str, Any]:
+    """The scenario parameters a model is tied to (description excluded)."""
+    d = wh.scenario.to_dict()
+    d.pop("description", None)
+    return d
+
+
+def save_model(net: ValueNet, path: str | Path, wh: Warehouse, metadata: dict[str, Any]) -> tuple[Path, Path]:
+    """Write ``path`` (.pt: weights + config) and the ``.json`` metadata beside it."""
+    p = Path(path).with_suffix(".pt")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "feature_version": FEATURE_VERSION,
+        "arch_version": ARCH_VERSION,
+        "scenario": scenario_key(wh),
+        "config": asdict(net.cfg),
+        **metadata,
+    }
+    try:
+        from app.version import code_version  # type: ignore[import-not-found]
+
+        meta.setdefault("code_version", code_version())
+    except Exception:  # noqa: BLE001 - the version module is optional
+        meta.setdefault("code_version", None)
+    torch.save({"config": asdict(net.cfg), "state_dict": net.state_dict(), "meta": meta}, p)
+    j = p.with_suffix(".json")
+    j.write_text(json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n")
+    return p, j
+
+
+def read_model(path: str | Path | None) -> tuple[ValueNet, dict[str, Any]]:
+    """Read a model file (default: the shipped baseline model) without checking it fits a warehouse."""
+    p = Path(path) if path is not None else DEFAULT_MODEL
+    if p.suffix != ".pt":
+        p = p.with_suffix(".pt")
+    if not p.exists():
+        raise ValueError(f"NeurADP model {p} not found (train one with `sim_client train`)")
+    ck = torch.load(p, map_location="cpu", weights_only=False)
+    meta: dict[str, Any] = dict(ck.get("meta", {}))
+    meta.setdefault("path", str(p))
+    net = ValueNet(ModelConfig(**ck["config"]))
+    net.load_state_dict(ck["state_dict"])
+    net.eval()
+    return net, meta
+
+
+def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mismatch: bool = False) -> None:
+    """Refuse (ValueError) a model whose scenario, feature or architecture version does not match ``wh``.
+
+    A network whose input shape cannot fit the warehouse (another layout size or capacity)
+    is refused even with ``allow_mismatch``.
+    """
+    where = meta.get("path", "model")
+    problems = []
+    if meta.get("feature_version") != FEATURE_VERSION:
+        problems.append(f"feature version {meta.get('feature_version')!r} != {FEATURE_VERSION!r}")
+    if meta.get("arch_version") != ARCH_VERSION:
+        problems.append(f"architecture {meta.get('arch_version')!r} != {ARCH_VERSION!r}")
+    mine = scenario_key(wh)
+    theirs = meta.get("scenario", {})
+    diff = sorted(k for k in set(mine) | set(theirs) if k != "name" and mine.get(k) != theirs.get(k))
+    if diff:
+        problems.append(
+            "scenario differs in " + ", ".join(f"{k} (model {theirs.get(k)!r}, warehouse {mine.get(k)!r})" for k in diff)
+        )
+    cfg = net.cfg
+    want = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale)
+    if cfg != want:
+        raise ValueError(f"NeurADP model {where} does not fit this warehouse: network shape {cfg} != {want}")
+    if problems and not allow_mismatch:
+        raise ValueError(
+            f"NeurADP model {where} was trained for another setting: {'; '.join(problems)}. "
+            "Train a model for this scenario or pass allow_mismatch=True to use it anyway."
+        )
+
+
+def load_model(path: str | Path | None, wh: Warehouse, *, allow_mismatch: bool = False) -> tuple[ValueNet, dict[str, Any]]:
+    """Load a model for ``wh``; refuse (ValueError) a scenario/feature/architecture mismatch."""
+    net, meta = read_model(path)
+    check_model(net, meta, wh, allow_mismatch=allow_mismatch)
+    return net, meta

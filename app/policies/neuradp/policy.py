@@ -1,0 +1,151 @@
+"""The NeurADP policy: immediate score + gamma * V(post-decision state), one ILP per epoch.
+
+All (worker, action) pairs of an epoch are scored in one batched forward pass of the
+value network; the coefficients go to the same assignment ILP as Myopic-ILP
+(:func:`app.policies.ilp.solve_assignment`), with hold and charge (idle AGVs only)
+scored the same way. Seed convention: see :mod:`app.policies.neuradp`.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from app.domain.params import Scenario
+from app.domain.warehouse import Warehouse
+from app.policies.base import Decision, EpochState
+from app.policies.ilp import Assignment, WorkerChoices, solve_assignment
+from app.policies.myopic import decision_from_assignment
+from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, KIND_HOLD, Candidates, build_candidates
+from app.policies.neuradp.model import ValueNet, check_model, read_model, value_of
+
+GAMMA = 0.9
+
+
+def worker_choices(cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None) -> list[WorkerChoices]:
+    """ILP inputs: per worker, batch/hold/charge coefficients = immediate + gamma * V (+ noise)."""
+    coef = cands.immediate + gamma * values
+    if noise is not None:
+        coef = coef + noise
+    out = []
+    bounds = np.searchsorted(cands.worker, np.arange(len(cands.order_sets) + 1))
+    for wi, sets in enumerate(cands.order_sets):
+        lo, hi = int(bounds[wi]), int(bounds[wi + 1])
+        kinds = cands.kind[lo:hi]
+        c = coef[lo:hi]
+        batch_scores = c[kinds == KIND_ASSIGN]
+        hold = float(c[kinds == KIND_HOLD][0])
+        ch = c[kinds == KIND_CHARGE]
+        out.append(WorkerChoices(sets, batch_scores, hold, float(ch[0]) if ch.size else None))
+    return out
+
+
+def chosen_rows(cands: Candidates, result: Assignment) -> np.ndarray:
+    """The candidate row of each worker's chosen action."""
+    bounds = np.searchsorted(cands.worker, np.arange(len(cands.order_sets) + 1))
+    rows = np.empty(len(result.choices), dtype=np.int64)
+    for wi, (kind, j) in enumerate(result.choices):
+        lo, hi = int(bounds[wi]), int(bounds[wi + 1])
+        kinds = cands.kind[lo:hi]
+        if kind == "assign":
+            rows[wi] = lo + j  # assign rows come first, in batch order
+        elif kind == "charge":
+            rows[wi] = lo + int(np.flatnonzero(kinds == KIND_CHARGE)[0])
+        else:
+            rows[wi] = lo + int(np.flatnonzero(kinds == KIND_HOLD)[0])
+    return rows
+
+
+class NeurADPPolicy:
+    """NeurADP with a trained value network (see :mod:`app.policies.neuradp.model`)."""
+
+    def __init__(
+        self,
+        net: ValueNet,
+        *,
+        gamma: float = GAMMA,
+        time_limit_s: float = 1.0,
+        beta: float | None = None,
+        meta: dict[str, Any] | None = None,
+        allow_mismatch: bool = False,
+    ) -> None:
+        self.name = "neuradp"
+        self.net = net.eval()
+        self.gamma = gamma
+        self.time_limit_s = time_limit_s
+        self.beta = beta
+        self.meta = meta or {}
+        self.allow_mismatch = allow_mismatch
+        self._checked: set[int] = set()
+        torch.set_num_threads(1)  # a small network: one intra-op thread is fastest and deterministic
+
+    @classmethod
+    def from_model(
+        cls,
+        path: str | Path | None = None,
+        *,
+        model_path: str | Path | None = None,
+        warehouse: Warehouse | None = None,
+        scenario: Scenario | None = None,
+        allow_mismatch: bool = False,
+        **kw: Any,
+    ) -> NeurADPPolicy:
+        """Load a model (default: the shipped baseline model).
+
+        With ``warehouse`` (or ``scenario``) the model is checked against it now; otherwise
+        against the warehouse of the first epoch it decides. A mismatch raises ValueError
+        unless ``allow_mismatch``.
+        """
+        net, meta = read_model(model_path if model_path is not None else path)
+        pol = cls(net, meta=meta, allow_mismatch=allow_mismatch, **kw)
+        if warehouse is None and scenario is not None:
+            warehouse = Warehouse.from_scenario(scenario)
+        if warehouse is not None:
+            pol.check(warehouse)
+        return pol
+
+    @property
+    def model_version(self) -> str | None:
+        name = self.meta.get("name")
+        cv = self.meta.get("code_version")
+        return f"{name}@{cv}" if name and cv else name
+
+    def check(self, wh: Warehouse) -> None:
+        """Refuse a warehouse the model was not trained for (once per warehouse object)."""
+        if id(wh) in self._checked:
+            return
+        check_model(self.net, self.meta, wh, allow_mismatch=self.allow_mismatch)
+        self._checked.add(id(wh))
+
+    def values(self, cands: Candidates) -> np.ndarray:
+        return value_of(self.net, cands.nodes, cands.floats)
+
+    def decide(self, state: EpochState) -> Decision:
+        if self.meta:
+            self.check(state.warehouse)
+        t0 = time.perf_counter()
+        beta = self.beta if self.beta is not None else state.warehouse.scenario.beta
+        cands = build_candidates(state, beta)
+        t1 = time.perf_counter()
+        values = self.values(cands)
+        t2 = time.perf_counter()
+        result = solve_assignment(worker_choices(cands, values, self.gamma), time_limit_s=self.time_limit_s)
+        d = decision_from_assignment(
+            state,
+            result,
+            {
+                "policy": self.name,
+                "candidates": len(cands),
+                "features_ms": (t1 - t0) * 1e3,
+                "forward_ms": (t2 - t1) * 1e3,
+                "model": self.meta.get("name"),
+            },
+        )
+        return d
+
+
+

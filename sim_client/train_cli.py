@@ -1,0 +1,142 @@
+"""``sim_client train``: train a NeurADP value model offline on simulated days.
+
+Seed convention: ``--seed`` picks the order generator (arrival profile + per-epoch
+location weights: the warehouse's demand pattern); day indices pick days. Training days
+are day indices 1,000,000 + d and the held-out evaluation days 500,000 + k, so training
+never sees a test day (0..999,999; replays use 0..N-1).
+"""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+console = Console(stderr=True)
+
+
+def train(
+    scenario_name: Annotated[str, typer.Option("--scenario", help="preset name or .toml/.json file")] = "baseline",
+    days: Annotated[int, typer.Option(min=1, help="training days to simulate")] = 60,
+    seed: Annotated[int, typer.Option(help="order-generator seed (demand pattern)")] = 0,
+    train_seed: Annotated[int, typer.Option(help="seed of weights, exploration and replay sampling")] = 0,
+    out: Annotated[Path | None, typer.Option(help="model path models/NAME (.pt + .json written)")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="continue from the last checkpoint of --out")] = False,
+    eval_every: Annotated[int, typer.Option(min=1, help="evaluate every N training days")] = 5,
+    eval_days: Annotated[int, typer.Option(min=1, help="held-out evaluation days per evaluation")] = 5,
+    db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
+    no_db: Annotated[bool, typer.Option("--no-db", help="do not record the run")] = False,
+) -> None:
+    """Train a NeurADP model (budgeted Algorithm 3); resumable after an interruption."""
+    from app.domain.params import ScenarioError
+    from app.domain.params import scenario as load_scenario
+    from app.domain.warehouse import Warehouse
+    from app.policies.neuradp.training import TrainConfig, Trainer
+
+    try:
+        sc = load_scenario(scenario_name)
+        wh = Warehouse.from_scenario(sc)
+        cfg = TrainConfig(days=days, seed=seed, train_seed=train_seed, eval_every=eval_every, eval_days=eval_days)
+    except (ScenarioError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    path = out if out is not None else Path("models") / f"neuradp-{sc.name}"
+    trainer = Trainer(wh, cfg, path)
+    if resume:
+        if trainer.load_checkpoint():
+            console.print(f"resuming from {trainer.ckpt} after {trainer.state.days_done} days")
+        else:
+            console.print(f"no checkpoint at {trainer.ckpt}: starting afresh")
+    elif trainer.ckpt.exists():
+        console.print(f"[yellow]note:[/yellow] overwriting the checkpoint {trainer.ckpt} (use --resume to continue it)")
+
+    store = run_id = None
+    if not no_db:
+        try:
+            from app.db.results import ResultsStore
+            from app.version import code_version
+
+            store = ResultsStore(db)
+            run_id = store.start_run(
+                kind="train",
+                policy="neuradp",
+                scenario_name=sc.name,
+                scenario={k: v for k, v in sc.to_dict().items() if k != "description"},
+                seed=seed,
+                days=[],
+                model_version=trainer.out.stem,
+                code_version=code_version(),
+                orders_source="generated",
+                fleet_source="generated",
+                params={"train_config": _plain(cfg), "out": str(trainer.out), "resumed": resume},
+            )
+        except Exception as exc:  # noqa: BLE001 - recording is best effort; say why it is off
+            console.print(f"[yellow]not recording the run:[/yellow] {str(exc).splitlines()[0]}")
+            store = run_id = None
+
+    status = {"loss": float("nan"), "eval": "-", "day": trainer.state.days_done}
+    epochs = wh.scenario.epochs
+    with Progress(
+        TextColumn("day {task.fields[day]}/{task.total}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("epoch {task.fields[epoch]}/" + str(epochs)),
+        TextColumn("loss {task.fields[loss]}"),
+        TextColumn("eval {task.fields[eval]}"),
+        TimeElapsedColumn(),
+        console=console,
+    ) as progress:
+        task = progress.add_task("train", total=cfg.days, completed=trainer.state.days_done, day=status["day"],
+                                 epoch=0, loss="-", eval="-")
+
+        def on_epoch(e: int) -> None:
+            progress.update(task, epoch=e + 1)
+
+        def on_day(info: dict[str, Any]) -> None:
+            loss = info["loss"]
+            progress.update(task, advance=1, day=info["day"] + 1, loss="-" if loss is None else f"{loss:.4f}")
+            progress.console.log(
+                f"day {info['day'] + 1}: filled {info['filled']}/{info['seen']} (with exploration), "
+                f"loss {'-' if loss is None else f'{loss:.4f}'}, {info['wall_s']:.0f}s"
+            )
+
+        def on_eval(rec: dict[str, Any]) -> None:
+            progress.update(task, eval=f"{rec['eval_filled_mean']:.1f} (myopic {rec['myopic_mean']:.1f})")
+            progress.console.log(
+                f"eval after {rec['training_day']} days: {rec['eval_filled_mean']:.1f} filled vs Myopic-ILP "
+                f"{rec['myopic_mean']:.1f}{' (best, saved)' if rec['best'] else ''}"
+            )
+            if store is not None and run_id is not None:
+                losses = trainer.state.losses[-200:]
+                store.add_training_eval(
+                    run_id,
+                    training_day=rec["training_day"],
+                    eval_filled_mean=rec["eval_filled_mean"],
+                    loss=statistics.fmean(losses) if losses else None,
+                    extra={"myopic_mean": rec["myopic_mean"], "eval_filled": rec["eval_filled"], "wall_s": rec["wall_s"]},
+                )
+
+        try:
+            state = trainer.train(on_day=on_day, on_epoch=on_epoch, on_eval=on_eval)
+        except KeyboardInterrupt:
+            if store is not None and run_id is not None:
+                store.finish_run(run_id, "interrupted")
+            console.print(f"interrupted: resume with --resume (checkpoint {trainer.ckpt}, {trainer.state.days_done} days)")
+            raise typer.Exit(130) from None
+    if store is not None and run_id is not None:
+        store.finish_run(run_id, "finished")
+    console.print(
+        f"trained {state.days_done} days in {state.wall_s:.0f}s; best eval {state.best_eval} "
+        f"(day {state.best_day}); first beat Myopic-ILP at "
+        f"{'-' if state.first_beat_wall_s is None else f'{state.first_beat_wall_s:.0f}s'}; model {trainer.out}"
+    )
+
+
+def _plain(cfg: Any) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    return asdict(cfg)
