@@ -1,0 +1,286 @@
+"""Feasible batches: the vectorised enumeration, its scalar twin and a brute-force oracle agree."""
+
+from __future__ import annotations
+
+from functools import cache
+from itertools import combinations, permutations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from app.domain.dynamics import apply_action
+from app.domain.feasibility import EpochOrders, enumerate_batches, plan_route, remaining_route_minutes
+from app.domain.model import Action, ActionKind, Order, Worker, WorkerKind
+from app.domain.params import BASELINE
+from app.domain.warehouse import Warehouse
+
+EPS = 1e-9
+
+
+@cache
+def warehouse(human_edge: float, agv_edge: float, drain: float) -> Warehouse:
+    sc = BASELINE.replace(human_edge_minutes=human_edge, agv_edge_minutes=agv_edge, battery_drain=drain)
+    return Warehouse.from_scenario(sc)
+
+
+WH = warehouse(0.5, 0.5, 0.5)
+SHELVES = WH.layout.shelf_nodes
+
+
+# ---------------------------------------------------------------- strategies
+@st.composite
+def cases(draw):
+    """A warehouse, a worker (maybe mid-edge, with pending/on-board orders), the epoch's orders and now."""
+    wh = warehouse(
+        draw(st.sampled_from([0.5, 1.0, 0.25])),
+        draw(st.sampled_from([0.5, 1.0, 0.75])),
+        draw(st.sampled_from([0.5, 0.5, 2.0, 0.0])),
+    )
+    lay = wh.layout
+    now = draw(st.integers(0, 287)) * 5.0
+    kind = draw(st.sampled_from([WorkerKind.HUMAN, WorkerKind.AGV]))
+    cap = draw(st.integers(1, 3))
+    node = draw(st.integers(0, lay.n - 1))
+    next_node, to_next = -1, 0.0
+    if draw(st.booleans()):
+        nbrs = [v for v, _ in lay.neighbours(node)]
+        next_node = draw(st.sampled_from(nbrs))
+        full = lay.edge_length(node, next_node) * wh.edge_minutes[kind]
+        to_next = draw(st.sampled_from([full, full / 2, 0.125]))
+    n_old = draw(st.integers(0, cap))
+    n_pending = draw(st.integers(0, n_old))
+    old = [
+        Order(f"old{i}", draw(st.sampled_from(SHELVES)), now - 5.0, now + draw(st.integers(0, 40)) * 0.5)
+        for i in range(n_old)
+    ]
+    pending, onboard = tuple(old[:n_pending]), tuple(old[n_pending:])
+    battery = float(draw(st.sampled_from([0.0, 100.0]) | st.integers(0, 100)))
+    worker = Worker(
+        "w",
+        kind,
+        cap,
+        node,
+        battery=battery if kind is WorkerKind.AGV else 100.0,
+        next_node=next_node,
+        to_next=to_next,
+        pending=pending,
+        onboard=onboard,
+    )
+    n_new = draw(st.integers(0, 12))
+    new = [
+        Order(
+            f"n{i}",
+            draw(st.sampled_from(SHELVES)),
+            now,
+            now + draw(st.sampled_from([15.0, 10.0, 20.0, 5.0, 2.5])),
+            draw(st.booleans()) if draw(st.booleans()) else False,
+        )
+        for i in range(n_new)
+    ]
+    return wh, worker, new, now
+
+
+def oracle(wh: Warehouse, worker: Worker, new: tuple[Order, ...], now: float) -> tuple[float, tuple[str, ...]] | None:
+    """Independent brute force: minutes to drop-off and route ids of the best feasible route, or None."""
+    if len(new) > worker.capacity - len(worker.pending) - len(worker.onboard):
+        return None
+    if worker.kind is WorkerKind.AGV and any(o.human_only for o in new):
+        return None
+    dist = wh.layout.distance
+    em = wh.edge_minutes[worker.kind]
+    start, offset = (worker.next_node, worker.to_next) if worker.to_next > 0 else (worker.node, 0.0)
+    pool = worker.pending + new
+    best: tuple[float, tuple[str, ...]] | None = None
+    for perm in permutations(pool):
+        legs = sum(dist[a.node, b.node] for a, b in zip(perm, perm[1:], strict=False))
+        hops = dist[start, perm[0].node] + legs + dist[perm[-1].node, wh.dropoff]
+        minutes = offset + hops * em
+        if best is None or minutes < best[0] - EPS:
+            best = (minutes, tuple(o.id for o in perm))
+    assert best is not None
+    deadline = min(o.deadline for o in pool + worker.onboard)
+    if now + best[0] > deadline + 1e-6:
+        return None
+    if worker.kind is WorkerKind.AGV:
+        need = wh.scenario.battery_drain * (best[0] + wh.layout.to_charger[wh.dropoff] * em)
+        if need > worker.battery + 1e-6:
+            return None
+    return best
+
+
+def all_subsets(n: int, free: int):
+    for s in range(1, min(free, n) + 1):
+        yield from combinations(range(n), s)
+
+
+# ---------------------------------------------------------------- properties
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(cases())
+def test_enumeration_matches_plan_route_and_oracle(case) -> None:
+    """enumerate_batches offers exactly the batches plan_route accepts, with the same minutes and route."""
+    wh, worker, new, now = case
+    eo = EpochOrders.of(new)
+    opts = enumerate_batches(wh, worker, eo, now)
+    offered = {}
+    for j in range(len(opts)):
+        b = opts.batch(j)
+        key = tuple(new.index(o) for o in b.orders)
+        assert key not in offered, "a batch is offered twice"
+        offered[key] = b
+    expected = {}
+    for subset in all_subsets(len(new), worker.free):
+        chosen = tuple(new[i] for i in subset)
+        planned = plan_route(wh, worker, chosen, now)
+        ref = oracle(wh, worker, chosen, now)
+        assert (planned is None) == (ref is None), (subset, planned, ref)
+        if planned is not None:
+            assert planned.route_minutes == pytest.approx(ref[0], abs=1e-9)
+            assert tuple(o.id for o in planned.route) == ref[1]
+            expected[subset] = planned
+    assert set(offered) == set(expected)
+    for key, b in offered.items():
+        p = expected[key]
+        assert b.route_minutes == pytest.approx(p.route_minutes, abs=1e-9)
+        assert b.route == p.route
+        assert b.orders == p.orders
+
+
+@settings(max_examples=100, deadline=None)
+@given(cases())
+def test_every_offered_batch_respects_the_rules(case) -> None:
+    """Offered batches fit the free capacity, avoid human-only orders for AGVs, meet deadlines and the battery rule."""
+    wh, worker, new, now = case
+    opts = enumerate_batches(wh, worker, EpochOrders.of(new), now)
+    em = wh.edge_minutes[worker.kind]
+    for j in range(len(opts)):
+        b = opts.batch(j)
+        assert 1 <= b.size <= worker.free
+        assert len({o.id for o in b.orders}) == b.size
+        assert sorted(o.id for o in b.route) == sorted(o.id for o in worker.pending + b.orders)
+        deadline = min(o.deadline for o in b.route + worker.onboard)
+        assert now + b.route_minutes <= deadline + 1e-9
+        if worker.kind is WorkerKind.AGV:
+            assert not any(o.human_only for o in b.orders)
+            reserve = wh.layout.to_charger[wh.dropoff] * em
+            assert wh.scenario.battery_drain * (b.route_minutes + reserve) <= worker.battery + 1e-9
+        # the route's own length equals the advertised minutes
+        planned_worker = apply_action(wh, worker, Action(ActionKind.ASSIGN, b))
+        assert remaining_route_minutes(wh, planned_worker) == pytest.approx(b.route_minutes, abs=1e-9)
+
+
+# ---------------------------------------------------------------- examples
+def _order(oid: str, node: int, now: float = 0.0, delay: float = 15.0, human_only: bool = False) -> Order:
+    return Order(oid, node, now, now + delay, human_only)
+
+
+def test_human_only_orders_never_go_to_agvs() -> None:
+    """An AGV is never offered a human-only order, a human is."""
+    orders = [_order("a", 11, human_only=True), _order("b", 12), _order("c", 13, human_only=True)]
+    eo = EpochOrders.of(orders)
+    agv = Worker("a0", WorkerKind.AGV, 2, 1)
+    human = Worker("h0", WorkerKind.HUMAN, 2, 1)
+    agv_sets = set(enumerate_batches(WH, agv, eo, 0.0).order_sets())
+    assert agv_sets == {(1,)}
+    assert (0,) in set(enumerate_batches(WH, human, eo, 0.0).order_sets())
+    assert plan_route(WH, agv, [orders[0]], 0.0) is None
+
+
+def test_capacity_limits_batch_size() -> None:
+    """Batches never exceed the free capacity; a full worker gets none."""
+    orders = [_order(str(i), 11 + i) for i in range(4)]
+    eo = EpochOrders.of(orders)
+    for cap in (1, 2, 3):
+        w = Worker("h", WorkerKind.HUMAN, cap, 1)
+        opts = enumerate_batches(WH, w, eo, 0.0)
+        assert int(opts.sizes.max()) == cap
+    busy = Worker("h", WorkerKind.HUMAN, 2, 1, onboard=(_order("x", 11),), pending=(_order("y", 12),))
+    assert len(enumerate_batches(WH, busy, eo, 0.0)) == 0
+    assert plan_route(WH, busy, [orders[0]], 0.0) is None
+    half = Worker("h", WorkerKind.HUMAN, 2, 1, onboard=(_order("x", 11),))
+    assert set(enumerate_batches(WH, half, eo, 0.0).sizes.tolist()) == {1}
+
+
+def test_agv_battery_must_cover_route_and_trip_to_charger() -> None:
+    """An AGV needs battery for the route plus drop-off -> nearest charger: just enough passes, a bit less fails."""
+    order = _order("o", 11)  # from node 1: 1->11 (1 hop), 11->1->0 (2 hops): 3 hops = 1.5 min
+    eo = EpochOrders.of([order])
+    route_minutes = 1.5
+    reserve = WH.to_charger_minutes[WorkerKind.AGV][0]  # 9 hops = 4.5 min
+    need = 0.5 * (route_minutes + reserve)
+    assert need == 3.0
+    ok = Worker("a", WorkerKind.AGV, 2, 1, battery=need)
+    short = Worker("a", WorkerKind.AGV, 2, 1, battery=need - 0.01)
+    assert len(enumerate_batches(WH, ok, eo, 0.0)) == 1
+    assert plan_route(WH, ok, [order], 0.0).route_minutes == route_minutes
+    assert len(enumerate_batches(WH, short, eo, 0.0)) == 0
+    assert plan_route(WH, short, [order], 0.0) is None
+    # a human has no battery rule
+    assert len(enumerate_batches(WH, Worker("h", WorkerKind.HUMAN, 2, 1, battery=0.0), eo, 0.0)) == 1
+
+
+def test_deadlines_are_checked_for_old_and_new_orders() -> None:
+    """A batch is infeasible if it makes any pending or on-board order late, or misses its own deadline."""
+    now = 100.0
+    far = _order("far", 99, now)  # 0 -> 99 -> 0: 36 hops = 18 min > 15
+    assert plan_route(WH, Worker("h", WorkerKind.HUMAN, 2, 0), [far], now) is None
+    near = _order("near", 11, now)
+    tight = Order("tight", 12, now - 10, now + 2.0)  # on board, due in 2 minutes
+    w = Worker("h", WorkerKind.HUMAN, 3, 1, onboard=(tight,))
+    # without the new order: 1 -> 0 is 0.5 min, fine; with it 1->11->1->0 is 1.5 min, still fine
+    assert plan_route(WH, w, [near], now) is not None
+    w2 = w.with_(onboard=(Order("tight", 12, now - 10, now + 1.0),))
+    assert plan_route(WH, w2, [near], now) is None
+    assert len(enumerate_batches(WH, w2, EpochOrders.of([near]), now)) == 0
+
+
+def test_best_permutation_is_kept() -> None:
+    """With two pending pick-ups the route visits them in the order that drops off soonest."""
+    a, b = _order("a", 81), _order("b", 11)
+    w = Worker("h", WorkerKind.HUMAN, 2, 1)
+    batch = plan_route(WH, w, [a, b], 0.0)
+    brute = min(
+        WH.travel(WorkerKind.HUMAN, 1, x.node)
+        + WH.travel(WorkerKind.HUMAN, x.node, y.node)
+        + WH.travel(WorkerKind.HUMAN, y.node, 0)
+        for x, y in ((a, b), (b, a))
+    )
+    assert batch.route_minutes == brute
+
+
+def test_mid_edge_worker_starts_from_next_node() -> None:
+    """A worker between nodes plans from its next node, adding the minutes still to travel."""
+    o = _order("o", 12)
+    w = Worker("h", WorkerKind.HUMAN, 2, 1, next_node=2, to_next=0.25)
+    b = plan_route(WH, w, [o], 0.0)
+    assert b.route_minutes == 0.25 + WH.travel(WorkerKind.HUMAN, 2, 12) + WH.travel(WorkerKind.HUMAN, 12, 0)
+    opts = enumerate_batches(WH, w, EpochOrders.of([o]), 0.0)
+    assert float(opts.minutes[0]) == b.route_minutes
+
+
+def test_empty_inputs() -> None:
+    """No orders gives no batches; plan_route of nothing for an idle worker is None."""
+    w = Worker("h", WorkerKind.HUMAN, 2, 1)
+    assert len(enumerate_batches(WH, w, EpochOrders.of([]), 0.0)) == 0
+    assert plan_route(WH, w, [], 0.0) is None
+    assert remaining_route_minutes(WH, w) == 0.0
+
+
+def test_plan_route_rejects_duplicate_orders() -> None:
+    """The same order twice in one batch is infeasible."""
+    o = _order("o", 11)
+    assert plan_route(WH, Worker("h", WorkerKind.HUMAN, 3, 1), [o, o], 0.0) is None
+
+
+def test_enumeration_arrays_are_consistent() -> None:
+    """BatchOptions arrays have one row per batch with -1 padding beyond each batch's size."""
+    orders = [_order(str(i), n) for i, n in enumerate([11, 21, 31, 12, 22])]
+    w = Worker("h", WorkerKind.HUMAN, 3, 1)
+    opts = enumerate_batches(WH, w, EpochOrders.of(orders), 0.0)
+    assert opts.members.shape[0] == opts.sizes.shape[0] == opts.minutes.shape[0] == opts.routes.shape[0]
+    for j in range(len(opts)):
+        s = int(opts.sizes[j])
+        assert (opts.members[j, s:] == -1).all()
+        assert (opts.members[j, :s] >= 0).all()
+    assert np.isfinite(opts.minutes).all()
