@@ -5,12 +5,16 @@
   histogram, that histogram's cumulative distribution read at the epochs' equally
   spaced levels (0 and 1 excluded) to get one quantile point per epoch, and the density
   of the bin starting at each point. ``exact``: the Beta(5,2) density at the exact quantiles.
+  The sampled profile is noisy: its total over the day ranges about 2,700-2,900 mean orders
+  across sample seeds (mean 2,790). It is drawn from the scenario's ``profile_seed``; the
+  default (172) is a sample whose total, 2,758.8, matches the authors' recorded profile
+  (2,758.4; about 2,617 orders a day after truncation), so generated days have the paper's volume.
 * Count at an epoch: ``int(Normal(mean, 1))`` (truncation toward zero), drawn again while
   negative.
 * Pick-up node: per epoch of the day, one Poisson(1) draw per shelf node, normalised
   (drawn again in the rare case all are zero); each order's node follows that epoch's
-  weights. Profile and location weights are drawn once per generator (scenario, seed)
-  and shared by all its days.
+  weights. Location weights are drawn once per generator (scenario, seed) and shared
+  by all its days; the profile once per ``profile_seed``.
 * Human-only flag: Bernoulli(``human_only_share``).
 
 A (scenario, seed, day) triple always yields the same orders: day ``d`` draws from
@@ -74,9 +78,10 @@ class OrderGenerator:
 
     @cached_property
     def _tables(self) -> tuple[np.ndarray, np.ndarray]:
-        rng = np.random.default_rng([self.seed, 2**31 - 1])  # generator-wide stream, disjoint from days
         sc = self.scenario
-        profile = arrival_profile(sc.epochs, sc.arrival_multiplier, sc.arrival_profile, rng)
+        profile_rng = np.random.default_rng([sc.profile_seed, 2**31 - 1])
+        profile = arrival_profile(sc.epochs, sc.arrival_multiplier, sc.arrival_profile, profile_rng)
+        rng = np.random.default_rng([self.seed, 2**31 - 3])  # generator-wide stream, disjoint from days
         shelves = len(self.layout.shelf_nodes)
         weights = np.empty((sc.epochs, shelves))
         for e in range(sc.epochs):

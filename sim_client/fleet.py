@@ -36,7 +36,12 @@ def generate_fleet(wh: Warehouse, seed: int, day: int) -> list[Worker]:
 _KINDS = {"human": WorkerKind.HUMAN, "agv": WorkerKind.AGV, "robot": WorkerKind.AGV}
 
 
-def _worker_from(raw: dict[str, Any], wh: Warehouse, where: str) -> Worker:
+MAX_CAPACITY = 5
+
+
+def _worker_from(raw: Any, wh: Warehouse, where: str) -> Worker:
+    if not isinstance(raw, dict):
+        raise FleetError(f"{where}: a worker must be an object, got {type(raw).__name__}")
     try:
         kind = _KINDS[str(raw.get("kind", raw.get("type"))).lower()]
     except KeyError:
@@ -50,12 +55,19 @@ def _worker_from(raw: dict[str, Any], wh: Warehouse, where: str) -> Worker:
         raise FleetError(f"{where}: malformed worker ({exc})") from None
     if not 0 <= node < wh.layout.n:
         raise FleetError(f"{where}: worker {wid} starts at unknown node {node}")
-    if cap < 1:
-        raise FleetError(f"{where}: worker {wid} has capacity {cap}")
+    if not 1 <= cap <= MAX_CAPACITY:
+        raise FleetError(f"{where}: worker {wid} has capacity {cap}, outside 1..{MAX_CAPACITY}")
     if not 0.0 <= battery <= 100.0:
         raise FleetError(f"{where}: worker {wid} has battery {battery} outside 0..100")
     if kind is WorkerKind.HUMAN:
         battery = 100.0
+    elif not wh.layout.chargers:
+        raise FleetError(f"{where}: worker {wid} is an AGV but the layout has no charger")
+    elif battery + 1e-9 < wh.battery_to_charger(node):
+        raise FleetError(
+            f"{where}: AGV {wid} at node {node} has battery {battery:g} %, below the "
+            f"{wh.battery_to_charger(node):g} % it needs to reach a charger"
+        )
     return Worker(wid, kind, cap, node, battery=battery)
 
 
@@ -78,8 +90,12 @@ def load_fleets(path: str | Path, wh: Warehouse) -> list[list[Worker]]:
             days = [data]
         else:
             raise FleetError(f"fleet file {p}: expected an object with 'days' or 'workers'")
+    if not isinstance(days, list):
+        raise FleetError(f"fleet file {p}: 'days' must be a list")
     fleets: list[list[Worker]] = []
     for i, entry in enumerate(days):
+        if not isinstance(entry, dict) or not isinstance(entry.get("workers", []), list):
+            raise FleetError(f"fleet file {p}: day entry {i} must be an object with a 'workers' list")
         workers = [_worker_from(w, wh, f"fleet file {p}, day entry {i}") for w in entry.get("workers", [])]
         if not workers:
             raise FleetError(f"fleet file {p}: day entry {i} has no workers")

@@ -141,6 +141,11 @@ def read_orders(
                             raise ValueError("negative")
                         if "minute" not in idx:
                             minute = epoch * sc.epoch_minutes
+                        elif not epoch * sc.epoch_minutes <= minute < (epoch + 1) * sc.epoch_minutes:
+                            raise ValueError(
+                                f"epoch {epoch} covers minutes {epoch * sc.epoch_minutes:g}-"
+                                f"{(epoch + 1) * sc.epoch_minutes:g}, the minute column says {minute:g}"
+                            )
                     else:
                         epoch = int(minute // sc.epoch_minutes)
                     if not 0 <= epoch < sc.epochs:

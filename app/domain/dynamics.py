@@ -17,10 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from app.domain.model import Action, ActionKind, Order, Worker, WorkerKind
+from app.domain.model import EPS, Action, ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
-
-EPS = 1e-9
 
 
 class InvalidDecision(ValueError):

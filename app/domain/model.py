@@ -5,6 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
+#: times below this (minutes) count as zero: a worker this close to its next node stands on it
+EPS = 1e-9
+
 
 class WorkerKind(StrEnum):
     HUMAN = "human"
@@ -63,7 +66,7 @@ class Worker:
     @property
     def start(self) -> tuple[int, float]:
         """The node a new route starts from and the minutes until the worker stands there."""
-        if self.to_next > 0:
+        if self.to_next > EPS:
             return self.next_node, self.to_next
         return self.node, 0.0
 

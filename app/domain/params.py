@@ -53,6 +53,8 @@ class Scenario:
     arrival_multiplier: float = 5.0
     #: "sampled" (the authors' histogram method, the paper's numbers) or "exact" (smooth Beta pdf)
     arrival_profile: str = "sampled"
+    #: seed of the sampled profile's Beta draws; 172 gives the authors' daily volume (see sim_client/arrivals.py)
+    profile_seed: int = 172
     #: beta of the immediate reward beta*orders - minutes to drop-off; None = max_delay * max capacity
     reward_beta: float | None = None
     description: str = field(default="", compare=False)
@@ -61,7 +63,10 @@ class Scenario:
         def bad(field_name: str, why: str) -> ScenarioError:
             return ScenarioError(f"scenario {self.name!r}: {field_name} {why}")
 
-        for f in ("humans", "agvs", "human_capacity", "agv_capacity"):
+        def is_num(v: object) -> bool:
+            return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+        for f in ("humans", "agvs", "human_capacity", "agv_capacity", "profile_seed"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise bad(f, f"must be a non-negative integer, got {v!r}")
@@ -83,11 +88,11 @@ class Scenario:
             "arrival_multiplier",
         ):
             v = getattr(self, f)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+            if not is_num(v) or not math.isfinite(v) or v <= 0:
                 raise bad(f, f"must be a positive number, got {v!r}")
-        if not isinstance(self.battery_drain, (int, float)) or not math.isfinite(self.battery_drain) or self.battery_drain < 0:
+        if not is_num(self.battery_drain) or not math.isfinite(self.battery_drain) or self.battery_drain < 0:
             raise bad("battery_drain", f"must be a non-negative number, got {self.battery_drain!r}")
-        if not 0.0 <= self.human_only_share <= 1.0:
+        if not is_num(self.human_only_share) or not 0.0 <= self.human_only_share <= 1.0:
             raise bad("human_only_share", f"must lie in [0, 1], got {self.human_only_share!r}")
         if self.horizon_minutes < self.epoch_minutes:
             raise bad("horizon_minutes", "must be at least one epoch long")
@@ -96,7 +101,9 @@ class Scenario:
             raise bad("horizon_minutes", f"must be a whole number of epochs ({self.epoch_minutes} min)")
         if self.arrival_profile not in ("sampled", "exact"):
             raise bad("arrival_profile", f"must be 'sampled' or 'exact', got {self.arrival_profile!r}")
-        if self.reward_beta is not None and not (math.isfinite(self.reward_beta) and self.reward_beta > 0):
+        if self.reward_beta is not None and not (
+            is_num(self.reward_beta) and math.isfinite(self.reward_beta) and self.reward_beta > 0
+        ):
             raise bad("reward_beta", f"must be a positive number, got {self.reward_beta!r}")
         if not isinstance(self.layout, str) or not self.layout:
             raise bad("layout", "must be a preset name or a JSON file path")

@@ -243,11 +243,6 @@ def test_assign_replaces_route_and_ends_charging() -> None:
     assert remaining_route_minutes(WH, planned) == batch.route_minutes
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: Worker.start treats to_next > 0 as mid-edge (plans from next_node) but advance() treats "
-    "to_next <= 1e-9 as standing at node, so the worker walks an extra edge and drops off later than planned",
-)
 def test_tiny_to_next_is_planned_and_moved_alike() -> None:
     """A worker a hair's breadth from its next node is planned and moved from the same place."""
     from app.domain.feasibility import plan_route

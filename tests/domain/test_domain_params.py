@@ -89,11 +89,6 @@ def test_bad_values_raise_naming_the_field(changes: dict, field: str) -> None:
         BASELINE.replace(**changes)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: non-numeric human_only_share / reward_beta raise TypeError, "
-    "a boolean battery_drain is accepted, instead of ScenarioError naming the field",
-)
 @pytest.mark.parametrize(
     ("changes", "field"),
     [

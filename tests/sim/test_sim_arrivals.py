@@ -93,11 +93,6 @@ def test_exact_profile_is_smooth_and_smaller() -> None:
     assert 2440 <= mean <= 2540  # int() truncation takes ~0.5 an epoch off the profile's total
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG/fidelity: the sampled profile is redrawn per generator seed, so its total swings with the seed "
-    "(profile 2,717-2,862; daily mean 2,571-2,705 over seeds 0-39) and seeds 0, 6, 7 average above 2,680",
-)
 def test_every_seed_averages_within_the_papers_range() -> None:
     """For any seed, baseline days average within 2,560-2,680 orders (the issue's acceptance range)."""
     for seed in range(10):

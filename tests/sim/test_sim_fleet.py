@@ -106,11 +106,6 @@ def test_missing_fleet_file(tmp_path) -> None:
         load_fleets(tmp_path / "none.json", WH)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AttributeError,
-    reason="BUG: a non-object day entry or worker entry raises AttributeError, not FleetError",
-)
 @pytest.mark.parametrize("data", [{"days": [1]}, {"days": "ab"}, {"workers": [1]}, {"days": [{"workers": ["x"]}]}])
 def test_load_fleets_rejects_non_object_entries(tmp_path, data) -> None:
     """Day entries and worker entries that are not JSON objects raise FleetError, not AttributeError."""
@@ -118,9 +113,6 @@ def test_load_fleets_rejects_non_object_entries(tmp_path, data) -> None:
         load_fleets(_file(tmp_path, data), WH)
 
 
-@pytest.mark.xfail(
-    strict=True, reason="BUG: load_fleets accepts capacities above the supported 5 (Scenario rejects them)"
-)
 def test_load_fleets_rejects_unsupported_capacity(tmp_path) -> None:
     """A worker capacity above the supported maximum (5) is rejected like a Scenario's would be."""
     data = {"workers": [{"id": 1, "kind": "agv", "node": 11, "capacity": 12}]}
@@ -128,9 +120,6 @@ def test_load_fleets_rejects_unsupported_capacity(tmp_path) -> None:
         load_fleets(_file(tmp_path, data), WH)
 
 
-@pytest.mark.xfail(
-    strict=True, reason="BUG: load_fleets accepts an AGV whose battery cannot reach a charger; it then goes below 0 %"
-)
 def test_load_fleets_rejects_an_agv_that_cannot_reach_a_charger(tmp_path) -> None:
     """An AGV starting with less charge than it needs to reach its nearest charger is a fleet that cannot work."""
     data = {"workers": [{"id": 1, "kind": "agv", "node": 55, "battery": 0.5}]}  # needs 2.25 % to reach a charger
@@ -138,10 +127,6 @@ def test_load_fleets_rejects_an_agv_that_cannot_reach_a_charger(tmp_path) -> Non
         load_fleets(_file(tmp_path, data), WH)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: load_fleets accepts AGVs on a layout without a charger (Warehouse only checks scenario.agvs)",
-)
 def test_load_fleets_rejects_agvs_without_a_charger(tmp_path) -> None:
     """A fleet file with AGVs is rejected when the layout has no charger, as the Warehouse rejects such a scenario."""
     lay = Layout.from_dict(

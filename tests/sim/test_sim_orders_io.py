@@ -138,9 +138,6 @@ def test_missing_file(tmp_path) -> None:
         read_orders(tmp_path / "none.csv", WH)
 
 
-@pytest.mark.xfail(
-    strict=True, reason="BUG: read_orders accepts a minute outside its row's epoch (epoch 0, minute 100)"
-)
 def test_minute_outside_its_epoch_is_rejected(tmp_path) -> None:
     """A row whose arrival minute does not fall in its epoch is rejected (it would be offered before it arrives)."""
     p = _write(tmp_path, "day,epoch,minute,order_id,pickup_node\n0,0,100,a,11\n")
