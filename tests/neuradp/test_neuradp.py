@@ -137,3 +137,38 @@ def test_shipped_model_loads_for_baseline(baseline: Warehouse) -> None:
         pytest.skip("no shipped model yet")
     pol = make_policy("neuradp", warehouse=baseline)
     assert isinstance(pol, NeurADPPolicy) and pol.meta["feature_version"]
+
+
+def test_shared_prefix_post_states_match_full_advance(baseline: Warehouse) -> None:
+    """Post-decision states built from shared route prefixes equal apply_action + advance on each full batch."""
+    from app.domain.dynamics import advance, apply_action
+    from app.domain.model import Action, ActionKind
+    from sim_client.simulator import validate_decision
+
+    wh = baseline
+    gen = OrderGenerator(wh.scenario, 1)
+    epochs = gen.day(11)
+    workers = tuple(generate_fleet(wh, 1, 11))
+    policy = MyopicILP()
+    checked = 0
+    for e in range(150, 190):  # busy afternoon epochs: workers with pending orders and many batches
+        state = EpochState(wh, e, e * 5.0, workers, tuple(epochs[e]))
+        c = build_candidates(state, wh.scenario.beta, keep_post=True)
+        assert c.post is not None
+        for r in range(len(c)):
+            if c.kind[r] != 0:
+                continue
+            w, opts = state.workers[c.worker[r]], state.options[c.worker[r]]
+            ref = advance(wh, apply_action(wh, w, Action(ActionKind.ASSIGN, opts.batch(int(c.batch[r])))), state.now, 5.0)
+            assert c.post[r] == ref.worker
+            checked += 1
+        actions = validate_decision(wh, state, policy.decide(state))
+        workers = tuple(advance(wh, apply_action(wh, w, actions[w.id]), state.now, 5.0).worker for w in workers)
+    assert checked > 500
+
+
+def test_max_batches_gives_valid_decisions(tiny: Warehouse, random_net) -> None:
+    """With candidate batches capped per worker the policy still returns decisions the simulator accepts."""
+    capped = NeurADPPolicy(random_net(tiny, 5), max_batches=2)
+    r = _day(tiny, capped)
+    assert r["filled"] > 0 and r["fallbacks"] == 0

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.domain.dynamics import advance, apply_action
-from app.domain.feasibility import remaining_route_minutes
-from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Worker, WorkerKind
+from app.domain.feasibility import BatchOptions, remaining_route_minutes
+from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState
 from app.policies.myopic import OPPORTUNITY_CHARGE, immediate_scores
@@ -94,15 +94,17 @@ def fleet_context(state: EpochState) -> np.ndarray:
 def _fill_rows(
     wh: Warehouse,
     posts: list[Worker],
+    tails: list[tuple[Order, ...]],
     rest: np.ndarray,
     t_end: float,
     context: np.ndarray,
     nodes: np.ndarray,
     floats: np.ndarray,
 ) -> None:
-    """Write the features of post-decision workers ``posts`` (at minute ``t_end``) into the buffers.
+    """Write the features of post-decision workers (at minute ``t_end``) into the buffers.
 
-    ``rest[r]`` = minutes left on row r's route after the epoch.
+    Row r's worker is ``posts[r]`` with ``tails[r]`` appended to its pending orders (see
+    :func:`build_candidates`); ``rest[r]`` = minutes left on its route after the epoch.
     """
     sc = wh.scenario
     cap = max_capacity(wh)
@@ -116,11 +118,14 @@ def _fill_rows(
     slack = floats[:, s0 : s0 + cap]
     slack[:] = 0.0
     min_dl = np.full(n, np.inf)
-    for r, p in enumerate(posts):
-        for i, o in enumerate(p.pending):
+    load = np.empty(n, dtype=np.float64)
+    for r, (p, tail) in enumerate(zip(posts, tails, strict=True)):
+        pending = p.pending + tail
+        load[r] = len(pending) + len(p.onboard)
+        for i, o in enumerate(pending):
             nodes[r, 1 + i] = o.node
             slack[r, i] = (o.deadline - t_end) / md
-        for o in p.pending + p.onboard:
+        for o in pending + p.onboard:
             if o.deadline < min_dl[r]:
                 min_dl[r] = o.deadline
     is_agv = np.fromiter((p.kind is WorkerKind.AGV for p in posts), dtype=bool, count=n)
@@ -129,7 +134,7 @@ def _fill_rows(
     f = floats
     f[:, 0] = ~is_agv
     f[:, 1] = np.where(is_agv, battery / 100.0, 1.0)
-    f[:, 2] = np.fromiter((p.load for p in posts), dtype=np.float64, count=n) / capacity
+    f[:, 2] = load / capacity
     f[:, 3] = np.fromiter((len(p.onboard) for p in posts), dtype=np.float64, count=n) / capacity
     f[:, 4] = np.fromiter((p.charging for p in posts), dtype=np.float64, count=n)
     f[:, 5] = rest / md
@@ -146,16 +151,30 @@ def _fill_rows(
     f[:, s0 + cap :] = context
 
 
-def build_candidates(state: EpochState, beta: float, *, keep_post: bool = False) -> Candidates:
+def build_candidates(
+    state: EpochState, beta: float, *, keep_post: bool = False, max_batches: int | None = None
+) -> Candidates:
     """Every (worker, action) of the epoch with its immediate score and post-decision features.
 
     Actions per worker: each feasible batch, hold, and charge for idle AGVs (as Myopic-ILP).
+    With ``max_batches`` a worker keeps only its ``max_batches`` batches of highest immediate
+    score (ties: enumeration order); ``batch[r]`` always names the batch in the worker's options.
     """
     wh = state.warehouse
     dt = wh.scenario.epoch_minutes
     t_end = state.now + dt
     context = fleet_context(state)
-    counts = [len(o) + 1 + int(w.kind is WorkerKind.AGV and w.idle) for w, o in zip(state.workers, state.options, strict=True)]
+    keep: list[np.ndarray | None] = []
+    for opts in state.options:
+        if max_batches is not None and len(opts) > max_batches:
+            imm = immediate_scores(opts, beta)
+            keep.append(np.sort(np.argsort(-imm, kind="stable")[:max_batches]))
+        else:
+            keep.append(None)
+    counts = [
+        (len(o) if kp is None else len(kp)) + 1 + int(w.kind is WorkerKind.AGV and w.idle)
+        for w, o, kp in zip(state.workers, state.options, keep, strict=True)
+    ]
     n = sum(counts)
     cap = max_capacity(wh)
     worker = np.empty(n, dtype=np.int64)
@@ -166,24 +185,20 @@ def build_candidates(state: EpochState, beta: float, *, keep_post: bool = False)
     floats = np.empty((n, n_float(wh)), dtype=np.float32)
     order_sets: list[list[tuple[int, ...]]] = []
     posts: list[Worker] = []
+    tails: list[tuple[Order, ...]] = []
     rest = np.zeros(n, dtype=np.float64)
     r = 0
     for wi, (w, opts) in enumerate(zip(state.workers, state.options, strict=True)):
-        order_sets.append(opts.order_sets())
-        m = len(opts)
+        sel = np.arange(len(opts)) if keep[wi] is None else keep[wi]
+        assert sel is not None
+        sets = opts.order_sets()
+        order_sets.append(sets if keep[wi] is None else [sets[int(j)] for j in sel])
+        m = len(sel)
         sl = slice(r, r + m)
-        worker[sl], kind[sl], batch[sl] = wi, KIND_ASSIGN, np.arange(m)
-        immediate[sl] = immediate_scores(opts, beta)
-        rest[sl] = np.maximum(0.0, opts.minutes - dt)  # the worker follows the route it was given
-        new_orders = state.epoch_orders.orders
-        k = len(w.pending)
-        for j in range(m):
-            s = int(opts.sizes[j])
-            new = tuple(new_orders[i] for i in opts.members[j, :s])
-            pool = w.pending + new
-            route = tuple(pool[i] for i in opts.routes[j, : k + s])
-            a = Action(ActionKind.ASSIGN, Batch(new, route, float(opts.minutes[j])))
-            posts.append(advance(wh, apply_action(wh, w, a), state.now, dt).worker)
+        worker[sl], kind[sl], batch[sl] = wi, KIND_ASSIGN, sel
+        immediate[sl] = immediate_scores(opts, beta)[sel]
+        rest[sl] = np.maximum(0.0, opts.minutes[sel] - dt)  # the worker follows the route it was given
+        _assign_posts(wh, w, opts, sel, state.now, dt, posts, tails)
         r += m
         extra = [(KIND_HOLD, HOLD, 0.0)]
         if w.kind is WorkerKind.AGV and w.idle:
@@ -193,6 +208,78 @@ def build_candidates(state: EpochState, beta: float, *, keep_post: bool = False)
             worker[r], kind[r], immediate[r] = wi, kd, sc
             rest[r] = remaining_route_minutes(wh, pw)
             posts.append(pw)
+            tails.append(())
             r += 1
-    _fill_rows(wh, posts, rest, t_end, context, nodes, floats)
-    return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, posts if keep_post else None)
+    _fill_rows(wh, posts, tails, rest, t_end, context, nodes, floats)
+    full = [p.with_(pending=p.pending + t) if t else p for p, t in zip(posts, tails, strict=True)] if keep_post else None
+    return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, full)
+
+
+def _assign_posts(
+    wh: Warehouse,
+    w: Worker,
+    opts: BatchOptions,
+    sel: np.ndarray,
+    now: float,
+    dt: float,
+    posts: list[Worker],
+    tails: list[tuple[Order, ...]],
+) -> None:
+    """Post-decision workers of the batches ``sel`` of ``w``, sharing ``advance`` calls between batches.
+
+    Within one epoch a worker only reaches the stops of its route up to the first one it
+    cannot reach before the epoch ends; the stops after that one cannot influence its
+    movement. So each batch's route is cut after that stop (the prefix), ``advance`` runs
+    once per distinct prefix (with the domain's ``apply_action``), and the rest of the
+    route (the tail) is still pending afterwards: the post-decision worker is the
+    prefix's result with the tail appended (``posts[r]`` + ``tails[r]``). Cutting later
+    than necessary is harmless, so arrival times are compared with a small margin.
+    """
+    m = len(sel)
+    if m == 0:
+        return
+    eo = opts.epoch_orders
+    old = w.pending
+    k = len(old)
+    ri = opts.routes[sel]
+    members = opts.members[sel]
+    sizes = opts.sizes[sel]
+    minutes = opts.minutes[sel]
+    valid = ri >= 0
+    ri0 = np.where(valid, ri, 0)
+    is_old = ri0 < k
+    new_idx = np.take_along_axis(members, np.clip(ri0 - k, 0, members.shape[1] - 1), axis=1)
+    code = np.where(is_old, -1 - ri0, new_idx)  # order code: >= 0 an epoch order, < 0 an old pending one
+    old_nodes = np.array([o.node for o in old] + [0], dtype=np.int64)
+    rnodes = np.where(is_old, old_nodes[np.minimum(ri0, k)], eo.nodes[np.maximum(new_idx, 0)])
+    T = wh.minutes[w.kind]
+    start, offset = w.start
+    legs = np.empty(rnodes.shape, dtype=np.float64)
+    legs[:, 0] = T[start, rnodes[:, 0]]
+    if rnodes.shape[1] > 1:
+        legs[:, 1:] = T[rnodes[:, :-1], rnodes[:, 1:]]
+    legs[~valid] = 0.0
+    arrive = offset + np.cumsum(legs, axis=1)
+    length = valid.sum(axis=1)
+    late = (arrive > dt + 1e-6) & valid
+    plen = np.where(late.any(axis=1), late.argmax(axis=1) + 1, length)
+    orders = eo.orders
+
+    def order_of(c: int) -> Order:
+        return orders[c] if c >= 0 else old[-1 - c]
+
+    cache: dict[bytes, Worker] = {}
+    for j in range(m):
+        p = int(plen[j])
+        codes = code[j]
+        key = codes[:p].tobytes()
+        pw = cache.get(key)
+        if pw is None:
+            s = int(sizes[j])
+            new = tuple(orders[i] for i in members[j, :s])
+            prefix = tuple(order_of(int(c)) for c in codes[:p])
+            a = Action(ActionKind.ASSIGN, Batch(new, prefix, float(minutes[j])))
+            pw = advance(wh, apply_action(wh, w, a), now, dt).worker
+            cache[key] = pw
+        posts.append(pw)
+        tails.append(tuple(order_of(int(c)) for c in codes[p : int(length[j])]))

@@ -8,6 +8,7 @@ scored the same way. Seed convention: see :mod:`app.policies.neuradp`.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 from typing import Any
@@ -21,9 +22,14 @@ from app.policies.base import Decision, EpochState
 from app.policies.ilp import Assignment, WorkerChoices, solve_assignment
 from app.policies.myopic import decision_from_assignment
 from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, KIND_HOLD, Candidates, build_candidates
-from app.policies.neuradp.model import ValueNet, check_model, read_model, value_of
+from app.policies.neuradp.model import DEFAULT_MODEL, ValueNet, check_model, read_model, value_of
 
 GAMMA = 0.9
+
+
+def default_model_path() -> Path:
+    """The shipped baseline model used when no model path is given."""
+    return DEFAULT_MODEL
 
 
 def worker_choices(cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None) -> list[WorkerChoices]:
@@ -60,8 +66,19 @@ def chosen_rows(cands: Candidates, result: Assignment) -> np.ndarray:
     return rows
 
 
+def to_option_indices(cands: Candidates, result: Assignment) -> Assignment:
+    """Map each chosen batch from its position among the worker's candidates to its index in the worker's options."""
+    rows = chosen_rows(cands, result)
+    choices = [(k, int(cands.batch[r]) if k == "assign" else j) for (k, j), r in zip(result.choices, rows, strict=True)]
+    return dataclasses.replace(result, choices=choices)
+
+
 class NeurADPPolicy:
-    """NeurADP with a trained value network (see :mod:`app.policies.neuradp.model`)."""
+    """NeurADP with a trained value network (see :mod:`app.policies.neuradp.model`).
+
+    ``max_batches`` (default None: every feasible batch, as in training) keeps only each
+    worker's best batches by immediate score, to bound the work of a very busy epoch.
+    """
 
     def __init__(
         self,
@@ -70,6 +87,7 @@ class NeurADPPolicy:
         gamma: float = GAMMA,
         time_limit_s: float = 1.0,
         beta: float | None = None,
+        max_batches: int | None = None,
         meta: dict[str, Any] | None = None,
         allow_mismatch: bool = False,
     ) -> None:
@@ -78,6 +96,7 @@ class NeurADPPolicy:
         self.gamma = gamma
         self.time_limit_s = time_limit_s
         self.beta = beta
+        self.max_batches = max_batches
         self.meta = meta or {}
         self.allow_mismatch = allow_mismatch
         self._checked: set[int] = set()
@@ -129,11 +148,13 @@ class NeurADPPolicy:
             self.check(state.warehouse)
         t0 = time.perf_counter()
         beta = self.beta if self.beta is not None else state.warehouse.scenario.beta
-        cands = build_candidates(state, beta)
+        cands = build_candidates(state, beta, max_batches=self.max_batches)
         t1 = time.perf_counter()
         values = self.values(cands)
         t2 = time.perf_counter()
         result = solve_assignment(worker_choices(cands, values, self.gamma), time_limit_s=self.time_limit_s)
+        if self.max_batches is not None:
+            result = to_option_indices(cands, result)
         d = decision_from_assignment(
             state,
             result,

@@ -1,0 +1,101 @@
+"""Per-epoch decision latency of NeurADP vs Myopic-ILP, measured in one run on the same epochs.
+
+Both policies decide every epoch of the same generated baseline days (seed 0, day indices
+given by --first-day, default the test days 0..); the simulated floor follows NeurADP's
+decisions and Myopic-ILP is timed on the very same states, so both see identical epochs.
+Torch runs on one thread. Prints median / p99 / max per policy and the NeurADP/Myopic ratios.
+
+    .venv/bin/python benchmarks/neuradp_latency.py --days 2 [--model models/neuradp-baseline.pt]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+from app.domain.params import scenario
+from app.domain.warehouse import Warehouse
+from app.policies.base import Decision, EpochState
+from app.policies.myopic import MyopicILP
+from app.policies.neuradp.policy import NeurADPPolicy
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
+
+
+def pct(xs: list[float], q: float) -> float:
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))]
+
+
+class Timed:
+    """Times NeurADP and Myopic-ILP on every epoch (fresh EpochState each, so no shared caches); acts as NeurADP."""
+
+    def __init__(self, neuradp: NeurADPPolicy, myopic: MyopicILP) -> None:
+        self.name = "timed"
+        self.neuradp, self.myopic = neuradp, myopic
+        self.ms: dict[str, list[float]] = {"neuradp": [], "myopic-ilp": []}
+        self.rows: list[int] = []
+        self.parts: dict[str, list[float]] = {"features_ms": [], "forward_ms": []}
+        self.flip = False
+
+    def decide(self, state: EpochState) -> Decision:
+        fresh = EpochState(state.warehouse, state.epoch, state.now, state.workers, state.orders)
+        order = [("myopic-ilp", self.myopic, fresh), ("neuradp", self.neuradp, state)]
+        if self.flip:
+            order.reverse()
+        self.flip = not self.flip
+        out: Decision | None = None
+        for name, pol, st in order:
+            t = time.perf_counter()
+            d = pol.decide(st)
+            self.ms[name].append((time.perf_counter() - t) * 1e3)
+            if name == "neuradp":
+                out = d
+                self.rows.append(int(d.info["candidates"]))  # type: ignore[arg-type]
+                for k in self.parts:
+                    self.parts[k].append(float(d.info[k]))  # type: ignore[arg-type]
+        assert out is not None
+        return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="baseline")
+    ap.add_argument("--days", type=int, default=2)
+    ap.add_argument("--first-day", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--model", default=None)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    wh = Warehouse.from_scenario(scenario(a.scenario))
+    timed = Timed(NeurADPPolicy.from_model(a.model, warehouse=wh), MyopicILP())
+    gen = OrderGenerator(wh.scenario, a.seed)
+    for d in range(a.first_day, a.first_day + a.days):
+        simulate_day(wh, timed, gen.day(d), generate_fleet(wh, a.seed, d), day=d)
+    res: dict[str, object] = {"epochs": len(timed.rows), "max_candidates": max(timed.rows),
+                              "mean_candidates": statistics.fmean(timed.rows)}
+    for name, xs in timed.ms.items():
+        res[name] = {"median_ms": statistics.median(xs), "p99_ms": pct(xs, 0.99), "max_ms": max(xs)}
+    for k, xs in timed.parts.items():
+        res[f"neuradp_{k}"] = {"median": statistics.median(xs), "p99": pct(xs, 0.99)}
+    n, m = res["neuradp"], res["myopic-ilp"]
+    res["ratio_median"] = n["median_ms"] / m["median_ms"]  # type: ignore[index]
+    res["ratio_p99"] = n["p99_ms"] / m["p99_ms"]  # type: ignore[index]
+    if a.json:
+        print(json.dumps(res, indent=2))
+        return
+    print(f"{res['epochs']} epochs, candidates per epoch mean {res['mean_candidates']:.0f}, max {res['max_candidates']}")
+    for name in ("neuradp", "myopic-ilp"):
+        r = res[name]
+        print(f"{name:11s} median {r['median_ms']:7.2f} ms  p99 {r['p99_ms']:7.2f} ms  max {r['max_ms']:7.2f} ms")  # type: ignore[index]
+    for k in timed.parts:
+        r = res[f"neuradp_{k}"]
+        print(f"  neuradp {k:12s} median {r['median']:6.2f}  p99 {r['p99']:6.2f}")  # type: ignore[index]
+    print(f"ratio NeurADP / Myopic-ILP: median {res['ratio_median']:.2f}, p99 {res['ratio_p99']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
