@@ -8,6 +8,7 @@ never sees a test day (0..999,999; replays use 0..N-1).
 
 from __future__ import annotations
 
+import signal
 import statistics
 from pathlib import Path
 from typing import Annotated, Any
@@ -70,8 +71,8 @@ def train(
                 days=[],
                 model_version=trainer.out.stem,
                 code_version=code_version(),
-                orders_source="generated",
-                fleet_source="generated",
+                orders_source=None,  # generated days (see the seed convention above)
+                fleet_source=None,
                 params={"train_config": _plain(cfg), "out": str(trainer.out), "resumed": resume},
             )
         except Exception as exc:  # noqa: BLE001 - recording is best effort; say why it is off
@@ -120,6 +121,10 @@ def train(
                     extra={"myopic_mean": rec["myopic_mean"], "eval_filled": rec["eval_filled"], "wall_s": rec["wall_s"]},
                 )
 
+        def on_term(signum: int, frame: Any) -> None:
+            raise KeyboardInterrupt
+
+        previous = signal.signal(signal.SIGTERM, on_term)  # a kill stops cleanly like Ctrl-C
         try:
             state = trainer.train(on_day=on_day, on_epoch=on_epoch, on_eval=on_eval)
         except KeyboardInterrupt:
@@ -127,6 +132,8 @@ def train(
                 store.finish_run(run_id, "interrupted")
             console.print(f"interrupted: resume with --resume (checkpoint {trainer.ckpt}, {trainer.state.days_done} days)")
             raise typer.Exit(130) from None
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     if store is not None and run_id is not None:
         store.finish_run(run_id, "finished")
     console.print(

@@ -172,3 +172,19 @@ def test_max_batches_gives_valid_decisions(tiny: Warehouse, random_net) -> None:
     capped = NeurADPPolicy(random_net(tiny, 5), max_batches=2)
     r = _day(tiny, capped)
     assert r["filled"] > 0 and r["fallbacks"] == 0
+
+
+def test_training_resumes_from_checkpoint(tiny: Warehouse, tmp_path: Path) -> None:
+    """A training run resumed from its checkpoint continues with the same weights, replay buffer and day count."""
+    cfg = TrainConfig(days=2, learn_start=8, eval_every=5, eval_days=1)
+    first = Trainer(tiny, cfg, tmp_path / "run")
+    first.train_day(0)
+    first.state.days_done = 1
+    first.save_checkpoint()
+    again = Trainer(tiny, cfg, tmp_path / "run")
+    assert again.load_checkpoint()
+    assert again.state.days_done == 1 and len(again.buffer) == len(first.buffer)
+    for a, b in zip(first.net.parameters(), again.net.parameters(), strict=True):
+        assert torch.equal(a, b)
+    state = again.train()
+    assert state.days_done == 2 and (tmp_path / "run.pt").exists() and (tmp_path / "run.json").exists()
