@@ -34,7 +34,7 @@ class Settings(BaseSettings):
     api_key: str = DEV_API_KEY
     default_warehouse: str | None = None
     default_warehouse_id: str = "default"
-    model_path: str = "models"
+    model_path: str = "models"  # a folder (its neuradp-baseline.pt is the default) or one model file
     solver_time_limit_s: float = Field(1.0, gt=0)
     log_level: str = "info"
     max_body_bytes: int = Field(2_000_000, gt=0)

@@ -97,13 +97,26 @@ class PolicyProvider:
         self._boxes: dict[tuple[str, str | None, float], PolicyBox] = {}
         self._lock = threading.Lock()
 
-    def model_path(self, model: str | None) -> str:
-        base = Path(self.settings.model_path)
+    def model_path(self, model: str | None) -> str | None:
+        """The model file for a warehouse's ``model`` name: inside the model folder (``DISPATCH_MODEL_PATH``,
+        a folder or one file); None = the policy's shipped default."""
+        base = Path(self.settings.model_path) if self.settings.model_path else None
+        folder = base if base is not None and base.is_dir() else (base.parent if base is not None else None)
         if model is None:
+            if base is None:
+                return None
+            if base.is_dir():
+                from app.policies.neuradp.model import DEFAULT_MODEL
+
+                return str(base / DEFAULT_MODEL.name)
             return str(base)
         if not re.fullmatch(r"[A-Za-z0-9_.-]+", model) or model.startswith("."):
             raise InputError.at(("body", "policy", "model"), "must be a model file name inside the model folder")
-        return str(base / model if base.is_dir() or not base.exists() else base.parent / model)
+        if folder is None:
+            from app.policies.neuradp.model import DEFAULT_MODEL
+
+            folder = DEFAULT_MODEL.parent
+        return str(folder / model)
 
     def get(self, name: str, model: str | None, time_limit_s: float | None) -> PolicyBox:
         limit = float(time_limit_s or self.settings.solver_time_limit_s)
@@ -188,6 +201,13 @@ class DispatchService:
 
     def _create_sync(self, cfg: WarehouseConfig) -> WarehouseEngine:
         box = self.policies.get(cfg.policy, cfg.model, cfg.time_limit_s)
+        check = getattr(box.policy, "check", None)
+        if callable(check):  # a value model trained for another warehouse is refused now, not at the first epoch
+            try:
+                with box.lock:
+                    check(cfg.warehouse)
+            except ValueError as exc:
+                raise InputError.at(("body", "policy", "model"), str(exc)) from None
         with self.sessions() as s, s.begin():
             if repo.get_warehouse(s, warehouse_id=cfg.id) is not None:
                 raise WarehouseExists(cfg.id)
