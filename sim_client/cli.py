@@ -21,6 +21,7 @@ from sim_client.fleet import FleetError
 from sim_client.orders_io import OrdersFileError, parse_column_map
 from sim_client.train_cli import train
 from sim_client.results_cli import results_app
+from sim_client.watch_cli import serve, watch
 
 app = typer.Typer(
     help="Simulator client: generates order days, replays them against dispatch policies, stores results in SQLite.",
@@ -32,6 +33,8 @@ out = Console(width=None if sys.stdout.isatty() else 160)
 err = Console(stderr=True)
 app.command("train")(train)
 app.add_typer(results_app, name="results", help="Read stored runs back: list, show RUN, compare RUN RUN [RUN...].")
+app.command("watch")(watch)
+app.command("serve")(serve)
 
 USER_ERRORS = (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, KeyError, OSError)
 
