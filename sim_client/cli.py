@@ -165,14 +165,35 @@ def replay_cmd(
     hold_reward: Annotated[
         str, typer.Option(help="Myopic-ILP hold score: zero, or route (= -minutes left on the current route)")
     ] = "zero",
+    transport: Annotated[
+        str,
+        typer.Option(help="embedded (the service app in-process), http (needs --url), or direct (policies called in-process, no service)"),
+    ] = "embedded",
+    url: Annotated[str | None, typer.Option(help="drive a running service over HTTP, e.g. http://127.0.0.1:8000")] = None,
 ) -> None:
     """Replay days per policy and print the paper-style comparison; every finished day is stored."""
-    from sim_client.replay import DaySource, ReplaySpec, orders_source, pct_increase, run_replay, summarise
+    from sim_client.replay import (
+        DaySource,
+        ReplaySpec,
+        close_dispatchers,
+        orders_source,
+        pct_increase,
+        run_replay,
+        summarise,
+    )
 
     sc = _scenario(scenario_name)
     names = _resolve_policies(policy, model)
     if hold_reward not in ("zero", "route"):
         fail(f"--hold-reward must be 'zero' or 'route', got {hold_reward!r}")
+    if url:
+        transport = "http"
+    if transport not in ("embedded", "http", "direct"):
+        fail(f"--transport must be embedded, http or direct, got {transport!r}")
+    if transport == "http" and not url:
+        fail("--transport http needs --url http://HOST:PORT")
+    if transport != "direct" and hold_reward != "zero":
+        fail("--hold-reward is an experiment option of the direct transport (add --transport direct)")
     kwargs: dict[str, dict[str, Any]] = {"myopic-ilp": {"time_limit_s": time_limit, "hold_reward": hold_reward}}
     kwargs["neuradp"] = {"time_limit_s": time_limit, **({"model_path": model} if model else {})}
     try:
@@ -186,6 +207,8 @@ def replay_cmd(
             fleet_file=str(fleet) if fleet else None,
             columns=parse_column_map(columns),
             policy_kwargs=kwargs,
+            transport=transport,
+            url=url,
         )
         source = DaySource(spec)  # parses and validates every input before anything is written
         from app.policies.registry import make_policy
@@ -215,7 +238,14 @@ def replay_cmd(
                     code_version=code_version(),
                     orders_source=orders_source(spec),
                     fleet_source=str(fleet.resolve()) if fleet else None,
-                    params={"time_limit_s": time_limit, "jobs": jobs, "hold_reward": hold_reward, "first_day": first_day},
+                    params={
+                        "time_limit_s": time_limit,
+                        "jobs": jobs,
+                        "hold_reward": hold_reward,
+                        "first_day": first_day,
+                        "transport": transport,
+                        "url": url,
+                    },
                 )
         except Exception as exc:  # an unusable --db URL is a user error
             fail(f"results database {db or 'default'}: {str(exc).splitlines()[0]}")
@@ -245,7 +275,11 @@ def replay_cmd(
     except KeyboardInterrupt:
         status = "interrupted"
         err.print("interrupted: the days already finished are kept")
+    except Exception as exc:  # the service refused a request or could not be reached
+        status = "failed"
+        err.print(f"[bold red]error:[/] {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
     finally:
+        close_dispatchers()
         if store is not None:
             for n in names:
                 store.finish_run(run_ids[n], status)
@@ -296,6 +330,8 @@ def replay_cmd(
             out.print(f"stored as run(s) {', '.join(f'{n}={r}' for n, r in run_ids.items())} in {store.url if store else ''}")
     if status == "interrupted":
         raise typer.Exit(130)
+    if status == "failed":
+        raise typer.Exit(1)
 
 
 def main() -> None:  # pragma: no cover - console entry point

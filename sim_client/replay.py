@@ -10,9 +10,9 @@ days start at 500,000, so training never sees a test day.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import statistics
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,6 +47,9 @@ class ReplaySpec:
     fleet_file: str | None = None
     columns: dict[str, str] = field(default_factory=dict)
     policy_kwargs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: "direct" (policy objects in this process), "embedded" (the service app in-process) or "http"
+    transport: str = "direct"
+    url: str | None = None
 
 
 class DaySource:
@@ -97,15 +100,49 @@ def _source(spec: ReplaySpec) -> DaySource:
     return _SOURCE
 
 
+# one decision maker per (policy, transport) per process: models and the embedded service
+# start once, each day then gets a fresh policy state / a fresh warehouse on the service
+_DISPATCHERS: dict[tuple[str, str, str | None], Policy] = {}
+
+
+def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
+    key = (policy, spec.transport, spec.url)
+    if key not in _DISPATCHERS:
+        if spec.transport == "direct":
+            _DISPATCHERS[key] = make_policy(policy, **spec.policy_kwargs.get(policy, {}))
+        else:
+            from sim_client.transports import make_dispatcher
+
+            opts = {k: v for k, v in spec.policy_kwargs.get(policy, {}).items() if k in ("time_limit_s", "model_path")}
+            if "model_path" in opts:
+                opts["model"] = opts.pop("model_path")
+            _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None)
+    return _DISPATCHERS[key]
+
+
+def close_dispatchers() -> None:
+    """Stop embedded services and HTTP clients of this process."""
+    for d in _DISPATCHERS.values():
+        close = getattr(d, "close", None)
+        if close is not None:
+            close()
+    _DISPATCHERS.clear()
+
+
 def run_one(spec: ReplaySpec, policy: str, i: int, factory: DispatcherFactory | None = None) -> DayResult:
     """Simulate replayed day ``i`` under ``policy``."""
     src = _source(spec)
     day, epochs, fleet = src.day(i)
-    if factory is not None:
-        pol = factory(policy, src.wh, day)
-    else:
-        pol = make_policy(policy, **spec.policy_kwargs.get(policy, {}))
+    pol = factory(policy, src.wh, day) if factory is not None else _dispatcher(spec, policy)
     return simulate_day(src.wh, pol, epochs, fleet, day=day)
+
+
+def _worker_init() -> None:
+    import atexit
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the parent, which stops the pool
+    atexit.register(close_dispatchers)
 
 
 def _run_task(args: tuple[ReplaySpec, str, int]) -> tuple[str, int, DayResult]:
@@ -129,9 +166,16 @@ def run_replay(
         for _, p, i in tasks:
             yield p, i, run_one(spec, p, i, factory)
         return
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        # chunks keep per-process input parsing amortised; results stream back as they finish
-        yield from pool.map(_run_task, tasks, chunksize=1)
+    pool = multiprocessing.Pool(processes=jobs, initializer=_worker_init)
+    try:
+        yield from pool.imap_unordered(_run_task, tasks, chunksize=1)
+    except BaseException:
+        pool.terminate()  # an interrupt stops the workers at once; finished days were already yielded
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()
 
 
 # ---------------------------------------------------------------------- summaries
