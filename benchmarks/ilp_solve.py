@@ -56,20 +56,26 @@ def main() -> None:
     print(f"  one simulated day: median {statistics.median(walls):.2f} s -> 50 days ~ {50 * statistics.median(walls) / 60:.1f} min serial")
 
     big = BASELINE.replace(name="big", humans=25, agvs=25)
-    for limit in (args.limit, 5.0):
+    epochs = []
+    for seed in range(3):
+        wh_b, workers, orders = peak_epoch(big, 100, seed=seed)
+        state = EpochState(wh_b, 180, 900.0, tuple(workers), tuple(orders))
+        t = time.perf_counter()
+        choices = MyopicILP().choices(state)
+        epochs.append((choices, (time.perf_counter() - t) * 1e3))
+    reference = [solve_assignment(c, time_limit_s=30.0) for c, _ in epochs]  # long run: best bound
+    for limit, cap in ((args.limit, None), (5.0, None), (args.limit, 200)):
         rows = []
-        for seed in range(3):
-            wh_b, workers, orders = peak_epoch(big, 100, seed=seed)
-            state = EpochState(wh_b, 180, 900.0, tuple(workers), tuple(orders))
-            t = time.perf_counter()
-            choices = MyopicILP().choices(state)
-            prep = (time.perf_counter() - t) * 1e3
-            n_vars = sum(len(c.batches) for c in choices)
-            res = solve_assignment(choices, time_limit_s=limit)
-            rows.append((prep, res.solve_ms, res.status, res.gap, n_vars))
-        print(f"50 workers x 100 orders, limit {limit} s (3 epochs):")
+        for (choices, prep), ref in zip(epochs, reference, strict=True):
+            n_vars = sum(len(c.batch_scores) for c in choices)
+            res = solve_assignment(choices, time_limit_s=limit, max_batches_per_worker=cap)
+            bound = ref.bound if ref.bound is not None else float("nan")
+            gap = (bound - res.objective) / abs(res.objective) if res.objective else float("nan")
+            rows.append((prep, res.solve_ms, res.status + (" (greedy fallback)" if res.fallback else ""), gap, n_vars))
+        label = f"limit {limit} s" + (f", best {cap} batches per worker" if cap else ", all batches")
+        print(f"50 workers x 100 orders, {label} (3 epochs; gap vs the bound of a 30 s solve):")
         for prep, ms, status, gap, n in rows:
-            print(f"  {n} batch variables: enumeration+scores {prep:.0f} ms, ILP build+solve {ms:.0f} ms, {status}, gap {gap:.4%}")
+            print(f"  {n} batch variables: enumeration+scores {prep:.0f} ms, ILP build+solve {ms:.0f} ms, {status}, gap {gap:.3%}")
         print(f"  ILP median {statistics.median(r[1] for r in rows):.0f} ms, max {p99([r[1] for r in rows]):.0f} ms")
 
 

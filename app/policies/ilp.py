@@ -55,9 +55,11 @@ class Assignment:
 
     @property
     def gap(self) -> float:
-        """Relative optimality gap (0 when proven optimal)."""
-        if self.bound is None or self.optimal:
+        """Relative optimality gap (0 when proven optimal, NaN when no bound is known)."""
+        if self.optimal:
             return 0.0
+        if self.bound is None:
+            return float("nan")
         return max(0.0, self.bound - self.objective) / max(1e-9, abs(self.objective))
 
 
@@ -77,7 +79,7 @@ def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str,
         if gain <= 0 or wi in done:
             continue
         if kind == "assign":
-            orders = workers[wi].batches[j]
+            orders = [int(o) for o in workers[wi].batches[j] if o >= 0]
             if any(o in used for o in orders):
                 continue
             used.update(orders)
@@ -99,52 +101,97 @@ def objective_of(workers: Sequence[WorkerChoices], choices: Sequence[tuple[str, 
     return total
 
 
+def _members(batches: Sequence[Sequence[int]] | np.ndarray) -> np.ndarray:
+    """Batches as an ``(m, width)`` int array of order indices, ``-1`` padded."""
+    if isinstance(batches, np.ndarray):
+        return batches.reshape(batches.shape[0], -1).astype(np.int64, copy=False)
+    width = max((len(b) for b in batches), default=1)
+    out = np.full((len(batches), max(width, 1)), -1, dtype=np.int64)
+    for j, b in enumerate(batches):
+        out[j, : len(b)] = b
+    return out
+
+
 def solve_assignment(
-    workers: Sequence[WorkerChoices], *, time_limit_s: float = 1.0, scale: float = SCALE
+    workers: Sequence[WorkerChoices],
+    *,
+    time_limit_s: float = 1.0,
+    scale: float = SCALE,
+    max_batches_per_worker: int | None = None,
 ) -> Assignment:
-    """Solve the assignment ILP over the workers' candidate actions."""
+    """Solve the assignment ILP over the workers' candidate actions.
+
+    ``max_batches_per_worker`` keeps only each worker's best batches by score (an
+    approximation for very large epochs; None, the default, keeps them all: exact).
+    The model is written straight into CP-SAT's proto with numpy, so building it costs a
+    few microseconds per variable; ``time_limit_s`` bounds the search itself.
+    """
     t0 = time.perf_counter()
     model = cp_model.CpModel()
-    var_info: list[tuple[int, str, int]] = []
-    lits: list[cp_model.IntVar] = []
-    coefs: list[int] = []
-    order_vars: dict[int, list[cp_model.IntVar]] = {}
+    proto = model.proto
+    var_worker: list[np.ndarray] = []
+    var_j: list[np.ndarray] = []
+    var_gain: list[np.ndarray] = []
+    order_members: list[np.ndarray] = []
+    order_vars: list[np.ndarray] = []
+    n = 0
     for wi, wc in enumerate(workers):
-        wvars: list[cp_model.IntVar] = []
-        gains = np.asarray(wc.batch_scores, dtype=np.float64) - wc.hold_score
-        igains = np.rint(gains * scale).astype(np.int64)
-        for j, orders in enumerate(wc.batches):
-            if igains[j] <= 0:
-                continue  # never better than holding: cannot be part of a strictly better answer
-            v = model.new_bool_var("")
-            wvars.append(v)
-            var_info.append((wi, "assign", j))
-            lits.append(v)
-            coefs.append(int(igains[j]))
-            for o in orders:
-                order_vars.setdefault(o, []).append(v)
+        first = n
+        scores = np.asarray(wc.batch_scores, dtype=np.float64)
+        if scores.size:
+            gains = np.rint((scores - wc.hold_score) * scale).astype(np.int64)
+            keep = np.flatnonzero(gains > 0)  # never better than holding: never strictly improves an answer
+            if max_batches_per_worker is not None and keep.size > max_batches_per_worker:
+                top = np.argpartition(-gains[keep], max_batches_per_worker - 1)[:max_batches_per_worker]
+                keep = np.sort(keep[top])
+            if keep.size:
+                members = _members(wc.batches)[keep]
+                ids = np.arange(n, n + keep.size, dtype=np.int64)
+                var_worker.append(np.full(keep.size, wi, dtype=np.int64))
+                var_j.append(keep)
+                var_gain.append(gains[keep])
+                order_members.append(members.ravel())
+                order_vars.append(np.repeat(ids, members.shape[1]))
+                n += keep.size
         if wc.charge_score is not None:
             g = int(round((wc.charge_score - wc.hold_score) * scale))
             if g > 0:
-                v = model.new_bool_var("")
-                wvars.append(v)
-                var_info.append((wi, "charge", -1))
-                lits.append(v)
-                coefs.append(g)
-        if len(wvars) > 1:
-            model.add_at_most_one(wvars)
-    for vs in order_vars.values():
-        if len(vs) > 1:
-            model.add_at_most_one(vs)
-    if not lits:
+                var_worker.append(np.array([wi]))
+                var_j.append(np.array([-2]))  # -2 marks the charge variable
+                var_gain.append(np.array([g]))
+                n += 1
+        if n - first > 1:
+            proto.constraints.add().at_most_one.literals.extend(range(first, n))
+    if n == 0:
         choices: list[tuple[str, int]] = [("hold", -1)] * len(workers)
         obj = objective_of(workers, choices)
         return Assignment(choices, obj, True, False, (time.perf_counter() - t0) * 1e3, "TRIVIAL", obj)
-    model.maximize(cp_model.LinearExpr.weighted_sum(lits, coefs))
+    for _ in range(n):
+        proto.variables.add().domain.extend((0, 1))
+    if order_members:
+        om = np.concatenate(order_members)
+        ov = np.concatenate(order_vars)
+        valid = om >= 0
+        om, ov = om[valid], ov[valid]
+        order = np.argsort(om, kind="stable")
+        om, ov = om[order], ov[order]
+        cuts = np.flatnonzero(np.diff(om)) + 1
+        for group in np.split(ov, cuts):
+            if group.size > 1:
+                proto.constraints.add().at_most_one.literals.extend(group.tolist())
+    worker_of = np.concatenate(var_worker)
+    j_of = np.concatenate(var_j)
+    gain_of = np.concatenate(var_gain)
+    # CP-SAT minimises: maximise sum(gain * x) as minimise sum(-gain * x), reported scaled by -1
+    proto.objective.vars.extend(range(n))
+    proto.objective.coeffs.extend((-gain_of).tolist())
+    proto.objective.scaling_factor = -1.0
     greedy, _ = greedy_assignment(workers)
-    hinted = {(wi, k, j) for wi, (k, j) in enumerate(greedy) if k != "hold"}
-    for v, info in zip(lits, var_info, strict=True):
-        model.add_hint(v, info in hinted)
+    lookup = {(int(w), int(j)): v for v, (w, j) in enumerate(zip(worker_of, j_of, strict=True))}
+    hinted = (lookup.get((wi, j if k == "assign" else -2)) for wi, (k, j) in enumerate(greedy) if k != "hold")
+    hint = [h for h in hinted if h is not None]
+    proto.solution_hint.vars.extend(hint)
+    proto.solution_hint.values.extend([1] * len(hint))
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = 1
     solver.parameters.random_seed = 0
@@ -155,10 +202,11 @@ def solve_assignment(
     status = solver.solve(model)
     name = solver.status_name(status)
     if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        values = np.asarray(solver.response_proto.solution, dtype=np.int64)
         choices = [("hold", -1)] * len(workers)
-        for v, (wi, kind, j) in zip(lits, var_info, strict=True):
-            if solver.boolean_value(v):
-                choices[wi] = (kind, j)
+        for v in np.flatnonzero(values[:n]):
+            wi, j = int(worker_of[v]), int(j_of[v])
+            choices[wi] = ("charge", -1) if j == -2 else ("assign", j)
         obj = objective_of(workers, choices)
         hold_total = sum(wc.hold_score for wc in workers)
         bound = solver.best_objective_bound / scale + hold_total
