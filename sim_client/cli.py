@@ -19,8 +19,8 @@ from app.domain.layout import LayoutError
 from app.domain.params import PRESETS, Scenario, ScenarioError, scenario
 from sim_client.fleet import FleetError
 from sim_client.orders_io import OrdersFileError, parse_column_map
-from sim_client.train_cli import train
 from sim_client.results_cli import results_app
+from sim_client.train_cli import train
 from sim_client.watch_cli import serve, watch
 
 app = typer.Typer(

@@ -83,7 +83,7 @@ def read_orders(
     p = Path(path)
     sc = wh.scenario
     try:
-        fh = open(p, newline="")
+        fh = open(p, newline="")  # noqa: SIM115 - closed by the with-block below, after the error mapping
     except OSError as exc:
         raise OrdersFileError(f"orders file {p}: cannot be read ({exc.strerror})") from None
     with fh:

@@ -94,7 +94,7 @@ _SOURCE_KEY: str | None = None
 def _source(spec: ReplaySpec) -> DaySource:
     global _SOURCE, _SOURCE_KEY
     key = repr((spec.scenario, spec.days, spec.seed, spec.first_day, spec.orders_file, spec.fleet_file, spec.columns))
-    if _SOURCE is None or _SOURCE_KEY != key:
+    if _SOURCE is None or key != _SOURCE_KEY:
         _SOURCE = DaySource(spec)
         _SOURCE_KEY = key
     return _SOURCE

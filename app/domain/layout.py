@@ -245,7 +245,7 @@ class Layout:
             raise LayoutError(f"layout: missing field {exc}") from None
         nodes: list[Node] = []
         try:
-            for i, rn in enumerate(sorted(raw_nodes, key=lambda r: int(r["id"]))):
+            for rn in sorted(raw_nodes, key=lambda r: int(r["id"])):
                 kind_raw = rn.get("kind", rn.get("type"))
                 if kind_raw not in _KIND_ALIASES:
                     raise LayoutError(f"layout: node {rn.get('id')} has unknown kind {kind_raw!r}")
