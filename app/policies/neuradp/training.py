@@ -314,6 +314,8 @@ class Trainer:
             "name": name,
             "train_config": asdict(self.cfg),
             "training_days": s.days_done,
+            #: the saved weights are the best evaluated ones, from this many training days
+            "weights_training_day": s.best_day if s.best_day is not None else s.days_done,
             "training_day_indices": [TRAIN_DAY_BASE, TRAIN_DAY_BASE + s.days_done - 1],
             "eval_day_indices": self.eval_days(),
             "order_seed": self.cfg.seed,
