@@ -68,10 +68,11 @@ def main() -> None:
     ap.add_argument("--first-day", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--model", default=None)
+    ap.add_argument("--max-batches", type=int, default=None, help="cap NeurADP's batches per worker (default: all)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     wh = Warehouse.from_scenario(scenario(a.scenario))
-    timed = Timed(NeurADPPolicy.from_model(a.model, warehouse=wh), MyopicILP())
+    timed = Timed(NeurADPPolicy.from_model(a.model, warehouse=wh, max_batches=a.max_batches), MyopicILP())
     gen = OrderGenerator(wh.scenario, a.seed)
     for d in range(a.first_day, a.first_day + a.days):
         simulate_day(wh, timed, gen.day(d), generate_fleet(wh, a.seed, d), day=d)

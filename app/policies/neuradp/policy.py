@@ -78,6 +78,9 @@ class NeurADPPolicy:
 
     ``max_batches`` (default None: every feasible batch, as in training) keeps only each
     worker's best batches by immediate score, to bound the work of a very busy epoch.
+    Measured (benchmarks/neuradp_latency.py, held-out eval days 500,000-500,004): a cap of
+    40 brings the p99 decision time under 50 ms but fills about 25 orders a day fewer, so
+    it is off by default.
     """
 
     def __init__(
