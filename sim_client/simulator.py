@@ -16,10 +16,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 from app.domain.dynamics import InvalidDecision, advance, apply_action
-from app.domain.feasibility import plan_route
-from app.domain.model import HOLD, Action, ActionKind, Order, Worker, WorkerKind
+from app.domain.model import Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
-from app.policies.base import Decision, EpochState, Policy
+from app.policies.base import EpochState, Policy, validate_decision
+
+__all__ = ["DayResult", "InvalidDecision", "simulate_day", "validate_decision"]
 
 
 @dataclass
@@ -53,35 +54,6 @@ def _p99(xs: Sequence[float]) -> float:
         return 0.0
     s = sorted(xs)
     return s[min(len(s) - 1, int(round(0.99 * (len(s) - 1))))]
-
-
-def validate_decision(wh: Warehouse, state: EpochState, decision: Decision) -> dict[str, Action]:
-    """Check a policy's answer and return the actions to apply (routes re-planned by the domain)."""
-    ids = {w.id for w in state.workers}
-    unknown = set(decision.actions) - ids
-    if unknown:
-        raise InvalidDecision(f"epoch {state.epoch}: decisions for unknown workers {sorted(unknown)}")
-    offered = {o.id for o in state.orders}
-    used: set[str] = set()
-    out: dict[str, Action] = {}
-    for w in state.workers:
-        a = decision.actions.get(w.id, HOLD)
-        if a.kind is ActionKind.ASSIGN:
-            assert a.batch is not None
-            for o in a.batch.orders:
-                if o.id not in offered:
-                    raise InvalidDecision(f"epoch {state.epoch}: order {o.id} is not offered this epoch")
-                if o.id in used:
-                    raise InvalidDecision(f"epoch {state.epoch}: order {o.id} assigned twice")
-                used.add(o.id)
-            planned = plan_route(wh, w, a.batch.orders, state.now)
-            if planned is None:
-                raise InvalidDecision(f"epoch {state.epoch}: infeasible batch for worker {w.id}")
-            a = Action(ActionKind.ASSIGN, planned)
-        elif a.kind is ActionKind.CHARGE and (w.kind is not WorkerKind.AGV or not w.idle):
-            raise InvalidDecision(f"epoch {state.epoch}: worker {w.id} cannot charge now")
-        out[w.id] = a
-    return out
 
 
 def simulate_day(

@@ -26,13 +26,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from app.domain.dynamics import InvalidDecision, advance, apply_action
+from app.domain.dynamics import advance, apply_action
 from app.domain.feasibility import plan_route
-from app.domain.model import HOLD, Action, ActionKind, Order, Worker, WorkerKind
+from app.domain.model import Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 from app.engine.config import WarehouseConfig
 from app.engine.errors import InputError
-from app.policies.base import Decision, EpochState, GreedyNearestPolicy, Policy
+from app.policies.base import Decision, EpochState, GreedyNearestPolicy, Policy, validate_decision
 
 EPS = 1e-9
 
@@ -300,12 +300,12 @@ class WarehouseEngine:
         fallback_reason = None
         try:
             decision = self.policy.decide(state)
-            actions = self._validated(state, decision)
+            actions = validate_decision(self.wh, state, decision)
         except Exception as exc:  # a policy failure must not lose the epoch: answer greedily, flagged
             fallback_reason = f"{type(exc).__name__}: {exc}"
             decision = self._fallback.decide(state)
             decision.fallback = True
-            actions = self._validated(state, decision)
+            actions = validate_decision(self.wh, state, decision)
         solve_ms = (_time.perf_counter() - t0) * 1000.0
 
         planned: list[Worker] = []
@@ -380,34 +380,6 @@ class WarehouseEngine:
         changed_recs = [changed[i] for i in changed if i not in new_ids]
         next_state = EngineState(tuple(planned), orders, int(inp.epoch), now)
         return StepResult(next_state, response, new_recs, changed_recs, summary)
-
-    def _validated(self, state: EpochState, decision: Decision) -> dict[str, Action]:
-        """The policy's actions checked against the domain (routes re-planned by ``plan_route``)."""
-        wh = self.wh
-        ids = {w.id for w in state.workers}
-        unknown = set(decision.actions) - ids
-        if unknown:
-            raise InvalidDecision(f"decisions for unknown workers {sorted(unknown)}")
-        offered = {o.id for o in state.orders}
-        used: set[str] = set()
-        out: dict[str, Action] = {}
-        for w in state.workers:
-            a = decision.actions.get(w.id, HOLD)
-            if a.kind is ActionKind.ASSIGN:
-                if a.batch is None or not a.batch.orders:
-                    raise InvalidDecision(f"worker {w.id}: assign without orders")
-                for o in a.batch.orders:
-                    if o.id not in offered or o.id in used:
-                        raise InvalidDecision(f"order {o.id} not offered or assigned twice")
-                    used.add(o.id)
-                batch = plan_route(wh, w, a.batch.orders, state.now)
-                if batch is None:
-                    raise InvalidDecision(f"infeasible batch for worker {w.id}")
-                a = Action(ActionKind.ASSIGN, batch)
-            elif a.kind is ActionKind.CHARGE and (w.kind is not WorkerKind.AGV or not w.idle):
-                raise InvalidDecision(f"worker {w.id} cannot charge now")
-            out[w.id] = a
-        return out
 
     # ------------------------------------------------------------------ views
     def snapshot(self) -> dict[str, Any]:

@@ -7,8 +7,9 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Protocol, runtime_checkable
 
-from app.domain.feasibility import BatchOptions, EpochOrders, enumerate_batches
-from app.domain.model import Action, Order, Worker
+from app.domain.dynamics import InvalidDecision
+from app.domain.feasibility import BatchOptions, EpochOrders, enumerate_batches, plan_route
+from app.domain.model import CHARGE, HOLD, Action, ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 
 
@@ -59,8 +60,6 @@ class HoldPolicy:
     name = "hold"
 
     def decide(self, state: EpochState) -> Decision:
-        from app.domain.model import HOLD
-
         return Decision({w.id: HOLD for w in state.workers})
 
 
@@ -76,8 +75,6 @@ class GreedyNearestPolicy:
         self.charge_below = charge_below
 
     def decide(self, state: EpochState) -> Decision:
-        from app.domain.model import CHARGE, HOLD, ActionKind, WorkerKind
-
         actions: dict[str, Action] = {}
         taken: set[int] = set()
         singles: list[dict[int, int]] = []
@@ -107,3 +104,39 @@ class GreedyNearestPolicy:
 
 def by_id(workers: Sequence[Worker]) -> dict[str, Worker]:
     return {w.id: w for w in workers}
+
+
+def validate_decision(wh: Warehouse, state: EpochState, decision: Decision) -> dict[str, Action]:
+    """Check a policy's answer against the domain and return the actions to apply.
+
+    Every batch is re-planned by :func:`plan_route` (so the route applied is the domain's);
+    an unknown worker, an order not offered or assigned twice, an infeasible batch, or a
+    charge for a human or a busy AGV raises :class:`InvalidDecision`. Shared by the
+    simulator and the service engine.
+    """
+    ids = {w.id for w in state.workers}
+    unknown = set(decision.actions) - ids
+    if unknown:
+        raise InvalidDecision(f"epoch {state.epoch}: decisions for unknown workers {sorted(unknown)}")
+    offered = {o.id for o in state.orders}
+    used: set[str] = set()
+    out: dict[str, Action] = {}
+    for w in state.workers:
+        a = decision.actions.get(w.id, HOLD)
+        if a.kind is ActionKind.ASSIGN:
+            if a.batch is None or not a.batch.orders:
+                raise InvalidDecision(f"epoch {state.epoch}: worker {w.id}: assign without orders")
+            for o in a.batch.orders:
+                if o.id not in offered:
+                    raise InvalidDecision(f"epoch {state.epoch}: order {o.id} is not offered this epoch")
+                if o.id in used:
+                    raise InvalidDecision(f"epoch {state.epoch}: order {o.id} assigned twice")
+                used.add(o.id)
+            planned = plan_route(wh, w, a.batch.orders, state.now)
+            if planned is None:
+                raise InvalidDecision(f"epoch {state.epoch}: infeasible batch for worker {w.id}")
+            a = Action(ActionKind.ASSIGN, planned)
+        elif a.kind is ActionKind.CHARGE and (w.kind is not WorkerKind.AGV or not w.idle):
+            raise InvalidDecision(f"epoch {state.epoch}: worker {w.id} cannot charge now")
+        out[w.id] = a
+    return out

@@ -2,39 +2,16 @@
 
 from __future__ import annotations
 
-import os
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
 from fastapi import FastAPI
+from service_helpers import API_KEY, Server, make_settings
 
 from app.main import create_app
 from app.settings import Settings
-
-API_KEY = "test-key"
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def fleet(humans: int = 2, agvs: int = 2) -> list[dict[str, Any]]:
-    """A small fleet on the grid-10x10 preset (shelf nodes 11..88)."""
-    out: list[dict[str, Any]] = [{"id": f"h{i}", "kind": "human", "node": 11 + i} for i in range(humans)]
-    out += [{"id": f"a{i}", "kind": "agv", "node": 21 + i, "battery": 90.0} for i in range(agvs)]
-    return out
-
-
-def warehouse_body(wid: str = "w1", policy: str = "myopic-ilp", **extra: Any) -> dict[str, Any]:
-    return {"id": wid, "layout": "grid-10x10", "fleet": fleet(), "policy": {"name": policy}, **extra}
-
-
-def make_settings(tmp_path: Path, **kw: Any) -> Settings:
-    return Settings(database_url=f"sqlite:///{tmp_path / 'dispatch.db'}", api_key=API_KEY, log_level="warning", **kw)
 
 
 @pytest.fixture
@@ -53,69 +30,6 @@ async def app(settings: Settings) -> AsyncIterator[FastAPI]:
 async def client(app: FastAPI) -> AsyncIterator[httpx.AsyncClient]:
     async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://test", headers={"X-API-Key": API_KEY}) as c:
         yield c
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """``uvicorn app.main:app`` in a subprocess on 127.0.0.1 (settings through DISPATCH_* variables)."""
-
-    def __init__(self, db: Path, port: int | None = None, **env: str) -> None:
-        self.db = db
-        self.port = port or free_port()
-        self.env = {
-            **os.environ,
-            "DISPATCH_DATABASE_URL": f"sqlite:///{db}",
-            "DISPATCH_API_KEY": API_KEY,
-            "DISPATCH_LOG_LEVEL": "warning",
-            **env,
-        }
-        self.proc: subprocess.Popen[bytes] | None = None
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def start(self, timeout: float = 30.0) -> Server:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"],
-            cwd=ROOT,
-            env=self.env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-        )
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"uvicorn exited: {self.proc.stderr.read().decode() if self.proc.stderr else ''}")
-            try:
-                if httpx.get(f"{self.url}/readyz", timeout=1.0).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        raise RuntimeError("uvicorn did not become ready")
-
-    def kill(self) -> None:
-        """SIGKILL: no shutdown handlers run."""
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.proc is not None and self.proc.stderr is not None:
-            self.proc.stderr.close()
 
 
 @pytest.fixture

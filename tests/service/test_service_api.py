@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import httpx
 import pytest
-from conftest import API_KEY, fleet, make_settings, warehouse_body
+from service_helpers import API_KEY, fleet, make_settings, warehouse_body
 from sqlalchemy import func, select
 
 from app.db.service_models import ServiceEpoch, ServiceOrder

@@ -12,7 +12,7 @@ import httpx
 import pytest
 import typer
 import websockets
-from conftest import API_KEY, Server, warehouse_body
+from service_helpers import API_KEY, Server, warehouse_body
 from typer.testing import CliRunner
 from websockets.exceptions import InvalidStatus
 
