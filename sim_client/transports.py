@@ -33,6 +33,7 @@ import httpx
 from app.domain.layout import PRESET_NAMES, load_layout
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order
 from app.domain.warehouse import Warehouse
+from app.engine.config import PARAMETER_FIELDS
 from app.policies.base import Decision, EpochState
 
 T = TypeVar("T")
@@ -108,23 +109,7 @@ def warehouse_definition(wh: Warehouse, state: EpochState, policy: str, policy_o
     """The service's warehouse definition of the simulated floor: layout, parameters, fleet, policy."""
     sc = wh.scenario
     layout: Any = sc.layout if sc.layout in PRESET_NAMES and load_layout(sc.layout) == wh.layout else wh.layout.to_dict()
-    params: dict[str, Any] = {
-        k: getattr(sc, k)
-        for k in (
-            "epoch_minutes",
-            "horizon_minutes",
-            "max_delay",
-            "battery_drain",
-            "charge_rate",
-            "human_edge_minutes",
-            "agv_edge_minutes",
-            "human_capacity",
-            "agv_capacity",
-            "human_only_share",
-            "arrival_multiplier",
-            "arrival_profile",
-        )
-    }
+    params: dict[str, Any] = {k: getattr(sc, k) for k in PARAMETER_FIELDS if k != "reward_beta"}
     if sc.reward_beta is not None:
         params["reward_beta"] = sc.reward_beta
     fleet = [{"id": w.id, "kind": w.kind.value, "node": w.node, "capacity": w.capacity, "battery": w.battery} for w in state.workers]

@@ -24,6 +24,7 @@ from app.api.schemas import (
 )
 from app.db import service_repo as repo
 from app.domain.model import WorkerKind
+from app.engine.config import PARAMETER_FIELDS
 from app.engine.core import WarehouseEngine
 from app.engine.errors import NotFound
 
@@ -38,20 +39,7 @@ Limit = Query(50, ge=1, le=500)
 
 def warehouse_out(eng: WarehouseEngine) -> WarehouseOut:
     cfg, sc, lay = eng.config, eng.wh.scenario, eng.wh.layout
-    params = {
-        k: getattr(sc, k)
-        for k in (
-            "epoch_minutes",
-            "horizon_minutes",
-            "max_delay",
-            "battery_drain",
-            "charge_rate",
-            "human_edge_minutes",
-            "agv_edge_minutes",
-            "human_capacity",
-            "agv_capacity",
-        )
-    }
+    params = {k: getattr(sc, k) for k in PARAMETER_FIELDS if k != "reward_beta"}
     params["reward_beta"] = sc.beta
     return WarehouseOut(
         id=cfg.id,

@@ -301,60 +301,15 @@ class Layout:
 
 
 # ---------------------------------------------------------------------- presets
-def grid_layout(rows: int = 10, cols: int = 10) -> Layout:
-    """The authors' grid: rows 0 and ``rows-1`` are cross-aisles, rows between are shelves.
-
-    Node id = ``cols*row + col``; shelf nodes keep only vertical edges. Drop-off at node 0,
-    chargers at the other two corners of the cross-aisle ends (``cols-1`` and ``cols*(rows-1)``).
-    """
-    nodes: list[Node] = []
+def _aisle_grid(rows: int, cols: int, name: str, description: str) -> Layout:
+    """Shelf columns between two cross-aisles: rows 0 and ``rows-1`` are aisles, the rows
+    between are shelf nodes joined only vertically; id = ``cols*row + col``. Drop-off at node 0
+    (row 0, col 0); chargers at the other two ends of the cross-aisles that touch column 0 /
+    row 0: node ``cols-1`` (row 0, last col) and node ``cols*(rows-1)`` (last row, col 0)."""
     last = rows - 1
-    charger_ids = {cols - 1, cols * last}
-    for r in range(rows):
-        for c in range(cols):
-            nid = cols * r + c
-            if nid == 0:
-                kind = NodeKind.DROPOFF
-            elif nid in charger_ids:
-                kind = NodeKind.CHARGER
-            elif r in (0, last):
-                kind = NodeKind.AISLE
-            else:
-                kind = NodeKind.SHELF
-            nodes.append(Node(nid, kind, r, c))
-    edges: list[tuple[int, int, float]] = []
-    for r in range(rows):
-        for c in range(cols):
-            nid = cols * r + c
-            if r in (0, last) and c + 1 < cols:
-                edges.append((nid, nid + 1, 1.0))
-            if r + 1 < rows:
-                edges.append((nid, nid + cols, 1.0))
-    return Layout(
-        name=f"grid-{rows}x{cols}",
-        nodes=tuple(nodes),
-        edges=tuple(edges),
-        dropoff=0,
-        chargers=tuple(sorted(charger_ids)),
-        description=(
-            "The authors' implementation: a grid, rows 0 and last are cross-aisles, shelf nodes "
-            "joined only vertically; drop-off at node 0, chargers at the two other cross-aisle corners."
-        ),
-    )
-
-
-def corridor_layout(corridors: int = 9, locations: int = 20) -> Layout:
-    """The paper's text: ``corridors`` shelf corridors of ``locations`` pick-up nodes each.
-
-    Row 0 is the bottom cross-aisle, row ``locations+1`` the top one; column c is corridor c.
-    Drop-off bottom-left (row 0, col 0); chargers bottom-right (row 0, last col) and top-left
-    (top row, col 0). Node id = ``corridors*row + col``; 30 s per edge at the baseline.
-    """
-    rows = locations + 2
-    cols = corridors
+    chargers = {cols - 1, cols * last}
     nodes: list[Node] = []
-    top = rows - 1
-    chargers = {cols - 1, cols * top}
+    edges: list[tuple[int, int, float]] = []
     for r in range(rows):
         for c in range(cols):
             nid = cols * r + c
@@ -362,29 +317,42 @@ def corridor_layout(corridors: int = 9, locations: int = 20) -> Layout:
                 kind = NodeKind.DROPOFF
             elif nid in chargers:
                 kind = NodeKind.CHARGER
-            elif r in (0, top):
+            elif r in (0, last):
                 kind = NodeKind.AISLE
             else:
                 kind = NodeKind.SHELF
             nodes.append(Node(nid, kind, r, c))
-    edges: list[tuple[int, int, float]] = []
-    for r in range(rows):
-        for c in range(cols):
-            nid = cols * r + c
-            if r in (0, top) and c + 1 < cols:
+            if r in (0, last) and c + 1 < cols:
                 edges.append((nid, nid + 1, 1.0))
             if r + 1 < rows:
                 edges.append((nid, nid + cols, 1.0))
-    return Layout(
-        name=f"corridors-{corridors}x{locations}",
-        nodes=tuple(nodes),
-        edges=tuple(edges),
-        dropoff=0,
-        chargers=tuple(sorted(chargers)),
-        description=(
-            "The paper's text: 9 shelf corridors x 20 pick-up locations between two cross-aisles; "
-            "drop-off bottom-left, chargers bottom-right and top-left."
-        ),
+    return Layout(name=name, nodes=tuple(nodes), edges=tuple(edges), dropoff=0, chargers=tuple(sorted(chargers)), description=description)
+
+
+def grid_layout(rows: int = 10, cols: int = 10) -> Layout:
+    """The authors' grid (``grid-10x10``): 8 shelf rows between two cross-aisles, 80 shelf nodes."""
+    return _aisle_grid(
+        rows,
+        cols,
+        f"grid-{rows}x{cols}",
+        "The authors' implementation: a grid, rows 0 and last are cross-aisles, shelf nodes "
+        "joined only vertically; drop-off at node 0, chargers at the two other cross-aisle corners.",
+    )
+
+
+def corridor_layout(corridors: int = 9, locations: int = 20) -> Layout:
+    """The paper's text (``corridors-9x20``): ``corridors`` corridors of ``locations`` pick-up nodes.
+
+    Row 0 is the bottom cross-aisle, row ``locations+1`` the top one; column c is corridor c.
+    Drop-off bottom-left (row 0, col 0); chargers bottom-right (row 0, last col) and top-left
+    (top row, col 0). Node id = ``corridors*row + col``; 30 s per edge at the baseline.
+    """
+    return _aisle_grid(
+        locations + 2,
+        corridors,
+        f"corridors-{corridors}x{locations}",
+        "The paper's text: 9 shelf corridors x 20 pick-up locations between two cross-aisles; "
+        "drop-off bottom-left, chargers bottom-right and top-left.",
     )
 
 
