@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import statistics
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import bindparam, func, insert, select, update
+from sqlalchemy import Table, bindparam, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.db.service_models import ServiceEpoch, ServiceOrder, ServiceWarehouse, ServiceWorker, utcnow
@@ -107,7 +107,7 @@ def record_epoch(
     """
     now = utcnow()
     session.execute(
-        insert(ServiceEpoch.__table__),
+        insert(cast(Table, ServiceEpoch.__table__)),
         {
             "warehouse_id": warehouse_id,
             "epoch": epoch,
@@ -124,7 +124,7 @@ def record_epoch(
             "created_at": now,
         },
     )
-    orders = ServiceOrder.__table__
+    orders = cast(Table, ServiceOrder.__table__)
     if new_orders:
         session.execute(insert(orders), [{"warehouse_id": warehouse_id, **o} for o in new_orders])
     if changed_orders:
@@ -134,7 +134,7 @@ def record_epoch(
         stmt, params = _update_by_key(ServiceWorker.__table__, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers])
         session.execute(stmt, params)
     session.execute(
-        update(ServiceWarehouse.__table__)
+        update(cast(Table, ServiceWarehouse.__table__))
         .where(ServiceWarehouse.__table__.c.id == warehouse_id)
         .values(last_epoch=epoch, last_time=time, updated_at=now)
     )
@@ -168,8 +168,9 @@ def metrics(session: Session, *, warehouse_id: str) -> dict[str, Any]:
     at_risk = session.scalar(
         select(func.count()).select_from(ServiceOrder).where(ServiceOrder.warehouse_id == warehouse_id, ServiceOrder.at_risk.is_(True))
     )
-    times = [d - a for a, _, d in delivered]
-    on_time = sum(1 for _, dl, d in delivered if d <= dl + 1e-9)
+    done = [(a, dl, d) for a, dl, d in delivered if a is not None and dl is not None and d is not None]
+    times = [d - a for a, _, d in done]
+    on_time = sum(1 for _, dl, d in done if d <= dl + 1e-9)
     ep = session.execute(
         select(ServiceEpoch.agv_battery_mean, ServiceEpoch.agvs_charging, ServiceEpoch.solve_ms, ServiceEpoch.fallback).where(
             ServiceEpoch.warehouse_id == warehouse_id

@@ -120,7 +120,11 @@ class Layout:
         if not self.shelf_nodes:
             raise LayoutError(f"layout {self.name!r}: it has no shelf (pick-up) nodes")
         for i, lst in enumerate(adj):
-            lst.sort(key=lambda nb, i=i: self._neighbour_rank(i, nb[0]))
+
+            def rank(nb: tuple[int, float], u: int = i) -> tuple[int, int]:
+                return self._neighbour_rank(u, nb[0])
+
+            lst.sort(key=rank)
         object.__setattr__(self, "_adjacency", tuple(tuple(lst) for lst in adj))
         # connectivity
         reached = {0}

@@ -316,10 +316,10 @@ class WarehouseEngine:
             pw = apply_action(wh, w, a)
             planned.append(pw)
             stops, drop = route_etas(wh, pw, now)
-            for o in a.orders:
-                assigned.add(o.id)
-                rec = OrderRecord(o, "assigned", int(inp.epoch), worker_id=w.id)
-                orders[o.id] = changed[o.id] = rec
+            for order in a.orders:
+                assigned.add(order.id)
+                rec = OrderRecord(order, "assigned", int(inp.epoch), worker_id=w.id)
+                orders[order.id] = changed[order.id] = rec
             decisions.append(
                 {
                     "worker_id": w.id,
@@ -332,21 +332,21 @@ class WarehouseEngine:
                 }
             )
         unassigned = [o.id for o in new if o.id not in assigned]
-        for o in new:
-            if o.id not in assigned:
-                orders[o.id] = changed[o.id] = OrderRecord(o, "rejected", int(inp.epoch))
+        for order in new:
+            if order.id not in assigned:
+                orders[order.id] = changed[order.id] = OrderRecord(order, "rejected", int(inp.epoch))
 
         # deadline risk: every live order whose planned drop-off is past its deadline
         at_risk: list[str] = []
         for pw, dec in zip(planned, decisions, strict=True):
-            drop = dec["dropoff_eta"]
-            for o in pw.pending + pw.onboard:
-                risky = drop is not None and drop > o.deadline + EPS
-                rec = orders[o.id]
+            eta = dec["dropoff_eta"]
+            for held in pw.pending + pw.onboard:
+                risky = isinstance(eta, (int, float)) and eta > held.deadline + EPS
+                rec = orders[held.id]
                 if risky:
-                    at_risk.append(o.id)
-                if rec.at_risk != risky or o.id in changed:
-                    orders[o.id] = changed[o.id] = replace(rec, at_risk=risky)
+                    at_risk.append(held.id)
+                if rec.at_risk != risky or held.id in changed:
+                    orders[held.id] = changed[held.id] = replace(rec, at_risk=risky)
 
         model_version = self.policy.model_version or decision.info.get("model_version")
         response = {

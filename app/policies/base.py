@@ -49,7 +49,8 @@ class Decision:
 class Policy(Protocol):
     """Anything with a name and ``decide(state) -> Decision``."""
 
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def decide(self, state: EpochState) -> Decision: ...
 

@@ -69,8 +69,10 @@ class ValueNet(nn.Module):
             nn.ELU(),
             nn.Linear(cfg.hidden, 1),
         )
-        nn.init.zeros_(self.mlp[-1].weight)
-        nn.init.zeros_(self.mlp[-1].bias)
+        head = self.mlp[-1]
+        assert isinstance(head, nn.Linear)
+        nn.init.zeros_(head.weight)
+        nn.init.zeros_(head.bias)
 
     def forward(self, nodes: torch.Tensor, floats: torch.Tensor) -> torch.Tensor:
         e = self.emb(nodes).flatten(1)
