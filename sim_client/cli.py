@@ -180,6 +180,7 @@ def replay_cmd(
         pct_increase,
         run_replay,
         summarise,
+        use_policies,
     )
 
     sc = _scenario(scenario_name)
@@ -214,6 +215,7 @@ def replay_cmd(
         from app.policies.registry import make_policy
 
         made = {n: make_policy(n, **kwargs.get(n, {})) for n in names}  # refuses a mismatched model early
+        use_policies(spec, made)
     except USER_ERRORS as exc:
         fail(str(exc).strip("'\""))
     model_version = getattr(made.get("neuradp"), "model_version", None)

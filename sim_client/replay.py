@@ -120,6 +120,13 @@ def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
     return _DISPATCHERS[key]
 
 
+def use_policies(spec: ReplaySpec, policies: dict[str, Policy]) -> None:
+    """Reuse already built policy objects for the direct transport in this process."""
+    if spec.transport == "direct":
+        for name, pol in policies.items():
+            _DISPATCHERS[(name, "direct", None)] = pol
+
+
 def close_dispatchers() -> None:
     """Stop embedded services and HTTP clients of this process."""
     for d in _DISPATCHERS.values():
