@@ -195,9 +195,13 @@ def solve_assignment(
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = 1
     solver.parameters.random_seed = 0
-    # presolve costs more than it saves on these small set-packing models (measured: about
-    # half the solve time without it, same optima; benchmarks/ilp_solve.py)
+    # Measured on these small set-packing models (the 25 largest epochs of a baseline day, all
+    # solved to the same optima): presolve off halves the solve time; probing off halves it
+    # again (median 34 -> 16 ms); linearization level 2 (the set-packing LP) halves the worst
+    # case (101 -> 48 ms).
     solver.parameters.cp_model_presolve = False
+    solver.parameters.cp_model_probing_level = 0
+    solver.parameters.linearization_level = 2
     solver.parameters.max_time_in_seconds = max(0.001, float(time_limit_s))
     status = solver.solve(model)
     name = solver.status_name(status)
