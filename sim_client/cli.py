@@ -173,9 +173,9 @@ def replay_cmd(
 ) -> None:
     """Replay days per policy and print the paper-style comparison; every finished day is stored."""
     from sim_client.replay import (
-        DaySource,
         ReplaySpec,
         close_dispatchers,
+        day_source,
         orders_source,
         pct_increase,
         run_replay,
@@ -211,7 +211,7 @@ def replay_cmd(
             transport=transport,
             url=url,
         )
-        source = DaySource(spec)  # parses and validates every input before anything is written
+        source = day_source(spec)  # parses and validates every input before anything is written
         from app.policies.registry import make_policy
 
         made = {n: make_policy(n, **kwargs.get(n, {})) for n in names}  # refuses a mismatched model early

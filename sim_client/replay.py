@@ -91,7 +91,8 @@ _SOURCE: DaySource | None = None
 _SOURCE_KEY: str | None = None
 
 
-def _source(spec: ReplaySpec) -> DaySource:
+def day_source(spec: ReplaySpec) -> DaySource:
+    """The inputs of ``spec``, parsed once per process (forked workers inherit the parent's)."""
     global _SOURCE, _SOURCE_KEY
     key = repr((spec.scenario, spec.days, spec.seed, spec.first_day, spec.orders_file, spec.fleet_file, spec.columns))
     if _SOURCE is None or key != _SOURCE_KEY:
@@ -138,7 +139,7 @@ def close_dispatchers() -> None:
 
 def run_one(spec: ReplaySpec, policy: str, i: int, factory: DispatcherFactory | None = None) -> DayResult:
     """Simulate replayed day ``i`` under ``policy``."""
-    src = _source(spec)
+    src = day_source(spec)
     day, epochs, fleet = src.day(i)
     pol = factory(policy, src.wh, day) if factory is not None else _dispatcher(spec, policy)
     return simulate_day(src.wh, pol, epochs, fleet, day=day)
