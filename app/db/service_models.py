@@ -12,10 +12,10 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Integer, String, UniqueConstraint
+from sqlalchemy import JSON, BigInteger, Boolean, Float, ForeignKey, Integer, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column
 
-from app.db.base import Base
+from app.db.base import Base, UTCDateTime
 
 ORDER_STATUSES = ("assigned", "picked", "delivered", "rejected")
 
@@ -34,10 +34,10 @@ class ServiceWarehouse(Base):
     name: Mapped[str] = mapped_column(String(128))
     config: Mapped[dict[str, Any]] = mapped_column(JSON)
     policy: Mapped[str] = mapped_column(String(64))
-    last_epoch: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    last_epoch: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
     last_time: Mapped[float | None] = mapped_column(Float, nullable=True)
-    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
-    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow, onupdate=utcnow)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
 
 
 class ServiceEpoch(Base):
@@ -50,7 +50,7 @@ class ServiceEpoch(Base):
     warehouse_id: Mapped[str] = mapped_column(
         String(64), ForeignKey("service_warehouses.id", ondelete="CASCADE"), index=True
     )
-    epoch: Mapped[int] = mapped_column(Integer)
+    epoch: Mapped[int] = mapped_column(BigInteger)
     time: Mapped[float] = mapped_column(Float)
     request_hash: Mapped[str] = mapped_column(String(64))
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
@@ -61,7 +61,7 @@ class ServiceEpoch(Base):
     agv_battery_mean: Mapped[float | None] = mapped_column(Float, nullable=True)
     solve_ms: Mapped[float] = mapped_column(Float)
     fallback: Mapped[bool] = mapped_column(Boolean)
-    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
 
 
 class ServiceOrder(Base):
@@ -79,7 +79,7 @@ class ServiceOrder(Base):
     human_only: Mapped[bool] = mapped_column(Boolean)
     status: Mapped[str] = mapped_column(String(16), index=True)
     worker_id: Mapped[str | None] = mapped_column(String(64), nullable=True)
-    epoch: Mapped[int] = mapped_column(Integer)
+    epoch: Mapped[int] = mapped_column(BigInteger)
     picked_at: Mapped[float | None] = mapped_column(Float, nullable=True)
     delivered_at: Mapped[float | None] = mapped_column(Float, nullable=True)
     at_risk: Mapped[bool] = mapped_column(Boolean, default=False)

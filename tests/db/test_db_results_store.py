@@ -1,4 +1,4 @@
-"""ResultsStore: runs, day results and training evaluations on real SQLite files."""
+"""ResultsStore: runs, day results and training evaluations on real SQLite files and PostgreSQL databases."""
 
 from __future__ import annotations
 
@@ -6,17 +6,12 @@ import math
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
 from app.db.results import ResultsStore, RunNotFound, RunStateError, percent_increase, summarize
-
-
-def _store(tmp_path: Path, name: str = "results.db") -> ResultsStore:
-    return ResultsStore(f"sqlite:///{tmp_path / name}")
 
 
 def _start(store: ResultsStore, **overrides: Any) -> int:
@@ -50,9 +45,9 @@ def _day(day: int, filled: int = 90, seen: int = 100, **extra: Any) -> dict[str,
     }
 
 
-def test_round_trip_start_add_finish_get(tmp_path: Path) -> None:
+def test_round_trip_start_add_finish_get(db_url: str) -> None:
     """A run's metadata and every day's metrics come back from get_run as they were written, days sorted."""
-    store = _store(tmp_path)
+    store = ResultsStore(db_url)
     run_id = _start(store)
     store.add_day(run_id, _day(2, filled=92))
     store.add_day(run_id, _day(0, filled=90))
@@ -69,12 +64,12 @@ def test_round_trip_start_add_finish_get(tmp_path: Path) -> None:
     assert run["day_results"][0]["metrics"]["late"] == 1
     assert run["summary"]["filled_mean"] == pytest.approx(92.0)
     assert run["summary"]["filled_stdev"] == pytest.approx(2.0)
-    assert store.url.endswith("results.db")
+    assert store.url.endswith("results.db") or store.url.startswith("postgresql")
 
 
-def test_a_dead_replay_keeps_its_finished_days(tmp_path: Path) -> None:
+def test_a_dead_replay_keeps_its_finished_days(db_url: str) -> None:
     """A process killed mid-run leaves its committed days readable and its run marked running."""
-    url = f"sqlite:///{tmp_path / 'dead.db'}"
+    url = db_url
     script = textwrap.dedent(
         f"""
         import os
@@ -99,9 +94,9 @@ def test_a_dead_replay_keeps_its_finished_days(tmp_path: Path) -> None:
     assert run is not None and run["status"] == "interrupted" and [d["day"] for d in run["day_results"]] == [0, 1]
 
 
-def test_interrupted_run_refuses_more_days(tmp_path: Path) -> None:
+def test_interrupted_run_refuses_more_days(db_url: str) -> None:
     """After finish_run a run takes no more days, and a second different final status is refused."""
-    store = _store(tmp_path)
+    store = ResultsStore(db_url)
     run_id = _start(store)
     store.add_day(run_id, _day(0))
     store.finish_run(run_id, "interrupted")
@@ -112,9 +107,9 @@ def test_interrupted_run_refuses_more_days(tmp_path: Path) -> None:
         store.finish_run(run_id, "finished")
 
 
-def test_unknown_run_raises_run_not_found(tmp_path: Path) -> None:
+def test_unknown_run_raises_run_not_found(db_url: str) -> None:
     """Writes to a missing run raise RunNotFound (a KeyError) with a readable message; get_run returns None."""
-    store = _store(tmp_path)
+    store = ResultsStore(db_url)
     with pytest.raises(RunNotFound) as info:
         store.add_day(404, _day(0))
     assert isinstance(info.value, KeyError) and str(info.value) == "no run with id 404"
@@ -138,9 +133,9 @@ def test_unknown_run_raises_run_not_found(tmp_path: Path) -> None:
         ({"code_version": None}, "code_version must be a non-empty string"),
     ],
 )
-def test_start_run_validates_its_arguments(tmp_path: Path, overrides: dict[str, Any], message: str) -> None:
+def test_start_run_validates_its_arguments(db_url: str, overrides: dict[str, Any], message: str) -> None:
     """start_run refuses bad arguments with a ValueError naming the field, and writes nothing."""
-    store = _store(tmp_path)
+    store = ResultsStore(db_url)
     with pytest.raises(ValueError, match=message):
         _start(store, **overrides)
     assert store.list_runs() == []
@@ -157,9 +152,9 @@ def test_start_run_validates_its_arguments(tmp_path: Path, overrides: dict[str, 
         ({**_day(0), "filled": 3.5}, "filled must be an integer"),
     ],
 )
-def test_add_day_validates_the_result(tmp_path: Path, result: dict[str, Any], message: str) -> None:
+def test_add_day_validates_the_result(db_url: str, result: dict[str, Any], message: str) -> None:
     """add_day refuses incomplete or inconsistent metrics with a ValueError and stores nothing."""
-    store = _store(tmp_path)
+    store = ResultsStore(db_url)
     run_id = _start(store)
     with pytest.raises(ValueError, match=message):
         store.add_day(run_id, result)
@@ -167,18 +162,18 @@ def test_add_day_validates_the_result(tmp_path: Path, result: dict[str, Any], me
     assert run is not None and run["day_results"] == []
 
 
-def test_add_day_refuses_a_repeated_day(tmp_path: Path) -> None:
+def test_add_day_refuses_a_repeated_day(db_url: str) -> None:
     """The same day cannot be recorded twice for one run."""
-    store = _store(tmp_path)
+    store = ResultsStore(db_url)
     run_id = _start(store)
     store.add_day(run_id, _day(0))
     with pytest.raises(ValueError, match="already has a result for day 0"):
         store.add_day(run_id, _day(0))
 
 
-def test_numpy_and_non_finite_metrics_are_stored_as_json(tmp_path: Path) -> None:
+def test_numpy_and_non_finite_metrics_are_stored_as_json(db_url: str) -> None:
     """numpy scalars become plain numbers and NaN/inf become null, so the metrics stay valid JSON."""
-    store = _store(tmp_path)
+    store = ResultsStore(db_url)
     run_id = _start(store)
     store.add_day(
         run_id,
@@ -191,9 +186,9 @@ def test_numpy_and_non_finite_metrics_are_stored_as_json(tmp_path: Path) -> None
     assert day["metrics"]["spread"] == 1.5 and day["metrics"]["mean_agv_battery"] is None
 
 
-def test_list_runs_latest_first_with_limit_and_kind(tmp_path: Path) -> None:
+def test_list_runs_latest_first_with_limit_and_kind(db_url: str) -> None:
     """list_runs returns the latest runs first, honours limit and kind, and summarises each run's days."""
-    store = _store(tmp_path)
+    store = ResultsStore(db_url)
     first = _start(store, policy="hf-20")
     store.add_day(first, _day(0, filled=80))
     second = _start(store, policy="rf-20")
@@ -208,9 +203,9 @@ def test_list_runs_latest_first_with_limit_and_kind(tmp_path: Path) -> None:
         store.list_runs(kind="other")
 
 
-def test_training_evaluations_round_trip(tmp_path: Path) -> None:
+def test_training_evaluations_round_trip(db_url: str) -> None:
     """Training evaluations are stored for train runs only and come back in order with their extras."""
-    store = _store(tmp_path)
+    store = ResultsStore(db_url)
     train = _start(store, kind="train", policy="neuradp", days=list(range(10)), model_version="m1")
     store.add_training_eval(train, training_day=5, eval_filled_mean=1900.5, loss=0.25, extra={"lr": 1e-3})
     store.add_training_eval(train, training_day=10, eval_filled_mean=None, loss=math.nan)

@@ -1,4 +1,5 @@
-"""Fixtures of the service tests: the real app on a SQLite file in tmp_path, an AsyncClient, a uvicorn subprocess."""
+"""Fixtures of the service tests: the real app on a SQLite file in tmp_path and on a PostgreSQL database
+(``db_url`` is parametrized over both backends), an AsyncClient, a uvicorn subprocess."""
 
 from __future__ import annotations
 
@@ -14,9 +15,17 @@ from app.main import create_app
 from app.settings import Settings
 
 
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """The test's database: a SQLite file in tmp_path, or a fresh database on the session's PostgreSQL server."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'dispatch.db'}"
+    return request.getfixturevalue("pg_server").url("svc")
+
+
 @pytest.fixture
-def settings(tmp_path: Path) -> Settings:
-    return make_settings(tmp_path)
+def settings(tmp_path: Path, db_url: str) -> Settings:
+    return make_settings(tmp_path, database_url=db_url)
 
 
 @pytest.fixture
@@ -33,8 +42,8 @@ async def client(app: FastAPI) -> AsyncIterator[httpx.AsyncClient]:
 
 
 @pytest.fixture
-def server(tmp_path: Path) -> Iterator[Server]:
-    srv = Server(tmp_path / "served.db").start()
+def server(db_url: str) -> Iterator[Server]:
+    srv = Server(Path(db_url.removeprefix("sqlite:///")) if db_url.startswith("sqlite") else db_url).start()
     try:
         yield srv
     finally:

@@ -29,8 +29,10 @@ def warehouse_body(wid: str = "w1", policy: str = "myopic-ilp", **extra: Any) ->
     return {"id": wid, "layout": "grid-10x10", "fleet": fleet(), "policy": {"name": policy}, **extra}
 
 
-def make_settings(tmp_path: Path, **kw: Any) -> Settings:
-    return Settings(database_url=f"sqlite:///{tmp_path / 'dispatch.db'}", api_key=API_KEY, log_level="warning", **kw)
+def make_settings(tmp_path: Path, database_url: str | None = None, **kw: Any) -> Settings:
+    """Settings of a test app: a SQLite file in ``tmp_path`` unless ``database_url`` names another database."""
+    url = database_url or f"sqlite:///{tmp_path / 'dispatch.db'}"
+    return Settings(database_url=url, api_key=API_KEY, log_level="warning", **kw)
 
 
 def free_port() -> int:
@@ -42,12 +44,12 @@ def free_port() -> int:
 class Server:
     """``uvicorn app.main:app`` in a subprocess on 127.0.0.1 (settings through DISPATCH_* variables)."""
 
-    def __init__(self, db: Path, port: int | None = None, **env: str) -> None:
-        self.db = db
+    def __init__(self, db: Path | str, port: int | None = None, **env: str) -> None:
+        self.db = db  # a SQLite file, or a database URL (PostgreSQL)
         self.port = port or free_port()
         self.env = {
             **os.environ,
-            "DISPATCH_DATABASE_URL": f"sqlite:///{db}",
+            "DISPATCH_DATABASE_URL": db if isinstance(db, str) else f"sqlite:///{db}",
             "DISPATCH_API_KEY": API_KEY,
             "DISPATCH_LOG_LEVEL": "warning",
             **env,
