@@ -24,10 +24,13 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from app.api.deps import require_api_key
 from app.api.hub import StreamHub
+from app.api.metrics import metrics as metrics_router
 from app.api.routes import api, default_epoch, health, stream
 from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory, sqlite_file_path
 from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
+from app.logging_setup import configure as configure_logging
+from app.observability import EpochObserver, epoch_hook
 from app.settings import DEV_API_KEY, Settings
 
 log = logging.getLogger("dispatch")
@@ -127,8 +130,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         cfg = settings or Settings()
-        logging.basicConfig(level=cfg.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-        log.setLevel(cfg.log_level.upper())
+        configure_logging(cfg.log_level, cfg.log_format)
         if cfg.api_key == DEV_API_KEY:
             log.warning("DISPATCH_API_KEY is not set: using the development key %r", DEV_API_KEY)
         url = cfg.resolved_database_url()
@@ -138,6 +140,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         service = DispatchService(cfg, session_factory(engine), publish=hub.publish)
         n = service.load_all()
         service.ensure_default()
+        observer = EpochObserver()
+        service.epoch_hooks.append(epoch_hook(observer))
+        app.state.observer = observer
         app.state.settings = cfg
         app.state.hub = hub
         app.state.service = service
@@ -159,6 +164,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(api)
     app.include_router(default_epoch)
     app.include_router(stream)
+    app.include_router(metrics_router)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=[Depends(require_api_key)])
     async def openapi() -> JSONResponse:

@@ -11,13 +11,15 @@
 | ``DISPATCH_LOG_LEVEL`` | ``info`` | logging level |
 | ``DISPATCH_MAX_BODY_BYTES`` | ``2000000`` | requests with a larger body are refused with 413 |
 | ``DISPATCH_STREAM_QUEUE`` | ``64`` | messages buffered per WebSocket subscriber before the oldest are dropped |
+| ``DISPATCH_LOG_FORMAT`` | ``auto`` | ``json`` (one object per line), ``text``, or ``auto``: JSON unless stderr is a terminal |
+| ``DISPATCH_METRICS_REQUIRE_KEY`` | ``true`` | whether ``GET /metrics`` needs the API key |
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -39,6 +41,8 @@ class Settings(BaseSettings):
     log_level: str = "info"
     max_body_bytes: int = Field(2_000_000, gt=0)
     stream_queue: int = Field(64, gt=0)
+    log_format: Literal["auto", "json", "text"] = "auto"
+    metrics_require_key: bool = True
 
     @field_validator("log_level")
     @classmethod

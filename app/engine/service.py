@@ -22,6 +22,7 @@ import json
 import logging
 import re
 import threading
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,7 @@ from app.settings import Settings
 log = logging.getLogger("dispatch.service")
 
 Publish = Callable[[str, dict[str, Any]], None]
+EpochHook = Callable[["WarehouseEngine", StepResult, float], None]  # (engine, result, seconds) after the commit
 
 
 def request_hash(body: Mapping[str, Any]) -> str:
@@ -156,6 +158,7 @@ class DispatchService:
         self._last: dict[str, tuple[int, str, dict[str, Any]]] = {}
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
+        self.epoch_hooks: list[EpochHook] = []  # metrics and the epoch log (app.observability)
 
     # ------------------------------------------------------------------ start-up
     def load_all(self) -> int:
@@ -259,9 +262,16 @@ class DispatchService:
             lt = eng.state.last_time
             if lt is not None and inp.time <= lt:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
+            t0 = time.perf_counter()
             result = await asyncio.to_thread(self._step_and_commit, eng, body, h, inp)
+            elapsed = time.perf_counter() - t0
             eng.state = result.state
             self._last[warehouse_id] = (inp.epoch, h, result.response)
+        for hook in self.epoch_hooks:
+            try:
+                hook(eng, result, elapsed)
+            except Exception:  # an observer must never fail an answered epoch
+                log.exception("epoch hook failed")
         if self.publish is not None:
             self.publish(warehouse_id, self.stream_message(eng, result))
         return result.response, False

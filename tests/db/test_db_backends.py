@@ -12,7 +12,7 @@ from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import BigInteger, DateTime, inspect, insert, select, text
+from sqlalchemy import BigInteger, DateTime, insert, inspect, select, text
 
 import app.db.service_models  # noqa: F401  (registers the service tables)
 from app.db.base import Base

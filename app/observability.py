@@ -1,0 +1,140 @@
+"""Prometheus metrics and the per-epoch log line.
+
+``EpochObserver`` is called by the service after each answered epoch has been committed (not for
+replayed retries): it updates the app's own Prometheus registry and writes one log line with the
+epoch's warehouse, index, policy, latency and counts (a JSON object when the logs are JSON, see
+``app.logging_setup``). ``GET /metrics`` (``app.api.metrics``) renders the registry in the
+Prometheus text exposition format.
+
+Every series is labelled by ``warehouse``:
+
+* ``dispatch_epoch_seconds{warehouse,policy}`` histogram: one epoch, from the decision's start to
+  the commit of its transaction;
+* ``dispatch_solve_seconds{warehouse,policy}`` histogram: the policy's own decision time;
+* ``dispatch_epochs_total{warehouse,policy}``, ``dispatch_fallbacks_total{warehouse,policy}``;
+* ``dispatch_decisions_total{warehouse,action}`` (assign, charge, hold);
+* ``dispatch_orders_total{warehouse,outcome}``: received, assigned, rejected (left unassigned at
+  their epoch), delivered_on_time, delivered_late;
+* ``dispatch_orders_open{warehouse}``, ``dispatch_orders_at_risk{warehouse}``,
+  ``dispatch_last_epoch{warehouse}`` gauges;
+* ``dispatch_model_info{warehouse,policy,model_version}`` = 1 for the model that answers.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
+
+log = logging.getLogger("dispatch.epoch")
+
+EPOCH_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
+EPS = 1e-9
+
+
+class EpochObserver:
+    """The app's metrics (its own registry, so several apps in one process do not mix) and epoch log."""
+
+    def __init__(self, registry: CollectorRegistry | None = None) -> None:
+        self.registry = registry or CollectorRegistry()
+        r = self.registry
+        self.epoch_seconds = Histogram(
+            "dispatch_epoch_seconds", "Epoch latency: decision and database commit", ["warehouse", "policy"], buckets=EPOCH_BUCKETS, registry=r
+        )
+        self.solve_seconds = Histogram(
+            "dispatch_solve_seconds", "The policy's decision (solver) time per epoch", ["warehouse", "policy"], buckets=EPOCH_BUCKETS, registry=r
+        )
+        self.epochs = Counter("dispatch_epochs", "Answered epochs", ["warehouse", "policy"], registry=r)
+        self.fallbacks = Counter("dispatch_fallbacks", "Epochs answered by the greedy fallback", ["warehouse", "policy"], registry=r)
+        self.decisions = Counter("dispatch_decisions", "Worker decisions by action", ["warehouse", "action"], registry=r)
+        self.orders = Counter("dispatch_orders", "Orders by outcome", ["warehouse", "outcome"], registry=r)
+        self.open_orders = Gauge("dispatch_orders_open", "Orders assigned or picked, not delivered", ["warehouse"], registry=r)
+        self.at_risk = Gauge("dispatch_orders_at_risk", "Live orders whose planned drop-off is past their deadline", ["warehouse"], registry=r)
+        self.last_epoch = Gauge("dispatch_last_epoch", "Index of the last answered epoch", ["warehouse"], registry=r)
+        self.model_info = Gauge("dispatch_model_info", "The policy and value model answering a warehouse", ["warehouse", "policy", "model_version"], registry=r)
+        self._models: dict[str, tuple[str, str]] = {}
+
+    # ------------------------------------------------------------------ warehouses
+    def warehouse(self, warehouse_id: str, policy: str, model_version: str | None) -> None:
+        """Declare (or re-declare) the policy and model answering a warehouse."""
+        key = (policy, model_version or "none")
+        old = self._models.get(warehouse_id)
+        if old == key:
+            return
+        if old is not None:
+            self.model_info.remove(warehouse_id, *old)
+        self.model_info.labels(warehouse_id, *key).set(1)
+        self._models[warehouse_id] = key
+
+    # ------------------------------------------------------------------ epochs
+    def epoch(self, warehouse_id: str, response: dict[str, Any], summary: dict[str, Any], changed_orders: list[Any],
+              open_orders: int, seconds: float) -> None:
+        """Record one committed epoch and log its line."""
+        solve = response.get("solve", {})
+        policy = str(solve.get("policy"))
+        self.warehouse(warehouse_id, policy, solve.get("model_version"))
+        self.epoch_seconds.labels(warehouse_id, policy).observe(seconds)
+        self.solve_seconds.labels(warehouse_id, policy).observe(float(solve.get("solve_ms", 0.0)) / 1000.0)
+        self.epochs.labels(warehouse_id, policy).inc()
+        fallback = bool(solve.get("fallback"))
+        if fallback:
+            self.fallbacks.labels(warehouse_id, policy).inc()
+        else:
+            self.fallbacks.labels(warehouse_id, policy).inc(0)  # the series exists from the first epoch
+        actions: dict[str, int] = {"assign": 0, "charge": 0, "hold": 0}
+        for d in response.get("decisions", ()):
+            actions[d["action"]] = actions.get(d["action"], 0) + 1
+        for action, n in actions.items():
+            self.decisions.labels(warehouse_id, action).inc(n)
+        on_time = late = 0
+        for rec in changed_orders:
+            if rec.status == "delivered" and rec.delivered_at is not None:
+                if rec.delivered_at <= rec.order.deadline + EPS:
+                    on_time += 1
+                else:
+                    late += 1
+        rejected = len(response.get("unassigned_order_ids", ()))
+        counts = {
+            "received": int(summary.get("new_orders", 0)),
+            "assigned": int(summary.get("assigned_orders", 0)),
+            "rejected": rejected,
+            "delivered_on_time": on_time,
+            "delivered_late": late,
+        }
+        for outcome, n in counts.items():
+            self.orders.labels(warehouse_id, outcome).inc(n)
+        at_risk = len(response.get("at_risk_order_ids", ()))
+        self.open_orders.labels(warehouse_id).set(open_orders)
+        self.at_risk.labels(warehouse_id).set(at_risk)
+        self.last_epoch.labels(warehouse_id).set(int(response["epoch"]))
+        log.info(
+            "epoch %s of %s: %s in %.1f ms, %d new, %d assigned, %d rejected, %d delivered%s",
+            response["epoch"], warehouse_id, policy, seconds * 1000.0, counts["received"], counts["assigned"], rejected,
+            on_time + late, " (fallback)" if fallback else "",
+            extra={
+                "event": "epoch",
+                "warehouse": warehouse_id,
+                "epoch": int(response["epoch"]),
+                "time": response.get("time"),
+                "policy": policy,
+                "model_version": solve.get("model_version"),
+                "ms": round(seconds * 1000.0, 3),
+                "solve_ms": round(float(solve.get("solve_ms", 0.0)), 3),
+                "fallback": fallback,
+                "orders": counts,
+                "decisions": actions,
+                "open_orders": open_orders,
+                "at_risk": at_risk,
+            },
+        )
+
+
+def epoch_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]
+    """The service's epoch hook feeding ``observer`` (engine, step result, seconds)."""
+
+    def hook(eng: Any, result: Any, seconds: float) -> None:
+        live = sum(1 for r in result.state.orders.values() if r.live)
+        observer.epoch(eng.config.id, result.response, result.summary, result.changed_orders, live, seconds)
+
+    return hook
