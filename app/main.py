@@ -22,6 +22,7 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from sqlalchemy import Engine, event
 from sqlalchemy.exc import SQLAlchemyError
 
+from app.api.dashboard import dashboard, layout_api
 from app.api.deps import require_api_key
 from app.api.hub import StreamHub
 from app.api.metrics import metrics as metrics_router
@@ -165,6 +166,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(default_epoch)
     app.include_router(stream)
     app.include_router(metrics_router)
+    app.include_router(dashboard)
+    app.include_router(layout_api)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=[Depends(require_api_key)])
     async def openapi() -> JSONResponse:

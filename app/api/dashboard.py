@@ -1,0 +1,45 @@
+"""The live map: ``GET /dashboard`` (static page, no build step) and the layout it draws.
+
+The page and its two assets need no key (they hold no data); everything they show comes from
+the keyed API: ``GET /v1/warehouses/{id}/layout`` (nodes with grid coordinates, edges, drop-off,
+chargers), ``/state`` and ``/metrics`` with the ``X-API-Key`` header, and the WebSocket stream.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from fastapi import APIRouter
+from fastapi.responses import FileResponse
+
+from app.api.deps import ApiKey, ServiceDep
+from app.engine.errors import NotFound
+
+STATIC = Path(__file__).resolve().parent.parent / "dashboard"
+ASSETS = {"dashboard.js": "text/javascript", "dashboard.css": "text/css"}
+
+dashboard = APIRouter(tags=["dashboard"])
+layout_api = APIRouter(prefix="/v1", dependencies=[ApiKey], tags=["reads"])
+
+_NO_CACHE = {"Cache-Control": "no-cache"}
+
+
+@dashboard.get("/dashboard", include_in_schema=False)
+async def dashboard_page() -> FileResponse:
+    """The live map's page."""
+    return FileResponse(STATIC / "index.html", media_type="text/html", headers=_NO_CACHE)
+
+
+@dashboard.get("/dashboard/{asset}", include_in_schema=False)
+async def dashboard_asset(asset: str) -> FileResponse:
+    """The page's script and style sheet (only those two names)."""
+    if asset not in ASSETS:
+        raise NotFound(f"no dashboard asset {asset!r}")
+    return FileResponse(STATIC / asset, media_type=ASSETS[asset], headers=_NO_CACHE)
+
+
+@layout_api.get("/warehouses/{warehouse_id}/layout")
+async def get_layout(warehouse_id: str, service: ServiceDep) -> dict[str, Any]:
+    """The warehouse's graph: nodes (id, kind, grid row/col when known), edges, drop-off and chargers."""
+    return service.get(warehouse_id).wh.layout.to_dict()
