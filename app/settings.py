@@ -1,19 +1,7 @@
-"""Service settings, read from ``DISPATCH_*`` environment variables (or a ``.env`` file).
-
-| variable | default | meaning |
-|---|---|---|
-| ``DISPATCH_DATABASE_URL`` | ``sqlite:///./var/dispatch.db`` | any SQLAlchemy URL; migrated to head at start-up |
-| ``DISPATCH_API_KEY`` | ``dev-key`` (a warning is logged) | the key every request but health/readiness must send in ``X-API-Key`` |
-| ``DISPATCH_DEFAULT_WAREHOUSE`` | unset | a warehouse definition (JSON text or a path to a JSON file) created at start-up if missing, served by ``POST /epoch`` |
-| ``DISPATCH_DEFAULT_WAREHOUSE_ID`` | ``default`` | the id of that warehouse |
-| ``DISPATCH_MODEL_PATH`` | ``models`` | where NeurADP value models are looked up (a file, or a folder holding them) |
-| ``DISPATCH_SOLVER_TIME_LIMIT_S`` | ``1.0`` | the assignment ILP's time limit per epoch; past it the policy falls back (flagged) |
-| ``DISPATCH_LOG_LEVEL`` | ``info`` | logging level |
-| ``DISPATCH_MAX_BODY_BYTES`` | ``2000000`` | requests with a larger body are refused with 413 |
-| ``DISPATCH_STREAM_QUEUE`` | ``64`` | messages buffered per WebSocket subscriber before the oldest are dropped |
-| ``DISPATCH_LOG_FORMAT`` | ``auto`` | ``json`` (one object per line), ``text``, or ``auto``: JSON unless stderr is a terminal |
-| ``DISPATCH_METRICS_REQUIRE_KEY`` | ``true`` | whether ``GET /metrics`` needs the API key |
-"""
+"""Every environment variable of the project is read here, and only here: ``Settings`` (the service)
+and ``Environment`` (the simulator, ``sim_client watch``/``serve``, ``alembic``, the results
+database), both from ``DISPATCH_*`` variables or a ``.env`` file. The one table of them, with
+defaults and meanings, is in docs/api.md ("Start it")."""
 
 from __future__ import annotations
 
@@ -70,3 +58,21 @@ class Settings(BaseSettings):
         if not isinstance(data, dict):
             raise ValueError("DISPATCH_DEFAULT_WAREHOUSE must hold a JSON object")
         return data
+
+
+class Environment(BaseSettings):
+    """The ``DISPATCH_*`` variables the other programs read (the simulator, ``sim_client watch``/``serve``,
+    ``alembic``, the results database): the same names and ``.env`` file as ``Settings``, every field
+    optional, so a client never fails on a service-only setting. The only other place that reads them
+    is ``Settings`` itself."""
+
+    model_config = SettingsConfigDict(env_prefix="DISPATCH_", env_file=".env", extra="ignore")
+
+    database_url: str = ""
+    api_key: str | None = None
+    log_level: str = "info"
+
+
+def environment() -> Environment:
+    """The ``DISPATCH_*`` environment as it is now (read on each call, never cached)."""
+    return Environment()

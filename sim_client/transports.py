@@ -18,7 +18,6 @@ as it does any policy's, so both transports and the direct policy call give the 
 from __future__ import annotations
 
 import asyncio
-import os
 import shutil
 import tempfile
 import threading
@@ -35,6 +34,7 @@ from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order
 from app.domain.warehouse import Warehouse
 from app.engine.config import PARAMETER_FIELDS
 from app.policies.base import Decision, EpochState
+from app.settings import DEV_API_KEY, environment
 
 T = TypeVar("T")
 
@@ -268,7 +268,7 @@ def make_dispatcher(
     if mode == "http":
         if not url:
             raise ValueError("the http transport needs --url http://HOST:PORT")
-        key = api_key or os.environ.get("DISPATCH_API_KEY", "dev-key")
+        key = api_key or environment().api_key or DEV_API_KEY
         client = httpx.Client(base_url=url.rstrip("/"), headers={"X-API-Key": key}, timeout=timeout_s)
         return ServiceDispatcher(client, policy_name, mode="http", policy_options=policy_options)
     client, tmp = embedded_client(database_url=database_url, api_key=api_key or "embedded")

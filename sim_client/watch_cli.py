@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 from typing import Annotated
 from urllib.parse import urlsplit, urlunsplit
 
 import typer
+
+from app.settings import DEV_API_KEY, environment
 
 
 def stream_url(url: str, warehouse: str | None) -> str:
@@ -47,7 +48,7 @@ def format_message(msg: dict) -> str:
 def watch(
     url: Annotated[str, typer.Argument(help="stream URL (ws://HOST:PORT/v1/warehouses/ID/stream) or the service URL with --warehouse")],
     warehouse: Annotated[str | None, typer.Option(help="warehouse id, when URL is the service's base URL")] = None,
-    api_key: Annotated[str | None, typer.Option(envvar="DISPATCH_API_KEY", help="API key (default $DISPATCH_API_KEY)")] = None,
+    api_key: Annotated[str | None, typer.Option(help="API key (default $DISPATCH_API_KEY)")] = None,
     count: Annotated[int | None, typer.Option(help="stop after this many epoch messages")] = None,
     raw: Annotated[bool, typer.Option("--json", help="print each message as JSON")] = False,
 ) -> None:
@@ -56,7 +57,7 @@ def watch(
     from websockets.sync.client import connect
 
     target = stream_url(url, warehouse)
-    key = api_key or os.environ.get("DISPATCH_API_KEY") or "dev-key"
+    key = api_key or environment().api_key or DEV_API_KEY
     seen = 0
     try:
         with connect(target, additional_headers={"X-API-Key": key}, open_timeout=10) as ws:
@@ -91,4 +92,4 @@ def serve(
     """Run the dispatch service (settings from DISPATCH_* variables) with uvicorn."""
     import uvicorn
 
-    uvicorn.run("app.main:app", host=host, port=port, workers=workers, log_level=os.environ.get("DISPATCH_LOG_LEVEL", "info").lower())
+    uvicorn.run("app.main:app", host=host, port=port, workers=workers, log_level=environment().log_level.lower())

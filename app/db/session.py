@@ -6,7 +6,6 @@ environment variable ``DISPATCH_DATABASE_URL`` names another (any SQLAlchemy URL
 
 from __future__ import annotations
 
-import os
 import threading
 from pathlib import Path
 
@@ -37,7 +36,9 @@ class DatabaseUnavailable(RuntimeError):
 
 def default_database_url() -> str:
     """``$DISPATCH_DATABASE_URL`` if set, else a SQLite file ``var/dispatch.db`` under the working directory."""
-    env = os.environ.get(DATABASE_URL_ENV, "").strip()
+    from app.settings import environment
+
+    env = environment().database_url.strip()
     if env:
         return env
     path = Path.cwd() / DEFAULT_DB_RELATIVE_PATH
