@@ -110,22 +110,27 @@ async def delete_warehouse(warehouse_id: str, service: ServiceDep, request: Requ
 
 
 # ---------------------------------------------------------------------- epochs
-async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, response: Response) -> dict[str, Any]:
-    answer, replayed = await service.post_epoch(warehouse_id, body.model_dump(mode="json"), body.to_input())
+Explain = Query(False, description="add `explanation`: per worker the chosen action's immediate and value terms and its best alternatives; why each unassigned order was left")
+
+
+async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, response: Response, explain: bool = False) -> dict[str, Any]:
+    answer, replayed = await service.post_epoch(warehouse_id, body.model_dump(mode="json"), body.to_input(), explain=explain)
     response.headers["Idempotent-Replayed"] = "true" if replayed else "false"
     return answer
 
 
 @api.post("/warehouses/{warehouse_id}/epoch", response_model=EpochResponse, tags=["epochs"])
-async def post_epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, response: Response) -> dict[str, Any]:
+async def post_epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, response: Response, explain: bool = Explain) -> dict[str, Any]:
     """Answer one decision epoch: new orders + worker telemetry in, one decision per worker out."""
-    return await _epoch(warehouse_id, body, service, response)
+    return await _epoch(warehouse_id, body, service, response, explain)
 
 
 @default_epoch.post("/epoch", response_model=EpochResponse)
-async def post_default_epoch(body: EpochRequest, service: ServiceDep, settings: SettingsDep, response: Response) -> dict[str, Any]:
+async def post_default_epoch(
+    body: EpochRequest, service: ServiceDep, settings: SettingsDep, response: Response, explain: bool = Explain
+) -> dict[str, Any]:
     """``POST /v1/warehouses/{DISPATCH_DEFAULT_WAREHOUSE_ID}/epoch``."""
-    return await _epoch(settings.default_warehouse_id, body, service, response)
+    return await _epoch(settings.default_warehouse_id, body, service, response, explain)
 
 
 @api.get("/warehouses/{warehouse_id}/state", tags=["reads"])

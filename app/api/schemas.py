@@ -158,6 +158,37 @@ class SolveInfo(BaseModel):
     fallback_reason: str | None = None
 
 
+class ScoredAction(BaseModel):
+    action: Literal["assign", "charge", "hold"]
+    order_ids: list[str]
+    immediate: float | None = Field(description="the immediate reward term (beta * new orders - minutes to drop-off)")
+    value: float | None = Field(description="the value term (NeurADP: gamma * V(post-decision state); 0 for myopic policies)")
+    score: float | None = Field(description="immediate + value: the assignment ILP's coefficient")
+    taken_by: dict[str, str] = Field(default_factory=dict, description="orders of this alternative that another worker got, and who")
+
+
+class WorkerExplanation(BaseModel):
+    worker_id: str
+    chosen: ScoredAction
+    alternatives: list[ScoredAction] = Field(description="the best other actions it was weighed against, best first")
+    candidates: int = Field(description="how many actions this worker had")
+
+
+class UnassignedReason(BaseModel):
+    order_id: str
+    reason: Literal["no_feasible_worker", "lost_to_better_assignment"]
+    detail: str
+    best_worker: str | None = None
+    best_score: float | None = None
+    worker_chosen_score: float | None = None
+
+
+class Explanation(BaseModel):
+    basis: str = Field(description="what the scores are: the policy's own terms, or immediate rewards only")
+    workers: list[WorkerExplanation]
+    unassigned: list[UnassignedReason]
+
+
 class EpochResponse(BaseModel):
     warehouse_id: str
     epoch: int
@@ -166,6 +197,7 @@ class EpochResponse(BaseModel):
     unassigned_order_ids: list[str]
     at_risk_order_ids: list[str]
     solve: SolveInfo
+    explanation: Explanation | None = Field(None, description="only with ?explain=true")
 
 
 class EpochSummary(BaseModel):

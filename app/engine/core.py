@@ -257,8 +257,11 @@ class WarehouseEngine:
         return out, rerouted
 
     # ------------------------------------------------------------------ step
-    def step(self, inp: EpochInput) -> StepResult:
-        """Answer one epoch; returns the answer and the new state (``self`` is not changed)."""
+    def step(self, inp: EpochInput, explain: bool = False) -> StepResult:
+        """Answer one epoch; returns the answer and the new state (``self`` is not changed).
+
+        ``explain``: add ``explanation`` to the answer (``app.engine.explain``), computed after
+        the decision (not counted in ``solve_ms``)."""
         wh, st = self.wh, self.state
         now = float(inp.time)
         orders = dict(st.orders)
@@ -307,6 +310,12 @@ class WarehouseEngine:
             decision.fallback = True
             actions = validate_decision(self.wh, state, decision)
         solve_ms = (_time.perf_counter() - t0) * 1000.0
+        explanation = None
+        if explain:
+            from app.engine.explain import explain_epoch
+
+            with self.policy.lock:
+                explanation = explain_epoch(self._fallback if fallback_reason else self.policy.policy, state, actions, decision)
 
         planned: list[Worker] = []
         decisions = []
@@ -366,6 +375,8 @@ class WarehouseEngine:
                 "fallback_reason": fallback_reason,
             },
         }
+        if explanation is not None:
+            response["explanation"] = explanation
         agvs = [w for w in planned if w.kind is WorkerKind.AGV]
         summary = {
             "new_orders": len(new),

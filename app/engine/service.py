@@ -244,8 +244,10 @@ class DispatchService:
             self._locks.pop(warehouse_id, None)
 
     # ------------------------------------------------------------------ epochs
-    async def post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput) -> tuple[dict[str, Any], bool]:
-        """Answer an epoch; returns (answer, replayed) where replayed marks a stored answer to a retry."""
+    async def post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False) -> tuple[dict[str, Any], bool]:
+        """Answer an epoch; returns (answer, replayed) where replayed marks a stored answer to a retry.
+
+        ``explain`` adds the explanation to the answer (stored with it: a retry gets the stored answer)."""
         self.get(warehouse_id)
         async with self._lock(warehouse_id):
             eng = self.get(warehouse_id)  # it may have been deleted while we waited
@@ -263,7 +265,7 @@ class DispatchService:
             if lt is not None and inp.time <= lt:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
             t0 = time.perf_counter()
-            result = await asyncio.to_thread(self._step_and_commit, eng, body, h, inp)
+            result = await asyncio.to_thread(self._step_and_commit, eng, body, h, inp, explain)
             elapsed = time.perf_counter() - t0
             eng.state = result.state
             self._last[warehouse_id] = (inp.epoch, h, result.response)
@@ -276,8 +278,8 @@ class DispatchService:
             self.publish(warehouse_id, self.stream_message(eng, result))
         return result.response, False
 
-    def _step_and_commit(self, eng: WarehouseEngine, body: Mapping[str, Any], h: str, inp: EpochInput) -> StepResult:
-        result = eng.step(inp)
+    def _step_and_commit(self, eng: WarehouseEngine, body: Mapping[str, Any], h: str, inp: EpochInput, explain: bool = False) -> StepResult:
+        result = eng.step(inp, explain=explain)
         with self.sessions() as s, s.begin():
             repo.record_epoch(
                 s,

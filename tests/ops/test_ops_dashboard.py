@@ -60,7 +60,7 @@ def _positions(page: Any) -> dict[str, tuple[str, str]]:
 
 
 def test_map_draws_every_worker_and_moves_them_after_an_epoch(browser: Any, replica: Replica, tmp_path: Path) -> None:
-    """The page draws one marker per worker, shows the orders of an epoch, moves workers on the next one, switches warehouses."""
+    """The page draws one marker per worker, shows an epoch's orders, moves workers on the next, explains on click, switches warehouses."""
     with replica.client() as c:
         assert c.post("/v1/warehouses", json=warehouse_body("north", "myopic-ilp", humans=3, agvs=3)).status_code == 201
         assert c.post("/v1/warehouses", json=warehouse_body("south", "greedy", humans=1, agvs=1)).status_code == 201
@@ -82,7 +82,7 @@ def test_map_draws_every_worker_and_moves_them_after_an_epoch(browser: Any, repl
         assert assigned and page.locator("#map [data-order]").count() == len(assigned)
         assert page.locator("#map polyline.route").count() == sum(1 for d in r0.json()["decisions"] if d["route"])
         assert _positions(page) == before  # nobody has moved yet
-        r1 = c.post("/v1/warehouses/north/epoch", json={"epoch": 1, "time": 4.0, "orders": []})
+        r1 = c.post("/v1/warehouses/north/epoch?explain=true", json={"epoch": 1, "time": 4.0, "orders": [{"id": "o9", "node": 44}]})
         assert r1.status_code == 200
         page.wait_for_function("document.querySelector('#status').textContent.includes('epoch 1')", timeout=15000)
         after = _positions(page)
@@ -90,9 +90,13 @@ def test_map_draws_every_worker_and_moves_them_after_an_epoch(browser: Any, repl
         assert {w["id"]: str(w["node"]) for w in state["workers"]} == {k: v[0] for k, v in after.items()}
         moved = [k for k in after if after[k] != before[k]]
         assert moved, "no worker moved on the map after the second epoch"
-        assert page.locator("#kpis [data-kpi='orders seen'] b").text_content() == "6"
+        assert page.locator("#kpis [data-kpi='orders seen'] b").text_content() == "7"
         page.locator(f"#map .worker[data-id='{moved[0]}']").click()
         assert page.locator("#explain").is_visible()
+        explained = next(w for w in r1.json()["explanation"]["workers"] if w["worker_id"] == moved[0])
+        rows = page.locator("#explain tbody tr")
+        assert rows.count() == 1 + len(explained["alternatives"])  # the chosen action and its alternatives
+        assert rows.first.locator("td").nth(1).text_content() == explained["chosen"]["action"]
         shot = tmp_path / "dashboard.png"
         page.screenshot(path=str(shot), full_page=True)
         assert shot.stat().st_size > 10_000

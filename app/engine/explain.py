@@ -1,0 +1,151 @@
+"""Why each worker got its action, and why an order was left: ``POST .../epoch?explain=true``.
+
+The policy's own scores are recomputed for the epoch it has just decided (same state, same
+code, so the same numbers): per (worker, action) the **immediate** term (the paper's reward:
+``beta * new orders - minutes to drop-off``; 0 for hold, a tiny bonus for an idle AGV's charge)
+and the **value** term (NeurADP: ``gamma * V(post-decision state)``; 0 for the myopic policies).
+``score = immediate + value`` is the ILP's coefficient. Per worker: the chosen action with its
+terms and the best few alternatives it was weighed against, each alternative's orders marked
+with the worker that got them instead. Per order left unassigned: ``no_feasible_worker`` (no
+worker can drop it off by its deadline, whatever else it does) or ``lost_to_better_assignment``
+(some worker could have taken it; the best such option is named with the score of what that
+worker did instead).
+
+Policies that do not score actions (Myopic-HF/RF-x, greedy, hold) and fallback answers are
+explained with the immediate terms only (``basis`` says which).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from app.domain.model import Action, ActionKind, WorkerKind
+from app.policies.base import Decision, EpochState
+from app.policies.myopic import OPPORTUNITY_CHARGE, MyopicILP, immediate_scores
+
+ALTERNATIVES = 3
+
+
+def _rows_immediate(state: EpochState, beta: float, hold: list[float] | None = None) -> list[list[dict[str, Any]]]:
+    out = []
+    for wi, (w, opts) in enumerate(zip(state.workers, state.options, strict=True)):
+        imm = immediate_scores(opts, beta)
+        rows = [{"action": "assign", "batch": j, "immediate": float(imm[j]), "value": 0.0} for j in range(len(opts))]
+        h = 0.0 if hold is None else hold[wi]
+        rows.append({"action": "hold", "batch": -1, "immediate": h, "value": 0.0})
+        if w.kind is WorkerKind.AGV and w.idle:
+            rows.append({"action": "charge", "batch": -1, "immediate": h + OPPORTUNITY_CHARGE, "value": 0.0})
+        out.append(rows)
+    return out
+
+
+def _rows_myopic(policy: MyopicILP, state: EpochState) -> list[list[dict[str, Any]]]:
+    out = []
+    for wc in policy.choices(state):
+        rows = [{"action": "assign", "batch": j, "immediate": float(s), "value": 0.0} for j, s in enumerate(wc.batch_scores)]
+        rows.append({"action": "hold", "batch": -1, "immediate": float(wc.hold_score), "value": 0.0})
+        if wc.charge_score is not None:
+            rows.append({"action": "charge", "batch": -1, "immediate": float(wc.charge_score), "value": 0.0})
+        out.append(rows)
+    return out
+
+
+def _rows_neuradp(policy: Any, state: EpochState, beta: float) -> list[list[dict[str, Any]]]:
+    from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, build_candidates
+
+    cands = build_candidates(state, beta, max_batches=policy.max_batches)
+    values = policy.gamma * np.asarray(policy.values(cands), dtype=np.float64)
+    out: list[list[dict[str, Any]]] = [[] for _ in state.workers]
+    for r in range(len(cands)):
+        k = int(cands.kind[r])
+        action = "assign" if k == KIND_ASSIGN else "charge" if k == KIND_CHARGE else "hold"
+        out[int(cands.worker[r])].append(
+            {"action": action, "batch": int(cands.batch[r]), "immediate": float(cands.immediate[r]), "value": float(values[r])}
+        )
+    return out
+
+
+def score_rows(policy: Any, state: EpochState, fallback: bool) -> tuple[str, list[list[dict[str, Any]]]]:
+    """(basis, per worker its candidate actions with immediate and value terms)."""
+    beta = getattr(policy, "beta", None)
+    beta = float(beta) if beta is not None else state.warehouse.scenario.beta
+    if not fallback:
+        if isinstance(policy, MyopicILP):
+            return "immediate (myopic-ilp)", _rows_myopic(policy, state)
+        if getattr(policy, "name", None) == "neuradp" and hasattr(policy, "values"):
+            return "immediate + gamma * value (neuradp)", _rows_neuradp(policy, state, beta)
+    basis = "immediate reward (fallback answer)" if fallback else f"immediate reward ({getattr(policy, 'name', 'policy')} ranks by its own rule)"
+    return basis, _rows_immediate(state, beta)
+
+
+def _f(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.2f}"
+
+
+def explain_epoch(policy: Any, state: EpochState, actions: Mapping[str, Action], decision: Decision) -> dict[str, Any]:
+    """The explanation of one decided epoch (see the module's docstring)."""
+    basis, rows = score_rows(policy, state, bool(decision.fallback))
+    owner: dict[str, str] = {o.id: wid for wid, a in actions.items() for o in a.orders}
+    workers = []
+    for w, opts, wrows in zip(state.workers, state.options, rows, strict=True):
+        ids_of = {j: [opts.epoch_orders.orders[i].id for i in opts.members[j, : opts.sizes[j]]] for j in {r["batch"] for r in wrows if r["batch"] >= 0}}
+        a = actions[w.id]
+        chosen_ids = sorted(o.id for o in a.orders)
+
+        def view(r: dict[str, Any], wid: str = w.id, ids_of: dict[int, list[str]] = ids_of) -> dict[str, Any]:
+            ids = ids_of.get(r["batch"], [])
+            out = {"action": r["action"], "order_ids": ids, "immediate": r["immediate"], "value": r["value"], "score": r["immediate"] + r["value"]}
+            out["taken_by"] = {oid: owner[oid] for oid in ids if owner.get(oid) not in (None, wid)}
+            return out
+
+        chosen_row = None
+        for r in wrows:
+            if r["action"] == a.kind.value and (a.kind is not ActionKind.ASSIGN or sorted(ids_of.get(r["batch"], [])) == chosen_ids):
+                chosen_row = r
+                break
+        chosen = view(chosen_row) if chosen_row is not None else {"action": a.kind.value, "order_ids": chosen_ids, "immediate": None, "value": None, "score": None, "taken_by": {}}
+        others = sorted((r for r in wrows if r is not chosen_row), key=lambda r: (-(r["immediate"] + r["value"]), r["batch"]))
+        workers.append({"worker_id": w.id, "chosen": chosen, "alternatives": [view(r) for r in others[:ALTERNATIVES]], "candidates": len(wrows)})
+    # orders left unassigned
+    best_for: dict[str, tuple[float, str]] = {}
+    for w, opts, wrows in zip(state.workers, state.options, rows, strict=True):
+        for r in wrows:
+            if r["batch"] < 0:
+                continue
+            s = r["immediate"] + r["value"]
+            for i in opts.members[r["batch"], : opts.sizes[r["batch"]]]:
+                oid = opts.epoch_orders.orders[int(i)].id
+                if oid not in best_for or s > best_for[oid][0]:
+                    best_for[oid] = (s, w.id)
+    chosen_score = {x["worker_id"]: x["chosen"]["score"] for x in workers}
+    unassigned = []
+    for o in state.orders:
+        if o.id in owner:
+            continue
+        if o.id not in best_for:
+            unassigned.append(
+                {
+                    "order_id": o.id,
+                    "reason": "no_feasible_worker",
+                    "detail": "no worker can drop it off by its deadline",
+                    "best_worker": None,
+                    "best_score": None,
+                    "worker_chosen_score": None,
+                }
+            )
+            continue
+        s, wid = best_for[o.id]
+        unassigned.append(
+            {
+                "order_id": o.id,
+                "reason": "lost_to_better_assignment",
+                "detail": f"its best option was {wid} (score {s:.2f}); {wid} was given another action (score {_f(chosen_score.get(wid))})",
+                "best_worker": wid,
+                "best_score": s,
+                "worker_chosen_score": chosen_score.get(wid),
+            }
+        )
+    return {"basis": basis, "workers": workers, "unassigned": unassigned}
