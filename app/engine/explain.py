@@ -89,7 +89,7 @@ def explain_epoch(policy: Any, state: EpochState, actions: Mapping[str, Action],
     """The explanation of one decided epoch (see the module's docstring)."""
     basis, rows = score_rows(policy, state, bool(decision.fallback))
     owner: dict[str, str] = {o.id: wid for wid, a in actions.items() for o in a.orders}
-    workers = []
+    workers: list[dict[str, Any]] = []
     for w, opts, wrows in zip(state.workers, state.options, rows, strict=True):
         ids_of = {j: [opts.epoch_orders.orders[i].id for i in opts.members[j, : opts.sizes[j]]] for j in {r["batch"] for r in wrows if r["batch"] >= 0}}
         a = actions[w.id]
@@ -121,7 +121,7 @@ def explain_epoch(policy: Any, state: EpochState, actions: Mapping[str, Action],
                 if oid not in best_for or s > best_for[oid][0]:
                     best_for[oid] = (s, w.id)
     chosen_score = {x["worker_id"]: x["chosen"]["score"] for x in workers}
-    unassigned = []
+    unassigned: list[dict[str, Any]] = []
     for o in state.orders:
         if o.id in owner:
             continue
