@@ -198,6 +198,7 @@ class PolicySummary:
     delivery_mean: float
     agv_battery_mean: float
     agvs_charging_mean: float
+    charge_decisions_mean: float
     decide_ms_median: float
     decide_ms_p99: float
     fallbacks: int
@@ -220,6 +221,7 @@ def summarise(policy: str, results: Sequence[DayResult]) -> PolicySummary:
         delivery_mean=statistics.fmean(r.mean_delivery_minutes for r in results),
         agv_battery_mean=statistics.fmean(r.mean_agv_battery for r in results),
         agvs_charging_mean=statistics.fmean(r.mean_agvs_charging for r in results),
+        charge_decisions_mean=statistics.fmean(r.charge_decisions for r in results),
         decide_ms_median=statistics.median(r.decide_ms_median for r in results),
         decide_ms_p99=max(r.decide_ms_p99 for r in results),
         fallbacks=sum(r.fallbacks for r in results),

@@ -4,7 +4,7 @@ Each epoch: the policy sees the workers and the epoch's new orders and answers o
 per worker; the simulator checks every decision against the domain's feasibility rules
 (an infeasible or double assignment is a policy bug and raises), applies them, drops the
 orders left unassigned (lost), and moves every worker one epoch with the domain's
-dynamics. After the last epoch no order is offered, and the workers finish the routes
+dynamics (workers move only as the decisions say: no hidden moves). After the last epoch no order is offered, and the workers finish the routes
 they hold (``on_board_at_end`` counts the orders still on board at the horizon).
 """
 
@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 from app.domain.dynamics import InvalidDecision, advance, apply_action
-from app.domain.model import Order, Worker, WorkerKind
+from app.domain.model import ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState, Policy, validate_decision
 
@@ -39,7 +39,8 @@ class DayResult:
     mean_agv_battery: float
     min_agv_battery: float
     mean_agvs_charging: float
-    safety_charges: int
+    #: charge actions in the answers of the day (every charge is a decision: no hidden moves)
+    charge_decisions: int
     decide_ms_median: float
     decide_ms_p99: float
     fallbacks: int
@@ -75,7 +76,7 @@ def simulate_day(
     battery_n = 0
     min_battery = 100.0
     charging_sum = 0
-    safety = 0
+    charges = 0
     fallbacks = 0
     decide_ms: list[float] = []
     t0 = time.perf_counter()
@@ -98,11 +99,11 @@ def simulate_day(
         for w in workers:
             a = actions[w.id]
             accepted += len(a.orders)
+            charges += a.kind is ActionKind.CHARGE
             planned = apply_action(wh, w, a)
             if planned.charging:
                 charging_sum += 1
             step = advance(wh, planned, now, dt)
-            safety += int(step.safety_charge)
             for o, at in step.delivered:
                 if at <= o.deadline + 1e-9:
                     filled += 1
@@ -153,7 +154,7 @@ def simulate_day(
         mean_agv_battery=battery_sum / battery_n if battery_n else 0.0,
         min_agv_battery=min_battery if battery_n else 0.0,
         mean_agvs_charging=charging_sum / n_epochs if n_epochs else 0.0,
-        safety_charges=safety,
+        charge_decisions=charges,
         decide_ms_median=statistics.median(decide_ms) if decide_ms else 0.0,
         decide_ms_p99=_p99(decide_ms),
         fallbacks=fallbacks,

@@ -146,6 +146,11 @@ class WorkerDecision(BaseModel):
     dropoff_eta: float | None
     charger: int | None = Field(None, description="charge: the charger the AGV heads to")
     rerouted: bool = Field(False, description="the worker was reported off its planned position and its route re-planned")
+    battery_short: bool = Field(
+        False,
+        description="an AGV reported with less battery than the battery rule guarantees (idle: sent to charge; "
+        "busy: keeps its route, takes no new order)",
+    )
 
 
 class SolveInfo(BaseModel):

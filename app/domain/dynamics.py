@@ -8,9 +8,11 @@
   drop-off once nothing is left to pick, and for AGVs draining ``battery_drain`` %/min
   except while charging at ``charge_rate`` %/min (capped at 100) after reaching the
   nearest charger on a charge mission.
-* Safety charge: an idle AGV whose battery would fall below what it needs to reach its
-  nearest charger by the end of the epoch heads for the charger on its own. With the
-  batch battery rule this keeps every battery at or above zero.
+* No hidden moves: a worker moves only as its plan says (an idle worker that holds stays
+  where it stands once it reaches the end of the edge it is on). Batteries stay at or
+  above zero because the decisions follow the battery rule of
+  :mod:`app.domain.feasibility` (hold is not allowed for an idle AGV that could not reach
+  a charger after one more epoch; then it is told to charge).
 """
 
 from __future__ import annotations
@@ -47,7 +49,6 @@ class StepResult:
     delivered: list[tuple[Order, float]] = field(default_factory=list)
     charge_minutes: float = 0.0
     travel_minutes: float = 0.0
-    safety_charge: bool = False
 
 
 def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
@@ -95,12 +96,6 @@ def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
         elif onboard:
             target = drop
         elif is_agv:
-            if not charging and sc.battery_drain > 0:
-                battery_now = worker.battery - sc.battery_drain * t
-                need = wh.battery_to_charger(node)
-                if battery_now - sc.battery_drain * (dt - t) < need - EPS:
-                    charging = True
-                    res.safety_charge = True
             if not charging:
                 break
             target = wh.charger_for(node)

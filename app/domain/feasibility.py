@@ -1,4 +1,4 @@
-"""Feasible batches: the paper's Algorithms 1-2, vectorised with numpy.
+"""Feasible batches (the paper's Algorithms 1-2, vectorised with numpy) and the battery rule.
 
 A batch (a set of the epoch's new orders) is feasible for a worker when
 
@@ -9,11 +9,54 @@ A batch (a set of the epoch's new orders) is feasible for a worker when
   with the earliest drop-off (ties: the first permutation in lexicographic order of
   ``old pending + new orders``), and since all orders are dropped together this is the
   only permutation that needs the deadline check;
-* for an AGV, its battery covers that route plus the trip from the drop-off to the
-  nearest charger (``drain * minutes``).
+* for an AGV, the battery rule below holds for the resulting route.
 
 Feasibility is monotone (a superset of a batch is never easier: shortest paths obey the
 triangle inequality), so multi-order batches are built only from orders feasible alone.
+
+The battery rule (the authors' rule, decided at decision time; ``d`` = drain %/min,
+``Δ`` = epoch minutes, ``c(n)`` = AGV minutes from node ``n`` to its nearest charger,
+``(s, o)`` = the worker's start: the node it stands on, or the node at the end of the edge
+it is on and the minutes left on that edge — it cannot turn round):
+
+* **batch**: an AGV may take a batch whose route ends at the drop-off ``m`` minutes from
+  now only if ``battery >= d * (m + w(m) + c(dropoff))``, where ``w(m)`` is the wait at
+  the drop-off until the first decision epoch at or after it (``ceil(m / Δ) * Δ - m``):
+  idle AGVs drain too, and the next decision can only send it to a charger then;
+* **hold**: an idle AGV may hold (stay where it will stand) only if, after one more epoch,
+  it can still reach a charger: ``battery - d * Δ >= d * (max(0, o - Δ) + c(s))``;
+* **charge**: always allowed for an idle AGV (it heads to its nearest charger along the
+  next-hop table and charges there for the rest of the epoch); when hold is not allowed it
+  is the only idle action besides a feasible batch.
+
+Why following the answers keeps every battery >= 0 (induction over decision epochs).
+Invariant at a decision epoch, for every AGV: (I) idle: ``battery >= d * (o + c(s))``
+(it can reach a charger); (B) busy, with ``m`` minutes left to the drop-off:
+``battery >= d * (m + w(m) + c(dropoff))``. The starting fleet satisfies (I) when no AGV
+starts unable to reach a charger (checked by :func:`battery_short`). Step: during one
+epoch the battery falls by at most ``d * Δ`` (less while charging; charging never lowers
+it), and an AGV moves only as its action says:
+
+* busy + hold (continue the route): after ``Δ`` minutes either the drop-off is still
+  ahead, ``m' = m - Δ`` and ``w(m') = w(m)``, so (B) holds with ``battery - dΔ``; or it
+  dropped off within the epoch, ``m + w(m) = Δ`` exactly, and it stands idle at the
+  drop-off with ``battery - dΔ >= d * c(dropoff)``: (I).  During the epoch the battery
+  never dips below the part of the bound still ahead, so it stays >= 0 throughout;
+* assign (idle or busy): the new route satisfies (B) by the batch rule; then as above;
+* idle + hold: allowed only when the hold inequality holds, which is (I) at the next
+  epoch (it then stands on ``s``, or ``o - Δ`` short of it);
+* idle + charge: it travels ``o + c(s)`` minutes to the charger, draining exactly what (I)
+  reserved; if it arrives it charges (the battery only rises) and stands on a charger
+  (``c = 0``); if not, each minute travelled lowers both sides of (I) by ``d``: (I) holds
+  at the next epoch, and the next decision may charge again (a charge mission still
+  travelling). Mid-edge starts are covered by ``o``.
+
+So at every epoch some action is allowed (charge, when hold is not) and no battery falls
+below 0 while the decisions are followed. A battery *reported* below the plan (telemetry)
+can break the invariant; :func:`battery_short` detects it. The answer stays well defined
+and is flagged: an idle AGV that cannot reach a charger is sent to charge (the shortest way
+to one), a busy one keeps its route (it can take no new order: every batch fails the rule)
+and is sent to charge after the drop-off by the same rule.
 """
 
 from __future__ import annotations
@@ -29,6 +72,57 @@ from app.domain.model import Batch, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 
 EPS = 1e-9
+
+
+def _wait(minutes: np.ndarray | float, dt: float) -> np.ndarray | float:
+    """Minutes from a drop-off ``minutes`` from now until the first decision epoch at or after it."""
+    return np.ceil(np.asarray(minutes) / dt - 1e-9) * dt - minutes
+
+
+def batch_battery_need(wh: Warehouse, minutes: float) -> float:
+    """Battery (%) an AGV needs to take a route that drops off ``minutes`` from now.
+
+    The route, the wait at the drop-off until the next decision epoch, and the trip from
+    the drop-off to its nearest charger (the battery rule, module docstring).
+    """
+    sc = wh.scenario
+    wait = float(_wait(minutes, sc.epoch_minutes))
+    return sc.battery_drain * (minutes + max(0.0, wait) + float(wh.to_charger_minutes[WorkerKind.AGV][wh.dropoff]))
+
+
+def reach_charger_need(wh: Warehouse, worker: Worker) -> float:
+    """Battery (%) an AGV needs now to reach its nearest charger (finishing the edge it is on)."""
+    start, offset = worker.start
+    return wh.scenario.battery_drain * (offset + float(wh.to_charger_minutes[WorkerKind.AGV][start]))
+
+
+def hold_allowed(wh: Warehouse, worker: Worker) -> bool:
+    """Whether ``worker`` may hold this epoch.
+
+    Always for humans and for busy workers (holding = continuing the route). An idle AGV
+    may hold only if, after one more epoch standing where it will stand, it can still
+    reach its nearest charger (the battery rule, module docstring).
+    """
+    if worker.kind is not WorkerKind.AGV or not worker.idle:
+        return True
+    sc = wh.scenario
+    start, offset = worker.start
+    dt = sc.epoch_minutes
+    after = max(0.0, offset - dt) + float(wh.to_charger_minutes[WorkerKind.AGV][start])
+    return worker.battery - sc.battery_drain * dt >= sc.battery_drain * after - EPS
+
+
+def battery_short(wh: Warehouse, worker: Worker) -> bool:
+    """Whether an AGV's battery is below what the battery rule guarantees (only a report can cause it).
+
+    Idle: it cannot reach a charger any more; busy: its battery does not cover the rest of
+    its route, the wait for the next decision epoch and the trip to a charger.
+    """
+    if worker.kind is not WorkerKind.AGV:
+        return False
+    if worker.idle:
+        return worker.battery < reach_charger_need(wh, worker) - EPS
+    return worker.battery < batch_battery_need(wh, remaining_route_minutes(wh, worker)) - EPS
 
 
 @lru_cache(maxsize=4096)
@@ -128,6 +222,7 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
     else:
         budget = np.inf
         cand = np.arange(len(eo))
+    dt = sc.epoch_minutes
     limit_base = dl0 - now  # minutes available, before the new orders' own deadlines
 
     members_out: list[np.ndarray] = []
@@ -154,7 +249,7 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
         limit = np.minimum(limit_base, eo.deadlines[combos].min(axis=1) - now)
         ok = minutes <= limit + EPS
         if is_agv:
-            ok &= minutes <= budget + EPS
+            ok &= minutes + _wait(minutes, dt) <= budget + EPS
         if not ok.any():
             break  # monotone: no larger batch can be feasible
         idx = np.flatnonzero(ok)
@@ -211,10 +306,8 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
     minutes = offset + float(best_cost)
     if now + minutes > deadline + EPS:
         return None
-    if worker.kind is WorkerKind.AGV:
-        need = wh.scenario.battery_drain * (minutes + float(wh.to_charger_minutes[WorkerKind.AGV][drop]))
-        if need > worker.battery + EPS:
-            return None
+    if worker.kind is WorkerKind.AGV and batch_battery_need(wh, minutes) > worker.battery + EPS:
+        return None
     return Batch(orders=tuple(new), route=tuple(pool[i] for i in best_perm), route_minutes=minutes)
 
 

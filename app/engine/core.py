@@ -14,6 +14,12 @@ what it carries, its charge mission) and every order it received. At each epoch 
 4. returns the answer and the new state *without mutating itself*: the service commits
    the new state to the database first and swaps it in only after the commit.
 
+Every move the engine expects is in the answer: the route of an assigned worker, the
+charger of an AGV told to charge; a holding worker stays where it stands (after the edge
+it is on). The engine predicts nothing the answer does not say (the domain has no hidden
+moves). An AGV reported with less battery than the battery rule guarantees is flagged
+``battery_short`` (its action stays well defined: charge when idle, its route when busy).
+
 An order left unassigned at its epoch is rejected (the paper's lost demand) and named in
 the answer; an order whose planned drop-off is past its deadline is flagged at risk.
 """
@@ -311,7 +317,7 @@ class WarehouseEngine:
         planned: list[Worker] = []
         decisions = []
         assigned: set[str] = set()
-        for w in workers:
+        for i, w in enumerate(workers):
             a = actions[w.id]
             pw = apply_action(wh, w, a)
             planned.append(pw)
@@ -329,6 +335,7 @@ class WarehouseEngine:
                     "dropoff_eta": drop,
                     "charger": wh.charger_for(pw.start[0]) if pw.charging else None,
                     "rerouted": w.id in rerouted,
+                    "battery_short": state.battery_short[i],
                 }
             )
         unassigned = [o.id for o in new if o.id not in assigned]

@@ -8,7 +8,7 @@ from functools import cached_property
 from typing import Protocol, runtime_checkable
 
 from app.domain.dynamics import InvalidDecision
-from app.domain.feasibility import BatchOptions, EpochOrders, enumerate_batches, plan_route
+from app.domain.feasibility import BatchOptions, EpochOrders, battery_short, enumerate_batches, hold_allowed, plan_route
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 
@@ -31,6 +31,20 @@ class EpochState:
     def options(self) -> tuple[BatchOptions, ...]:
         """Each worker's feasible batches (same order as ``workers``), computed once."""
         return tuple(enumerate_batches(self.warehouse, w, self.epoch_orders, self.now) for w in self.workers)
+
+    @cached_property
+    def hold_ok(self) -> tuple[bool, ...]:
+        """Per worker (same order as ``workers``): whether holding is allowed (the battery rule)."""
+        return tuple(hold_allowed(self.warehouse, w) for w in self.workers)
+
+    @cached_property
+    def battery_short(self) -> tuple[bool, ...]:
+        """Per worker: an AGV reported with less battery than the battery rule guarantees."""
+        return tuple(battery_short(self.warehouse, w) for w in self.workers)
+
+    def idle_action(self, i: int) -> Action:
+        """What worker ``i`` does without a batch: hold, or charge where hold is not allowed."""
+        return HOLD if self.hold_ok[i] else CHARGE
 
 
 @dataclass
@@ -56,12 +70,12 @@ class Policy(Protocol):
 
 
 class HoldPolicy:
-    """Test policy: every worker always holds (no order is ever served)."""
+    """Test policy: no order is ever served; every worker holds (an AGV that may not hold charges)."""
 
     name = "hold"
 
     def decide(self, state: EpochState) -> Decision:
-        return Decision({w.id: HOLD for w in state.workers})
+        return Decision({w.id: state.idle_action(i) for i, w in enumerate(state.workers)})
 
 
 class GreedyNearestPolicy:
@@ -96,10 +110,10 @@ class GreedyNearestPolicy:
                 actions[state.workers[wi].id] = Action(ActionKind.ASSIGN, state.options[wi].batch(singles[wi][oi]))
                 free.discard(wi)
                 taken.add(oi)
-        for w in state.workers:
+        for i, w in enumerate(state.workers):
             if w.id not in actions:
                 low = w.kind is WorkerKind.AGV and w.idle and w.battery <= self.charge_below
-                actions[w.id] = CHARGE if low else HOLD
+                actions[w.id] = CHARGE if low else state.idle_action(i)
         return Decision(actions)
 
 
@@ -111,9 +125,10 @@ def validate_decision(wh: Warehouse, state: EpochState, decision: Decision) -> d
     """Check a policy's answer against the domain and return the actions to apply.
 
     Every batch is re-planned by :func:`plan_route` (so the route applied is the domain's);
-    an unknown worker, an order not offered or assigned twice, an infeasible batch, or a
-    charge for a human or a busy AGV raises :class:`InvalidDecision`. Shared by the
-    simulator and the service engine.
+    an unknown worker, an order not offered or assigned twice, an infeasible batch, a
+    charge for a human or a busy AGV, or a hold the battery rule does not allow raises
+    :class:`InvalidDecision`. A worker without a decision gets its idle action (hold, or
+    charge where hold is not allowed). Shared by the simulator and the service engine.
     """
     ids = {w.id for w in state.workers}
     unknown = set(decision.actions) - ids
@@ -122,8 +137,13 @@ def validate_decision(wh: Warehouse, state: EpochState, decision: Decision) -> d
     offered = {o.id for o in state.orders}
     used: set[str] = set()
     out: dict[str, Action] = {}
-    for w in state.workers:
-        a = decision.actions.get(w.id, HOLD)
+    for i, w in enumerate(state.workers):
+        a = decision.actions.get(w.id) or state.idle_action(i)
+        if a.kind is ActionKind.HOLD and not state.hold_ok[i]:
+            raise InvalidDecision(
+                f"epoch {state.epoch}: worker {w.id} may not hold (battery {w.battery:.2f} % would not reach a charger"
+                " after one more epoch): charge"
+            )
         if a.kind is ActionKind.ASSIGN:
             if a.batch is None or not a.batch.orders:
                 raise InvalidDecision(f"epoch {state.epoch}: worker {w.id}: assign without orders")

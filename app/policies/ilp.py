@@ -8,10 +8,14 @@ CP-SAT needs integer coefficients: scores are scaled by ``SCALE`` (1e6) and roun
 two scores keep their order unless they differ by less than 1e-6 (a ``scale`` argument
 changes it). The hold variable is eliminated (score of each other action minus the hold
 score, at most one of them per worker), which shrinks the model without changing the
-optimum. The solver runs single-threaded with a fixed seed, so an epoch's answer is
+optimum. When hold is not allowed for a worker (the battery rule: an idle AGV that must
+charge), charge is that worker's default instead: the charge variable is eliminated the
+same way (gains relative to the charge score), so the worker takes exactly one of its
+batches or charges. The solver runs single-threaded with a fixed seed, so an epoch's answer is
 reproducible. When the time limit stops it before optimality, the best solution found
 is returned and flagged; if it found none, a greedy feasible answer is returned and
-flagged as a fallback. Holding is always feasible, so an answer always exists.
+flagged as a fallback. Each worker's default (hold, or charge where hold is not allowed)
+is always feasible, so an answer always exists.
 """
 
 from __future__ import annotations
@@ -31,13 +35,27 @@ class WorkerChoices:
     """One worker's candidate actions and their scores.
 
     ``batches[j]`` lists the order indices of batch j, ``batch_scores[j]`` its score;
-    ``charge_score`` is None when charging is not allowed for this worker.
+    ``charge_score`` is None when charging is not allowed for this worker; with
+    ``hold_allowed`` False the worker may not hold (``charge_score`` is then required).
     """
 
     batches: Sequence[Sequence[int]]
     batch_scores: np.ndarray
     hold_score: float = 0.0
     charge_score: float | None = None
+    hold_allowed: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.hold_allowed and self.charge_score is None:
+            raise ValueError("a worker that may not hold must be allowed to charge")
+
+    @property
+    def default(self) -> tuple[str, float]:
+        """The action taken without a batch and its score: hold, or charge where hold is not allowed."""
+        if self.hold_allowed:
+            return "hold", self.hold_score
+        assert self.charge_score is not None
+        return "charge", self.charge_score
 
 
 @dataclass(frozen=True)
@@ -67,12 +85,13 @@ def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str,
     """A feasible answer without a solver: the best (action, score) gains first."""
     cands: list[tuple[float, int, str, int]] = []
     for wi, wc in enumerate(workers):
+        base_kind, base = wc.default
         for j, s in enumerate(wc.batch_scores):
-            cands.append((float(s) - wc.hold_score, wi, "assign", j))
-        if wc.charge_score is not None:
-            cands.append((wc.charge_score - wc.hold_score, wi, "charge", -1))
+            cands.append((float(s) - base, wi, "assign", j))
+        if wc.charge_score is not None and base_kind == "hold":
+            cands.append((wc.charge_score - base, wi, "charge", -1))
     cands.sort(key=lambda c: (-c[0], c[1], c[3]))
-    choices: list[tuple[str, int]] = [("hold", -1)] * len(workers)
+    choices: list[tuple[str, int]] = _defaults(workers)
     done: set[int] = set()
     used: set[int] = set()
     for gain, wi, kind, j in cands:
@@ -88,6 +107,10 @@ def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str,
     return choices, objective_of(workers, choices)
 
 
+def _defaults(workers: Sequence[WorkerChoices]) -> list[tuple[str, int]]:
+    return [(wc.default[0], -1) for wc in workers]
+
+
 def objective_of(workers: Sequence[WorkerChoices], choices: Sequence[tuple[str, int]]) -> float:
     total = 0.0
     for wc, (kind, j) in zip(workers, choices, strict=True):
@@ -97,6 +120,8 @@ def objective_of(workers: Sequence[WorkerChoices], choices: Sequence[tuple[str, 
             assert wc.charge_score is not None
             total += wc.charge_score
         else:
+            if not wc.hold_allowed:
+                raise ValueError("an answer holds a worker that may not hold")
             total += wc.hold_score
     return total
 
@@ -137,10 +162,11 @@ def solve_assignment(
     n = 0
     for wi, wc in enumerate(workers):
         first = n
+        base_kind, base = wc.default
         scores = np.asarray(wc.batch_scores, dtype=np.float64)
         if scores.size:
-            gains = np.rint((scores - wc.hold_score) * scale).astype(np.int64)
-            keep = np.flatnonzero(gains > 0)  # never better than holding: never strictly improves an answer
+            gains = np.rint((scores - base) * scale).astype(np.int64)
+            keep = np.flatnonzero(gains > 0)  # never better than the default: never strictly improves an answer
             if max_batches_per_worker is not None and keep.size > max_batches_per_worker:
                 top = np.argpartition(-gains[keep], max_batches_per_worker - 1)[:max_batches_per_worker]
                 keep = np.sort(keep[top])
@@ -153,8 +179,8 @@ def solve_assignment(
                 order_members.append(members.ravel())
                 order_vars.append(np.repeat(ids, members.shape[1]))
                 n += keep.size
-        if wc.charge_score is not None:
-            g = int(round((wc.charge_score - wc.hold_score) * scale))
+        if wc.charge_score is not None and base_kind == "hold":
+            g = int(round((wc.charge_score - base) * scale))
             if g > 0:
                 var_worker.append(np.array([wi]))
                 var_j.append(np.array([-2]))  # -2 marks the charge variable
@@ -163,7 +189,7 @@ def solve_assignment(
         if n - first > 1:
             proto.constraints.add().at_most_one.literals.extend(range(first, n))
     if n == 0:
-        choices: list[tuple[str, int]] = [("hold", -1)] * len(workers)
+        choices: list[tuple[str, int]] = _defaults(workers)
         obj = objective_of(workers, choices)
         return Assignment(choices, obj, True, False, (time.perf_counter() - t0) * 1e3, "TRIVIAL", obj)
     for _ in range(n):
@@ -207,13 +233,13 @@ def solve_assignment(
     name = solver.status_name(status)
     if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         values = np.asarray(solver.response_proto.solution, dtype=np.int64)
-        choices = [("hold", -1)] * len(workers)
+        choices = _defaults(workers)
         for v in np.flatnonzero(values[:n]):
             wi, j = int(worker_of[v]), int(j_of[v])
             choices[wi] = ("charge", -1) if j == -2 else ("assign", j)
         obj = objective_of(workers, choices)
-        hold_total = sum(wc.hold_score for wc in workers)
-        bound = solver.best_objective_bound / scale + hold_total
+        base_total = sum(wc.default[1] for wc in workers)
+        bound = solver.best_objective_bound / scale + base_total
         return Assignment(choices, obj, status == cp_model.OPTIMAL, False, (time.perf_counter() - t0) * 1e3, name, bound)
     obj = objective_of(workers, greedy)
     return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name, None)

@@ -59,10 +59,10 @@ class MyopicILP:
     def choices(self, state: EpochState) -> list[WorkerChoices]:
         beta = self.beta if self.beta is not None else state.warehouse.scenario.beta
         out = []
-        for w, opts in zip(state.workers, state.options, strict=True):
+        for w, opts, hold_ok in zip(state.workers, state.options, state.hold_ok, strict=True):
             hold = -remaining_route_minutes(state.warehouse, w) if self.hold_reward == "route" else 0.0
             charge = hold + OPPORTUNITY_CHARGE if (w.kind is WorkerKind.AGV and w.idle) else None
-            out.append(WorkerChoices(opts.order_sets(), immediate_scores(opts, beta), hold, charge))
+            out.append(WorkerChoices(opts.order_sets(), immediate_scores(opts, beta), hold, charge, hold_ok))
         return out
 
     def decide(self, state: EpochState) -> Decision:
@@ -76,7 +76,8 @@ class MyopicHeuristic:
     Workers in turn (the first kind, then the other, each by fleet order) take their best
     remaining feasible batch: most new orders, then the earliest drop-off. An AGV with no
     orders whose battery is at or below ``threshold`` % goes to charge instead (automatic
-    charging, decided before batches are handed out).
+    charging, decided before batches are handed out); a worker left without a batch holds,
+    or charges where the battery rule does not allow it to hold.
     """
 
     def __init__(self, first: str, threshold: float) -> None:
@@ -106,5 +107,5 @@ class MyopicHeuristic:
                     used[opts.members[j, : opts.sizes[j]]] = True
                     actions[w.id] = Action(ActionKind.ASSIGN, opts.batch(j))
                     continue
-            actions[w.id] = HOLD
+            actions[w.id] = state.idle_action(i)
         return Decision(actions, solve_ms=(time.perf_counter() - t0) * 1e3, info={"policy": self.name})

@@ -1,4 +1,4 @@
-"""Movement, pick-up, drop-off, battery drain/charge and safety charge of ``advance``/``apply_action``."""
+"""Movement, pick-up, drop-off and battery drain/charge of ``advance``/``apply_action`` (no hidden moves)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from app.domain.dynamics import InvalidDecision, advance, apply_action
-from app.domain.feasibility import EpochOrders, enumerate_batches, remaining_route_minutes
+from app.domain.feasibility import EpochOrders, enumerate_batches, hold_allowed, remaining_route_minutes
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order, Worker, WorkerKind
 from app.domain.params import BASELINE
 from app.domain.warehouse import Warehouse
@@ -120,12 +120,12 @@ def test_advance_composes(case, a, b) -> None:
     st.sampled_from([HOLD, CHARGE]),
 )
 def test_idle_agv_battery_never_negative(node, battery, epochs, action) -> None:
-    """An idle AGV that starts with enough charge to reach a charger never drops below 0, holding or charging."""
+    """An idle AGV that starts able to reach a charger and follows the battery rule never drops below 0."""
     need = WH.battery_to_charger(node)
     w = Worker("a", WorkerKind.AGV, 2, node, battery=max(battery, need))
     now = 0.0
     for _ in range(epochs):
-        w = apply_action(WH, w, action)
+        w = apply_action(WH, w, action if hold_allowed(WH, w) else CHARGE)
         step = advance(WH, w, now, 5.0)
         w = step.worker
         assert 0.0 <= w.battery <= 100.0 and math.isfinite(w.battery)
@@ -151,7 +151,7 @@ def test_idle_agv_drains_half_a_percent_per_minute() -> None:
     step = advance(WH, w, 0.0, 5.0)
     assert step.worker.node == 55
     assert step.worker.battery == pytest.approx(77.5)
-    assert not step.safety_charge and step.charge_minutes == 0.0
+    assert step.charge_minutes == 0.0
 
 
 def test_charge_mission_travels_then_charges_at_five_percent() -> None:
@@ -187,16 +187,17 @@ def test_hold_ends_a_charge_mission() -> None:
     assert step.worker.battery == pytest.approx(47.5)
 
 
-def test_safety_charge_when_battery_would_run_short() -> None:
-    """An idle AGV that would fall below the charge needed to reach a charger heads there on its own."""
+def test_no_hidden_charge_the_decision_must_say_charge() -> None:
+    """An idle AGV low on battery does not head for a charger on its own: hold is refused, and charge gets it there."""
     node = 26  # 5 hops (2.5 min) from charger 9: needs 1.25 %
     assert WH.battery_to_charger(node) == pytest.approx(1.25)
     w = Worker("a", WorkerKind.AGV, 2, node, battery=2.0)
     step = advance(WH, w, 0.0, 5.0)
-    assert step.safety_charge
+    assert step.worker.node == node and not step.worker.charging  # it stays: the floor moves only as told
+    assert not hold_allowed(WH, w)
+    step = advance(WH, apply_action(WH, w, CHARGE), 0.0, 5.0)
     assert step.worker.node == 9
     assert step.worker.battery == pytest.approx(2.0 - 0.5 * 2.5 + 5.0 * 2.5)
-    assert step.worker.battery >= 0
 
 
 def test_mid_edge_worker_keeps_travelling() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import cache
 from itertools import combinations, permutations
 
@@ -11,7 +12,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from app.domain.dynamics import apply_action
-from app.domain.feasibility import EpochOrders, enumerate_batches, plan_route, remaining_route_minutes
+from app.domain.feasibility import (
+    EpochOrders,
+    batch_battery_need,
+    battery_short,
+    enumerate_batches,
+    hold_allowed,
+    plan_route,
+    remaining_route_minutes,
+)
 from app.domain.model import Action, ActionKind, Order, Worker, WorkerKind
 from app.domain.params import BASELINE
 from app.domain.warehouse import Warehouse
@@ -104,7 +113,9 @@ def oracle(wh: Warehouse, worker: Worker, new: tuple[Order, ...], now: float) ->
     if now + best[0] > deadline + 1e-6:
         return None
     if worker.kind is WorkerKind.AGV:
-        need = wh.scenario.battery_drain * (best[0] + wh.layout.to_charger[wh.dropoff] * em)
+        dt = wh.scenario.epoch_minutes
+        wait = math.ceil(best[0] / dt - 1e-9) * dt - best[0]  # idle at the drop-off until the next epoch
+        need = wh.scenario.battery_drain * (best[0] + wait + wh.layout.to_charger[wh.dropoff] * em)
         if need > worker.battery + 1e-6:
             return None
     return best
@@ -164,7 +175,9 @@ def test_every_offered_batch_respects_the_rules(case) -> None:
         if worker.kind is WorkerKind.AGV:
             assert not any(o.human_only for o in b.orders)
             reserve = wh.layout.to_charger[wh.dropoff] * em
-            assert wh.scenario.battery_drain * (b.route_minutes + reserve) <= worker.battery + 1e-9
+            dt = wh.scenario.epoch_minutes
+            wait = math.ceil(b.route_minutes / dt - 1e-9) * dt - b.route_minutes
+            assert wh.scenario.battery_drain * (b.route_minutes + wait + reserve) <= worker.battery + 1e-9
         # the route's own length equals the advertised minutes
         planned_worker = apply_action(wh, worker, Action(ActionKind.ASSIGN, b))
         assert remaining_route_minutes(wh, planned_worker) == pytest.approx(b.route_minutes, abs=1e-9)
@@ -202,14 +215,16 @@ def test_capacity_limits_batch_size() -> None:
     assert set(enumerate_batches(WH, half, eo, 0.0).sizes.tolist()) == {1}
 
 
-def test_agv_battery_must_cover_route_and_trip_to_charger() -> None:
-    """An AGV needs battery for the route plus drop-off -> nearest charger: just enough passes, a bit less fails."""
+def test_agv_battery_must_cover_route_wait_and_trip_to_charger() -> None:
+    """An AGV needs battery for the route, the wait at the drop-off until the next epoch and drop-off -> nearest charger."""
     order = _order("o", 11)  # from node 1: 1->11 (1 hop), 11->1->0 (2 hops): 3 hops = 1.5 min
     eo = EpochOrders.of([order])
     route_minutes = 1.5
+    wait = 5.0 - route_minutes  # dropped at minute 1.5, decided for again at minute 5
     reserve = WH.to_charger_minutes[WorkerKind.AGV][0]  # 9 hops = 4.5 min
-    need = 0.5 * (route_minutes + reserve)
-    assert need == 3.0
+    need = 0.5 * (route_minutes + wait + reserve)
+    assert need == 4.75
+    assert batch_battery_need(WH, route_minutes) == pytest.approx(need)
     ok = Worker("a", WorkerKind.AGV, 2, 1, battery=need)
     short = Worker("a", WorkerKind.AGV, 2, 1, battery=need - 0.01)
     assert len(enumerate_batches(WH, ok, eo, 0.0)) == 1
@@ -284,3 +299,44 @@ def test_enumeration_arrays_are_consistent() -> None:
         assert (opts.members[j, s:] == -1).all()
         assert (opts.members[j, :s] >= 0).all()
     assert np.isfinite(opts.minutes).all()
+
+
+# ---------------------------------------------------------------- the battery rule: hold
+def test_idle_agv_may_hold_only_if_it_can_reach_a_charger_after_one_more_epoch() -> None:
+    """Hold needs battery for one epoch standing plus the trip to the nearest charger: just enough passes, less fails."""
+    node = 26  # 5 hops (2.5 min) from charger 9
+    need = 0.5 * (5.0 + 2.5)
+    assert hold_allowed(WH, Worker("a", WorkerKind.AGV, 2, node, battery=need))
+    assert not hold_allowed(WH, Worker("a", WorkerKind.AGV, 2, node, battery=need - 0.01))
+    # humans and busy AGVs always may (holding a busy worker = continuing its route)
+    assert hold_allowed(WH, Worker("h", WorkerKind.HUMAN, 2, node, battery=0.0))
+    busy = Worker("a", WorkerKind.AGV, 2, node, battery=0.5, pending=(_order("o", 11),))
+    assert hold_allowed(WH, busy)
+
+
+def test_hold_rule_mid_edge_counts_from_the_end_of_the_edge() -> None:
+    """A worker between nodes cannot turn round: hold is judged from the node at the end of its edge."""
+    # on edge 19 -> 29 with 0.2 min left: stands on 29 (2 hops = 1 min from charger 9) after the epoch
+    w = Worker("a", WorkerKind.AGV, 2, 19, battery=0.5 * (5.0 + 1.0), next_node=29, to_next=0.2)
+    assert WH.to_charger_minutes[WorkerKind.AGV][29] == pytest.approx(1.0)
+    assert hold_allowed(WH, w)
+    assert not hold_allowed(WH, w.with_(battery=w.battery - 0.01))
+    # an edge longer than the epoch: still on it after the epoch, the rest of it counts too
+    wh = Warehouse.from_scenario(BASELINE.replace(agv_edge_minutes=8.0))
+    w = Worker("a", WorkerKind.AGV, 2, 19, battery=0.5 * (5.0 + 2.0 + 16.0), next_node=29, to_next=7.0)
+    assert hold_allowed(wh, w)
+    assert not hold_allowed(wh, w.with_(battery=w.battery - 0.01))
+
+
+def test_battery_short_flags_a_reported_battery_below_the_rule() -> None:
+    """An idle AGV that cannot reach a charger, or a busy one whose battery misses route + wait + charger, is short."""
+    node = 26  # 2.5 min from charger 9
+    assert not battery_short(WH, Worker("a", WorkerKind.AGV, 2, node, battery=1.25))
+    assert battery_short(WH, Worker("a", WorkerKind.AGV, 2, node, battery=1.24))
+    o = _order("o", 11)
+    busy = Worker("a", WorkerKind.AGV, 2, 1, battery=4.75, pending=(o,))  # route 1.5 + wait 3.5 + charger 4.5 min
+    assert not battery_short(WH, busy)
+    assert battery_short(WH, busy.with_(battery=4.7))
+    assert not battery_short(WH, Worker("h", WorkerKind.HUMAN, 2, node, battery=-5.0))
+    # and a short busy AGV can take no new order
+    assert len(enumerate_batches(WH, busy.with_(battery=4.7), EpochOrders.of([_order("p", 12)]), 0.0)) == 0

@@ -56,7 +56,8 @@ class Candidates:
     ``worker[r]`` is the worker index of row r, ``kind[r]`` its action kind, ``batch[r]``
     the batch index in that worker's options (-1 for hold/charge), ``immediate[r]`` the
     immediate score (as Myopic-ILP); ``nodes``/``floats`` the post-decision features;
-    ``post`` the post-decision workers (kept only when asked for).
+    ``post`` the post-decision workers (kept only when asked for); ``hold_ok[w]`` whether
+    worker w may hold (the battery rule; None: every worker may).
     """
 
     worker: np.ndarray
@@ -67,6 +68,7 @@ class Candidates:
     floats: np.ndarray
     order_sets: list[list[tuple[int, ...]]]
     post: list[Worker] | None = None
+    hold_ok: tuple[bool, ...] | None = None
 
     def __len__(self) -> int:
         return int(self.worker.shape[0])
@@ -212,7 +214,7 @@ def build_candidates(
             r += 1
     _fill_rows(wh, posts, tails, rest, t_end, context, nodes, floats)
     full = [p.with_(pending=p.pending + t) if t else p for p, t in zip(posts, tails, strict=True)] if keep_post else None
-    return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, full)
+    return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, full, state.hold_ok)
 
 
 def _assign_posts(

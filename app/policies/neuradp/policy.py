@@ -46,7 +46,8 @@ def worker_choices(cands: Candidates, values: np.ndarray, gamma: float, noise: n
         batch_scores = c[kinds == KIND_ASSIGN]
         hold = float(c[kinds == KIND_HOLD][0])
         ch = c[kinds == KIND_CHARGE]
-        out.append(WorkerChoices(sets, batch_scores, hold, float(ch[0]) if ch.size else None))
+        hold_ok = True if cands.hold_ok is None else cands.hold_ok[wi]
+        out.append(WorkerChoices(sets, batch_scores, hold, float(ch[0]) if ch.size else None, hold_ok))
     return out
 
 
