@@ -42,4 +42,4 @@ async def dashboard_asset(asset: str) -> FileResponse:
 @layout_api.get("/warehouses/{warehouse_id}/layout")
 async def get_layout(warehouse_id: str, service: ServiceDep) -> dict[str, Any]:
     """The warehouse's graph: nodes (id, kind, grid row/col when known), edges, drop-off and chargers."""
-    return service.get(warehouse_id).wh.layout.to_dict()
+    return (await service.fresh(warehouse_id)).wh.layout.to_dict()

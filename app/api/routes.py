@@ -90,14 +90,14 @@ async def create_warehouse(body: WarehouseCreate, service: ServiceDep) -> Wareho
 @api.get("/warehouses", response_model=WarehouseList, tags=["warehouses"])
 async def list_warehouses(service: ServiceDep, offset: int = Offset, limit: int = Limit) -> WarehouseList:
     """Every served warehouse (paged)."""
-    engines = list(service.engines.values())
+    engines = list((await service.refresh_all()).values())
     return WarehouseList(items=[warehouse_out(e) for e in engines[offset : offset + limit]], total=len(engines), offset=offset, limit=limit)
 
 
 @api.get("/warehouses/{warehouse_id}", response_model=WarehouseOut, tags=["warehouses"])
 async def get_warehouse(warehouse_id: str, service: ServiceDep) -> WarehouseOut:
     """One warehouse's configuration and progress."""
-    return warehouse_out(service.get(warehouse_id))
+    return warehouse_out(await service.fresh(warehouse_id))
 
 
 @api.delete("/warehouses/{warehouse_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["warehouses"])
@@ -136,7 +136,7 @@ async def post_default_epoch(
 @api.get("/warehouses/{warehouse_id}/state", tags=["reads"])
 async def get_state(warehouse_id: str, service: ServiceDep) -> dict[str, Any]:
     """Workers (position, battery, route with ETAs) and open orders after the last epoch."""
-    return service.get(warehouse_id).snapshot()
+    return (await service.fresh(warehouse_id)).snapshot()
 
 
 @api.get("/warehouses/{warehouse_id}/epochs", response_model=EpochPage, tags=["reads"])
@@ -161,7 +161,7 @@ async def get_epoch(warehouse_id: str, epoch: int, service: ServiceDep) -> Epoch
 @api.get("/warehouses/{warehouse_id}/metrics", response_model=Metrics, tags=["reads"])
 async def get_metrics(warehouse_id: str, service: ServiceDep) -> Metrics:
     """Orders seen, assigned, delivered, on time; delivery times; AGV battery and charging; solve times."""
-    eng = service.get(warehouse_id)
+    eng = await service.fresh(warehouse_id)
     figures = await service.read(lambda s: repo.metrics(s, warehouse_id=warehouse_id))
     agvs = [w for w in eng.state.workers if w.kind is WorkerKind.AGV]
     return Metrics(
@@ -182,7 +182,9 @@ async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
         await websocket.close(code=1008 if supplied is None else 1008, reason="missing API key" if supplied is None else "invalid API key")
         return
     service = app.state.service
-    if warehouse_id not in service.engines:
+    try:
+        await service.fresh(warehouse_id)  # it may have been created by another replica
+    except NotFound:
         await websocket.close(code=1008, reason="unknown warehouse")
         return
     hub = app.state.hub

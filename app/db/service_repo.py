@@ -35,6 +35,20 @@ def get_warehouse(session: Session, *, warehouse_id: str) -> ServiceWarehouse | 
     return session.get(ServiceWarehouse, warehouse_id)
 
 
+def lock_warehouse(session: Session, *, warehouse_id: str) -> ServiceWarehouse | None:
+    """The warehouse row, locked until the transaction ends (``SELECT ... FOR NO KEY UPDATE`` on PostgreSQL:
+    one epoch per warehouse at a time across processes; SQLite ignores it: one process only)."""
+    return session.scalar(
+        select(ServiceWarehouse).where(ServiceWarehouse.id == warehouse_id).with_for_update(key_share=True).execution_options(populate_existing=True)
+    )
+
+
+def warehouse_versions(session: Session) -> dict[str, tuple[Any, int | None]]:
+    """Every warehouse's (created_at, last_epoch): what a replica compares with its in-memory copy."""
+    rows = session.execute(select(ServiceWarehouse.id, ServiceWarehouse.created_at, ServiceWarehouse.last_epoch)).all()
+    return {wid: (created, last) for wid, created, last in rows}
+
+
 def list_warehouses(session: Session, *, offset: int = 0, limit: int | None = None) -> list[ServiceWarehouse]:
     q = select(ServiceWarehouse).order_by(ServiceWarehouse.created_at, ServiceWarehouse.id).offset(offset)
     if limit is not None:

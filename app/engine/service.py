@@ -9,6 +9,15 @@
   in and the answer published on the stream;
 * ``load_all`` at start-up rebuilds every warehouse from the database (restart safety).
 
+Several replicas, one truth (PostgreSQL): the database is the state. An epoch runs inside one
+transaction that first locks the warehouse's row (``SELECT ... FOR UPDATE``), so one epoch per
+warehouse runs at a time across processes; under that lock the replica compares its in-memory
+copy with the row (creation time, last epoch) and reloads the state another replica committed,
+checks idempotency against the stored epochs (a retry on any replica gets the stored answer),
+decides, writes and commits. Reads refresh a stale copy the same way (``fresh``). A replica
+killed mid-epoch leaves nothing: its transaction is rolled back and the lock released. On
+SQLite the row lock does not exist: one process is supported (``--workers 1``).
+
 Policies are built once per (name, model, time limit) and shared; each decides one epoch
 at a time. Warehouses are independent: each has its own lock, so epochs of different
 warehouses run side by side.
@@ -27,10 +36,11 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import service_repo as repo
-from app.db.service_models import ServiceOrder
+from app.db.service_models import ServiceOrder, ServiceWarehouse
 from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
@@ -155,27 +165,68 @@ class DispatchService:
         self.publish = publish
         self.policies = PolicyProvider(settings)
         self.engines: dict[str, WarehouseEngine] = {}
-        self._last: dict[str, tuple[int, str, dict[str, Any]]] = {}
+        self._versions: dict[str, tuple[Any, int | None]] = {}  # (created_at, last_epoch) of each in-memory copy
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
         self.epoch_hooks: list[EpochHook] = []  # metrics and the epoch log (app.observability)
 
     # ------------------------------------------------------------------ start-up
     def load_all(self) -> int:
-        """Rebuild every stored warehouse (configuration, plans, orders, last answer)."""
+        """Rebuild every stored warehouse (configuration, plans, orders)."""
         with self.sessions() as s:
-            rows = repo.list_warehouses(s)
-            for row in rows:
-                cfg = build_config(row.config)
-                box = self.policies.get(cfg.policy, cfg.model, cfg.time_limit_s)
-                records = [_record(o) for o in repo.load_orders(s, warehouse_id=row.id)]
-                state = restore_state(cfg.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
-                self.engines[row.id] = WarehouseEngine(cfg, box, state)
-                if row.last_epoch is not None:
-                    ep = repo.get_epoch(s, warehouse_id=row.id, epoch=row.last_epoch)
-                    if ep is not None:
-                        self._last[row.id] = (ep.epoch, ep.request_hash, ep.response)
+            for row in repo.list_warehouses(s):
+                self._sync(s, row)
         return len(self.engines)
+
+    def _sync(self, s: Session, row: ServiceWarehouse) -> WarehouseEngine:
+        """The engine of ``row``, reloaded from the database when its in-memory copy is missing or stale
+        (another replica created it anew or answered an epoch since)."""
+        version = (row.created_at, row.last_epoch)
+        eng = self.engines.get(row.id)
+        if eng is not None and self._versions.get(row.id) == version:
+            return eng
+        if eng is None or self._versions.get(row.id, (None,))[0] != row.created_at:
+            cfg = build_config(row.config)
+            eng = WarehouseEngine(cfg, self.policies.get(cfg.policy, cfg.model, cfg.time_limit_s))
+        records = [_record(o) for o in repo.load_orders(s, warehouse_id=row.id)]
+        eng.state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
+        self.engines[row.id] = eng
+        self._versions[row.id] = version
+        return eng
+
+    def _fresh_sync(self, warehouse_id: str) -> WarehouseEngine:
+        with self.sessions() as s:
+            row = repo.get_warehouse(s, warehouse_id=warehouse_id)
+            if row is None:
+                self._forget(warehouse_id)
+                raise UnknownWarehouse(warehouse_id)
+            return self._sync(s, row)
+
+    def _forget(self, warehouse_id: str) -> None:
+        self.engines.pop(warehouse_id, None)
+        self._versions.pop(warehouse_id, None)
+
+    async def fresh(self, warehouse_id: str) -> WarehouseEngine:
+        """The warehouse's engine as committed in the database (reloaded if another replica moved it on)."""
+        async with self._lock(warehouse_id):
+            return await asyncio.to_thread(self._fresh_sync, warehouse_id)
+
+    def _refresh_all_sync(self) -> None:
+        with self.sessions() as s:
+            versions = repo.warehouse_versions(s)
+            for wid in list(self.engines):
+                if wid not in versions:
+                    self._forget(wid)
+            for wid, version in versions.items():
+                if self._versions.get(wid) != version:
+                    row = repo.get_warehouse(s, warehouse_id=wid)
+                    if row is not None:
+                        self._sync(s, row)
+
+    async def refresh_all(self) -> dict[str, WarehouseEngine]:
+        """Every warehouse in the database (those another replica created included), fresh."""
+        await asyncio.to_thread(self._refresh_all_sync)
+        return self.engines
 
     def ensure_default(self) -> None:
         """Create the configured default warehouse if the database does not hold it yet."""
@@ -187,7 +238,10 @@ class DispatchService:
             return
         definition = {**definition, "id": wid}
         cfg = build_config(definition)
-        self._create_sync(cfg)
+        try:
+            self._create_sync(cfg)
+        except WarehouseExists:  # another replica created it at the same moment
+            self._fresh_sync(wid)
 
     # ------------------------------------------------------------------ warehouses
     def get(self, warehouse_id: str) -> WarehouseEngine:
@@ -211,15 +265,22 @@ class DispatchService:
                     check(cfg.warehouse)
             except ValueError as exc:
                 raise InputError.at(("body", "policy", "model"), str(exc)) from None
-        with self.sessions() as s, s.begin():
-            if repo.get_warehouse(s, warehouse_id=cfg.id) is not None:
-                raise WarehouseExists(cfg.id)
-            rows = [
-                {"position": i, "kind": w.kind.value, "capacity": w.capacity, **worker_row(w)} for i, w in enumerate(cfg.fleet)
-            ]
-            repo.add_warehouse(s, warehouse_id=cfg.id, name=cfg.name, definition=cfg.definition, policy=cfg.policy, workers=rows)
+        try:
+            with self.sessions() as s, s.begin():
+                if repo.get_warehouse(s, warehouse_id=cfg.id) is not None:
+                    raise WarehouseExists(cfg.id)
+                rows = [
+                    {"position": i, "kind": w.kind.value, "capacity": w.capacity, **worker_row(w)} for i, w in enumerate(cfg.fleet)
+                ]
+                repo.add_warehouse(s, warehouse_id=cfg.id, name=cfg.name, definition=cfg.definition, policy=cfg.policy, workers=rows)
+        except IntegrityError:  # another replica inserted the same id between our check and our insert
+            raise WarehouseExists(cfg.id) from None
+        with self.sessions() as s:
+            row = repo.get_warehouse(s, warehouse_id=cfg.id)
+            created = row.created_at if row is not None else None
         eng = WarehouseEngine(cfg, box, EngineState(cfg.fleet, {}))
         self.engines[cfg.id] = eng
+        self._versions[cfg.id] = (created, None)
         return eng
 
     async def create(self, definition: Mapping[str, Any]) -> WarehouseEngine:
@@ -239,8 +300,7 @@ class DispatchService:
                         repo.delete_warehouse(s, warehouse_id=warehouse_id)
 
                 await asyncio.to_thread(_delete)
-                self.engines.pop(warehouse_id, None)
-                self._last.pop(warehouse_id, None)
+                self._forget(warehouse_id)
             self._locks.pop(warehouse_id, None)
 
     # ------------------------------------------------------------------ epochs
@@ -248,27 +308,18 @@ class DispatchService:
         """Answer an epoch; returns (answer, replayed) where replayed marks a stored answer to a retry.
 
         ``explain`` adds the explanation to the answer (stored with it: a retry gets the stored answer)."""
-        self.get(warehouse_id)
+        if warehouse_id not in self.engines:
+            await self.fresh(warehouse_id)  # created by another replica, or unknown (404)
         async with self._lock(warehouse_id):
-            eng = self.get(warehouse_id)  # it may have been deleted while we waited
             h = request_hash(body)
-            last = self._last.get(warehouse_id)
-            if last is not None:
-                last_epoch, last_hash, last_response = last
-                if inp.epoch == last_epoch:
-                    if h == last_hash:
-                        return last_response, True
-                    raise EpochConflict(f"epoch {inp.epoch} was already answered for a different request body")
-                if inp.epoch < last_epoch:
-                    raise EpochConflict(f"epoch {inp.epoch} is older than the last answered epoch {last_epoch}")
-            lt = eng.state.last_time
-            if lt is not None and inp.time <= lt:
-                raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
             t0 = time.perf_counter()
-            result = await asyncio.to_thread(self._step_and_commit, eng, body, h, inp, explain)
+            eng, result, stored = await asyncio.to_thread(self._epoch_transaction, warehouse_id, body, h, inp, explain)
             elapsed = time.perf_counter() - t0
+            if result is None:
+                assert stored is not None
+                return stored, True
             eng.state = result.state
-            self._last[warehouse_id] = (inp.epoch, h, result.response)
+            self._versions[warehouse_id] = (self._versions.get(warehouse_id, (None,))[0], inp.epoch)
         for hook in self.epoch_hooks:
             try:
                 hook(eng, result, elapsed)
@@ -278,12 +329,34 @@ class DispatchService:
             self.publish(warehouse_id, self.stream_message(eng, result))
         return result.response, False
 
-    def _step_and_commit(self, eng: WarehouseEngine, body: Mapping[str, Any], h: str, inp: EpochInput, explain: bool = False) -> StepResult:
-        result = eng.step(inp, explain=explain)
+    def _epoch_transaction(
+        self, warehouse_id: str, body: Mapping[str, Any], h: str, inp: EpochInput, explain: bool
+    ) -> tuple[WarehouseEngine, StepResult | None, dict[str, Any] | None]:
+        """One epoch in one transaction: lock the warehouse row, catch up with the committed state,
+        the idempotency rules, the engine's step, the writes. Returns (engine, result, None) for a new
+        answer, (engine, None, stored answer) for a retry."""
         with self.sessions() as s, s.begin():
+            row = repo.lock_warehouse(s, warehouse_id=warehouse_id)
+            if row is None:  # deleted (maybe by another replica)
+                self._forget(warehouse_id)
+                raise UnknownWarehouse(warehouse_id)
+            eng = self._sync(s, row)
+            last = row.last_epoch
+            if last is not None:
+                if inp.epoch == last:
+                    ep = repo.get_epoch(s, warehouse_id=warehouse_id, epoch=last)
+                    if ep is not None and ep.request_hash == h:
+                        return eng, None, ep.response
+                    raise EpochConflict(f"epoch {inp.epoch} was already answered for a different request body")
+                if inp.epoch < last:
+                    raise EpochConflict(f"epoch {inp.epoch} is older than the last answered epoch {last}")
+            lt = row.last_time
+            if lt is not None and inp.time <= lt:
+                raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
+            result = eng.step(inp, explain=explain)
             repo.record_epoch(
                 s,
-                warehouse_id=eng.config.id,
+                warehouse_id=warehouse_id,
                 epoch=inp.epoch,
                 time=inp.time,
                 request_hash=h,
@@ -294,7 +367,7 @@ class DispatchService:
                 changed_orders=[order_row(r) for r in result.changed_orders],
                 workers=[worker_row(w) for w in result.state.workers],
             )
-        return result
+        return eng, result, None
 
     @staticmethod
     def stream_message(eng: WarehouseEngine, result: StepResult) -> dict[str, Any]:
