@@ -54,7 +54,11 @@ class Replica:
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
-    def start(self, timeout: float = 60.0) -> Replica:
+    def start(self, timeout: float = 90.0) -> Replica:
+        return self.launch().wait_ready(timeout)
+
+    def launch(self) -> Replica:
+        """Start the process without waiting (several replicas start side by side)."""
         self._out = open(self.log, "wb") if self.log is not None else subprocess.DEVNULL  # noqa: SIM115
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"],
@@ -63,6 +67,11 @@ class Replica:
             stdout=subprocess.DEVNULL,
             stderr=self._out,
         )
+        return self
+
+    def wait_ready(self, timeout: float = 90.0) -> Replica:
+        """Wait until /readyz answers 200; RuntimeError (with the log's tail) if the process exits first."""
+        assert self.proc is not None
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -83,6 +92,11 @@ class Replica:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGKILL)
             self.proc.wait(timeout=10)
+
+    def terminate(self) -> None:
+        """SIGTERM without waiting (``stop`` then waits)."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:

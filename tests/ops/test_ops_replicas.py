@@ -5,7 +5,6 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -44,16 +43,23 @@ def _conninfo(url: str) -> str:
     return f"host={u.host} port={u.port} user={u.username} dbname={u.database}"
 
 
-@pytest.fixture
-def replicas(pg_server: PgServer, tmp_path: Path) -> Iterator[tuple[Replica, Replica, Replica, str]]:
-    """Replicas A and B on one database, and R, a single process on another database (the reference)."""
+@pytest.fixture(scope="module")
+def replicas(pg_server: PgServer, tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Replica, Replica, Replica, str]]:
+    """Replicas A and B on one database, and R, a single process on another database (the reference).
+
+    Shared by this module's tests (each uses its own warehouse); the kill test comes last."""
+    tmp_path = tmp_path_factory.mktemp("replicas")
     shared, reference = pg_server.url("replicas"), pg_server.url("single")
-    started: list[Replica] = []
+    started = [Replica(url, log=tmp_path / f"{name}.log") for name, url in (("a", shared), ("b", shared), ("r", reference))]
     try:
-        for name, url in (("a", shared), ("b", shared), ("r", reference)):
-            started.append(Replica(url, log=tmp_path / f"{name}.log").start())
+        for r in started:
+            r.launch()
+        for r in started:
+            r.wait_ready()
         yield started[0], started[1], started[2], shared
     finally:
+        for r in started:
+            r.terminate()
         for r in started:
             r.stop()
 
@@ -104,25 +110,25 @@ def test_a_replica_killed_mid_epoch_leaves_nothing_and_the_other_answers(replica
     bodies = _bodies(8)
     k = 5
     with a.client() as ca, b.client() as cb, r.client() as cr:
-        body = warehouse_body("dc", "myopic-ilp", humans=5, agvs=5)
+        body = warehouse_body("k", "myopic-ilp", humans=5, agvs=5)
         assert ca.post("/v1/warehouses", json=body).status_code == 201 and cr.post("/v1/warehouses", json=body).status_code == 201
         for e in range(k):
-            assert (ca, cb)[e % 2].post("/v1/warehouses/dc/epoch", json=bodies[e]).status_code == 200
-            assert cr.post("/v1/warehouses/dc/epoch", json=bodies[e]).status_code == 200
+            assert (ca, cb)[e % 2].post("/v1/warehouses/k/epoch", json=bodies[e]).status_code == 200
+            assert cr.post("/v1/warehouses/k/epoch", json=bodies[e]).status_code == 200
         with psycopg.connect(_conninfo(shared)) as blocker:
             # An uncommitted row with epoch k's key: A's insert of epoch k waits on it, after A has locked
             # the warehouse and decided, inside its transaction.
             blocker.execute(
                 "INSERT INTO service_epochs (warehouse_id, epoch, time, request_hash, request, response, new_orders,"
                 " assigned_orders, agvs_charging, solve_ms, fallback, created_at)"
-                " VALUES ('dc', %s, 0, 'x', '{}', '{}', 0, 0, 0, 0, false, now())",
+                " VALUES ('k', %s, 0, 'x', '{}', '{}', 0, 0, 0, 0, false, now())",
                 (k,),
             )
             outcome: dict[str, Any] = {}
 
             def post_to_a() -> None:
                 try:
-                    outcome["a"] = ca.post("/v1/warehouses/dc/epoch", json=bodies[k], timeout=30)
+                    outcome["a"] = ca.post("/v1/warehouses/k/epoch", json=bodies[k], timeout=30)
                 except httpx.HTTPError as exc:
                     outcome["a"] = exc
 
@@ -150,10 +156,10 @@ def test_a_replica_killed_mid_epoch_leaves_nothing_and_the_other_answers(replica
                 if held and held[0] == 0:
                     break
                 time.sleep(0.1)
-            assert check.execute("SELECT count(*) FROM service_epochs WHERE warehouse_id = 'dc'").fetchone() == (k,)
-            assert check.execute("SELECT last_epoch FROM service_warehouses WHERE id = 'dc'").fetchone() == (k - 1,)
+            assert check.execute("SELECT count(*) FROM service_epochs WHERE warehouse_id = 'k'").fetchone() == (k,)
+            assert check.execute("SELECT last_epoch FROM service_warehouses WHERE id = 'k'").fetchone() == (k - 1,)
         for e in range(k, len(bodies)):  # B takes over: the retry of epoch k and the rest of the day
-            got, want = cb.post("/v1/warehouses/dc/epoch", json=bodies[e]), cr.post("/v1/warehouses/dc/epoch", json=bodies[e])
+            got, want = cb.post("/v1/warehouses/k/epoch", json=bodies[e]), cr.post("/v1/warehouses/k/epoch", json=bodies[e])
             assert got.status_code == 200 and got.headers["Idempotent-Replayed"] == "false", got.text
             assert _same(got.json()) == _same(want.json()), f"epoch {e} differs from the single process"
-        assert cb.get("/v1/warehouses/dc/state").json() == cr.get("/v1/warehouses/dc/state").json()
+        assert cb.get("/v1/warehouses/k/state").json() == cr.get("/v1/warehouses/k/state").json()
