@@ -13,6 +13,7 @@ import glob
 import os
 import pwd
 import shutil
+import signal
 import socket
 import subprocess
 import tempfile
@@ -35,6 +36,19 @@ def find_bindir() -> tuple[Path | None, str]:
         if (d / "initdb").is_file() and (d / "pg_ctl").is_file():
             return d, ""
     return None, "no PostgreSQL server binaries (initdb, pg_ctl) found: install the distribution's postgresql package"
+
+
+def _alive(pid: int) -> bool:
+    """Whether the process runs (a zombie waiting for its parent to reap it counts as gone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True
+    return state not in ("Z", "X")
 
 
 def _free_port() -> int:
@@ -103,6 +117,18 @@ class PgServer:
         return self.admin_url(name)
 
     def stop(self) -> None:
-        if self.data.exists():
-            self._run(self.bindir / "pg_ctl", "-D", str(self.data), "-m", "immediate", "-w", "stop")
+        """Fast shutdown (SIGINT to the postmaster: sessions are ended at once), then remove the folder."""
+        pidfile = self.data / "postmaster.pid"
+        try:
+            pid = int(pidfile.read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            pid = None
+        if pid is not None:
+            try:
+                os.kill(pid, signal.SIGINT)
+                deadline = time.monotonic() + 30
+                while time.monotonic() < deadline and _alive(pid):
+                    time.sleep(0.05)
+            except ProcessLookupError:
+                pass
         shutil.rmtree(self.root, ignore_errors=True)
