@@ -90,6 +90,8 @@ class PgServer:
         if r.returncode != 0:
             raise RuntimeError(f"initdb failed: {(r.stderr or r.stdout).strip().splitlines()[-1:]}")
         opts = f"-c listen_addresses=127.0.0.1 -p {self.port} -c unix_socket_directories={self.root} -c fsync=off -c max_connections=200"
+        # a throw-away cluster: no durability, little WAL (each test creates a database)
+        opts += " -c synchronous_commit=off -c full_page_writes=off -c wal_level=minimal -c max_wal_senders=0"
         r = self._run(self.bindir / "pg_ctl", "-D", str(self.data), "-l", str(self.log), "-o", opts, "-w", "-t", "60", "start")
         if r.returncode != 0:
             tail = self.log.read_text().strip().splitlines()[-3:] if self.log.exists() else []
@@ -113,11 +115,12 @@ class PgServer:
         self._count += 1
         name = f"{prefix}_{os.getpid()}_{self._count}"
         with psycopg.connect(f"host=127.0.0.1 port={self.port} user=postgres dbname=postgres", autocommit=True) as conn:
-            conn.execute(f'CREATE DATABASE "{name}"')
+            conn.execute(f'CREATE DATABASE "{name}" STRATEGY FILE_COPY')
         return self.admin_url(name)
 
     def stop(self) -> None:
-        """Fast shutdown (SIGINT to the postmaster: sessions are ended at once), then remove the folder."""
+        """Immediate shutdown (SIGQUIT to the postmaster: nothing is kept); the folder is removed in the
+        background (hundreds of MB of test databases: seconds of I/O nobody needs to wait for)."""
         pidfile = self.data / "postmaster.pid"
         try:
             pid = int(pidfile.read_text().split()[0])
@@ -125,10 +128,13 @@ class PgServer:
             pid = None
         if pid is not None:
             try:
-                os.kill(pid, signal.SIGINT)
+                os.kill(pid, signal.SIGQUIT)
                 deadline = time.monotonic() + 30
                 while time.monotonic() < deadline and _alive(pid):
                     time.sleep(0.05)
             except ProcessLookupError:
                 pass
-        shutil.rmtree(self.root, ignore_errors=True)
+        if shutil.which("rm"):
+            subprocess.Popen(["rm", "-rf", str(self.root)], start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        else:
+            shutil.rmtree(self.root, ignore_errors=True)
