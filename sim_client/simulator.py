@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 from app.domain.dynamics import InvalidDecision, advance, apply_action
+from app.domain.feasibility import day_end_limit
 from app.domain.model import ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState, Policy, validate_decision
@@ -121,7 +122,9 @@ def simulate_day(
         if on_epoch is not None:
             on_epoch(e)
     on_board = sum(w.load for w in workers)
-    # After the horizon no order is offered, but workers finish the routes they were given.
+    # After the horizon no order is offered, but workers finish the routes they were given
+    # (semantics rule 3: only what is dropped off before the day's end counts).
+    day_end = day_end_limit(wh)
     t_end = n_epochs * dt
     while any(not w.idle for w in workers):
         nxt = []
@@ -131,7 +134,7 @@ def simulate_day(
                 continue
             step = advance(wh, w.with_(charging=False), t_end, dt)
             for o, at in step.delivered:
-                if at <= o.deadline + 1e-9:
+                if at <= o.deadline + 1e-9 and at < day_end - 1e-9:
                     filled += 1
                     filled_h += w.kind is WorkerKind.HUMAN
                     filled_a += w.kind is WorkerKind.AGV

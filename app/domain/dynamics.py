@@ -8,6 +8,10 @@
   drop-off once nothing is left to pick, and for AGVs draining ``battery_drain`` %/min
   except while charging at ``charge_rate`` %/min (capped at 100) after reaching the
   nearest charger on a charge mission.
+* Semantics switches (:mod:`app.domain.semantics`) read here: ``pick_all_at_node`` (a
+  worker reaching a node picks every order of its route waiting there, not only the head
+  of its route) and ``next_edge_at_boundary`` (a worker reaching a node of its path exactly
+  at the end of the epoch is already on the next edge: its next start is the node after).
 * No hidden moves: a worker moves only as its plan says (an idle worker that holds stays
   where it stands once it reaches the end of the edge it is on). Batteries stay at or
   above zero because the decisions follow the battery rule of
@@ -49,6 +53,8 @@ class StepResult:
     delivered: list[tuple[Order, float]] = field(default_factory=list)
     charge_minutes: float = 0.0
     travel_minutes: float = 0.0
+    #: the nodes the worker stood on or reached during the step, in order
+    visited: list[int] = field(default_factory=list)
 
 
 def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
@@ -65,8 +71,17 @@ def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
     node, nxt, rem = worker.node, worker.next_node, worker.to_next
     res = StepResult(worker)
     t = 0.0
+    sem = sc.semantics
+    pick_all = sem.pick_all_at_node
+    arrived_at = -1.0  # when the worker last reached a node by travelling (rule 2)
 
     def arrive(at: int, time: float) -> None:
+        res.visited.append(at)
+        if pick_all and any(o.node == at for o in pending):
+            here = [o for o in pending if o.node == at]
+            pending[:] = [o for o in pending if o.node != at]
+            onboard.extend(here)
+            res.picked.extend((o, now + time) for o in here)
         while pending and pending[0].node == at:
             o = pending.pop(0)
             onboard.append(o)
@@ -84,6 +99,7 @@ def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
             t = rem
             res.travel_minutes = rem
             node, rem, nxt = nxt, 0.0, -1
+            arrived_at = t
             arrive(node, t)
     else:
         rem, nxt = 0.0, -1
@@ -118,7 +134,16 @@ def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
         t += e
         res.travel_minutes += e
         node = step
+        arrived_at = t
         arrive(node, t)
+
+    if sem.next_edge_at_boundary and rem <= EPS and arrived_at >= dt - EPS:
+        # rule 2: reaching a node exactly at the epoch's end, the worker is already on the next
+        # edge of its path (it cannot turn round at the next decision)
+        goal = pending[0].node if pending else drop if onboard else wh.charger_for(node) if (is_agv and charging) else node
+        if goal != node:
+            nxt = nh[node][goal]
+            rem = lengths[(node, nxt)] * em
 
     battery = worker.battery
     if is_agv:

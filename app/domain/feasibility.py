@@ -86,7 +86,7 @@ def batch_battery_need(wh: Warehouse, minutes: float) -> float:
     the drop-off to its nearest charger (the battery rule, module docstring).
     """
     sc = wh.scenario
-    wait = float(_wait(minutes, sc.epoch_minutes))
+    wait = float(_wait(minutes, sc.epoch_minutes)) if sc.semantics.battery_rule else 0.0
     return sc.battery_drain * (minutes + max(0.0, wait) + float(wh.to_charger_minutes[WorkerKind.AGV][wh.dropoff]))
 
 
@@ -101,12 +101,15 @@ def hold_allowed(wh: Warehouse, worker: Worker) -> bool:
 
     Always for humans and for busy workers (holding = continuing the route). An idle AGV
     may hold only if, after one more epoch standing where it will stand, it can still
-    reach its nearest charger (the battery rule, module docstring).
+    reach its nearest charger (the battery rule, module docstring), and, with the
+    semantics switch ``charge_at_charger``, not while it stands on a charger (it charges).
     """
     if worker.kind is not WorkerKind.AGV or not worker.idle:
         return True
     sc = wh.scenario
     start, offset = worker.start
+    if sc.semantics.charge_at_charger and offset <= EPS and wh.layout.to_charger[start] == 0:
+        return False  # semantics rule 1: an idle AGV standing at a charger charges
     dt = sc.epoch_minutes
     after = max(0.0, offset - dt) + float(wh.to_charger_minutes[WorkerKind.AGV][start])
     return worker.battery - sc.battery_drain * dt >= sc.battery_drain * after - EPS
@@ -123,6 +126,31 @@ def battery_short(wh: Warehouse, worker: Worker) -> bool:
     if worker.idle:
         return worker.battery < reach_charger_need(wh, worker) - EPS
     return worker.battery < batch_battery_need(wh, remaining_route_minutes(wh, worker)) - EPS
+
+
+def day_end_limit(wh: Warehouse) -> float:
+    """The minute before which every drop-off must happen (semantics rule 3), inf when the rule is off."""
+    sc = wh.scenario
+    return sc.horizon_minutes + sc.semantics.day_end if sc.semantics.dropoff_before_day_end else np.inf
+
+
+def node_set_route(T: np.ndarray, start: int, nodes: Sequence[int], drop: int) -> tuple[list[int], float]:
+    """Semantics rule 7: the route over ``nodes`` as the authors' code picks it, and its minutes from ``start``.
+
+    The first permutation of the *set* of pick-up nodes (Python's set order, the set built in
+    the order of ``nodes``) with the strictly earliest drop-off; the orders at one node are
+    visited together, in their order in ``nodes``. Returns indices into ``nodes``.
+    """
+    uniq = list(set(nodes))
+    best = np.inf
+    best_seq: tuple[int, ...] = ()
+    for seq in permutations(uniq):
+        c = float(T[start, seq[0]]) + float(T[seq[-1], drop])
+        for a, b in zip(seq, seq[1:], strict=False):
+            c += float(T[a, b])
+        if c < best - EPS:
+            best, best_seq = c, seq
+    return [i for n in best_seq for i, m in enumerate(nodes) if m == n], best
 
 
 @lru_cache(maxsize=4096)
@@ -223,6 +251,9 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
         budget = np.inf
         cand = np.arange(len(eo))
     dt = sc.epoch_minutes
+    sem = sc.semantics
+    wait_rule = sem.battery_rule
+    day_end = day_end_limit(wh) - now  # minutes left before the day's end (rule 3; inf when off)
     limit_base = dl0 - now  # minutes available, before the new orders' own deadlines
 
     members_out: list[np.ndarray] = []
@@ -246,17 +277,27 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
             cost = cost + T[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2)
         best = np.argmin(cost, axis=1)
         minutes = offset + cost[np.arange(cost.shape[0]), best]
+        route_rows = perms[best]
+        if sem.node_set_route_tie and length > 1:
+            ties = np.flatnonzero((cost <= (minutes - offset)[:, None] + EPS).sum(axis=1) > 1)
+            if ties.size:
+                route_rows = route_rows.copy()
+                for r in ties:
+                    order, _ = node_set_route(T, start, [int(x) for x in nodes[r]], drop)
+                    route_rows[r] = order
         limit = np.minimum(limit_base, eo.deadlines[combos].min(axis=1) - now)
         ok = minutes <= limit + EPS
+        if day_end < np.inf:
+            ok &= minutes < day_end - EPS
         if is_agv:
-            ok &= minutes + _wait(minutes, dt) <= budget + EPS
+            ok &= minutes + (_wait(minutes, dt) if wait_rule else 0.0) <= budget + EPS
         if not ok.any():
             break  # monotone: no larger batch can be feasible
         idx = np.flatnonzero(ok)
         pad = np.full((idx.size, width), -1, dtype=np.int64)
         pad[:, :s] = combos[idx]
         rpad = np.full((idx.size, width + k), -1, dtype=np.int64)
-        rpad[:, :length] = perms[best[idx]]
+        rpad[:, :length] = route_rows[idx]
         members_out.append(pad)
         sizes_out.append(np.full(idx.size, s, dtype=np.int64))
         minutes_out.append(minutes[idx])
@@ -296,7 +337,10 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
     deadline = min(o.deadline for o in pool + worker.onboard)
     best_cost = np.inf
     best_perm: tuple[int, ...] | None = None
-    for perm in permutations(range(len(pool))):
+    if wh.scenario.semantics.node_set_route_tie:
+        order, best_cost = node_set_route(T, start, [o.node for o in pool], drop)
+        best_perm = tuple(order)
+    for perm in () if best_perm is not None else permutations(range(len(pool))):
         c = T[start, pool[perm[0]].node] + T[pool[perm[-1]].node, drop]
         for a, b in zip(perm, perm[1:], strict=False):
             c += T[pool[a].node, pool[b].node]
@@ -304,7 +348,7 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
             best_cost, best_perm = c, perm
     assert best_perm is not None
     minutes = offset + float(best_cost)
-    if now + minutes > deadline + EPS:
+    if now + minutes > deadline + EPS or now + minutes >= day_end_limit(wh) - EPS:
         return None
     if worker.kind is WorkerKind.AGV and batch_battery_need(wh, minutes) > worker.battery + EPS:
         return None

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from app.domain.layout import PRESET_NAMES as LAYOUT_PRESETS
+from app.domain.semantics import PROJECT, Semantics, SemanticsError
 
 
 class ScenarioError(ValueError):
@@ -57,11 +58,19 @@ class Scenario:
     profile_seed: int = 172
     #: beta of the immediate reward beta*orders - minutes to drop-off; None = max_delay * max capacity
     reward_beta: float | None = None
+    #: how the floor is played: "project" (default) or "authors" (the authors' simulator), or a
+    #: table of switches (see app/domain/semantics.py); a name or mapping is turned into Semantics
+    semantics: Semantics = PROJECT
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
         def bad(field_name: str, why: str) -> ScenarioError:
             return ScenarioError(f"scenario {self.name!r}: {field_name} {why}")
+
+        try:
+            object.__setattr__(self, "semantics", Semantics.of(self.semantics))
+        except SemanticsError as exc:
+            raise ScenarioError(f"scenario {self.name!r}: {exc}") from None
 
         def is_num(v: object) -> bool:
             return isinstance(v, (int, float)) and not isinstance(v, bool)

@@ -16,9 +16,14 @@ from app.policies.ilp import Assignment, WorkerChoices, solve_assignment
 OPPORTUNITY_CHARGE = 1e-3
 
 
-def immediate_scores(opts: BatchOptions, beta: float) -> np.ndarray:
-    """The paper's immediate reward of each batch: beta * new orders - minutes until drop-off."""
-    return beta * opts.sizes - opts.minutes
+def immediate_scores(opts: BatchOptions, beta: float, doubled_delay: bool = False) -> np.ndarray:
+    """The paper's immediate reward of each batch: beta * new orders - minutes until drop-off.
+
+    ``doubled_delay`` (semantics rule 5, the authors' code): the minutes to the worker's next
+    node are subtracted a second time.
+    """
+    scores = beta * opts.sizes - opts.minutes
+    return scores - opts.worker.start[1] if doubled_delay else scores
 
 
 def decision_from_assignment(state: EpochState, result: Assignment, policy_info: dict[str, object]) -> Decision:
@@ -43,6 +48,11 @@ def decision_from_assignment(state: EpochState, result: Assignment, policy_info:
 class MyopicILP:
     """Immediate rewards only, solved by the assignment ILP; idle AGVs charge (opportunity charging).
 
+    An idle AGV's charge scores ``OPPORTUNITY_CHARGE`` above its hold under the semantics'
+    ``idle_tie = "charge-first"`` (the default), the same as hold under ``"stay-first"``
+    (the tie then goes to hold: the authors' model leaves it open). The delay term is the
+    semantics' (``doubled_delay``).
+
     ``hold_reward``: ``"zero"`` scores holding 0 and a batch ``beta*n - minutes to drop-off``;
     ``"route"`` also scores a busy worker's hold as ``-minutes to the drop-off of its current
     route`` (so adding orders is scored by the minutes it adds).
@@ -58,11 +68,14 @@ class MyopicILP:
 
     def choices(self, state: EpochState) -> list[WorkerChoices]:
         beta = self.beta if self.beta is not None else state.warehouse.scenario.beta
+        sem = state.warehouse.scenario.semantics
+        bonus = OPPORTUNITY_CHARGE if sem.idle_tie == "charge-first" else 0.0
         out = []
         for w, opts, hold_ok in zip(state.workers, state.options, state.hold_ok, strict=True):
             hold = -remaining_route_minutes(state.warehouse, w) if self.hold_reward == "route" else 0.0
-            charge = hold + OPPORTUNITY_CHARGE if (w.kind is WorkerKind.AGV and w.idle) else None
-            out.append(WorkerChoices(opts.order_sets(), immediate_scores(opts, beta), hold, charge, hold_ok))
+            charge = hold + bonus if (w.kind is WorkerKind.AGV and w.idle) else None
+            scores = immediate_scores(opts, beta, sem.doubled_delay)
+            out.append(WorkerChoices(opts.order_sets(), scores, hold, charge, hold_ok))
         return out
 
     def decide(self, state: EpochState) -> Decision:

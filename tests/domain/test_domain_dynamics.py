@@ -74,13 +74,14 @@ def busy_workers(draw):
 @settings(max_examples=80, deadline=None)
 @given(busy_workers(), st.sampled_from([5.0, 1.0, 0.3, 2.5]))
 def test_following_a_plan_delivers_at_the_planned_minute(case, dt) -> None:
-    """A worker that follows its batch picks every order and drops all at exactly now + route_minutes."""
+    """A worker that follows its batch picks every order (in route order unless it picks orders at nodes it passes) and drops all at exactly now + route_minutes."""
     wh, w, orders, now = case
     planned, batch = _assign(wh, w, orders, now)
     end, picked, delivered, batteries = _run_until_idle(wh, planned, now, dt)
     assert end.idle
     assert sorted(o.id for o, _ in picked) == sorted(o.id for o in orders)
-    assert [o.id for o, _ in picked] == [o.id for o in batch.route]  # picked in route order
+    if not wh.scenario.semantics.pick_all_at_node:
+        assert [o.id for o, _ in picked] == [o.id for o in batch.route]  # picked in route order
     assert sorted(o.id for o, _ in delivered) == sorted(o.id for o in orders)
     for _, at in delivered:
         assert at == pytest.approx(now + batch.route_minutes, abs=1e-6)
@@ -96,7 +97,7 @@ def test_following_a_plan_delivers_at_the_planned_minute(case, dt) -> None:
 def test_advance_composes(case, a, b) -> None:
     """Advancing a then b minutes ends in the same state, picks and drops as advancing a + b at once."""
     wh, w, orders, now = case
-    w = w.with_(battery=100.0)  # far from any safety charge, so the split cannot change a decision
+    w = w.with_(battery=100.0)  # plenty of charge
     planned, _ = _assign(wh, w, orders, now)
     one = advance(wh, planned, now, a + b)
     first = advance(wh, planned, now, a)

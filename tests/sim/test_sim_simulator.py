@@ -32,7 +32,7 @@ def _comparable(r: DayResult) -> dict:
 
 
 class Scripted:
-    """A policy that answers epoch 0 with the given actions built from the state, then holds."""
+    """A policy that answers epoch 0 with the given actions built from the state, then holds (or charges where hold is not allowed)."""
 
     name = "scripted"
 
@@ -42,7 +42,7 @@ class Scripted:
     def decide(self, state: EpochState) -> Decision:
         if state.epoch == 0:
             return Decision(self.build(state))
-        return Decision({w.id: HOLD for w in state.workers})
+        return Decision({w.id: state.idle_action(i) for i, w in enumerate(state.workers)})
 
 
 FLEET = [
@@ -130,9 +130,10 @@ def test_validate_decision_replans_the_route() -> None:
 
 
 def test_charge_is_valid_for_an_idle_agv() -> None:
-    """An idle AGV may charge, and the simulator counts it as charging."""
+    """An idle AGV may charge; once it stands at the charger it keeps charging (no hold there), each a counted decision."""
     r = simulate_day(WH, Scripted(lambda s: {"a0": CHARGE}), EPOCHS, FLEET)
-    assert r.mean_agvs_charging == pytest.approx(1 / 3)  # charging in epoch 0 of 3
+    assert r.mean_agvs_charging == pytest.approx(1.0)  # charging in every epoch: told at epoch 0, at the charger after
+    assert r.charge_decisions == 3
 
 
 @pytest.mark.parametrize("policy", ["greedy", "hf-20", "rf-40"])

@@ -167,9 +167,10 @@ def build_candidates(
     t_end = state.now + dt
     context = fleet_context(state)
     keep: list[np.ndarray | None] = []
+    doubled = wh.scenario.semantics.doubled_delay
     for opts in state.options:
         if max_batches is not None and len(opts) > max_batches:
-            imm = immediate_scores(opts, beta)
+            imm = immediate_scores(opts, beta, doubled)
             keep.append(np.sort(np.argsort(-imm, kind="stable")[:max_batches]))
         else:
             keep.append(None)
@@ -198,7 +199,7 @@ def build_candidates(
         m = len(sel)
         sl = slice(r, r + m)
         worker[sl], kind[sl], batch[sl] = wi, KIND_ASSIGN, sel
-        immediate[sl] = immediate_scores(opts, beta)[sel]
+        immediate[sl] = immediate_scores(opts, beta, doubled)[sel]
         rest[sl] = np.maximum(0.0, opts.minutes[sel] - dt)  # the worker follows the route it was given
         _assign_posts(wh, w, opts, sel, state.now, dt, posts, tails)
         r += m
@@ -235,7 +236,9 @@ def _assign_posts(
     once per distinct prefix (with the domain's ``apply_action``), and the rest of the
     route (the tail) is still pending afterwards: the post-decision worker is the
     prefix's result with the tail appended (``posts[r]`` + ``tails[r]``). Cutting later
-    than necessary is harmless, so arrival times are compared with a small margin.
+    than necessary is harmless, so arrival times are compared with a small margin. Under
+    the semantics' ``pick_all_at_node`` a worker also picks a tail order at a node it passes:
+    such a batch is advanced with its whole route.
     """
     m = len(sel)
     if m == 0:
@@ -270,18 +273,28 @@ def _assign_posts(
     def order_of(c: int) -> Order:
         return orders[c] if c >= 0 else old[-1 - c]
 
-    cache: dict[bytes, Worker] = {}
+    pick_all = wh.scenario.semantics.pick_all_at_node
+    cache: dict[bytes, tuple[Worker, set[int]]] = {}
     for j in range(m):
         p = int(plen[j])
         codes = code[j]
         key = codes[:p].tobytes()
-        pw = cache.get(key)
-        if pw is None:
-            s = int(sizes[j])
+        s = int(sizes[j])
+        hit = cache.get(key)
+        if hit is None:
             new = tuple(orders[i] for i in members[j, :s])
             prefix = tuple(order_of(int(c)) for c in codes[:p])
             a = Action(ActionKind.ASSIGN, Batch(new, prefix, float(minutes[j])))
-            pw = advance(wh, apply_action(wh, w, a), now, dt).worker
-            cache[key] = pw
+            step = advance(wh, apply_action(wh, w, a), now, dt)
+            hit = (step.worker, set(step.visited))
+            cache[key] = hit
+        pw, visited = hit
+        tail = tuple(order_of(int(c)) for c in codes[p : int(length[j])])
+        if pick_all and any(o.node in visited for o in tail):
+            # the worker passes a node of its tail this epoch and picks it there: advance the whole route
+            new = tuple(orders[i] for i in members[j, :s])
+            full = tuple(order_of(int(c)) for c in codes[: int(length[j])])
+            a = Action(ActionKind.ASSIGN, Batch(new, full, float(minutes[j])))
+            pw, tail = advance(wh, apply_action(wh, w, a), now, dt).worker, ()
         posts.append(pw)
-        tails.append(tuple(order_of(int(c)) for c in codes[p : int(length[j])]))
+        tails.append(tail)

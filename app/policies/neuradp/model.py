@@ -31,6 +31,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from app.domain.semantics import Semantics
 from app.domain.warehouse import Warehouse
 from app.policies.neuradp.features import FEATURE_VERSION, max_capacity, n_float
 
@@ -149,7 +150,9 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
     if meta.get("arch_version") != ARCH_VERSION:
         problems.append(f"architecture {meta.get('arch_version')!r} != {ARCH_VERSION!r}")
     mine = scenario_key(wh)
-    theirs = meta.get("scenario", {})
+    # a model saved before scenarios carried semantics counts as trained for the default ones
+    # (the shipped model predates the battery rule: see docs/results.md)
+    theirs = {"semantics": Semantics().to_dict(), **meta.get("scenario", {})}
     diff = sorted(k for k in set(mine) | set(theirs) if k != "name" and mine.get(k) != theirs.get(k))
     if diff:
         problems.append(
