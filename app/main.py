@@ -5,16 +5,23 @@ to head, build the service, load every stored warehouse (their policies and valu
 built once), create the configured default warehouse if it is missing. Run with
 ``uvicorn app.main:app`` (the ``app`` object builds itself from ``DISPATCH_*`` variables
 on start-up) or ``sim_client serve``.
+
+Without ``DISPATCH_API_KEY`` (or with a blank one) the service does not start: building
+``app.main:app`` prints one line saying so and exits with code 2. Keys never reach a log:
+a filter on the uvicorn and dispatch loggers masks ``api_key=...`` in every record (the
+WebSocket's query key would otherwise be in the access lines).
 """
 
 from __future__ import annotations
 
 import logging
+import re
+import sys
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
-from fastapi import Depends, FastAPI, Request
+from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_swagger_ui_html
@@ -22,13 +29,12 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from sqlalchemy import Engine, event
 from sqlalchemy.exc import SQLAlchemyError
 
-from app.api.deps import require_api_key
 from app.api.hub import StreamHub
 from app.api.routes import api, default_epoch, health, stream
 from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory, sqlite_file_path
 from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
-from app.settings import DEV_API_KEY, Settings
+from app.settings import Settings, SettingsError, load_settings
 
 log = logging.getLogger("dispatch")
 
@@ -69,23 +75,28 @@ class BodyLimit:
             return msg
 
         started = False
+        refused = False
 
         async def tracking_send(msg):  # type: ignore[no-untyped-def]
-            nonlocal started
+            # once the body went over the limit, whatever the app answers (FastAPI turns the
+            # interrupted read into a 400) is replaced by the 413
+            nonlocal started, refused
+            if too_big and not started:
+                if not refused:
+                    refused = True
+                    await self._refuse(send, limit)
+                return
             if msg["type"] == "http.response.start":
                 started = True
             await send(msg)
 
         try:
             await self.app(scope, limited, tracking_send)
-        except _TooLarge:
-            if not started:
-                await self._refuse(send, limit)
         except Exception:
-            if too_big and not started:
-                await self._refuse(send, limit)
-            else:
+            if not (too_big and not started):
                 raise
+        if too_big and not started and not refused:
+            await self._refuse(send, limit)
 
     @staticmethod
     async def _refuse(send, limit):  # type: ignore[no-untyped-def]
@@ -96,6 +107,45 @@ class BodyLimit:
 
 class _TooLarge(Exception):
     pass
+
+
+_KEY_IN_URL = re.compile(r"(api_key=)[^&\s\"']+", re.IGNORECASE)
+
+
+def redact(text: str) -> str:
+    """``text`` with every ``api_key=...`` value masked."""
+    return _KEY_IN_URL.sub(r"\1***", text)
+
+
+class RedactKeys(logging.Filter):
+    """Masks ``api_key=...`` in a log record's message and arguments (uvicorn logs WebSocket URLs with their query)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.msg, str):
+            record.msg = redact(record.msg)
+        if isinstance(record.args, tuple):
+            record.args = tuple(redact(a) if isinstance(a, str) else a for a in record.args)
+        elif isinstance(record.args, dict):
+            record.args = {k: redact(v) if isinstance(v, str) else v for k, v in record.args.items()}
+        return True
+
+
+_REDACTOR = RedactKeys()
+LOGGERS = ("uvicorn", "uvicorn.error", "uvicorn.access", "dispatch", "dispatch.service")
+
+
+def install_redaction() -> None:
+    """Put the key filter on the service's and uvicorn's loggers and on the root handlers (idempotent)."""
+    for name in LOGGERS:
+        lg = logging.getLogger(name)
+        if _REDACTOR not in lg.filters:
+            lg.addFilter(_REDACTOR)
+        for h in lg.handlers:
+            if _REDACTOR not in h.filters:
+                h.addFilter(_REDACTOR)
+    for h in logging.getLogger().handlers:
+        if _REDACTOR not in h.filters:
+            h.addFilter(_REDACTOR)
 
 
 def _sqlite_pragmas(dbapi_connection, _record) -> None:  # type: ignore[no-untyped-def]
@@ -126,11 +176,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        cfg = settings or Settings()
+        cfg = settings or load_settings()
         logging.basicConfig(level=cfg.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
         log.setLevel(cfg.log_level.upper())
-        if cfg.api_key == DEV_API_KEY:
-            log.warning("DISPATCH_API_KEY is not set: using the development key %r", DEV_API_KEY)
+        install_redaction()
         url = cfg.resolved_database_url()
         engine = make_engine(url)  # applies the Alembic migrations to head
         tune_sqlite(engine)
@@ -143,7 +192,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.service = service
         app.state.body_limit = cfg.max_body_bytes
         log.info("dispatch service ready: database %s, %d warehouse(s) restored", safe_url(url), n)
-        yield
+        try:
+            yield
+        finally:
+            service.close()
 
     app = FastAPI(
         title="Mixed human/AGV dispatch service",
@@ -160,16 +212,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(default_epoch)
     app.include_router(stream)
 
-    @app.get("/openapi.json", include_in_schema=False, dependencies=[Depends(require_api_key)])
+    # The schema and the docs page are public (they hold no data); the page never takes or shows a
+    # key: Swagger's "Authorize" button sends it in the X-API-Key header (or as a bearer token).
+    @app.get("/openapi.json", include_in_schema=False)
     async def openapi() -> JSONResponse:
         return JSONResponse(app.openapi())
 
-    @app.get("/docs", include_in_schema=False, dependencies=[Depends(require_api_key)])
-    async def docs(request: Request) -> HTMLResponse:
-        key = request.headers.get("x-api-key") or request.query_params.get("api_key") or ""
-        from urllib.parse import quote
-
-        return get_swagger_ui_html(openapi_url=f"/openapi.json?api_key={quote(key)}", title="dispatch API")
+    @app.get("/docs", include_in_schema=False)
+    async def docs() -> HTMLResponse:
+        return get_swagger_ui_html(openapi_url="/openapi.json", title="dispatch API")
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -204,4 +255,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
-app = create_app()
+def _served_app() -> FastAPI:
+    """The application uvicorn serves, its settings read from the environment now: a missing or blank
+    key is one line on stderr and exit code 2, not a traceback."""
+    try:
+        cfg = load_settings()
+    except SettingsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    return create_app(cfg)
+
+
+def __getattr__(name: str) -> Any:
+    # ``app`` is built on first access (``uvicorn app.main:app``), so importing this module
+    # (tests, the embedded transport) needs no environment.
+    if name == "app":
+        application = _served_app()
+        globals()["app"] = application
+        return application
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

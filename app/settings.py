@@ -3,7 +3,7 @@
 | variable | default | meaning |
 |---|---|---|
 | ``DISPATCH_DATABASE_URL`` | ``sqlite:///./var/dispatch.db`` | any SQLAlchemy URL; migrated to head at start-up |
-| ``DISPATCH_API_KEY`` | ``dev-key`` (a warning is logged) | the key every request but health/readiness must send in ``X-API-Key`` |
+| ``DISPATCH_API_KEY`` | none: required | the key every request but health/readiness/docs must send (header ``X-API-Key`` or ``Authorization: Bearer``; the WebSocket also takes an ``api_key`` query); unset or blank, the service refuses to start |
 | ``DISPATCH_DEFAULT_WAREHOUSE`` | unset | a warehouse definition (JSON text or a path to a JSON file) created at start-up if missing, served by ``POST /epoch`` |
 | ``DISPATCH_DEFAULT_WAREHOUSE_ID`` | ``default`` | the id of that warehouse |
 | ``DISPATCH_MODEL_PATH`` | ``models`` | where NeurADP value models are looked up (a file, or a folder holding them) |
@@ -11,6 +11,7 @@
 | ``DISPATCH_LOG_LEVEL`` | ``info`` | logging level |
 | ``DISPATCH_MAX_BODY_BYTES`` | ``2000000`` | requests with a larger body are refused with 413 |
 | ``DISPATCH_STREAM_QUEUE`` | ``64`` | messages buffered per WebSocket subscriber before the oldest are dropped |
+| ``DISPATCH_DECISION_THREADS`` | ``4`` | worker threads that decide epochs and build layouts (off the event loop); one epoch per warehouse at a time |
 """
 
 from __future__ import annotations
@@ -19,10 +20,12 @@ import json
 from pathlib import Path
 from typing import Any
 
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-DEV_API_KEY = "dev-key"
+
+class SettingsError(ValueError):
+    """The environment does not configure a service that may start (one line, no traceback)."""
 
 
 class Settings(BaseSettings):
@@ -31,7 +34,7 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="DISPATCH_", env_file=".env", extra="ignore")
 
     database_url: str = ""
-    api_key: str = DEV_API_KEY
+    api_key: str = Field(repr=False)  # no default: an unset or blank key refuses the start
     default_warehouse: str | None = None
     default_warehouse_id: str = "default"
     model_path: str = "models"  # a folder (its neuradp-baseline.pt is the default) or one model file
@@ -39,6 +42,16 @@ class Settings(BaseSettings):
     log_level: str = "info"
     max_body_bytes: int = Field(2_000_000, gt=0)
     stream_queue: int = Field(64, gt=0)
+    decision_threads: int = Field(4, ge=1, le=64)
+
+    @field_validator("api_key")
+    @classmethod
+    def _key(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("DISPATCH_API_KEY is blank")
+        if v != v.strip():
+            raise ValueError("DISPATCH_API_KEY has leading or trailing whitespace")
+        return v
 
     @field_validator("log_level")
     @classmethod
@@ -66,3 +79,21 @@ class Settings(BaseSettings):
         if not isinstance(data, dict):
             raise ValueError("DISPATCH_DEFAULT_WAREHOUSE must hold a JSON object")
         return data
+
+
+def load_settings(**overrides: Any) -> Settings:
+    """``Settings()`` from the environment, or :class:`SettingsError` with a one-line reason."""
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        reasons = []
+        for e in exc.errors():
+            field = ".".join(str(p) for p in e["loc"]) or "settings"
+            if field == "api_key":
+                if e["type"] == "missing":
+                    reasons.append("DISPATCH_API_KEY is not set: export a secret key (or run `sim_client serve --dev` for a throw-away one)")
+                else:
+                    reasons.append(f"DISPATCH_API_KEY is refused: {e['msg'].removeprefix('Value error, ')}")
+            else:
+                reasons.append(f"DISPATCH_{field.upper()}: {e['msg']}")
+        raise SettingsError("; ".join(reasons)) from None

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import secrets
 import shutil
 import tempfile
 import threading
@@ -91,8 +92,11 @@ class _ASGIBridge(httpx.BaseTransport):
             self._stop()
 
 
-def embedded_client(*, database_url: str | None = None, api_key: str = "embedded", settings: Mapping[str, Any] | None = None) -> tuple[httpx.Client, str | None]:
-    """An ``httpx.Client`` on an in-process service; returns (client, temp folder to remove or None)."""
+def embedded_client(*, database_url: str | None = None, api_key: str | None = None, settings: Mapping[str, Any] | None = None) -> tuple[httpx.Client, str | None]:
+    """An ``httpx.Client`` on an in-process service; returns (client, temp folder to remove or None).
+
+    The in-process service gets its own random key unless ``api_key`` is given (no environment needed)."""
+    api_key = api_key or secrets.token_urlsafe(24)
     from app.main import create_app
     from app.settings import Settings
 
@@ -259,7 +263,8 @@ def make_dispatcher(
     """A dispatcher for ``simulate_day`` that asks the service: ``mode`` ``embedded`` (in-process app,
     temporary SQLite file unless ``database_url``) or ``http`` (``url`` of a running service).
 
-    ``api_key`` defaults to ``$DISPATCH_API_KEY`` (http) or a private key (embedded);
+    ``api_key`` defaults to ``$DISPATCH_API_KEY`` (http: required one way or the other) or a
+    random private key (embedded);
     ``policy_options`` go into the warehouse's policy (``model``, ``time_limit_s``). Close it
     (or use it as a context manager) to stop the embedded service.
     """
@@ -268,8 +273,10 @@ def make_dispatcher(
     if mode == "http":
         if not url:
             raise ValueError("the http transport needs --url http://HOST:PORT")
-        key = api_key or os.environ.get("DISPATCH_API_KEY", "dev-key")
+        key = api_key or os.environ.get("DISPATCH_API_KEY", "").strip()
+        if not key:
+            raise ValueError("the http transport needs the service's API key: set DISPATCH_API_KEY")
         client = httpx.Client(base_url=url.rstrip("/"), headers={"X-API-Key": key}, timeout=timeout_s)
         return ServiceDispatcher(client, policy_name, mode="http", policy_options=policy_options)
-    client, tmp = embedded_client(database_url=database_url, api_key=api_key or "embedded")
+    client, tmp = embedded_client(database_url=database_url, api_key=api_key)
     return ServiceDispatcher(client, policy_name, mode="embedded", policy_options=policy_options, cleanup_dir=tmp)

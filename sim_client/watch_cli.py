@@ -56,7 +56,10 @@ def watch(
     from websockets.sync.client import connect
 
     target = stream_url(url, warehouse)
-    key = api_key or os.environ.get("DISPATCH_API_KEY") or "dev-key"
+    key = (api_key or os.environ.get("DISPATCH_API_KEY") or "").strip()
+    if not key:
+        typer.echo("error: no API key: pass --api-key or set DISPATCH_API_KEY", err=True)
+        raise typer.Exit(2)
     seen = 0
     try:
         with connect(target, additional_headers={"X-API-Key": key}, open_timeout=10) as ws:
@@ -72,7 +75,7 @@ def watch(
         raise typer.Exit(2) from None
     except ConnectionClosed as exc:
         reason = exc.rcvd.reason if exc.rcvd else "connection closed"
-        if exc.rcvd and exc.rcvd.code == 1008:
+        if exc.rcvd and exc.rcvd.code in (1008, 4404):
             typer.echo(f"error: the service refused the stream ({reason})", err=True)
             raise typer.Exit(2) from None
         typer.echo(f"stream ended: {reason}")
@@ -87,8 +90,20 @@ def serve(
     host: Annotated[str, typer.Option(help="interface to listen on")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="port")] = 8000,
     workers: Annotated[int, typer.Option(help="uvicorn worker processes (keep 1 with SQLite)")] = 1,
+    dev: Annotated[
+        bool, typer.Option("--dev", help="development only: without DISPATCH_API_KEY, generate a random key and print it once")
+    ] = False,
 ) -> None:
-    """Run the dispatch service (settings from DISPATCH_* variables) with uvicorn."""
+    """Run the dispatch service (settings from DISPATCH_* variables) with uvicorn; DISPATCH_API_KEY is required (or --dev)."""
+    import secrets
+
     import uvicorn
 
+    if not os.environ.get("DISPATCH_API_KEY", "").strip():
+        if not dev:
+            typer.echo("error: DISPATCH_API_KEY is not set: export a secret key (or pass --dev for a throw-away one)", err=True)
+            raise typer.Exit(2)
+        key = secrets.token_urlsafe(24)
+        os.environ["DISPATCH_API_KEY"] = key
+        typer.echo(f"development key (this run only): {key}")
     uvicorn.run("app.main:app", host=host, port=port, workers=workers, log_level=os.environ.get("DISPATCH_LOG_LEVEL", "info").lower())

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request, Response, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, Path, Query, Request, Response, WebSocket, WebSocketDisconnect, status
 from sqlalchemy import text
 
 from app.api.deps import ApiKey, ServiceDep, SettingsDep, key_ok, websocket_key
@@ -17,6 +17,7 @@ from app.api.schemas import (
     EpochRequest,
     EpochResponse,
     EpochSummary,
+    LayoutOut,
     Metrics,
     WarehouseCreate,
     WarehouseList,
@@ -24,6 +25,7 @@ from app.api.schemas import (
 )
 from app.db import service_repo as repo
 from app.domain.model import WorkerKind
+from app.engine import limits as L
 from app.engine.config import PARAMETER_FIELDS
 from app.engine.core import WarehouseEngine
 from app.engine.errors import NotFound
@@ -33,8 +35,10 @@ api = APIRouter(prefix="/v1", dependencies=[ApiKey])
 default_epoch = APIRouter(dependencies=[ApiKey], tags=["epochs"])
 stream = APIRouter(tags=["stream"])
 
-Offset = Query(0, ge=0)
-Limit = Query(50, ge=1, le=500)
+Offset = Query(0, ge=0, le=L.MAX_OFFSET)
+Limit = Query(50, ge=1, le=L.MAX_PAGE)
+WarehouseId = Annotated[str, Path(min_length=1, max_length=64, pattern=L.WAREHOUSE_ID_PATTERN, description="the warehouse id")]
+EpochIndex = Annotated[int, Path(ge=0, le=L.MAX_EPOCH, description="the epoch index")]
 
 
 def warehouse_out(eng: WarehouseEngine) -> WarehouseOut:
@@ -87,6 +91,25 @@ async def create_warehouse(body: WarehouseCreate, service: ServiceDep) -> Wareho
     return warehouse_out(eng)
 
 
+@api.get("/warehouses/{warehouse_id}/layout", response_model=LayoutOut, tags=["warehouses"])
+async def get_layout(warehouse_id: WarehouseId, service: ServiceDep) -> LayoutOut:
+    """The warehouse's graph (nodes with kinds, edges with lengths) and the travel parameters a WMS needs
+    to follow the answers: minutes per edge unit per worker kind, battery drain and charge rates."""
+    eng = service.get(warehouse_id)
+    lay, sc = eng.wh.layout, eng.wh.scenario
+    return LayoutOut(
+        warehouse_id=warehouse_id,
+        nodes=[{k: v for k, v in (("id", nd.id), ("kind", nd.kind.value), ("row", nd.row), ("col", nd.col)) if v is not None} for nd in lay.nodes],
+        edges=[[a, b, length] for a, b, length in lay.edges],
+        dropoff=lay.dropoff,
+        chargers=list(lay.chargers),
+        edge_minutes={"human": sc.human_edge_minutes, "agv": sc.agv_edge_minutes},
+        battery_drain=sc.battery_drain,
+        charge_rate=sc.charge_rate,
+        epoch_minutes=sc.epoch_minutes,
+    )
+
+
 @api.get("/warehouses", response_model=WarehouseList, tags=["warehouses"])
 async def list_warehouses(service: ServiceDep, offset: int = Offset, limit: int = Limit) -> WarehouseList:
     """Every served warehouse (paged)."""
@@ -95,13 +118,13 @@ async def list_warehouses(service: ServiceDep, offset: int = Offset, limit: int 
 
 
 @api.get("/warehouses/{warehouse_id}", response_model=WarehouseOut, tags=["warehouses"])
-async def get_warehouse(warehouse_id: str, service: ServiceDep) -> WarehouseOut:
+async def get_warehouse(warehouse_id: WarehouseId, service: ServiceDep) -> WarehouseOut:
     """One warehouse's configuration and progress."""
     return warehouse_out(service.get(warehouse_id))
 
 
 @api.delete("/warehouses/{warehouse_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["warehouses"])
-async def delete_warehouse(warehouse_id: str, service: ServiceDep, request: Request) -> Response:
+async def delete_warehouse(warehouse_id: WarehouseId, service: ServiceDep, request: Request) -> Response:
     """Delete a warehouse with its epochs, orders and worker states; its stream subscribers are disconnected."""
     await service.delete(warehouse_id)
     hub: StreamHub = request.app.state.hub
@@ -117,7 +140,7 @@ async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, res
 
 
 @api.post("/warehouses/{warehouse_id}/epoch", response_model=EpochResponse, tags=["epochs"])
-async def post_epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, response: Response) -> dict[str, Any]:
+async def post_epoch(warehouse_id: WarehouseId, body: EpochRequest, service: ServiceDep, response: Response) -> dict[str, Any]:
     """Answer one decision epoch: new orders + worker telemetry in, one decision per worker out."""
     return await _epoch(warehouse_id, body, service, response)
 
@@ -129,13 +152,13 @@ async def post_default_epoch(body: EpochRequest, service: ServiceDep, settings: 
 
 
 @api.get("/warehouses/{warehouse_id}/state", tags=["reads"])
-async def get_state(warehouse_id: str, service: ServiceDep) -> dict[str, Any]:
+async def get_state(warehouse_id: WarehouseId, service: ServiceDep) -> dict[str, Any]:
     """Workers (position, battery, route with ETAs) and open orders after the last epoch."""
     return service.get(warehouse_id).snapshot()
 
 
 @api.get("/warehouses/{warehouse_id}/epochs", response_model=EpochPage, tags=["reads"])
-async def list_epochs(warehouse_id: str, service: ServiceDep, offset: int = Offset, limit: int = Limit) -> EpochPage:
+async def list_epochs(warehouse_id: WarehouseId, service: ServiceDep, offset: int = Offset, limit: int = Limit) -> EpochPage:
     """The warehouse's answered epochs, oldest first (paged)."""
     service.get(warehouse_id)
     rows, total = await service.read(lambda s: repo.list_epochs(s, warehouse_id=warehouse_id, offset=offset, limit=limit))
@@ -144,7 +167,7 @@ async def list_epochs(warehouse_id: str, service: ServiceDep, offset: int = Offs
 
 
 @api.get("/warehouses/{warehouse_id}/epochs/{epoch}", response_model=EpochRecord, tags=["reads"])
-async def get_epoch(warehouse_id: str, epoch: int, service: ServiceDep) -> EpochRecord:
+async def get_epoch(warehouse_id: WarehouseId, epoch: EpochIndex, service: ServiceDep) -> EpochRecord:
     """One answered epoch: the request as received and the stored answer."""
     service.get(warehouse_id)
     row = await service.read(lambda s: repo.get_epoch(s, warehouse_id=warehouse_id, epoch=epoch))
@@ -154,7 +177,7 @@ async def get_epoch(warehouse_id: str, epoch: int, service: ServiceDep) -> Epoch
 
 
 @api.get("/warehouses/{warehouse_id}/metrics", response_model=Metrics, tags=["reads"])
-async def get_metrics(warehouse_id: str, service: ServiceDep) -> Metrics:
+async def get_metrics(warehouse_id: WarehouseId, service: ServiceDep) -> Metrics:
     """Orders seen, assigned, delivered, on time; delivery times; AGV battery and charging; solve times."""
     eng = service.get(warehouse_id)
     figures = await service.read(lambda s: repo.metrics(s, warehouse_id=warehouse_id))
@@ -170,15 +193,21 @@ async def get_metrics(warehouse_id: str, service: ServiceDep) -> Metrics:
 # ---------------------------------------------------------------------- stream
 @stream.websocket("/v1/warehouses/{warehouse_id}/stream")
 async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
-    """Every epoch's decisions and a state summary, as JSON, to every subscriber (key: header or ``api_key`` query)."""
+    """Every epoch's decisions and a state summary, as JSON, to every subscriber.
+
+    Key: the ``X-API-Key`` / bearer header or the ``api_key`` query (browsers cannot set
+    headers on a WebSocket); a missing or wrong key refuses the handshake (403), an unknown
+    warehouse closes the socket with code 4404."""
     app = websocket.app
     supplied = websocket_key(websocket)
     if not key_ok(app.state.settings, supplied):
-        await websocket.close(code=1008 if supplied is None else 1008, reason="missing API key" if supplied is None else "invalid API key")
+        await websocket.close(code=1008, reason="missing API key" if supplied is None else "invalid API key")
         return
     service = app.state.service
     if warehouse_id not in service.engines:
-        await websocket.close(code=1008, reason="unknown warehouse")
+        # a close code needs an open socket: accept, then close with 4404 (the WebSocket's 404)
+        await websocket.accept()
+        await websocket.close(code=4404, reason="unknown warehouse")
         return
     hub = app.state.hub
     sub = hub.subscribe(warehouse_id)

@@ -1,60 +1,96 @@
-"""Request and response schemas of the API (pydantic), and their conversion to engine inputs."""
+"""Request and response schemas of the API (pydantic), and their conversion to engine inputs.
+
+Every number a client sends is bounded here, so the OpenAPI document states what the
+service enforces (the limits live in :mod:`app.engine.limits`): epoch indices, minutes,
+node ids, list lengths, layout size, batteries. What the schema cannot express (a node
+that exists in *this* layout, a battery that reaches a charger) is checked by the engine
+with a 422 naming the field.
+"""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.domain.layout import PRESET_NAMES
+from app.engine import limits as L
 from app.engine.core import Delivery, EpochInput, OrderIn, Telemetry
+from app.policies.registry import policy_names
 
-Id = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")
-Minutes = Field(ge=0, allow_inf_nan=False)
+Id = Field(min_length=1, max_length=64, pattern=L.ID_PATTERN)
+NodeId = Annotated[int, Field(ge=0, le=L.MAX_NODE_ID)]
+Minute = Annotated[float, Field(ge=0, le=L.MAX_MINUTES, allow_inf_nan=False)]
+
+PresetName = Literal[PRESET_NAMES]  # type: ignore[valid-type]
+PolicyName = Literal[policy_names()]  # type: ignore[valid-type]
 
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+# ---------------------------------------------------------------------- layouts
+class NodeSpec(Strict):
+    id: NodeId
+    kind: Literal["shelf", "aisle", "dropoff", "charger"]
+    row: int | None = Field(None, ge=0, le=L.MAX_NODE_ID)
+    col: int | None = Field(None, ge=0, le=L.MAX_NODE_ID)
+
+
+EdgeLength = Annotated[float, Field(gt=0, le=L.MAX_EDGE_LENGTH, allow_inf_nan=False)]
+
+
+class LayoutSpec(Strict):
+    """An inline warehouse graph (docs/layouts.md), at most ``MAX_LAYOUT_NODES`` nodes and ``MAX_LAYOUT_EDGES`` edges."""
+
+    name: str | None = Field(None, max_length=128)
+    description: str | None = Field(None, max_length=1000)
+    nodes: list[NodeSpec] = Field(min_length=1, max_length=L.MAX_LAYOUT_NODES)
+    edges: list[tuple[NodeId, NodeId] | tuple[NodeId, NodeId, EdgeLength]] = Field(max_length=L.MAX_LAYOUT_EDGES)
+    dropoff: NodeId | None = None
+    chargers: list[NodeId] | None = Field(None, max_length=L.MAX_LAYOUT_NODES)
+
+
 # ---------------------------------------------------------------------- warehouses
 class WorkerSpec(Strict):
     id: str = Id
     kind: Literal["human", "agv"]
-    node: int = Field(ge=0)
+    node: NodeId
     capacity: int | None = Field(None, ge=1, le=5)
     battery: float = Field(100.0, ge=0, le=100, allow_inf_nan=False)
-    edge_minutes: float | None = Field(None, gt=0, allow_inf_nan=False, description="minutes per edge unit for this kind")
+    edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False, description="minutes per edge unit for this kind")
 
 
 class ParametersSpec(Strict):
-    preset: str | None = Field(None, description="a scenario preset the other parameters override (default: the paper's baseline)")
-    epoch_minutes: float | None = Field(None, gt=0, allow_inf_nan=False)
-    horizon_minutes: float | None = Field(None, gt=0, allow_inf_nan=False)
-    max_delay: float | None = Field(None, gt=0, allow_inf_nan=False)
-    battery_drain: float | None = Field(None, ge=0, allow_inf_nan=False, description="% per minute while not charging")
-    charge_rate: float | None = Field(None, gt=0, allow_inf_nan=False, description="% per minute at a charger")
-    human_edge_minutes: float | None = Field(None, gt=0, allow_inf_nan=False)
-    agv_edge_minutes: float | None = Field(None, gt=0, allow_inf_nan=False)
+    preset: str | None = Field(None, max_length=64, description="a scenario preset the other parameters override (default: the paper's baseline)")
+    epoch_minutes: float | None = Field(None, gt=0, le=L.MAX_EPOCH_MINUTES, allow_inf_nan=False)
+    horizon_minutes: float | None = Field(None, gt=0, le=L.MAX_HORIZON_MINUTES, allow_inf_nan=False)
+    max_delay: float | None = Field(None, gt=0, le=L.MAX_HORIZON_MINUTES, allow_inf_nan=False)
+    battery_drain: float | None = Field(None, ge=0, le=100, allow_inf_nan=False, description="% per minute while not charging")
+    charge_rate: float | None = Field(None, gt=0, le=100, allow_inf_nan=False, description="% per minute at a charger")
+    human_edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False)
+    agv_edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False)
     human_capacity: int | None = Field(None, ge=1, le=5)
     agv_capacity: int | None = Field(None, ge=1, le=5)
-    reward_beta: float | None = Field(None, gt=0, allow_inf_nan=False)
+    reward_beta: float | None = Field(None, gt=0, le=1e6, allow_inf_nan=False)
     human_only_share: float | None = Field(None, ge=0, le=1, allow_inf_nan=False, description="expected share of human-only orders")
-    arrival_multiplier: float | None = Field(None, gt=0, allow_inf_nan=False, description="expected demand scale (mean orders per epoch at density 1)")
+    arrival_multiplier: float | None = Field(None, gt=0, le=1000, allow_inf_nan=False, description="expected demand scale (mean orders per epoch at density 1)")
     arrival_profile: Literal["sampled", "exact"] | None = None
 
 
 class PolicySpec(Strict):
-    name: str = Field("myopic-ilp", description="neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, greedy or hold")
-    model: str | None = Field(None, description="NeurADP: a model file name in the model folder (default: the configured model)")
+    name: PolicyName = Field("myopic-ilp", description="neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, greedy or hold")
+    model: str | None = Field(None, max_length=128, description="NeurADP: a model file name in the model folder (default: the configured model)")
     time_limit_s: float | None = Field(None, gt=0, le=60, allow_inf_nan=False)
 
 
 class WarehouseCreate(Strict):
-    id: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")
+    id: str | None = Field(None, min_length=1, max_length=64, pattern=L.WAREHOUSE_ID_PATTERN, description="letters, digits, '_', '-', '.', ':' (starting with a letter or digit); default: generated")
     name: str | None = Field(None, max_length=128)
-    layout: str | dict[str, Any] = Field("grid-10x10", description="a preset (grid-10x10, corridors-9x20) or an inline graph")
+    layout: PresetName | LayoutSpec = Field("grid-10x10", description="a preset (grid-10x10, corridors-9x20) or an inline graph")
     parameters: ParametersSpec = Field(default_factory=ParametersSpec)
-    fleet: list[WorkerSpec] = Field(min_length=1, max_length=200)
+    fleet: list[WorkerSpec] = Field(min_length=1, max_length=L.MAX_FLEET)
     policy: PolicySpec = Field(default_factory=PolicySpec)
 
 
@@ -73,6 +109,18 @@ class WarehouseOut(BaseModel):
     last_time: float | None
 
 
+class LayoutOut(BaseModel):
+    warehouse_id: str
+    nodes: list[dict[str, Any]] = Field(description="id, kind (shelf, aisle, dropoff, charger), row/col when known")
+    edges: list[list[float]] = Field(description="[a, b, length]: undirected, length in edge units")
+    dropoff: int
+    chargers: list[int]
+    edge_minutes: dict[str, float] = Field(description="minutes per edge unit, per worker kind")
+    battery_drain: float = Field(description="AGV battery % per minute while not charging")
+    charge_rate: float = Field(description="AGV battery % per minute while charging at a charger")
+    epoch_minutes: float
+
+
 class WarehouseList(BaseModel):
     items: list[WarehouseOut]
     total: int
@@ -83,22 +131,22 @@ class WarehouseList(BaseModel):
 # ---------------------------------------------------------------------- epochs
 class OrderSpec(Strict):
     id: str = Id
-    node: int = Field(ge=0, description="pick-up node")
+    node: NodeId = Field(description="pick-up node")
     human_only: bool = False
-    deadline: float | None = Field(None, ge=0, allow_inf_nan=False, description="drop-off deadline (minutes); default arrival + max delay")
-    arrival: float | None = Field(None, ge=0, allow_inf_nan=False, description="arrival time (minutes); default the epoch time")
+    deadline: Minute | None = Field(None, description="drop-off deadline (minutes); default arrival + max delay")
+    arrival: Minute | None = Field(None, description="arrival time (minutes); default the epoch time")
 
 
 class DeliverySpec(Strict):
     id: str = Id
-    at: float | None = Field(None, ge=0, allow_inf_nan=False, description="minute of the drop-off, if known")
+    at: Minute | None = Field(None, description="minute of the drop-off, if known")
 
 
 class TelemetrySpec(Strict):
     id: str = Id
-    node: int = Field(ge=0, description="the node the worker stands on, or the node it left")
-    next_node: int | None = Field(None, ge=0, description="the node it is heading to, when between nodes")
-    to_next: float = Field(0.0, ge=0, allow_inf_nan=False, description="minutes until it reaches next_node")
+    node: NodeId = Field(description="the node the worker stands on, or the node it left")
+    next_node: NodeId | None = Field(None, description="the node it is heading to, when between nodes")
+    to_next: float = Field(0.0, ge=0, le=L.MAX_EDGE_MINUTES * L.MAX_EDGE_LENGTH, allow_inf_nan=False, description="minutes until it reaches next_node")
     battery: float | None = Field(None, ge=0, le=100, allow_inf_nan=False, description="AGVs: battery %")
     charging: bool | None = Field(None, description="AGVs: on a charge mission (heading to or at a charger)")
     picked: list[str] = Field(default_factory=list, max_length=5, description="orders picked since the last epoch, in pick order")
@@ -106,10 +154,10 @@ class TelemetrySpec(Strict):
 
 
 class EpochRequest(Strict):
-    epoch: int = Field(ge=0)
-    time: float = Field(ge=0, allow_inf_nan=False, description="minutes since the start of the day")
-    orders: list[OrderSpec] = Field(default_factory=list, max_length=2000)
-    workers: list[TelemetrySpec] = Field(default_factory=list, max_length=200)
+    epoch: int = Field(ge=0, le=L.MAX_EPOCH, description="the epoch index (increasing)")
+    time: float = Field(ge=0, le=L.MAX_MINUTES, allow_inf_nan=False, description="minutes since the start of the day")
+    orders: list[OrderSpec] = Field(default_factory=list, max_length=L.MAX_ORDERS_PER_EPOCH)
+    workers: list[TelemetrySpec] = Field(default_factory=list, max_length=L.MAX_FLEET)
 
     def to_input(self) -> EpochInput:
         return EpochInput(

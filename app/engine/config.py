@@ -17,6 +17,7 @@ from app.domain.layout import PRESET_NAMES, Layout, LayoutError, load_layout
 from app.domain.model import Worker, WorkerKind
 from app.domain.params import PRESETS, Scenario, ScenarioError
 from app.domain.warehouse import Warehouse
+from app.engine import limits as L
 from app.engine.errors import InputError
 from app.policies.registry import policy_names
 
@@ -58,6 +59,11 @@ def _layout(spec: Any) -> Layout:
             raise InputError.at(("body", "layout"), f"unknown layout preset {spec!r}: use one of {', '.join(PRESET_NAMES)} or an inline graph")
         return load_layout(spec)
     if isinstance(spec, Mapping):
+        nodes, edges = spec.get("nodes"), spec.get("edges")
+        if isinstance(nodes, list) and len(nodes) > L.MAX_LAYOUT_NODES:
+            raise InputError.at(("body", "layout", "nodes"), f"{len(nodes)} nodes: at most {L.MAX_LAYOUT_NODES} are served")
+        if isinstance(edges, list) and len(edges) > L.MAX_LAYOUT_EDGES:
+            raise InputError.at(("body", "layout", "edges"), f"{len(edges)} edges: at most {L.MAX_LAYOUT_EDGES} are served")
         try:
             return Layout.from_dict(spec)
         except LayoutError as exc:
@@ -74,6 +80,8 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
     """Check a warehouse definition and build its domain objects."""
     d = dict(definition)
     wid = str(d["id"])
+    if not re.fullmatch(L.WAREHOUSE_ID_PATTERN, wid):
+        raise InputError.at(("body", "id"), "letters, digits, '_', '-', '.', ':' (1-64, starting with a letter or digit)")
     layout = _layout(d.get("layout", "grid-10x10"))
     params = dict(d.get("parameters") or {})
     preset = params.pop("preset", None)

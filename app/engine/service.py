@@ -9,22 +9,30 @@
   in and the answer published on the stream;
 * ``load_all`` at start-up rebuilds every warehouse from the database (restart safety).
 
-Policies are built once per (name, model, time limit) and shared; each decides one epoch
-at a time. Warehouses are independent: each has its own lock, so epochs of different
-warehouses run side by side.
+Nothing slow runs on the event loop: decisions (the policy's enumeration, scoring and
+ILP), layout building (every shortest path) and database work run in a pool of
+``DISPATCH_DECISION_THREADS`` worker threads, so ``/healthz``, reads and other warehouses'
+epochs are answered while one epoch is solved (torch and OR-Tools release the GIL in their
+cores). Each warehouse has its own lock: one epoch per warehouse at a time, in order.
+
+Policies are built once per (name, model, time limit) and pooled: a policy instance decides
+one epoch at a time, and a pool grows up to the thread count, so warehouses sharing a
+policy do not wait for each other.
 """
 
 from __future__ import annotations
 
 import asyncio
+import functools
 import hashlib
 import json
 import logging
 import re
 import threading
 from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -34,8 +42,11 @@ from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
+from app.policies.base import Decision, EpochState, Policy
 from app.policies.registry import make_policy
 from app.settings import Settings
+
+T = TypeVar("T")
 
 log = logging.getLogger("dispatch.service")
 
@@ -89,8 +100,47 @@ def _record(row: ServiceOrder) -> OrderRecord:
     )
 
 
+class PolicyPool(PolicyBox):
+    """A :class:`PolicyBox` holding up to ``size`` instances of one policy: each instance decides one
+    epoch at a time; a decision takes a free instance, builds one more while under ``size``, else waits."""
+
+    def __init__(self, factory: Callable[[], Policy], size: int) -> None:
+        first = factory()
+        version = getattr(first, "model_version", None) or getattr(first, "version", None)
+        super().__init__(first, None if version is None else str(version))
+        self._factory = factory
+        self._size = max(1, size)
+        self._free: list[Policy] = [first]
+        self._built = 1
+        self._cond = threading.Condition()
+
+    def _take(self) -> Policy:
+        with self._cond:
+            while not self._free and self._built >= self._size:
+                self._cond.wait()
+            if self._free:
+                return self._free.pop()
+            self._built += 1
+        try:
+            return self._factory()
+        except BaseException:
+            with self._cond:
+                self._built -= 1
+                self._cond.notify()
+            raise
+
+    def decide(self, state: EpochState) -> Decision:
+        policy = self._take()
+        try:
+            return policy.decide(state)
+        finally:
+            with self._cond:
+                self._free.append(policy)
+                self._cond.notify()
+
+
 class PolicyProvider:
-    """Policies built once (value models loaded once) and shared by the warehouses that name them."""
+    """Policies built once (value models loaded once per instance) and pooled for the warehouses that name them."""
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
@@ -118,6 +168,21 @@ class PolicyProvider:
             folder = DEFAULT_MODEL.parent
         return str(folder / model)
 
+    def _factory(self, name: str, model: str | None, limit: float) -> Callable[[], Policy]:
+        if name == "myopic-ilp":
+            return lambda: make_policy(name, time_limit_s=limit)
+        if name == "neuradp":
+            path = self.model_path(model)
+
+            def neuradp() -> Policy:
+                policy = make_policy(name, model_path=path)
+                if hasattr(policy, "time_limit_s"):
+                    policy.time_limit_s = limit  # type: ignore[attr-defined]
+                return policy
+
+            return neuradp
+        return lambda: make_policy(name)
+
     def get(self, name: str, model: str | None, time_limit_s: float | None) -> PolicyBox:
         limit = float(time_limit_s or self.settings.solver_time_limit_s)
         key = (name, model if name == "neuradp" else None, limit)
@@ -126,20 +191,11 @@ class PolicyProvider:
             if box is not None:
                 return box
             try:
-                if name == "myopic-ilp":
-                    policy = make_policy(name, time_limit_s=limit)
-                elif name == "neuradp":
-                    policy = make_policy(name, model_path=self.model_path(model))
-                    if hasattr(policy, "time_limit_s"):
-                        policy.time_limit_s = limit  # type: ignore[attr-defined]
-                else:
-                    policy = make_policy(name)
+                box = PolicyPool(self._factory(name, model, limit), self.settings.decision_threads)
             except InputError:
                 raise
             except (ImportError, OSError, ValueError, KeyError, RuntimeError) as exc:
                 raise InputError.at(("body", "policy"), f"policy {name!r} cannot be loaded: {exc}") from None
-            version = getattr(policy, "model_version", None) or getattr(policy, "version", None)
-            box = PolicyBox(policy, None if version is None else str(version))
             self._boxes[key] = box
             return box
 
@@ -156,6 +212,15 @@ class DispatchService:
         self._last: dict[str, tuple[int, str, dict[str, Any]]] = {}
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
+        self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
+
+    async def _off_loop(self, fn: Callable[..., T], *args: Any) -> T:
+        """Run ``fn(*args)`` in the decision pool (never on the event loop)."""
+        return await asyncio.get_running_loop().run_in_executor(self._pool, functools.partial(fn, *args))
+
+    def close(self) -> None:
+        """Stop the decision pool (after the last request)."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
     # ------------------------------------------------------------------ start-up
     def load_all(self) -> int:
@@ -220,11 +285,13 @@ class DispatchService:
         return eng
 
     async def create(self, definition: Mapping[str, Any]) -> WarehouseEngine:
+        if definition["id"] in self.engines:
+            raise WarehouseExists(str(definition["id"]))
+        cfg = await self._off_loop(build_config, definition)  # the layout's shortest paths: off the loop
         async with self._registry_lock:
-            if definition["id"] in self.engines:
-                raise WarehouseExists(str(definition["id"]))
-            cfg = build_config(definition)
-            return await asyncio.to_thread(self._create_sync, cfg)
+            if cfg.id in self.engines:
+                raise WarehouseExists(cfg.id)
+            return await self._off_loop(self._create_sync, cfg)
 
     async def delete(self, warehouse_id: str) -> None:
         async with self._registry_lock:
@@ -235,7 +302,7 @@ class DispatchService:
                     with self.sessions() as s, s.begin():
                         repo.delete_warehouse(s, warehouse_id=warehouse_id)
 
-                await asyncio.to_thread(_delete)
+                await self._off_loop(_delete)
                 self.engines.pop(warehouse_id, None)
                 self._last.pop(warehouse_id, None)
             self._locks.pop(warehouse_id, None)
@@ -259,7 +326,7 @@ class DispatchService:
             lt = eng.state.last_time
             if lt is not None and inp.time <= lt:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
-            result = await asyncio.to_thread(self._step_and_commit, eng, body, h, inp)
+            result = await self._off_loop(self._step_and_commit, eng, body, h, inp)
             eng.state = result.state
             self._last[warehouse_id] = (inp.epoch, h, result.response)
         if self.publish is not None:

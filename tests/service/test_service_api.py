@@ -20,7 +20,8 @@ async def create(client: httpx.AsyncClient, **kw) -> dict:
 
 
 def loc_of(r: httpx.Response) -> list[list]:
-    return [e["loc"] for e in r.json()["detail"]]
+    """Every error location of a 422, and each location's prefixes (a union member adds its name at the end)."""
+    return [e["loc"][:n] for e in r.json()["detail"] for n in range(1, len(e["loc"]) + 1)]
 
 
 async def test_health_and_readiness_need_no_key(client: httpx.AsyncClient) -> None:
@@ -32,20 +33,37 @@ async def test_health_and_readiness_need_no_key(client: httpx.AsyncClient) -> No
 
 
 async def test_missing_key_is_401_and_wrong_key_is_403(client: httpx.AsyncClient) -> None:
-    """Every API endpoint, the OpenAPI document included, refuses a missing key (401) or a wrong one (403) without details."""
+    """Every API endpoint refuses a missing key (401) or a wrong one (403, header or bearer) without details, and takes a bearer token."""
     async with httpx.AsyncClient(transport=client._transport, base_url="http://test") as anon:
-        for method, path in (("GET", "/v1/warehouses"), ("POST", "/v1/warehouses"), ("POST", "/epoch"), ("GET", "/openapi.json")):
+        for method, path in (("GET", "/v1/warehouses"), ("POST", "/v1/warehouses"), ("POST", "/epoch"), ("GET", "/v1/warehouses/w1/layout")):
             r = await anon.request(method, path, json={})
             assert r.status_code == 401 and r.json() == {"detail": "missing API key"}
             r = await anon.request(method, path, json={}, headers={"X-API-Key": "nope"})
             assert r.status_code == 403 and r.json() == {"detail": "invalid API key"}
+            r = await anon.request(method, path, json={}, headers={"Authorization": "Bearer nope"})
+            assert r.status_code == 403 and r.json() == {"detail": "invalid API key"}
+        r = await anon.get("/v1/warehouses", headers={"Authorization": f"Bearer {API_KEY}"})
+        assert r.status_code == 200 and r.json()["total"] == 0
 
 
-async def test_openapi_and_docs_are_served_with_the_key(client: httpx.AsyncClient) -> None:
-    """The OpenAPI document lists the epoch endpoint and the docs page loads with the key."""
-    spec = (await client.get("/openapi.json")).json()
+async def test_a_key_in_the_query_string_is_refused_on_rest(client: httpx.AsyncClient) -> None:
+    """A REST call with the right key in ``?api_key=`` is a 401 that says to use the header (the URL would be logged)."""
+    async with httpx.AsyncClient(transport=client._transport, base_url="http://test") as anon:
+        for method, path in (("GET", "/v1/warehouses"), ("POST", "/v1/warehouses"), ("POST", "/epoch")):
+            r = await anon.request(method, path, params={"api_key": API_KEY}, json={})
+            assert r.status_code == 401 and "X-API-Key header" in r.json()["detail"], path
+
+
+async def test_openapi_and_docs_are_public_and_never_hold_the_key(client: httpx.AsyncClient) -> None:
+    """The OpenAPI document (with the X-API-Key and bearer schemes on every /v1 route) and /docs load without a key; /docs never echoes one."""
+    async with httpx.AsyncClient(transport=client._transport, base_url="http://test") as anon:
+        spec = (await anon.get("/openapi.json")).json()
+        page = await anon.get("/docs", params={"api_key": "SECRET-IN-URL"}, headers={"X-API-Key": "SECRET-IN-HEADER"})
     assert "/v1/warehouses/{warehouse_id}/epoch" in spec["paths"] and "/epoch" in spec["paths"]
-    assert (await client.get("/docs")).status_code == 200
+    schemes = spec["components"]["securitySchemes"]
+    assert {s["type"] for s in schemes.values()} == {"apiKey", "http"}
+    assert all(op.get("security") for path, ops in spec["paths"].items() if path.startswith("/v1") for op in ops.values())
+    assert page.status_code == 200 and "SECRET" not in page.text and "api_key" not in page.text
 
 
 async def test_warehouse_crud(client: httpx.AsyncClient) -> None:
@@ -96,6 +114,9 @@ async def test_unknown_warehouse_is_404(client: httpx.AsyncClient) -> None:
         ({"layout": "no-such-layout"}, ["body", "layout"]),
         ({"layout": "/etc/passwd.json"}, ["body", "layout"]),
         ({"policy": {"name": "astrology"}}, ["body", "policy", "name"]),
+        ({"id": "."}, ["body", "id"]),
+        ({"id": ".."}, ["body", "id"]),
+        ({"id": "a/b"}, ["body", "id"]),
         ({"parameters": {"max_delay": -1}}, ["body", "parameters", "max_delay"]),
         ({"parameters": {"warp": 9}}, ["body", "parameters", "warp"]),
         (
