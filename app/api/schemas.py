@@ -80,7 +80,7 @@ class ParametersSpec(Strict):
 
 
 class PolicySpec(Strict):
-    name: PolicyName = Field("myopic-ilp", description="neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, greedy or hold")
+    name: PolicyName = Field("myopic-ilp", description="neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, greedy or hold")  # type: ignore[valid-type]
     model: str | None = Field(None, max_length=128, description="NeurADP: a model file name in the model folder (default: the configured model)")
     time_limit_s: float | None = Field(None, gt=0, le=60, allow_inf_nan=False)
 

@@ -40,13 +40,13 @@ async def test_huge_epoch_indices_are_422_on_both_epoch_routes(default_wh, epoch
     from app.main import create_app
 
     application = create_app(default_wh)
-    async with application.router.lifespan_context(application):
-        async with httpx.AsyncClient(transport=httpx.ASGITransport(app=application), base_url="http://t", headers={"X-API-Key": API_KEY}) as c:
-            for path in EPOCH_ROUTES:
-                r = await c.post(path, json={"epoch": epoch, "time": 0})
-                assert r.status_code == 422, (path, r.text)
-                assert r.json()["detail"][0]["loc"] == ["body", "epoch"]
-            assert (await c.get("/v1/warehouses/w1")).json()["last_epoch"] is None
+    transport = httpx.ASGITransport(app=application)
+    async with application.router.lifespan_context(application), httpx.AsyncClient(transport=transport, base_url="http://t", headers={"X-API-Key": API_KEY}) as c:
+        for path in EPOCH_ROUTES:
+            r = await c.post(path, json={"epoch": epoch, "time": 0})
+            assert r.status_code == 422, (path, r.text)
+            assert r.json()["detail"][0]["loc"] == ["body", "epoch"]
+        assert (await c.get("/v1/warehouses/w1")).json()["last_epoch"] is None
 
 
 async def test_the_largest_allowed_epoch_is_answered(client: httpx.AsyncClient) -> None:
