@@ -19,6 +19,7 @@ from app.domain.layout import LayoutError
 from app.domain.params import PRESETS, Scenario, ScenarioError, scenario
 from sim_client.fleet import FleetError
 from sim_client.orders_io import OrdersFileError, parse_column_map
+from sim_client.paper import paper
 from sim_client.results_cli import results_app
 from sim_client.train_cli import train
 from sim_client.watch_cli import serve, watch
@@ -35,6 +36,7 @@ app.command("train")(train)
 app.add_typer(results_app, name="results", help="Read stored runs back: list, show RUN, compare RUN RUN [RUN...].")
 app.command("watch")(watch)
 app.command("serve")(serve)
+app.command("paper")(paper)
 
 USER_ERRORS = (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, KeyError, OSError)
 

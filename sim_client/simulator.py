@@ -65,8 +65,14 @@ def simulate_day(
     *,
     day: int = 0,
     on_epoch: Callable[[int], None] | None = None,
+    recorder: Callable[[int, int, int, Sequence[Worker]], None] | None = None,
 ) -> DayResult:
-    """Run one day of ``len(epochs)`` epochs and return its metrics."""
+    """Run one day of ``len(epochs)`` epochs and return its metrics.
+
+    ``recorder(epoch, orders seen, orders filled, workers)``, if given, is called after each
+    epoch with that epoch's new orders, the orders delivered in time during it and the
+    workers as the policy saw them (a per-epoch series for figures; the result is the same).
+    """
     sc = wh.scenario
     dt = sc.epoch_minutes
     workers = list(fleet)
@@ -95,6 +101,7 @@ def simulate_day(
         decide_ms.append((time.perf_counter() - t) * 1000.0)
         fallbacks += int(decision.fallback)
         actions = validate_decision(wh, state, decision)
+        filled_before = filled
         nxt: list[Worker] = []
         for w in workers:
             a = actions[w.id]
@@ -117,6 +124,8 @@ def simulate_day(
             if w.kind is WorkerKind.AGV:
                 min_battery = min(min_battery, step.worker.battery)
             nxt.append(step.worker)
+        if recorder is not None:
+            recorder(e, len(orders), filled - filled_before, state.workers)
         workers = nxt
         if on_epoch is not None:
             on_epoch(e)

@@ -1,0 +1,735 @@
+"""``sim_client paper``: every results table and figure of the paper, from one command.
+
+For each scenario (the baseline and the ten sensitivity rows of the paper) and policy
+(NeurADP, Myopic-ILP, HF-20/40/60, RF-20/40/60) it replays test days ``0 .. days-1``
+(seed 0 by default: the days ``sim_client replay`` uses) and computes the day's upper
+bound (:mod:`sim_client.bound`). Every finished day is stored in the results database as
+it finishes, in runs tagged with a *paper key* (scenario parameters, policy, seed, ILP time
+limit, NeurADP model version, bound version). A later call with the same key, cut off or
+asking for more days, simulates only the days the database does not hold yet, so a run
+interrupted with Ctrl-C goes on where it stopped. The code version is recorded per run, not
+part of the key (the command's own output changes the working tree).
+
+It then writes the tables, with the paper's figures beside them, into the marked section
+``<!-- paper:begin -->`` … ``<!-- paper:end -->`` of ``--out`` (the rest of the file is left
+as it is) and draws PNG figures under ``--figures`` with matplotlib (Agg backend).
+
+NeurADP needs a model trained for the scenario: ``models/neuradp-<scenario>.pt``. Without
+one the scenario's NeurADP cells read "no model".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import statistics
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from app.domain.model import Worker, WorkerKind
+from app.domain.params import PRESETS, Scenario
+from app.policies.base import Policy
+from app.policies.registry import BENCHMARK_POLICIES, make_policy
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+MODELS_DIR = REPO_ROOT / "models"
+BOUND = "bound"
+BOUND_VERSION = "lp-v1"
+BEGIN = "<!-- paper:begin -->"
+END = "<!-- paper:end -->"
+
+#: the paper's scenarios, in the order of its tables
+PAPER_SCENARIOS = (
+    "baseline",
+    "workers-10h-0a",
+    "workers-0h-10a",
+    "speed-h0.5-a1",
+    "speed-h1-a0.5",
+    "delay-10",
+    "delay-20",
+    "capacity-a2-h3",
+    "capacity-a3-h2",
+    "human-only-20",
+    "human-only-40",
+)
+PAPER_POLICIES = ("neuradp", *BENCHMARK_POLICIES)
+#: orders seen per day in the paper's tables (its 50 test days; every row replays the same days)
+PAPER_SEEN = 2618.88
+#: published orders filled, baseline, every policy
+PAPER_BASELINE = {
+    "neuradp": 2051.46,
+    "myopic-ilp": 1966.66,
+    "hf-20": 1946.02,
+    "hf-40": 1944.92,
+    "hf-60": 1942.28,
+    "rf-20": 1918.80,
+    "rf-40": 1919.08,
+    "rf-60": 1918.06,
+}
+#: published orders filled per scenario: (NeurADP, Myopic-ILP, HF-20)
+PAPER_ROWS = {
+    "baseline": (2051.46, 1966.66, 1946.02),
+    "workers-10h-0a": (2066.24, 2019.24, 2027.26),
+    "workers-0h-10a": (2007.36, 1880.76, 1826.42),
+    "speed-h0.5-a1": (1711.06, 1651.30, 1510.86),
+    "speed-h1-a0.5": (1617.18, 1552.20, 1566.28),
+    "delay-10": (1846.62, 1722.38, 1695.52),
+    "delay-20": (2053.70, 1935.16, 1934.34),
+    "capacity-a2-h3": (2284.18, 2140.88, 2125.10),
+    "capacity-a3-h2": (2262.90, 2115.02, 2121.90),
+    "human-only-20": (2038.86, 1960.06, 1899.70),
+    "human-only-40": (2019.36, 1899.98, 1872.00),
+}
+#: published mean delivery minutes and mean AGV battery (baseline only)
+PAPER_DELIVERY = {"neuradp": 8.43, "myopic-ilp": 9.51, "hf-20": 9.57}
+PAPER_BATTERY = {"hf-20": 37.97, "rf-20": 30.83}
+
+err = Console(stderr=True)
+
+
+class PaperError(ValueError):
+    """Arguments of ``sim_client paper`` that cannot be used."""
+
+
+def paper_figures(scenario: str) -> dict[str, float]:
+    """The paper's orders filled per policy for ``scenario`` (what it publishes)."""
+    if scenario == "baseline":
+        return dict(PAPER_BASELINE)
+    row = PAPER_ROWS.get(scenario)
+    return dict(zip(("neuradp", "myopic-ilp", "hf-20"), row, strict=True)) if row else {}
+
+
+def model_path(scenario: str) -> Path:
+    """Where the scenario's NeurADP model lives (``models/neuradp-<scenario>.pt``)."""
+    return MODELS_DIR / f"neuradp-{scenario}.pt"
+
+
+# ---------------------------------------------------------------------- configuration
+@dataclass
+class PaperConfig:
+    days: int = 50
+    scenarios: list[str] = field(default_factory=lambda: list(PAPER_SCENARIOS))
+    policies: list[str] = field(default_factory=lambda: list(PAPER_POLICIES))
+    seed: int = 0
+    jobs: int = 1
+    db: str | None = None
+    out: Path = REPO_ROOT / "docs" / "results.md"
+    figures: Path | None = REPO_ROOT / "docs" / "figures"
+    time_limit_s: float = 1.0
+    bound: bool = True
+    models_dir: Path = MODELS_DIR
+
+    def model(self, scenario: str) -> Path | None:
+        p = self.models_dir / f"neuradp-{scenario}.pt"
+        return p if p.exists() else None
+
+
+def parse_list(spec: str, allowed: Sequence[str], what: str) -> list[str]:
+    """A comma list of names from ``allowed`` ('all' for every one); a bad name raises PaperError."""
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    if not names:
+        raise PaperError(f"--{what}: give a comma-separated list or 'all'")
+    out: list[str] = []
+    for n in names:
+        if n == "all":
+            out.extend(allowed)
+        elif n in allowed:
+            out.append(n)
+        else:
+            raise PaperError(f"--{what}: unknown name {n!r}; use {', '.join(allowed)} or 'all'")
+    return list(dict.fromkeys(out))
+
+
+# ---------------------------------------------------------------------- tasks
+@dataclass(frozen=True)
+class Task:
+    scenario: str
+    policy: str  # a policy name or BOUND
+    day: int
+
+
+_SOURCES: dict[tuple[str, int], Any] = {}
+_POLICIES: dict[tuple[str, str, str | None, float], Policy] = {}
+
+
+def _source(sc: Scenario, seed: int, days: int) -> Any:
+    from sim_client.replay import DaySource, ReplaySpec
+
+    key = (sc.name, seed)
+    if key not in _SOURCES or _SOURCES[key].spec.days < days:
+        _SOURCES[key] = DaySource(ReplaySpec(scenario=sc, policies=[], days=days, seed=seed))
+    return _SOURCES[key]
+
+
+def _policy(name: str, sc: Scenario, model: Path | None, time_limit_s: float) -> Policy:
+    key = (sc.name, name, str(model) if model else None, time_limit_s)
+    if key not in _POLICIES:
+        if name == "neuradp":
+            _POLICIES[key] = make_policy(name, model_path=model, scenario=sc, time_limit_s=time_limit_s)
+        elif name == "myopic-ilp":
+            _POLICIES[key] = make_policy(name, time_limit_s=time_limit_s)
+        else:
+            _POLICIES[key] = make_policy(name)
+    return _POLICIES[key]
+
+
+def _series_recorder() -> tuple[dict[str, list], Callable[[int, int, int, Sequence[Worker]], None]]:
+    series: dict[str, list] = {"seen": [], "filled": [], "agv_battery": []}
+
+    def record(_e: int, seen: int, filled: int, workers: Sequence[Worker]) -> None:
+        series["seen"].append(seen)
+        series["filled"].append(filled)
+        agv = [w.battery for w in workers if w.kind is WorkerKind.AGV]
+        series["agv_battery"].append(round(statistics.fmean(agv), 3) if agv else None)
+
+    return series, record
+
+
+def run_task(task: Task, seed: int, days: int, time_limit_s: float, model: str | None) -> dict[str, Any]:
+    """Simulate (or bound) one scenario-day; the dict is what the results database stores."""
+    from sim_client.bound import day_bound
+    from sim_client.simulator import simulate_day
+
+    sc = PRESETS[task.scenario]
+    src = _source(sc, seed, days)
+    day, epochs, fleet = src.day(task.day)
+    if task.policy == BOUND:
+        b = day_bound(src.wh, epochs, fleet, day=day)
+        return {
+            "day": day,
+            "seen": b.seen,
+            "filled": b.bound,
+            "accepted": b.bound,
+            "mean_delivery_minutes": None,
+            "mean_agv_battery": None,
+            "bound_lp": b.lp,
+            "unreachable": b.unreachable,
+            "wall_s": b.solve_s,
+        }
+    pol = _policy(task.policy, sc, Path(model) if model else None, time_limit_s)
+    series, record = _series_recorder()
+    res = simulate_day(src.wh, pol, epochs, fleet, day=day, recorder=record)
+    return {**res.to_dict(), "series": series}
+
+
+def _pool_init() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+
+
+def _pool_task(args: tuple[Task, int, int, float, str | None]) -> tuple[Task, dict[str, Any]]:
+    return args[0], run_task(*args)
+
+
+def run_tasks(tasks: Sequence[Task], cfg: PaperConfig) -> Iterator[tuple[Task, dict[str, Any]]]:
+    """Yield each task's result as it finishes (any order with ``jobs > 1``)."""
+
+    def args(t: Task) -> tuple[Task, int, int, float, str | None]:
+        m = cfg.model(t.scenario) if t.policy == "neuradp" else None
+        return (t, cfg.seed, cfg.days, cfg.time_limit_s, str(m) if m else None)
+
+    if cfg.jobs <= 1 or len(tasks) <= 1:
+        for t in tasks:
+            yield t, run_task(*args(t))
+        return
+    pool = multiprocessing.Pool(processes=cfg.jobs, initializer=_pool_init)
+    try:
+        yield from pool.imap_unordered(_pool_task, [args(t) for t in tasks], chunksize=1)
+    except BaseException:
+        pool.terminate()
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()
+
+
+# ---------------------------------------------------------------------- the database
+def paper_key(cfg: PaperConfig, scenario: str, policy: str, model_version: str | None) -> dict[str, Any]:
+    """What identifies a run's days as reusable: same inputs, same policy, same model."""
+    key: dict[str, Any] = {"scenario": PRESETS[scenario].to_dict(), "policy": policy, "seed": cfg.seed}
+    if policy == BOUND:
+        key["bound"] = BOUND_VERSION
+    else:
+        key["time_limit_s"] = cfg.time_limit_s if policy in ("myopic-ilp", "neuradp") else None
+        key["model"] = model_version
+    return key
+
+
+def stored_days(store: Any, scenario: str, policy: str, key: dict[str, Any]) -> dict[int, dict[str, Any]]:
+    """Day -> stored metrics of every run with this paper key (the first result of a day wins)."""
+    from sqlalchemy import select
+
+    from app.db.models import Run
+
+    with store._sessions() as session:  # the store has no query by params; read ids, then get_run
+        rows = session.execute(
+            select(Run.id, Run.params).where(Run.kind == "replay", Run.policy == policy, Run.scenario_name == scenario)
+        ).all()
+    out: dict[int, dict[str, Any]] = {}
+    for run_id, params in sorted(rows):
+        if (params or {}).get("paper_key") != key:
+            continue
+        run = store.get_run(run_id)
+        for d in run["day_results"] if run else []:
+            out.setdefault(int(d["day"]), d["metrics"])
+    return out
+
+
+def _model_version(path: Path | None) -> str | None:
+    if path is None:
+        return None
+    meta = path.with_suffix(".json")
+    try:
+        m = json.loads(meta.read_text())
+    except (OSError, ValueError):
+        return path.stem
+    name, cv = m.get("name"), m.get("code_version")
+    return f"{name}@{cv}" if name and cv else (name or path.stem)
+
+
+# ---------------------------------------------------------------------- the run
+@dataclass
+class PaperResult:
+    cfg: PaperConfig
+    #: (scenario, policy or BOUND) -> day -> metrics; policies without a model are absent
+    days: dict[tuple[str, str], dict[int, dict[str, Any]]]
+    no_model: set[str]
+    simulated: list[Task]
+    status: str
+    wall_s: float
+
+
+def run_paper(
+    cfg: PaperConfig,
+    *,
+    on_result: Callable[[Task, dict[str, Any]], None] | None = None,
+    progress: bool = True,
+) -> PaperResult:
+    """Fill the database with every missing scenario-day, then return all the days of the tables.
+
+    A KeyboardInterrupt stops the simulation; the finished days are kept and the result
+    has ``status == 'interrupted'``.
+    """
+    from app.db.results import ResultsStore
+    from app.version import code_version
+
+    store = ResultsStore(cfg.db)
+    wanted = range(cfg.days)
+    no_model = {s for s in cfg.scenarios if "neuradp" in cfg.policies and cfg.model(s) is None}
+    days: dict[tuple[str, str], dict[int, dict[str, Any]]] = {}
+    keys: dict[tuple[str, str], dict[str, Any]] = {}
+    tasks: list[Task] = []
+    for s in cfg.scenarios:
+        for p in [*cfg.policies, *([BOUND] if cfg.bound else [])]:
+            if p == "neuradp" and s in no_model:
+                continue
+            key = paper_key(cfg, s, p, _model_version(cfg.model(s)) if p == "neuradp" else None)
+            keys[(s, p)] = key
+            have = {d: m for d, m in stored_days(store, s, p, key).items() if d in wanted}
+            days[(s, p)] = have
+            tasks.extend(Task(s, p, d) for d in wanted if d not in have)
+    # the bound first (cheap), then the heuristics, the ILP policies last: short tasks finish early
+    weight = {BOUND: 0, "myopic-ilp": 2, "neuradp": 3}
+    tasks.sort(key=lambda t: (weight.get(t.policy, 1), t.scenario, t.policy, t.day))
+    run_ids: dict[tuple[str, str], int] = {}
+    for s, p in dict.fromkeys((t.scenario, t.policy) for t in tasks):
+        missing = sorted(t.day for t in tasks if (t.scenario, t.policy) == (s, p))
+        run_ids[(s, p)] = store.start_run(
+            kind="replay",
+            policy=p,
+            scenario_name=s,
+            scenario=PRESETS[s].to_dict(),
+            seed=cfg.seed,
+            days=missing,
+            model_version=keys[(s, p)].get("model"),
+            code_version=code_version(),
+            orders_source=None,
+            fleet_source=None,
+            params={"paper_key": keys[(s, p)], "jobs": cfg.jobs, "command": "paper"},
+        )
+    simulated: list[Task] = []
+    status = "finished"
+    t0 = time.perf_counter()
+    bar = Progress(
+        TextColumn("[bold]paper"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=err,
+        disable=not progress,
+    )
+    try:
+        with bar:
+            task_id = bar.add_task("paper", total=len(tasks), info="")
+            for t, res in run_tasks(tasks, cfg):
+                store.add_day(run_ids[(t.scenario, t.policy)], res)
+                days[(t.scenario, t.policy)][t.day] = res
+                simulated.append(t)
+                if on_result is not None:
+                    on_result(t, res)
+                bar.update(task_id, advance=1, info=f"{t.scenario} {t.policy} day {t.day}: {res['filled']}/{res['seen']}")
+    except KeyboardInterrupt:
+        status = "interrupted"
+    finally:
+        for rid in run_ids.values():
+            store.finish_run(rid, status)
+    return PaperResult(cfg, days, no_model, simulated, status, time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------- tables
+@dataclass
+class Cell:
+    days: int
+    seen: float
+    filled: float
+    sd: float
+    delivery: float | None
+    battery: float | None
+
+
+def cell(days: dict[int, dict[str, Any]], n: int) -> Cell | None:
+    """Summary of the first ``n`` test days, or None unless all of them are there."""
+    rows = [days[d] for d in range(n) if d in days]
+    if len(rows) < n or not rows:
+        return None
+    filled = [float(r["filled"]) for r in rows]
+    dl = [r["mean_delivery_minutes"] for r in rows if r.get("mean_delivery_minutes") is not None]
+    bt = [r["mean_agv_battery"] for r in rows if r.get("mean_agv_battery") is not None]
+    return Cell(
+        days=len(rows),
+        seen=statistics.fmean(float(r["seen"]) for r in rows),
+        filled=statistics.fmean(filled),
+        sd=statistics.stdev(filled) if len(filled) > 1 else 0.0,
+        delivery=statistics.fmean(dl) if dl else None,
+        battery=statistics.fmean(bt) if bt else None,
+    )
+
+
+def _f(x: float | None, fmt: str = ",.2f") -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+
+def _pct(a: float, b: float, seen: float) -> str:
+    return f"{100.0 * (a - b) / seen:+.2f}"
+
+
+def scenario_table(res: PaperResult, s: str) -> list[str]:
+    """The paper-style table of one scenario, every policy, with the published figures beside."""
+    n = res.cfg.days
+    paper = paper_figures(s)
+    cells = {p: cell(res.days.get((s, p), {}), n) for p in res.cfg.policies}
+    bound = cell(res.days.get((s, BOUND), {}), n) if res.cfg.bound else None
+    ref = cells.get("myopic-ilp")
+    sc = PRESETS[s]
+    lines = [
+        f"### {s}: {sc.description}",
+        "",
+        "| policy | filled (mean ± sd) | paper | % incr. vs Myopic-ILP | paper | delivery min | paper | AGV battery % | paper | gap to bound % |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for p in res.cfg.policies:
+        c = cells[p]
+        pf = paper.get(p)
+        pm = paper.get("myopic-ilp")
+        paper_inc = _pct(pf, pm, PAPER_SEEN) if pf is not None and pm is not None and p != "myopic-ilp" else "-"
+        if p == "neuradp" and s in res.no_model:
+            lines.append(
+                f"| {p} | no model | {_f(pf)} | no model | {paper_inc} | no model | "
+                f"{_f(PAPER_DELIVERY.get(p) if s == 'baseline' else None)} | no model | - | no model |"
+            )
+            continue
+        if c is None:
+            lines.append(f"| {p} | not run | {_f(pf)} | - | {paper_inc} | - | - | - | - | - |")
+            continue
+        inc = "-" if ref is None or p == "myopic-ilp" else _pct(c.filled, ref.filled, (c.seen + ref.seen) / 2)
+        gap = "-" if bound is None or bound.filled <= 0 else f"{100.0 * (bound.filled - c.filled) / bound.filled:.2f}"
+        lines.append(
+            f"| {p} | {c.filled:,.2f} ± {c.sd:.2f} | {_f(pf)} | {inc} | {paper_inc} | {_f(c.delivery)} | "
+            f"{_f(PAPER_DELIVERY.get(p) if s == 'baseline' else None)} | {_f(c.battery)} | "
+            f"{_f(PAPER_BATTERY.get(p) if s == 'baseline' else None)} | {gap} |"
+        )
+    seen = next((c.seen for c in [*cells.values(), bound] if c is not None), None)
+    lines.append("")
+    lines.append(
+        f"Orders seen: {_f(seen)} a day (paper: {PAPER_SEEN:,.2f}). Upper bound: "
+        + (f"{bound.filled:,.2f} ± {bound.sd:.2f} orders a day." if bound else "not computed.")
+    )
+    return lines
+
+
+def summary_table(res: PaperResult) -> list[str]:
+    """One row per scenario: NeurADP, Myopic-ILP and HF-20 beside the paper, the bound."""
+    n = res.cfg.days
+    lines = [
+        "| scenario | seen | upper bound | NeurADP | paper | Myopic-ILP | paper | HF-20 | paper | NeurADP − Myopic-ILP, % of seen | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in res.cfg.scenarios:
+        paper = paper_figures(s)
+        c = {p: cell(res.days.get((s, p), {}), n) for p in ("neuradp", "myopic-ilp", "hf-20")}
+        b = cell(res.days.get((s, BOUND), {}), n)
+        seen = next((x.seen for x in [*c.values(), b] if x is not None), None)
+
+        def show(p: str, cells: dict[str, Cell | None] = c, scen: str = s) -> str:
+            if p == "neuradp" and scen in res.no_model:
+                return "no model"
+            x = cells[p]
+            return "-" if x is None else f"{x.filled:,.2f}"
+
+        nm, mm = c["neuradp"], c["myopic-ilp"]
+        ours = _pct(nm.filled, mm.filled, (nm.seen + mm.seen) / 2) if nm and mm and s not in res.no_model else "-"
+        if s in res.no_model:
+            ours = "no model"
+        pn, pm = paper.get("neuradp"), paper.get("myopic-ilp")
+        theirs = _pct(pn, pm, PAPER_SEEN) if pn is not None and pm is not None else "-"
+        lines.append(
+            f"| {s} | {_f(seen)} | {_f(b.filled if b else None)} | {show('neuradp')} | {_f(pn)} | "
+            f"{show('myopic-ilp')} | {_f(pm)} | {show('hf-20')} | {_f(paper.get('hf-20'))} | {ours} | {theirs} |"
+        )
+    return lines
+
+
+def render(res: PaperResult, figures: Sequence[Path], command: str) -> str:
+    """The Markdown of the marked section."""
+    cfg = res.cfg
+    from app.version import code_version
+
+    lines = [
+        BEGIN,
+        "## The paper's tables (written by `sim_client paper`)",
+        "",
+        f"Generated by `{command}` (code {code_version()}): test days 0–{cfg.days - 1} ({cfg.days} a scenario), "
+        f"order seed {cfg.seed}, generated fleets, ILP time limit {cfg.time_limit_s:g} s, policies called in-process. "
+        "Orders filled = delivered by their deadline. \"% incr. vs Myopic-ILP\" = (policy − Myopic-ILP) / orders seen × 100, "
+        f"the paper's definition (its figures use its {PAPER_SEEN:,.2f} orders seen). \"Gap to bound\" = "
+        "(upper bound − filled) / upper bound × 100, with the upper bound of `sim_client/bound.py` (an LP relaxation of "
+        "each day with every arrival known: no policy can fill more; see that module for why it is valid and what it leaves out). "
+        "NeurADP runs only where `models/neuradp-<scenario>.pt` exists; elsewhere its cells say \"no model\". "
+        "The paper publishes delivery time and AGV battery for the baseline only.",
+        "",
+        "### Summary: every scenario",
+        "",
+        *summary_table(res),
+        "",
+    ]
+    for s in cfg.scenarios:
+        lines += [*scenario_table(res, s), ""]
+    if figures:
+        lines += ["### Figures", ""]
+        for f in figures:
+            rel = _relative(f, cfg.out.parent)
+            lines.append(f"![{f.stem}]({rel})")
+            lines.append("")
+    lines.append(END)
+    return "\n".join(lines) + "\n"
+
+
+def _relative(path: Path, base: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(base.resolve()))
+    except ValueError:
+        import os
+
+        return os.path.relpath(path.resolve(), base.resolve())
+
+
+def write_section(out: Path, section: str) -> None:
+    """Replace the marked section of ``out`` (append it when the file has none; create the file)."""
+    text = out.read_text() if out.exists() else ""
+    if BEGIN in text and END in text and text.index(BEGIN) < text.index(END):
+        head, rest = text.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1]
+        text = head + section.rstrip("\n") + tail
+    else:
+        text = (text.rstrip("\n") + "\n\n" if text else "") + section
+    out.write_text(text)
+
+
+# ---------------------------------------------------------------------- figures
+def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
+    """Draw the PNG figures; return their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cfg = res.cfg
+    n = cfg.days
+    made: list[Path] = []
+
+    # 1. orders filled per scenario and policy, the paper's figures as markers, the bound as a line
+    fig, ax = plt.subplots(figsize=(14, 5.5))
+    pols = list(cfg.policies)
+    width = 0.8 / max(1, len(pols))
+    colors = plt.get_cmap("tab10")
+    for j, p in enumerate(pols):
+        xs, ys, es, px, py = [], [], [], [], []
+        for i, s in enumerate(cfg.scenarios):
+            c = cell(res.days.get((s, p), {}), n)
+            x = i - 0.4 + width * (j + 0.5)
+            if c is not None and not (p == "neuradp" and s in res.no_model):
+                xs.append(x)
+                ys.append(c.filled)
+                es.append(c.sd)
+            pf = paper_figures(s).get(p)
+            if pf is not None:
+                px.append(x)
+                py.append(pf)
+        ax.bar(xs, ys, width, yerr=es, label=p, color=colors(j % 10), capsize=2)
+        ax.scatter(px, py, marker="_", s=120, color="black", zorder=3, label="paper" if j == 0 else None)
+    for i, s in enumerate(cfg.scenarios):
+        b = cell(res.days.get((s, BOUND), {}), n)
+        if b is not None:
+            ax.hlines(b.filled, i - 0.42, i + 0.42, colors="grey", linestyles="dashed", label="upper bound" if i == 0 else None)
+    ax.set_xticks(range(len(cfg.scenarios)), cfg.scenarios, rotation=25, ha="right")
+    ax.set_ylabel(f"orders filled per day (mean of {n} test day(s))")
+    lows = [c.filled for (s, p), d in res.days.items() if p != BOUND and (c := cell(d, n)) is not None]
+    if lows:
+        ax.set_ylim(min(lows) * 0.9, None)
+    ax.set_title("Orders filled per scenario and policy (bars: ours ± sd; black ticks: the paper; dashed: upper bound)")
+    ax.legend(ncol=5, fontsize=8, loc="lower right")
+    fig.tight_layout()
+    made.append(_save(fig, out_dir / "orders_filled.png"))
+
+    # 2. fill rate and AGV battery over the day (mean over the test days), first scenario with series
+    s0 = next((s for s in cfg.scenarios if any(_series(res, s, p, n) for p in pols)), None)
+    if s0 is not None:
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+        for j, p in enumerate(pols):
+            ser = _series(res, s0, p, n)
+            if not ser:
+                continue
+            seen = [statistics.fmean(x) for x in zip(*(d["seen"] for d in ser), strict=False)]
+            filled = [statistics.fmean(x) for x in zip(*(d["filled"] for d in ser), strict=False)]
+            hours = [(e + 1) * PRESETS[s0].epoch_minutes / 60 for e in range(len(seen))]
+            win = max(1, round(60 / PRESETS[s0].epoch_minutes))  # a one-hour moving window
+            rate = [
+                100.0 * sum(filled[max(0, e - win + 1) : e + 1]) / max(1e-9, sum(seen[max(0, e - win + 1) : e + 1]))
+                for e in range(len(seen))
+            ]
+            a1.plot(hours, rate, label=p, color=colors(j % 10), lw=1.2)
+            bat = [statistics.fmean(v for v in x if v is not None) if any(v is not None for v in x) else math.nan
+                   for x in zip(*(d["agv_battery"] for d in ser), strict=False)]
+            if any(not math.isnan(b) for b in bat):
+                a2.plot(hours, bat, label=p, color=colors(j % 10), lw=1.2)
+        a1.set_ylabel("filled / seen, last hour (%)")
+        a1.set_title(f"{s0}: fill and AGV battery over the day (mean of {n} test day(s))")
+        a1.legend(ncol=4, fontsize=8)
+        a2.set_ylabel("mean AGV battery (%)")
+        a2.set_xlabel("hour of the day")
+        fig.tight_layout()
+        made.append(_save(fig, out_dir / "day_profile.png"))
+
+    # 3. training curves from the models' metadata
+    metas = []
+    for s in cfg.scenarios:
+        p = cfg.models_dir / f"neuradp-{s}.json"
+        try:
+            m = json.loads(p.read_text())
+        except (OSError, ValueError):
+            continue
+        if m.get("eval_history"):
+            metas.append((s, m))
+    if metas:
+        fig, ax = plt.subplots(figsize=(9, 5))
+        for j, (s, m) in enumerate(metas):
+            hist = m["eval_history"]
+            xs = [h["training_day"] for h in hist]
+            ax.plot(xs, [h["eval_filled_mean"] for h in hist], marker="o", color=colors(j % 10), label=f"NeurADP {s}")
+            my = m.get("myopic_eval_filled_mean")
+            if my is not None:
+                ax.axhline(my, color=colors(j % 10), ls=":", label=f"Myopic-ILP {s} (same eval days)")
+            best = m.get("best_eval_training_day")
+            if best is not None:
+                ax.axvline(best, color=colors(j % 10), ls="--", lw=0.8)
+        ax.set_xlabel("training days")
+        ax.set_ylabel("orders filled per eval day (mean)")
+        ax.set_title("NeurADP training: held-out evaluation (dashed: the weights kept)")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        made.append(_save(fig, out_dir / "training_curve.png"))
+    return made
+
+
+def _series(res: PaperResult, s: str, p: str, n: int) -> list[dict[str, list]]:
+    d = res.days.get((s, p), {})
+    return [d[i]["series"] for i in range(n) if i in d and isinstance(d[i].get("series"), dict)]
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------- the command
+def paper(
+    days: Annotated[int, typer.Option(min=1, help="test days per scenario (days 0..N-1)")] = 50,
+    scenarios: Annotated[str, typer.Option(help="comma list of the paper's scenarios, or all")] = "all",
+    policies: Annotated[str, typer.Option(help="comma list of neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, or all")] = "all",
+    jobs: Annotated[int, typer.Option(min=1, help="scenario-days simulated in parallel processes")] = 1,
+    db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
+    out: Annotated[Path, typer.Option(help="Markdown file whose marked section gets the tables")] = Path("docs/results.md"),
+    figures: Annotated[Path, typer.Option(help="folder for the PNG figures")] = Path("docs/figures"),
+    seed: Annotated[int, typer.Option(help="order generator seed")] = 0,
+    time_limit: Annotated[float, typer.Option(min=0.001, help="ILP time limit per epoch, seconds")] = 1.0,
+    no_bound: Annotated[bool, typer.Option("--no-bound", help="skip the upper bound")] = False,
+) -> None:
+    """Replay every paper scenario x policy, compute the bound, write the tables and draw the figures (resumable)."""
+    from sim_client.cli import fail
+
+    try:
+        cfg = PaperConfig(
+            days=days,
+            scenarios=parse_list(scenarios, PAPER_SCENARIOS, "scenarios"),
+            policies=parse_list(policies, PAPER_POLICIES, "policies"),
+            seed=seed,
+            jobs=jobs,
+            db=db,
+            out=out,
+            figures=figures,
+            time_limit_s=time_limit,
+            bound=not no_bound,
+        )
+        if out.exists() and not out.is_file():
+            raise PaperError(f"--out {out}: not a file")
+        if not out.parent.is_dir():
+            raise PaperError(f"--out {out}: folder {out.parent} does not exist")
+        if figures.exists() and not figures.is_dir():
+            raise PaperError(f"--figures {figures}: not a folder")
+    except PaperError as exc:
+        fail(str(exc))
+    for s in sorted(s for s in cfg.scenarios if "neuradp" in cfg.policies and cfg.model(s) is None):
+        err.print(f"note: no NeurADP model for {s} ({model_path(s).relative_to(REPO_ROOT)}): its cells read 'no model'")
+    try:
+        res = run_paper(cfg, progress=True)
+    except Exception as exc:  # an unusable --db URL, an unreadable model
+        fail(f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
+    if res.status == "interrupted":
+        err.print(f"interrupted: {len(res.simulated)} day(s) finished and kept; run the same command again to go on")
+        raise typer.Exit(130)
+    made = draw_figures(res, cfg.figures) if cfg.figures is not None else []
+    command = "sim_client paper " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "sim_client paper"
+    write_section(cfg.out, render(res, made, command))
+    n_sim = len(res.simulated)
+    err.print(
+        f"{n_sim} scenario-day(s) simulated in {res.wall_s:.0f} s"
+        + (f" ({res.wall_s / n_sim:.2f} s each with {cfg.jobs} job(s))" if n_sim else " (all were in the database)")
+        + f"; tables written to {cfg.out}, {len(made)} figure(s) to {cfg.figures}"
+    )
