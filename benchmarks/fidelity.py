@@ -70,7 +70,11 @@ TIES = ("stay-first", "charge-first")
 
 
 def replay(sc: Scenario, policies: list[str], days: int, orders: Path, fleet: Path, jobs: int) -> dict[str, list[DayResult]]:
-    spec = ReplaySpec(scenario=sc, policies=policies, days=days, orders_file=str(orders), fleet_file=str(fleet))
+    # the shipped NeurADP model is tied to the default semantics; elsewhere it runs as a (flagged) mismatch
+    kw = {"neuradp": {"allow_mismatch": True}} if sc.semantics != Semantics() else {}
+    spec = ReplaySpec(
+        scenario=sc, policies=policies, days=days, orders_file=str(orders), fleet_file=str(fleet), policy_kwargs=kw
+    )
     out: dict[str, list[DayResult]] = {p: [] for p in policies}
     for pol, _, res in run_replay(spec, jobs=jobs):
         out[pol].append(res)
@@ -79,12 +83,12 @@ def replay(sc: Scenario, policies: list[str], days: int, orders: Path, fleet: Pa
     return out
 
 
-def runs(sem: Semantics, policies: list[str]) -> list[tuple[str, str, Semantics]]:
-    """(label, policy, semantics) per column: Myopic-ILP once per tie rule."""
+def runs(sem: Semantics, policies: list[str], ties: tuple[str, ...]) -> list[tuple[str, str, Semantics]]:
+    """(label, policy, semantics) per column: Myopic-ILP once per tie rule asked for."""
     cols = []
     for p in policies:
         if p == "myopic-ilp":
-            cols += [(f"myopic-ilp/{t}", p, sem.replace(idle_tie=t, name=f"{sem.name}/{t}")) for t in TIES]
+            cols += [(f"myopic-ilp/{t}", p, sem.replace(idle_tie=t)) for t in ties]
         else:
             cols.append((p, p, sem))
     return cols
@@ -104,12 +108,21 @@ def fmt(x: float | None, spec: str = ",.1f") -> str:
 
 
 def run_scenario(
-    name: str, sc: Scenario, days: int, orders: Path, fleet: Path, sem: Semantics, policies: list[str], jobs: int, compare: bool
+    name: str,
+    sc: Scenario,
+    days: int,
+    orders: Path,
+    fleet: Path,
+    sem: Semantics,
+    policies: list[str],
+    ties: tuple[str, ...],
+    jobs: int,
+    compare: bool,
 ) -> list[dict[str, Any]]:
     t0 = time.perf_counter()
-    rows = []
+    rows: list[dict[str, Any]] = []
     per_day: dict[str, list[int]] = {}
-    for label, pol, s in runs(sem, policies):
+    for label, pol, s in runs(sem, policies, ties):
         res = replay(sc.replace(semantics=s), [pol], days, orders, fleet, jobs)[pol]
         filled = [r.filled for r in res]
         mean = statistics.fmean(filled)
@@ -123,7 +136,9 @@ def run_scenario(
                 "authors": ref,
                 "diff": None if ref is None else (mean - ref) / ref,
                 "paper": paper,
+                "accepted": statistics.fmean(r.accepted for r in res),
                 "charges": statistics.fmean(r.charge_decisions for r in res),
+                "battery": statistics.fmean(r.mean_agv_battery for r in res),
                 "min_battery": min(r.min_agv_battery for r in res),
             }
         )
@@ -132,14 +147,14 @@ def run_scenario(
             proj = replay(sc, [pol], days, orders, fleet, jobs)[pol]
             diffs = [(r.day, r.filled, q.filled) for r, q in zip(res, proj, strict=True) if r.filled != q.filled]
             print(f"  {name} hf-20: {len(diffs)} of {days} days differ between {s.name} and project semantics: {diffs[:10]}")
-    print(f"\n### {name}: days 0-{days - 1}, {sem.name} semantics ({time.perf_counter() - t0:.0f} s)\n")
-    print("| policy | filled | authors' simulator | diff | paper | charge decisions/day | min AGV battery |")
-    print("|---|---|---|---|---|---|---|")
+    print(f"\n### {name}: days 0-{days - 1}, semantics {sem.to_dict()} ({time.perf_counter() - t0:.0f} s)\n")
+    print("| policy | filled | authors' simulator | diff | paper | accepted | charge decisions/day | mean AGV battery | min AGV battery |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         diff = "–" if r["diff"] is None else f"{r['diff']:+.2%}"
         print(
-            f"| {r['policy']} | {r['filled']:,.1f} | {fmt(r['authors'])} | {diff} | {fmt(r['paper'], ',.2f')} | "
-            f"{r['charges']:.1f} | {r['min_battery']:.2f} |"
+            f"| {r['policy']} | {r['filled']:,.2f} | {fmt(r['authors'])} | {diff} | {fmt(r['paper'], ',.2f')} | "
+            f"{r['accepted']:,.2f} | {r['charges']:.1f} | {r['battery']:.2f} | {r['min_battery']:.2f} |"
         )
     if "hf-20" in per_day:
         print(f"\nHF-20 per day: {per_day['hf-20']}")
@@ -154,6 +169,11 @@ def main() -> None:
     ap.add_argument("--scenarios", default=",".join(AUTHORS_10), help="sensitivity scenarios, comma list")
     ap.add_argument("--policies", default="hf-20,myopic-ilp")
     ap.add_argument("--semantics", default="authors", choices=tuple(SEMANTICS))
+    ap.add_argument(
+        "--switch", action="append", default=[], metavar="NAME=VALUE",
+        help="override one semantics switch, e.g. --switch pick_all_at_node=false (repeatable)",
+    )
+    ap.add_argument("--ties", default=None, help="Myopic-ILP idle tie rules to run (default: both in authors semantics, else the semantics' own)")
     ap.add_argument("--compare-semantics", action="store_true", help="also list HF-20 days that differ from the project semantics")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
@@ -162,12 +182,22 @@ def main() -> None:
     if not (base / "orders.csv").exists():
         sys.exit(f"error: no recorded days at {base} (expected orders.csv and initial_fleet.json)")
     sem = SEMANTICS[args.semantics]
+    overrides: dict[str, Any] = {}
+    for item in args.switch:
+        key, _, value = item.partition("=")
+        overrides[key] = {"true": True, "false": False}.get(value.lower(), value)
+    if overrides:
+        try:
+            sem = Semantics.of({"preset": args.semantics, **overrides})
+        except ValueError as exc:
+            sys.exit(f"error: {exc}")
+    ties = tuple(args.ties.split(",")) if args.ties else (TIES if sem.name == "authors" else (sem.idle_tie,))
     policies = args.policies.split(",")
     t0 = time.perf_counter()
     if args.only in ("baseline", "both"):
         run_scenario(
             "baseline", PRESETS["baseline"], args.days, base / "orders.csv", base / "initial_fleet.json",
-            sem, policies, args.jobs, args.compare_semantics,
+            sem, policies, ties, args.jobs, args.compare_semantics,
         )
     if args.only in ("sensitivity", "both"):
         for name in args.scenarios.split(","):
@@ -175,7 +205,8 @@ def main() -> None:
                 sys.exit(f"error: unknown sensitivity scenario {name!r}: use {', '.join(AUTHORS_10)}")
             orders = sens / "human-only-40.orders.csv" if name == "human-only-40" else base / "orders.csv"
             run_scenario(
-                name, PRESETS[name], 10, orders, sens / f"{name}.fleet.json", sem, policies, args.jobs, args.compare_semantics,
+                name, PRESETS[name], 10, orders, sens / f"{name}.fleet.json", sem, policies, ties, args.jobs,
+                args.compare_semantics,
             )
     print(f"\ntotal {time.perf_counter() - t0:.0f} s with {args.jobs} job(s)")
 

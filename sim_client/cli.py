@@ -149,6 +149,10 @@ def replay_cmd(
         str, typer.Option(help="neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, greedy, hold; a comma list; or all")
     ] = "all",
     scenario_name: Annotated[str, typer.Option("--scenario", help="preset name or .toml/.json file")] = "baseline",
+    semantics: Annotated[
+        str | None,
+        typer.Option(help="how the floor is played: project (default) or authors (the authors' simulator); overrides the scenario's"),
+    ] = None,
     seed: Annotated[int, typer.Option(help="generator seed (demand pattern); test days are day indices < 1,000,000")] = 0,
     first_day: Annotated[int, typer.Option(min=0, max=999_999, help="index of the first test day")] = 0,
     orders: Annotated[Path | None, typer.Option(help="replay recorded orders from this CSV")] = None,
@@ -184,6 +188,11 @@ def replay_cmd(
     )
 
     sc = _scenario(scenario_name)
+    if semantics is not None:
+        try:
+            sc = sc.replace(semantics=semantics)
+        except ScenarioError as exc:
+            fail(f"--semantics: {exc}")
     names = _resolve_policies(policy, model)
     if hold_reward not in ("zero", "route"):
         fail(f"--hold-reward must be 'zero' or 'route', got {hold_reward!r}")

@@ -112,6 +112,7 @@ def warehouse_definition(wh: Warehouse, state: EpochState, policy: str, policy_o
     params: dict[str, Any] = {k: getattr(sc, k) for k in PARAMETER_FIELDS if k != "reward_beta"}
     if sc.reward_beta is not None:
         params["reward_beta"] = sc.reward_beta
+    params["semantics"] = sc.semantics.to_dict()
     fleet = [{"id": w.id, "kind": w.kind.value, "node": w.node, "capacity": w.capacity, "battery": w.battery} for w in state.workers]
     return {
         "id": warehouse_id,

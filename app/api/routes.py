@@ -41,6 +41,7 @@ def warehouse_out(eng: WarehouseEngine) -> WarehouseOut:
     cfg, sc, lay = eng.config, eng.wh.scenario, eng.wh.layout
     params = {k: getattr(sc, k) for k in PARAMETER_FIELDS if k != "reward_beta"}
     params["reward_beta"] = sc.beta
+    params["semantics"] = sc.semantics.to_dict()
     return WarehouseOut(
         id=cfg.id,
         name=cfg.name,

@@ -41,6 +41,11 @@ class ParametersSpec(Strict):
     human_only_share: float | None = Field(None, ge=0, le=1, allow_inf_nan=False, description="expected share of human-only orders")
     arrival_multiplier: float | None = Field(None, gt=0, allow_inf_nan=False, description="expected demand scale (mean orders per epoch at density 1)")
     arrival_profile: Literal["sampled", "exact"] | None = None
+    semantics: Literal["project", "authors"] | dict[str, str | bool] | None = Field(
+        None,
+        description="how the floor is played: 'project' (default) or 'authors' (the authors' simulator), or a table of "
+        "switches with an optional 'preset' (see the README, 'How the simulation follows the paper')",
+    )
 
 
 class PolicySpec(Strict):

@@ -16,11 +16,13 @@ from typing import Any
 from app.domain.layout import PRESET_NAMES, Layout, LayoutError, load_layout
 from app.domain.model import Worker, WorkerKind
 from app.domain.params import PRESETS, Scenario, ScenarioError
+from app.domain.semantics import Semantics, SemanticsError
 from app.domain.warehouse import Warehouse
 from app.engine.errors import InputError
 from app.policies.registry import policy_names
 
-#: scenario fields a warehouse definition may set under ``parameters``
+#: scenario fields a warehouse definition may set under ``parameters`` (besides ``semantics``:
+#: a name or a table of switches, read apart since it is not a plain number or string)
 PARAMETER_FIELDS = (
     "epoch_minutes",
     "horizon_minutes",
@@ -80,10 +82,16 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
     if preset is not None and preset not in PRESETS:
         raise InputError.at(("body", "parameters", "preset"), f"unknown scenario preset {preset!r}")
     base = PRESETS[preset] if preset else Scenario()
+    semantics = params.pop("semantics", None)  # a name or a table of switches (app/domain/semantics.py)
     unknown = sorted(set(params) - set(PARAMETER_FIELDS))
     if unknown:
         raise InputError.at(("body", "parameters", unknown[0]), "unknown parameter")
     overrides = {k: v for k, v in params.items() if v is not None}
+    if semantics is not None:
+        try:
+            overrides["semantics"] = Semantics.of(semantics)
+        except SemanticsError as exc:
+            raise InputError.at(("body", "parameters", "semantics"), str(exc)) from None
 
     fleet_raw = list(d.get("fleet") or [])
     if not fleet_raw:
