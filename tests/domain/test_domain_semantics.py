@@ -17,7 +17,7 @@ from app.domain.warehouse import Warehouse
 from app.engine.config import build_config
 from app.engine.errors import InputError
 from app.policies.base import EpochState
-from app.policies.myopic import MyopicILP, MyopicHeuristic
+from app.policies.myopic import MyopicHeuristic, MyopicILP
 
 OFF = Semantics(
     charge_at_charger=False,
@@ -140,7 +140,7 @@ def test_idle_tie_decides_myopic_ilp_idle_agv(tie: str, kind: ActionKind) -> Non
 
 def test_presets_and_overrides() -> None:
     """The project preset keeps artefacts off and adopts rules 1, 4, 6; authors turns all seven on; bad input names the problem."""
-    assert PROJECT == Semantics() and PROJECT.charge_at_charger and PROJECT.battery_rule and PROJECT.pick_all_at_node
+    assert Semantics() == PROJECT and PROJECT.charge_at_charger and PROJECT.battery_rule and PROJECT.pick_all_at_node
     assert not (PROJECT.doubled_delay or PROJECT.next_edge_at_boundary or PROJECT.node_set_route_tie)
     assert all(v for k, v in AUTHORS.to_dict().items() if k not in ("name", "idle_tie"))
     custom = Semantics.of({"preset": "authors", "idle_tie": "charge-first"})
