@@ -62,6 +62,21 @@ class WorkerSpec(Strict):
     edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False, description="minutes per edge unit for this kind")
 
 
+class SemanticsSpec(Strict):
+    """Switches of how the floor is played (app/domain/semantics.py); unset ones come from ``preset``."""
+
+    preset: Literal["project", "authors"] | None = None
+    name: str | None = Field(None, min_length=1, max_length=64)
+    charge_at_charger: bool | None = Field(None, description="an idle AGV standing at a charger charges (no hold there)")
+    next_edge_at_boundary: bool | None = Field(None, description="a worker reaching a node exactly at the epoch's end is already on its next edge")
+    dropoff_before_day_end: bool | None = Field(None, description="batches must be dropped off before the horizon + 1 minute")
+    battery_rule: bool | None = Field(None, description="a batch's battery covers the wait at the drop-off until the next epoch")
+    doubled_delay: bool | None = Field(None, description="the ILP delay term counts the minutes to the next node twice (the authors' artefact)")
+    pick_all_at_node: bool | None = Field(None, description="a worker picks every order of its route waiting at a node it reaches")
+    node_set_route_tie: bool | None = Field(None, description="equal-time routes: the authors' first permutation of the set of nodes")
+    idle_tie: Literal["stay-first", "charge-first"] | None = Field(None, description="Myopic-ILP: an idle AGV's stay/charge tie")
+
+
 class ParametersSpec(Strict):
     preset: str | None = Field(None, max_length=64, description="a scenario preset the other parameters override (default: the paper's baseline)")
     epoch_minutes: float | None = Field(None, gt=0, le=L.MAX_EPOCH_MINUTES, allow_inf_nan=False)
@@ -77,7 +92,7 @@ class ParametersSpec(Strict):
     human_only_share: float | None = Field(None, ge=0, le=1, allow_inf_nan=False, description="expected share of human-only orders")
     arrival_multiplier: float | None = Field(None, gt=0, le=1000, allow_inf_nan=False, description="expected demand scale (mean orders per epoch at density 1)")
     arrival_profile: Literal["sampled", "exact"] | None = None
-    semantics: Literal["project", "authors"] | dict[str, str | bool] | None = Field(
+    semantics: Literal["project", "authors"] | SemanticsSpec | None = Field(
         None,
         description="how the floor is played: 'project' (default) or 'authors' (the authors' simulator), or a table of "
         "switches with an optional 'preset' (see the README, 'How the simulation follows the paper')",

@@ -14,6 +14,11 @@ A batch (a set of the epoch's new orders) is feasible for a worker when
 Feasibility is monotone (a superset of a batch is never easier: shortest paths obey the
 triangle inequality), so multi-order batches are built only from orders feasible alone.
 
+Semantics switches read here (:mod:`app.domain.semantics`): ``battery_rule`` (the wait
+term below; off: route + trip to the charger only), ``charge_at_charger`` (no hold for an
+idle AGV standing on a charger), ``dropoff_before_day_end`` (every drop-off before the
+horizon + 1 minute) and ``node_set_route_tie`` (the authors' tie between equal-time routes).
+
 The battery rule (the authors' rule, decided at decision time; ``d`` = drain %/min,
 ``Δ`` = epoch minutes, ``c(n)`` = AGV minutes from node ``n`` to its nearest charger,
 ``(s, o)`` = the worker's start: the node it stands on, or the node at the end of the edge

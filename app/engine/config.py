@@ -95,6 +95,8 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
     if unknown:
         raise InputError.at(("body", "parameters", unknown[0]), "unknown parameter")
     overrides = {k: v for k, v in params.items() if v is not None}
+    if isinstance(semantics, Mapping):
+        semantics = {k: v for k, v in semantics.items() if v is not None}
     if semantics is not None:
         try:
             overrides["semantics"] = Semantics.of(semantics)
