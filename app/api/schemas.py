@@ -11,34 +11,55 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 from app.domain.layout import PRESET_NAMES
+from app.domain.params import PRESETS
 from app.engine import limits as L
 from app.engine.core import Delivery, EpochInput, OrderIn, Telemetry
 from app.policies.registry import policy_names
 
+
+def _integral(v: Any) -> Any:
+    """JSON Schema counts ``3.0`` as an integer: take integral floats as ints (``3.5``, ``true``, ``"3"`` stay refused)."""
+    return int(v) if isinstance(v, float) and v.is_integer() else v
+
+
+# bounded integers: the constraints first (so the JSON schema states them as minimum/maximum), then the
+# integral-float acceptance
+Integral = BeforeValidator(_integral)
+NodeId = Annotated[int, Field(ge=0, le=L.MAX_NODE_ID), Integral]
+Capacity = Annotated[int, Field(ge=1, le=5), Integral]
+EpochNumber = Annotated[int, Field(ge=0, le=L.MAX_EPOCH), Integral]
 Id = Field(min_length=1, max_length=64, pattern=L.ID_PATTERN)
-NodeId = Annotated[int, Field(ge=0, le=L.MAX_NODE_ID)]
 Minute = Annotated[float, Field(ge=0, le=L.MAX_MINUTES, allow_inf_nan=False)]
 
 PresetName = Literal[PRESET_NAMES]  # type: ignore[valid-type]
+ScenarioPreset = Literal[tuple(PRESETS)]  # type: ignore[valid-type]
 PolicyName = Literal[policy_names()]  # type: ignore[valid-type]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """Request models: unknown fields refused, no coercion (``false`` is not a number, ``"5"`` not an integer)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 # ---------------------------------------------------------------------- layouts
 class NodeSpec(Strict):
     id: NodeId
     kind: Literal["shelf", "aisle", "dropoff", "charger"]
-    row: int | None = Field(None, ge=0, le=L.MAX_NODE_ID)
-    col: int | None = Field(None, ge=0, le=L.MAX_NODE_ID)
+    row: NodeId | None = None
+    col: NodeId | None = None
 
 
 EdgeLength = Annotated[float, Field(gt=0, le=L.MAX_EDGE_LENGTH, allow_inf_nan=False)]
+Edge = tuple[NodeId, NodeId] | tuple[NodeId, NodeId, EdgeLength]
+
+
+def _edges_as_tuples(v: Any) -> Any:
+    """JSON has no tuples: each ``[a, b(, length)]`` array is taken as one (strict validation then checks its items)."""
+    return [tuple(e) if isinstance(e, list) else e for e in v] if isinstance(v, list) else v
 
 
 class LayoutSpec(Strict):
@@ -47,7 +68,7 @@ class LayoutSpec(Strict):
     name: str | None = Field(None, max_length=128)
     description: str | None = Field(None, max_length=1000)
     nodes: list[NodeSpec] = Field(min_length=1, max_length=L.MAX_LAYOUT_NODES)
-    edges: list[tuple[NodeId, NodeId] | tuple[NodeId, NodeId, EdgeLength]] = Field(max_length=L.MAX_LAYOUT_EDGES)
+    edges: Annotated[list[Edge], BeforeValidator(_edges_as_tuples)] = Field(max_length=L.MAX_LAYOUT_EDGES)
     dropoff: NodeId | None = None
     chargers: list[NodeId] | None = Field(None, max_length=L.MAX_LAYOUT_NODES)
 
@@ -57,13 +78,13 @@ class WorkerSpec(Strict):
     id: str = Id
     kind: Literal["human", "agv"]
     node: NodeId
-    capacity: int | None = Field(None, ge=1, le=5)
+    capacity: Capacity | None = None
     battery: float = Field(100.0, ge=0, le=100, allow_inf_nan=False)
     edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False, description="minutes per edge unit for this kind")
 
 
 class ParametersSpec(Strict):
-    preset: str | None = Field(None, max_length=64, description="a scenario preset the other parameters override (default: the paper's baseline)")
+    preset: ScenarioPreset | None = Field(None, description="a scenario preset the other parameters override (default: the paper's baseline)")  # type: ignore[valid-type]
     epoch_minutes: float | None = Field(None, gt=0, le=L.MAX_EPOCH_MINUTES, allow_inf_nan=False)
     horizon_minutes: float | None = Field(None, gt=0, le=L.MAX_HORIZON_MINUTES, allow_inf_nan=False)
     max_delay: float | None = Field(None, gt=0, le=L.MAX_HORIZON_MINUTES, allow_inf_nan=False)
@@ -71,8 +92,8 @@ class ParametersSpec(Strict):
     charge_rate: float | None = Field(None, gt=0, le=100, allow_inf_nan=False, description="% per minute at a charger")
     human_edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False)
     agv_edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False)
-    human_capacity: int | None = Field(None, ge=1, le=5)
-    agv_capacity: int | None = Field(None, ge=1, le=5)
+    human_capacity: Capacity | None = None
+    agv_capacity: Capacity | None = None
     reward_beta: float | None = Field(None, gt=0, le=1e6, allow_inf_nan=False)
     human_only_share: float | None = Field(None, ge=0, le=1, allow_inf_nan=False, description="expected share of human-only orders")
     arrival_multiplier: float | None = Field(None, gt=0, le=1000, allow_inf_nan=False, description="expected demand scale (mean orders per epoch at density 1)")
@@ -154,7 +175,7 @@ class TelemetrySpec(Strict):
 
 
 class EpochRequest(Strict):
-    epoch: int = Field(ge=0, le=L.MAX_EPOCH, description="the epoch index (increasing)")
+    epoch: EpochNumber = Field(description="the epoch index (increasing)")
     time: float = Field(ge=0, le=L.MAX_MINUTES, allow_inf_nan=False, description="minutes since the start of the day")
     orders: list[OrderSpec] = Field(default_factory=list, max_length=L.MAX_ORDERS_PER_EPOCH)
     workers: list[TelemetrySpec] = Field(default_factory=list, max_length=L.MAX_FLEET)
