@@ -4,7 +4,7 @@
 (GLOP) and returns its optimum rounded down. No policy, however clairvoyant, fills more
 orders on that day under the project's floor dynamics (:mod:`app.domain.dynamics`, the
 battery rule of :mod:`app.domain.feasibility`). Solving one generated baseline day takes
-about a second.
+a few seconds.
 
 Notation: order ``o`` arrives at minute ``a_o`` (the start of its epoch) at pick-up node
 ``n_o`` with deadline ``D_o``; ``G`` = the longest window ``max_o (D_o - a_o)``. Kind ``k``
@@ -14,7 +14,8 @@ the drop-off; ``h_k(o) = T_k[n_o, d]``. Time is cut into slots of one epoch leng
 Facts of the dynamics the bound rests on (each is how the simulator works):
 
 F1. An order is filled only if it is assigned at its own epoch (else it is lost) to one
-    worker, which then visits ``n_o`` and delivers it at ``d`` by ``D_o``.
+    worker, which then visits ``n_o`` and delivers it at ``d`` by ``D_o`` (the simulator
+    validates every decision: an assigned order's route meets its deadline).
 F2. A worker takes at most its capacity in new orders at an epoch (free capacity <= c_k).
 F3. A worker drops off only when nothing is left to pick, and then drops *everything* on
     board. So cut each worker's day at its drop-off times ``T_1 < T_2 < ...`` into trips;
@@ -38,26 +39,44 @@ F6. An AGV's battery falls by ``drain`` %/min except while charging, when it gai
     ``rate - drain`` net per minute, is capped at 100, and never goes below 0 when the
     decisions follow the battery rule.
 
-The relaxation. For each order and kind, ``x_{o,k}`` (served in a later trip) and ``f_{o,k}``
-(served in a worker's first trip) in [0, 1], ``sum_k x + f <= 1``, zero for an AGV and a
-human-only order and zero where ``h_k(o) > D_o - a_o`` (F1). Since ``max r >= (1/c) sum r``,
-splitting every trip's time ``T_j - s_j`` into shares of ``r_k(o)/c_k`` per order (first
-trips: ``h_k(o)/c_k``) leaves every share inside the order's window (F5); the LP places
-``y_{o,k,t} >= 0`` minutes of those shares in the slots ``t`` that meet the window:
-``sum_t y_{o,k,t} = (r_k(o) x_{o,k} + h_k(o) f_{o,k}) / c_k``. Per slot and kind, shares
-plus AGV charging minutes ``C_t`` fit in the workers' time: ``sum_o y + C_t <= N_k L``
-(F4, F5: one worker's trip intervals are disjoint and hold no charging). First trips:
-``sum_o f_{o,k} <= N_k c_k``; per epoch: ``sum_{o in epoch} (x + f)_{o,k} <= N_k c_k`` (F2).
-Battery (F6), summed over AGVs: ``b_t <= b_{t-1} - drain L N_A + (drain + rate) C_t``,
-``0 <= b_t <= 100 N_A``, ``b_{-1}`` = the fleet's starting batteries. Every policy's day gives
-a feasible point of this LP (set ``x``/``f`` to 1 on its filled orders and read ``y``, ``C``
-off its trips) whose objective is its orders filled, so the LP optimum is an upper bound,
-and so is its floor (orders come whole).
+The relaxation (per kind ``k``; every policy's day gives a feasible point whose objective is
+its orders filled, so the LP optimum, and its floor, bound every policy). Each filled order
+is, for the worker that serves it, either in the worker's *first* trip (``f``), the
+*opener* of a later trip (``x``: assigned at ``s_j``) or a *joiner* of a later trip (``z``:
+assigned to a busy worker at a later epoch); ``f + x + z`` summed over kinds ``<= 1``, zero for
+an AGV and a human-only order and where ``h_k(o) > D_o - a_o``; ``x = 0`` where
+``r_k(o) > D_o - a_o`` (the opener's worker starts in ``Q_k`` at ``a_o``, F4).
 
-What it ignores (why it is not tight): routes that visit two pick-ups cost at least the
-longer of the two legs, not their sum's share; workers may be anywhere of ``Q_k`` for free;
-chargers cost no travel; work may shift within an order's whole window. Where no resource
-binds (few orders, far apart in time) it equals the orders that can be reached in time.
+* Assignments (F2): at every epoch boundary, the orders assigned and not yet delivered fit
+  the kind's capacity ``N_k c_k``. An order assigned at epoch ``e`` is still held at boundary
+  ``e + j`` if its minimum residence exceeds ``j L``: ``r_k(o)`` for an opener, ``h_k(o)``
+  otherwise (it must still reach ``d`` from ``n_o``).
+* First trips: at most ``N_k c_k`` orders (one trip per worker, F3).
+* Joiners: a joiner at epoch ``e`` joins a trip opened at an epoch in ``(e - G/L, e)`` (F5);
+  a trip holds at most ``c_k`` orders and at least one opener, so it takes at most
+  ``(c_k - 1)`` times its openers in joiners. A transportation LP between joiner epochs
+  and opener epochs states exactly that.
+* Worker time (F4, F5): a later trip visits the distinct nodes ``U_j`` of its orders from
+  ``Q_k``, so ``T_j - s_j >= tour(U_j) >= sum_{u in U_j} pi_k(u)`` for shares ``pi_k`` that
+  satisfy the inequality for every set of at most ``c_k`` distinct nodes
+  (:func:`trip_shares`, an LP over the pick-up nodes). The order first assigned at each node
+  of the trip (its *leader*) carries ``pi_k(u)``; the others at that node (*followers*,
+  ``phi <= x + z``) carry nothing, and a follower needs a served, non-follower order of the
+  same kind at the same node arriving within ``G`` of it. First-trip orders carry
+  ``h_k(o) / c_k`` (``T_1 - s_1 >= max h >= (1/c) sum h``). The carried minutes go into the
+  slots that meet ``[a_o - G, D_o]`` (F5); per slot, carried minutes plus AGV charging minutes
+  ``C_t`` fit in ``N_k L`` (one worker's trip intervals are disjoint and hold no charging).
+* Battery (F6), summed over AGVs: ``b_t <= b_{t-1} - drain L N_A + (drain + rate) C_t``,
+  ``0 <= b_t <= 100 N_A``, ``b_{-1}`` = the fleet's starting batteries.
+
+What it ignores, so it is far from tight: the shares ``pi`` are limited by the cheapest
+trips (a typical two-order tour is longer than its shares), workers wait for an epoch
+boundary for free, chargers cost no travel, work may shift within an order's window, and
+joiners and followers are counted by window, not by worker. On generated baseline days it
+lies below the orders seen by well under 1 %: it proves only what cannot be filled at all,
+not what a good policy leaves behind. It equals the orders that can be reached in time where
+no resource binds, and catches the limits of per-epoch capacity and kind restrictions
+(tests/paper/test_bound.py).
 
 Semantics with repositioning moves (idle workers sent elsewhere) break F4; for those,
 ``anywhere=True`` makes every trip a first trip (``r = h``), which needs only F1-F3, F5, F6.
@@ -122,6 +141,53 @@ def idle_nodes(wh: Warehouse, kind: WorkerKind) -> list[int]:
     return sorted(out)
 
 
+_SHARES: dict[tuple, dict[int, float]] = {}
+
+
+def trip_shares(T: np.ndarray, start: np.ndarray, home: np.ndarray, nodes: Sequence[int], cap: int) -> dict[int, float]:
+    """Per pick-up node ``u`` a share ``pi(u) >= 0`` with ``sum_{u in U} pi(u) <= tour(U)`` for every set ``U``
+    of at most ``cap`` distinct nodes, ``tour(U)`` = the shortest walk that starts where ``start``
+    says (``start[u]`` = minutes from the nearest start to ``u``), visits all of ``U`` and ends at
+    the drop-off (``home[u]`` = minutes from ``u`` to it).
+
+    An LP (GLOP) maximises the sum of the shares under those constraints; capacities above 3
+    use ``(start + home) / cap``, which satisfies them too (a tour is at least its longest
+    out-and-back leg, and ``|U| <= cap``).
+    """
+    nodes = sorted(set(int(n) for n in nodes))
+    key = (T.tobytes(), start.tobytes(), home.tobytes(), tuple(nodes), cap)
+    if key in _SHARES:
+        return _SHARES[key]
+    single = {u: float(start[u] + home[u]) for u in nodes}
+    if cap > 3 or len(nodes) < 2 or cap < 2:
+        out = {u: single[u] / max(1, cap) for u in nodes} if cap != 1 else single
+        _SHARES[key] = out
+        return out
+    solver = pywraplp.Solver.CreateSolver("GLOP")
+    pi = {u: solver.NumVar(0.0, single[u], "") for u in nodes}
+    arr = np.array(nodes)
+    for i, a in enumerate(nodes):
+        for b in nodes[i + 1 :]:
+            tour = min(start[a] + T[a, b] + home[b], start[b] + T[b, a] + home[a])
+            solver.Add(pi[a] + pi[b] <= float(tour))
+    if cap >= 3:
+        from itertools import combinations, permutations
+
+        idx = np.array(list(combinations(range(len(nodes)), 3)))
+        best = np.full(len(idx), np.inf)
+        for p in permutations(range(3)):
+            x, y, z = (arr[idx[:, j]] for j in p)
+            best = np.minimum(best, start[x] + T[x, y] + T[y, z] + home[z])
+        for (i, j, m), tour in zip(idx, best, strict=True):
+            solver.Add(pi[nodes[i]] + pi[nodes[j]] + pi[nodes[m]] <= float(tour))
+    solver.Maximize(solver.Sum(list(pi.values())))
+    if solver.Solve() != pywraplp.Solver.OPTIMAL:
+        raise RuntimeError("the trip-share LP did not solve to optimality")
+    out = {u: max(0.0, min(single[u], v.solution_value())) for u, v in pi.items()}
+    _SHARES[key] = out
+    return out
+
+
 def day_bound(
     wh: Warehouse,
     epochs: Sequence[Sequence[Order]],
@@ -145,14 +211,15 @@ def day_bound(
     d = wh.dropoff
     h: dict[WorkerKind, np.ndarray] = {}
     r: dict[WorkerKind, np.ndarray] = {}
+    pi: dict[WorkerKind, dict[int, float]] = {}
+    order_nodes = sorted({o.node for _, o in orders})
     for k in KINDS:
         T = wh.minutes[k]
         h[k] = T[:, d]
-        if anywhere:
-            r[k] = h[k]
-        else:
-            q = idle_nodes(wh, k)
-            r[k] = T[q, :].min(axis=0) + T[:, d]
+        start = np.zeros(T.shape[0]) if anywhere else T[idle_nodes(wh, k), :].min(axis=0)
+        r[k] = start + h[k]
+        if count[k]:
+            pi[k] = trip_shares(T, start, h[k], order_nodes, cap[k])
     last = max(o.deadline for _, o in orders)
     n_slots = max(1, math.ceil(last / L - 1e-9))
 
@@ -164,10 +231,14 @@ def day_bound(
     joiners: dict[tuple[WorkerKind, int], list] = {}
     # (kind, epoch boundary) -> orders still assigned and not delivered there
     held: dict[tuple[WorkerKind, int], list] = {}
-    lookback = max(0, math.ceil(G / L - 1e-9) - 1)  # earlier epochs a joined trip can have opened in
+    # (kind, node) -> [(arrival, later-trip order served, follower)] for the same-node rule
+    at_node: dict[tuple[WorkerKind, int], list] = {}
+    # earlier epochs a joined trip can have opened in (F5: s_j > a_o - G; >= when an order sits on the drop-off)
+    at_drop = any(o.node == d for _, o in orders)
+    lookback = math.floor(G / L + 1e-9) if at_drop else max(0, math.ceil(G / L - 1e-9) - 1)
     served_terms = []
     unreachable = 0
-    for i, (e, o) in enumerate(orders):
+    for e, o in orders:
         window = o.deadline - e * L
         lo, hi = max(0.0, o.arrival - G), o.deadline
         slots = [t for t in range(n_slots) if t * L < hi - 1e-9 and (t + 1) * L > lo + 1e-9]
@@ -176,19 +247,22 @@ def day_bound(
             hk, rk = float(h[k][o.node]), float(r[k][o.node])
             if count[k] == 0 or (o.human_only and k is WorkerKind.AGV) or hk > window + 1e-9:
                 continue
-            f = solver.NumVar(0.0, 1.0, "")  # opens a worker's first trip
-            z = solver.NumVar(0.0, 1.0, "")  # joins a trip opened at an earlier epoch
+            f = solver.NumVar(0.0, 1.0, "")  # in a worker's first trip
+            z = solver.NumVar(0.0, 1.0, "")  # joins a later trip opened at an earlier epoch
             x = solver.NumVar(0.0, 1.0 if rk <= window + 1e-9 else 0.0, "")  # opens a later trip
+            phi = solver.NumVar(0.0, 1.0, "")  # of x + z: a later trip already visits its node for another order
+            solver.Add(phi <= x + z)
             terms += [x, f, z]
             first[k].append(f)
-            openers.setdefault((k, e), []).extend((x, f))
+            openers.setdefault((k, e), []).append(x)
             joiners.setdefault((k, e), []).append(z)
+            at_node.setdefault((k, o.node), []).append((o.arrival, x + z, phi))
             for j in range(n_epochs - e):
                 still = [v for v, res in ((x, rk), (f, hk), (z, hk)) if j == 0 or res > j * L + 1e-9]
                 if not still:
                     break
                 held.setdefault((k, e + j), []).extend(still)
-            need = (rk * x + hk * (f + z)) / cap[k]
+            need = pi[k][o.node] * (x + z - phi) + hk * f / cap[k]
             ys = [solver.NumVar(0.0, inf, "") for _ in slots]
             for t, y in zip(slots, ys, strict=True):
                 slot_load[k][t].append(y)
@@ -206,9 +280,25 @@ def day_bound(
             solver.Add(solver.Sum(first[k]) <= count[k] * cap[k])
     for (k, _e), vs in held.items():
         solver.Add(solver.Sum(vs) <= count[k] * cap[k])
-    for (k, e), zs in joiners.items():
-        earlier = [v for e2 in range(max(0, e - lookback), e) for v in openers.get((k, e2), [])]
-        solver.Add(solver.Sum(zs) <= (cap[k] - 1) * solver.Sum(earlier) if earlier else solver.Sum(zs) == 0)
+    for k in KINDS:  # every joiner joins a trip opened <= lookback epochs before; a trip takes <= c - 1 joiners
+        budget: dict[int, list] = {}
+        for e in range(n_epochs):
+            zs = joiners.get((k, e))
+            if not zs:
+                continue
+            links = []
+            for e2 in range(max(0, e - lookback), e):
+                if openers.get((k, e2)):
+                    u = solver.NumVar(0.0, inf, "")
+                    links.append(u)
+                    budget.setdefault(e2, []).append(u)
+            solver.Add(solver.Sum(zs) <= solver.Sum(links) if links else solver.Sum(zs) == 0)
+        for e2, us in budget.items():
+            solver.Add(solver.Sum(us) <= (cap[k] - 1) * solver.Sum(openers[(k, e2)]))
+    for entries in at_node.values():  # a follower's node is visited for a leader of its own trip
+        for i, (a, _served, phi) in enumerate(entries):
+            leaders = [sv - ph for j, (a2, sv, ph) in enumerate(entries) if j != i and abs(a2 - a) <= G + 1e-9]
+            solver.Add(phi <= solver.Sum(leaders) if leaders else phi == 0)
     agvs = [w for w in fleet if w.kind is WorkerKind.AGV]
     b_prev: float | pywraplp.Variable = float(sum(min(100.0, w.battery) for w in agvs))
     for k in KINDS:

@@ -594,7 +594,7 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
     for i, s in enumerate(cfg.scenarios):
         b = cell(res.days.get((s, BOUND), {}), n)
         if b is not None:
-            ax.hlines(b.filled, i - 0.42, i + 0.42, colors="grey", linestyles="dashed", label="upper bound" if i == 0 else None)
+            ax.hlines(b.filled, i - 0.42, i + 0.42, colors="grey", linestyles="dashed", label="upper bound" if i == 0 else "_nolegend_")
     ax.set_xticks(range(len(cfg.scenarios)), cfg.scenarios, rotation=25, ha="right")
     ax.set_ylabel(f"orders filled per day (mean of {n} test day(s))")
     lows = [c.filled for (s, p), d in res.days.items() if p != BOUND and (c := cell(d, n)) is not None]
@@ -637,9 +637,9 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
     # 3. training curves from the models' metadata
     metas = []
     for s in cfg.scenarios:
-        p = cfg.models_dir / f"neuradp-{s}.json"
+        meta_path = cfg.models_dir / f"neuradp-{s}.json"
         try:
-            m = json.loads(p.read_text())
+            m = json.loads(meta_path.read_text())
         except (OSError, ValueError):
             continue
         if m.get("eval_history"):

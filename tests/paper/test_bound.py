@@ -1,0 +1,181 @@
+"""The day bound (sim_client/bound.py): never below what any policy fills, exact where it should be."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from app.domain.dynamics import advance, apply_action
+from app.domain.layout import grid_layout
+from app.domain.model import CHARGE, HOLD, Action, ActionKind, Order, Worker, WorkerKind
+from app.domain.params import PRESETS, Scenario
+from app.domain.warehouse import Warehouse
+from app.policies.base import EpochState
+from app.policies.registry import make_policy
+from sim_client.arrivals import OrderGenerator
+from sim_client.bound import day_bound, idle_nodes, trip_shares
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
+
+LAYOUT = grid_layout(4, 4)  # shelf nodes 4..11, drop-off 0, chargers 3 and 12
+
+
+def _wh(epochs: int, **kw: object) -> Warehouse:
+    sc = Scenario(name="tiny", horizon_minutes=5.0 * epochs, **kw)  # type: ignore[arg-type]
+    return Warehouse(LAYOUT, sc)
+
+
+def _step(wh: Warehouse, w: Worker, a: Action, now: float) -> tuple[Worker, int]:
+    step = advance(wh, apply_action(wh, w, a), now, wh.scenario.epoch_minutes)
+    return step.worker, sum(1 for o, at in step.delivered if at <= o.deadline + 1e-9)
+
+
+def _finish(wh: Warehouse, workers: tuple[Worker, ...], t: float) -> int:
+    """Orders filled while the workers finish their routes after the horizon (as the simulator does)."""
+    filled = 0
+    while any(not w.idle for w in workers):
+        nxt = []
+        for w in workers:
+            if w.idle:
+                nxt.append(w)
+                continue
+            step = advance(wh, w.with_(charging=False), t, wh.scenario.epoch_minutes)
+            filled += sum(1 for o, at in step.delivered if at <= o.deadline + 1e-9)
+            nxt.append(step.worker)
+        workers = tuple(nxt)
+        t += wh.scenario.epoch_minutes
+    return filled
+
+
+def best_fill(wh: Warehouse, epochs: list[list[Order]], fleet: list[Worker]) -> int:
+    """The most orders any sequence of valid decisions fills (exhaustive search over joint actions)."""
+    dt = wh.scenario.epoch_minutes
+
+    def go(e: int, workers: tuple[Worker, ...]) -> int:
+        if e == len(epochs):
+            return _finish(wh, workers, e * dt)
+        state = EpochState(wh, e, e * dt, workers, tuple(epochs[e]))
+        per_worker: list[list[Action]] = []
+        for i, w in enumerate(workers):
+            opts = state.options[i]
+            acts = [Action(ActionKind.ASSIGN, opts.batch(j)) for j in range(len(opts))]
+            if state.hold_ok[i]:
+                acts.append(HOLD)
+            if w.kind is WorkerKind.AGV and w.idle:
+                acts.append(CHARGE)
+            per_worker.append(acts)
+        best = 0
+        for combo in itertools.product(*per_worker):
+            ids = [o.id for a in combo for o in a.orders]
+            if len(ids) != len(set(ids)):
+                continue
+            nxt, filled = [], 0
+            for w, a in zip(workers, combo, strict=True):
+                nw, f = _step(wh, w, a, e * dt)
+                nxt.append(nw)
+                filled += f
+            best = max(best, filled + go(e + 1, tuple(nxt)))
+        return best
+
+    return go(0, tuple(fleet))
+
+
+def _orders(e: int, nodes: list[int], delay: float, human_only: tuple[int, ...] = ()) -> list[Order]:
+    return [
+        Order(f"{e}-{j}", n, 5.0 * e, 5.0 * e + delay, human_only=j in human_only) for j, n in enumerate(nodes)
+    ]
+
+
+def _random_day(seed: int) -> tuple[Warehouse, list[list[Order]], list[Worker]]:
+    """3 epochs of 2-4 orders (30 % human-only), tight deadlines, a human of capacity 1 and an AGV of 2."""
+    rng = np.random.default_rng(seed)
+    delay = float(rng.choice([5.0, 7.5]))
+    wh = _wh(3, humans=1, agvs=1, max_delay=delay, human_only_share=0.3, human_capacity=1)
+    shelves = list(LAYOUT.shelf_nodes)
+    epochs = []
+    for e in range(3):
+        k = int(rng.integers(2, 5))
+        ho = tuple(j for j in range(k) if rng.random() < 0.3)
+        epochs.append(_orders(e, [int(x) for x in rng.choice(shelves, size=k)], delay, ho))
+    fleet = [
+        Worker("h0", WorkerKind.HUMAN, 1, int(rng.choice(shelves))),
+        Worker("a0", WorkerKind.AGV, 2, int(rng.choice(shelves)), battery=float(rng.integers(20, 101))),
+    ]
+    return wh, epochs, fleet
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_bound_is_at_least_the_exhaustive_optimum_on_random_tiny_days(seed: int) -> None:
+    """On random tiny days no sequence of valid decisions fills more orders than the bound."""
+    wh, epochs, fleet = _random_day(seed)
+    opt = best_fill(wh, epochs, fleet)
+    b = day_bound(wh, epochs, fleet)
+    assert b.seen == sum(len(e) for e in epochs)
+    assert opt <= b.bound <= b.seen
+
+
+def test_bound_is_exact_on_a_tiny_day_where_capacity_binds() -> None:
+    """A tiny day on which the best policy loses orders (capacity and deadlines bind): the bound equals it."""
+    wh, epochs, fleet = _random_day(4)
+    opt = best_fill(wh, epochs, fleet)
+    b = day_bound(wh, epochs, fleet)
+    assert opt == b.bound < b.seen
+
+
+def test_bound_equals_the_orders_when_nothing_binds() -> None:
+    """One order every other epoch, each reachable in time: the bound, the optimum and the orders seen agree."""
+    wh = _wh(5, humans=1, agvs=0)
+    epochs = [_orders(0, [5], 15.0), [], _orders(2, [9], 15.0), [], _orders(4, [6], 15.0)]
+    fleet = [Worker("h0", WorkerKind.HUMAN, 2, 0)]
+    b = day_bound(wh, epochs, fleet)
+    assert best_fill(wh, epochs, fleet) == b.bound == 3
+
+
+def test_bound_counts_the_capacity_of_one_epoch() -> None:
+    """Three orders at one epoch for one human of capacity 1: only one can be taken, and the bound says 1."""
+    wh = _wh(1, humans=1, agvs=0, human_capacity=1)
+    epochs = [_orders(0, [4, 5, 6], 15.0)]
+    fleet = [Worker("h0", WorkerKind.HUMAN, 1, 4)]
+    b = day_bound(wh, epochs, fleet)
+    assert best_fill(wh, epochs, fleet) == b.bound == 1
+
+
+def test_bound_respects_human_only_orders_and_deadlines() -> None:
+    """Human-only orders for an AGV-only fleet, and an order too far for its deadline, count zero."""
+    wh = _wh(2, humans=0, agvs=1)
+    epochs = [_orders(0, [5, 9], 15.0, human_only=(0, 1)), []]
+    fleet = [Worker("a0", WorkerKind.AGV, 2, 5, battery=100.0)]
+    b = day_bound(wh, epochs, fleet)
+    assert best_fill(wh, epochs, fleet) == b.bound == 0
+    wh2 = _wh(1, humans=1, agvs=0, max_delay=1.0)  # node 11 is 3 + 2 = 5 hops (2.5 min) from the drop-off
+    epochs2 = [_orders(0, [11], 1.0)]
+    b2 = day_bound(wh2, epochs2, [Worker("h0", WorkerKind.HUMAN, 2, 11)])
+    assert b2.bound == 0 and b2.unreachable == 1
+
+
+def test_trip_shares_never_exceed_a_tour() -> None:
+    """The node shares of a capacity-2 kind sum to at most the shortest tour of every pair and single node."""
+    wh = Warehouse.from_scenario(PRESETS["baseline"])
+    T = wh.minutes[WorkerKind.AGV]
+    start = T[idle_nodes(wh, WorkerKind.AGV), :].min(axis=0)
+    home = T[:, wh.dropoff]
+    nodes = list(wh.layout.shelf_nodes)
+    pi = trip_shares(T, start, home, nodes, 2)
+    for a in nodes:
+        assert pi[a] <= start[a] + home[a] + 1e-9
+        for b in nodes:
+            tour = min(start[a] + T[a, b] + home[b], start[b] + T[b, a] + home[a])
+            assert pi[a] + pi[b] <= tour + 1e-6 or a == b
+
+
+def test_bound_holds_for_the_benchmark_policies_on_a_generated_day() -> None:
+    """On a generated baseline day the bound lies between what HF-20 fills and the orders seen."""
+    sc = PRESETS["baseline"]
+    wh = Warehouse.from_scenario(sc)
+    epochs = OrderGenerator(sc, 0).day(3)
+    fleet = generate_fleet(wh, 0, 3)
+    b = day_bound(wh, epochs, fleet, day=3)
+    res = simulate_day(wh, make_policy("hf-20"), epochs, fleet, day=3)
+    assert res.filled <= b.bound <= b.seen == res.seen
