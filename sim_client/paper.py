@@ -715,8 +715,19 @@ def paper(
             raise PaperError(f"--figures {figures}: not a folder")
     except PaperError as exc:
         fail(str(exc))
-    for s in sorted(s for s in cfg.scenarios if "neuradp" in cfg.policies and cfg.model(s) is None):
-        err.print(f"note: no NeurADP model for {s} ({model_path(s).relative_to(REPO_ROOT)}): its cells read 'no model'")
+    try:
+        from app.db.results import ResultsStore
+
+        ResultsStore(db).list_runs(limit=1)
+    except Exception as exc:  # an unusable --db URL is a user error
+        fail(f"results database {db or 'default'}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
+    missing = [s for s in cfg.scenarios if "neuradp" in cfg.policies and cfg.model(s) is None]
+    if missing:
+        err.print(
+            f"note: no NeurADP model (models/neuradp-<scenario>.pt) for {', '.join(missing)}: their NeurADP cells read 'no model'",
+            soft_wrap=True,
+            highlight=False,
+        )
     try:
         res = run_paper(cfg, progress=True)
     except Exception as exc:  # an unusable --db URL, an unreadable model
