@@ -1,4 +1,7 @@
-"""Produce the paper-style tables of docs/results.md: our replays next to the published figures.
+"""Quick paper-style tables on stdout: our replays next to the published figures (no database).
+
+The full, resumable set of tables and figures is ``sim_client paper`` (sim_client/paper.py, which
+holds the published figures this script prints beside ours); this script stays for quick looks.
 
 Runs ``sim_client replay`` logic for each scenario (generated test days 0..N-1, seed 0) and
 prints Markdown. Examples:
@@ -13,25 +16,8 @@ import time
 
 from app.domain.params import PRESETS
 from app.policies.registry import BENCHMARK_POLICIES
+from sim_client.paper import PAPER_BASELINE, PAPER_ROWS
 from sim_client.replay import ReplaySpec, pct_increase, run_replay, summarise
-
-PAPER_BASELINE = {
-    "neuradp": 2051.46, "myopic-ilp": 1966.66, "hf-20": 1946.02, "hf-40": 1944.92, "hf-60": 1942.28,
-    "rf-20": 1918.80, "rf-40": 1919.08, "rf-60": 1918.06,
-}
-PAPER_ROWS = {  # scenario -> (NeurADP, Myopic-ILP, HF-20)
-    "baseline": (2051.46, 1966.66, 1946.02),
-    "workers-10h-0a": (2066.24, 2019.24, 2027.26),
-    "workers-0h-10a": (2007.36, 1880.76, 1826.42),
-    "speed-h0.5-a1": (1711.06, 1651.30, 1510.86),
-    "speed-h1-a0.5": (1617.18, 1552.20, 1566.28),
-    "delay-10": (1846.62, 1722.38, 1695.52),
-    "delay-20": (2053.70, 1935.16, 1934.34),
-    "capacity-a2-h3": (2284.18, 2140.88, 2125.10),
-    "capacity-a3-h2": (2262.90, 2115.02, 2121.90),
-    "human-only-20": (2038.86, 1960.06, 1899.70),
-    "human-only-40": (2019.36, 1899.98, 1872.00),
-}
 
 
 def main() -> None:

@@ -605,32 +605,41 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
     fig.tight_layout()
     made.append(_save(fig, out_dir / "orders_filled.png"))
 
-    # 2. fill rate and AGV battery over the day (mean over the test days), first scenario with series
+    # 2. orders seen and filled per hour, and the AGVs' mean battery, over the day (mean over the test days)
     s0 = next((s for s in cfg.scenarios if any(_series(res, s, p, n) for p in pols)), None)
     if s0 is not None:
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+        per_hour = 60.0 / PRESETS[s0].epoch_minutes
+        seen_drawn = False
         for j, p in enumerate(pols):
             ser = _series(res, s0, p, n)
             if not ser:
                 continue
             seen = [statistics.fmean(x) for x in zip(*(d["seen"] for d in ser), strict=False)]
             filled = [statistics.fmean(x) for x in zip(*(d["filled"] for d in ser), strict=False)]
-            hours = [(e + 1) * PRESETS[s0].epoch_minutes / 60 for e in range(len(seen))]
-            win = max(1, round(60 / PRESETS[s0].epoch_minutes))  # a one-hour moving window
-            rate = [
-                100.0 * sum(filled[max(0, e - win + 1) : e + 1]) / max(1e-9, sum(seen[max(0, e - win + 1) : e + 1]))
-                for e in range(len(seen))
+            hours = [(e + 0.5) / per_hour for e in range(len(seen))]
+            win = max(1, round(per_hour))  # a one-hour moving sum, centred
+            half = win // 2
+
+            def hourly(xs: list[float], w: int = win, hw: int = half) -> list[float]:
+                return [sum(xs[max(0, e - hw) : e - hw + w]) * w / len(xs[max(0, e - hw) : e - hw + w]) for e in range(len(xs))]
+
+            if not seen_drawn:
+                a1.plot(hours, hourly(seen), color="black", lw=1.5, label="orders seen")
+                seen_drawn = True
+            a1.plot(hours, hourly(filled), label=p, color=colors(j % 10), lw=1.2)
+            bat = [
+                statistics.fmean(v for v in x if v is not None) if any(v is not None for v in x) else math.nan
+                for x in zip(*(d["agv_battery"] for d in ser), strict=False)
             ]
-            a1.plot(hours, rate, label=p, color=colors(j % 10), lw=1.2)
-            bat = [statistics.fmean(v for v in x if v is not None) if any(v is not None for v in x) else math.nan
-                   for x in zip(*(d["agv_battery"] for d in ser), strict=False)]
             if any(not math.isnan(b) for b in bat):
                 a2.plot(hours, bat, label=p, color=colors(j % 10), lw=1.2)
-        a1.set_ylabel("filled / seen, last hour (%)")
-        a1.set_title(f"{s0}: fill and AGV battery over the day (mean of {n} test day(s))")
-        a1.legend(ncol=4, fontsize=8)
+        a1.set_ylabel("orders per hour")
+        a1.set_title(f"{s0}: orders seen and filled (delivered) per hour, AGV battery (mean of {n} test day(s))")
+        a1.legend(ncol=5, fontsize=8)
         a2.set_ylabel("mean AGV battery (%)")
         a2.set_xlabel("hour of the day")
+        a2.set_xlim(0, 24)
         fig.tight_layout()
         made.append(_save(fig, out_dir / "day_profile.png"))
 
