@@ -78,8 +78,12 @@ not what a good policy leaves behind. It equals the orders that can be reached i
 no resource binds, and catches the limits of per-epoch capacity and kind restrictions
 (tests/paper/test_bound.py).
 
-Semantics with repositioning moves (idle workers sent elsewhere) break F4; for those,
-``anywhere=True`` makes every trip a first trip (``r = h``), which needs only F1-F3, F5, F6.
+Both semantics presets of :mod:`app.domain.semantics` keep F1-F6 (the ``authors`` rules
+pick every order waiting at a node, continue onto the next edge of a path at an epoch's end
+and count nothing dropped off after the day: none moves an idle worker off ``Q_k`` or lets a
+worker deliver before its route is done). Rules with repositioning moves (idle workers sent
+elsewhere) would break F4; for those, ``anywhere=True`` lets every trip start anywhere
+(``r = h``), which needs only F1-F3, F5 and F6.
 """
 
 from __future__ import annotations

@@ -37,6 +37,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from app.domain.model import Worker, WorkerKind
 from app.domain.params import PRESETS, Scenario
+from app.domain.semantics import SEMANTICS
 from app.policies.base import Policy
 from app.policies.registry import BENCHMARK_POLICIES, make_policy
 
@@ -127,10 +128,22 @@ class PaperConfig:
     time_limit_s: float = 1.0
     bound: bool = True
     models_dir: Path = MODELS_DIR
+    #: floor rules (app/domain/semantics.py): "project" (default) or "authors"
+    semantics: str = "project"
+
+    def scenario(self, name: str) -> Scenario:
+        """The preset ``name`` under this run's semantics."""
+        return scenario_of(name, self.semantics)
 
     def model(self, scenario: str) -> Path | None:
         p = self.models_dir / f"neuradp-{scenario}.pt"
         return p if p.exists() else None
+
+
+def scenario_of(name: str, semantics: str = "project") -> Scenario:
+    """A paper scenario (a preset) played under ``semantics``."""
+    sc = PRESETS[name]
+    return sc if semantics == "project" else sc.replace(semantics=semantics)
 
 
 def parse_list(spec: str, allowed: Sequence[str], what: str) -> list[str]:
@@ -164,14 +177,14 @@ _POLICIES: dict[tuple[str, str, str | None, float], Policy] = {}
 def _source(sc: Scenario, seed: int, days: int) -> Any:
     from sim_client.replay import DaySource, ReplaySpec
 
-    key = (sc.name, seed)
+    key = (repr(sc), seed)
     if key not in _SOURCES or _SOURCES[key].spec.days < days:
         _SOURCES[key] = DaySource(ReplaySpec(scenario=sc, policies=[], days=days, seed=seed))
     return _SOURCES[key]
 
 
 def _policy(name: str, sc: Scenario, model: Path | None, time_limit_s: float) -> Policy:
-    key = (sc.name, name, str(model) if model else None, time_limit_s)
+    key = (repr(sc), name, str(model) if model else None, time_limit_s)
     if key not in _POLICIES:
         if name == "neuradp":
             _POLICIES[key] = make_policy(name, model_path=model, scenario=sc, time_limit_s=time_limit_s)
@@ -194,12 +207,14 @@ def _series_recorder() -> tuple[dict[str, list], Callable[[int, int, int, Sequen
     return series, record
 
 
-def run_task(task: Task, seed: int, days: int, time_limit_s: float, model: str | None) -> dict[str, Any]:
+def run_task(
+    task: Task, seed: int, days: int, time_limit_s: float, model: str | None, semantics: str = "project"
+) -> dict[str, Any]:
     """Simulate (or bound) one scenario-day; the dict is what the results database stores."""
     from sim_client.bound import day_bound
     from sim_client.simulator import simulate_day
 
-    sc = PRESETS[task.scenario]
+    sc = scenario_of(task.scenario, semantics)
     src = _source(sc, seed, days)
     day, epochs, fleet = src.day(task.day)
     if task.policy == BOUND:
@@ -227,16 +242,16 @@ def _pool_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
 
 
-def _pool_task(args: tuple[Task, int, int, float, str | None]) -> tuple[Task, dict[str, Any]]:
+def _pool_task(args: tuple[Task, int, int, float, str | None, str]) -> tuple[Task, dict[str, Any]]:
     return args[0], run_task(*args)
 
 
 def run_tasks(tasks: Sequence[Task], cfg: PaperConfig) -> Iterator[tuple[Task, dict[str, Any]]]:
     """Yield each task's result as it finishes (any order with ``jobs > 1``)."""
 
-    def args(t: Task) -> tuple[Task, int, int, float, str | None]:
+    def args(t: Task) -> tuple[Task, int, int, float, str | None, str]:
         m = cfg.model(t.scenario) if t.policy == "neuradp" else None
-        return (t, cfg.seed, cfg.days, cfg.time_limit_s, str(m) if m else None)
+        return (t, cfg.seed, cfg.days, cfg.time_limit_s, str(m) if m else None, cfg.semantics)
 
     if cfg.jobs <= 1 or len(tasks) <= 1:
         for t in tasks:
@@ -257,7 +272,7 @@ def run_tasks(tasks: Sequence[Task], cfg: PaperConfig) -> Iterator[tuple[Task, d
 # ---------------------------------------------------------------------- the database
 def paper_key(cfg: PaperConfig, scenario: str, policy: str, model_version: str | None) -> dict[str, Any]:
     """What identifies a run's days as reusable: same inputs, same policy, same model."""
-    key: dict[str, Any] = {"scenario": PRESETS[scenario].to_dict(), "policy": policy, "seed": cfg.seed}
+    key: dict[str, Any] = {"scenario": cfg.scenario(scenario).to_dict(), "policy": policy, "seed": cfg.seed}
     if policy == BOUND:
         key["bound"] = BOUND_VERSION
     else:
@@ -349,7 +364,7 @@ def run_paper(
             kind="replay",
             policy=p,
             scenario_name=s,
-            scenario=PRESETS[s].to_dict(),
+            scenario=cfg.scenario(s).to_dict(),
             seed=cfg.seed,
             days=missing,
             model_version=keys[(s, p)].get("model"),
@@ -383,6 +398,9 @@ def run_paper(
                 bar.update(task_id, advance=1, info=f"{t.scenario} {t.policy} day {t.day}: {res['filled']}/{res['seen']}")
     except KeyboardInterrupt:
         status = "interrupted"
+    except BaseException:
+        status = "failed"
+        raise
     finally:
         for rid in run_ids.values():
             store.finish_run(rid, status)
@@ -502,6 +520,35 @@ def summary_table(res: PaperResult) -> list[str]:
     return lines
 
 
+def cost_table(res: PaperResult) -> list[str]:
+    """Seconds per scenario-day (the stored ``wall_s`` of each day, one process), to size a longer run."""
+    n = res.cfg.days
+    names = [*res.cfg.policies, *([BOUND] if res.cfg.bound else [])]
+    lines = [
+        "### Cost per scenario-day",
+        "",
+        "Wall seconds of one simulated day (or one bound LP), as each day recorded it in its own process; "
+        "the sum over policies is one scenario-day of this command with `--jobs 1`.",
+        "",
+        "| policy | days | mean s | max s |",
+        "|---|---|---|---|",
+    ]
+    total = 0.0
+    for p in names:
+        walls = [
+            float(d[i]["wall_s"])
+            for (s, q), d in res.days.items()
+            if q == p
+            for i in range(n)
+            if i in d and d[i].get("wall_s") is not None
+        ]
+        if walls:
+            total += statistics.fmean(walls)
+            lines.append(f"| {p} | {len(walls)} | {statistics.fmean(walls):.2f} | {max(walls):.2f} |")
+    lines += ["", f"One scenario-day, every policy above: about {total:.0f} s."]
+    return lines
+
+
 def render(res: PaperResult, figures: Sequence[Path], command: str) -> str:
     """The Markdown of the marked section."""
     cfg = res.cfg
@@ -512,7 +559,7 @@ def render(res: PaperResult, figures: Sequence[Path], command: str) -> str:
         "## The paper's tables (written by `sim_client paper`)",
         "",
         f"Generated by `{command}` (code {code_version()}): test days 0–{cfg.days - 1} ({cfg.days} a scenario), "
-        f"order seed {cfg.seed}, generated fleets, ILP time limit {cfg.time_limit_s:g} s, policies called in-process. "
+        f"order seed {cfg.seed}, generated fleets, `{cfg.semantics}` semantics, ILP time limit {cfg.time_limit_s:g} s, policies called in-process. "
         "Orders filled = delivered by their deadline. \"% incr. vs Myopic-ILP\" = (policy − Myopic-ILP) / orders seen × 100, "
         f"the paper's definition (its figures use its {PAPER_SEEN:,.2f} orders seen). \"Gap to bound\" = "
         "(upper bound − filled) / upper bound × 100, with the upper bound of `sim_client/bound.py` (an LP relaxation of "
@@ -527,6 +574,7 @@ def render(res: PaperResult, figures: Sequence[Path], command: str) -> str:
     ]
     for s in cfg.scenarios:
         lines += [*scenario_table(res, s), ""]
+    lines += [*cost_table(res), ""]
     if figures:
         lines += ["### Figures", ""]
         for f in figures:
@@ -699,6 +747,7 @@ def paper(
     seed: Annotated[int, typer.Option(help="order generator seed")] = 0,
     time_limit: Annotated[float, typer.Option(min=0.001, help="ILP time limit per epoch, seconds")] = 1.0,
     no_bound: Annotated[bool, typer.Option("--no-bound", help="skip the upper bound")] = False,
+    semantics: Annotated[str, typer.Option(help="floor rules: project (default) or authors (the authors' simulator)")] = "project",
 ) -> None:
     """Replay every paper scenario x policy, compute the bound, write the tables and draw the figures (resumable)."""
     from sim_client.cli import fail
@@ -715,7 +764,10 @@ def paper(
             figures=figures,
             time_limit_s=time_limit,
             bound=not no_bound,
+            semantics=semantics,
         )
+        if semantics not in SEMANTICS:
+            raise PaperError(f"--semantics: unknown semantics {semantics!r}; use {', '.join(SEMANTICS)}")
         if out.exists() and not out.is_file():
             raise PaperError(f"--out {out}: not a file")
         if not out.parent.is_dir():

@@ -89,6 +89,15 @@ def test_stored_days_match_a_direct_replay_and_a_longer_run_reuses_them(tmp_path
     assert [(t.policy, t.day) for t in more.simulated] == [("hf-20", 1)]
 
 
+def test_semantics_are_part_of_the_key(tmp_path: Path) -> None:
+    """Days played under the authors' semantics are stored apart: the project semantics do not reuse them."""
+    cfg = _cfg(tmp_path, "sem.db", days=1, scenarios=["baseline"], policies=["hf-20"], semantics="authors")
+    a = run_paper(cfg, progress=False)
+    assert a.days[("baseline", "hf-20")][0]["seen"] > 0
+    p = run_paper(_cfg(tmp_path, "sem.db", days=1, scenarios=["baseline"], policies=["hf-20"]), progress=False)
+    assert [(t.policy, t.day) for t in p.simulated] == [("hf-20", 0)]
+
+
 def test_a_scenario_without_a_model_reads_no_model(tmp_path: Path) -> None:
     """NeurADP is not simulated where models/neuradp-<scenario>.pt is missing; its cells say so, not a number."""
     cfg = _cfg(tmp_path, "m.db", days=1, scenarios=["delay-10"], policies=["neuradp", "hf-20"])
@@ -139,6 +148,7 @@ def test_paper_command_writes_tables_bound_and_figures(tmp_path: Path) -> None:
         (["--policies", "hf-30"], "unknown name 'hf-30'"),
         (["--out", "/nonexistent-folder/results.md"], "does not exist"),
         (["--db", "nosuchdialect://x"], "error"),
+        (["--semantics", "nope"], "unknown semantics 'nope'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], needle: str) -> None:
