@@ -12,6 +12,7 @@ import argparse
 import time
 
 from app.domain.params import PRESETS
+from app.domain.semantics import SEMANTICS
 from app.policies.registry import BENCHMARK_POLICIES
 from sim_client.replay import ReplaySpec, pct_increase, run_replay, summarise
 
@@ -41,19 +42,21 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scenarios", default="baseline", help="comma list, or 'sensitivity' for every paper row")
     ap.add_argument("--policies", default=",".join(BENCHMARK_POLICIES))
+    ap.add_argument("--semantics", default="project", choices=tuple(SEMANTICS), help="how the floor is played (app/domain/semantics.py)")
     args = ap.parse_args()
     names = list(PAPER_ROWS) if args.scenarios == "sensitivity" else args.scenarios.split(",")
     policies = args.policies.split(",")
     for sc_name in names:
-        sc = PRESETS[sc_name]
+        sc = PRESETS[sc_name].replace(semantics=args.semantics)
         t0 = time.perf_counter()
-        spec = ReplaySpec(scenario=sc, policies=policies, days=args.days, seed=args.seed)
+        kw = {"neuradp": {"allow_mismatch": True}} if args.semantics != "project" else {}
+        spec = ReplaySpec(scenario=sc, policies=policies, days=args.days, seed=args.seed, policy_kwargs=kw)
         res: dict[str, list] = {p: [] for p in policies}
         for pol, _, r in run_replay(spec, jobs=args.jobs):
             res[pol].append(r)
         sums = {p: summarise(p, sorted(res[p], key=lambda r: r.day)) for p in policies}
         ref = "neuradp" if "neuradp" in sums else policies[0]
-        print(f"\n### {sc_name}: {args.days} test days (seed {args.seed}), {time.perf_counter() - t0:.0f} s\n")
+        print(f"\n### {sc_name}: {args.days} test days (seed {args.seed}), {args.semantics} semantics, {time.perf_counter() - t0:.0f} s\n")
         print(f"| policy | seen | filled (mean ± sd) | % seen | delivery min | AGV battery % | % incr. {ref} | paper filled |")
         print("|---|---|---|---|---|---|---|---|")
         paper = PAPER_BASELINE if sc_name == "baseline" else dict(
