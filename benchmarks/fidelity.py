@@ -156,8 +156,9 @@ def run_scenario(
             f"| {r['policy']} | {r['filled']:,.2f} | {fmt(r['authors'])} | {diff} | {fmt(r['paper'], ',.2f')} | "
             f"{r['accepted']:,.2f} | {r['charges']:.1f} | {r['battery']:.2f} | {r['min_battery']:.2f} |"
         )
-    if "hf-20" in per_day:
-        print(f"\nHF-20 per day: {per_day['hf-20']}")
+    print()
+    for label, filled in per_day.items():
+        print(f"{label} per day: {filled}")
     return rows
 
 
