@@ -1,9 +1,12 @@
-"""``sim_client train``: train a NeurADP value model offline on simulated days.
+"""``sim_client train``: train a NeurADP value model offline (see docs/training.md).
 
-Seed convention: ``--seed`` picks the order generator (arrival profile + per-epoch
-location weights: the warehouse's demand pattern); day indices pick days. Training days
-are day indices 1,000,000 + d and the held-out evaluation days 500,000 + k, so training
-never sees a test day (0..999,999; replays use 0..N-1).
+``--config train.toml`` sets any field of :class:`sim_client.training.TrainConfig`; the
+flags below are the common few and override the file. Seed convention: ``--seed`` picks
+the order generator (arrival profile + per-epoch location weights: the warehouse's demand
+pattern); day indices pick days. Training days are day indices 1,000,000 + d and the
+held-out evaluation days 500,000 + k, so training never sees a test day (replays use
+0..N-1). With ``--orders history.csv`` the recorded days are used instead: the last
+``eval_days`` of them are held out for evaluation.
 """
 
 from __future__ import annotations
@@ -22,33 +25,55 @@ console = Console(stderr=True)
 
 def train(
     scenario_name: Annotated[str, typer.Option("--scenario", help="preset name or .toml/.json file")] = "baseline",
-    days: Annotated[int, typer.Option(min=1, help="training days to simulate")] = 60,
-    seed: Annotated[int, typer.Option(help="order-generator seed (demand pattern)")] = 0,
-    train_seed: Annotated[int, typer.Option(help="seed of weights, exploration and replay sampling")] = 0,
-    out: Annotated[Path | None, typer.Option(help="model path models/NAME (.pt + .json written)")] = None,
+    config: Annotated[Path | None, typer.Option(help="TOML file setting any training-config field (docs/training.md)")] = None,
+    days: Annotated[int | None, typer.Option(min=1, help="training days to simulate (config: days, default 30)")] = None,
+    seed: Annotated[int | None, typer.Option(help="order-generator seed (demand pattern) (config: seed)")] = None,
+    train_seed: Annotated[int | None, typer.Option(help="seed of weights, exploration and replay sampling (config: train_seed)")] = None,
+    out: Annotated[Path | None, typer.Option(help="model path (.pt + .json written); default models/neuradp-SCENARIO")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="continue from the last checkpoint of --out")] = False,
-    eval_every: Annotated[int, typer.Option(min=1, help="evaluate every N training days")] = 5,
-    eval_days: Annotated[int, typer.Option(min=1, help="held-out evaluation days per evaluation")] = 5,
+    eval_every: Annotated[int | None, typer.Option(min=1, help="evaluate every N training days (config: eval_every)")] = None,
+    eval_days: Annotated[int | None, typer.Option(min=1, help="held-out evaluation days per evaluation (config: eval_days, default 20)")] = None,
+    orders: Annotated[Path | None, typer.Option(help="train on recorded days from this orders CSV (the replay's formats); the last eval_days are held out")] = None,
+    columns: Annotated[str | None, typer.Option(help="map CSV columns, e.g. 'epoch=slot,minute=t,pickup_node=loc'")] = None,
+    fleet: Annotated[Path | None, typer.Option(help="starting fleet per recorded day (JSON, as for replay)")] = None,
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
     no_db: Annotated[bool, typer.Option("--no-db", help="do not record the run")] = False,
 ) -> None:
-    """Train a NeurADP model (budgeted Algorithm 3); resumable after an interruption."""
+    """Train a NeurADP model (Algorithm 3, docs/training.md); resumable after an interruption."""
+    from app.domain.layout import LayoutError
     from app.domain.params import ScenarioError
     from app.domain.params import scenario as load_scenario
     from app.domain.warehouse import Warehouse
-    from app.policies.neuradp.training import TrainConfig, Trainer
+    from sim_client.fleet import FleetError
+    from sim_client.orders_io import OrdersFileError, parse_column_map
+    from sim_client.training import TrainConfig, Trainer, TrainingDays, load_config
 
     try:
         sc = load_scenario(scenario_name)
         wh = Warehouse.from_scenario(sc)
-        cfg = TrainConfig(days=days, seed=seed, train_seed=train_seed, eval_every=eval_every, eval_days=eval_days)
-    except (ScenarioError, ValueError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        cfg = load_config(config) if config is not None else TrainConfig()
+        flags = {"days": days, "seed": seed, "train_seed": train_seed, "eval_every": eval_every, "eval_days": eval_days}
+        cfg = cfg.replace(**{k: v for k, v in flags.items() if v is not None})
+        source = TrainingDays(
+            wh,
+            seed=cfg.seed,
+            eval_days=cfg.eval_days,
+            orders_file=str(orders) if orders else None,
+            columns=parse_column_map(columns),
+            fleet_file=str(fleet) if fleet else None,
+        )
+    except (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, OSError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
         raise typer.Exit(2) from None
     path = out if out is not None else Path("models") / f"neuradp-{sc.name}"
-    trainer = Trainer(wh, cfg, path)
+    trainer = Trainer(wh, cfg, path, days=source)
     if resume:
-        if trainer.load_checkpoint():
+        try:
+            resumed = trainer.load_checkpoint()
+        except ValueError as exc:
+            console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+        if resumed:
             console.print(f"resuming from {trainer.ckpt} after {trainer.state.days_done} days")
         else:
             console.print(f"no checkpoint at {trainer.ckpt}: starting afresh")
@@ -67,12 +92,12 @@ def train(
                 policy="neuradp",
                 scenario_name=sc.name,
                 scenario={k: v for k, v in sc.to_dict().items() if k != "description"},
-                seed=seed,
+                seed=cfg.seed,
                 days=[],
                 model_version=trainer.out.stem,
                 code_version=code_version(),
-                orders_source=None,  # generated days (see the seed convention above)
-                fleet_source=None,
+                orders_source=str(orders.resolve()) if orders else None,  # None: generated days
+                fleet_source=str(fleet.resolve()) if fleet else None,
                 params={"train_config": _plain(cfg), "out": str(trainer.out), "resumed": resume},
             )
         except Exception as exc:  # noqa: BLE001 - recording is best effort; say why it is off
@@ -91,7 +116,7 @@ def train(
         TimeElapsedColumn(),
         console=console,
     ) as progress:
-        task = progress.add_task("train", total=cfg.days, completed=trainer.state.days_done, day=status["day"],
+        task = progress.add_task("train", total=trainer.cfg.days, completed=trainer.state.days_done, day=status["day"],
                                  epoch=0, loss="-", eval="-")
 
         def on_epoch(e: int) -> None:
@@ -109,7 +134,7 @@ def train(
             progress.update(task, eval=f"{rec['eval_filled_mean']:.1f} (myopic {rec['myopic_mean']:.1f})")
             progress.console.log(
                 f"eval after {rec['training_day']} days: {rec['eval_filled_mean']:.1f} filled vs Myopic-ILP "
-                f"{rec['myopic_mean']:.1f}{' (best, saved)' if rec['best'] else ''}"
+                f"{rec['myopic_mean']:.1f} ({rec['points_over_myopic']:+.2f} points){' (best, saved)' if rec['best'] else ''}"
             )
             if store is not None and run_id is not None:
                 losses = trainer.state.losses[-200:]
@@ -118,7 +143,8 @@ def train(
                     training_day=rec["training_day"],
                     eval_filled_mean=rec["eval_filled_mean"],
                     loss=statistics.fmean(losses) if losses else None,
-                    extra={"myopic_mean": rec["myopic_mean"], "eval_filled": rec["eval_filled"], "wall_s": rec["wall_s"]},
+                    extra={"myopic_mean": rec["myopic_mean"], "eval_filled": rec["eval_filled"], "wall_s": rec["wall_s"],
+                           "points_over_myopic": rec["points_over_myopic"]},
                 )
 
         def on_term(signum: int, frame: Any) -> None:
@@ -136,9 +162,13 @@ def train(
             signal.signal(signal.SIGTERM, previous)
     if store is not None and run_id is not None:
         store.finish_run(run_id, "finished")
+    last = state.history[-1] if state.history else None
+    best_pts = trainer.points(state.best_eval) if state.best_eval is not None and state.myopic_eval else None
+    best_txt = "" if best_pts is None else f", {best_pts:+.2f} points over Myopic-ILP"
+    last_txt = "-" if last is None else f"{last['eval_filled_mean']:.1f} ({last['points_over_myopic']:+.2f} points)"
     console.print(
         f"trained {state.days_done} days in {state.wall_s:.0f}s; best eval {state.best_eval} "
-        f"(day {state.best_day}); first beat Myopic-ILP at "
+        f"(day {state.best_day}{best_txt}); last eval {last_txt}; first beat Myopic-ILP at "
         f"{'-' if state.first_beat_wall_s is None else f'{state.first_beat_wall_s:.0f}s'}; model {trainer.out}"
     )
 

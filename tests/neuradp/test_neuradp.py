@@ -16,10 +16,10 @@ from app.policies.myopic import MyopicILP
 from app.policies.neuradp.features import build_candidates
 from app.policies.neuradp.model import ModelConfig, ValueNet, load_model, save_model, value_of
 from app.policies.neuradp.policy import NeurADPPolicy
-from app.policies.neuradp.training import TrainConfig, Trainer
 from sim_client.arrivals import OrderGenerator
 from sim_client.fleet import generate_fleet
 from sim_client.simulator import simulate_day
+from sim_client.training import TrainConfig, Trainer
 
 TIMING = {"decide_ms_median", "decide_ms_p99", "wall_s"}
 

@@ -6,7 +6,8 @@
 * :mod:`.model` is the value network (torch) and its checkpoint format with metadata.
 * :mod:`.policy` scores all pairs in one batched forward pass and solves the same
   assignment ILP as Myopic-ILP on ``immediate score + gamma * V``.
-* :mod:`.training` is the paper's Algorithm 3, budgeted for a CPU core.
+* Training (the paper's Algorithm 3) is not part of the service: it lives in the
+  simulator client, :mod:`sim_client.training` (``sim_client train``).
 
 Seed convention: ``seed`` picks the order generator (arrival profile + per-epoch location
 weights, i.e. the warehouse's demand pattern); day indices pick days. Test days are day

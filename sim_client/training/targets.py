@@ -1,0 +1,87 @@
+"""The learning rule's pieces: TD targets, joint greedy choices, target-network updates.
+
+The TD target of worker i's previous post-decision state, from an experience whose next
+epoch has candidates ``c`` (Algorithm 3 of the paper):
+
+    y_i = r_i(a*) + gamma * V_eval(post-decision state of i under a*)
+
+where ``a*`` is the joint action the assignment ILP picks on ``r + gamma * V_choose``; with
+``V_choose = V_eval = V_target`` this is the paper's rule, with ``V_choose = V_online`` and
+``V_eval = V_target`` double-Q. A terminal experience (after the day's last epoch) has
+target 0 for every worker.
+
+The joint choice is cheap when the ILP separates: if every worker's own best action uses
+orders no other worker's best action uses, those per-worker maxima are the ILP's optimum
+(their sum bounds every joint answer from above and is attained), so the solver runs only
+when two workers' best batches share an order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from app.policies.ilp import solve_assignment
+from app.policies.neuradp.features import Candidates
+from app.policies.neuradp.policy import chosen_rows, worker_choices
+
+
+def per_worker_best(cands: Candidates, coef: np.ndarray) -> np.ndarray:
+    """Each worker's row of largest coefficient (first one on ties)."""
+    n_w = len(cands.order_sets)
+    bounds = np.searchsorted(cands.worker, np.arange(n_w + 1))
+    return np.array([int(bounds[w]) + int(np.argmax(coef[bounds[w] : bounds[w + 1]])) for w in range(n_w)], dtype=np.int64)
+
+
+def joint_best_rows(cands: Candidates, values: np.ndarray, gamma: float, *, time_limit_s: float = 1.0) -> tuple[np.ndarray, bool]:
+    """Rows of the ILP's best joint action on ``immediate + gamma * values``; also whether the solver ran."""
+    coef = cands.immediate + gamma * values
+    rows = per_worker_best(cands, coef)
+    used: set[int] = set()
+    clash = False
+    for w, r in enumerate(rows):
+        if cands.batch[r] < 0:
+            continue
+        j = int(r - np.searchsorted(cands.worker, w))  # assign rows come first, in batch order
+        for o in cands.order_sets[w][j]:
+            if o in used:
+                clash = True
+                break
+            used.add(int(o))
+        if clash:
+            break
+    if not clash:
+        return rows, False
+    res = solve_assignment(worker_choices(cands, values, gamma), time_limit_s=time_limit_s)
+    return chosen_rows(cands, res), True
+
+
+def td_target(
+    cands: Candidates | None,
+    n_workers: int,
+    v_choose: np.ndarray | None,
+    v_eval: np.ndarray | None,
+    gamma: float,
+    *,
+    time_limit_s: float = 1.0,
+) -> tuple[np.ndarray, bool]:
+    """Per-worker TD targets of one experience (see the module docstring); also whether the ILP ran."""
+    if cands is None:
+        return np.zeros(n_workers, dtype=np.float32), False
+    assert v_choose is not None and v_eval is not None
+    rows, solved = joint_best_rows(cands, v_choose, gamma, time_limit_s=time_limit_s)
+    return (cands.immediate[rows] + gamma * v_eval[rows]).astype(np.float32), solved
+
+
+@torch.no_grad()
+def hard_update(target: torch.nn.Module, online: torch.nn.Module) -> None:
+    """Copy the online network's weights into the target network."""
+    for pt, pm in zip(target.parameters(), online.parameters(), strict=True):
+        pt.copy_(pm)
+
+
+@torch.no_grad()
+def soft_update(target: torch.nn.Module, online: torch.nn.Module, tau: float) -> None:
+    """``theta_target <- (1 - tau) * theta_target + tau * theta_online``."""
+    for pt, pm in zip(target.parameters(), online.parameters(), strict=True):
+        pt.mul_(1.0 - tau).add_(pm, alpha=tau)

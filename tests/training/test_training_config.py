@@ -1,0 +1,104 @@
+"""The training configuration: every field settable from TOML, flags override, bad input refused."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from sim_client.cli import app
+from sim_client.training.config import TrainConfig, TrainConfigError, config_fields, load_config
+
+runner = CliRunner()
+
+
+def _changed_values() -> dict[str, object]:
+    """A value different from the default for every field (still valid)."""
+    out: dict[str, object] = {}
+    for f in dataclasses.fields(TrainConfig):
+        v = getattr(TrainConfig(), f.name)
+        if isinstance(v, bool):
+            out[f.name] = not v
+        elif isinstance(v, int):
+            out[f.name] = v + 1
+        elif isinstance(v, float):
+            out[f.name] = v / 2 if f.name != "gamma" else 0.8
+        elif f.name == "target_update":
+            out[f.name] = "soft" if v == "hard" else "hard"
+        elif f.name == "loss":
+            out[f.name] = "mse" if v == "huber" else "huber"
+        else:  # pragma: no cover - a new string field needs a value here
+            raise AssertionError(f"no test value for {f.name}")
+    return out
+
+
+def _toml(values: dict[str, object]) -> str:
+    def lit(v: object) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        return repr(v)
+
+    return "".join(f"{k} = {lit(v)}\n" for k, v in values.items())
+
+
+def test_every_field_is_read_from_toml(tmp_path: Path) -> None:
+    """A TOML file that sets every TrainConfig field to a non-default value yields exactly those values."""
+    values = _changed_values()
+    assert set(values) == set(config_fields())
+    p = tmp_path / "train.toml"
+    p.write_text(_toml(values))
+    cfg = load_config(p)
+    assert dataclasses.asdict(cfg) == values
+    assert cfg != TrainConfig()
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("dayz = 3\n", "unknown key(s) dayz"),
+        ("days = 'three'\n", "days must be an integer"),
+        ("days = 0\n", "days must be at least 1"),
+        ("target_update = 'sometimes'\n", "target_update must be 'hard' or 'soft'"),
+        ("[trainer]\ndays = 3\n", "expected a flat table"),
+        ("days = \n", "cannot be parsed"),
+    ],
+)
+def test_bad_config_is_refused_with_the_field_named(tmp_path: Path, text: str, message: str) -> None:
+    """A bad key, type, value or syntax raises TrainConfigError naming the problem."""
+    p = tmp_path / "train.toml"
+    p.write_text(text)
+    with pytest.raises(TrainConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        load_config(p)
+
+
+def test_cli_unknown_key_is_one_line_error_exit_2(tmp_path: Path) -> None:
+    """`sim_client train --config` with an unknown key exits 2 with a one-line message and writes no model."""
+    p = tmp_path / "train.toml"
+    p.write_text("days = 1\nlearning_rate = 0.1\n")
+    res = runner.invoke(app, ["train", "--config", str(p), "--out", str(tmp_path / "m"), "--no-db"])
+    assert res.exit_code == 2
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "unknown key(s) learning_rate" in lines[0], res.output
+    assert "Traceback" not in res.output and not list(tmp_path.glob("m*"))
+
+
+def test_cli_config_file_and_flags_reach_the_trainer(tmp_path: Path) -> None:
+    """A short CLI run uses the file's fields, with the flags overriding the file, and records them in the model."""
+    sc = tmp_path / "tiny.toml"
+    sc.write_text('preset = "baseline"\nname = "tiny"\nhumans = 1\nagvs = 1\nhorizon_minutes = 60.0\n')
+    cfg = tmp_path / "train.toml"
+    cfg.write_text("days = 5\neval_days = 3\nbatch_experiences = 4\nlearn_start = 4\nhidden = 16\ntarget_sync = 7\n")
+    out = tmp_path / "m"
+    res = runner.invoke(app, ["train", "--scenario", str(sc), "--config", str(cfg), "--days", "1", "--eval-days", "1",
+                              "--out", str(out), "--no-db"])
+    assert res.exit_code == 0, res.output
+    meta = json.loads((tmp_path / "m.json").read_text())
+    tc = meta["train_config"]
+    assert (tc["days"], tc["eval_days"]) == (1, 1)  # flags win over the file
+    assert (tc["batch_experiences"], tc["learn_start"], tc["hidden"], tc["target_sync"]) == (4, 4, 16, 7)
+    assert meta["config"]["hidden"] == 16 and meta["training_days"] == 1
