@@ -41,7 +41,7 @@ class TrainConfig:
     #: experiences stored before the first update
     learn_start: int = 576
     #: replay buffer capacity (experiences)
-    buffer_size: int = 20000
+    buffer_size: int = 10000
     #: target network: "hard" (copied every target_sync gradient steps) or "soft" (tau per step)
     target_update: str = "hard"
     target_sync: int = 288
