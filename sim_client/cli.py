@@ -161,7 +161,10 @@ def replay_cmd(
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
     no_db: Annotated[bool, typer.Option("--no-db", help="do not record the run")] = False,
     time_limit: Annotated[float, typer.Option(min=0.001, help="ILP time limit per epoch, seconds")] = 1.0,
-    model: Annotated[str | None, typer.Option(help="NeurADP model file (default: the shipped model)")] = None,
+    model: Annotated[
+        str | None,
+        typer.Option(help="NeurADP model file (default: the shipped model); over --url the server loads the file of that name from its model folder"),
+    ] = None,
     hold_reward: Annotated[
         str, typer.Option(help="Myopic-ILP hold score: zero, or route (= -minutes left on the current route)")
     ] = "zero",

@@ -115,9 +115,14 @@ def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
             from sim_client.transports import make_dispatcher
 
             opts = {k: v for k, v in spec.policy_kwargs.get(policy, {}).items() if k in ("time_limit_s", "model_path")}
+            settings = None
             if "model_path" in opts:
-                opts["model"] = opts.pop("model_path")
-            _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None)
+                path = Path(opts.pop("model_path"))
+                if spec.transport == "embedded":  # the in-process service serves exactly this model file
+                    settings = {"model_path": str(path.resolve())}
+                else:  # a remote service looks the file's name up in its own model folder (DISPATCH_MODEL_PATH)
+                    opts["model"] = path.name
+            _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None, settings=settings)
     return _DISPATCHERS[key]
 
 

@@ -255,12 +255,14 @@ def make_dispatcher(
     database_url: str | None = None,
     policy_options: Mapping[str, Any] | None = None,
     timeout_s: float = 60.0,
+    settings: Mapping[str, Any] | None = None,
 ) -> ServiceDispatcher:
     """A dispatcher for ``simulate_day`` that asks the service: ``mode`` ``embedded`` (in-process app,
     temporary SQLite file unless ``database_url``) or ``http`` (``url`` of a running service).
 
     ``api_key`` defaults to ``$DISPATCH_API_KEY`` (http) or a private key (embedded);
-    ``policy_options`` go into the warehouse's policy (``model``, ``time_limit_s``). Close it
+    ``policy_options`` go into the warehouse's policy (``model``, ``time_limit_s``); ``settings``
+    override the embedded service's settings (e.g. ``model_path``: the model file it serves). Close it
     (or use it as a context manager) to stop the embedded service.
     """
     if mode not in MODES:
@@ -271,5 +273,5 @@ def make_dispatcher(
         key = api_key or os.environ.get("DISPATCH_API_KEY", "dev-key")
         client = httpx.Client(base_url=url.rstrip("/"), headers={"X-API-Key": key}, timeout=timeout_s)
         return ServiceDispatcher(client, policy_name, mode="http", policy_options=policy_options)
-    client, tmp = embedded_client(database_url=database_url, api_key=api_key or "embedded")
+    client, tmp = embedded_client(database_url=database_url, api_key=api_key or "embedded", settings=settings)
     return ServiceDispatcher(client, policy_name, mode="embedded", policy_options=policy_options, cleanup_dir=tmp)

@@ -1,0 +1,86 @@
+"""Train -> replay as a user runs it: a model written outside models/ replays with every transport."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from typer.testing import CliRunner
+
+from sim_client.cli import app
+
+runner = CliRunner()
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A tiny scenario file and a model trained for it by `sim_client train`, in a folder outside models/."""
+    d = tmp_path_factory.mktemp("user")
+    sc = d / "tiny.toml"
+    sc.write_text('preset = "baseline"\nname = "tiny"\nhumans = 1\nagvs = 1\nhorizon_minutes = 60.0\n')
+    res = runner.invoke(app, ["train", "--scenario", str(sc), "--days", "1", "--eval-days", "1", "--out",
+                              str(d / "out" / "tiny-model"), "--no-db"])
+    assert res.exit_code == 0, res.output
+    return sc, d / "out" / "tiny-model.pt"
+
+
+def _replay(sc: Path, model: Path, *extra: str) -> dict:
+    res = runner.invoke(app, ["replay", "--scenario", str(sc), "--policy", "neuradp", "--days", "1", "--model", str(model),
+                              "--no-db", "--format", "json", *extra])
+    assert res.exit_code == 0, res.output
+    payload = json.loads(res.stdout[res.stdout.index("{"):])
+    assert payload["status"] == "finished"
+    return payload["policies"]["neuradp"]
+
+
+def test_replay_embedded_and_direct_use_a_model_path_outside_models(trained: tuple[Path, Path]) -> None:
+    """`replay --model PATH` works with the default embedded transport and with direct, with identical days."""
+    sc, model = trained
+    embedded = _replay(sc, model)
+    direct = _replay(sc, model, "--transport", "direct")
+    assert embedded["days"] == 1 and embedded["filled_mean"] > 0
+    assert embedded["filled_mean"] == direct["filled_mean"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple[Path, Path], tmp_path: Path) -> None:
+    """Over HTTP `--model PATH` names the file in the server's model folder, and the day equals the direct one."""
+    sc, model = trained
+    port = _free_port()
+    env = {**os.environ, "DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 's.db'}", "DISPATCH_API_KEY": "k",
+           "DISPATCH_LOG_LEVEL": "warning", "DISPATCH_MODEL_PATH": str(model.parent)}
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(port)],
+                            cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                if httpx.get(f"{url}/readyz", timeout=1.0).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert proc.poll() is None and time.monotonic() < deadline, "uvicorn did not start"
+            time.sleep(0.1)
+        os.environ["DISPATCH_API_KEY"] = "k"
+        try:
+            over_http = _replay(sc, model, "--url", url)
+        finally:
+            del os.environ["DISPATCH_API_KEY"]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    assert over_http["filled_mean"] == _replay(sc, model, "--transport", "direct")["filled_mean"]
