@@ -22,10 +22,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """A tiny scenario file and a model trained for it by `sim_client train`, in a folder outside models/."""
+    """A one-hour scenario on the docs' own layout file and a model `sim_client train` wrote for it outside models/."""
     d = tmp_path_factory.mktemp("user")
     sc = d / "tiny.toml"
-    sc.write_text('preset = "baseline"\nname = "tiny"\nhumans = 1\nagvs = 1\nhorizon_minutes = 60.0\n')
+    layout = ROOT / "docs" / "examples" / "my-warehouse-layout.json"
+    sc.write_text(f'preset = "baseline"\nname = "tiny"\nlayout = "{layout}"\nhumans = 2\nagvs = 1\nhorizon_minutes = 90.0\n')
     res = runner.invoke(app, ["train", "--scenario", str(sc), "--days", "1", "--eval-days", "1", "--out",
                               str(d / "out" / "tiny-model"), "--no-db"])
     assert res.exit_code == 0, res.output
@@ -42,7 +43,7 @@ def _replay(sc: Path, model: Path, *extra: str) -> dict:
 
 
 def test_replay_embedded_and_direct_use_a_model_path_outside_models(trained: tuple[Path, Path]) -> None:
-    """`replay --model PATH` works with the default embedded transport and with direct, with identical days."""
+    """`replay --model PATH` works with the default embedded transport (the layout sent inline) and direct, with identical days."""
     sc, model = trained
     embedded = _replay(sc, model)
     direct = _replay(sc, model, "--transport", "direct")

@@ -23,6 +23,7 @@ does not match the warehouse unless ``allow_mismatch=True``.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -97,6 +98,13 @@ def scenario_key(wh: Warehouse) -> dict[str, Any]:
     return d
 
 
+def layout_fingerprint(wh: Warehouse) -> str:
+    """A hash of the layout's graph (not its name or file path): the same floor sent inline or by file matches."""
+    d = wh.layout.to_dict()
+    d.pop("name", None)
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def save_model(net: ValueNet, path: str | Path, wh: Warehouse, metadata: dict[str, Any]) -> tuple[Path, Path]:
     """Write ``path`` (.pt: weights + config) and the ``.json`` metadata beside it."""
     p = Path(path).with_suffix(".pt")
@@ -105,6 +113,7 @@ def save_model(net: ValueNet, path: str | Path, wh: Warehouse, metadata: dict[st
         "feature_version": FEATURE_VERSION,
         "arch_version": ARCH_VERSION,
         "scenario": scenario_key(wh),
+        "layout_fingerprint": layout_fingerprint(wh),
         "config": asdict(net.cfg),
         **metadata,
     }
@@ -150,7 +159,13 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
         problems.append(f"architecture {meta.get('arch_version')!r} != {ARCH_VERSION!r}")
     mine = scenario_key(wh)
     theirs = meta.get("scenario", {})
-    diff = sorted(k for k in set(mine) | set(theirs) if k != "name" and mine.get(k) != theirs.get(k))
+    skip = {"name"}
+    fp = meta.get("layout_fingerprint")
+    if fp is not None:  # compare the floor itself: a layout file and the same graph sent inline match
+        skip.add("layout")
+        if fp != layout_fingerprint(wh):
+            problems.append(f"layout differs (model {theirs.get('layout')!r}, warehouse {mine.get('layout')!r})")
+    diff = sorted(k for k in set(mine) | set(theirs) if k not in skip and mine.get(k) != theirs.get(k))
     if diff:
         problems.append(
             "scenario differs in " + ", ".join(f"{k} (model {theirs.get(k)!r}, warehouse {mine.get(k)!r})" for k in diff)
