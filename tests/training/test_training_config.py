@@ -102,3 +102,34 @@ def test_cli_config_file_and_flags_reach_the_trainer(tmp_path: Path) -> None:
     assert (tc["days"], tc["eval_days"]) == (1, 1)  # flags win over the file
     assert (tc["batch_experiences"], tc["learn_start"], tc["hidden"], tc["target_sync"]) == (4, 4, 16, 7)
     assert meta["config"]["hidden"] == 16 and meta["training_days"] == 1
+
+
+def test_recorded_history_trains_and_holds_out_the_last_days(tmp_path: Path) -> None:
+    """`train --orders history.csv` trains on the file's first days and evaluates only on its last eval_days days."""
+    sc = tmp_path / "tiny.toml"
+    sc.write_text('preset = "baseline"\nname = "tiny"\nhumans = 1\nagvs = 1\nhorizon_minutes = 60.0\n')
+    history = tmp_path / "history.csv"
+    res = runner.invoke(app, ["orders", "--scenario", str(sc), "--days", "4", "--first-day", "20", "--out", str(history)])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["train", "--scenario", str(sc), "--orders", str(history), "--days", "3", "--eval-days", "2",
+                              "--out", str(tmp_path / "m"), "--no-db"])
+    assert res.exit_code == 0, res.output
+    meta = json.loads((tmp_path / "m.json").read_text())
+    assert meta["days_source"].startswith("recorded:")
+    assert meta["training_day_indices"] == [20, 21] and meta["eval_day_indices"] == [22, 23]
+    from app.domain.params import scenario
+    from app.domain.warehouse import Warehouse
+    from sim_client.training import TrainingDays
+
+    days = TrainingDays(Warehouse.from_scenario(scenario(str(sc))), seed=0, eval_days=2, orders_file=str(history))
+    assert [days.train_id(d) for d in range(5)] == [20, 21, 20, 21, 20]  # training cycles, never an eval day
+
+
+def test_recorded_history_too_short_is_refused(tmp_path: Path) -> None:
+    """A history with no day left for training once the evaluation days are held out is a one-line error, exit 2."""
+    history = tmp_path / "history.csv"
+    history.write_text("day,epoch,order_id,pickup_node\n0,3,a,11\n1,4,b,12\n")
+    res = runner.invoke(app, ["train", "--orders", str(history), "--eval-days", "2", "--out", str(tmp_path / "m"), "--no-db"])
+    assert res.exit_code == 2
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "held out for evaluation" in lines[0], res.output
