@@ -295,6 +295,7 @@ class Trainer:
             "final_eval_filled_mean": last["eval_filled_mean"] if last else None,
             "final_eval_points_over_myopic": last["points_over_myopic"] if last else None,
             "myopic_eval_filled": s.myopic_eval,
+            "eval_seen": s.eval_seen,
             "myopic_eval_filled_mean": statistics.fmean(s.myopic_eval) if s.myopic_eval else None,
             "first_beat_myopic_wall_s": s.first_beat_wall_s,
             "first_beat_myopic_training_day": s.first_beat_day,

@@ -1,0 +1,50 @@
+"""Learning curves from trained models' metadata: eval fill per training day, margin over Myopic-ILP.
+
+Reads the ``.json`` beside each model (``eval_history``: every evaluation of the run on its
+held-out days, with Myopic-ILP on the same days) and prints one row per evaluation, plus the
+best and the last evaluation. Usage::
+
+    .venv/bin/python benchmarks/training_curves.py /tmp/runs/old.json /tmp/runs/new-s0.json ...
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def seen_mean(meta: dict) -> float:
+    """Mean orders seen on the run's evaluation days (stored by the new trainer; regenerated for old metadata)."""
+    if meta.get("eval_seen"):
+        return statistics.fmean(meta["eval_seen"])
+    from app.domain.params import Scenario
+    from sim_client.arrivals import OrderGenerator
+
+    gen = OrderGenerator(Scenario.from_dict(dict(meta["scenario"])), meta["order_seed"])
+    return statistics.fmean(sum(len(e) for e in gen.day(d)) for d in meta["eval_day_indices"])
+
+
+def main(paths: list[str]) -> None:
+    for p in paths:
+        meta = json.loads(Path(p).read_text())
+        hist = meta["eval_history"]
+        my = meta.get("myopic_eval_filled_mean") or hist[0]["myopic_mean"]
+        seen = seen_mean(meta)
+        days = meta.get("eval_day_indices") or []
+        print(f"{p}: {meta.get('trainer', 'old trainer (app/policies/neuradp/training.py)')}, "
+              f"{meta['training_days']} training days, eval days {days[0] if days else '?'}..{days[-1] if days else '?'} "
+              f"({len(days)}), Myopic-ILP {my:.1f}, train wall {meta['train_wall_s']:.0f} s")
+        for h in hist:
+            pts = 100.0 * (h["eval_filled_mean"] - my) / seen
+            print(f"  day {h['training_day']:3d}: {h['eval_filled_mean']:8.1f}  {pts:+6.2f} points{'  best' if h['best'] else ''}")
+        fills = [h["eval_filled_mean"] for h in hist]
+        print(f"  best {max(fills):.1f} (day {hist[fills.index(max(fills))]['training_day']}), last {fills[-1]:.1f}, "
+              f"last - best {100.0 * (fills[-1] - max(fills)) / seen:+.2f} points; orders seen {seen:.1f}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,86 @@
+"""What a TD target costs: the ILP on every sampled experience vs the separable fast path vs the target cache.
+
+Fills a replay buffer with ``--days`` baseline training days (no learning), then times the
+target computation of ``--steps`` batches of ``--batch`` experiences sampled from it, three ways:
+
+* ``ilp``: the old trainer's rule, one CP-SAT solve per sampled experience per step;
+* ``fast``: the joint choice from the per-worker maxima when no two workers' best batches
+  share an order (exact), the ILP otherwise;
+* ``cached``: ``fast`` + targets cached until the next hard target-network copy (every 288 steps).
+
+Prints the median ms per step, the share of targets that needed the ILP, and the share the cache served.
+Run from the repository root: ``.venv/bin/python benchmarks/training_targets.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from app.domain.params import BASELINE  # noqa: E402
+from app.domain.warehouse import Warehouse  # noqa: E402
+from app.policies.ilp import solve_assignment  # noqa: E402
+from app.policies.neuradp.model import value_of  # noqa: E402
+from app.policies.neuradp.policy import chosen_rows, worker_choices  # noqa: E402
+from sim_client.training import TrainConfig, Trainer  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--days", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--batch", type=int, default=32)
+    args = ap.parse_args()
+    wh = Warehouse.from_scenario(BASELINE)
+    tr = Trainer(wh, TrainConfig(days=args.days, learn_start=10**9, explore_start=0.2), "/tmp/bench-targets")
+    t0 = time.perf_counter()
+    for d in range(args.days):
+        tr.train_day(d)
+    print(f"buffer: {len(tr.buffer)} experiences from {args.days} day(s) in {time.perf_counter() - t0:.1f} s")
+    torch_net = tr.target
+    rng = np.random.default_rng(0)
+    batches = [rng.integers(0, len(tr.buffer), size=args.batch) for _ in range(args.steps)]
+
+    def ilp_targets(idx: np.ndarray) -> None:
+        for i in idx:
+            e = tr.buffer.items[int(i)]
+            if e.cands is None:
+                continue
+            v = value_of(torch_net, e.cands.nodes, e.cands.floats)
+            res = solve_assignment(worker_choices(e.cands, v, tr.cfg.gamma), time_limit_s=1.0)
+            rows = chosen_rows(e.cands, res)
+            _ = e.cands.immediate[rows] + tr.cfg.gamma * v[rows]
+
+    def run(mode: str) -> tuple[list[float], float, float]:
+        ms: list[float] = []
+        tr.state.targets = tr.state.targets_cached = tr.state.targets_solved = 0
+        tr._tcache.clear()
+        for idx in batches:
+            t = time.perf_counter()
+            if mode == "ilp":
+                ilp_targets(idx)
+            else:
+                tr.targets(idx)
+                if mode == "fast":
+                    tr._tcache.clear()
+            ms.append((time.perf_counter() - t) * 1e3)
+        s = tr.state
+        computed = max(1, s.targets - s.targets_cached)
+        return ms, s.targets_solved / computed, s.targets_cached / max(1, s.targets)
+
+    print(f"{'mode':8} {'median ms/step':>15} {'p90 ms/step':>12} {'ILP share':>10} {'cache share':>12}")
+    for mode in ("ilp", "fast", "cached"):
+        ms, solved, cached = run(mode)
+        ilp = "1.00" if mode == "ilp" else f"{solved:.2f}"
+        print(f"{mode:8} {statistics.median(ms):15.1f} {np.percentile(ms, 90):12.1f} {ilp:>10} {cached:12.2f}")
+
+
+if __name__ == "__main__":
+    main()
