@@ -22,14 +22,16 @@ import numpy as np
 import torch
 
 from app.policies.ilp import solve_assignment
-from app.policies.neuradp.features import Candidates
+from app.policies.neuradp.features import KIND_HOLD, Candidates
 from app.policies.neuradp.policy import chosen_rows, worker_choices
 
 
 def per_worker_best(cands: Candidates, coef: np.ndarray) -> np.ndarray:
-    """Each worker's row of largest coefficient (first one on ties)."""
+    """Each worker's row of largest coefficient (first one on ties); hold only where the battery rule allows it."""
     n_w = len(cands.order_sets)
     bounds = np.searchsorted(cands.worker, np.arange(n_w + 1))
+    if cands.hold_ok is not None and not all(cands.hold_ok):
+        coef = np.where((cands.kind == KIND_HOLD) & ~np.asarray(cands.hold_ok, dtype=bool)[cands.worker], -np.inf, coef)
     return np.array([int(bounds[w]) + int(np.argmax(coef[bounds[w] : bounds[w + 1]])) for w in range(n_w)], dtype=np.int64)
 
 

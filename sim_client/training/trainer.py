@@ -406,4 +406,4 @@ class Trainer:
 
 def _slim(c: Candidates) -> Candidates:
     """A candidates record for the replay buffer (compact dtypes, no worker objects)."""
-    return Candidates(c.worker, c.kind, c.batch, c.immediate, c.nodes.astype(np.int32), c.floats, c.order_sets, None)
+    return Candidates(c.worker, c.kind, c.batch, c.immediate, c.nodes.astype(np.int32), c.floats, c.order_sets, None, c.hold_ok)

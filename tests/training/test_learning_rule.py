@@ -197,3 +197,16 @@ def test_cached_targets_match_fresh_ones_and_expire_on_copy(tiny: Warehouse, tmp
     tr.sync_target()
     moved = tr.targets(idx)
     assert any(not np.array_equal(a, b) for a, b in zip(first, moved, strict=True))
+
+
+def test_joint_choice_never_holds_a_worker_that_may_not_hold(tiny: Warehouse) -> None:
+    """Under the battery rule (hold not allowed) the separable choice charges instead, as the ILP does."""
+    import dataclasses
+
+    c = dataclasses.replace(_cands(tiny), hold_ok=(True, False))
+    v = np.array([0.0, -60.0, 0.0, -100.0, 100.0, 0.0])  # w1: hold would score 50, charge 0.001, {1} -22
+    rows, solved = joint_best_rows(c, v, 0.5)
+    assert not solved
+    np.testing.assert_array_equal(rows, [0, 5])
+    np.testing.assert_array_equal(rows, chosen_rows(c, solve_assignment(worker_choices(c, v, 0.5))))
+    np.testing.assert_allclose(td_target(c, 2, v, v, 0.5)[0], [29.0, 0.001], rtol=1e-6)

@@ -32,6 +32,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from app.domain.semantics import Semantics
 from app.domain.warehouse import Warehouse
 from app.policies.neuradp.features import FEATURE_VERSION, max_capacity, n_float
 
@@ -158,7 +159,9 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
     if meta.get("arch_version") != ARCH_VERSION:
         problems.append(f"architecture {meta.get('arch_version')!r} != {ARCH_VERSION!r}")
     mine = scenario_key(wh)
-    theirs = meta.get("scenario", {})
+    # a model saved before scenarios carried semantics counts as trained for the default ones
+    # (the shipped model predates the battery rule: see docs/results.md)
+    theirs = {"semantics": Semantics().to_dict(), **meta.get("scenario", {})}
     skip = {"name"}
     fp = meta.get("layout_fingerprint")
     if fp is not None:  # compare the floor itself: a layout file and the same graph sent inline match
