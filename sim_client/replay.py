@@ -104,20 +104,28 @@ def day_source(spec: ReplaySpec) -> DaySource:
 # one decision maker per (policy, transport) per process: models and the embedded service
 # start once, each day then gets a fresh policy state / a fresh warehouse on the service
 _DISPATCHERS: dict[tuple[str, str, str | None], Policy] = {}
+# one embedded service per process, shared by every policy's dispatcher
+_EMBEDDED: Any = None
 
 
 def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
+    global _EMBEDDED
     key = (policy, spec.transport, spec.url)
     if key not in _DISPATCHERS:
         if spec.transport == "direct":
             _DISPATCHERS[key] = make_policy(policy, **spec.policy_kwargs.get(policy, {}))
         else:
-            from sim_client.transports import make_dispatcher
+            from sim_client.transports import EmbeddedService, make_dispatcher
 
             opts = {k: v for k, v in spec.policy_kwargs.get(policy, {}).items() if k in ("time_limit_s", "model_path")}
             if "model_path" in opts:
                 opts["model"] = opts.pop("model_path")
-            _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None)
+            if spec.transport == "embedded":
+                if _EMBEDDED is None:
+                    _EMBEDDED = EmbeddedService()
+                _DISPATCHERS[key] = _EMBEDDED.dispatcher(policy, policy_options=opts or None)
+            else:
+                _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None)
     return _DISPATCHERS[key]
 
 
@@ -129,12 +137,16 @@ def use_policies(spec: ReplaySpec, policies: dict[str, Policy]) -> None:
 
 
 def close_dispatchers() -> None:
-    """Stop embedded services and HTTP clients of this process."""
+    """Stop the embedded service and HTTP clients of this process."""
+    global _EMBEDDED
     for d in _DISPATCHERS.values():
         close = getattr(d, "close", None)
         if close is not None:
             close()
     _DISPATCHERS.clear()
+    if _EMBEDDED is not None:
+        _EMBEDDED.close()
+        _EMBEDDED = None
 
 
 def run_one(spec: ReplaySpec, policy: str, i: int, factory: DispatcherFactory | None = None) -> DayResult:

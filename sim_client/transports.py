@@ -135,6 +135,8 @@ class ServiceDispatcher:
         policy_options: Mapping[str, Any] | None = None,
         warehouse_prefix: str = "sim",
         cleanup_dir: str | None = None,
+        owns_client: bool = True,
+        delete_finished_days: bool = False,
     ) -> None:
         self.client = client
         self.policy = policy
@@ -148,6 +150,10 @@ class ServiceDispatcher:
         self._carried: dict[str, list[str]] = {}
         self._onboard: dict[str, set[str]] = {}
         self._cleanup_dir = cleanup_dir
+        self._owns_client = owns_client
+        #: delete a day's warehouse on the service when the next day starts (a throw-away service:
+        #: its engines and database then hold one day per dispatcher, not every day replayed)
+        self.delete_finished_days = delete_finished_days
 
     # ------------------------------------------------------------------ protocol
     def decide(self, state: EpochState) -> Decision:
@@ -170,12 +176,23 @@ class ServiceDispatcher:
         return r.json()
 
     def _start_day(self, state: EpochState) -> None:
+        if self.delete_finished_days and self.warehouse_id is not None:
+            self._delete(self.warehouse_id)
+            self.warehouse_id = None
         wid = f"{self.prefix}-{self.policy}-{uuid.uuid4().hex[:10]}"
         self._post("/v1/warehouses", warehouse_definition(state.warehouse, state, self.policy, self.policy_options, wid))
         self.warehouse_id = wid
         self.warehouse_ids.append(wid)
         self._carried = {w.id: [] for w in state.workers}
         self._onboard = {w.id: set() for w in state.workers}
+
+    def _delete(self, warehouse_id: str) -> None:
+        try:
+            r = self.client.delete(f"/v1/warehouses/{warehouse_id}")
+        except httpx.HTTPError as exc:
+            raise TransportError(f"{self.mode} service: delete {warehouse_id}: {exc}") from exc
+        if r.status_code >= 400 and r.status_code != 404:
+            raise TransportError(f"{self.mode} service: delete {warehouse_id}: {r.status_code} {r.text[:500]}")
 
     def epoch_body(self, state: EpochState) -> dict[str, Any]:
         """The floor's telemetry and the epoch's new orders, as the service's epoch request."""
@@ -234,12 +251,57 @@ class ServiceDispatcher:
 
     # ------------------------------------------------------------------ life cycle
     def close(self) -> None:
-        self.client.close()
+        if self._owns_client:
+            self.client.close()
         if self._cleanup_dir is not None:
             shutil.rmtree(self._cleanup_dir, ignore_errors=True)
             self._cleanup_dir = None
 
     def __enter__(self) -> ServiceDispatcher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class EmbeddedService:
+    """One in-process service (one app, one database) shared by the dispatchers of several policies.
+
+    A replay process starts it once: every policy's days become warehouses on the same
+    service (its policies and value models are built once per process), instead of one
+    application start-up, database and migration run per policy. ``dispatcher(policy)``
+    hands out dispatchers that use its client; ``close()`` stops the service and removes
+    its temporary database.
+    """
+
+    def __init__(self, *, database_url: str | None = None, api_key: str = "embedded") -> None:
+        self.client, self._tmp = embedded_client(database_url=database_url, api_key=api_key)
+        self._dispatchers: list[ServiceDispatcher] = []
+
+    def dispatcher(self, policy_name: str, policy_options: Mapping[str, Any] | None = None) -> ServiceDispatcher:
+        """A dispatcher for ``policy_name`` on this service; on a temporary database each day's
+        warehouse is deleted when the dispatcher's next day starts."""
+        d = ServiceDispatcher(
+            self.client,
+            policy_name,
+            mode="embedded",
+            policy_options=policy_options,
+            owns_client=False,
+            delete_finished_days=self._tmp is not None,
+        )
+        self._dispatchers.append(d)
+        return d
+
+    def close(self) -> None:
+        for d in self._dispatchers:
+            d.close()
+        self._dispatchers.clear()
+        self.client.close()
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+
+    def __enter__(self) -> EmbeddedService:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -12,11 +12,13 @@ from app.engine.service import DispatchService
 from app.settings import Settings
 
 
-def get_service(request: Request) -> DispatchService:
+# The dependencies are ``async def``: they only read the request, and a plain ``def`` would
+# make FastAPI run each of them in a worker thread (two thread hand-offs per request).
+async def get_service(request: Request) -> DispatchService:
     return request.app.state.service
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
@@ -24,7 +26,7 @@ def key_ok(settings: Settings, supplied: str | None) -> bool:
     return supplied is not None and secrets.compare_digest(supplied.encode(), settings.api_key.encode())
 
 
-def require_api_key(request: Request) -> None:
+async def require_api_key(request: Request) -> None:
     """401 without a key, 403 with a wrong one (header ``X-API-Key``; ``api_key`` query accepted for the docs page)."""
     supplied = request.headers.get("x-api-key") or request.query_params.get("api_key")
     if supplied is None:
@@ -37,7 +39,7 @@ def websocket_key(websocket: WebSocket) -> str | None:
     return websocket.headers.get("x-api-key") or websocket.query_params.get("api_key")
 
 
-def get_hub(request: Request) -> StreamHub:
+async def get_hub(request: Request) -> StreamHub:
     return request.app.state.hub
 
 
