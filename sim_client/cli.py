@@ -156,7 +156,7 @@ def replay_cmd(
         str | None, typer.Option(help="map CSV columns, e.g. 'epoch=slot,minute=t,pickup_node=loc'")
     ] = None,
     fleet: Annotated[Path | None, typer.Option(help="starting fleet per day (JSON)")] = None,
-    jobs: Annotated[int, typer.Option(min=1, help="days simulated in parallel processes")] = 1,
+    jobs: Annotated[int, typer.Option(min=1, help="days simulated in parallel processes (with --ray: the most Ray workers, default one per CPU of the runtime)")] = 1,
     fmt: Annotated[Fmt, typer.Option("--format", help="table or json (on stdout)")] = Fmt.table,
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
     no_db: Annotated[bool, typer.Option("--no-db", help="do not record the run")] = False,
@@ -170,6 +170,12 @@ def replay_cmd(
         typer.Option(help="embedded (the service app in-process), http (needs --url), or direct (policies called in-process, no service)"),
     ] = "embedded",
     url: Annotated[str | None, typer.Option(help="drive a running service over HTTP, e.g. http://127.0.0.1:8000")] = None,
+    use_ray: Annotated[
+        bool, typer.Option("--ray", help="run the days as Ray tasks: a local Ray runtime, or the cluster of --ray-address")
+    ] = False,
+    ray_address: Annotated[
+        str | None, typer.Option(help="with --ray: the cluster to run on, e.g. ray://HEAD:10001 or auto (default: start a local runtime)")
+    ] = None,
 ) -> None:
     """Replay days per policy and print the paper-style comparison; every finished day is stored."""
     from sim_client.replay import (
@@ -195,6 +201,8 @@ def replay_cmd(
         fail("--transport http needs --url http://HOST:PORT")
     if transport != "direct" and hold_reward != "zero":
         fail("--hold-reward is an experiment option of the direct transport (add --transport direct)")
+    if ray_address and not use_ray:
+        fail("--ray-address needs --ray")
     kwargs: dict[str, dict[str, Any]] = {"myopic-ilp": {"time_limit_s": time_limit, "hold_reward": hold_reward}}
     kwargs["neuradp"] = {"time_limit_s": time_limit, **({"model_path": model} if model else {})}
     try:
@@ -219,6 +227,14 @@ def replay_cmd(
     except USER_ERRORS as exc:
         fail(str(exc).strip("'\""))
     model_version = getattr(made.get("neuradp"), "model_version", None)
+    ray_started = False
+    if use_ray:
+        from sim_client.ray_runner import RayUnavailable, connect
+
+        try:  # before any run is recorded: an unreachable cluster leaves nothing behind
+            ray_started = connect(ray_address)
+        except RayUnavailable as exc:
+            fail(str(exc))
 
     store = None
     run_ids: dict[str, int] = {}
@@ -247,6 +263,7 @@ def replay_cmd(
                         "first_day": first_day,
                         "transport": transport,
                         "url": url,
+                        "ray": (ray_address or "local") if use_ray else None,
                     },
                 )
         except Exception as exc:  # an unusable --db URL is a user error
@@ -269,7 +286,13 @@ def replay_cmd(
     try:
         with progress:
             task = progress.add_task("replay", total=days * len(names), info="")
-            for pol, i, res in run_replay(spec, jobs=jobs):
+            if use_ray:
+                from sim_client.ray_runner import run_replay_ray
+
+                days_iter = run_replay_ray(spec, jobs=jobs if jobs > 1 else None)
+            else:
+                days_iter = run_replay(spec, jobs=jobs)
+            for pol, i, res in days_iter:
                 results[pol][i] = res
                 if store is not None:
                     store.add_day(run_ids[pol], res.to_dict())
@@ -282,6 +305,10 @@ def replay_cmd(
         err.print(f"[bold red]error:[/] {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
     finally:
         close_dispatchers()
+        if ray_started:
+            from sim_client.ray_runner import shutdown
+
+            shutdown()
         if store is not None:
             for n in names:
                 store.finish_run(run_ids[n], status)

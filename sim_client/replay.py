@@ -91,14 +91,25 @@ _SOURCE: DaySource | None = None
 _SOURCE_KEY: str | None = None
 
 
+def _source_key(spec: ReplaySpec) -> str:
+    return repr((spec.scenario, spec.days, spec.seed, spec.first_day, spec.orders_file, spec.fleet_file, spec.columns))
+
+
 def day_source(spec: ReplaySpec) -> DaySource:
     """The inputs of ``spec``, parsed once per process (forked workers inherit the parent's)."""
     global _SOURCE, _SOURCE_KEY
-    key = repr((spec.scenario, spec.days, spec.seed, spec.first_day, spec.orders_file, spec.fleet_file, spec.columns))
+    key = _source_key(spec)
     if _SOURCE is None or key != _SOURCE_KEY:
         _SOURCE = DaySource(spec)
         _SOURCE_KEY = key
     return _SOURCE
+
+
+def prime_source(spec: ReplaySpec, source: DaySource) -> None:
+    """Use ``source`` (parsed elsewhere, e.g. by a Ray driver) as this process's inputs of ``spec``."""
+    global _SOURCE, _SOURCE_KEY
+    _SOURCE = source
+    _SOURCE_KEY = _source_key(spec)
 
 
 # one decision maker per (policy, transport) per process: models and the embedded service

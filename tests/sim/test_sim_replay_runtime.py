@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from app.db.results import ResultsStore
 from app.domain.params import BASELINE
+from sim_client.cli import app
 from sim_client.replay import ReplaySpec, close_dispatchers, run_replay
 
 SHORT = BASELINE.replace(name="short", horizon_minutes=60.0)
 TIMING = ("wall_s", "decide_ms_median", "decide_ms_p99")
+runner = CliRunner()
 
 
 def _figures(spec: ReplaySpec, **kw: object) -> dict[tuple[str, int], dict]:
@@ -41,3 +50,52 @@ def test_one_embedded_service_serves_every_policy_with_the_direct_figures() -> N
     # each policy's previous day is deleted when its next day starts: never more than one day per policy
     assert max(live_counts) <= 2
     assert replay._EMBEDDED is None  # closed with the dispatchers
+
+
+def _short_file(tmp_path: Path) -> Path:
+    p = tmp_path / "short.toml"
+    p.write_text('preset = "baseline"\nname = "short"\nhorizon_minutes = 60.0\n')
+    return p
+
+
+def _per_day(payload: dict) -> dict[str, list[dict]]:
+    return {p: [{k: v for k, v in d.items() if k not in TIMING} for d in s["per_day"]] for p, s in payload["policies"].items()}
+
+
+def test_replay_on_a_local_ray_runtime_gives_the_serial_figures(tmp_path: Path) -> None:
+    """`replay --ray` (a local Ray runtime, two day workers, embedded service) gives the serial replay's figures and records the runs."""
+    import ray
+
+    url = f"sqlite:///{tmp_path / 'results.db'}"
+    args = ["replay", "--days", "2", "--policy", "hf-20,myopic-ilp", "--scenario", str(_short_file(tmp_path)), "--format", "json", "--seed", "2"]
+    serial = runner.invoke(app, [*args, "--no-db"])
+    assert serial.exit_code == 0, serial.output
+    on_ray = runner.invoke(app, [*args, "--ray", "--jobs", "2", "--db", url])
+    assert on_ray.exit_code == 0, on_ray.output
+    assert not ray.is_initialized()  # the runtime the command started is shut down
+    a, b = json.loads(serial.stdout), json.loads(on_ray.stdout)
+    assert _per_day(a) == _per_day(b)
+    assert all(d["seen"] > 0 for days in _per_day(b).values() for d in days)
+    runs = ResultsStore(url).list_runs()
+    assert len(runs) == 2 and all(r["status"] == "finished" for r in runs)
+    stored = ResultsStore(url).get_run(b["run_ids"]["hf-20"])
+    assert stored is not None and stored["params"]["ray"] == "local"
+    assert sorted(d["filled"] for d in stored["day_results"]) == sorted(d["filled"] for d in b["policies"]["hf-20"]["per_day"])
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--ray", "--ray-address", "127.0.0.1:1"], "cannot reach Ray at 127.0.0.1:1"),
+        (["--ray", "--ray-address", "nowhere"], "expected HOST:PORT"),
+        (["--ray-address", "127.0.0.1:1"], "--ray-address needs --ray"),
+    ],
+)
+def test_bad_ray_options_are_one_line_errors_and_record_nothing(tmp_path: Path, extra: list[str], message: str) -> None:
+    """An unreachable or malformed Ray address is a one-line error with exit code 2, before any run is recorded."""
+    url = f"sqlite:///{tmp_path / 'results.db'}"
+    res = runner.invoke(app, ["replay", "--days", "1", "--policy", "hf-20", "--db", url, *extra])
+    assert res.exit_code == 2, res.output
+    assert message in res.output and "Traceback" not in res.output
+    assert len(res.output.strip().splitlines()) == 1
+    assert not (tmp_path / "results.db").exists() or ResultsStore(url).list_runs() == []
