@@ -4,7 +4,7 @@ Each epoch: the policy sees the workers and the epoch's new orders and answers o
 per worker; the simulator checks every decision against the domain's feasibility rules
 (an infeasible or double assignment is a policy bug and raises), applies them, drops the
 orders left unassigned (lost), and moves every worker one epoch with the domain's
-dynamics. After the last epoch no order is offered, and the workers finish the routes
+dynamics (workers move only as the decisions say: no hidden moves). After the last epoch no order is offered, and the workers finish the routes
 they hold (``on_board_at_end`` counts the orders still on board at the horizon).
 """
 
@@ -16,7 +16,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 from app.domain.dynamics import InvalidDecision, advance, apply_action
-from app.domain.model import Order, Worker, WorkerKind
+from app.domain.feasibility import day_end_limit
+from app.domain.model import ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState, Policy, validate_decision
 
@@ -39,7 +40,8 @@ class DayResult:
     mean_agv_battery: float
     min_agv_battery: float
     mean_agvs_charging: float
-    safety_charges: int
+    #: charge actions in the answers of the day (every charge is a decision: no hidden moves)
+    charge_decisions: int
     decide_ms_median: float
     decide_ms_p99: float
     fallbacks: int
@@ -64,8 +66,14 @@ def simulate_day(
     *,
     day: int = 0,
     on_epoch: Callable[[int], None] | None = None,
+    recorder: Callable[[int, int, int, Sequence[Worker]], None] | None = None,
 ) -> DayResult:
-    """Run one day of ``len(epochs)`` epochs and return its metrics."""
+    """Run one day of ``len(epochs)`` epochs and return its metrics.
+
+    ``recorder(epoch, orders seen, orders filled, workers)``, if given, is called after each
+    epoch with that epoch's new orders, the orders delivered in time during it and the
+    workers as the policy saw them (a per-epoch series for figures; the result is the same).
+    """
     sc = wh.scenario
     dt = sc.epoch_minutes
     workers = list(fleet)
@@ -75,7 +83,7 @@ def simulate_day(
     battery_n = 0
     min_battery = 100.0
     charging_sum = 0
-    safety = 0
+    charges = 0
     fallbacks = 0
     decide_ms: list[float] = []
     t0 = time.perf_counter()
@@ -94,15 +102,16 @@ def simulate_day(
         decide_ms.append((time.perf_counter() - t) * 1000.0)
         fallbacks += int(decision.fallback)
         actions = validate_decision(wh, state, decision)
+        filled_before = filled
         nxt: list[Worker] = []
         for w in workers:
             a = actions[w.id]
             accepted += len(a.orders)
+            charges += a.kind is ActionKind.CHARGE
             planned = apply_action(wh, w, a)
             if planned.charging:
                 charging_sum += 1
             step = advance(wh, planned, now, dt)
-            safety += int(step.safety_charge)
             for o, at in step.delivered:
                 if at <= o.deadline + 1e-9:
                     filled += 1
@@ -116,11 +125,15 @@ def simulate_day(
             if w.kind is WorkerKind.AGV:
                 min_battery = min(min_battery, step.worker.battery)
             nxt.append(step.worker)
+        if recorder is not None:
+            recorder(e, len(orders), filled - filled_before, state.workers)
         workers = nxt
         if on_epoch is not None:
             on_epoch(e)
     on_board = sum(w.load for w in workers)
-    # After the horizon no order is offered, but workers finish the routes they were given.
+    # After the horizon no order is offered, but workers finish the routes they were given
+    # (semantics rule 3: only what is dropped off before the day's end counts).
+    day_end = day_end_limit(wh)
     t_end = n_epochs * dt
     while any(not w.idle for w in workers):
         nxt = []
@@ -130,7 +143,7 @@ def simulate_day(
                 continue
             step = advance(wh, w.with_(charging=False), t_end, dt)
             for o, at in step.delivered:
-                if at <= o.deadline + 1e-9:
+                if at <= o.deadline + 1e-9 and at < day_end - 1e-9:
                     filled += 1
                     filled_h += w.kind is WorkerKind.HUMAN
                     filled_a += w.kind is WorkerKind.AGV
@@ -153,7 +166,7 @@ def simulate_day(
         mean_agv_battery=battery_sum / battery_n if battery_n else 0.0,
         min_agv_battery=min_battery if battery_n else 0.0,
         mean_agvs_charging=charging_sum / n_epochs if n_epochs else 0.0,
-        safety_charges=safety,
+        charge_decisions=charges,
         decide_ms_median=statistics.median(decide_ms) if decide_ms else 0.0,
         decide_ms_p99=_p99(decide_ms),
         fallbacks=fallbacks,
