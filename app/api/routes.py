@@ -133,22 +133,23 @@ async def delete_warehouse(warehouse_id: WarehouseId, service: ServiceDep, reque
 
 
 # ---------------------------------------------------------------------- epochs
-async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, response: Response) -> dict[str, Any]:
-    answer, replayed = await service.post_epoch(warehouse_id, body.model_dump(mode="json"), body.to_input())
-    response.headers["Idempotent-Replayed"] = "true" if replayed else "false"
-    return answer
+async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep) -> Response:
+    # the answer is encoded in the decision pool (the engine's dict, checked by the engine and by the
+    # schema tests), so the event loop does no per-epoch validation or encoding work
+    encoded, replayed = await service.post_epoch_json(warehouse_id, body.model_dump(mode="json"), body.to_input())
+    return Response(encoded, media_type="application/json", headers={"Idempotent-Replayed": "true" if replayed else "false"})
 
 
 @api.post("/warehouses/{warehouse_id}/epoch", response_model=EpochResponse, tags=["epochs"])
-async def post_epoch(warehouse_id: WarehouseId, body: EpochRequest, service: ServiceDep, response: Response) -> dict[str, Any]:
+async def post_epoch(warehouse_id: WarehouseId, body: EpochRequest, service: ServiceDep) -> Response:
     """Answer one decision epoch: new orders + worker telemetry in, one decision per worker out."""
-    return await _epoch(warehouse_id, body, service, response)
+    return await _epoch(warehouse_id, body, service)
 
 
 @default_epoch.post("/epoch", response_model=EpochResponse)
-async def post_default_epoch(body: EpochRequest, service: ServiceDep, settings: SettingsDep, response: Response) -> dict[str, Any]:
+async def post_default_epoch(body: EpochRequest, service: ServiceDep, settings: SettingsDep) -> Response:
     """``POST /v1/warehouses/{DISPATCH_DEFAULT_WAREHOUSE_ID}/epoch``."""
-    return await _epoch(settings.default_warehouse_id, body, service, response)
+    return await _epoch(settings.default_warehouse_id, body, service)
 
 
 @api.get("/warehouses/{warehouse_id}/state", tags=["reads"])

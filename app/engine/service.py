@@ -58,6 +58,11 @@ def request_hash(body: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
+def encode(answer: Mapping[str, Any]) -> bytes:
+    """The answer as the JSON the API sends."""
+    return json.dumps(answer, separators=(",", ":"), allow_nan=False).encode()
+
+
 def worker_row(w: Worker) -> dict[str, Any]:
     return {
         "worker_id": w.id,
@@ -210,6 +215,7 @@ class DispatchService:
         self.policies = PolicyProvider(settings)
         self.engines: dict[str, WarehouseEngine] = {}
         self._last: dict[str, tuple[int, str, dict[str, Any]]] = {}
+        self._last_json: dict[str, bytes] = {}
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
         self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
@@ -305,11 +311,21 @@ class DispatchService:
                 await self._off_loop(_delete)
                 self.engines.pop(warehouse_id, None)
                 self._last.pop(warehouse_id, None)
+                self._last_json.pop(warehouse_id, None)
             self._locks.pop(warehouse_id, None)
 
     # ------------------------------------------------------------------ epochs
     async def post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput) -> tuple[dict[str, Any], bool]:
         """Answer an epoch; returns (answer, replayed) where replayed marks a stored answer to a retry."""
+        answer, _, replayed = await self._post_epoch(warehouse_id, body, inp)
+        return answer, replayed
+
+    async def post_epoch_json(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput) -> tuple[bytes, bool]:
+        """:meth:`post_epoch` with the answer already encoded as JSON (encoded in the decision pool, not on the loop)."""
+        _, encoded, replayed = await self._post_epoch(warehouse_id, body, inp)
+        return encoded, replayed
+
+    async def _post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput) -> tuple[dict[str, Any], bytes, bool]:
         self.get(warehouse_id)
         async with self._lock(warehouse_id):
             eng = self.get(warehouse_id)  # it may have been deleted while we waited
@@ -319,21 +335,28 @@ class DispatchService:
                 last_epoch, last_hash, last_response = last
                 if inp.epoch == last_epoch:
                     if h == last_hash:
-                        return last_response, True
+                        encoded = self._last_json.get(warehouse_id)
+                        if encoded is None:
+                            encoded = self._last_json[warehouse_id] = encode(last_response)
+                        return last_response, encoded, True
                     raise EpochConflict(f"epoch {inp.epoch} was already answered for a different request body")
                 if inp.epoch < last_epoch:
                     raise EpochConflict(f"epoch {inp.epoch} is older than the last answered epoch {last_epoch}")
             lt = eng.state.last_time
             if lt is not None and inp.time <= lt:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
-            result = await self._off_loop(self._step_and_commit, eng, body, h, inp)
+            result, encoded, message = await self._off_loop(self._step_and_commit, eng, body, h, inp)
             eng.state = result.state
             self._last[warehouse_id] = (inp.epoch, h, result.response)
-        if self.publish is not None:
-            self.publish(warehouse_id, self.stream_message(eng, result))
-        return result.response, False
+            self._last_json[warehouse_id] = encoded
+        if self.publish is not None and message is not None:
+            self.publish(warehouse_id, message)
+        return result.response, encoded, False
 
-    def _step_and_commit(self, eng: WarehouseEngine, body: Mapping[str, Any], h: str, inp: EpochInput) -> StepResult:
+    def _step_and_commit(
+        self, eng: WarehouseEngine, body: Mapping[str, Any], h: str, inp: EpochInput
+    ) -> tuple[StepResult, bytes, dict[str, Any] | None]:
+        """In the decision pool: the engine's step, the one transaction, the encoded answer and the stream message."""
         result = eng.step(inp)
         with self.sessions() as s, s.begin():
             repo.record_epoch(
@@ -349,7 +372,8 @@ class DispatchService:
                 changed_orders=[order_row(r) for r in result.changed_orders],
                 workers=[worker_row(w) for w in result.state.workers],
             )
-        return result
+        message = self.stream_message(eng, result) if self.publish is not None else None
+        return result, encode(result.response), message
 
     @staticmethod
     def stream_message(eng: WarehouseEngine, result: StepResult) -> dict[str, Any]:
