@@ -23,11 +23,13 @@ api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="t
 bearer = HTTPBearer(auto_error=False, description="the service's API key as a bearer token")
 
 
-def get_service(request: Request) -> DispatchService:
+# The dependencies are ``async def``: they only read the request, and a plain ``def`` would
+# make FastAPI run each of them in a worker thread (a thread hand-off per dependency per request).
+async def get_service(request: Request) -> DispatchService:
     return request.app.state.service
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
@@ -43,7 +45,7 @@ def _bearer_token(value: str | None) -> str | None:
     return token.strip() if scheme.lower() == "bearer" and token.strip() else None
 
 
-def require_api_key(
+async def require_api_key(
     request: Request,
     x_api_key: Annotated[str | None, Depends(api_key_header)],
     authorization: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
@@ -68,7 +70,7 @@ def websocket_key(websocket: WebSocket) -> str | None:
     )
 
 
-def get_hub(request: Request) -> StreamHub:
+async def get_hub(request: Request) -> StreamHub:
     return request.app.state.hub
 
 
