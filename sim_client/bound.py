@@ -154,42 +154,29 @@ def trip_shares(T: np.ndarray, start: np.ndarray, home: np.ndarray, nodes: Seque
     says (``start[u]`` = minutes from the nearest start to ``u``), visits all of ``U`` and ends at
     the drop-off (``home[u]`` = minutes from ``u`` to it).
 
-    An LP (GLOP) maximises the sum of the shares under those constraints; capacities above 3
-    use ``(start + home) / cap``, which satisfies them too (a tour is at least its longest
-    out-and-back leg, and ``|U| <= cap``).
+    An LP (GLOP) maximises the sum of shares ``p`` that satisfy the inequality for single nodes
+    and pairs; the shares returned are ``p`` for ``cap <= 2`` and ``(2 / cap) p`` above. Why
+    that holds for a set ``S`` of ``m`` nodes, ``2 <= m <= cap``: every pair of ``S`` has a tour no
+    longer than ``S``'s (a walk through ``S`` passes through the pair), and
+    ``sum_S p = (1 / (m - 1)) sum_{pairs of S} (p_a + p_b) <= (m / 2) tour(S)``, so
+    ``(2 / cap) sum_S p <= tour(S)``; single nodes: ``(2 / cap) p <= p <= tour``.
     """
     nodes = sorted(set(int(n) for n in nodes))
-    key = (T.tobytes(), start.tobytes(), home.tobytes(), tuple(nodes), cap)
-    if key in _SHARES:
-        return _SHARES[key]
-    single = {u: float(start[u] + home[u]) for u in nodes}
-    if cap > 3 or len(nodes) < 2 or cap < 2:
-        out = {u: single[u] / max(1, cap) for u in nodes} if cap != 1 else single
-        _SHARES[key] = out
-        return out
-    solver = pywraplp.Solver.CreateSolver("GLOP")
-    pi = {u: solver.NumVar(0.0, single[u], "") for u in nodes}
-    arr = np.array(nodes)
-    for i, a in enumerate(nodes):
-        for b in nodes[i + 1 :]:
-            tour = min(start[a] + T[a, b] + home[b], start[b] + T[b, a] + home[a])
-            solver.Add(pi[a] + pi[b] <= float(tour))
-    if cap >= 3:
-        from itertools import combinations, permutations
-
-        idx = np.array(list(combinations(range(len(nodes)), 3)))
-        best = np.full(len(idx), np.inf)
-        for p in permutations(range(3)):
-            x, y, z = (arr[idx[:, j]] for j in p)
-            best = np.minimum(best, start[x] + T[x, y] + T[y, z] + home[z])
-        for (i, j, m), tour in zip(idx, best, strict=True):
-            solver.Add(pi[nodes[i]] + pi[nodes[j]] + pi[nodes[m]] <= float(tour))
-    solver.Maximize(solver.Sum(list(pi.values())))
-    if solver.Solve() != pywraplp.Solver.OPTIMAL:
-        raise RuntimeError("the trip-share LP did not solve to optimality")
-    out = {u: max(0.0, min(single[u], v.solution_value())) for u, v in pi.items()}
-    _SHARES[key] = out
-    return out
+    key = (T.tobytes(), start.tobytes(), home.tobytes(), tuple(nodes))
+    if key not in _SHARES:
+        single = {u: float(start[u] + home[u]) for u in nodes}
+        solver = pywraplp.Solver.CreateSolver("GLOP")
+        pi = {u: solver.NumVar(0.0, single[u], "") for u in nodes}
+        for i, a in enumerate(nodes):
+            for b in nodes[i + 1 :]:
+                tour = min(start[a] + T[a, b] + home[b], start[b] + T[b, a] + home[a])
+                solver.Add(pi[a] + pi[b] <= float(tour))
+        solver.Maximize(solver.Sum(list(pi.values())))
+        if solver.Solve() != pywraplp.Solver.OPTIMAL:
+            raise RuntimeError("the trip-share LP did not solve to optimality")
+        _SHARES[key] = {u: max(0.0, min(single[u], v.solution_value())) for u, v in pi.items()}
+    scale = 1.0 if cap <= 2 else 2.0 / cap
+    return {u: scale * v for u, v in _SHARES[key].items()}
 
 
 def day_bound(
@@ -216,7 +203,7 @@ def day_bound(
     h: dict[WorkerKind, np.ndarray] = {}
     r: dict[WorkerKind, np.ndarray] = {}
     pi: dict[WorkerKind, dict[int, float]] = {}
-    order_nodes = sorted({o.node for _, o in orders})
+    order_nodes = sorted({o.node for _, o in orders} | set(wh.layout.shelf_nodes))  # one share LP per layout
     for k in KINDS:
         T = wh.minutes[k]
         h[k] = T[:, d]

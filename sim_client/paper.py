@@ -44,7 +44,7 @@ from app.policies.registry import BENCHMARK_POLICIES, make_policy
 REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "models"
 BOUND = "bound"
-BOUND_VERSION = "lp-v1"
+BOUND_VERSION = "lp-v2"
 BEGIN = "<!-- paper:begin -->"
 END = "<!-- paper:end -->"
 
@@ -476,7 +476,7 @@ def scenario_table(res: PaperResult, s: str) -> list[str]:
         gap = "-" if bound is None or bound.filled <= 0 else f"{100.0 * (bound.filled - c.filled) / bound.filled:.2f}"
         lines.append(
             f"| {p} | {c.filled:,.2f} ± {c.sd:.2f} | {_f(pf)} | {inc} | {paper_inc} | {_f(c.delivery)} | "
-            f"{_f(PAPER_DELIVERY.get(p) if s == 'baseline' else None)} | {_f(c.battery)} | "
+            f"{_f(PAPER_DELIVERY.get(p) if s == 'baseline' else None)} | {_f(c.battery if sc.agvs else None)} | "
             f"{_f(PAPER_BATTERY.get(p) if s == 'baseline' else None)} | {gap} |"
         )
     seen = next((c.seen for c in [*cells.values(), bound] if c is not None), None)

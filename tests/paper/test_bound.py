@@ -170,6 +170,19 @@ def test_trip_shares_never_exceed_a_tour() -> None:
             assert pi[a] + pi[b] <= tour + 1e-6 or a == b
 
 
+def test_trip_shares_of_capacity_3_never_exceed_a_tour_of_three() -> None:
+    """Capacity-3 shares (2/3 of the pair shares) sum to at most the shortest tour of every triple of nodes."""
+    wh = Warehouse.from_scenario(PRESETS["capacity-a2-h3"])
+    T = wh.minutes[WorkerKind.HUMAN]
+    start = T[idle_nodes(wh, WorkerKind.HUMAN), :].min(axis=0)
+    home = T[:, wh.dropoff]
+    nodes = list(wh.layout.shelf_nodes)
+    pi = trip_shares(T, start, home, nodes, 3)
+    for a, b, c in itertools.combinations(nodes, 3):
+        tour = min(start[x] + T[x, y] + T[y, z] + home[z] for x, y, z in itertools.permutations((a, b, c)))
+        assert pi[a] + pi[b] + pi[c] <= tour + 1e-6
+
+
 def test_bound_holds_for_the_benchmark_policies_on_a_generated_day() -> None:
     """On a generated baseline day the bound lies between what HF-20 fills and the orders seen."""
     sc = PRESETS["baseline"]
