@@ -151,6 +151,10 @@ def replay_cmd(
         str, typer.Option(help="neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, greedy, hold; a comma list; or all")
     ] = "all",
     scenario_name: Annotated[str, typer.Option("--scenario", help="preset name or .toml/.json file")] = "baseline",
+    semantics: Annotated[
+        str | None,
+        typer.Option(help="how the floor is played: project (default) or authors (the authors' simulator); overrides the scenario's"),
+    ] = None,
     seed: Annotated[int, typer.Option(help="generator seed (demand pattern); test days are day indices < 1,000,000")] = 0,
     first_day: Annotated[int, typer.Option(min=0, max=999_999, help="index of the first test day")] = 0,
     orders: Annotated[Path | None, typer.Option(help="replay recorded orders from this CSV")] = None,
@@ -158,12 +162,15 @@ def replay_cmd(
         str | None, typer.Option(help="map CSV columns, e.g. 'epoch=slot,minute=t,pickup_node=loc'")
     ] = None,
     fleet: Annotated[Path | None, typer.Option(help="starting fleet per day (JSON)")] = None,
-    jobs: Annotated[int, typer.Option(min=1, help="days simulated in parallel processes")] = 1,
+    jobs: Annotated[int, typer.Option(min=1, help="days simulated in parallel processes (with --ray: the most Ray workers, default one per CPU of the runtime)")] = 1,
     fmt: Annotated[Fmt, typer.Option("--format", help="table or json (on stdout)")] = Fmt.table,
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
     no_db: Annotated[bool, typer.Option("--no-db", help="do not record the run")] = False,
     time_limit: Annotated[float, typer.Option(min=0.001, help="ILP time limit per epoch, seconds")] = 1.0,
-    model: Annotated[str | None, typer.Option(help="NeurADP model file (default: the shipped model)")] = None,
+    model: Annotated[
+        str | None,
+        typer.Option(help="NeurADP model file (default: the shipped model); over --url the server loads the file of that name from its model folder"),
+    ] = None,
     hold_reward: Annotated[
         str, typer.Option(help="Myopic-ILP hold score: zero, or route (= -minutes left on the current route)")
     ] = "zero",
@@ -172,6 +179,12 @@ def replay_cmd(
         typer.Option(help="embedded (the service app in-process), http (needs --url), or direct (policies called in-process, no service)"),
     ] = "embedded",
     url: Annotated[str | None, typer.Option(help="drive a running service over HTTP, e.g. http://127.0.0.1:8000")] = None,
+    use_ray: Annotated[
+        bool, typer.Option("--ray", help="run the days as Ray tasks: a local Ray runtime, or the cluster of --ray-address")
+    ] = False,
+    ray_address: Annotated[
+        str | None, typer.Option(help="with --ray: the cluster to run on, e.g. ray://HEAD:10001 or auto (default: start a local runtime)")
+    ] = None,
 ) -> None:
     """Replay days per policy and print the paper-style comparison; every finished day is stored."""
     from sim_client.replay import (
@@ -186,6 +199,11 @@ def replay_cmd(
     )
 
     sc = _scenario(scenario_name)
+    if semantics is not None:
+        try:
+            sc = sc.replace(semantics=semantics)
+        except ScenarioError as exc:
+            fail(f"--semantics: {exc}")
     names = _resolve_policies(policy, model)
     if hold_reward not in ("zero", "route"):
         fail(f"--hold-reward must be 'zero' or 'route', got {hold_reward!r}")
@@ -197,6 +215,8 @@ def replay_cmd(
         fail("--transport http needs --url http://HOST:PORT")
     if transport != "direct" and hold_reward != "zero":
         fail("--hold-reward is an experiment option of the direct transport (add --transport direct)")
+    if ray_address and not use_ray:
+        fail("--ray-address needs --ray")
     kwargs: dict[str, dict[str, Any]] = {"myopic-ilp": {"time_limit_s": time_limit, "hold_reward": hold_reward}}
     kwargs["neuradp"] = {"time_limit_s": time_limit, **({"model_path": model} if model else {})}
     try:
@@ -221,6 +241,14 @@ def replay_cmd(
     except USER_ERRORS as exc:
         fail(str(exc).strip("'\""))
     model_version = getattr(made.get("neuradp"), "model_version", None)
+    ray_started = False
+    if use_ray:
+        from sim_client.ray_runner import RayUnavailable, connect
+
+        try:  # before any run is recorded: an unreachable cluster leaves nothing behind
+            ray_started = connect(ray_address)
+        except RayUnavailable as exc:
+            fail(str(exc))
 
     store = None
     run_ids: dict[str, int] = {}
@@ -249,6 +277,7 @@ def replay_cmd(
                         "first_day": first_day,
                         "transport": transport,
                         "url": url,
+                        "ray": (ray_address or "local") if use_ray else None,
                     },
                 )
         except Exception as exc:  # an unusable --db URL is a user error
@@ -271,7 +300,13 @@ def replay_cmd(
     try:
         with progress:
             task = progress.add_task("replay", total=days * len(names), info="")
-            for pol, i, res in run_replay(spec, jobs=jobs):
+            if use_ray:
+                from sim_client.ray_runner import run_replay_ray
+
+                days_iter = run_replay_ray(spec, jobs=jobs if jobs > 1 else None)
+            else:
+                days_iter = run_replay(spec, jobs=jobs)
+            for pol, i, res in days_iter:
                 results[pol][i] = res
                 if store is not None:
                     store.add_day(run_ids[pol], res.to_dict())
@@ -284,6 +319,10 @@ def replay_cmd(
         err.print(f"[bold red]error:[/] {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
     finally:
         close_dispatchers()
+        if ray_started:
+            from sim_client.ray_runner import shutdown
+
+            shutdown()
         if store is not None:
             for n in names:
                 store.finish_run(run_ids[n], status)

@@ -91,33 +91,57 @@ _SOURCE: DaySource | None = None
 _SOURCE_KEY: str | None = None
 
 
+def _source_key(spec: ReplaySpec) -> str:
+    return repr((spec.scenario, spec.days, spec.seed, spec.first_day, spec.orders_file, spec.fleet_file, spec.columns))
+
+
 def day_source(spec: ReplaySpec) -> DaySource:
     """The inputs of ``spec``, parsed once per process (forked workers inherit the parent's)."""
     global _SOURCE, _SOURCE_KEY
-    key = repr((spec.scenario, spec.days, spec.seed, spec.first_day, spec.orders_file, spec.fleet_file, spec.columns))
+    key = _source_key(spec)
     if _SOURCE is None or key != _SOURCE_KEY:
         _SOURCE = DaySource(spec)
         _SOURCE_KEY = key
     return _SOURCE
 
 
+def prime_source(spec: ReplaySpec, source: DaySource) -> None:
+    """Use ``source`` (parsed elsewhere, e.g. by a Ray driver) as this process's inputs of ``spec``."""
+    global _SOURCE, _SOURCE_KEY
+    _SOURCE = source
+    _SOURCE_KEY = _source_key(spec)
+
+
 # one decision maker per (policy, transport) per process: models and the embedded service
 # start once, each day then gets a fresh policy state / a fresh warehouse on the service
 _DISPATCHERS: dict[tuple[str, str, str | None], Policy] = {}
+# one embedded service per process, shared by every policy's dispatcher
+_EMBEDDED: Any = None
 
 
 def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
+    global _EMBEDDED
     key = (policy, spec.transport, spec.url)
     if key not in _DISPATCHERS:
         if spec.transport == "direct":
             _DISPATCHERS[key] = make_policy(policy, **spec.policy_kwargs.get(policy, {}))
         else:
-            from sim_client.transports import make_dispatcher
+            from sim_client.transports import EmbeddedService, make_dispatcher
 
             opts = {k: v for k, v in spec.policy_kwargs.get(policy, {}).items() if k in ("time_limit_s", "model_path")}
+            settings: dict[str, Any] | None = None
             if "model_path" in opts:
-                opts["model"] = opts.pop("model_path")
-            _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None)
+                path = Path(opts.pop("model_path"))
+                if spec.transport == "embedded":  # the in-process service serves exactly this model file
+                    settings = {"model_path": str(path.resolve())}
+                else:  # a remote service looks the file's name up in its own model folder (DISPATCH_MODEL_PATH)
+                    opts["model"] = path.name
+            if spec.transport == "embedded" and settings is None:
+                if _EMBEDDED is None:
+                    _EMBEDDED = EmbeddedService()
+                _DISPATCHERS[key] = _EMBEDDED.dispatcher(policy, policy_options=opts or None)
+            else:  # http, or an embedded service of its own serving a model file given by path
+                _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None, settings=settings)
     return _DISPATCHERS[key]
 
 
@@ -129,12 +153,16 @@ def use_policies(spec: ReplaySpec, policies: dict[str, Policy]) -> None:
 
 
 def close_dispatchers() -> None:
-    """Stop embedded services and HTTP clients of this process."""
+    """Stop the embedded service and HTTP clients of this process."""
+    global _EMBEDDED
     for d in _DISPATCHERS.values():
         close = getattr(d, "close", None)
         if close is not None:
             close()
     _DISPATCHERS.clear()
+    if _EMBEDDED is not None:
+        _EMBEDDED.close()
+        _EMBEDDED = None
 
 
 def run_one(spec: ReplaySpec, policy: str, i: int, factory: DispatcherFactory | None = None) -> DayResult:

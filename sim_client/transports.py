@@ -116,6 +116,7 @@ def warehouse_definition(wh: Warehouse, state: EpochState, policy: str, policy_o
     params: dict[str, Any] = {k: getattr(sc, k) for k in PARAMETER_FIELDS if k != "reward_beta"}
     if sc.reward_beta is not None:
         params["reward_beta"] = sc.reward_beta
+    params["semantics"] = sc.semantics.to_dict()
     fleet = [{"id": w.id, "kind": w.kind.value, "node": w.node, "capacity": w.capacity, "battery": w.battery} for w in state.workers]
     return {
         "id": warehouse_id,
@@ -139,6 +140,8 @@ class ServiceDispatcher:
         policy_options: Mapping[str, Any] | None = None,
         warehouse_prefix: str = "sim",
         cleanup_dir: str | None = None,
+        owns_client: bool = True,
+        delete_finished_days: bool = False,
     ) -> None:
         self.client = client
         self.policy = policy
@@ -152,6 +155,10 @@ class ServiceDispatcher:
         self._carried: dict[str, list[str]] = {}
         self._onboard: dict[str, set[str]] = {}
         self._cleanup_dir = cleanup_dir
+        self._owns_client = owns_client
+        #: delete a day's warehouse on the service when the next day starts (a throw-away service:
+        #: its engines and database then hold one day per dispatcher, not every day replayed)
+        self.delete_finished_days = delete_finished_days
 
     # ------------------------------------------------------------------ protocol
     def decide(self, state: EpochState) -> Decision:
@@ -174,12 +181,23 @@ class ServiceDispatcher:
         return r.json()
 
     def _start_day(self, state: EpochState) -> None:
+        if self.delete_finished_days and self.warehouse_id is not None:
+            self._delete(self.warehouse_id)
+            self.warehouse_id = None
         wid = f"{self.prefix}-{self.policy}-{uuid.uuid4().hex[:10]}"
         self._post("/v1/warehouses", warehouse_definition(state.warehouse, state, self.policy, self.policy_options, wid))
         self.warehouse_id = wid
         self.warehouse_ids.append(wid)
         self._carried = {w.id: [] for w in state.workers}
         self._onboard = {w.id: set() for w in state.workers}
+
+    def _delete(self, warehouse_id: str) -> None:
+        try:
+            r = self.client.delete(f"/v1/warehouses/{warehouse_id}")
+        except httpx.HTTPError as exc:
+            raise TransportError(f"{self.mode} service: delete {warehouse_id}: {exc}") from exc
+        if r.status_code >= 400 and r.status_code != 404:
+            raise TransportError(f"{self.mode} service: delete {warehouse_id}: {r.status_code} {r.text[:500]}")
 
     def epoch_body(self, state: EpochState) -> dict[str, Any]:
         """The floor's telemetry and the epoch's new orders, as the service's epoch request."""
@@ -238,12 +256,57 @@ class ServiceDispatcher:
 
     # ------------------------------------------------------------------ life cycle
     def close(self) -> None:
-        self.client.close()
+        if self._owns_client:
+            self.client.close()
         if self._cleanup_dir is not None:
             shutil.rmtree(self._cleanup_dir, ignore_errors=True)
             self._cleanup_dir = None
 
     def __enter__(self) -> ServiceDispatcher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class EmbeddedService:
+    """One in-process service (one app, one database) shared by the dispatchers of several policies.
+
+    A replay process starts it once: every policy's days become warehouses on the same
+    service (its policies and value models are built once per process), instead of one
+    application start-up, database and migration run per policy. ``dispatcher(policy)``
+    hands out dispatchers that use its client; ``close()`` stops the service and removes
+    its temporary database.
+    """
+
+    def __init__(self, *, database_url: str | None = None, api_key: str | None = None) -> None:
+        self.client, self._tmp = embedded_client(database_url=database_url, api_key=api_key)
+        self._dispatchers: list[ServiceDispatcher] = []
+
+    def dispatcher(self, policy_name: str, policy_options: Mapping[str, Any] | None = None) -> ServiceDispatcher:
+        """A dispatcher for ``policy_name`` on this service; on a temporary database each day's
+        warehouse is deleted when the dispatcher's next day starts."""
+        d = ServiceDispatcher(
+            self.client,
+            policy_name,
+            mode="embedded",
+            policy_options=policy_options,
+            owns_client=False,
+            delete_finished_days=self._tmp is not None,
+        )
+        self._dispatchers.append(d)
+        return d
+
+    def close(self) -> None:
+        for d in self._dispatchers:
+            d.close()
+        self._dispatchers.clear()
+        self.client.close()
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+
+    def __enter__(self) -> EmbeddedService:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -259,13 +322,15 @@ def make_dispatcher(
     database_url: str | None = None,
     policy_options: Mapping[str, Any] | None = None,
     timeout_s: float = 60.0,
+    settings: Mapping[str, Any] | None = None,
 ) -> ServiceDispatcher:
     """A dispatcher for ``simulate_day`` that asks the service: ``mode`` ``embedded`` (in-process app,
     temporary SQLite file unless ``database_url``) or ``http`` (``url`` of a running service).
 
     ``api_key`` defaults to ``$DISPATCH_API_KEY`` (http: required one way or the other) or a
     random private key (embedded);
-    ``policy_options`` go into the warehouse's policy (``model``, ``time_limit_s``). Close it
+    ``policy_options`` go into the warehouse's policy (``model``, ``time_limit_s``); ``settings``
+    override the embedded service's settings (e.g. ``model_path``: the model file it serves). Close it
     (or use it as a context manager) to stop the embedded service.
     """
     if mode not in MODES:
@@ -278,5 +343,5 @@ def make_dispatcher(
             raise ValueError("the http transport needs the service's API key: set DISPATCH_API_KEY")
         client = httpx.Client(base_url=url.rstrip("/"), headers={"X-API-Key": key}, timeout=timeout_s)
         return ServiceDispatcher(client, policy_name, mode="http", policy_options=policy_options)
-    client, tmp = embedded_client(database_url=database_url, api_key=api_key)
+    client, tmp = embedded_client(database_url=database_url, api_key=api_key, settings=settings)
     return ServiceDispatcher(client, policy_name, mode="embedded", policy_options=policy_options, cleanup_dir=tmp)
