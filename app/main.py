@@ -184,7 +184,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine = make_engine(url)  # applies the Alembic migrations to head
         tune_sqlite(engine)
         hub = StreamHub(cfg.stream_queue)
-        service = DispatchService(cfg, session_factory(engine), publish=hub.publish)
+        service = DispatchService(cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers)
         n = service.load_all()
         service.ensure_default()
         app.state.settings = cfg

@@ -1,7 +1,7 @@
 """How decision cost grows with the fleet and the orders per epoch, per policy.
 
 Run: .venv/bin/python benchmarks/growth.py [--workers 10,25,50,100] [--ratio 2] [--sweep-at 50]
-     [--orders 25,50,100,200] [--reps 3] [--limit 1.0] [--plot docs/figures/growth.png]
+     [--orders 25,50,100,200] [--reps 2] [--limit 1.0] [--plot docs/figures/growth.png]
 
 Two sweeps of peak-hour epochs (``_common.peak_epoch``: the baseline 10x10 layout, half the
 fleet AGVs, about half of it busy with one order, every order new): workers W in --workers
@@ -98,10 +98,10 @@ def main() -> None:
     ap.add_argument("--sweep-at", type=int, default=50, help="fleet size of the orders sweep")
     ap.add_argument("--orders", type=_ints, default=[25, 50, 100, 200], help="orders per epoch of the second sweep")
     ap.add_argument("--policies", default="neuradp,myopic-ilp,hf-20,rf-20,greedy")
-    ap.add_argument("--reps", type=int, default=3, help="epochs (seeds) per cell")
+    ap.add_argument("--reps", type=int, default=2, help="epochs (seeds) per cell")
     ap.add_argument("--limit", type=float, default=1.0, help="ILP time limit, seconds")
     ap.add_argument(
-        "--max-candidates", type=int, default=40_000, help="skip NeurADP and Myopic-ILP on cells with more feasible batches (memory, minutes)"
+        "--max-candidates", type=int, default=130_000, help="skip NeurADP and Myopic-ILP on cells with more feasible batches (memory, minutes)"
     )
     ap.add_argument("--plot", type=Path, default=Path("docs/figures/growth.png"), help="PNG to write ('' for none)")
     args = ap.parse_args()
@@ -131,6 +131,7 @@ def main() -> None:
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        from matplotlib.ticker import NullFormatter
 
         fig, axes = plt.subplots(2, 2, figsize=(11, 8))
         for col, (sweep, xkey, title) in enumerate(
@@ -155,6 +156,7 @@ def main() -> None:
                 ax.set_xscale("log")
                 ax.set_yscale("log")
                 ax.set_xticks(xs, [str(x) for x in xs])
+                ax.xaxis.set_minor_formatter(NullFormatter())
                 ax.grid(True, which="both", alpha=0.3)
         axes[0][0].axhline(args.limit * 1e3, color="grey", ls="--", lw=0.8)
         axes[0][1].axhline(args.limit * 1e3, color="grey", ls="--", lw=0.8)

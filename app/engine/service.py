@@ -203,10 +203,19 @@ class PolicyProvider:
 class DispatchService:
     """All served warehouses, backed by the database."""
 
-    def __init__(self, settings: Settings, sessions: sessionmaker[Session], publish: Publish | None = None) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        sessions: sessionmaker[Session],
+        publish: Publish | None = None,
+        listeners: Callable[[str], int] | None = None,
+    ) -> None:
         self.settings = settings
         self.sessions = sessions
         self.publish = publish
+        #: how many stream subscribers a warehouse has (None: publish every epoch); an epoch's stream
+        #: message (a scan of the warehouse's orders) is only built when someone listens
+        self.listeners = listeners
         self.policies = PolicyProvider(settings)
         self.engines: dict[str, WarehouseEngine] = {}
         self._last: dict[str, tuple[int, str, dict[str, Any]]] = {}
@@ -329,7 +338,7 @@ class DispatchService:
             result = await self._off_loop(self._step_and_commit, eng, body, h, inp)
             eng.state = result.state
             self._last[warehouse_id] = (inp.epoch, h, result.response)
-        if self.publish is not None:
+        if self.publish is not None and (self.listeners is None or self.listeners(warehouse_id)):
             self.publish(warehouse_id, self.stream_message(eng, result))
         return result.response, False
 

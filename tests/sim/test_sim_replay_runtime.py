@@ -10,8 +10,14 @@ from typer.testing import CliRunner
 
 from app.db.results import ResultsStore
 from app.domain.params import BASELINE
+from app.domain.warehouse import Warehouse
+from app.engine.service import DispatchService
+from app.policies.base import EpochState
+from sim_client.arrivals import OrderGenerator
 from sim_client.cli import app
+from sim_client.fleet import generate_fleet
 from sim_client.replay import ReplaySpec, close_dispatchers, run_replay
+from sim_client.transports import EmbeddedService
 
 SHORT = BASELINE.replace(name="short", horizon_minutes=60.0)
 TIMING = ("wall_s", "decide_ms_median", "decide_ms_p99")
@@ -99,3 +105,30 @@ def test_bad_ray_options_are_one_line_errors_and_record_nothing(tmp_path: Path, 
     assert message in res.output and "Traceback" not in res.output
     assert len(res.output.strip().splitlines()) == 1
     assert not (tmp_path / "results.db").exists() or ResultsStore(url).list_runs() == []
+
+
+def test_stream_message_is_built_only_for_a_warehouse_with_subscribers(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An epoch of a warehouse nobody streams builds no stream message; once a subscriber listens, it gets each epoch's."""
+    built: list[int] = []
+    original = DispatchService.stream_message
+
+    def counting(eng, result):  # type: ignore[no-untyped-def]
+        built.append(result.response["epoch"])
+        return original(eng, result)
+
+    monkeypatch.setattr(DispatchService, "stream_message", staticmethod(counting))
+    with EmbeddedService() as svc:
+        disp = svc.dispatcher("greedy")
+        state = svc.client._transport._app.state  # type: ignore[attr-defined]
+        hub = state.hub
+        wh = Warehouse.from_scenario(SHORT)
+        epochs = OrderGenerator(SHORT, 1).day(0)
+        fleet = generate_fleet(wh, 1, 0)
+        disp.decide(EpochState(wh, 0, 0.0, tuple(fleet), tuple(epochs[0])))
+        disp.decide(EpochState(wh, 1, 5.0, tuple(fleet), ()))
+        assert built == []
+        sub = hub.subscribe(disp.warehouse_id)
+        disp.decide(EpochState(wh, 2, 10.0, tuple(fleet), ()))
+        assert built == [2]
+        msg = sub.queue.get_nowait()
+        assert msg["type"] == "epoch" and msg["epoch"] == 2
