@@ -9,10 +9,12 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-DEV_API_KEY = "dev-key"
+
+class SettingsError(ValueError):
+    """The environment does not configure a service that may start (one line, no traceback)."""
 
 
 class Settings(BaseSettings):
@@ -21,7 +23,7 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="DISPATCH_", env_file=".env", extra="ignore")
 
     database_url: str = ""
-    api_key: str = DEV_API_KEY
+    api_key: str = Field(repr=False)  # no default: an unset or blank key refuses the start
     default_warehouse: str | None = None
     default_warehouse_id: str = "default"
     model_path: str = "models"  # a folder (its neuradp-baseline.pt is the default) or one model file
@@ -31,6 +33,16 @@ class Settings(BaseSettings):
     stream_queue: int = Field(64, gt=0)
     log_format: Literal["auto", "json", "text"] = "auto"
     metrics_require_key: bool = True
+    decision_threads: int = Field(4, ge=1, le=64)
+
+    @field_validator("api_key")
+    @classmethod
+    def _key(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("DISPATCH_API_KEY is blank")
+        if v != v.strip():
+            raise ValueError("DISPATCH_API_KEY has leading or trailing whitespace")
+        return v
 
     @field_validator("log_level")
     @classmethod
@@ -76,3 +88,29 @@ class Environment(BaseSettings):
 def environment() -> Environment:
     """The ``DISPATCH_*`` environment as it is now (read on each call, never cached)."""
     return Environment()
+
+
+def export_api_key(key: str) -> None:
+    """Put ``DISPATCH_API_KEY`` into this process's environment, for the service ``sim_client serve --dev``
+    starts (uvicorn builds the app from the environment)."""
+    import os
+
+    os.environ["DISPATCH_API_KEY"] = key
+
+
+def load_settings(**overrides: Any) -> Settings:
+    """``Settings()`` from the environment, or :class:`SettingsError` with a one-line reason."""
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        reasons = []
+        for e in exc.errors():
+            field = ".".join(str(p) for p in e["loc"]) or "settings"
+            if field == "api_key":
+                if e["type"] == "missing":
+                    reasons.append("DISPATCH_API_KEY is not set: export a secret key (or run `sim_client serve --dev` for a throw-away one)")
+                else:
+                    reasons.append(f"DISPATCH_API_KEY is refused: {e['msg'].removeprefix('Value error, ')}")
+            else:
+                reasons.append(f"DISPATCH_{field.upper()}: {e['msg']}")
+        raise SettingsError("; ".join(reasons)) from None

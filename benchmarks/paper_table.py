@@ -1,4 +1,7 @@
-"""Produce the paper-style tables of docs/results.md: our replays next to the published figures.
+"""Quick paper-style tables on stdout: our replays next to the published figures (no database).
+
+The full, resumable set of tables and figures is ``sim_client paper`` (sim_client/paper.py, which
+holds the published figures this script prints beside ours); this script stays for quick looks.
 
 Runs ``sim_client replay`` logic for each scenario (generated test days 0..N-1, seed 0) and
 prints Markdown. Examples:
@@ -12,26 +15,10 @@ import argparse
 import time
 
 from app.domain.params import PRESETS
+from app.domain.semantics import SEMANTICS
 from app.policies.registry import BENCHMARK_POLICIES
+from sim_client.paper import PAPER_BASELINE, PAPER_ROWS
 from sim_client.replay import ReplaySpec, pct_increase, run_replay, summarise
-
-PAPER_BASELINE = {
-    "neuradp": 2051.46, "myopic-ilp": 1966.66, "hf-20": 1946.02, "hf-40": 1944.92, "hf-60": 1942.28,
-    "rf-20": 1918.80, "rf-40": 1919.08, "rf-60": 1918.06,
-}
-PAPER_ROWS = {  # scenario -> (NeurADP, Myopic-ILP, HF-20)
-    "baseline": (2051.46, 1966.66, 1946.02),
-    "workers-10h-0a": (2066.24, 2019.24, 2027.26),
-    "workers-0h-10a": (2007.36, 1880.76, 1826.42),
-    "speed-h0.5-a1": (1711.06, 1651.30, 1510.86),
-    "speed-h1-a0.5": (1617.18, 1552.20, 1566.28),
-    "delay-10": (1846.62, 1722.38, 1695.52),
-    "delay-20": (2053.70, 1935.16, 1934.34),
-    "capacity-a2-h3": (2284.18, 2140.88, 2125.10),
-    "capacity-a3-h2": (2262.90, 2115.02, 2121.90),
-    "human-only-20": (2038.86, 1960.06, 1899.70),
-    "human-only-40": (2019.36, 1899.98, 1872.00),
-}
 
 
 def main() -> None:
@@ -41,19 +28,21 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scenarios", default="baseline", help="comma list, or 'sensitivity' for every paper row")
     ap.add_argument("--policies", default=",".join(BENCHMARK_POLICIES))
+    ap.add_argument("--semantics", default="project", choices=tuple(SEMANTICS), help="how the floor is played (app/domain/semantics.py)")
     args = ap.parse_args()
     names = list(PAPER_ROWS) if args.scenarios == "sensitivity" else args.scenarios.split(",")
     policies = args.policies.split(",")
     for sc_name in names:
-        sc = PRESETS[sc_name]
+        sc = PRESETS[sc_name].replace(semantics=args.semantics)
         t0 = time.perf_counter()
-        spec = ReplaySpec(scenario=sc, policies=policies, days=args.days, seed=args.seed)
+        kw = {"neuradp": {"allow_mismatch": True}} if args.semantics != "project" else {}
+        spec = ReplaySpec(scenario=sc, policies=policies, days=args.days, seed=args.seed, policy_kwargs=kw)
         res: dict[str, list] = {p: [] for p in policies}
         for pol, _, r in run_replay(spec, jobs=args.jobs):
             res[pol].append(r)
         sums = {p: summarise(p, sorted(res[p], key=lambda r: r.day)) for p in policies}
         ref = "neuradp" if "neuradp" in sums else policies[0]
-        print(f"\n### {sc_name}: {args.days} test days (seed {args.seed}), {time.perf_counter() - t0:.0f} s\n")
+        print(f"\n### {sc_name}: {args.days} test days (seed {args.seed}), {args.semantics} semantics, {time.perf_counter() - t0:.0f} s\n")
         print(f"| policy | seen | filled (mean ± sd) | % seen | delivery min | AGV battery % | % incr. {ref} | paper filled |")
         print("|---|---|---|---|---|---|---|---|")
         paper = PAPER_BASELINE if sc_name == "baseline" else dict(

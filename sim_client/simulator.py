@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 from app.domain.dynamics import InvalidDecision, advance, apply_action
+from app.domain.feasibility import day_end_limit
 from app.domain.model import ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState, Policy, validate_decision
@@ -65,8 +66,14 @@ def simulate_day(
     *,
     day: int = 0,
     on_epoch: Callable[[int], None] | None = None,
+    recorder: Callable[[int, int, int, Sequence[Worker]], None] | None = None,
 ) -> DayResult:
-    """Run one day of ``len(epochs)`` epochs and return its metrics."""
+    """Run one day of ``len(epochs)`` epochs and return its metrics.
+
+    ``recorder(epoch, orders seen, orders filled, workers)``, if given, is called after each
+    epoch with that epoch's new orders, the orders delivered in time during it and the
+    workers as the policy saw them (a per-epoch series for figures; the result is the same).
+    """
     sc = wh.scenario
     dt = sc.epoch_minutes
     workers = list(fleet)
@@ -95,6 +102,7 @@ def simulate_day(
         decide_ms.append((time.perf_counter() - t) * 1000.0)
         fallbacks += int(decision.fallback)
         actions = validate_decision(wh, state, decision)
+        filled_before = filled
         nxt: list[Worker] = []
         for w in workers:
             a = actions[w.id]
@@ -117,11 +125,15 @@ def simulate_day(
             if w.kind is WorkerKind.AGV:
                 min_battery = min(min_battery, step.worker.battery)
             nxt.append(step.worker)
+        if recorder is not None:
+            recorder(e, len(orders), filled - filled_before, state.workers)
         workers = nxt
         if on_epoch is not None:
             on_epoch(e)
     on_board = sum(w.load for w in workers)
-    # After the horizon no order is offered, but workers finish the routes they were given.
+    # After the horizon no order is offered, but workers finish the routes they were given
+    # (semantics rule 3: only what is dropped off before the day's end counts).
+    day_end = day_end_limit(wh)
     t_end = n_epochs * dt
     while any(not w.idle for w in workers):
         nxt = []
@@ -131,7 +143,7 @@ def simulate_day(
                 continue
             step = advance(wh, w.with_(charging=False), t_end, dt)
             for o, at in step.delivered:
-                if at <= o.deadline + 1e-9:
+                if at <= o.deadline + 1e-9 and at < day_end - 1e-9:
                     filled += 1
                     filled_h += w.kind is WorkerKind.HUMAN
                     filled_a += w.kind is WorkerKind.AGV

@@ -43,6 +43,14 @@ def lock_warehouse(session: Session, *, warehouse_id: str) -> ServiceWarehouse |
     )
 
 
+def warehouse_version(session: Session, *, warehouse_id: str) -> tuple[Any, int | None] | None:
+    """One warehouse's (created_at, last_epoch), or None when it does not exist."""
+    row = session.execute(
+        select(ServiceWarehouse.created_at, ServiceWarehouse.last_epoch).where(ServiceWarehouse.id == warehouse_id)
+    ).first()
+    return None if row is None else (row[0], row[1])
+
+
 def warehouse_versions(session: Session) -> dict[str, tuple[Any, int | None]]:
     """Every warehouse's (created_at, last_epoch): what a replica compares with its in-memory copy."""
     rows = session.execute(select(ServiceWarehouse.id, ServiceWarehouse.created_at, ServiceWarehouse.last_epoch)).all()

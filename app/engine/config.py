@@ -16,11 +16,14 @@ from typing import Any
 from app.domain.layout import PRESET_NAMES, Layout, LayoutError, load_layout
 from app.domain.model import Worker, WorkerKind
 from app.domain.params import PRESETS, Scenario, ScenarioError
+from app.domain.semantics import Semantics, SemanticsError
 from app.domain.warehouse import Warehouse
+from app.engine import limits as L
 from app.engine.errors import InputError
 from app.policies.registry import policy_names
 
-#: scenario fields a warehouse definition may set under ``parameters``
+#: scenario fields a warehouse definition may set under ``parameters`` (besides ``semantics``:
+#: a name or a table of switches, read apart since it is not a plain number or string)
 PARAMETER_FIELDS = (
     "epoch_minutes",
     "horizon_minutes",
@@ -58,6 +61,11 @@ def _layout(spec: Any) -> Layout:
             raise InputError.at(("body", "layout"), f"unknown layout preset {spec!r}: use one of {', '.join(PRESET_NAMES)} or an inline graph")
         return load_layout(spec)
     if isinstance(spec, Mapping):
+        nodes, edges = spec.get("nodes"), spec.get("edges")
+        if isinstance(nodes, list) and len(nodes) > L.MAX_LAYOUT_NODES:
+            raise InputError.at(("body", "layout", "nodes"), f"{len(nodes)} nodes: at most {L.MAX_LAYOUT_NODES} are served")
+        if isinstance(edges, list) and len(edges) > L.MAX_LAYOUT_EDGES:
+            raise InputError.at(("body", "layout", "edges"), f"{len(edges)} edges: at most {L.MAX_LAYOUT_EDGES} are served")
         try:
             return Layout.from_dict(spec)
         except LayoutError as exc:
@@ -74,16 +82,26 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
     """Check a warehouse definition and build its domain objects."""
     d = dict(definition)
     wid = str(d["id"])
+    if not re.fullmatch(L.WAREHOUSE_ID_PATTERN, wid):
+        raise InputError.at(("body", "id"), "letters, digits, '_', '-', '.', ':' (1-64, starting with a letter or digit)")
     layout = _layout(d.get("layout", "grid-10x10"))
     params = dict(d.get("parameters") or {})
     preset = params.pop("preset", None)
     if preset is not None and preset not in PRESETS:
         raise InputError.at(("body", "parameters", "preset"), f"unknown scenario preset {preset!r}")
     base = PRESETS[preset] if preset else Scenario()
+    semantics = params.pop("semantics", None)  # a name or a table of switches (app/domain/semantics.py)
     unknown = sorted(set(params) - set(PARAMETER_FIELDS))
     if unknown:
         raise InputError.at(("body", "parameters", unknown[0]), "unknown parameter")
     overrides = {k: v for k, v in params.items() if v is not None}
+    if isinstance(semantics, Mapping):
+        semantics = {k: v for k, v in semantics.items() if v is not None}
+    if semantics is not None:
+        try:
+            overrides["semantics"] = Semantics.of(semantics)
+        except SemanticsError as exc:
+            raise InputError.at(("body", "parameters", "semantics"), str(exc)) from None
 
     fleet_raw = list(d.get("fleet") or [])
     if not fleet_raw:

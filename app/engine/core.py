@@ -382,8 +382,7 @@ class WarehouseEngine:
                 "fallback_reason": fallback_reason,
             },
         }
-        if explanation is not None:
-            response["explanation"] = explanation
+        response["explanation"] = explanation  # None unless asked for
         agvs = [w for w in planned if w.kind is WorkerKind.AGV]
         summary = {
             "new_orders": len(new),

@@ -18,14 +18,21 @@ decides, writes and commits. Reads refresh a stale copy the same way (``fresh``)
 killed mid-epoch leaves nothing: its transaction is rolled back and the lock released. On
 SQLite the row lock does not exist: one process is supported (``--workers 1``).
 
-Policies are built once per (name, model, time limit) and shared; each decides one epoch
-at a time. Warehouses are independent: each has its own lock, so epochs of different
-warehouses run side by side.
+Nothing slow runs on the event loop: decisions (the policy's enumeration, scoring and
+ILP), layout building (every shortest path) and database work run in a pool of
+``DISPATCH_DECISION_THREADS`` worker threads, so ``/healthz``, reads and other warehouses'
+epochs are answered while one epoch is solved (torch and OR-Tools release the GIL in their
+cores). Each warehouse has its own lock: one epoch per warehouse at a time, in order.
+
+Policies are built once per (name, model, time limit) and pooled: a policy instance decides
+one epoch at a time, and a pool grows up to the thread count, so warehouses sharing a
+policy do not wait for each other.
 """
 
 from __future__ import annotations
 
 import asyncio
+import functools
 import hashlib
 import json
 import logging
@@ -33,8 +40,9 @@ import re
 import threading
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
@@ -45,8 +53,11 @@ from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
+from app.policies.base import Decision, EpochState, Policy
 from app.policies.registry import make_policy
 from app.settings import Settings
+
+T = TypeVar("T")
 
 log = logging.getLogger("dispatch.service")
 
@@ -57,6 +68,11 @@ EpochHook = Callable[["WarehouseEngine", StepResult, float], None]  # (engine, r
 def request_hash(body: Mapping[str, Any]) -> str:
     """A stable hash of a request body (canonical JSON)."""
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def encode(answer: Mapping[str, Any]) -> bytes:
+    """The answer as the JSON the API sends."""
+    return json.dumps(answer, separators=(",", ":"), allow_nan=False).encode()
 
 
 def worker_row(w: Worker) -> dict[str, Any]:
@@ -101,8 +117,47 @@ def _record(row: ServiceOrder) -> OrderRecord:
     )
 
 
+class PolicyPool(PolicyBox):
+    """A :class:`PolicyBox` holding up to ``size`` instances of one policy: each instance decides one
+    epoch at a time; a decision takes a free instance, builds one more while under ``size``, else waits."""
+
+    def __init__(self, factory: Callable[[], Policy], size: int) -> None:
+        first = factory()
+        version = getattr(first, "model_version", None) or getattr(first, "version", None)
+        super().__init__(first, None if version is None else str(version))
+        self._factory = factory
+        self._size = max(1, size)
+        self._free: list[Policy] = [first]
+        self._built = 1
+        self._cond = threading.Condition()
+
+    def _take(self) -> Policy:
+        with self._cond:
+            while not self._free and self._built >= self._size:
+                self._cond.wait()
+            if self._free:
+                return self._free.pop()
+            self._built += 1
+        try:
+            return self._factory()
+        except BaseException:
+            with self._cond:
+                self._built -= 1
+                self._cond.notify()
+            raise
+
+    def decide(self, state: EpochState) -> Decision:
+        policy = self._take()
+        try:
+            return policy.decide(state)
+        finally:
+            with self._cond:
+                self._free.append(policy)
+                self._cond.notify()
+
+
 class PolicyProvider:
-    """Policies built once (value models loaded once) and shared by the warehouses that name them."""
+    """Policies built once (value models loaded once per instance) and pooled for the warehouses that name them."""
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
@@ -130,6 +185,21 @@ class PolicyProvider:
             folder = DEFAULT_MODEL.parent
         return str(folder / model)
 
+    def _factory(self, name: str, model: str | None, limit: float) -> Callable[[], Policy]:
+        if name == "myopic-ilp":
+            return lambda: make_policy(name, time_limit_s=limit)
+        if name == "neuradp":
+            path = self.model_path(model)
+
+            def neuradp() -> Policy:
+                policy = make_policy(name, model_path=path)
+                if hasattr(policy, "time_limit_s"):
+                    policy.time_limit_s = limit  # type: ignore[attr-defined]
+                return policy
+
+            return neuradp
+        return lambda: make_policy(name)
+
     def get(self, name: str, model: str | None, time_limit_s: float | None) -> PolicyBox:
         limit = float(time_limit_s or self.settings.solver_time_limit_s)
         key = (name, model if name == "neuradp" else None, limit)
@@ -138,20 +208,11 @@ class PolicyProvider:
             if box is not None:
                 return box
             try:
-                if name == "myopic-ilp":
-                    policy = make_policy(name, time_limit_s=limit)
-                elif name == "neuradp":
-                    policy = make_policy(name, model_path=self.model_path(model))
-                    if hasattr(policy, "time_limit_s"):
-                        policy.time_limit_s = limit  # type: ignore[attr-defined]
-                else:
-                    policy = make_policy(name)
+                box = PolicyPool(self._factory(name, model, limit), self.settings.decision_threads)
             except InputError:
                 raise
             except (ImportError, OSError, ValueError, KeyError, RuntimeError) as exc:
                 raise InputError.at(("body", "policy"), f"policy {name!r} cannot be loaded: {exc}") from None
-            version = getattr(policy, "model_version", None) or getattr(policy, "version", None)
-            box = PolicyBox(policy, None if version is None else str(version))
             self._boxes[key] = box
             return box
 
@@ -159,16 +220,34 @@ class PolicyProvider:
 class DispatchService:
     """All served warehouses, backed by the database."""
 
-    def __init__(self, settings: Settings, sessions: sessionmaker[Session], publish: Publish | None = None) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        sessions: sessionmaker[Session],
+        publish: Publish | None = None,
+        listeners: Callable[[str], int] | None = None,
+    ) -> None:
         self.settings = settings
         self.sessions = sessions
         self.publish = publish
+        #: how many stream subscribers a warehouse has (None: publish every epoch); an epoch's stream
+        #: message (a scan of the warehouse's orders) is only built when someone listens
+        self.listeners = listeners
         self.policies = PolicyProvider(settings)
         self.engines: dict[str, WarehouseEngine] = {}
         self._versions: dict[str, tuple[Any, int | None]] = {}  # (created_at, last_epoch) of each in-memory copy
+        self.epoch_hooks: list[EpochHook] = []  # metrics and the epoch log (app.observability)
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
-        self.epoch_hooks: list[EpochHook] = []  # metrics and the epoch log (app.observability)
+        self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
+
+    async def _off_loop(self, fn: Callable[..., T], *args: Any) -> T:
+        """Run ``fn(*args)`` in the decision pool (never on the event loop)."""
+        return await asyncio.get_running_loop().run_in_executor(self._pool, functools.partial(fn, *args))
+
+    def close(self) -> None:
+        """Stop the decision pool (after the last request)."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
     # ------------------------------------------------------------------ start-up
     def load_all(self) -> int:
@@ -206,10 +285,24 @@ class DispatchService:
         self.engines.pop(warehouse_id, None)
         self._versions.pop(warehouse_id, None)
 
+    def _version_sync(self, warehouse_id: str) -> tuple[Any, int | None] | None:
+        with self.sessions() as s:
+            return repo.warehouse_version(s, warehouse_id=warehouse_id)
+
     async def fresh(self, warehouse_id: str) -> WarehouseEngine:
-        """The warehouse's engine as committed in the database (reloaded if another replica moved it on)."""
+        """The warehouse's engine as committed in the database (reloaded if another replica moved it on).
+
+        A copy that matches the database is returned at once, without waiting for an epoch of
+        this process in progress (its commit has not happened yet, so the copy is current)."""
+        version = await self._off_loop(self._version_sync, warehouse_id)
+        if version is None:
+            self._forget(warehouse_id)
+            raise UnknownWarehouse(warehouse_id)
+        eng = self.engines.get(warehouse_id)
+        if eng is not None and self._versions.get(warehouse_id) == version:
+            return eng
         async with self._lock(warehouse_id):
-            return await asyncio.to_thread(self._fresh_sync, warehouse_id)
+            return await self._off_loop(self._fresh_sync, warehouse_id)
 
     def _refresh_all_sync(self) -> None:
         with self.sessions() as s:
@@ -225,7 +318,7 @@ class DispatchService:
 
     async def refresh_all(self) -> dict[str, WarehouseEngine]:
         """Every warehouse in the database (those another replica created included), fresh."""
-        await asyncio.to_thread(self._refresh_all_sync)
+        await self._off_loop(self._refresh_all_sync)
         return self.engines
 
     def ensure_default(self) -> None:
@@ -284,11 +377,13 @@ class DispatchService:
         return eng
 
     async def create(self, definition: Mapping[str, Any]) -> WarehouseEngine:
+        if definition["id"] in self.engines:
+            raise WarehouseExists(str(definition["id"]))
+        cfg = await self._off_loop(build_config, definition)  # the layout's shortest paths: off the loop
         async with self._registry_lock:
-            if definition["id"] in self.engines:
-                raise WarehouseExists(str(definition["id"]))
-            cfg = build_config(definition)
-            return await asyncio.to_thread(self._create_sync, cfg)
+            if cfg.id in self.engines:
+                raise WarehouseExists(cfg.id)
+            return await self._off_loop(self._create_sync, cfg)
 
     async def delete(self, warehouse_id: str) -> None:
         async with self._registry_lock:
@@ -299,7 +394,7 @@ class DispatchService:
                     with self.sessions() as s, s.begin():
                         repo.delete_warehouse(s, warehouse_id=warehouse_id)
 
-                await asyncio.to_thread(_delete)
+                await self._off_loop(_delete)
                 self._forget(warehouse_id)
             self._locks.pop(warehouse_id, None)
 
@@ -308,16 +403,24 @@ class DispatchService:
         """Answer an epoch; returns (answer, replayed) where replayed marks a stored answer to a retry.
 
         ``explain`` adds the explanation to the answer (stored with it: a retry gets the stored answer)."""
+        answer, _, replayed = await self._post_epoch(warehouse_id, body, inp, explain)
+        return answer, replayed
+
+    async def post_epoch_json(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False) -> tuple[bytes, bool]:
+        """:meth:`post_epoch` with the answer already encoded as JSON (encoded in the decision pool, not on the loop)."""
+        _, encoded, replayed = await self._post_epoch(warehouse_id, body, inp, explain)
+        return encoded, replayed
+
+    async def _post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool) -> tuple[dict[str, Any], bytes, bool]:
         if warehouse_id not in self.engines:
             await self.fresh(warehouse_id)  # created by another replica, or unknown (404)
         async with self._lock(warehouse_id):
             h = request_hash(body)
             t0 = time.perf_counter()
-            eng, result, stored = await asyncio.to_thread(self._epoch_transaction, warehouse_id, body, h, inp, explain)
+            eng, result, answer, encoded, message = await self._off_loop(self._epoch_transaction, warehouse_id, body, h, inp, explain)
             elapsed = time.perf_counter() - t0
             if result is None:
-                assert stored is not None
-                return stored, True
+                return answer, encoded, True
             eng.state = result.state
             self._versions[warehouse_id] = (self._versions.get(warehouse_id, (None,))[0], inp.epoch)
         for hook in self.epoch_hooks:
@@ -325,16 +428,16 @@ class DispatchService:
                 hook(eng, result, elapsed)
             except Exception:  # an observer must never fail an answered epoch
                 log.exception("epoch hook failed")
-        if self.publish is not None:
-            self.publish(warehouse_id, self.stream_message(eng, result))
-        return result.response, False
+        if self.publish is not None and message is not None:
+            self.publish(warehouse_id, message)
+        return answer, encoded, False
 
     def _epoch_transaction(
         self, warehouse_id: str, body: Mapping[str, Any], h: str, inp: EpochInput, explain: bool
-    ) -> tuple[WarehouseEngine, StepResult | None, dict[str, Any] | None]:
-        """One epoch in one transaction: lock the warehouse row, catch up with the committed state,
-        the idempotency rules, the engine's step, the writes. Returns (engine, result, None) for a new
-        answer, (engine, None, stored answer) for a retry."""
+    ) -> tuple[WarehouseEngine, StepResult | None, dict[str, Any], bytes, dict[str, Any] | None]:
+        """In the decision pool, one transaction: lock the warehouse row, catch up with the committed
+        state, the idempotency rules, the engine's step, the writes; then the encoded answer and the
+        stream message. ``result`` is None for a retry answered from the stored epoch."""
         with self.sessions() as s, s.begin():
             row = repo.lock_warehouse(s, warehouse_id=warehouse_id)
             if row is None:  # deleted (maybe by another replica)
@@ -346,7 +449,7 @@ class DispatchService:
                 if inp.epoch == last:
                     ep = repo.get_epoch(s, warehouse_id=warehouse_id, epoch=last)
                     if ep is not None and ep.request_hash == h:
-                        return eng, None, ep.response
+                        return eng, None, ep.response, encode(ep.response), None
                     raise EpochConflict(f"epoch {inp.epoch} was already answered for a different request body")
                 if inp.epoch < last:
                     raise EpochConflict(f"epoch {inp.epoch} is older than the last answered epoch {last}")
@@ -367,7 +470,9 @@ class DispatchService:
                 changed_orders=[order_row(r) for r in result.changed_orders],
                 workers=[worker_row(w) for w in result.state.workers],
             )
-        return eng, result, None
+        wanted = self.publish is not None and (self.listeners is None or self.listeners(warehouse_id) > 0)
+        message = self.stream_message(eng, result) if wanted else None
+        return eng, result, result.response, encode(result.response), message
 
     @staticmethod
     def stream_message(eng: WarehouseEngine, result: StepResult) -> dict[str, Any]:
