@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import threading
 import time as _time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, TypeVar
 
 from app.domain.dynamics import advance, apply_action
 from app.domain.feasibility import plan_route
@@ -41,6 +41,7 @@ from app.engine.errors import InputError
 from app.policies.base import Decision, EpochState, GreedyNearestPolicy, Policy, validate_decision
 
 EPS = 1e-9
+T = TypeVar("T")
 
 
 # ---------------------------------------------------------------------- inputs
@@ -142,6 +143,11 @@ class PolicyBox:
     def decide(self, state: EpochState) -> Decision:
         with self.lock:
             return self.policy.decide(state)
+
+    def with_policy(self, fn: Callable[[Policy], T]) -> T:
+        """``fn(policy)`` with exclusive use of a policy instance (the explanation re-scores an epoch)."""
+        with self.lock:
+            return fn(self.policy)
 
 
 class WarehouseEngine:
@@ -320,8 +326,10 @@ class WarehouseEngine:
         if explain:
             from app.engine.explain import explain_epoch
 
-            with self.policy.lock:
-                explanation = explain_epoch(self._fallback if fallback_reason else self.policy.policy, state, actions, decision)
+            if fallback_reason:
+                explanation = explain_epoch(self._fallback, state, actions, decision)
+            else:
+                explanation = self.policy.with_policy(lambda p: explain_epoch(p, state, actions, decision))
 
         planned: list[Worker] = []
         decisions = []

@@ -155,6 +155,15 @@ class PolicyPool(PolicyBox):
                 self._free.append(policy)
                 self._cond.notify()
 
+    def with_policy(self, fn: Callable[[Policy], T]) -> T:
+        policy = self._take()
+        try:
+            return fn(policy)
+        finally:
+            with self._cond:
+                self._free.append(policy)
+                self._cond.notify()
+
 
 class PolicyProvider:
     """Policies built once (value models loaded once per instance) and pooled for the warehouses that name them."""
