@@ -8,12 +8,12 @@ one warehouse alone is the reference. Prints one table: throughput (epochs/s), p
 latency (request to answer) median and p99, and ``/healthz`` median and p99 (target: p99
 <= 50 ms under load).
 
-    .venv/bin/python benchmarks/load.py                         # 20 warehouses, myopic-ilp, 48-epoch day
-    .venv/bin/python benchmarks/load.py --policy neuradp --warehouses 20 --horizon 240
+    .venv/bin/python benchmarks/load.py                         # 20 warehouses, myopic-ilp, epochs 150-197
+    .venv/bin/python benchmarks/load.py --policy neuradp --warehouses 20 --window 150:48
 
 The client threads run on the same machine as the service (they share its cores); the
-figures say so. ``--horizon`` shortens the day (the arrival profile keeps its shape,
-compressed), so a run takes a minute or two.
+figures say so. ``--window START:N`` plays N epochs of the day from epoch START (the busy
+part by default), shifted to start at minute 0, so a run takes a minute or two.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import httpx
@@ -105,11 +106,17 @@ class Prober(threading.Thread):
                 self.stop.wait(self.every_s)
 
 
-def run_wave(url: str, policy: str, sc, n: int, seed: int, probe_s: float) -> dict:
-    """``n`` warehouses each run the seeded day (day ``i`` for warehouse ``i``) at once."""
+def window(day: list, start: int, count: int, dt: float) -> list:
+    """Epochs ``start .. start + count - 1`` of a day, shifted to begin at minute 0."""
+    shift = start * dt
+    return [[replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch] for epoch in day[start : start + count]]
+
+
+def run_wave(url: str, policy: str, sc, n: int, seed: int, probe_s: float, start: int, count: int) -> dict:
+    """``n`` warehouses each run the seeded day's window (day ``i`` for warehouse ``i``) at once."""
     wh = Warehouse.from_scenario(sc)
     gen = OrderGenerator(sc, seed)
-    days = [(gen.day(i), generate_fleet(wh, seed, i)) for i in range(n)]
+    days = [(window(gen.day(i), start, count, sc.epoch_minutes), generate_fleet(wh, seed, i)) for i in range(n)]
     latencies: list[list[float]] = [[] for _ in range(n)]
     errors: list[str] = []
     start = threading.Barrier(n + 1)
@@ -158,24 +165,25 @@ def main() -> None:
     ap.add_argument("--warehouses", type=int, default=20)
     ap.add_argument("--policy", default="myopic-ilp")
     ap.add_argument("--scenario", default="baseline")
-    ap.add_argument("--horizon", type=float, default=240.0, help="day length in minutes (default 240: 48 epochs)")
+    ap.add_argument("--window", default="150:48", help="START:N: the day's epochs played (default 150:48, the busy part)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=4, help="DISPATCH_DECISION_THREADS of the service")
     ap.add_argument("--probe-ms", type=float, default=20.0)
     args = ap.parse_args()
-    sc = scenario(args.scenario).replace(horizon_minutes=args.horizon)
+    sc = scenario(args.scenario)
+    start, count = (int(x) for x in args.window.split(":"))
 
     with tempfile.TemporaryDirectory(prefix="load-bench-") as tmp:
         proc, url = start_server(Path(tmp) / "load.db", args.threads)
         try:
-            alone = run_wave(url, args.policy, sc, 1, args.seed, args.probe_ms / 1000.0)
-            crowd = run_wave(url, args.policy, sc, args.warehouses, args.seed, args.probe_ms / 1000.0)
+            alone = run_wave(url, args.policy, sc, 1, args.seed, args.probe_ms / 1000.0, start, count)
+            crowd = run_wave(url, args.policy, sc, args.warehouses, args.seed, args.probe_ms / 1000.0, start, count)
         finally:
             proc.terminate()
             proc.wait(20)
 
     print(
-        f"policy {args.policy}, scenario {sc.name} ({sc.epochs} epochs a day), seed {args.seed}, "
+        f"policy {args.policy}, scenario {sc.name}, epochs {start}-{start + count - 1} of each day, seed {args.seed}, "
         f"{os.cpu_count()} cores shared by the service and the client threads, DISPATCH_DECISION_THREADS={args.threads}"
     )
     head = f"{'warehouses':>10} {'epochs':>7} {'wall s':>8} {'epochs/s':>9} {'epoch p50 ms':>13} {'epoch p99 ms':>13} {'healthz p50 ms':>15} {'healthz p99 ms':>15} {'probes':>7}"
