@@ -208,10 +208,19 @@ class PolicyProvider:
 class DispatchService:
     """All served warehouses, backed by the database."""
 
-    def __init__(self, settings: Settings, sessions: sessionmaker[Session], publish: Publish | None = None) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        sessions: sessionmaker[Session],
+        publish: Publish | None = None,
+        listeners: Callable[[str], int] | None = None,
+    ) -> None:
         self.settings = settings
         self.sessions = sessions
         self.publish = publish
+        #: how many stream subscribers a warehouse has (None: publish every epoch); an epoch's stream
+        #: message (a scan of the warehouse's orders) is only built when someone listens
+        self.listeners = listeners
         self.policies = PolicyProvider(settings)
         self.engines: dict[str, WarehouseEngine] = {}
         self._last: dict[str, tuple[int, str, dict[str, Any]]] = {}
@@ -372,7 +381,8 @@ class DispatchService:
                 changed_orders=[order_row(r) for r in result.changed_orders],
                 workers=[worker_row(w) for w in result.state.workers],
             )
-        message = self.stream_message(eng, result) if self.publish is not None else None
+        wanted = self.publish is not None and (self.listeners is None or self.listeners(eng.config.id) > 0)
+        message = self.stream_message(eng, result) if wanted else None
         return result, encode(result.response), message
 
     @staticmethod
