@@ -187,7 +187,15 @@ def _policy(name: str, sc: Scenario, model: Path | None, time_limit_s: float) ->
     key = (repr(sc), name, str(model) if model else None, time_limit_s)
     if key not in _POLICIES:
         if name == "neuradp":
-            _POLICIES[key] = make_policy(name, model_path=model, scenario=sc, time_limit_s=time_limit_s)
+            # a model is trained under the project's rules; played under other semantics it is
+            # evaluated as it is (as benchmarks/paper_table.py does), not refused
+            _POLICIES[key] = make_policy(
+                name,
+                model_path=model,
+                scenario=sc,
+                time_limit_s=time_limit_s,
+                allow_mismatch=sc.semantics.name != "project",
+            )
         elif name == "myopic-ilp":
             _POLICIES[key] = make_policy(name, time_limit_s=time_limit_s)
         else:
