@@ -630,7 +630,7 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
     made: list[Path] = []
 
     # 1. orders filled per scenario and policy, the paper's figures as markers, the bound as a line
-    fig, ax = plt.subplots(figsize=(14, 5.5))
+    fig, ax = plt.subplots(figsize=(15, 5.5))
     pols = list(cfg.policies)
     width = 0.8 / max(1, len(pols))
     colors = plt.get_cmap("tab10")
@@ -659,7 +659,7 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
     if lows:
         ax.set_ylim(min(lows) * 0.9, None)
     ax.set_title("Orders filled per scenario and policy (bars: ours ± sd; black ticks: the paper; dashed: upper bound)")
-    ax.legend(ncol=5, fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.tight_layout()
     made.append(_save(fig, out_dir / "orders_filled.png"))
 
