@@ -1,0 +1,80 @@
+"""What the embedded service path costs per epoch on top of the policy, layer by layer.
+
+Run: .venv/bin/python benchmarks/embedded_overhead.py [--policy hf-20] [--days 2] [--transport embedded]
+
+Replays ``--days`` baseline days of one policy with ``sim_client.replay.run_replay`` and
+prints the wall and CPU time (``time.process_time``: every thread of the process) of the
+replay, and the wall time spent in each layer of the embedded path: the simulator's HTTP
+call (``ServiceDispatcher._post``: everything from request to answer), the service's
+decision-and-commit (``DispatchService._step_and_commit``, in a worker thread), inside it
+the engine's step and the epoch's database writes, and the stream message. Run it with
+``--transport direct`` for the policy alone. The layers are timed by wrapping the methods;
+the wrappers add well under a microsecond per call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import time
+from collections.abc import Callable
+from typing import Any
+
+import app.db.service_repo as repo
+import app.engine.core as core
+import app.engine.service as svc
+import sim_client.transports as tr
+from app.domain.params import scenario
+from sim_client.replay import ReplaySpec, _dispatcher, close_dispatchers, run_replay
+
+spent: dict[str, float] = collections.defaultdict(float)
+
+
+def _timed(fn: Callable[..., Any], label: str) -> Callable[..., Any]:
+    def wrapper(*a: Any, **k: Any) -> Any:
+        t = time.perf_counter()
+        try:
+            return fn(*a, **k)
+        finally:
+            spent[label] += time.perf_counter() - t
+
+    return wrapper
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--policy", default="hf-20")
+    ap.add_argument("--days", type=int, default=2)
+    ap.add_argument("--transport", default="embedded", choices=("embedded", "direct"))
+    args = ap.parse_args()
+
+    tr.ServiceDispatcher._post = _timed(tr.ServiceDispatcher._post, "simulator -> service -> simulator (HTTP call)")  # type: ignore[method-assign]
+    svc.DispatchService._step_and_commit = _timed(svc.DispatchService._step_and_commit, "  decide + commit (worker thread)")  # type: ignore[method-assign]
+    core.WarehouseEngine.step = _timed(core.WarehouseEngine.step, "    engine step (policy included)")  # type: ignore[method-assign]
+    repo.record_epoch = _timed(repo.record_epoch, "    epoch database writes (record_epoch)")
+    svc.DispatchService.stream_message = staticmethod(_timed(svc.DispatchService.stream_message, "  stream message"))  # type: ignore[method-assign]
+
+    spec = ReplaySpec(
+        scenario=scenario("baseline"),
+        policies=[args.policy],
+        days=args.days,
+        transport=args.transport,
+        policy_kwargs={"myopic-ilp": {"time_limit_s": 1.0}, "neuradp": {"time_limit_s": 1.0}},
+    )
+    _dispatcher(spec, args.policy)  # start-up outside the timing
+    c, t = time.process_time(), time.perf_counter()
+    epochs = 0
+    try:
+        for _ in run_replay(spec):
+            epochs += spec.scenario.epochs
+    finally:
+        close_dispatchers()
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    print(f"{args.policy}, {args.days} baseline day(s), {args.transport}: wall {wall:.2f} s, CPU {cpu:.2f} s, {epochs} epochs")
+    print(f"  CPU per epoch: {cpu / epochs * 1e3:.2f} ms")
+    for label, s in spent.items():
+        print(f"  {label:48s} {s:7.2f} s wall  ({s / epochs * 1e3:.2f} ms per epoch)")
+
+
+if __name__ == "__main__":
+    main()
