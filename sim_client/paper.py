@@ -37,13 +37,14 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from app.domain.model import Worker, WorkerKind
 from app.domain.params import PRESETS, Scenario
+from app.domain.semantics import SEMANTICS
 from app.policies.base import Policy
 from app.policies.registry import BENCHMARK_POLICIES, make_policy
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "models"
 BOUND = "bound"
-BOUND_VERSION = "lp-v1"
+BOUND_VERSION = "lp-v2"
 BEGIN = "<!-- paper:begin -->"
 END = "<!-- paper:end -->"
 
@@ -127,10 +128,22 @@ class PaperConfig:
     time_limit_s: float = 1.0
     bound: bool = True
     models_dir: Path = MODELS_DIR
+    #: floor rules (app/domain/semantics.py): "project" (default) or "authors"
+    semantics: str = "project"
+
+    def scenario(self, name: str) -> Scenario:
+        """The preset ``name`` under this run's semantics."""
+        return scenario_of(name, self.semantics)
 
     def model(self, scenario: str) -> Path | None:
         p = self.models_dir / f"neuradp-{scenario}.pt"
         return p if p.exists() else None
+
+
+def scenario_of(name: str, semantics: str = "project") -> Scenario:
+    """A paper scenario (a preset) played under ``semantics``."""
+    sc = PRESETS[name]
+    return sc if semantics == "project" else sc.replace(semantics=semantics)
 
 
 def parse_list(spec: str, allowed: Sequence[str], what: str) -> list[str]:
@@ -164,14 +177,14 @@ _POLICIES: dict[tuple[str, str, str | None, float], Policy] = {}
 def _source(sc: Scenario, seed: int, days: int) -> Any:
     from sim_client.replay import DaySource, ReplaySpec
 
-    key = (sc.name, seed)
+    key = (repr(sc), seed)
     if key not in _SOURCES or _SOURCES[key].spec.days < days:
         _SOURCES[key] = DaySource(ReplaySpec(scenario=sc, policies=[], days=days, seed=seed))
     return _SOURCES[key]
 
 
 def _policy(name: str, sc: Scenario, model: Path | None, time_limit_s: float) -> Policy:
-    key = (sc.name, name, str(model) if model else None, time_limit_s)
+    key = (repr(sc), name, str(model) if model else None, time_limit_s)
     if key not in _POLICIES:
         if name == "neuradp":
             _POLICIES[key] = make_policy(name, model_path=model, scenario=sc, time_limit_s=time_limit_s)
@@ -194,12 +207,14 @@ def _series_recorder() -> tuple[dict[str, list], Callable[[int, int, int, Sequen
     return series, record
 
 
-def run_task(task: Task, seed: int, days: int, time_limit_s: float, model: str | None) -> dict[str, Any]:
+def run_task(
+    task: Task, seed: int, days: int, time_limit_s: float, model: str | None, semantics: str = "project"
+) -> dict[str, Any]:
     """Simulate (or bound) one scenario-day; the dict is what the results database stores."""
     from sim_client.bound import day_bound
     from sim_client.simulator import simulate_day
 
-    sc = PRESETS[task.scenario]
+    sc = scenario_of(task.scenario, semantics)
     src = _source(sc, seed, days)
     day, epochs, fleet = src.day(task.day)
     if task.policy == BOUND:
@@ -227,16 +242,16 @@ def _pool_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
 
 
-def _pool_task(args: tuple[Task, int, int, float, str | None]) -> tuple[Task, dict[str, Any]]:
+def _pool_task(args: tuple[Task, int, int, float, str | None, str]) -> tuple[Task, dict[str, Any]]:
     return args[0], run_task(*args)
 
 
 def run_tasks(tasks: Sequence[Task], cfg: PaperConfig) -> Iterator[tuple[Task, dict[str, Any]]]:
     """Yield each task's result as it finishes (any order with ``jobs > 1``)."""
 
-    def args(t: Task) -> tuple[Task, int, int, float, str | None]:
+    def args(t: Task) -> tuple[Task, int, int, float, str | None, str]:
         m = cfg.model(t.scenario) if t.policy == "neuradp" else None
-        return (t, cfg.seed, cfg.days, cfg.time_limit_s, str(m) if m else None)
+        return (t, cfg.seed, cfg.days, cfg.time_limit_s, str(m) if m else None, cfg.semantics)
 
     if cfg.jobs <= 1 or len(tasks) <= 1:
         for t in tasks:
@@ -257,7 +272,7 @@ def run_tasks(tasks: Sequence[Task], cfg: PaperConfig) -> Iterator[tuple[Task, d
 # ---------------------------------------------------------------------- the database
 def paper_key(cfg: PaperConfig, scenario: str, policy: str, model_version: str | None) -> dict[str, Any]:
     """What identifies a run's days as reusable: same inputs, same policy, same model."""
-    key: dict[str, Any] = {"scenario": PRESETS[scenario].to_dict(), "policy": policy, "seed": cfg.seed}
+    key: dict[str, Any] = {"scenario": cfg.scenario(scenario).to_dict(), "policy": policy, "seed": cfg.seed}
     if policy == BOUND:
         key["bound"] = BOUND_VERSION
     else:
@@ -349,7 +364,7 @@ def run_paper(
             kind="replay",
             policy=p,
             scenario_name=s,
-            scenario=PRESETS[s].to_dict(),
+            scenario=cfg.scenario(s).to_dict(),
             seed=cfg.seed,
             days=missing,
             model_version=keys[(s, p)].get("model"),
@@ -383,6 +398,9 @@ def run_paper(
                 bar.update(task_id, advance=1, info=f"{t.scenario} {t.policy} day {t.day}: {res['filled']}/{res['seen']}")
     except KeyboardInterrupt:
         status = "interrupted"
+    except BaseException:
+        status = "failed"
+        raise
     finally:
         for rid in run_ids.values():
             store.finish_run(rid, status)
@@ -458,7 +476,7 @@ def scenario_table(res: PaperResult, s: str) -> list[str]:
         gap = "-" if bound is None or bound.filled <= 0 else f"{100.0 * (bound.filled - c.filled) / bound.filled:.2f}"
         lines.append(
             f"| {p} | {c.filled:,.2f} ± {c.sd:.2f} | {_f(pf)} | {inc} | {paper_inc} | {_f(c.delivery)} | "
-            f"{_f(PAPER_DELIVERY.get(p) if s == 'baseline' else None)} | {_f(c.battery)} | "
+            f"{_f(PAPER_DELIVERY.get(p) if s == 'baseline' else None)} | {_f(c.battery if sc.agvs else None)} | "
             f"{_f(PAPER_BATTERY.get(p) if s == 'baseline' else None)} | {gap} |"
         )
     seen = next((c.seen for c in [*cells.values(), bound] if c is not None), None)
@@ -502,17 +520,48 @@ def summary_table(res: PaperResult) -> list[str]:
     return lines
 
 
-def render(res: PaperResult, figures: Sequence[Path], command: str) -> str:
-    """The Markdown of the marked section."""
+def cost_table(res: PaperResult) -> list[str]:
+    """Seconds per scenario-day (the stored ``wall_s`` of each day, one process), to size a longer run."""
+    n = res.cfg.days
+    names = [*res.cfg.policies, *([BOUND] if res.cfg.bound else [])]
+    lines = [
+        "### Cost per scenario-day",
+        "",
+        "Wall seconds of one simulated day (or one bound LP), as each day recorded it in its own process; "
+        "the sum over policies is one scenario-day of this command with `--jobs 1`.",
+        "",
+        "| policy | days | mean s | max s |",
+        "|---|---|---|---|",
+    ]
+    total = 0.0
+    for p in names:
+        walls = [
+            float(d[i]["wall_s"])
+            for (s, q), d in res.days.items()
+            if q == p
+            for i in range(n)
+            if i in d and d[i].get("wall_s") is not None
+        ]
+        if walls:
+            total += statistics.fmean(walls)
+            lines.append(f"| {p} | {len(walls)} | {statistics.fmean(walls):.2f} | {max(walls):.2f} |")
+    lines += ["", f"One scenario-day, every policy above: about {total:.0f} s."]
+    return lines
+
+
+def render(res: PaperResult, figures: Sequence[Path], command: str, code: str | None = None) -> str:
+    """The Markdown of the marked section (``code``: the code version, default: now)."""
     cfg = res.cfg
     from app.version import code_version
+
+    code = code or code_version()
 
     lines = [
         BEGIN,
         "## The paper's tables (written by `sim_client paper`)",
         "",
-        f"Generated by `{command}` (code {code_version()}): test days 0–{cfg.days - 1} ({cfg.days} a scenario), "
-        f"order seed {cfg.seed}, generated fleets, ILP time limit {cfg.time_limit_s:g} s, policies called in-process. "
+        f"Generated by `{command}` (code {code}): test days 0–{cfg.days - 1} ({cfg.days} a scenario), "
+        f"order seed {cfg.seed}, generated fleets, `{cfg.semantics}` semantics, ILP time limit {cfg.time_limit_s:g} s, policies called in-process. "
         "Orders filled = delivered by their deadline. \"% incr. vs Myopic-ILP\" = (policy − Myopic-ILP) / orders seen × 100, "
         f"the paper's definition (its figures use its {PAPER_SEEN:,.2f} orders seen). \"Gap to bound\" = "
         "(upper bound − filled) / upper bound × 100, with the upper bound of `sim_client/bound.py` (an LP relaxation of "
@@ -527,6 +576,7 @@ def render(res: PaperResult, figures: Sequence[Path], command: str) -> str:
     ]
     for s in cfg.scenarios:
         lines += [*scenario_table(res, s), ""]
+    lines += [*cost_table(res), ""]
     if figures:
         lines += ["### Figures", ""]
         for f in figures:
@@ -594,7 +644,7 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
     for i, s in enumerate(cfg.scenarios):
         b = cell(res.days.get((s, BOUND), {}), n)
         if b is not None:
-            ax.hlines(b.filled, i - 0.42, i + 0.42, colors="grey", linestyles="dashed", label="upper bound" if i == 0 else None)
+            ax.hlines(b.filled, i - 0.42, i + 0.42, colors="grey", linestyles="dashed", label="upper bound" if i == 0 else "_nolegend_")
     ax.set_xticks(range(len(cfg.scenarios)), cfg.scenarios, rotation=25, ha="right")
     ax.set_ylabel(f"orders filled per day (mean of {n} test day(s))")
     lows = [c.filled for (s, p), d in res.days.items() if p != BOUND and (c := cell(d, n)) is not None]
@@ -605,41 +655,50 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
     fig.tight_layout()
     made.append(_save(fig, out_dir / "orders_filled.png"))
 
-    # 2. fill rate and AGV battery over the day (mean over the test days), first scenario with series
+    # 2. orders seen and filled per hour, and the AGVs' mean battery, over the day (mean over the test days)
     s0 = next((s for s in cfg.scenarios if any(_series(res, s, p, n) for p in pols)), None)
     if s0 is not None:
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+        per_hour = 60.0 / PRESETS[s0].epoch_minutes
+        seen_drawn = False
         for j, p in enumerate(pols):
             ser = _series(res, s0, p, n)
             if not ser:
                 continue
             seen = [statistics.fmean(x) for x in zip(*(d["seen"] for d in ser), strict=False)]
             filled = [statistics.fmean(x) for x in zip(*(d["filled"] for d in ser), strict=False)]
-            hours = [(e + 1) * PRESETS[s0].epoch_minutes / 60 for e in range(len(seen))]
-            win = max(1, round(60 / PRESETS[s0].epoch_minutes))  # a one-hour moving window
-            rate = [
-                100.0 * sum(filled[max(0, e - win + 1) : e + 1]) / max(1e-9, sum(seen[max(0, e - win + 1) : e + 1]))
-                for e in range(len(seen))
+            hours = [(e + 0.5) / per_hour for e in range(len(seen))]
+            win = max(1, round(per_hour))  # a one-hour moving sum, centred
+            half = win // 2
+
+            def hourly(xs: list[float], w: int = win, hw: int = half) -> list[float]:
+                return [sum(xs[max(0, e - hw) : e - hw + w]) * w / len(xs[max(0, e - hw) : e - hw + w]) for e in range(len(xs))]
+
+            if not seen_drawn:
+                a1.plot(hours, hourly(seen), color="black", lw=1.5, label="orders seen")
+                seen_drawn = True
+            a1.plot(hours, hourly(filled), label=p, color=colors(j % 10), lw=1.2)
+            bat = [
+                statistics.fmean(v for v in x if v is not None) if any(v is not None for v in x) else math.nan
+                for x in zip(*(d["agv_battery"] for d in ser), strict=False)
             ]
-            a1.plot(hours, rate, label=p, color=colors(j % 10), lw=1.2)
-            bat = [statistics.fmean(v for v in x if v is not None) if any(v is not None for v in x) else math.nan
-                   for x in zip(*(d["agv_battery"] for d in ser), strict=False)]
             if any(not math.isnan(b) for b in bat):
                 a2.plot(hours, bat, label=p, color=colors(j % 10), lw=1.2)
-        a1.set_ylabel("filled / seen, last hour (%)")
-        a1.set_title(f"{s0}: fill and AGV battery over the day (mean of {n} test day(s))")
-        a1.legend(ncol=4, fontsize=8)
+        a1.set_ylabel("orders per hour")
+        a1.set_title(f"{s0}: orders seen and filled (delivered) per hour, AGV battery (mean of {n} test day(s))")
+        a1.legend(ncol=5, fontsize=8)
         a2.set_ylabel("mean AGV battery (%)")
         a2.set_xlabel("hour of the day")
+        a2.set_xlim(0, 24)
         fig.tight_layout()
         made.append(_save(fig, out_dir / "day_profile.png"))
 
     # 3. training curves from the models' metadata
     metas = []
     for s in cfg.scenarios:
-        p = cfg.models_dir / f"neuradp-{s}.json"
+        meta_path = cfg.models_dir / f"neuradp-{s}.json"
         try:
-            m = json.loads(p.read_text())
+            m = json.loads(meta_path.read_text())
         except (OSError, ValueError):
             continue
         if m.get("eval_history"):
@@ -690,6 +749,7 @@ def paper(
     seed: Annotated[int, typer.Option(help="order generator seed")] = 0,
     time_limit: Annotated[float, typer.Option(min=0.001, help="ILP time limit per epoch, seconds")] = 1.0,
     no_bound: Annotated[bool, typer.Option("--no-bound", help="skip the upper bound")] = False,
+    semantics: Annotated[str, typer.Option(help="floor rules: project (default) or authors (the authors' simulator)")] = "project",
 ) -> None:
     """Replay every paper scenario x policy, compute the bound, write the tables and draw the figures (resumable)."""
     from sim_client.cli import fail
@@ -706,7 +766,10 @@ def paper(
             figures=figures,
             time_limit_s=time_limit,
             bound=not no_bound,
+            semantics=semantics,
         )
+        if semantics not in SEMANTICS:
+            raise PaperError(f"--semantics: unknown semantics {semantics!r}; use {', '.join(SEMANTICS)}")
         if out.exists() and not out.is_file():
             raise PaperError(f"--out {out}: not a file")
         if not out.parent.is_dir():
@@ -715,8 +778,22 @@ def paper(
             raise PaperError(f"--figures {figures}: not a folder")
     except PaperError as exc:
         fail(str(exc))
-    for s in sorted(s for s in cfg.scenarios if "neuradp" in cfg.policies and cfg.model(s) is None):
-        err.print(f"note: no NeurADP model for {s} ({model_path(s).relative_to(REPO_ROOT)}): its cells read 'no model'")
+    try:
+        from app.db.results import ResultsStore
+
+        ResultsStore(db).list_runs(limit=1)
+    except Exception as exc:  # an unusable --db URL is a user error
+        fail(f"results database {db or 'default'}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
+    missing = [s for s in cfg.scenarios if "neuradp" in cfg.policies and cfg.model(s) is None]
+    if missing:
+        err.print(
+            f"note: no NeurADP model (models/neuradp-<scenario>.pt) for {', '.join(missing)}: their NeurADP cells read 'no model'",
+            soft_wrap=True,
+            highlight=False,
+        )
+    from app.version import code_version
+
+    code = code_version()  # before this command writes its figures and tables into the tree
     try:
         res = run_paper(cfg, progress=True)
     except Exception as exc:  # an unusable --db URL, an unreadable model
@@ -726,7 +803,7 @@ def paper(
         raise typer.Exit(130)
     made = draw_figures(res, cfg.figures) if cfg.figures is not None else []
     command = "sim_client paper " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "sim_client paper"
-    write_section(cfg.out, render(res, made, command))
+    write_section(cfg.out, render(res, made, command, code))
     n_sim = len(res.simulated)
     err.print(
         f"{n_sim} scenario-day(s) simulated in {res.wall_s:.0f} s"

@@ -129,14 +129,19 @@ def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
             from sim_client.transports import EmbeddedService, make_dispatcher
 
             opts = {k: v for k, v in spec.policy_kwargs.get(policy, {}).items() if k in ("time_limit_s", "model_path")}
+            settings: dict[str, Any] | None = None
             if "model_path" in opts:
-                opts["model"] = opts.pop("model_path")
-            if spec.transport == "embedded":
+                path = Path(opts.pop("model_path"))
+                if spec.transport == "embedded":  # the in-process service serves exactly this model file
+                    settings = {"model_path": str(path.resolve())}
+                else:  # a remote service looks the file's name up in its own model folder (DISPATCH_MODEL_PATH)
+                    opts["model"] = path.name
+            if spec.transport == "embedded" and settings is None:
                 if _EMBEDDED is None:
                     _EMBEDDED = EmbeddedService()
                 _DISPATCHERS[key] = _EMBEDDED.dispatcher(policy, policy_options=opts or None)
-            else:
-                _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None)
+            else:  # http, or an embedded service of its own serving a model file given by path
+                _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None, settings=settings)
     return _DISPATCHERS[key]
 
 
