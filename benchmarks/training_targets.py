@@ -4,6 +4,7 @@ Fills a replay buffer with ``--days`` baseline training days (no learning), then
 target computation of ``--steps`` batches of ``--batch`` experiences sampled from it, three ways:
 
 * ``ilp``: the old trainer's rule, one CP-SAT solve per sampled experience per step;
+* ``batched``: the same ILPs as one CP-SAT model per step (independent blocks);
 * ``fast``: the joint choice from the per-worker maxima when no two workers' best batches
   share an order (exact), the ILP otherwise;
 * ``cached``: ``fast`` + targets cached until the next hard target-network copy (every 288 steps).
@@ -58,6 +59,27 @@ def main() -> None:
             rows = chosen_rows(e.cands, res)
             _ = e.cands.immediate[rows] + tr.cfg.gamma * v[rows]
 
+    def batched_targets(idx: np.ndarray) -> None:
+        """All sampled experiences' ILPs as one CP-SAT model (independent blocks, order indices offset)."""
+        from app.policies.ilp import WorkerChoices
+
+        workers: list[WorkerChoices] = []
+        spans = []
+        off = 0
+        for i in idx:
+            e = tr.buffer.items[int(i)]
+            if e.cands is None:
+                continue
+            v = value_of(torch_net, e.cands.nodes, e.cands.floats)
+            wcs = worker_choices(e.cands, v, tr.cfg.gamma)
+            n_orders = 1 + max((o for wc in wcs for b in wc.batches for o in b), default=-1)
+            for wc in wcs:
+                workers.append(WorkerChoices([tuple(o + off for o in b) for b in wc.batches], wc.batch_scores,
+                                             wc.hold_score, wc.charge_score, wc.hold_allowed))
+            spans.append(len(wcs))
+            off += n_orders
+        solve_assignment(workers, time_limit_s=1.0)
+
     def run(mode: str) -> tuple[list[float], float, float]:
         ms: list[float] = []
         tr.state.targets = tr.state.targets_cached = tr.state.targets_solved = 0
@@ -66,6 +88,8 @@ def main() -> None:
             t = time.perf_counter()
             if mode == "ilp":
                 ilp_targets(idx)
+            elif mode == "batched":
+                batched_targets(idx)
             else:
                 tr.targets(idx)
                 if mode == "fast":
@@ -76,9 +100,9 @@ def main() -> None:
         return ms, s.targets_solved / computed, s.targets_cached / max(1, s.targets)
 
     print(f"{'mode':8} {'median ms/step':>15} {'p90 ms/step':>12} {'ILP share':>10} {'cache share':>12}")
-    for mode in ("ilp", "fast", "cached"):
+    for mode in ("ilp", "batched", "fast", "cached"):
         ms, solved, cached = run(mode)
-        ilp = "1.00" if mode == "ilp" else f"{solved:.2f}"
+        ilp = "1.00" if mode in ("ilp", "batched") else f"{solved:.2f}"
         print(f"{mode:8} {statistics.median(ms):15.1f} {np.percentile(ms, 90):12.1f} {ilp:>10} {cached:12.2f}")
 
 

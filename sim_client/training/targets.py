@@ -13,16 +13,19 @@ target 0 for every worker.
 The joint choice is cheap when the ILP separates: if every worker's own best action uses
 orders no other worker's best action uses, those per-worker maxima are the ILP's optimum
 (their sum bounds every joint answer from above and is attained), so the solver runs only
-when two workers' best batches share an order.
+when two workers' best batches share an order; the epochs of one gradient step that need it
+are solved as one CP-SAT model (:func:`joint_best_rows_many`).
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
-from app.policies.ilp import solve_assignment
-from app.policies.neuradp.features import KIND_HOLD, Candidates
+from app.policies.ilp import WorkerChoices, solve_assignment
+from app.policies.neuradp.features import KIND_ASSIGN, KIND_HOLD, Candidates
 from app.policies.neuradp.policy import chosen_rows, worker_choices
 
 
@@ -35,27 +38,60 @@ def per_worker_best(cands: Candidates, coef: np.ndarray) -> np.ndarray:
     return np.array([int(bounds[w]) + int(np.argmax(coef[bounds[w] : bounds[w + 1]])) for w in range(n_w)], dtype=np.int64)
 
 
-def joint_best_rows(cands: Candidates, values: np.ndarray, gamma: float, *, time_limit_s: float = 1.0) -> tuple[np.ndarray, bool]:
-    """Rows of the ILP's best joint action on ``immediate + gamma * values``; also whether the solver ran."""
-    coef = cands.immediate + gamma * values
-    rows = per_worker_best(cands, coef)
+def separable_rows(cands: Candidates, values: np.ndarray, gamma: float) -> np.ndarray | None:
+    """The per-worker best rows when no two of them share an order (then they are the ILP optimum), else None."""
+    rows = per_worker_best(cands, cands.immediate + gamma * values)
     used: set[int] = set()
-    clash = False
     for w, r in enumerate(rows):
-        if cands.batch[r] < 0:
+        if cands.kind[r] != KIND_ASSIGN:
             continue
         j = int(r - np.searchsorted(cands.worker, w))  # assign rows come first, in batch order
         for o in cands.order_sets[w][j]:
             if o in used:
-                clash = True
-                break
+                return None
             used.add(int(o))
-        if clash:
-            break
-    if not clash:
+    return rows
+
+
+def joint_best_rows(cands: Candidates, values: np.ndarray, gamma: float, *, time_limit_s: float = 1.0) -> tuple[np.ndarray, bool]:
+    """Rows of the ILP's best joint action on ``immediate + gamma * values``; also whether the solver ran."""
+    rows = separable_rows(cands, values, gamma)
+    if rows is not None:
         return rows, False
     res = solve_assignment(worker_choices(cands, values, gamma), time_limit_s=time_limit_s)
     return chosen_rows(cands, res), True
+
+
+def joint_best_rows_many(
+    items: list[tuple[Candidates, np.ndarray]], gamma: float, *, time_limit_s: float = 1.0
+) -> list[tuple[np.ndarray, bool]]:
+    """:func:`joint_best_rows` for many epochs, the non-separable ones solved as one CP-SAT model.
+
+    The epochs' ILPs share no variable or constraint (order indices are offset per epoch), so
+    the joint optimum is each epoch's optimum; one model saves the solver's per-call set-up.
+    """
+    out: list[tuple[np.ndarray, bool] | None] = [None] * len(items)
+    workers: list[WorkerChoices] = []
+    spans: list[tuple[int, int, int]] = []
+    off = 0
+    for k, (c, v) in enumerate(items):
+        rows = separable_rows(c, v, gamma)
+        if rows is not None:
+            out[k] = (rows, False)
+            continue
+        first = len(workers)
+        n_orders = 0
+        for wc in worker_choices(c, v, gamma):
+            batches = [tuple(int(o) + off for o in b) for b in wc.batches]
+            n_orders = max(n_orders, 1 + max((int(o) for b in wc.batches for o in b), default=-1))
+            workers.append(dataclasses.replace(wc, batches=batches))
+        spans.append((k, first, len(workers)))
+        off += n_orders
+    if spans:
+        res = solve_assignment(workers, time_limit_s=time_limit_s)
+        for k, lo, hi in spans:
+            out[k] = (chosen_rows(items[k][0], dataclasses.replace(res, choices=res.choices[lo:hi])), True)
+    return [o for o in out if o is not None]
 
 
 def td_target(

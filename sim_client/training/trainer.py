@@ -54,7 +54,7 @@ from sim_client.simulator import simulate_day
 from sim_client.training.config import TrainConfig
 from sim_client.training.days import TrainingDays
 from sim_client.training.replay import Experience, ReplayBuffer
-from sim_client.training.targets import hard_update, soft_update, td_target
+from sim_client.training.targets import hard_update, joint_best_rows_many, soft_update
 
 
 def _cat(arrs: list[np.ndarray]) -> torch.Tensor:
@@ -160,12 +160,18 @@ class Trainer:
             v_t = value_of(self.target, nodes, floats)
             v_c = value_of(self.net.eval(), nodes, floats) if cfg.double_q else v_t
             off = 0
+            items: list[tuple[Candidates, np.ndarray]] = []
+            evals: list[np.ndarray] = []
             for k in todo:
                 c = exps[k].cands
                 assert c is not None
                 sl = slice(off, off + len(c))
                 off += len(c)
-                y, solved = td_target(c, len(exps[k].prev_nodes), v_c[sl], v_t[sl], cfg.gamma, time_limit_s=cfg.ilp_time_limit_s)
+                items.append((c, v_c[sl]))
+                evals.append(v_t[sl])
+            chosen = joint_best_rows_many(items, cfg.gamma, time_limit_s=cfg.ilp_time_limit_s)
+            for k, (c, _), v_e, (rows, solved) in zip(todo, items, evals, chosen, strict=True):
+                y = (c.immediate[rows] + cfg.gamma * v_e[rows]).astype(np.float32)
                 self.state.targets_solved += int(solved)
                 out[k] = y
                 if self.caches_targets:

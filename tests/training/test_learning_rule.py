@@ -210,3 +210,16 @@ def test_joint_choice_never_holds_a_worker_that_may_not_hold(tiny: Warehouse) ->
     np.testing.assert_array_equal(rows, [0, 5])
     np.testing.assert_array_equal(rows, chosen_rows(c, solve_assignment(worker_choices(c, v, 0.5))))
     np.testing.assert_allclose(td_target(c, 2, v, v, 0.5)[0], [29.0, 0.001], rtol=1e-6)
+
+
+def test_many_epochs_in_one_model_match_one_solve_each(tiny: Warehouse) -> None:
+    """Solving several epochs' ILPs as one CP-SAT model gives each epoch the rows of its own solve."""
+    from sim_client.training.targets import joint_best_rows_many
+
+    c = _cands(tiny)
+    rng = np.random.default_rng(3)
+    items = [(c, rng.normal(0.0, 40.0, size=len(c))) for _ in range(12)]
+    many = joint_best_rows_many(items, 0.5)
+    assert any(solved for _, solved in many) and not all(solved for _, solved in many)
+    for (cc, v), (rows, _) in zip(items, many, strict=True):
+        np.testing.assert_array_equal(rows, joint_best_rows(cc, v, 0.5)[0])
