@@ -180,6 +180,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         logging.basicConfig(level=cfg.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
         log.setLevel(cfg.log_level.upper())
         install_redaction()
+        # the deciding threads run Python (enumeration, model building) holding the GIL; a shorter switch
+        # interval lets the event loop take it back sooner (benchmarks/load.py: /healthz p99 and throughput)
+        sys.setswitchinterval(cfg.switch_interval_ms / 1000.0)
         url = cfg.resolved_database_url()
         engine = make_engine(url)  # applies the Alembic migrations to head
         tune_sqlite(engine)

@@ -12,6 +12,7 @@
 | ``DISPATCH_MAX_BODY_BYTES`` | ``2000000`` | requests with a larger body are refused with 413 |
 | ``DISPATCH_STREAM_QUEUE`` | ``64`` | messages buffered per WebSocket subscriber before the oldest are dropped |
 | ``DISPATCH_DECISION_THREADS`` | ``4`` | worker threads that decide epochs and build layouts (off the event loop); one epoch per warehouse at a time |
+| ``DISPATCH_SWITCH_INTERVAL_MS`` | ``1.0`` | the interpreter's thread switch interval (Python's default: 5): how long a deciding thread may keep the GIL while the event loop waits for it |
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(2_000_000, gt=0)
     stream_queue: int = Field(64, gt=0)
     decision_threads: int = Field(4, ge=1, le=64)
+    switch_interval_ms: float = Field(1.0, gt=0, le=100)
 
     @field_validator("api_key")
     @classmethod
