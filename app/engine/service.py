@@ -344,10 +344,10 @@ class DispatchService:
                 last_epoch, last_hash, last_response = last
                 if inp.epoch == last_epoch:
                     if h == last_hash:
-                        encoded = self._last_json.get(warehouse_id)
-                        if encoded is None:
-                            encoded = self._last_json[warehouse_id] = encode(last_response)
-                        return last_response, encoded, True
+                        stored = self._last_json.get(warehouse_id)
+                        if stored is None:  # restored from the database at start-up
+                            stored = self._last_json[warehouse_id] = encode(last_response)
+                        return last_response, stored, True
                     raise EpochConflict(f"epoch {inp.epoch} was already answered for a different request body")
                 if inp.epoch < last_epoch:
                     raise EpochConflict(f"epoch {inp.epoch} is older than the last answered epoch {last_epoch}")
