@@ -96,7 +96,7 @@ async def create_warehouse(body: WarehouseCreate, service: ServiceDep) -> Wareho
 async def get_layout(warehouse_id: WarehouseId, service: ServiceDep) -> LayoutOut:
     """The warehouse's graph (nodes with kinds, edges with lengths) and the travel parameters a WMS needs
     to follow the answers: minutes per edge unit per worker kind, battery drain and charge rates."""
-    eng = service.get(warehouse_id)
+    eng = await service.fresh(warehouse_id)
     lay, sc = eng.wh.layout, eng.wh.scenario
     return LayoutOut(
         warehouse_id=warehouse_id,
@@ -114,14 +114,14 @@ async def get_layout(warehouse_id: WarehouseId, service: ServiceDep) -> LayoutOu
 @api.get("/warehouses", response_model=WarehouseList, tags=["warehouses"])
 async def list_warehouses(service: ServiceDep, offset: int = Offset, limit: int = Limit) -> WarehouseList:
     """Every served warehouse (paged)."""
-    engines = list(service.engines.values())
+    engines = list((await service.refresh_all()).values())
     return WarehouseList(items=[warehouse_out(e) for e in engines[offset : offset + limit]], total=len(engines), offset=offset, limit=limit)
 
 
 @api.get("/warehouses/{warehouse_id}", response_model=WarehouseOut, tags=["warehouses"])
 async def get_warehouse(warehouse_id: WarehouseId, service: ServiceDep) -> WarehouseOut:
     """One warehouse's configuration and progress."""
-    return warehouse_out(service.get(warehouse_id))
+    return warehouse_out(await service.fresh(warehouse_id))
 
 
 @api.delete("/warehouses/{warehouse_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["warehouses"])
@@ -134,29 +134,32 @@ async def delete_warehouse(warehouse_id: WarehouseId, service: ServiceDep, reque
 
 
 # ---------------------------------------------------------------------- epochs
-async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep) -> Response:
+Explain = Query(False, description="add `explanation`: per worker the chosen action's immediate and value terms and its best alternatives; why each unassigned order was left")
+
+
+async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, explain: bool = False) -> Response:
     # the answer is encoded in the decision pool (the engine's dict, checked by the engine and by the
     # schema tests), so the event loop does no per-epoch validation or encoding work
-    encoded, replayed = await service.post_epoch_json(warehouse_id, body.model_dump(mode="json"), body.to_input())
+    encoded, replayed = await service.post_epoch_json(warehouse_id, body.model_dump(mode="json"), body.to_input(), explain=explain)
     return Response(encoded, media_type="application/json", headers={"Idempotent-Replayed": "true" if replayed else "false"})
 
 
 @api.post("/warehouses/{warehouse_id}/epoch", response_model=EpochResponse, tags=["epochs"])
-async def post_epoch(warehouse_id: WarehouseId, body: EpochRequest, service: ServiceDep) -> Response:
+async def post_epoch(warehouse_id: WarehouseId, body: EpochRequest, service: ServiceDep, explain: bool = Explain) -> Response:
     """Answer one decision epoch: new orders + worker telemetry in, one decision per worker out."""
-    return await _epoch(warehouse_id, body, service)
+    return await _epoch(warehouse_id, body, service, explain)
 
 
 @default_epoch.post("/epoch", response_model=EpochResponse)
-async def post_default_epoch(body: EpochRequest, service: ServiceDep, settings: SettingsDep) -> Response:
+async def post_default_epoch(body: EpochRequest, service: ServiceDep, settings: SettingsDep, explain: bool = Explain) -> Response:
     """``POST /v1/warehouses/{DISPATCH_DEFAULT_WAREHOUSE_ID}/epoch``."""
-    return await _epoch(settings.default_warehouse_id, body, service)
+    return await _epoch(settings.default_warehouse_id, body, service, explain)
 
 
 @api.get("/warehouses/{warehouse_id}/state", tags=["reads"])
 async def get_state(warehouse_id: WarehouseId, service: ServiceDep) -> dict[str, Any]:
     """Workers (position, battery, route with ETAs) and open orders after the last epoch."""
-    return service.get(warehouse_id).snapshot()
+    return (await service.fresh(warehouse_id)).snapshot()
 
 
 @api.get("/warehouses/{warehouse_id}/epochs", response_model=EpochPage, tags=["reads"])
@@ -181,7 +184,7 @@ async def get_epoch(warehouse_id: WarehouseId, epoch: EpochIndex, service: Servi
 @api.get("/warehouses/{warehouse_id}/metrics", response_model=Metrics, tags=["reads"])
 async def get_metrics(warehouse_id: WarehouseId, service: ServiceDep) -> Metrics:
     """Orders seen, assigned, delivered, on time; delivery times; AGV battery and charging; solve times."""
-    eng = service.get(warehouse_id)
+    eng = await service.fresh(warehouse_id)
     figures = await service.read(lambda s: repo.metrics(s, warehouse_id=warehouse_id))
     agvs = [w for w in eng.state.workers if w.kind is WorkerKind.AGV]
     return Metrics(
@@ -206,7 +209,9 @@ async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
         await websocket.close(code=1008, reason="missing API key" if supplied is None else "invalid API key")
         return
     service = app.state.service
-    if warehouse_id not in service.engines:
+    try:
+        await service.fresh(warehouse_id)  # it may have been created by another replica
+    except NotFound:
         # a close code needs an open socket: accept, then close with 4404 (the WebSocket's 404)
         await websocket.accept()
         await websocket.close(code=4404, reason="unknown warehouse")
