@@ -34,6 +34,7 @@ class Settings(BaseSettings):
     log_format: Literal["auto", "json", "text"] = "auto"
     metrics_require_key: bool = True
     decision_threads: int = Field(4, ge=1, le=64)
+    switch_interval_ms: float = Field(1.0, gt=0, le=100)
 
     @field_validator("api_key")
     @classmethod
