@@ -19,6 +19,7 @@ part by default), shifted to start at minute 0, so a run takes a minute or two.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import socket
 import subprocess
@@ -28,6 +29,7 @@ import threading
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import httpx
 
@@ -83,27 +85,48 @@ def start_server(db: Path, threads: int) -> tuple[subprocess.Popen[bytes], str]:
     raise SystemExit("error: uvicorn did not become ready")
 
 
-class Prober(threading.Thread):
-    """Asks /healthz every ``every_s`` seconds and records each answer's latency."""
+def _probe(url: str, every_s: float, go: Any, stop: Any, out: Any) -> None:
+    """The prober's process: wait for ``go``, then ask /healthz every ``every_s`` until ``stop``."""
+    latencies: list[float] = []
+    failures = 0
+    go.wait()
+    with httpx.Client(base_url=url, timeout=10) as c:
+        while not stop.is_set():
+            t = time.perf_counter()
+            try:
+                ok = c.get("/healthz").status_code == 200
+            except httpx.HTTPError:
+                ok = False
+            latencies.append((time.perf_counter() - t) * 1000.0)
+            failures += not ok
+            stop.wait(every_s)
+    out.put((latencies, failures))
+
+
+class Prober:
+    """Asks /healthz every ``every_s`` seconds from a process of its own and records each answer's latency.
+
+    A process, not a thread: a thread would share the load generator's interpreter lock with
+    the 20 client threads, and its latencies would measure the client's contention, not the
+    service's. Started (forked) before the client threads exist; ``begin()`` starts probing.
+    """
 
     def __init__(self, url: str, every_s: float) -> None:
-        super().__init__(daemon=True)
-        self.url, self.every_s = url, every_s
+        ctx = multiprocessing.get_context("fork")
+        self._go, self._stop, self._out = ctx.Event(), ctx.Event(), ctx.Queue()
+        self._proc = ctx.Process(target=_probe, args=(url, every_s, self._go, self._stop, self._out), daemon=True)
+        self._proc.start()
         self.latencies_ms: list[float] = []
         self.failures = 0
-        self.stop = threading.Event()
 
-    def run(self) -> None:
-        with httpx.Client(base_url=self.url, timeout=10) as c:
-            while not self.stop.is_set():
-                t = time.perf_counter()
-                try:
-                    ok = c.get("/healthz").status_code == 200
-                except httpx.HTTPError:
-                    ok = False
-                self.latencies_ms.append((time.perf_counter() - t) * 1000.0)
-                self.failures += not ok
-                self.stop.wait(self.every_s)
+    def begin(self) -> None:
+        self._go.set()
+
+    def finish(self) -> None:
+        self._go.set()
+        self._stop.set()
+        self.latencies_ms, self.failures = self._out.get(timeout=60)
+        self._proc.join(timeout=10)
 
 
 def window(day: list, start: int, count: int, dt: float) -> list:
@@ -131,18 +154,17 @@ def run_wave(url: str, policy: str, sc, n: int, seed: int, probe_s: float, start
             errors.append(f"warehouse {i}: {type(exc).__name__}: {exc}")
             start.abort()
 
+    prober = Prober(url, probe_s)  # forked before any client thread exists
     threads = [threading.Thread(target=one, args=(i,)) for i in range(n)]
     for t in threads:
         t.start()
-    prober = Prober(url, probe_s)
     start.wait()
     t0 = time.perf_counter()
-    prober.start()
+    prober.begin()
     for t in threads:
         t.join()
     wall = time.perf_counter() - t0
-    prober.stop.set()
-    prober.join()
+    prober.finish()
     if errors:
         raise SystemExit("error: " + "; ".join(errors[:3]))
     flat = [x for lat in latencies for x in lat]
