@@ -28,7 +28,8 @@ from __future__ import annotations
 
 import threading
 import time as _time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -142,6 +143,12 @@ class PolicyBox:
     def decide(self, state: EpochState) -> Decision:
         with self.lock:
             return self.policy.decide(state)
+
+    @contextmanager
+    def borrow(self) -> Iterator[Policy]:
+        """A policy instance for this thread alone while the block runs (no other decision uses it meanwhile)."""
+        with self.lock:
+            yield self.policy
 
 
 class WarehouseEngine:
@@ -320,8 +327,9 @@ class WarehouseEngine:
         if explain:
             from app.engine.explain import explain_epoch
 
-            with self.policy.lock:
-                explanation = explain_epoch(self._fallback if fallback_reason else self.policy.policy, state, actions, decision)
+            # an instance of its own: a pooled policy's instances decide other warehouses' epochs meanwhile
+            with self.policy.borrow() as policy:
+                explanation = explain_epoch(self._fallback if fallback_reason else policy, state, actions, decision)
 
         planned: list[Worker] = []
         decisions = []

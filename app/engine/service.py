@@ -32,6 +32,7 @@ policy do not wait for each other.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import hashlib
 import json
@@ -39,7 +40,7 @@ import logging
 import re
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, TypeVar
@@ -147,9 +148,15 @@ class PolicyPool(PolicyBox):
             raise
 
     def decide(self, state: EpochState) -> Decision:
+        with self.borrow() as policy:
+            return policy.decide(state)
+
+    @contextlib.contextmanager
+    def borrow(self) -> Iterator[Policy]:
+        """A free instance for this thread alone while the block runs (the explanation's recomputation uses it)."""
         policy = self._take()
         try:
-            return policy.decide(state)
+            yield policy
         finally:
             with self._cond:
                 self._free.append(policy)
