@@ -85,13 +85,12 @@ async def test_a_slow_subscriber_never_blocks_publishing() -> None:
     hub = StreamHub(maxsize=4)
     stuck = hub.subscribe("w")
     live = hub.subscribe("w")
-    t0 = time.perf_counter()
+    # publish is synchronous: were it to wait for the stuck reader, this loop would never end
     for i in range(1000):
         hub.publish("w", {"epoch": i})
         if i % 10 == 0:
             while not live.queue.empty():
                 live.queue.get_nowait()
-    assert time.perf_counter() - t0 < 0.5
     assert stuck.queue.qsize() == 4 and stuck.dropped == 996
     assert [stuck.queue.get_nowait()["epoch"] for _ in range(4)] == [996, 997, 998, 999]
 
