@@ -155,8 +155,8 @@ def replay_cmd(
         str | None,
         typer.Option(help="how the floor is played: project (default) or authors (the authors' simulator); overrides the scenario's"),
     ] = None,
-    seed: Annotated[int, typer.Option(help="generator seed (demand pattern); test days are day indices < 1,000,000")] = 0,
-    first_day: Annotated[int, typer.Option(min=0, max=999_999, help="index of the first test day")] = 0,
+    seed: Annotated[int, typer.Option(help="generator seed (demand pattern); test days are day indices < 500,000")] = 0,
+    first_day: Annotated[int, typer.Option(min=0, max=499_999, help="index of the first test day (test days are < 500,000)")] = 0,
     orders: Annotated[Path | None, typer.Option(help="replay recorded orders from this CSV")] = None,
     columns: Annotated[
         str | None, typer.Option(help="map CSV columns, e.g. 'epoch=slot,minute=t,pickup_node=loc'")
@@ -188,6 +188,7 @@ def replay_cmd(
 ) -> None:
     """Replay days per policy and print the paper-style comparison; every finished day is stored."""
     from sim_client.replay import (
+        TEST_DAY_LIMIT,
         ReplaySpec,
         close_dispatchers,
         day_source,
@@ -217,6 +218,8 @@ def replay_cmd(
         fail("--hold-reward is an experiment option of the direct transport (add --transport direct)")
     if ray_address and not use_ray:
         fail("--ray-address needs --ray")
+    if orders is None and first_day + days > TEST_DAY_LIMIT:
+        fail(f"--first-day {first_day} --days {days}: test days are day indices below {TEST_DAY_LIMIT:,} (from there on they are training's evaluation days)")
     kwargs: dict[str, dict[str, Any]] = {"myopic-ilp": {"time_limit_s": time_limit, "hold_reward": hold_reward}}
     kwargs["neuradp"] = {"time_limit_s": time_limit, **({"model_path": model} if model else {})}
     try:

@@ -2,9 +2,9 @@
 
 Seed convention: ``seed`` picks the order generator (arrival profile and per-epoch
 location weights: the warehouse's demand pattern); a day index picks the day. Test days
-are day indices 0..999,999 (a replay of ``--days N`` uses ``first_day .. first_day+N-1``,
+are day indices 0..499,999 (a replay of ``--days N`` uses ``first_day .. first_day+N-1``,
 default from 0); training uses day indices from 1,000,000 up and its held-out evaluation
-days start at 500,000, so training never sees a test day.
+(model selection) days start at 500,000, so training never sees a test day.
 """
 
 from __future__ import annotations
@@ -29,6 +29,8 @@ from sim_client.simulator import DayResult, simulate_day
 
 TRAIN_DAY_BASE = 1_000_000
 EVAL_DAY_BASE = 500_000
+#: generated test days are day indices below this (the evaluation days start there)
+TEST_DAY_LIMIT = EVAL_DAY_BASE
 
 #: builds the decision maker of one day: (policy name, warehouse, day) -> Policy
 DispatcherFactory = Callable[[str, Warehouse, int], Policy]

@@ -2,7 +2,7 @@
 
 Generated (the default): training day d is day index ``TRAIN_DAY_BASE + d`` of the
 scenario's order generator (seed = the demand pattern) and evaluation day k is
-``EVAL_DAY_BASE + k``; test days (0..499,999 in practice 0..N-1) are never used.
+``EVAL_DAY_BASE + k``; test days (0..499,999; in practice 0..N-1) are never used.
 
 Recorded (``--orders history.csv``, the replay's CSV formats): the file's days sorted by
 their day number; the last ``eval_days`` of them are held out for evaluation and model
@@ -21,9 +21,7 @@ from app.domain.warehouse import Warehouse
 from sim_client.arrivals import OrderGenerator
 from sim_client.fleet import generate_fleet, load_fleets
 from sim_client.orders_io import read_orders
-
-TRAIN_DAY_BASE = 1_000_000
-EVAL_DAY_BASE = 500_000
+from sim_client.replay import EVAL_DAY_BASE, TRAIN_DAY_BASE
 
 Day = tuple[int, list[list[Order]], list[Worker]]
 

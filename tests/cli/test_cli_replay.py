@@ -90,10 +90,11 @@ def test_replay_reads_recorded_orders_with_wms_column_names(tmp_path: Path, shor
         (["--orders", "UNKNOWN_NODE"], "unknown node"),
         (["--orders", "NEGATIVE_MINUTE"], "column minute"),
         (["--orders", "/nonexistent/orders.csv"], "cannot be read"),
+        (["--first-day", "499999", "--days", "2"], "test days are day indices below 500,000"),
     ],
 )
 def test_bad_replay_input_is_one_line_error_and_writes_nothing(tmp_path: Path, extra: list[str], message: str) -> None:
-    """Bad policy, scenario or orders CSV: non-zero exit, a one-line message naming it, no run stored."""
+    """Bad policy, scenario, orders CSV or test days reaching training's evaluation days: exit 2, a one-line message naming it, no run stored."""
     files = {
         "MISSING_COL": "day,order_id,minute\n0,a,0\n",
         "UNKNOWN_NODE": "day,order_id,minute,pickup_node\n0,a,0,500\n",

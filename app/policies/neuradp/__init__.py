@@ -11,6 +11,6 @@
 
 Seed convention: ``seed`` picks the order generator (arrival profile + per-epoch location
 weights, i.e. the warehouse's demand pattern); day indices pick days. Test days are day
-indices 0..999,999; training days are 1,000,000 + k and held-out evaluation days during
+indices 0..499,999; training days are 1,000,000 + k and held-out evaluation days during
 training are 500,000 + k, so training never sees a test day.
 """
