@@ -34,6 +34,7 @@ from app.api.hub import StreamHub
 from app.api.metrics import metrics as metrics_router
 from app.api.routes import api, default_epoch, health, stream
 from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory, sqlite_file_path
+from app.engine.config import build_config
 from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
 from app.logging_setup import configure as configure_logging
@@ -266,11 +267,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
+def check_default_warehouse(cfg: Settings) -> None:
+    """Build the configured default warehouse once (it is created on start-up): a definition the
+    service would refuse is a :class:`SettingsError` naming the problem."""
+    definition = cfg.default_warehouse_config()
+    if definition is None:
+        return
+    try:
+        build_config({**definition, "id": cfg.default_warehouse_id})
+    except InputError as exc:
+        raise SettingsError(f"DISPATCH_DEFAULT_WAREHOUSE: {exc}") from None
+
+
 def _served_app() -> FastAPI:
     """The application uvicorn serves, its settings read from the environment now: a missing or blank
-    key is one line on stderr and exit code 2, not a traceback."""
+    key, or a default warehouse that cannot be built, is one line on stderr and exit code 2, not a traceback."""
     try:
         cfg = load_settings()
+        check_default_warehouse(cfg)
     except SettingsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -62,14 +62,22 @@ class Settings(BaseSettings):
         return default_database_url()
 
     def default_warehouse_config(self) -> dict[str, Any] | None:
-        """The default warehouse definition (parsed JSON), or None when none is configured."""
+        """The default warehouse definition (parsed JSON), or None when none is configured.
+
+        An unreadable file, bad JSON or anything but an object is a :class:`SettingsError`."""
         raw = (self.default_warehouse or "").strip()
         if not raw:
             return None
-        text = raw if raw.startswith("{") else Path(raw).read_text()
-        data = json.loads(text)
+        try:
+            text = raw if raw.startswith("{") else Path(raw).read_text()
+        except OSError as exc:
+            raise SettingsError(f"DISPATCH_DEFAULT_WAREHOUSE: {raw} cannot be read ({exc.strerror or exc})") from None
+        try:
+            data = json.loads(text)
+        except ValueError as exc:
+            raise SettingsError(f"DISPATCH_DEFAULT_WAREHOUSE: not valid JSON ({exc})") from None
         if not isinstance(data, dict):
-            raise ValueError("DISPATCH_DEFAULT_WAREHOUSE must hold a JSON object")
+            raise SettingsError("DISPATCH_DEFAULT_WAREHOUSE must hold a JSON object (inline, or the path of a file holding one)")
         return data
 
 

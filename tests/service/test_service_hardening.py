@@ -197,6 +197,30 @@ def test_the_service_refuses_to_start_without_a_key(tmp_path, key: str | None) -
     assert not (tmp_path / "nokey.db").exists()
 
 
+@pytest.mark.parametrize(
+    ("definition", "message"),
+    [
+        ("MISSING", "cannot be read"),
+        ('{"id": "x", "layout"', "not valid JSON"),
+        ("[1, 2]", "must hold a JSON object"),
+        ('{"layout": "nope", "fleet": [{"id": "h", "kind": "human", "node": 5}]}', "unknown layout preset 'nope'"),
+    ],
+)
+def test_a_bad_default_warehouse_is_one_line_and_exit_2(tmp_path, definition: str, message: str) -> None:
+    """An unreadable, malformed or unbuildable DISPATCH_DEFAULT_WAREHOUSE stops uvicorn app.main:app with exit 2 and one line naming it, before any database is made."""
+    env = dict(os.environ, DISPATCH_API_KEY="k", DISPATCH_DATABASE_URL=f"sqlite:///{tmp_path / 'default.db'}")
+    if definition == "[1, 2]":
+        (tmp_path / "list.json").write_text(definition)
+        definition = str(tmp_path / "list.json")
+    env["DISPATCH_DEFAULT_WAREHOUSE"] = str(tmp_path / "missing.json") if definition == "MISSING" else definition
+    proc = _start_uvicorn(env, free_port())
+    _, err = proc.communicate(timeout=60)
+    lines = [ln for ln in err.decode().splitlines() if ln.strip()]
+    assert proc.returncode == 2, err.decode()
+    assert len(lines) == 1 and lines[0].startswith("error: DISPATCH_DEFAULT_WAREHOUSE") and message in lines[0], lines
+    assert not (tmp_path / "default.db").exists()
+
+
 def test_sim_client_serve_needs_a_key_or_dev(tmp_path) -> None:
     """`sim_client serve` without a key exits 2 with one line; with --dev it prints a random key once and serves with it."""
     env = {k: v for k, v in os.environ.items() if k != "DISPATCH_API_KEY"}
