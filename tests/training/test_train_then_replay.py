@@ -57,7 +57,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple[Path, Path], tmp_path: Path) -> None:
+def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Over HTTP `--model PATH` names the file in the server's model folder, and the day equals the direct one."""
     sc, model = trained
     port = _free_port()
@@ -67,7 +67,7 @@ def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple
                             cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120  # a loaded machine starts uvicorn (torch import, migrations) slowly
         while True:
             try:
                 if httpx.get(f"{url}/readyz", timeout=1.0).status_code == 200:
@@ -76,11 +76,8 @@ def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple
                 pass
             assert proc.poll() is None and time.monotonic() < deadline, "uvicorn did not start"
             time.sleep(0.1)
-        os.environ["DISPATCH_API_KEY"] = "k"
-        try:
-            over_http = _replay(sc, model, "--url", url)
-        finally:
-            del os.environ["DISPATCH_API_KEY"]
+        monkeypatch.setenv("DISPATCH_API_KEY", "k")  # restored afterwards, whatever it was
+        over_http = _replay(sc, model, "--url", url)
     finally:
         proc.terminate()
         proc.wait(timeout=10)
