@@ -6,7 +6,7 @@ import threading
 
 from app.engine.core import PolicyBox
 from app.engine.service import PolicyPool
-from app.policies.base import Decision, EpochState
+from app.policies.base import Decision, EpochState, Policy
 
 
 class _Tracked:
@@ -37,7 +37,7 @@ class _Tracked:
 
 
 def _borrow_while_deciding(box: PolicyBox) -> _Tracked:
-    with box.borrow() as policy:
+    def during(policy: Policy) -> _Tracked:
         assert isinstance(policy, _Tracked)
         policy.enter()
         try:
@@ -47,8 +47,13 @@ def _borrow_while_deciding(box: PolicyBox) -> _Tracked:
             assert not policy.decided.wait(0.3)
         finally:
             policy.leave()
-    t.join(30)
-    assert not t.is_alive() and policy.decided.is_set()
+        threads.append(t)
+        return policy
+
+    threads: list[threading.Thread] = []
+    policy = box.with_policy(during)
+    threads[0].join(30)
+    assert not threads[0].is_alive() and policy.decided.is_set()
     return policy
 
 
