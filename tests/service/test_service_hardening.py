@@ -7,12 +7,11 @@ import os
 import subprocess
 import sys
 import threading
-import time
 
 import httpx
 import pytest
 import websockets
-from service_helpers import API_KEY, ROOT, Server, free_port, warehouse_body
+from service_helpers import API_KEY, ROOT, Server, free_port, wait_ready, warehouse_body
 
 from app.engine import limits
 from app.engine.core import PolicyBox
@@ -238,12 +237,7 @@ def test_sim_client_serve_needs_a_key_or_dev(tmp_path) -> None:
         key = first.rsplit(" ", 1)[1].strip()
         assert len(key) >= 24
         url = f"http://127.0.0.1:{port}"
-        for _ in range(300):
-            try:
-                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+        wait_ready(url, proc)
         assert httpx.get(f"{url}/v1/warehouses", headers={"X-API-Key": key}).status_code == 200
         assert httpx.get(f"{url}/v1/warehouses", headers={"X-API-Key": "dev-key"}).status_code == 403
     finally:
@@ -258,12 +252,7 @@ def test_keys_never_reach_the_logs(tmp_path) -> None:
     proc = _start_uvicorn(env, port)
     try:
         url = f"http://127.0.0.1:{port}"
-        for _ in range(300):
-            try:
-                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+        wait_ready(url, proc)
         with httpx.Client(base_url=url, headers={"X-API-Key": API_KEY}) as c:
             assert c.post("/v1/warehouses", json=warehouse_body(policy="greedy")).status_code == 201
         assert httpx.get(f"{url}/v1/warehouses", params={"api_key": API_KEY}).status_code == 401
