@@ -9,6 +9,7 @@ best and the last evaluation. Usage::
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import sys
@@ -30,7 +31,12 @@ def seen_mean(meta: dict) -> float:
 
 def main(paths: list[str]) -> None:
     for p in paths:
-        meta = json.loads(Path(p).read_text())
+        try:
+            meta = json.loads(Path(p).read_text())
+            meta["eval_history"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"error: {p}: not a trained model's metadata ({type(exc).__name__}: {exc})", file=sys.stderr)
+            raise SystemExit(2) from None
         hist = meta["eval_history"]
         my = meta.get("myopic_eval_filled_mean") or hist[0]["myopic_mean"]
         seen = seen_mean(meta)
@@ -47,4 +53,6 @@ def main(paths: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("metadata", nargs="+", help="the .json written beside a model by `sim_client train`")
+    main(ap.parse_args().metadata)
