@@ -133,8 +133,7 @@ def test_shipped_model_loads_for_baseline(baseline: Warehouse) -> None:
     from app.policies.neuradp.model import DEFAULT_MODEL
     from app.policies.registry import make_policy
 
-    if not DEFAULT_MODEL.exists():
-        pytest.skip("no shipped model yet")
+    assert DEFAULT_MODEL.exists(), f"the shipped model {DEFAULT_MODEL} is missing (it is committed with the code)"
     pol = make_policy("neuradp", warehouse=baseline)
     assert isinstance(pol, NeurADPPolicy) and pol.meta["feature_version"]
 
