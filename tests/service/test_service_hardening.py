@@ -7,12 +7,11 @@ import os
 import subprocess
 import sys
 import threading
-import time
 
 import httpx
 import pytest
 import websockets
-from service_helpers import API_KEY, ROOT, Server, free_port, warehouse_body
+from service_helpers import API_KEY, ROOT, Server, free_port, wait_ready, warehouse_body
 
 from app.engine import limits
 from app.engine.core import PolicyBox
@@ -197,6 +196,30 @@ def test_the_service_refuses_to_start_without_a_key(tmp_path, key: str | None) -
     assert not (tmp_path / "nokey.db").exists()
 
 
+@pytest.mark.parametrize(
+    ("definition", "message"),
+    [
+        ("MISSING", "cannot be read"),
+        ('{"id": "x", "layout"', "not valid JSON"),
+        ("[1, 2]", "must hold a JSON object"),
+        ('{"layout": "nope", "fleet": [{"id": "h", "kind": "human", "node": 5}]}', "unknown layout preset 'nope'"),
+    ],
+)
+def test_a_bad_default_warehouse_is_one_line_and_exit_2(tmp_path, definition: str, message: str) -> None:
+    """An unreadable, malformed or unbuildable DISPATCH_DEFAULT_WAREHOUSE stops uvicorn app.main:app with exit 2 and one line naming it, before any database is made."""
+    env = dict(os.environ, DISPATCH_API_KEY="k", DISPATCH_DATABASE_URL=f"sqlite:///{tmp_path / 'default.db'}")
+    if definition == "[1, 2]":
+        (tmp_path / "list.json").write_text(definition)
+        definition = str(tmp_path / "list.json")
+    env["DISPATCH_DEFAULT_WAREHOUSE"] = str(tmp_path / "missing.json") if definition == "MISSING" else definition
+    proc = _start_uvicorn(env, free_port())
+    _, err = proc.communicate(timeout=60)
+    lines = [ln for ln in err.decode().splitlines() if ln.strip()]
+    assert proc.returncode == 2, err.decode()
+    assert len(lines) == 1 and lines[0].startswith("error: DISPATCH_DEFAULT_WAREHOUSE") and message in lines[0], lines
+    assert not (tmp_path / "default.db").exists()
+
+
 def test_sim_client_serve_needs_a_key_or_dev(tmp_path) -> None:
     """`sim_client serve` without a key exits 2 with one line; with --dev it prints a random key once and serves with it."""
     env = {k: v for k, v in os.environ.items() if k != "DISPATCH_API_KEY"}
@@ -214,12 +237,7 @@ def test_sim_client_serve_needs_a_key_or_dev(tmp_path) -> None:
         key = first.rsplit(" ", 1)[1].strip()
         assert len(key) >= 24
         url = f"http://127.0.0.1:{port}"
-        for _ in range(300):
-            try:
-                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+        wait_ready(url, proc)
         assert httpx.get(f"{url}/v1/warehouses", headers={"X-API-Key": key}).status_code == 200
         assert httpx.get(f"{url}/v1/warehouses", headers={"X-API-Key": "dev-key"}).status_code == 403
     finally:
@@ -234,12 +252,7 @@ def test_keys_never_reach_the_logs(tmp_path) -> None:
     proc = _start_uvicorn(env, port)
     try:
         url = f"http://127.0.0.1:{port}"
-        for _ in range(300):
-            try:
-                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+        wait_ready(url, proc)
         with httpx.Client(base_url=url, headers={"X-API-Key": API_KEY}) as c:
             assert c.post("/v1/warehouses", json=warehouse_body(policy="greedy")).status_code == 201
         assert httpx.get(f"{url}/v1/warehouses", params={"api_key": API_KEY}).status_code == 401
