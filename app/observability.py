@@ -67,6 +67,17 @@ class EpochObserver:
         self.model_info.labels(warehouse_id, *key).set(1)
         self._models[warehouse_id] = key
 
+    def forget(self, warehouse_id: str) -> None:
+        """Drop every series of a deleted warehouse (a service that creates and deletes warehouses
+        all day, like the embedded replay, would otherwise keep their series for ever)."""
+        for metric in (
+            self.epoch_seconds, self.solve_seconds, self.epochs, self.fallbacks, self.decisions,
+            self.orders, self.open_orders, self.at_risk, self.last_epoch, self.model_info,
+        ):
+            for labels in [k for k in list(metric._metrics) if k and k[0] == warehouse_id]:  # noqa: SLF001 (no public listing)
+                metric.remove(*labels)
+        self._models.pop(warehouse_id, None)
+
     # ------------------------------------------------------------------ epochs
     def epoch(self, warehouse_id: str, response: dict[str, Any], summary: dict[str, Any], changed_orders: list[Any],
               open_orders: int, seconds: float) -> None:

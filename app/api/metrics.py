@@ -9,7 +9,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from app.api.deps import key_ok
+from app.api.deps import _bearer_token, key_ok
 
 metrics = APIRouter(tags=["metrics"])
 
@@ -20,6 +20,8 @@ async def prometheus_metrics(request: Request) -> Response:
     state = request.app.state
     if state.settings.metrics_require_key:
         supplied = request.headers.get("x-api-key")
+        if supplied is None:  # like every REST route: X-API-Key, else Authorization: Bearer
+            supplied = _bearer_token(request.headers.get("authorization"))
         if supplied is None:
             raise HTTPException(status.HTTP_401_UNAUTHORIZED, "missing API key", headers={"WWW-Authenticate": "X-API-Key"})
         if not key_ok(state.settings, supplied):

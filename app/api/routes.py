@@ -130,6 +130,9 @@ async def delete_warehouse(warehouse_id: WarehouseId, service: ServiceDep, reque
     await service.delete(warehouse_id)
     hub: StreamHub = request.app.state.hub
     hub.close(warehouse_id)
+    observer = getattr(request.app.state, "observer", None)
+    if observer is not None:
+        observer.forget(warehouse_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 

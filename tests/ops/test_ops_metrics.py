@@ -65,6 +65,20 @@ async def test_metrics_count_epochs_decisions_and_orders_per_warehouse(client: h
     assert model == [("dispatch_model_info", (("model_version", "none"), p, w))]
 
 
+async def test_a_deleted_warehouse_leaves_no_series_and_bearer_keys_work(client: httpx.AsyncClient) -> None:
+    """Deleting a warehouse removes its series from /metrics, and the key works as a bearer token too."""
+    await _day(client)
+    key = client.headers["X-API-Key"]
+    async with httpx.AsyncClient(transport=client._transport, base_url="http://test") as bearer:  # noqa: SLF001
+        r = await bearer.get("/metrics", headers={"Authorization": f"Bearer {key}"})
+        assert r.status_code == 200
+        assert any(("warehouse", "w1") in labels for _, labels in samples(r.text))
+        assert (await client.delete("/v1/warehouses/w1")).status_code == 204
+        r = await bearer.get("/metrics", headers={"Authorization": f"Bearer {key}"})
+    assert r.status_code == 200
+    assert not any(("warehouse", "w1") in labels for _, labels in samples(r.text))
+
+
 async def test_metrics_need_the_key_unless_configured_open(client: httpx.AsyncClient, db_url: str) -> None:
     """Without the key /metrics is 401, with a wrong one 403; DISPATCH_METRICS_REQUIRE_KEY=false opens it."""
     assert (await client.get("/metrics", headers={"X-API-Key": ""})).status_code == 403
