@@ -57,47 +57,92 @@ class StepResult:
     visited: list[int] = field(default_factory=list)
 
 
-def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
-    """Move ``worker`` for ``dt`` minutes from minute ``now`` following its plan."""
+@dataclass(slots=True)
+class Walk:
+    """Where a worker's plan takes it in one step, in terms of route positions (see :func:`walk`).
+
+    ``picked`` lists ``(position in the route, minute within the step)`` in picking order;
+    ``delivered_at`` is the minute within the step at which everything on board (the
+    orders carried at the start, then the picked ones in picking order) was dropped off,
+    or None; ``left`` the positions still to pick, in route order.
+    """
+
+    node: int
+    next_node: int
+    to_next: float
+    battery: float
+    charging: bool
+    picked: list[tuple[int, float]]
+    left: list[int]
+    delivered_at: float | None
+    charge_minutes: float
+    travel_minutes: float
+    visited: list[int]
+
+
+def walk(
+    wh: Warehouse,
+    kind: WorkerKind,
+    node: int,
+    next_node: int,
+    to_next: float,
+    route_nodes: list[int],
+    carrying: bool,
+    charging: bool,
+    battery: float,
+    dt: float,
+) -> Walk:
+    """Move a worker for ``dt`` minutes along a route given by its pick-up nodes (the movement rules).
+
+    Only the nodes of the route matter to the movement, never which orders wait there, so
+    this works on route positions: :func:`advance` maps them back to orders, and the
+    NeurADP features share one walk between candidate routes over the same nodes.
+    ``carrying``: whether the worker has orders on board at the start.
+    """
     sc = wh.scenario
-    em = wh.edge_minutes[worker.kind]
+    em = wh.edge_minutes[kind]
     nh = wh.next_hop_list
     lengths = wh.edge_length
     drop = wh.dropoff
-    is_agv = worker.kind is WorkerKind.AGV
-    pending = list(worker.pending)
-    onboard = list(worker.onboard)
-    charging = worker.charging
-    node, nxt, rem = worker.node, worker.next_node, worker.to_next
-    res = StepResult(worker)
+    is_agv = kind is WorkerKind.AGV
+    pos = list(range(len(route_nodes)))  # positions still to pick, in route order
+    pnodes = list(route_nodes)  # their nodes
+    onboard = carrying
+    nxt, rem = next_node, to_next
+    picked: list[tuple[int, float]] = []
+    visited: list[int] = []
+    delivered_at: float | None = None
+    travel = 0.0
     t = 0.0
     sem = sc.semantics
     pick_all = sem.pick_all_at_node
     arrived_at = -1.0  # when the worker last reached a node by travelling (rule 2)
 
     def arrive(at: int, time: float) -> None:
-        res.visited.append(at)
-        if pick_all and any(o.node == at for o in pending):
-            here = [o for o in pending if o.node == at]
-            pending[:] = [o for o in pending if o.node != at]
-            onboard.extend(here)
-            res.picked.extend((o, now + time) for o in here)
-        while pending and pending[0].node == at:
-            o = pending.pop(0)
-            onboard.append(o)
-            res.picked.append((o, now + time))
-        if at == drop and not pending and onboard:
-            res.delivered.extend((o, now + time) for o in onboard)
-            onboard.clear()
+        nonlocal onboard, delivered_at
+        visited.append(at)
+        if pick_all and at in pnodes:
+            keep = [i for i, n in enumerate(pnodes) if n != at]
+            picked.extend((pos[i], time) for i, n in enumerate(pnodes) if n == at)
+            pos[:] = [pos[i] for i in keep]
+            pnodes[:] = [pnodes[i] for i in keep]
+            onboard = True
+        while pnodes and pnodes[0] == at:
+            pnodes.pop(0)
+            picked.append((pos.pop(0), time))
+            onboard = True
+        if at == drop and not pnodes and onboard:
+            delivered_at = time
+            onboard = False
 
     if rem > EPS:
         if rem > dt + EPS:
             rem -= dt
             t = dt
-            res.travel_minutes = dt
+            travel = dt
         else:
             t = rem
-            res.travel_minutes = rem
+            travel = rem
             node, rem, nxt = nxt, 0.0, -1
             arrived_at = t
             arrive(node, t)
@@ -107,8 +152,8 @@ def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
 
     charge_minutes = 0.0
     while t < dt - EPS:
-        if pending:
-            target = pending[0].node
+        if pnodes:
+            target = pnodes[0]
         elif onboard:
             target = drop
         elif is_agv:
@@ -127,12 +172,12 @@ def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
         step = nh[node][target]
         e = lengths[(node, step)] * em
         if t + e > dt + EPS:
-            res.travel_minutes += dt - t
+            travel += dt - t
             nxt, rem = step, t + e - dt
             t = dt
             break
         t += e
-        res.travel_minutes += e
+        travel += e
         node = step
         arrived_at = t
         arrive(node, t)
@@ -140,25 +185,53 @@ def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
     if sem.next_edge_at_boundary and rem <= EPS and arrived_at >= dt - EPS:
         # rule 2: reaching a node exactly at the epoch's end, the worker is already on the next
         # edge of its path (it cannot turn round at the next decision)
-        goal = pending[0].node if pending else drop if onboard else wh.charger_for(node) if (is_agv and charging) else node
+        goal = pnodes[0] if pnodes else drop if onboard else wh.charger_for(node) if (is_agv and charging) else node
         if goal != node:
             nxt = nh[node][goal]
             rem = lengths[(node, nxt)] * em
 
-    battery = worker.battery
     if is_agv:
         battery = battery - sc.battery_drain * (dt - charge_minutes)
         if charge_minutes > 0:
             battery = min(100.0, battery + sc.charge_rate * charge_minutes)
         battery = max(0.0, battery) if battery > -1e-6 else battery
-    res.charge_minutes = charge_minutes
-    res.worker = worker.with_(
+    return Walk(
         node=node,
         next_node=nxt if rem > EPS else -1,
         to_next=rem if rem > EPS else 0.0,
-        pending=tuple(pending),
-        onboard=tuple(onboard),
         battery=battery,
-        charging=charging and not pending and not onboard,
+        charging=charging and not pnodes and not onboard,
+        picked=picked,
+        left=pos,
+        delivered_at=delivered_at,
+        charge_minutes=charge_minutes,
+        travel_minutes=travel,
+        visited=visited,
+    )
+
+
+def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
+    """Move ``worker`` for ``dt`` minutes from minute ``now`` following its plan (see :func:`walk`)."""
+    pend = worker.pending
+    w = walk(
+        wh, worker.kind, worker.node, worker.next_node, worker.to_next, [o.node for o in pend],
+        bool(worker.onboard), worker.charging, worker.battery, dt,
+    )
+    picked = [(pend[i], now + t) for i, t in w.picked]
+    carried = worker.onboard + tuple(o for o, _ in picked)
+    delivered: list[tuple[Order, float]] = []
+    if w.delivered_at is not None:
+        at = now + w.delivered_at
+        delivered = [(o, at) for o in carried]
+        carried = ()
+    res = StepResult(worker, picked, delivered, w.charge_minutes, w.travel_minutes, w.visited)
+    res.worker = worker.with_(
+        node=w.node,
+        next_node=w.next_node,
+        to_next=w.to_next,
+        pending=tuple(pend[i] for i in w.left),
+        onboard=carried,
+        battery=w.battery,
+        charging=w.charging,
     )
     return res
