@@ -14,8 +14,10 @@ Feature version ``FEATURE_VERSION`` (bump it whenever the layout below changes):
   of AGVs charging, mean AGV battery, mean human and AGV load / capacity, human-only share
   of the epoch's orders, orders this epoch / 20).
 
-The post-decision state is computed with ``apply_action`` + ``advance`` from
-:mod:`app.domain.dynamics` (the simulator's own movement code).
+The post-decision state is the simulator's own movement code (:mod:`app.domain.dynamics`):
+``apply_action`` + ``advance`` for hold and charge, and for batches ``walk`` (the movement
+``advance`` runs, on route nodes) shared between batches whose routes start alike; the
+result equals ``apply_action`` + ``advance`` on every batch (tests/neuradp/test_features_fast.py).
 """
 
 from __future__ import annotations
@@ -24,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.domain.dynamics import advance, apply_action
+from app.domain.dynamics import Walk, advance, apply_action, walk
 from app.domain.feasibility import BatchOptions, remaining_route_minutes
-from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order, Worker, WorkerKind
+from app.domain.model import CHARGE, HOLD, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState
 from app.policies.myopic import OPPORTUNITY_CHARGE, immediate_scores
@@ -93,54 +95,106 @@ def fleet_context(state: EpochState) -> np.ndarray:
     )
 
 
+class _Rows:
+    """Post-decision states of candidate rows, column by column (what the features read).
+
+    Per row: the node the worker will next stand on, minutes to it, battery, charging,
+    orders on board and their earliest deadline (inf: none); the pending orders' nodes and
+    deadlines go to flat lists (row, slot, node, deadline).
+    """
+
+    def __init__(self) -> None:
+        self.pos: list[int] = []
+        self.to_next: list[float] = []
+        self.battery: list[float] = []
+        self.charging: list[bool] = []
+        self.n_onboard: list[int] = []
+        self.onboard_dl: list[float] = []
+        self.n_pending: list[int] = []
+        self.pend_dl: list[float] = []  # earliest pending deadline per row (inf: none)
+        self.flat_row: list[int] = []
+        self.flat_slot: list[int] = []
+        self.flat_node: list[int] = []
+        self.flat_dl: list[float] = []
+
+    def add(self, pos: int, to_next: float, battery: float, charging: bool, n_onboard: int, onboard_dl: float,
+            nodes: list[int], dls: list[float]) -> None:
+        r = len(self.pos)
+        self.pos.append(pos)
+        self.to_next.append(to_next)
+        self.battery.append(battery)
+        self.charging.append(charging)
+        self.n_onboard.append(n_onboard)
+        self.onboard_dl.append(onboard_dl)
+        k = len(nodes)
+        self.n_pending.append(k)
+        self.pend_dl.append(min(dls) if dls else np.inf)
+        self.flat_row.extend([r] * k)
+        self.flat_slot.extend(range(k))
+        self.flat_node.extend(nodes)
+        self.flat_dl.extend(dls)
+
+    def add_worker(self, p: Worker) -> None:
+        self.add(
+            p.next_node if p.to_next > 0 else p.node, p.to_next, p.battery, p.charging, len(p.onboard),
+            min((o.deadline for o in p.onboard), default=np.inf), [o.node for o in p.pending], [o.deadline for o in p.pending],
+        )
+
+
+def features_of_workers(
+    wh: Warehouse, kinds: np.ndarray, capacity: np.ndarray, posts: list[Worker], rest: np.ndarray, t_end: float, context: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Features of post-decision workers given as ``Worker`` objects (the reference form of the rows)."""
+    rows = _Rows()
+    for p in posts:
+        rows.add_worker(p)
+    nodes = np.empty((len(posts), 1 + max_capacity(wh)), dtype=np.int64)
+    floats = np.empty((len(posts), n_float(wh)), dtype=np.float32)
+    _fill_rows(wh, kinds, capacity, rows, rest, t_end, context, nodes, floats)
+    return nodes, floats
+
+
 def _fill_rows(
     wh: Warehouse,
-    posts: list[Worker],
-    tails: list[tuple[Order, ...]],
+    is_agv: np.ndarray,
+    capacity: np.ndarray,
+    rows: _Rows,
     rest: np.ndarray,
     t_end: float,
     context: np.ndarray,
     nodes: np.ndarray,
     floats: np.ndarray,
 ) -> None:
-    """Write the features of post-decision workers (at minute ``t_end``) into the buffers.
+    """Write the features of the post-decision states ``rows`` (at minute ``t_end``) into the buffers.
 
-    Row r's worker is ``posts[r]`` with ``tails[r]`` appended to its pending orders (see
-    :func:`build_candidates`); ``rest[r]`` = minutes left on its route after the epoch.
+    ``is_agv[r]``/``capacity[r]``: row r's worker; ``rest[r]`` = minutes left on its route after the epoch.
     """
     sc = wh.scenario
     cap = max_capacity(wh)
     md = sc.max_delay
-    n = len(posts)
     pad = wh.layout.n
-    pos = np.fromiter((p.next_node if p.to_next > 0 else p.node for p in posts), dtype=np.int64, count=n)
+    pos = np.array(rows.pos, dtype=np.int64)
     nodes[:, 0] = pos
     nodes[:, 1:] = pad
     s0 = N_BASE + TOD_BUCKETS
     slack = floats[:, s0 : s0 + cap]
     slack[:] = 0.0
-    min_dl = np.full(n, np.inf)
-    load = np.empty(n, dtype=np.float64)
-    for r, (p, tail) in enumerate(zip(posts, tails, strict=True)):
-        pending = p.pending + tail
-        load[r] = len(pending) + len(p.onboard)
-        for i, o in enumerate(pending):
-            nodes[r, 1 + i] = o.node
-            slack[r, i] = (o.deadline - t_end) / md
-        for o in pending + p.onboard:
-            if o.deadline < min_dl[r]:
-                min_dl[r] = o.deadline
-    is_agv = np.fromiter((p.kind is WorkerKind.AGV for p in posts), dtype=bool, count=n)
-    battery = np.fromiter((p.battery for p in posts), dtype=np.float64, count=n)
-    capacity = np.fromiter((p.capacity for p in posts), dtype=np.float64, count=n)
+    fr = np.array(rows.flat_row, dtype=np.int64)
+    fs = np.array(rows.flat_slot, dtype=np.int64)
+    nodes[fr, 1 + fs] = np.array(rows.flat_node, dtype=np.int64)
+    slack[fr, fs] = (np.array(rows.flat_dl, dtype=np.float64) - t_end) / md
+    min_dl = np.minimum(np.array(rows.pend_dl, dtype=np.float64), np.array(rows.onboard_dl, dtype=np.float64))
+    n_onboard = np.array(rows.n_onboard, dtype=np.float64)
+    load = np.array(rows.n_pending, dtype=np.float64) + n_onboard
+    battery = np.array(rows.battery, dtype=np.float64)
     f = floats
     f[:, 0] = ~is_agv
     f[:, 1] = np.where(is_agv, battery / 100.0, 1.0)
     f[:, 2] = load / capacity
-    f[:, 3] = np.fromiter((len(p.onboard) for p in posts), dtype=np.float64, count=n) / capacity
-    f[:, 4] = np.fromiter((p.charging for p in posts), dtype=np.float64, count=n)
+    f[:, 3] = n_onboard / capacity
+    f[:, 4] = np.array(rows.charging, dtype=np.float64)
     f[:, 5] = rest / md
-    f[:, 6] = np.fromiter((p.to_next for p in posts), dtype=np.float64, count=n) / sc.epoch_minutes
+    f[:, 6] = np.array(rows.to_next, dtype=np.float64) / sc.epoch_minutes
     f[:, 7] = np.where(np.isfinite(min_dl), (min_dl - t_end) / md, 1.0)
     human_drop = wh.minutes[WorkerKind.HUMAN][pos, wh.dropoff]
     agv_drop = wh.minutes[WorkerKind.AGV][pos, wh.dropoff]
@@ -187,8 +241,8 @@ def build_candidates(
     nodes = np.empty((n, 1 + cap), dtype=np.int64)
     floats = np.empty((n, n_float(wh)), dtype=np.float32)
     order_sets: list[list[tuple[int, ...]]] = []
-    posts: list[Worker] = []
-    tails: list[tuple[Order, ...]] = []
+    rows = _Rows()
+    posts: list[Worker] | None = [] if keep_post else None
     rest = np.zeros(n, dtype=np.float64)
     r = 0
     for wi, (w, opts) in enumerate(zip(state.workers, state.options, strict=True)):
@@ -201,7 +255,7 @@ def build_candidates(
         worker[sl], kind[sl], batch[sl] = wi, KIND_ASSIGN, sel
         immediate[sl] = immediate_scores(opts, beta, doubled)[sel]
         rest[sl] = np.maximum(0.0, opts.minutes[sel] - dt)  # the worker follows the route it was given
-        _assign_posts(wh, w, opts, sel, state.now, dt, posts, tails)
+        _assign_posts(wh, w, opts, sel, state.now, dt, rows, posts)
         r += m
         extra = [(KIND_HOLD, HOLD, 0.0)]
         if w.kind is WorkerKind.AGV and w.idle:
@@ -210,12 +264,14 @@ def build_candidates(
             pw = advance(wh, apply_action(wh, w, a), state.now, dt).worker
             worker[r], kind[r], immediate[r] = wi, kd, sc
             rest[r] = remaining_route_minutes(wh, pw)
-            posts.append(pw)
-            tails.append(())
+            rows.add_worker(pw)
+            if posts is not None:
+                posts.append(pw)
             r += 1
-    _fill_rows(wh, posts, tails, rest, t_end, context, nodes, floats)
-    full = [p.with_(pending=p.pending + t) if t else p for p, t in zip(posts, tails, strict=True)] if keep_post else None
-    return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, full, state.hold_ok)
+    is_agv = np.array([w.kind is WorkerKind.AGV for w in state.workers], dtype=bool)[worker]
+    capacity = np.array([w.capacity for w in state.workers], dtype=np.float64)[worker]
+    _fill_rows(wh, is_agv, capacity, rows, rest, t_end, context, nodes, floats)
+    return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, posts, state.hold_ok)
 
 
 def _assign_posts(
@@ -225,20 +281,21 @@ def _assign_posts(
     sel: np.ndarray,
     now: float,
     dt: float,
-    posts: list[Worker],
-    tails: list[tuple[Order, ...]],
+    rows: _Rows,
+    posts: list[Worker] | None,
 ) -> None:
-    """Post-decision workers of the batches ``sel`` of ``w``, sharing ``advance`` calls between batches.
+    """Post-decision states of the batches ``sel`` of ``w``, sharing walks between batches.
 
-    Within one epoch a worker only reaches the stops of its route up to the first one it
-    cannot reach before the epoch ends; the stops after that one cannot influence its
-    movement. So each batch's route is cut after that stop (the prefix), ``advance`` runs
-    once per distinct prefix (with the domain's ``apply_action``), and the rest of the
-    route (the tail) is still pending afterwards: the post-decision worker is the
-    prefix's result with the tail appended (``posts[r]`` + ``tails[r]``). Cutting later
-    than necessary is harmless, so arrival times are compared with a small margin. Under
-    the semantics' ``pick_all_at_node`` a worker also picks a tail order at a node it passes:
-    such a batch is advanced with its whole route.
+    The movement is :func:`app.domain.dynamics.walk` (what ``advance`` runs), which reads
+    only the nodes of a route. Within one epoch a worker only reaches the stops of its route
+    up to the first one it cannot reach before the epoch ends (by the travel-time table;
+    cutting later than necessary is harmless, so arrival times are compared with a small
+    margin): each batch's route is cut after that stop (the prefix), the walk runs once per
+    distinct prefix of nodes, and the rest of the route (the tail) is still pending
+    afterwards. The prefix stands for the whole route only while some prefix stop is left
+    unpicked at the end (then the worker heads for a prefix stop all epoch) and, under the
+    semantics' ``pick_all_at_node``, no tail order waits at a node it reached; otherwise the
+    whole route is walked. ``posts`` (when given) receives the post-decision ``Worker``s.
     """
     m = len(sel)
     if m == 0:
@@ -249,14 +306,15 @@ def _assign_posts(
     ri = opts.routes[sel]
     members = opts.members[sel]
     sizes = opts.sizes[sel]
-    minutes = opts.minutes[sel]
     valid = ri >= 0
     ri0 = np.where(valid, ri, 0)
     is_old = ri0 < k
     new_idx = np.take_along_axis(members, np.clip(ri0 - k, 0, members.shape[1] - 1), axis=1)
     code = np.where(is_old, -1 - ri0, new_idx)  # order code: >= 0 an epoch order, < 0 an old pending one
     old_nodes = np.array([o.node for o in old] + [0], dtype=np.int64)
+    old_dls = np.array([o.deadline for o in old] + [0.0], dtype=np.float64)
     rnodes = np.where(is_old, old_nodes[np.minimum(ri0, k)], eo.nodes[np.maximum(new_idx, 0)])
+    rdls = np.where(is_old, old_dls[np.minimum(ri0, k)], eo.deadlines[np.maximum(new_idx, 0)])
     T = wh.minutes[w.kind]
     start, offset = w.start
     legs = np.empty(rnodes.shape, dtype=np.float64)
@@ -268,33 +326,47 @@ def _assign_posts(
     length = valid.sum(axis=1)
     late = (arrive > dt + 1e-6) & valid
     plen = np.where(late.any(axis=1), late.argmax(axis=1) + 1, length)
-    orders = eo.orders
-
-    def order_of(c: int) -> Order:
-        return orders[c] if c >= 0 else old[-1 - c]
-
     pick_all = wh.scenario.semantics.pick_all_at_node
-    cache: dict[bytes, tuple[Worker, set[int]]] = {}
-    for j in range(m):
-        p = int(plen[j])
-        codes = code[j]
-        key = codes[:p].tobytes()
-        s = int(sizes[j])
+    carrying = bool(w.onboard)
+    onboard_dl = min((o.deadline for o in w.onboard), default=np.inf)
+    n_on = len(w.onboard)
+    node_rows = rnodes.tolist()
+    dl_rows = rdls.tolist()
+    plens = plen.tolist()
+    lengths = length.tolist()
+    cache: dict[tuple[int, ...], tuple[Walk, int, float, set[int]]] = {}
+
+    def walked(route: list[int]) -> tuple[Walk, int, float, set[int]]:
+        key = tuple(route)
         hit = cache.get(key)
         if hit is None:
-            new = tuple(orders[i] for i in members[j, :s])
-            prefix = tuple(order_of(int(c)) for c in codes[:p])
-            a = Action(ActionKind.ASSIGN, Batch(new, prefix, float(minutes[j])))
-            step = advance(wh, apply_action(wh, w, a), now, dt)
-            hit = (step.worker, set(step.visited))
+            wk = walk(wh, w.kind, w.node, w.next_node, w.to_next, route, carrying, False, w.battery, dt)
+            pos = wk.next_node if wk.to_next > 0 else wk.node
+            hit = (wk, pos, wk.to_next, set(wk.visited))
             cache[key] = hit
-        pw, visited = hit
-        tail = tuple(order_of(int(c)) for c in codes[p : int(length[j])])
-        if pick_all and any(o.node in visited for o in tail):
-            # the worker passes a node of its tail this epoch and picks it there: advance the whole route
-            new = tuple(orders[i] for i in members[j, :s])
-            full = tuple(order_of(int(c)) for c in codes[: int(length[j])])
-            a = Action(ActionKind.ASSIGN, Batch(new, full, float(minutes[j])))
-            pw, tail = advance(wh, apply_action(wh, w, a), now, dt).worker, ()
-        posts.append(pw)
-        tails.append(tail)
+        return hit
+
+    for j in range(m):
+        p, L = plens[j], lengths[j]
+        rn, rd = node_rows[j], dl_rows[j]
+        wk, pos, to_next, visited = walked(rn[:p])
+        if p < L and (not wk.left or (pick_all and any(x in visited for x in rn[p:L]))):
+            wk, pos, to_next, visited = walked(rn[:L])
+            left = wk.left
+        else:
+            left = wk.left + list(range(p, L))
+        if wk.delivered_at is not None:
+            nb, ndl = 0, np.inf
+        else:
+            nb = n_on + len(wk.picked)
+            ndl = min([onboard_dl] + [rd[i] for i, _ in wk.picked])
+        rows.add(pos, to_next, wk.battery, wk.charging, nb, ndl, [rn[i] for i in left], [rd[i] for i in left])
+        if posts is not None:
+            route = opts.batch(int(sel[j])).route
+            carried = () if wk.delivered_at is not None else w.onboard + tuple(route[i] for i, _ in wk.picked)
+            posts.append(
+                w.with_(
+                    node=wk.node, next_node=wk.next_node, to_next=wk.to_next, pending=tuple(route[i] for i in left),
+                    onboard=carried, battery=wk.battery, charging=wk.charging,
+                )
+            )
