@@ -36,6 +36,7 @@ from sim_client.arrivals import OrderGenerator
 from sim_client.fleet import generate_fleet
 from sim_client.simulator import simulate_day
 
+
 @cache
 def warehouse(pick_all: bool, next_edge: bool, agv_edge: float, capacity: int) -> Warehouse:
     sem = Semantics(pick_all_at_node=pick_all, next_edge_at_boundary=next_edge)

@@ -305,12 +305,10 @@ def _assign_posts(
     k = len(old)
     ri = opts.routes[sel]
     members = opts.members[sel]
-    sizes = opts.sizes[sel]
     valid = ri >= 0
     ri0 = np.where(valid, ri, 0)
     is_old = ri0 < k
     new_idx = np.take_along_axis(members, np.clip(ri0 - k, 0, members.shape[1] - 1), axis=1)
-    code = np.where(is_old, -1 - ri0, new_idx)  # order code: >= 0 an epoch order, < 0 an old pending one
     old_nodes = np.array([o.node for o in old] + [0], dtype=np.int64)
     old_dls = np.array([o.deadline for o in old] + [0.0], dtype=np.float64)
     rnodes = np.where(is_old, old_nodes[np.minimum(ri0, k)], eo.nodes[np.maximum(new_idx, 0)])
