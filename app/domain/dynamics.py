@@ -180,7 +180,10 @@ def walk(
         travel += e
         node = step
         arrived_at = t
-        arrive(node, t)
+        if node == target or node == drop or (pick_all and node in pnodes):
+            arrive(node, t)
+        else:  # a node on the way where nothing happens (what arrive would do there)
+            visited.append(node)
 
     if sem.next_edge_at_boundary and rem <= EPS and arrived_at >= dt - EPS:
         # rule 2: reaching a node exactly at the epoch's end, the worker is already on the next
