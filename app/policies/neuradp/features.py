@@ -248,7 +248,7 @@ def build_candidates(
     for wi, (w, opts) in enumerate(zip(state.workers, state.options, strict=True)):
         sel = np.arange(len(opts)) if keep[wi] is None else keep[wi]
         assert sel is not None
-        sets = opts.order_sets()
+        sets = [tuple(row[:z]) for row, z in zip(opts.members.tolist(), opts.sizes.tolist(), strict=True)]  # = opts.order_sets()
         order_sets.append(sets if keep[wi] is None else [sets[int(j)] for j in sel])
         m = len(sel)
         sl = slice(r, r + m)
