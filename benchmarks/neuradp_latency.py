@@ -3,7 +3,10 @@
 Both policies decide every epoch of the same generated baseline days (seed 0, day indices
 given by --first-day, default the test days 0..); the simulated floor follows NeurADP's
 decisions and Myopic-ILP is timed on the very same states, so both see identical epochs.
-Torch runs on one thread. Prints median / p99 / max per policy and the NeurADP/Myopic ratios.
+Torch runs on one thread. After start-up (model loaded, warehouse built) the objects alive are
+frozen out of the cyclic garbage collector (``gc.freeze()``, what a long-running service would
+do after start-up; ``--no-gc-freeze`` leaves the collector as it is). Prints median / p99 / max
+per policy and the NeurADP/Myopic ratios.
 
     .venv/bin/python benchmarks/neuradp_latency.py --days 2 [--model models/neuradp-baseline.pt]
 """
@@ -11,6 +14,7 @@ Torch runs on one thread. Prints median / p99 / max per policy and the NeurADP/M
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import statistics
 import time
@@ -69,14 +73,18 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--model", default=None)
     ap.add_argument("--max-batches", type=int, default=None, help="cap NeurADP's batches per worker (default: all)")
+    ap.add_argument("--no-gc-freeze", action="store_true", help="do not gc.freeze() after start-up")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     wh = Warehouse.from_scenario(scenario(a.scenario))
     timed = Timed(NeurADPPolicy.from_model(a.model, warehouse=wh, max_batches=a.max_batches), MyopicILP())
     gen = OrderGenerator(wh.scenario, a.seed)
+    if not a.no_gc_freeze:
+        gc.collect()
+        gc.freeze()
     for d in range(a.first_day, a.first_day + a.days):
         simulate_day(wh, timed, gen.day(d), generate_fleet(wh, a.seed, d), day=d)
-    res: dict[str, object] = {"epochs": len(timed.rows), "max_candidates": max(timed.rows),
+    res: dict[str, object] = {"gc_freeze": not a.no_gc_freeze, "epochs": len(timed.rows), "max_candidates": max(timed.rows),
                               "mean_candidates": statistics.fmean(timed.rows)}
     for name, xs in timed.ms.items():
         res[name] = {"median_ms": statistics.median(xs), "p99_ms": pct(xs, 0.99), "max_ms": max(xs)}
@@ -88,7 +96,7 @@ def main() -> None:
     if a.json:
         print(json.dumps(res, indent=2))
         return
-    print(f"{res['epochs']} epochs, candidates per epoch mean {res['mean_candidates']:.0f}, max {res['max_candidates']}")
+    print(f"{res['epochs']} epochs (gc.freeze after start-up: {res['gc_freeze']}), candidates per epoch mean {res['mean_candidates']:.0f}, max {res['max_candidates']}")
     for name in ("neuradp", "myopic-ilp"):
         r = res[name]
         print(f"{name:11s} median {r['median_ms']:7.2f} ms  p99 {r['p99_ms']:7.2f} ms  max {r['max_ms']:7.2f} ms")  # type: ignore[index]

@@ -180,7 +180,7 @@ def walk(
         travel += e
         node = step
         arrived_at = t
-        if node == target or node == drop or (pick_all and node in pnodes):
+        if node in (target, drop) or (pick_all and node in pnodes):
             arrive(node, t)
         else:  # a node on the way where nothing happens (what arrive would do there)
             visited.append(node)
