@@ -162,3 +162,17 @@ def test_day_identical_actions_with_reference_features(baseline: Warehouse, rand
     ref_log, ref_day = run()
     assert fast_log == ref_log and len({a[2] for a in fast_log}) > 1
     assert fast_day == ref_day and fast_day["filled"] > 0
+
+
+def test_late_stop_picked_on_the_way_walks_the_whole_route() -> None:
+    """A batch whose first unreachable stop is picked on the way (pick-all) still gets the post-decision state of its whole route."""
+    wh = warehouse(True, False, 0.5, 4)
+    w = Worker("h", WorkerKind.HUMAN, 4, 64)
+    orders = tuple(Order(f"o{i}", node, 0.0, 60.0) for i, node in enumerate([61, 91, 84, 50]))
+    state = EpochState(wh, 0, 0.0, (w,), orders)
+    routes = [[o.node for o in state.options[0].batch(j).route] for j in range(len(state.options[0]))]
+    assert [61, 91, 50] in routes  # the case: 91 lies past the epoch's reach but on the way to 61
+    c = build_candidates(state, wh.scenario.beta, keep_post=True)
+    posts, nodes, floats = reference_features(state, c)
+    assert c.post == posts
+    assert np.array_equal(c.nodes, nodes) and np.array_equal(c.floats, floats)
