@@ -23,6 +23,7 @@ result equals ``apply_action`` + ``advance`` on every batch (tests/neuradp/test_
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -104,35 +105,37 @@ class _Rows:
     """
 
     def __init__(self) -> None:
-        self.pos: list[int] = []
-        self.to_next: list[float] = []
-        self.battery: list[float] = []
-        self.charging: list[bool] = []
-        self.n_onboard: list[int] = []
-        self.onboard_dl: list[float] = []
-        self.n_pending: list[int] = []
-        self.pend_dl: list[float] = []  # earliest pending deadline per row (inf: none)
-        self.flat_row: list[int] = []
-        self.flat_slot: list[int] = []
-        self.flat_node: list[int] = []
-        self.flat_dl: list[float] = []
+        #: per row: (pos, to_next, battery, charging, n_onboard, onboard_dl, pending nodes, pending deadlines)
+        self.items: list[tuple[int, float, float, bool, int, float, list[int], list[float]]] = []
 
     def add(self, pos: int, to_next: float, battery: float, charging: bool, n_onboard: int, onboard_dl: float,
             nodes: list[int], dls: list[float]) -> None:
-        r = len(self.pos)
-        self.pos.append(pos)
-        self.to_next.append(to_next)
-        self.battery.append(battery)
-        self.charging.append(charging)
-        self.n_onboard.append(n_onboard)
-        self.onboard_dl.append(onboard_dl)
-        k = len(nodes)
-        self.n_pending.append(k)
-        self.pend_dl.append(min(dls) if dls else np.inf)
-        self.flat_row.extend([r] * k)
-        self.flat_slot.extend(range(k))
-        self.flat_node.extend(nodes)
-        self.flat_dl.extend(dls)
+        self.items.append((pos, to_next, battery, charging, n_onboard, onboard_dl, nodes, dls))
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The rows as arrays: per row, and flat over the pending slots (``row``, ``slot``, ``node``, ``dl``)."""
+        n = len(self.items)
+        pos, to_next, battery, charging, n_onboard, onboard_dl, nodes, dls = zip(*self.items, strict=True) if n else ([],) * 8
+        counts = np.fromiter(map(len, nodes), dtype=np.int64, count=n)
+        total = int(counts.sum())
+        row = np.repeat(np.arange(n, dtype=np.int64), counts)
+        starts = np.cumsum(counts) - counts
+        flat_dl = np.fromiter(chain.from_iterable(dls), dtype=np.float64, count=total)
+        pend_dl = np.full(n, np.inf)
+        np.minimum.at(pend_dl, row, flat_dl)
+        return {
+            "pos": np.array(pos, dtype=np.int64),
+            "to_next": np.array(to_next, dtype=np.float64),
+            "battery": np.array(battery, dtype=np.float64),
+            "charging": np.array(charging, dtype=np.float64),
+            "n_onboard": np.array(n_onboard, dtype=np.float64),
+            "n_pending": counts.astype(np.float64),
+            "min_dl": np.minimum(pend_dl, np.array(onboard_dl, dtype=np.float64)),
+            "row": row,
+            "slot": np.arange(total, dtype=np.int64) - np.repeat(starts, counts),
+            "node": np.fromiter(chain.from_iterable(nodes), dtype=np.int64, count=total),
+            "dl": flat_dl,
+        }
 
     def add_worker(self, p: Worker) -> None:
         self.add(
@@ -173,28 +176,27 @@ def _fill_rows(
     cap = max_capacity(wh)
     md = sc.max_delay
     pad = wh.layout.n
-    pos = np.array(rows.pos, dtype=np.int64)
+    c = rows.columns()
+    pos = c["pos"]
     nodes[:, 0] = pos
     nodes[:, 1:] = pad
     s0 = N_BASE + TOD_BUCKETS
     slack = floats[:, s0 : s0 + cap]
     slack[:] = 0.0
-    fr = np.array(rows.flat_row, dtype=np.int64)
-    fs = np.array(rows.flat_slot, dtype=np.int64)
-    nodes[fr, 1 + fs] = np.array(rows.flat_node, dtype=np.int64)
-    slack[fr, fs] = (np.array(rows.flat_dl, dtype=np.float64) - t_end) / md
-    min_dl = np.minimum(np.array(rows.pend_dl, dtype=np.float64), np.array(rows.onboard_dl, dtype=np.float64))
-    n_onboard = np.array(rows.n_onboard, dtype=np.float64)
-    load = np.array(rows.n_pending, dtype=np.float64) + n_onboard
-    battery = np.array(rows.battery, dtype=np.float64)
+    nodes[c["row"], 1 + c["slot"]] = c["node"]
+    slack[c["row"], c["slot"]] = (c["dl"] - t_end) / md
+    min_dl = c["min_dl"]
+    n_onboard = c["n_onboard"]
+    load = c["n_pending"] + n_onboard
+    battery = c["battery"]
     f = floats
     f[:, 0] = ~is_agv
     f[:, 1] = np.where(is_agv, battery / 100.0, 1.0)
     f[:, 2] = load / capacity
     f[:, 3] = n_onboard / capacity
-    f[:, 4] = np.array(rows.charging, dtype=np.float64)
+    f[:, 4] = c["charging"]
     f[:, 5] = rest / md
-    f[:, 6] = np.array(rows.to_next, dtype=np.float64) / sc.epoch_minutes
+    f[:, 6] = c["to_next"] / sc.epoch_minutes
     f[:, 7] = np.where(np.isfinite(min_dl), (min_dl - t_end) / md, 1.0)
     human_drop = wh.minutes[WorkerKind.HUMAN][pos, wh.dropoff]
     agv_drop = wh.minutes[WorkerKind.AGV][pos, wh.dropoff]
@@ -344,6 +346,7 @@ def _assign_posts(
             cache[key] = hit
         return hit
 
+    push = rows.items.append
     for j in range(m):
         p, L = plens[j], lengths[j]
         rn, rd = node_rows[j], dl_rows[j]
@@ -358,7 +361,7 @@ def _assign_posts(
         else:
             nb = n_on + len(wk.picked)
             ndl = min([onboard_dl] + [rd[i] for i, _ in wk.picked])
-        rows.add(pos, to_next, wk.battery, wk.charging, nb, ndl, [rn[i] for i in left], [rd[i] for i in left])
+        push((pos, to_next, wk.battery, wk.charging, nb, ndl, [rn[i] for i in left], [rd[i] for i in left]))
         if posts is not None:
             route = opts.batch(int(sel[j])).route
             carried = () if wk.delivered_at is not None else w.onboard + tuple(route[i] for i, _ in wk.picked)
