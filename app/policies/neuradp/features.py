@@ -100,8 +100,8 @@ class _Rows:
     """Post-decision states of candidate rows, column by column (what the features read).
 
     Per row: the node the worker will next stand on, minutes to it, battery, charging,
-    orders on board and their earliest deadline (inf: none); the pending orders' nodes and
-    deadlines go to flat lists (row, slot, node, deadline).
+    orders on board and their earliest deadline (inf: none), the pending orders' nodes and
+    deadlines; :meth:`columns` turns them into arrays (the pending slots flat: row, slot).
     """
 
     def __init__(self) -> None:
