@@ -29,11 +29,15 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from sqlalchemy import Engine, event
 from sqlalchemy.exc import SQLAlchemyError
 
+from app.api.dashboard import dashboard
 from app.api.hub import StreamHub
+from app.api.metrics import metrics as metrics_router
 from app.api.routes import api, default_epoch, health, stream
 from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory, sqlite_file_path
 from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
+from app.logging_setup import configure as configure_logging
+from app.observability import EpochObserver, epoch_hook
 from app.settings import Settings, SettingsError, load_settings
 
 log = logging.getLogger("dispatch")
@@ -177,16 +181,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         cfg = settings or load_settings()
-        logging.basicConfig(level=cfg.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-        log.setLevel(cfg.log_level.upper())
+        configure_logging(cfg.log_level, cfg.log_format)
         install_redaction()
+        # the deciding threads run Python (enumeration, model building) holding the GIL; a shorter switch
+        # interval lets the event loop take it back sooner (benchmarks/load.py: /healthz p99 and throughput)
+        sys.setswitchinterval(cfg.switch_interval_ms / 1000.0)
         url = cfg.resolved_database_url()
         engine = make_engine(url)  # applies the Alembic migrations to head
         tune_sqlite(engine)
         hub = StreamHub(cfg.stream_queue)
-        service = DispatchService(cfg, session_factory(engine), publish=hub.publish)
+        service = DispatchService(cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers)
         n = service.load_all()
         service.ensure_default()
+        observer = EpochObserver()
+        service.epoch_hooks.append(epoch_hook(observer))
+        app.state.observer = observer
         app.state.settings = cfg
         app.state.hub = hub
         app.state.service = service
@@ -211,6 +220,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(api)
     app.include_router(default_epoch)
     app.include_router(stream)
+    app.include_router(metrics_router)
+    app.include_router(dashboard)
 
     # The schema and the docs page are public (they hold no data); the page never takes or shows a
     # key: Swagger's "Authorize" button sends it in the X-API-Key header (or as a bearer token).

@@ -1,24 +1,13 @@
-"""Service settings, read from ``DISPATCH_*`` environment variables (or a ``.env`` file).
-
-| variable | default | meaning |
-|---|---|---|
-| ``DISPATCH_DATABASE_URL`` | ``sqlite:///./var/dispatch.db`` | any SQLAlchemy URL; migrated to head at start-up |
-| ``DISPATCH_API_KEY`` | none: required | the key every request but health/readiness/docs must send (header ``X-API-Key`` or ``Authorization: Bearer``; the WebSocket also takes an ``api_key`` query); unset or blank, the service refuses to start |
-| ``DISPATCH_DEFAULT_WAREHOUSE`` | unset | a warehouse definition (JSON text or a path to a JSON file) created at start-up if missing, served by ``POST /epoch`` |
-| ``DISPATCH_DEFAULT_WAREHOUSE_ID`` | ``default`` | the id of that warehouse |
-| ``DISPATCH_MODEL_PATH`` | ``models`` | where NeurADP value models are looked up (a file, or a folder holding them) |
-| ``DISPATCH_SOLVER_TIME_LIMIT_S`` | ``1.0`` | the assignment ILP's time limit per epoch; past it the policy falls back (flagged) |
-| ``DISPATCH_LOG_LEVEL`` | ``info`` | logging level |
-| ``DISPATCH_MAX_BODY_BYTES`` | ``2000000`` | requests with a larger body are refused with 413 |
-| ``DISPATCH_STREAM_QUEUE`` | ``64`` | messages buffered per WebSocket subscriber before the oldest are dropped |
-| ``DISPATCH_DECISION_THREADS`` | ``4`` | worker threads that decide epochs and build layouts (off the event loop); one epoch per warehouse at a time |
-"""
+"""Every environment variable of the project is read here, and only here: ``Settings`` (the service)
+and ``Environment`` (the simulator, ``sim_client watch``/``serve``, ``alembic``, the results
+database), both from ``DISPATCH_*`` variables or a ``.env`` file. The one table of them, with
+defaults and meanings, is in docs/api.md ("Start it")."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -42,7 +31,10 @@ class Settings(BaseSettings):
     log_level: str = "info"
     max_body_bytes: int = Field(2_000_000, gt=0)
     stream_queue: int = Field(64, gt=0)
+    log_format: Literal["auto", "json", "text"] = "auto"
+    metrics_require_key: bool = True
     decision_threads: int = Field(4, ge=1, le=64)
+    switch_interval_ms: float = Field(1.0, gt=0, le=100)
 
     @field_validator("api_key")
     @classmethod
@@ -79,6 +71,32 @@ class Settings(BaseSettings):
         if not isinstance(data, dict):
             raise ValueError("DISPATCH_DEFAULT_WAREHOUSE must hold a JSON object")
         return data
+
+
+class Environment(BaseSettings):
+    """The ``DISPATCH_*`` variables the other programs read (the simulator, ``sim_client watch``/``serve``,
+    ``alembic``, the results database): the same names and ``.env`` file as ``Settings``, every field
+    optional, so a client never fails on a service-only setting. The only other place that reads them
+    is ``Settings`` itself."""
+
+    model_config = SettingsConfigDict(env_prefix="DISPATCH_", env_file=".env", extra="ignore")
+
+    database_url: str = ""
+    api_key: str | None = None
+    log_level: str = "info"
+
+
+def environment() -> Environment:
+    """The ``DISPATCH_*`` environment as it is now (read on each call, never cached)."""
+    return Environment()
+
+
+def export_api_key(key: str) -> None:
+    """Put ``DISPATCH_API_KEY`` into this process's environment, for the service ``sim_client serve --dev``
+    starts (uvicorn builds the app from the environment)."""
+    import os
+
+    os.environ["DISPATCH_API_KEY"] = key
 
 
 def load_settings(**overrides: Any) -> Settings:

@@ -44,7 +44,7 @@ from app.policies.registry import BENCHMARK_POLICIES, make_policy
 REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "models"
 BOUND = "bound"
-BOUND_VERSION = "lp-v1"
+BOUND_VERSION = "lp-v2"
 BEGIN = "<!-- paper:begin -->"
 END = "<!-- paper:end -->"
 
@@ -187,7 +187,15 @@ def _policy(name: str, sc: Scenario, model: Path | None, time_limit_s: float) ->
     key = (repr(sc), name, str(model) if model else None, time_limit_s)
     if key not in _POLICIES:
         if name == "neuradp":
-            _POLICIES[key] = make_policy(name, model_path=model, scenario=sc, time_limit_s=time_limit_s)
+            # a model is trained under the project's rules; played under other semantics it is
+            # evaluated as it is (as benchmarks/paper_table.py does), not refused
+            _POLICIES[key] = make_policy(
+                name,
+                model_path=model,
+                scenario=sc,
+                time_limit_s=time_limit_s,
+                allow_mismatch=sc.semantics.name != "project",
+            )
         elif name == "myopic-ilp":
             _POLICIES[key] = make_policy(name, time_limit_s=time_limit_s)
         else:
@@ -476,7 +484,7 @@ def scenario_table(res: PaperResult, s: str) -> list[str]:
         gap = "-" if bound is None or bound.filled <= 0 else f"{100.0 * (bound.filled - c.filled) / bound.filled:.2f}"
         lines.append(
             f"| {p} | {c.filled:,.2f} ± {c.sd:.2f} | {_f(pf)} | {inc} | {paper_inc} | {_f(c.delivery)} | "
-            f"{_f(PAPER_DELIVERY.get(p) if s == 'baseline' else None)} | {_f(c.battery)} | "
+            f"{_f(PAPER_DELIVERY.get(p) if s == 'baseline' else None)} | {_f(c.battery if sc.agvs else None)} | "
             f"{_f(PAPER_BATTERY.get(p) if s == 'baseline' else None)} | {gap} |"
         )
     seen = next((c.seen for c in [*cells.values(), bound] if c is not None), None)
@@ -622,7 +630,7 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
     made: list[Path] = []
 
     # 1. orders filled per scenario and policy, the paper's figures as markers, the bound as a line
-    fig, ax = plt.subplots(figsize=(14, 5.5))
+    fig, ax = plt.subplots(figsize=(15, 5.5))
     pols = list(cfg.policies)
     width = 0.8 / max(1, len(pols))
     colors = plt.get_cmap("tab10")
@@ -651,7 +659,7 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
     if lows:
         ax.set_ylim(min(lows) * 0.9, None)
     ax.set_title("Orders filled per scenario and policy (bars: ours ± sd; black ticks: the paper; dashed: upper bound)")
-    ax.legend(ncol=5, fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.tight_layout()
     made.append(_save(fig, out_dir / "orders_filled.png"))
 

@@ -18,7 +18,6 @@ as it does any policy's, so both transports and the direct policy call give the 
 from __future__ import annotations
 
 import asyncio
-import os
 import secrets
 import shutil
 import tempfile
@@ -36,6 +35,7 @@ from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order
 from app.domain.warehouse import Warehouse
 from app.engine.config import PARAMETER_FIELDS
 from app.policies.base import Decision, EpochState
+from app.settings import environment
 
 T = TypeVar("T")
 
@@ -338,7 +338,7 @@ def make_dispatcher(
     if mode == "http":
         if not url:
             raise ValueError("the http transport needs --url http://HOST:PORT")
-        key = api_key or os.environ.get("DISPATCH_API_KEY", "").strip()
+        key = api_key or (environment().api_key or "").strip()
         if not key:
             raise ValueError("the http transport needs the service's API key: set DISPATCH_API_KEY")
         client = httpx.Client(base_url=url.rstrip("/"), headers={"X-API-Key": key}, timeout=timeout_s)

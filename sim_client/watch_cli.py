@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 from typing import Annotated
 from urllib.parse import urlsplit, urlunsplit
 
 import typer
+
+from app.settings import environment, export_api_key
 
 
 def stream_url(url: str, warehouse: str | None) -> str:
@@ -47,7 +48,7 @@ def format_message(msg: dict) -> str:
 def watch(
     url: Annotated[str, typer.Argument(help="stream URL (ws://HOST:PORT/v1/warehouses/ID/stream) or the service URL with --warehouse")],
     warehouse: Annotated[str | None, typer.Option(help="warehouse id, when URL is the service's base URL")] = None,
-    api_key: Annotated[str | None, typer.Option(envvar="DISPATCH_API_KEY", help="API key (default $DISPATCH_API_KEY)")] = None,
+    api_key: Annotated[str | None, typer.Option(help="API key (default $DISPATCH_API_KEY)")] = None,
     count: Annotated[int | None, typer.Option(help="stop after this many epoch messages")] = None,
     raw: Annotated[bool, typer.Option("--json", help="print each message as JSON")] = False,
 ) -> None:
@@ -56,7 +57,7 @@ def watch(
     from websockets.sync.client import connect
 
     target = stream_url(url, warehouse)
-    key = (api_key or os.environ.get("DISPATCH_API_KEY") or "").strip()
+    key = (api_key or environment().api_key or "").strip()
     if not key:
         typer.echo("error: no API key: pass --api-key or set DISPATCH_API_KEY", err=True)
         raise typer.Exit(2)
@@ -99,11 +100,11 @@ def serve(
 
     import uvicorn
 
-    if not os.environ.get("DISPATCH_API_KEY", "").strip():
+    if not (environment().api_key or "").strip():
         if not dev:
             typer.echo("error: DISPATCH_API_KEY is not set: export a secret key (or pass --dev for a throw-away one)", err=True)
             raise typer.Exit(2)
         key = secrets.token_urlsafe(24)
-        os.environ["DISPATCH_API_KEY"] = key
+        export_api_key(key)
         typer.echo(f"development key (this run only): {key}")
-    uvicorn.run("app.main:app", host=host, port=port, workers=workers, log_level=os.environ.get("DISPATCH_LOG_LEVEL", "info").lower())
+    uvicorn.run("app.main:app", host=host, port=port, workers=workers, log_level=environment().log_level.lower())
