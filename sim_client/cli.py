@@ -12,7 +12,6 @@ from typing import Annotated, Any, NoReturn
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from app.domain.layout import LayoutError
@@ -20,6 +19,7 @@ from app.domain.params import PRESETS, Scenario, ScenarioError, scenario
 from sim_client.fleet import FleetError
 from sim_client.orders_io import OrdersFileError, parse_column_map
 from sim_client.paper import paper
+from sim_client.progress import day_progress
 from sim_client.results_cli import results_app
 from sim_client.train_cli import train
 from sim_client.watch_cli import serve, watch
@@ -289,17 +289,7 @@ def replay_cmd(
     results: dict[str, dict[int, Any]] = {n: {} for n in names}
     status = "finished"
     t0 = time.perf_counter()
-    progress = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[info]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=err,
-        transient=False,
-        disable=not err.is_terminal and fmt is Fmt.json,
-    )
+    progress = day_progress(err, disable=not err.is_terminal and fmt is Fmt.json)
     try:
         with progress:
             task = progress.add_task("replay", total=days * len(names), info="")

@@ -33,13 +33,13 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from app.domain.model import Worker, WorkerKind
 from app.domain.params import PRESETS, Scenario
 from app.domain.semantics import SEMANTICS
 from app.policies.base import Policy
 from app.policies.registry import BENCHMARK_POLICIES, make_policy
+from sim_client.progress import day_progress
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "models"
@@ -384,16 +384,7 @@ def run_paper(
     simulated: list[Task] = []
     status = "finished"
     t0 = time.perf_counter()
-    bar = Progress(
-        TextColumn("[bold]paper"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[info]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=err,
-        disable=not progress,
-    )
+    bar = day_progress(err, disable=not progress)
     try:
         with bar:
             task_id = bar.add_task("paper", total=len(tasks), info="")
