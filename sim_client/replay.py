@@ -114,16 +114,18 @@ def prime_source(spec: ReplaySpec, source: DaySource) -> None:
     _SOURCE_KEY = _source_key(spec)
 
 
-# one decision maker per (policy, transport) per process: models and the embedded service
-# start once, each day then gets a fresh policy state / a fresh warehouse on the service
-_DISPATCHERS: dict[tuple[str, str, str | None], Policy] = {}
+# one decision maker per (policy, transport, options) per process: models and the embedded
+# service start once, each day then gets a fresh policy state / a fresh warehouse on the service
+_DISPATCHERS: dict[tuple[str, str, str | None, str], Policy] = {}
 # one embedded service per process, shared by every policy's dispatcher
 _EMBEDDED: Any = None
 
 
 def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
     global _EMBEDDED
-    key = (policy, spec.transport, spec.url)
+    # the options (e.g. the model file) are part of the key: two replays in one process with
+    # different models must not share a dispatcher
+    key = (policy, spec.transport, spec.url, repr(sorted(spec.policy_kwargs.get(policy, {}).items())))
     if key not in _DISPATCHERS:
         if spec.transport == "direct":
             _DISPATCHERS[key] = make_policy(policy, **spec.policy_kwargs.get(policy, {}))
@@ -151,7 +153,7 @@ def use_policies(spec: ReplaySpec, policies: dict[str, Policy]) -> None:
     """Reuse already built policy objects for the direct transport in this process."""
     if spec.transport == "direct":
         for name, pol in policies.items():
-            _DISPATCHERS[(name, "direct", None)] = pol
+            _DISPATCHERS[(name, "direct", None, repr(sorted(spec.policy_kwargs.get(name, {}).items())))] = pol
 
 
 def close_dispatchers() -> None:

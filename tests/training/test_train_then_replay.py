@@ -82,3 +82,23 @@ def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple
         proc.terminate()
         proc.wait(timeout=10)
     assert over_http["filled_mean"] == _replay(sc, model, "--transport", "direct")["filled_mean"]
+
+
+def test_two_replays_in_one_process_use_their_own_model_files(trained: tuple[Path, Path], tmp_path: Path) -> None:
+    """Two direct replays in one process with different --model files each decide with their own model, not the first one loaded."""
+    import shutil
+
+    from app.domain.params import Scenario
+    from sim_client.replay import ReplaySpec, _dispatcher, run_replay
+
+    sc_file, model = trained
+    other = tmp_path / "other-model.pt"
+    shutil.copy(model, other)
+    shutil.copy(model.with_suffix(".json"), other.with_suffix(".json"))
+    sc = Scenario.from_file(sc_file)
+    paths = []
+    for m in (model, other):
+        spec = ReplaySpec(scenario=sc, policies=["neuradp"], days=1, policy_kwargs={"neuradp": {"model_path": str(m)}})
+        assert len(list(run_replay(spec, jobs=1))) == 1
+        paths.append(Path(_dispatcher(spec, "neuradp").meta["path"]).resolve())  # type: ignore[attr-defined]
+    assert paths == [model.resolve(), other.resolve()]
