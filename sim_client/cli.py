@@ -239,7 +239,8 @@ def replay_cmd(
         source = day_source(spec)  # parses and validates every input before anything is written
         from app.policies.registry import make_policy
 
-        made = {n: make_policy(n, **kwargs.get(n, {})) for n in names}  # refuses a mismatched model early
+        # refuses a mismatched model early; without --model NeurADP takes the scenario's own shipped model
+        made = {n: make_policy(n, **kwargs.get(n, {}), **({"scenario": sc} if n == "neuradp" else {})) for n in names}
         use_policies(spec, made)
     except USER_ERRORS as exc:
         fail(str(exc).strip("'\""))

@@ -136,8 +136,15 @@ class PaperConfig:
         return scenario_of(name, self.semantics)
 
     def model(self, scenario: str) -> Path | None:
-        p = self.models_dir / f"neuradp-{scenario}.pt"
-        return p if p.exists() else None
+        """The scenario's model: the one trained under this run's semantics (``neuradp-<scenario>-<semantics>.pt``)
+        when there is one, else the project-semantics model ``neuradp-<scenario>.pt`` (played as it is)."""
+        from app.policies.neuradp.model import scenario_model_name
+
+        for name in dict.fromkeys([scenario_model_name(scenario, self.semantics), scenario_model_name(scenario)]):
+            p = self.models_dir / name
+            if p.exists():
+                return p
+        return None
 
 
 def scenario_of(name: str, semantics: str = "project") -> Scenario:

@@ -121,14 +121,22 @@ _DISPATCHERS: dict[tuple[str, str, str | None, str], Policy] = {}
 _EMBEDDED: Any = None
 
 
+def _dispatcher_key(spec: ReplaySpec, policy: str) -> tuple[tuple[str, str, str | None, str], dict[str, Any]]:
+    """The cache key of a replay's dispatcher for ``policy`` and the options it is built with."""
+    kwargs = dict(spec.policy_kwargs.get(policy, {}))
+    if policy == "neuradp" and "model_path" not in kwargs and spec.transport == "direct":
+        kwargs["scenario"] = spec.scenario  # no model named: the scenario's own shipped model, else the baseline's
+    return (policy, spec.transport, spec.url, repr(sorted(kwargs.items()))), kwargs
+
+
 def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
     global _EMBEDDED
     # the options (e.g. the model file) are part of the key: two replays in one process with
     # different models must not share a dispatcher
-    key = (policy, spec.transport, spec.url, repr(sorted(spec.policy_kwargs.get(policy, {}).items())))
+    key, kwargs = _dispatcher_key(spec, policy)
     if key not in _DISPATCHERS:
         if spec.transport == "direct":
-            _DISPATCHERS[key] = make_policy(policy, **spec.policy_kwargs.get(policy, {}))
+            _DISPATCHERS[key] = make_policy(policy, **kwargs)
         else:
             from sim_client.transports import EmbeddedService, make_dispatcher
 
@@ -153,7 +161,7 @@ def use_policies(spec: ReplaySpec, policies: dict[str, Policy]) -> None:
     """Reuse already built policy objects for the direct transport in this process."""
     if spec.transport == "direct":
         for name, pol in policies.items():
-            _DISPATCHERS[(name, "direct", None, repr(sorted(spec.policy_kwargs.get(name, {}).items())))] = pol
+            _DISPATCHERS[_dispatcher_key(spec, name)[0]] = pol
 
 
 def close_dispatchers() -> None:

@@ -25,11 +25,12 @@ console = Console(stderr=True)
 
 def train(
     scenario_name: Annotated[str, typer.Option("--scenario", help="preset name or .toml/.json file")] = "baseline",
+    semantics: Annotated[str | None, typer.Option(help="how the floor is played: project (default) or authors (the authors' simulator); overrides the scenario's")] = None,
     config: Annotated[Path | None, typer.Option(help="TOML file setting any training-config field (docs/training.md)")] = None,
     days: Annotated[int | None, typer.Option(min=1, help="training days to simulate (config: days, default 30)")] = None,
     seed: Annotated[int | None, typer.Option(help="order-generator seed (demand pattern) (config: seed)")] = None,
     train_seed: Annotated[int | None, typer.Option(help="seed of weights, exploration and replay sampling (config: train_seed)")] = None,
-    out: Annotated[Path | None, typer.Option(help="model path (.pt + .json written); default models/neuradp-SCENARIO")] = None,
+    out: Annotated[Path | None, typer.Option(help="model path (.pt + .json written); default models/neuradp-SCENARIO (models/neuradp-SCENARIO-SEMANTICS outside the project semantics)")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="continue from the last checkpoint of --out")] = False,
     eval_every: Annotated[int | None, typer.Option(min=1, help="evaluate every N training days (config: eval_every)")] = None,
     eval_days: Annotated[int | None, typer.Option(min=1, help="held-out evaluation days per evaluation (config: eval_days, default 20)")] = None,
@@ -44,12 +45,15 @@ def train(
     from app.domain.params import ScenarioError
     from app.domain.params import scenario as load_scenario
     from app.domain.warehouse import Warehouse
+    from app.policies.neuradp.model import scenario_model_name
     from sim_client.fleet import FleetError
     from sim_client.orders_io import OrdersFileError, parse_column_map
     from sim_client.training import TrainConfig, Trainer, TrainingDays, load_config
 
     try:
         sc = load_scenario(scenario_name)
+        if semantics is not None:
+            sc = sc.replace(semantics=semantics)
         wh = Warehouse.from_scenario(sc)
         cfg = load_config(config) if config is not None else TrainConfig()
         flags = {"days": days, "seed": seed, "train_seed": train_seed, "eval_every": eval_every, "eval_days": eval_days}
@@ -65,7 +69,7 @@ def train(
     except (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, OSError) as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
         raise typer.Exit(2) from None
-    path = out if out is not None else Path("models") / f"neuradp-{sc.name}"
+    path = out if out is not None else Path("models") / Path(scenario_model_name(sc.name, sc.semantics.name)).stem
     trainer = Trainer(wh, cfg, path, days=source)
     if resume:
         try:

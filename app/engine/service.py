@@ -194,6 +194,27 @@ class PolicyProvider:
             folder = DEFAULT_MODEL.parent
         return str(folder / model)
 
+    def model_for(self, cfg: WarehouseConfig) -> str | None:
+        """The ``model`` name a warehouse's NeurADP decides with: the one it named, else its scenario's own
+        model (``neuradp-<name>.pt`` for the warehouse's ``name``, then for its ``parameters.preset``;
+        ``sim_client train --scenario X`` writes ``models/neuradp-X.pt``) when the model folder holds one,
+        else None (the folder's baseline model). A ``DISPATCH_MODEL_PATH`` naming one file serves
+        that file to every warehouse that names none."""
+        if cfg.model is not None or cfg.policy != "neuradp":
+            return cfg.model
+        base = Path(self.settings.model_path) if self.settings.model_path else None
+        if base is not None and not base.is_dir():
+            return None
+        from app.policies.neuradp.model import DEFAULT_MODEL, scenario_model_name
+
+        sc = cfg.warehouse.scenario
+        preset = (cfg.definition.get("parameters") or {}).get("preset")
+        for name in dict.fromkeys(n for n in (sc.name, preset) if n):  # the warehouse's name, then its preset's
+            own = scenario_model_name(str(name), sc.semantics.name)
+            if ((base or DEFAULT_MODEL.parent) / own).exists():
+                return own
+        return None
+
     def _factory(self, name: str, model: str | None, limit: float) -> Callable[[], Policy]:
         if name == "myopic-ilp":
             return lambda: make_policy(name, time_limit_s=limit)
@@ -275,7 +296,7 @@ class DispatchService:
             return eng
         if eng is None or self._versions.get(row.id, (None,))[0] != row.created_at:
             cfg = build_config(row.config)
-            eng = WarehouseEngine(cfg, self.policies.get(cfg.policy, cfg.model, cfg.time_limit_s))
+            eng = WarehouseEngine(cfg, self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s))
         records = [_record(o) for o in repo.load_orders(s, warehouse_id=row.id)]
         eng.state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
         self.engines[row.id] = eng
@@ -359,7 +380,7 @@ class DispatchService:
         return lock
 
     def _create_sync(self, cfg: WarehouseConfig) -> WarehouseEngine:
-        box = self.policies.get(cfg.policy, cfg.model, cfg.time_limit_s)
+        box = self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s)
         check = getattr(box.policy, "check", None)
         if callable(check):  # a value model trained for another warehouse is refused now, not at the first epoch
             try:

@@ -40,6 +40,24 @@ ARCH_VERSION = "mlp-emb-v1"
 DEFAULT_MODEL = Path(__file__).resolve().parents[3] / "models" / "neuradp-baseline.pt"
 
 
+def scenario_model_name(scenario_name: str, semantics: str = "project") -> str:
+    """The file name of a scenario's own model: ``neuradp-<scenario>.pt``, with ``-<semantics>``
+    before the suffix for a floor played under other semantics than the project's."""
+    return f"neuradp-{scenario_name}.pt" if semantics == "project" else f"neuradp-{scenario_name}-{semantics}.pt"
+
+
+def default_model_for(scenario_name: str | None, semantics: str = "project", folder: str | Path | None = None) -> Path:
+    """The model a scenario gets when none is named: its own model in ``folder`` (default: the
+    shipped ``models/``) when that file exists (``sim_client train --scenario X`` writes
+    ``models/neuradp-X.pt``), else the folder's baseline model."""
+    base = Path(folder) if folder is not None else DEFAULT_MODEL.parent
+    if scenario_name:
+        own = base / scenario_model_name(scenario_name, semantics)
+        if own.exists():
+            return own
+    return base / DEFAULT_MODEL.name
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Shape of the value network (fixed by the warehouse, plus sizes)."""

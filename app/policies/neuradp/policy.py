@@ -22,7 +22,7 @@ from app.policies.base import Decision, EpochState
 from app.policies.ilp import Assignment, WorkerChoices, solve_assignment
 from app.policies.myopic import decision_from_assignment
 from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, KIND_HOLD, Candidates, build_candidates
-from app.policies.neuradp.model import DEFAULT_MODEL, ValueNet, check_model, read_model, value_of
+from app.policies.neuradp.model import DEFAULT_MODEL, ValueNet, check_model, default_model_for, read_model, value_of
 
 GAMMA = 0.9
 
@@ -117,16 +117,21 @@ class NeurADPPolicy:
         allow_mismatch: bool = False,
         **kw: Any,
     ) -> NeurADPPolicy:
-        """Load a model (default: the shipped baseline model).
+        """Load a model (default: the scenario's own shipped model, ``models/neuradp-<scenario>.pt``,
+        when ``warehouse``/``scenario`` is given and that file exists; else the baseline model).
 
         With ``warehouse`` (or ``scenario``) the model is checked against it now; otherwise
         against the warehouse of the first epoch it decides. A mismatch raises ValueError
         unless ``allow_mismatch``.
         """
-        net, meta = read_model(model_path if model_path is not None else path)
-        pol = cls(net, meta=meta, allow_mismatch=allow_mismatch, **kw)
         if warehouse is None and scenario is not None:
             warehouse = Warehouse.from_scenario(scenario)
+        chosen = model_path if model_path is not None else path
+        if chosen is None and warehouse is not None:  # the scenario's own model, when one is shipped
+            sc = warehouse.scenario
+            chosen = default_model_for(sc.name, sc.semantics.name)
+        net, meta = read_model(chosen)
+        pol = cls(net, meta=meta, allow_mismatch=allow_mismatch, **kw)
         if warehouse is not None:
             pol.check(warehouse)
         return pol
