@@ -69,7 +69,7 @@ def train(
     except (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, OSError) as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
         raise typer.Exit(2) from None
-    path = out if out is not None else Path("models") / Path(scenario_model_name(sc.name, sc.semantics.name)).stem
+    path = out if out is not None else Path("models") / scenario_model_name(sc.name, sc.semantics.name)
     trainer = Trainer(wh, cfg, path, days=source)
     if resume:
         try:

@@ -88,7 +88,8 @@ class Trainer:
     def __init__(self, wh: Warehouse, cfg: TrainConfig, out: str | Path, *, days: TrainingDays | None = None) -> None:
         self.wh = wh
         self.cfg = cfg
-        self.out = Path(out).with_suffix(".pt")
+        out = Path(out)
+        self.out = out if out.suffix == ".pt" else out.with_name(out.name + ".pt")  # "neuradp-speed-h1-a0.5" keeps its ".5"
         self.ckpt = self.out.with_name(self.out.stem + ".ckpt.pt")
         torch.set_num_threads(1)
         random.seed(cfg.train_seed)

@@ -59,3 +59,16 @@ def test_service_gives_a_warehouse_the_model_of_its_name_or_preset(tmp_path: Pat
     named = build_config({"id": "w1", "fleet": fleet, "policy": {"name": "neuradp", "model": "x.pt"},
                           "parameters": {"preset": "delay-10"}})
     assert provider.model_for(named) == "x.pt"
+
+
+def test_a_model_name_with_a_dot_keeps_it(tmp_path: Path) -> None:
+    """Model paths like models/neuradp-speed-h1-a0.5 are written and read as neuradp-speed-h1-a0.5.pt, not neuradp-speed-h1-a0.pt."""
+    from app.policies.neuradp.model import read_model
+    from sim_client.training import TrainConfig, Trainer
+
+    wh = Warehouse.from_scenario(PRESETS["speed-h1-a0.5"])
+    p, j = save_model(ValueNet(ModelConfig.for_warehouse(wh)), tmp_path / "neuradp-speed-h1-a0.5", wh, {})
+    assert (p.name, j.name) == ("neuradp-speed-h1-a0.5.pt", "neuradp-speed-h1-a0.5.json")
+    assert read_model(tmp_path / "neuradp-speed-h1-a0.5")[1]["path"] == str(p)
+    tr = Trainer(wh, TrainConfig(days=1), tmp_path / "neuradp-speed-h1-a0.5")
+    assert (tr.out.name, tr.ckpt.name) == ("neuradp-speed-h1-a0.5.pt", "neuradp-speed-h1-a0.5.ckpt.pt")

@@ -126,7 +126,8 @@ def layout_fingerprint(wh: Warehouse) -> str:
 
 def save_model(net: ValueNet, path: str | Path, wh: Warehouse, metadata: dict[str, Any]) -> tuple[Path, Path]:
     """Write ``path`` (.pt: weights + config) and the ``.json`` metadata beside it."""
-    p = Path(path).with_suffix(".pt")
+    p = Path(path)
+    p = p if p.suffix == ".pt" else p.with_name(p.name + ".pt")
     p.parent.mkdir(parents=True, exist_ok=True)
     meta = {
         "feature_version": FEATURE_VERSION,
@@ -152,7 +153,7 @@ def read_model(path: str | Path | None) -> tuple[ValueNet, dict[str, Any]]:
     """Read a model file (default: the shipped baseline model) without checking it fits a warehouse."""
     p = Path(path) if path is not None else DEFAULT_MODEL
     if p.suffix != ".pt":
-        p = p.with_suffix(".pt")
+        p = p.with_name(p.name + ".pt")  # "models/neuradp-speed-h1-a0.5" is neuradp-speed-h1-a0.5.pt
     if not p.exists():
         raise ValueError(f"NeurADP model {p} not found (train one with `sim_client train`)")
     ck = torch.load(p, map_location="cpu", weights_only=False)
