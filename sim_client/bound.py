@@ -9,7 +9,8 @@ a few seconds.
 Notation: order ``o`` arrives at minute ``a_o`` (the start of its epoch) at pick-up node
 ``n_o`` with deadline ``D_o``; ``G`` = the longest window ``max_o (D_o - a_o)``. Kind ``k``
 (humans, AGVs) has ``N_k`` workers of capacity ``c_k`` and travel times ``T_k``; ``d`` is
-the drop-off; ``h_k(o) = T_k[n_o, d]``. Time is cut into slots of one epoch length ``L``.
+the drop-off (on a layout with several, ``d`` stands for the one nearest to the node at hand:
+every route ends there, and every argument below holds with it); ``h_k(o) = T_k[n_o, d]``. Time is cut into slots of one epoch length ``L``.
 
 Facts of the dynamics the bound rests on (each is how the simulator works):
 
@@ -127,12 +128,12 @@ class DayBound:
 
 def idle_nodes(wh: Warehouse, kind: WorkerKind) -> list[int]:
     """``Q_k`` of F4: where an idle worker of ``kind`` can stand after a drop-off."""
-    d = wh.dropoff
+    drops = list(wh.layout.dropoffs)
     if kind is WorkerKind.HUMAN or not wh.layout.chargers:
-        return [d]
+        return drops
     nh = wh.next_hop_list
-    out = {d}
-    todo = [d]
+    out = set(drops)
+    todo = list(drops)
     while todo:  # every node a charge mission can reach from a node already reachable
         u = todo.pop()
         target = wh.charger_for(u)
@@ -199,14 +200,13 @@ def day_bound(
     if seen == 0:
         return DayBound(day, 0, 0, 0.0, 0, time.perf_counter() - t0)
     G = max(o.deadline - o.arrival for _, o in orders)
-    d = wh.dropoff
     h: dict[WorkerKind, np.ndarray] = {}
     r: dict[WorkerKind, np.ndarray] = {}
     pi: dict[WorkerKind, dict[int, float]] = {}
     order_nodes = sorted({o.node for _, o in orders} | set(wh.layout.shelf_nodes))  # one share LP per layout
     for k in KINDS:
         T = wh.minutes[k]
-        h[k] = T[:, d]
+        h[k] = wh.to_dropoff_minutes[k]  # every route ends at the drop-off nearest to its last pick-up
         start = np.zeros(T.shape[0]) if anywhere else T[idle_nodes(wh, k), :].min(axis=0)
         r[k] = start + h[k]
         if count[k]:
@@ -225,7 +225,8 @@ def day_bound(
     # (kind, node) -> [(arrival, later-trip order served, follower)] for the same-node rule
     at_node: dict[tuple[WorkerKind, int], list] = {}
     # earlier epochs a joined trip can have opened in (F5: s_j > a_o - G; >= when an order sits on the drop-off)
-    at_drop = any(o.node == d for _, o in orders)
+    drops = set(wh.layout.dropoffs)
+    at_drop = any(o.node in drops for _, o in orders)
     lookback = math.floor(G / L + 1e-9) if at_drop else max(0, math.ceil(G / L - 1e-9) - 1)
     served_terms = []
     unreachable = 0

@@ -5,7 +5,7 @@
   (an idle worker stays where it is; a charge mission ends).
 * ``advance``: moves a worker ``dt`` minutes node by node along the next-hop table,
   picking up the head of its route on arrival, dropping everything on board at the
-  drop-off once nothing is left to pick, and for AGVs draining ``battery_drain`` %/min
+  drop-off nearest to it once nothing is left to pick (any drop-off it reaches then), and for AGVs draining ``battery_drain`` %/min
   except while charging at ``charge_rate`` %/min (capped at 100) after reaching the
   nearest charger on a charge mission.
 * Semantics switches (:mod:`app.domain.semantics`) read here: ``pick_all_at_node`` (a
@@ -103,7 +103,8 @@ def walk(
     em = wh.edge_minutes[kind]
     nh = wh.next_hop_list
     lengths = wh.edge_length
-    drop = wh.dropoff
+    is_drop = wh.is_dropoff
+    drop_of = wh.dropoff_of
     is_agv = kind is WorkerKind.AGV
     pos = list(range(len(route_nodes)))  # positions still to pick, in route order
     pnodes = list(route_nodes)  # their nodes
@@ -131,7 +132,7 @@ def walk(
             pnodes.pop(0)
             picked.append((pos.pop(0), time))
             onboard = True
-        if at == drop and not pnodes and onboard:
+        if is_drop[at] and not pnodes and onboard:
             delivered_at = time
             onboard = False
 
@@ -155,7 +156,7 @@ def walk(
         if pnodes:
             target = pnodes[0]
         elif onboard:
-            target = drop
+            target = drop_of[node]  # the nearest drop-off (the one the route was planned to)
         elif is_agv:
             if not charging:
                 break
@@ -180,7 +181,7 @@ def walk(
         travel += e
         node = step
         arrived_at = t
-        if node in (target, drop) or (pick_all and node in pnodes):
+        if node == target or is_drop[node] or (pick_all and node in pnodes):
             arrive(node, t)
         else:  # a node on the way where nothing happens (what arrive would do there)
             visited.append(node)
@@ -188,7 +189,7 @@ def walk(
     if sem.next_edge_at_boundary and rem <= EPS and arrived_at >= dt - EPS:
         # rule 2: reaching a node exactly at the epoch's end, the worker is already on the next
         # edge of its path (it cannot turn round at the next decision)
-        goal = pnodes[0] if pnodes else drop if onboard else wh.charger_for(node) if (is_agv and charging) else node
+        goal = pnodes[0] if pnodes else drop_of[node] if onboard else wh.charger_for(node) if (is_agv and charging) else node
         if goal != node:
             nxt = nh[node][goal]
             rem = lengths[(node, nxt)] * em

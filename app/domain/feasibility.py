@@ -84,15 +84,18 @@ def _wait(minutes: np.ndarray | float, dt: float) -> np.ndarray | float:
     return np.ceil(np.asarray(minutes) / dt - 1e-9) * dt - minutes
 
 
-def batch_battery_need(wh: Warehouse, minutes: float) -> float:
+def batch_battery_need(wh: Warehouse, minutes: float, last: int | None = None) -> float:
     """Battery (%) an AGV needs to take a route that drops off ``minutes`` from now.
 
     The route, the wait at the drop-off until the next decision epoch, and the trip from
-    the drop-off to its nearest charger (the battery rule, module docstring).
+    the drop-off to its nearest charger (the battery rule, module docstring). ``last``: the
+    route's last pick-up node (its drop-off is the one nearest to it; default: the first
+    drop-off, the only one on most layouts).
     """
     sc = wh.scenario
     wait = float(_wait(minutes, sc.epoch_minutes)) if sc.semantics.battery_rule else 0.0
-    return sc.battery_drain * (minutes + max(0.0, wait) + float(wh.to_charger_minutes[WorkerKind.AGV][wh.dropoff]))
+    after = wh.drop_to_charger_minutes[last] if last is not None else wh.to_charger_minutes[WorkerKind.AGV][wh.dropoff]
+    return sc.battery_drain * (minutes + max(0.0, wait) + float(after))
 
 
 def reach_charger_need(wh: Warehouse, worker: Worker) -> float:
@@ -130,7 +133,8 @@ def battery_short(wh: Warehouse, worker: Worker) -> bool:
         return False
     if worker.idle:
         return worker.battery < reach_charger_need(wh, worker) - EPS
-    return worker.battery < batch_battery_need(wh, remaining_route_minutes(wh, worker)) - EPS
+    last = worker.pending[-1].node if worker.pending else worker.start[0]
+    return worker.battery < batch_battery_need(wh, remaining_route_minutes(wh, worker), last) - EPS
 
 
 def day_end_limit(wh: Warehouse) -> float:
@@ -139,8 +143,10 @@ def day_end_limit(wh: Warehouse) -> float:
     return sc.horizon_minutes + sc.semantics.day_end if sc.semantics.dropoff_before_day_end else np.inf
 
 
-def node_set_route(T: np.ndarray, start: int, nodes: Sequence[int], drop: int) -> tuple[list[int], float]:
+def node_set_route(T: np.ndarray, start: int, nodes: Sequence[int], to_drop: np.ndarray) -> tuple[list[int], float]:
     """Semantics rule 7: the route over ``nodes`` as the authors' code picks it, and its minutes from ``start``.
+
+    ``to_drop[n]``: minutes from node ``n`` to the drop-off nearest to it (where the route ends).
 
     The first permutation of the *set* of pick-up nodes (Python's set order, the set built in
     the order of ``nodes``) with the strictly earliest drop-off; the orders at one node are
@@ -150,7 +156,7 @@ def node_set_route(T: np.ndarray, start: int, nodes: Sequence[int], drop: int) -
     best = np.inf
     best_seq: tuple[int, ...] = ()
     for seq in permutations(uniq):
-        c = float(T[start, seq[0]]) + float(T[seq[-1], drop])
+        c = float(T[start, seq[0]]) + float(to_drop[seq[-1]])
         for a, b in zip(seq, seq[1:], strict=False):
             c += float(T[a, b])
         if c < best - EPS:
@@ -235,14 +241,20 @@ def _empty(worker: Worker, eo: EpochOrders, width: int) -> BatchOptions:
     )
 
 
-def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float) -> BatchOptions:
-    """Every feasible batch of the epoch's orders for ``worker`` at minute ``now``."""
+def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float, nearest: int | None = None) -> BatchOptions:
+    """Every feasible batch of the epoch's orders for ``worker`` at minute ``now``.
+
+    ``nearest`` (scale pruning; None: exact): when more than ``nearest`` orders are feasible
+    alone for the worker, only the ``nearest`` of them with the earliest drop-off alone (ties:
+    the lower order index) form its batches, singles included. It changes nothing on an epoch
+    with at most ``nearest`` orders.
+    """
     free = worker.free
     if free <= 0 or len(eo) == 0:
         return _empty(worker, eo, free)
     T = wh.minutes[worker.kind]
+    D = wh.to_dropoff_minutes[worker.kind]
     start, offset = worker.start
-    drop = wh.dropoff
     sc = wh.scenario
     old = worker.pending
     k = len(old)
@@ -250,10 +262,11 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
     dl0 = min((o.deadline for o in old + worker.onboard), default=np.inf)
     is_agv = worker.kind is WorkerKind.AGV
     if is_agv:
-        budget = worker.battery / sc.battery_drain - float(wh.to_charger_minutes[WorkerKind.AGV][drop]) if sc.battery_drain > 0 else np.inf
+        # battery minutes left once the trip from the route's drop-off to a charger is reserved, per last node
+        budget_at = worker.battery / sc.battery_drain - wh.drop_to_charger_minutes if sc.battery_drain > 0 else None
         cand = np.flatnonzero(~eo.human_only)
     else:
-        budget = np.inf
+        budget_at = None
         cand = np.arange(len(eo))
     dt = sc.epoch_minutes
     sem = sc.semantics
@@ -277,7 +290,7 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
             nodes = eo.nodes[combos]
         perms = _perms(length)
         mp = nodes[:, perms]  # (m, P, L)
-        cost = T[start, mp[:, :, 0]] + T[mp[:, :, -1], drop]
+        cost = T[start, mp[:, :, 0]] + D[mp[:, :, -1]]
         if length > 1:
             cost = cost + T[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2)
         best = np.argmin(cost, axis=1)
@@ -288,17 +301,20 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
             if ties.size:
                 route_rows = route_rows.copy()
                 for r in ties:
-                    order, _ = node_set_route(T, start, [int(x) for x in nodes[r]], drop)
+                    order, _ = node_set_route(T, start, [int(x) for x in nodes[r]], D)
                     route_rows[r] = order
         limit = np.minimum(limit_base, eo.deadlines[combos].min(axis=1) - now)
         ok = minutes <= limit + EPS
         if day_end < np.inf:
             ok &= minutes < day_end - EPS
-        if is_agv:
-            ok &= minutes + (_wait(minutes, dt) if wait_rule else 0.0) <= budget + EPS
+        if budget_at is not None:
+            last_node = nodes[np.arange(nodes.shape[0]), route_rows[:, length - 1]]
+            ok &= minutes + (_wait(minutes, dt) if wait_rule else 0.0) <= budget_at[last_node] + EPS
         if not ok.any():
             break  # monotone: no larger batch can be feasible
         idx = np.flatnonzero(ok)
+        if s == 1 and nearest is not None and idx.size > nearest:
+            idx = np.sort(idx[np.argsort(minutes[idx], kind="stable")[:nearest]])  # the nearest orders only
         pad = np.full((idx.size, width), -1, dtype=np.int64)
         pad[:, :s] = combos[idx]
         rpad = np.full((idx.size, width + k), -1, dtype=np.int64)
@@ -334,8 +350,8 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
     if len(set(ids)) != len(ids):
         return None
     T = wh.minutes[worker.kind]
+    D = wh.to_dropoff_minutes[worker.kind]
     start, offset = worker.start
-    drop = wh.dropoff
     pool = worker.pending + tuple(new)
     if not pool:
         return None
@@ -343,10 +359,10 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
     best_cost = np.inf
     best_perm: tuple[int, ...] | None = None
     if wh.scenario.semantics.node_set_route_tie:
-        order, best_cost = node_set_route(T, start, [o.node for o in pool], drop)
+        order, best_cost = node_set_route(T, start, [o.node for o in pool], D)
         best_perm = tuple(order)
     for perm in () if best_perm is not None else permutations(range(len(pool))):
-        c = T[start, pool[perm[0]].node] + T[pool[perm[-1]].node, drop]
+        c = T[start, pool[perm[0]].node] + D[pool[perm[-1]].node]
         for a, b in zip(perm, perm[1:], strict=False):
             c += T[pool[a].node, pool[b].node]
         if c < best_cost - EPS:
@@ -355,7 +371,7 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
     minutes = offset + float(best_cost)
     if now + minutes > deadline + EPS or now + minutes >= day_end_limit(wh) - EPS:
         return None
-    if worker.kind is WorkerKind.AGV and batch_battery_need(wh, minutes) > worker.battery + EPS:
+    if worker.kind is WorkerKind.AGV and batch_battery_need(wh, minutes, pool[best_perm[-1]].node) > worker.battery + EPS:
         return None
     return Batch(orders=tuple(new), route=tuple(pool[i] for i in best_perm), route_minutes=minutes)
 
@@ -369,4 +385,4 @@ def remaining_route_minutes(wh: Warehouse, worker: Worker) -> float:
     for o in worker.pending:
         t += float(T[node, o.node])
         node = o.node
-    return t + float(T[node, wh.dropoff])
+    return t + float(wh.to_dropoff_minutes[worker.kind][node])

@@ -69,7 +69,9 @@ class Layout:
     """A validated warehouse graph with its distance and next-hop tables.
 
     Node ids must be ``0..n-1`` (they index the matrices). ``edges`` are
-    ``(a, b, length)`` triples with ``length > 0``.
+    ``(a, b, length)`` triples with ``length > 0``. ``dropoffs`` lists every drop-off
+    (default: ``(dropoff,)``; ``dropoff`` is always the first of them): a route ends at the
+    drop-off nearest to its last pick-up (ties: the first in ``dropoffs``).
     """
 
     name: str
@@ -78,6 +80,7 @@ class Layout:
     dropoff: int
     chargers: tuple[int, ...]
     description: str = ""
+    dropoffs: tuple[int, ...] = ()
     _adjacency: tuple[tuple[tuple[int, float], ...], ...] = field(
         init=False, repr=False, compare=False
     )
@@ -110,10 +113,17 @@ class Layout:
             seen.add(key)
             adj[a].append((b, float(length)))
             adj[b].append((a, float(length)))
-        if not 0 <= self.dropoff < n:
-            raise LayoutError(f"layout {self.name!r}: drop-off references unknown node {self.dropoff}")
-        if self.nodes[self.dropoff].kind is not NodeKind.DROPOFF:
-            raise LayoutError(f"layout {self.name!r}: drop-off node {self.dropoff} is not of kind 'dropoff'")
+        drops = tuple(self.dropoffs) or (self.dropoff,)
+        if drops[0] != self.dropoff:
+            raise LayoutError(f"layout {self.name!r}: drop-off {self.dropoff} must be the first of the drop-offs {list(drops)}")
+        if len(set(drops)) != len(drops):
+            raise LayoutError(f"layout {self.name!r}: drop-offs {list(drops)} list a node twice")
+        for d in drops:
+            if not 0 <= d < n:
+                raise LayoutError(f"layout {self.name!r}: drop-off references unknown node {d}")
+            if self.nodes[d].kind is not NodeKind.DROPOFF:
+                raise LayoutError(f"layout {self.name!r}: drop-off node {d} is not of kind 'dropoff'")
+        object.__setattr__(self, "dropoffs", drops)
         for c in self.chargers:
             if not 0 <= c < n:
                 raise LayoutError(f"layout {self.name!r}: charger references unknown node {c}")
@@ -218,6 +228,17 @@ class Layout:
             return np.full(self.n, np.inf)
         return self.distance[:, list(self.chargers)].min(axis=1)
 
+    @cached_property
+    def nearest_dropoff(self) -> np.ndarray:
+        """Per node, the drop-off nearest to it (ties: the first in ``dropoffs``)."""
+        d = np.array(self.dropoffs, dtype=np.int64)
+        return d[np.argmin(self.distance[:, d], axis=1)]
+
+    @cached_property
+    def to_dropoff(self) -> np.ndarray:
+        """Per node, the distance (edge units) to its nearest drop-off."""
+        return self.distance[np.arange(self.n), self.nearest_dropoff]
+
     def edge_length(self, a: int, b: int) -> float:
         for v, length in self._adjacency[a]:
             if v == b:
@@ -237,6 +258,8 @@ class Layout:
             "edges": [[a, b] if length == 1.0 else [a, b, length] for a, b, length in self.edges],
             "dropoff": self.dropoff,
             "chargers": list(self.chargers),
+            # written only with several, so a one-drop-off layout keeps its dict (and model fingerprint)
+            **({"dropoffs": list(self.dropoffs)} if len(self.dropoffs) > 1 else {}),
         }
 
     @classmethod
@@ -269,11 +292,20 @@ class Layout:
                 raise
             raise LayoutError(f"layout: malformed node or edge ({exc})") from None
         dropoff = data.get("dropoff", data.get("dropoff_node"))
+        dropoffs = data.get("dropoffs")
+        if dropoffs is None and isinstance(dropoff, list):
+            dropoffs = dropoff
+        if dropoffs is not None:
+            if not isinstance(dropoffs, list) or not dropoffs:
+                raise LayoutError("layout: dropoffs must be a non-empty list of node ids")
+            if dropoff is not None and not isinstance(dropoff, list) and dropoffs[0] != dropoff:
+                raise LayoutError(f"layout: dropoff {dropoff} must be the first of dropoffs {dropoffs}")
+            dropoff = dropoffs[0]
         drops = [nd.id for nd in nodes if nd.kind is NodeKind.DROPOFF]
         if dropoff is None:
             if not drops:
                 raise LayoutError("layout: it has no drop-off node")
-            dropoff = drops[0]
+            dropoff, dropoffs = drops[0], drops  # default: every node of kind dropoff
         chargers = data.get("chargers", data.get("charging_nodes"))
         if chargers is None:
             chargers = [nd.id for nd in nodes if nd.kind is NodeKind.CHARGER]
@@ -281,15 +313,21 @@ class Layout:
         for c in chargers:
             if int(c) not in known:
                 raise LayoutError(f"layout: charger references unknown node {c}")
-        if int(dropoff) not in known:
-            raise LayoutError(f"layout: drop-off references unknown node {dropoff}")
+        try:
+            drop_ids = tuple(int(d) for d in (dropoffs if dropoffs is not None else [dropoff]))
+        except (TypeError, ValueError):
+            raise LayoutError(f"layout: drop-off ids must be integers, got {dropoffs if dropoffs is not None else dropoff!r}") from None
+        for d in drop_ids:
+            if d not in known:
+                raise LayoutError(f"layout: drop-off references unknown node {d}")
         return cls(
             name=str(name or data.get("name") or "custom"),
             nodes=tuple(nodes),
             edges=edges,
-            dropoff=int(dropoff),
+            dropoff=drop_ids[0],
             chargers=tuple(int(c) for c in chargers),
             description=str(data.get("description", "")),
+            dropoffs=drop_ids,
         )
 
     @classmethod
@@ -360,14 +398,95 @@ def corridor_layout(corridors: int = 9, locations: int = 20) -> Layout:
     )
 
 
-_PRESETS = {"grid-10x10": grid_layout, "corridors-9x20": corridor_layout}
+def block_grid(
+    rows: int,
+    cols: int,
+    aisle_rows: Sequence[int],
+    dropoffs: Sequence[tuple[int, int]],
+    chargers: Sequence[tuple[int, int]],
+    name: str,
+    description: str,
+) -> Layout:
+    """A grid of shelf blocks: the ``aisle_rows`` are cross-aisles (joined left-right), every
+    other row holds shelf nodes; every column is joined top-bottom (a shelf node only to the
+    nodes above and below it, as in ``grid-10x10``). id = ``cols*row + col``; drop-offs and
+    chargers are ``(row, col)`` cells of the cross-aisles, the first drop-off is ``dropoff``."""
+    aisles = set(aisle_rows)
+    drop_ids = [cols * r + c for r, c in dropoffs]
+    charger_ids = {cols * r + c for r, c in chargers}
+    for r, c in (*dropoffs, *chargers):
+        if r not in aisles or not 0 <= c < cols:
+            raise LayoutError(f"layout {name!r}: ({r}, {c}) is not a cross-aisle cell")
+    nodes: list[Node] = []
+    edges: list[tuple[int, int, float]] = []
+    for r in range(rows):
+        for c in range(cols):
+            nid = cols * r + c
+            if nid in drop_ids:
+                kind = NodeKind.DROPOFF
+            elif nid in charger_ids:
+                kind = NodeKind.CHARGER
+            elif r in aisles:
+                kind = NodeKind.AISLE
+            else:
+                kind = NodeKind.SHELF
+            nodes.append(Node(nid, kind, r, c))
+            if r in aisles and c + 1 < cols:
+                edges.append((nid, nid + 1, 1.0))
+            if r + 1 < rows:
+                edges.append((nid, nid + cols, 1.0))
+    return Layout(
+        name=name,
+        nodes=tuple(nodes),
+        edges=tuple(edges),
+        dropoff=drop_ids[0],
+        chargers=tuple(sorted(charger_ids)),
+        description=description,
+        dropoffs=tuple(drop_ids),
+    )
+
+
+def grid_20x20() -> Layout:
+    """``grid-20x20``: 4x the baseline floor: 20 x 20, cross-aisles at rows 0, 7, 13 and 19 (three
+    shelf blocks, 320 shelf nodes), drop-offs at front row cols 0 and 10 and back row col 10,
+    chargers at the front-right, back-left and back-right corners and the middle of row 7."""
+    return block_grid(
+        20,
+        20,
+        (0, 7, 13, 19),
+        ((0, 0), (0, 10), (19, 10)),
+        ((0, 19), (19, 0), (19, 19), (7, 10)),
+        "grid-20x20",
+        "20 x 20 grid of three shelf blocks between four cross-aisles (rows 0, 7, 13, 19); "
+        "3 drop-offs, 4 chargers (for the 50-worker scale preset).",
+    )
+
+
+def grid_30x30() -> Layout:
+    """``grid-30x30``: 9x the baseline floor: 30 x 30, cross-aisles at rows 0, 7, 15, 22 and 29 (four
+    shelf blocks, 750 shelf nodes), drop-offs at cols 0, 15 of the front row, col 15 of the
+    middle aisle and cols 0, 15 of the back row, chargers at the four corners and both ends of
+    the middle aisle."""
+    return block_grid(
+        30,
+        30,
+        (0, 7, 15, 22, 29),
+        ((0, 0), (0, 15), (15, 15), (29, 0), (29, 15)),
+        ((0, 29), (29, 29), (15, 0), (15, 29), (7, 29), (22, 0)),
+        "grid-30x30",
+        "30 x 30 grid of four shelf blocks between five cross-aisles (rows 0, 7, 15, 22, 29); "
+        "5 drop-offs, 6 chargers (for the 100-worker scale preset).",
+    )
+
+
+_PRESETS = {"grid-10x10": grid_layout, "corridors-9x20": corridor_layout, "grid-20x20": grid_20x20, "grid-30x30": grid_30x30}
 _CACHE: dict[str, Layout] = {}
 
 PRESET_NAMES: tuple[str, ...] = tuple(_PRESETS)
 
 
 def load_layout(spec: str | Path) -> Layout:
-    """A preset by name (``grid-10x10``, ``corridors-9x20``) or a JSON layout file path.
+    """A preset by name (``grid-10x10``, ``corridors-9x20``, ``grid-20x20``, ``grid-30x30``) or a JSON layout file path.
 
     Layouts are cached by spec, so their tables are computed once per process.
     """

@@ -201,6 +201,23 @@ PRESETS: dict[str, Scenario] = {
     "corridors": BASELINE.replace(
         name="corridors", layout="corridors-9x20", description="the baseline fleet on the paper's 9x20 corridor layout"
     ),
+    # 10x the paper's warehouse (issue 13): 5x / 10x the fleet, 10x / 20x the orders
+    "scale-50x100": BASELINE.replace(
+        name="scale-50x100",
+        layout="grid-20x20",
+        humans=25,
+        agvs=25,
+        arrival_multiplier=50.0,
+        description="25 humans + 25 AGVs, about 100 orders per epoch (10x), 20x20 grid with 3 drop-offs and 4 chargers",
+    ),
+    "scale-100x200": BASELINE.replace(
+        name="scale-100x200",
+        layout="grid-30x30",
+        humans=50,
+        agvs=50,
+        arrival_multiplier=100.0,
+        description="50 humans + 50 AGVs, about 200 orders per epoch (20x), 30x30 grid with 5 drop-offs and 6 chargers",
+    ),
 }
 
 

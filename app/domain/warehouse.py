@@ -22,6 +22,13 @@ class Warehouse:
     minutes: dict[WorkerKind, np.ndarray] = field(init=False, repr=False)
     edge_minutes: dict[WorkerKind, float] = field(init=False, repr=False)
     to_charger_minutes: dict[WorkerKind, np.ndarray] = field(init=False, repr=False)
+    #: per kind and node: minutes to the nearest drop-off (where a route from that node ends)
+    to_dropoff_minutes: dict[WorkerKind, np.ndarray] = field(init=False, repr=False)
+    #: per node: AGV minutes from its nearest drop-off to that drop-off's nearest charger
+    drop_to_charger_minutes: np.ndarray = field(init=False, repr=False)
+    #: per node: whether it is a drop-off, and the drop-off nearest to it (lists, for the movement loop)
+    is_dropoff: list[bool] = field(init=False, repr=False)
+    dropoff_of: list[int] = field(init=False, repr=False)
     next_hop_list: list[list[int]] = field(init=False, repr=False)
     edge_length: dict[tuple[int, int], float] = field(init=False, repr=False)
 
@@ -33,6 +40,11 @@ class Warehouse:
         object.__setattr__(self, "edge_minutes", em)
         object.__setattr__(self, "minutes", {k: lay.distance * v for k, v in em.items()})
         object.__setattr__(self, "to_charger_minutes", {k: lay.to_charger * v for k, v in em.items()})
+        object.__setattr__(self, "to_dropoff_minutes", {k: lay.to_dropoff * v for k, v in em.items()})
+        object.__setattr__(self, "drop_to_charger_minutes", lay.to_charger[lay.nearest_dropoff] * em[WorkerKind.AGV])
+        drops = set(lay.dropoffs)
+        object.__setattr__(self, "is_dropoff", [i in drops for i in range(lay.n)])
+        object.__setattr__(self, "dropoff_of", lay.nearest_dropoff.tolist())
         object.__setattr__(self, "next_hop_list", lay.next_hop.tolist())
         lengths: dict[tuple[int, int], float] = {}
         for a, b, length in lay.edges:
@@ -46,7 +58,12 @@ class Warehouse:
 
     @property
     def dropoff(self) -> int:
+        """The first drop-off (the only one on most layouts); see :meth:`dropoff_for`."""
         return self.layout.dropoff
+
+    def dropoff_for(self, node: int) -> int:
+        """The drop-off a route whose last pick-up is ``node`` ends at: the nearest one."""
+        return self.dropoff_of[node]
 
     def capacity(self, kind: WorkerKind) -> int:
         return self.scenario.human_capacity if kind is WorkerKind.HUMAN else self.scenario.agv_capacity

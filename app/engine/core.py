@@ -129,7 +129,7 @@ def route_etas(wh: Warehouse, w: Worker, now: float) -> tuple[list[dict[str, Any
         t += float(T[node, o.node])
         node = o.node
         stops.append({"order_id": o.id, "node": o.node, "eta": now + t})
-    return stops, now + t + float(T[node, wh.dropoff])
+    return stops, now + t + float(wh.to_dropoff_minutes[w.kind][node])
 
 
 class PolicyBox:

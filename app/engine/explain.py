@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from app.domain.feasibility import BatchOptions
 from app.domain.model import Action, ActionKind, WorkerKind
 from app.policies.base import Decision, EpochState
 from app.policies.myopic import OPPORTUNITY_CHARGE, MyopicILP, immediate_scores
@@ -29,12 +30,17 @@ from app.policies.myopic import OPPORTUNITY_CHARGE, MyopicILP, immediate_scores
 ALTERNATIVES = 3
 
 
-def _rows_immediate(state: EpochState, beta: float, hold: list[float] | None = None) -> list[list[dict[str, Any]]]:
+def _options(policy: Any, state: EpochState) -> tuple[BatchOptions, ...]:
+    """The batches the policy chose from (its scale pruning, ``nearest``; all of them without)."""
+    return state.options_for(getattr(policy, "nearest", None))
+
+
+def _rows_immediate(state: EpochState, beta: float, options: tuple[BatchOptions, ...]) -> list[list[dict[str, Any]]]:
     out = []
-    for wi, (w, opts) in enumerate(zip(state.workers, state.options, strict=True)):
+    for w, opts in zip(state.workers, options, strict=True):
         imm = immediate_scores(opts, beta)
         rows = [{"action": "assign", "batch": j, "immediate": float(imm[j]), "value": 0.0} for j in range(len(opts))]
-        h = 0.0 if hold is None else hold[wi]
+        h = 0.0
         rows.append({"action": "hold", "batch": -1, "immediate": h, "value": 0.0})
         if w.kind is WorkerKind.AGV and w.idle:
             rows.append({"action": "charge", "batch": -1, "immediate": h + OPPORTUNITY_CHARGE, "value": 0.0})
@@ -56,7 +62,7 @@ def _rows_myopic(policy: MyopicILP, state: EpochState) -> list[list[dict[str, An
 def _rows_neuradp(policy: Any, state: EpochState, beta: float) -> list[list[dict[str, Any]]]:
     from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, build_candidates
 
-    cands = build_candidates(state, beta, max_batches=policy.max_batches)
+    cands = build_candidates(state, beta, max_batches=policy.max_batches, options=_options(policy, state))
     values = policy.gamma * np.asarray(policy.values(cands), dtype=np.float64)
     out: list[list[dict[str, Any]]] = [[] for _ in state.workers]
     for r in range(len(cands)):
@@ -78,7 +84,7 @@ def score_rows(policy: Any, state: EpochState, fallback: bool) -> tuple[str, lis
         if getattr(policy, "name", None) == "neuradp" and hasattr(policy, "values"):
             return "immediate + gamma * value (neuradp)", _rows_neuradp(policy, state, beta)
     basis = "immediate reward (fallback answer)" if fallback else f"immediate reward ({getattr(policy, 'name', 'policy')} ranks by its own rule)"
-    return basis, _rows_immediate(state, beta)
+    return basis, _rows_immediate(state, beta, _options(policy, state))
 
 
 def _f(x: float | None) -> str:
@@ -88,9 +94,10 @@ def _f(x: float | None) -> str:
 def explain_epoch(policy: Any, state: EpochState, actions: Mapping[str, Action], decision: Decision) -> dict[str, Any]:
     """The explanation of one decided epoch (see the module's docstring)."""
     basis, rows = score_rows(policy, state, bool(decision.fallback))
+    options = _options(policy, state)
     owner: dict[str, str] = {o.id: wid for wid, a in actions.items() for o in a.orders}
     workers: list[dict[str, Any]] = []
-    for w, opts, wrows in zip(state.workers, state.options, rows, strict=True):
+    for w, opts, wrows in zip(state.workers, options, rows, strict=True):
         ids_of = {j: [opts.epoch_orders.orders[i].id for i in opts.members[j, : opts.sizes[j]]] for j in {r["batch"] for r in wrows if r["batch"] >= 0}}
         a = actions[w.id]
         chosen_ids = sorted(o.id for o in a.orders)
@@ -111,7 +118,7 @@ def explain_epoch(policy: Any, state: EpochState, actions: Mapping[str, Action],
         workers.append({"worker_id": w.id, "chosen": chosen, "alternatives": [view(r) for r in others[:ALTERNATIVES]], "candidates": len(wrows)})
     # orders left unassigned
     best_for: dict[str, tuple[float, str]] = {}
-    for w, opts, wrows in zip(state.workers, state.options, rows, strict=True):
+    for w, opts, wrows in zip(state.workers, options, rows, strict=True):
         for r in wrows:
             if r["batch"] < 0:
                 continue

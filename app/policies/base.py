@@ -33,6 +33,25 @@ class EpochState:
         return tuple(enumerate_batches(self.warehouse, w, self.epoch_orders, self.now) for w in self.workers)
 
     @cached_property
+    def _options_near(self) -> dict[int, tuple[BatchOptions, ...]]:
+        return {}
+
+    def options_for(self, nearest: int | None) -> tuple[BatchOptions, ...]:
+        """Each worker's feasible batches over its ``nearest`` nearest orders (None: all; see
+        :func:`enumerate_batches`), computed once per value. Equal to :attr:`options` (the same
+        object) while no worker has more than ``nearest`` orders feasible alone."""
+        if nearest is None:
+            return self.options
+        hit = self._options_near.get(nearest)
+        if hit is None:
+            if len(self.orders) <= nearest:
+                hit = self.options  # nothing to prune: share the exact enumeration
+            else:
+                hit = tuple(enumerate_batches(self.warehouse, w, self.epoch_orders, self.now, nearest) for w in self.workers)
+            self._options_near[nearest] = hit
+        return hit
+
+    @cached_property
     def hold_ok(self) -> tuple[bool, ...]:
         """Per worker (same order as ``workers``): whether holding is allowed (the battery rule)."""
         return tuple(hold_allowed(self.warehouse, w) for w in self.workers)
@@ -57,6 +76,8 @@ class Decision:
     fallback: bool = False
     optimal: bool = True
     info: dict[str, object] = field(default_factory=dict)
+    #: the solver's proven upper bound on ``objective`` (ILP policies; None when unknown)
+    bound: float | None = None
 
 
 @runtime_checkable

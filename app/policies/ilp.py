@@ -28,6 +28,8 @@ import numpy as np
 from ortools.sat.python import cp_model
 
 SCALE = 1e6
+#: with ``max_columns``, each worker keeps at least this many of its best batches
+MIN_COLUMNS_PER_WORKER = 8
 
 
 @dataclass(frozen=True)
@@ -143,11 +145,16 @@ def solve_assignment(
     time_limit_s: float = 1.0,
     scale: float = SCALE,
     max_batches_per_worker: int | None = None,
+    max_columns: int | None = None,
 ) -> Assignment:
     """Solve the assignment ILP over the workers' candidate actions.
 
     ``max_batches_per_worker`` keeps only each worker's best batches by score (an
     approximation for very large epochs; None, the default, keeps them all: exact).
+    ``max_columns`` (scale pruning; None: exact) does the same only when the model would
+    have more than ``max_columns`` batch columns (batches better than the worker's default)
+    in all: each worker then keeps its best ``max(MIN_COLUMNS_PER_WORKER, max_columns //
+    workers with columns)``; an epoch under the limit is solved exactly.
     The model is written straight into CP-SAT's proto with numpy, so building it costs a
     few microseconds per variable; ``time_limit_s`` bounds the search itself.
     """
@@ -160,16 +167,26 @@ def solve_assignment(
     order_members: list[np.ndarray] = []
     order_vars: list[np.ndarray] = []
     n = 0
+    kept: list[tuple[np.ndarray, np.ndarray]] = []
+    for wc in workers:
+        scores = np.asarray(wc.batch_scores, dtype=np.float64)
+        gains = np.rint((scores - wc.default[1]) * scale).astype(np.int64)
+        kept.append((gains, np.flatnonzero(gains > 0)))  # never better than the default: never strictly improves an answer
+    cap = max_batches_per_worker
+    if max_columns is not None:
+        total = sum(k.size for _, k in kept)
+        if total > max_columns:
+            busy = sum(1 for _, k in kept if k.size)
+            scale_cap = max(MIN_COLUMNS_PER_WORKER, max_columns // max(1, busy))
+            cap = scale_cap if cap is None else min(cap, scale_cap)
     for wi, wc in enumerate(workers):
         first = n
         base_kind, base = wc.default
-        scores = np.asarray(wc.batch_scores, dtype=np.float64)
-        if scores.size:
-            gains = np.rint((scores - base) * scale).astype(np.int64)
-            keep = np.flatnonzero(gains > 0)  # never better than the default: never strictly improves an answer
-            if max_batches_per_worker is not None and keep.size > max_batches_per_worker:
-                top = np.argpartition(-gains[keep], max_batches_per_worker - 1)[:max_batches_per_worker]
-                keep = np.sort(keep[top])
+        gains, keep = kept[wi]
+        if gains.size:
+            if cap is not None and keep.size > cap:
+                # the best by gain; ties: the lower batch index (a stable sort, deterministic)
+                keep = np.sort(keep[np.argsort(-gains[keep], kind="stable")[:cap]])
             if keep.size:
                 members = _members(wc.batches)[keep]
                 ids = np.arange(n, n + keep.size, dtype=np.int64)

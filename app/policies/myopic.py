@@ -26,9 +26,21 @@ def immediate_scores(opts: BatchOptions, beta: float, doubled_delay: bool = Fals
     return scores - opts.worker.start[1] if doubled_delay else scores
 
 
-def decision_from_assignment(state: EpochState, result: Assignment, policy_info: dict[str, object]) -> Decision:
+#: scale pruning defaults of the ILP policies (both only bite far above the paper's size):
+#: each worker's batches are built from its ``NEAREST_ORDERS`` orders with the earliest drop-off
+#: alone (the baseline never offers more than 23 orders in an epoch: 100 generated days), and an
+#: epoch whose ILP would have more than ``MAX_COLUMNS`` batch columns keeps each worker's best
+#: (see :func:`app.policies.ilp.solve_assignment`; the baseline's largest epochs have ~1,700).
+NEAREST_ORDERS = 24
+MAX_COLUMNS = 4000
+
+
+def decision_from_assignment(
+    state: EpochState, result: Assignment, policy_info: dict[str, object], options: tuple[BatchOptions, ...] | None = None
+) -> Decision:
+    """The decision of an ILP answer; ``options`` = the batches the answer indexes (default: ``state.options``)."""
     actions: dict[str, Action] = {}
-    for w, opts, (kind, j) in zip(state.workers, state.options, result.choices, strict=True):
+    for w, opts, (kind, j) in zip(state.workers, state.options if options is None else options, result.choices, strict=True):
         if kind == "assign":
             actions[w.id] = Action(ActionKind.ASSIGN, opts.batch(j))
         elif kind == "charge":
@@ -41,6 +53,7 @@ def decision_from_assignment(state: EpochState, result: Assignment, policy_info:
         solve_ms=result.solve_ms,
         fallback=result.fallback,
         optimal=result.optimal,
+        bound=result.bound,
         info={"status": result.status, **policy_info},
     )
 
@@ -58,20 +71,30 @@ class MyopicILP:
     route`` (so adding orders is scored by the minutes it adds).
     """
 
-    def __init__(self, *, time_limit_s: float = 1.0, hold_reward: str = "zero", beta: float | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        time_limit_s: float = 1.0,
+        hold_reward: str = "zero",
+        beta: float | None = None,
+        nearest: int | None = NEAREST_ORDERS,
+        max_columns: int | None = MAX_COLUMNS,
+    ) -> None:
         if hold_reward not in ("zero", "route"):
             raise ValueError(f"hold_reward must be 'zero' or 'route', got {hold_reward!r}")
         self.name = "myopic-ilp"
         self.time_limit_s = time_limit_s
         self.hold_reward = hold_reward
         self.beta = beta
+        self.nearest = nearest
+        self.max_columns = max_columns
 
     def choices(self, state: EpochState) -> list[WorkerChoices]:
         beta = self.beta if self.beta is not None else state.warehouse.scenario.beta
         sem = state.warehouse.scenario.semantics
         bonus = OPPORTUNITY_CHARGE if sem.idle_tie == "charge-first" else 0.0
         out = []
-        for w, opts, hold_ok in zip(state.workers, state.options, state.hold_ok, strict=True):
+        for w, opts, hold_ok in zip(state.workers, state.options_for(self.nearest), state.hold_ok, strict=True):
             hold = -remaining_route_minutes(state.warehouse, w) if self.hold_reward == "route" else 0.0
             charge = hold + bonus if (w.kind is WorkerKind.AGV and w.idle) else None
             scores = immediate_scores(opts, beta, sem.doubled_delay)
@@ -79,8 +102,8 @@ class MyopicILP:
         return out
 
     def decide(self, state: EpochState) -> Decision:
-        result = solve_assignment(self.choices(state), time_limit_s=self.time_limit_s)
-        return decision_from_assignment(state, result, {"policy": self.name})
+        result = solve_assignment(self.choices(state), time_limit_s=self.time_limit_s, max_columns=self.max_columns)
+        return decision_from_assignment(state, result, {"policy": self.name}, state.options_for(self.nearest))
 
 
 class MyopicHeuristic:

@@ -198,8 +198,8 @@ def _fill_rows(
     f[:, 5] = rest / md
     f[:, 6] = c["to_next"] / sc.epoch_minutes
     f[:, 7] = np.where(np.isfinite(min_dl), (min_dl - t_end) / md, 1.0)
-    human_drop = wh.minutes[WorkerKind.HUMAN][pos, wh.dropoff]
-    agv_drop = wh.minutes[WorkerKind.AGV][pos, wh.dropoff]
+    human_drop = wh.to_dropoff_minutes[WorkerKind.HUMAN][pos]  # to the nearest drop-off (the only one on most layouts)
+    agv_drop = wh.to_dropoff_minutes[WorkerKind.AGV][pos]
     f[:, 8] = np.where(is_agv, agv_drop, human_drop) / md
     f[:, 9] = np.where(is_agv, sc.battery_drain * wh.to_charger_minutes[WorkerKind.AGV][pos] / 100.0, 0.0)
     tod = t_end / sc.horizon_minutes
@@ -210,21 +210,28 @@ def _fill_rows(
 
 
 def build_candidates(
-    state: EpochState, beta: float, *, keep_post: bool = False, max_batches: int | None = None
+    state: EpochState,
+    beta: float,
+    *,
+    keep_post: bool = False,
+    max_batches: int | None = None,
+    options: tuple[BatchOptions, ...] | None = None,
 ) -> Candidates:
     """Every (worker, action) of the epoch with its immediate score and post-decision features.
 
     Actions per worker: each feasible batch, hold, and charge for idle AGVs (as Myopic-ILP).
+    ``options``: the workers' batches (default ``state.options``; e.g. ``state.options_for(k)``).
     With ``max_batches`` a worker keeps only its ``max_batches`` batches of highest immediate
     score (ties: enumeration order); ``batch[r]`` always names the batch in the worker's options.
     """
+    all_options = state.options if options is None else options
     wh = state.warehouse
     dt = wh.scenario.epoch_minutes
     t_end = state.now + dt
     context = fleet_context(state)
     keep: list[np.ndarray | None] = []
     doubled = wh.scenario.semantics.doubled_delay
-    for opts in state.options:
+    for opts in all_options:
         if max_batches is not None and len(opts) > max_batches:
             imm = immediate_scores(opts, beta, doubled)
             keep.append(np.sort(np.argsort(-imm, kind="stable")[:max_batches]))
@@ -232,7 +239,7 @@ def build_candidates(
             keep.append(None)
     counts = [
         (len(o) if kp is None else len(kp)) + 1 + int(w.kind is WorkerKind.AGV and w.idle)
-        for w, o, kp in zip(state.workers, state.options, keep, strict=True)
+        for w, o, kp in zip(state.workers, all_options, keep, strict=True)
     ]
     n = sum(counts)
     cap = max_capacity(wh)
@@ -247,7 +254,7 @@ def build_candidates(
     posts: list[Worker] | None = [] if keep_post else None
     rest = np.zeros(n, dtype=np.float64)
     r = 0
-    for wi, (w, opts) in enumerate(zip(state.workers, state.options, strict=True)):
+    for wi, (w, opts) in enumerate(zip(state.workers, all_options, strict=True)):
         sel = np.arange(len(opts)) if keep[wi] is None else keep[wi]
         assert sel is not None
         sets = [tuple(row[:z]) for row, z in zip(opts.members.tolist(), opts.sizes.tolist(), strict=True)]  # = opts.order_sets()

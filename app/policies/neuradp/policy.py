@@ -20,7 +20,7 @@ from app.domain.params import Scenario
 from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState
 from app.policies.ilp import Assignment, WorkerChoices, solve_assignment
-from app.policies.myopic import decision_from_assignment
+from app.policies.myopic import MAX_COLUMNS, NEAREST_ORDERS, decision_from_assignment
 from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, KIND_HOLD, Candidates, build_candidates
 from app.policies.neuradp.model import DEFAULT_MODEL, ValueNet, check_model, read_model, value_of
 
@@ -81,7 +81,10 @@ class NeurADPPolicy:
     worker's best batches by immediate score, to bound the work of a very busy epoch.
     Measured (benchmarks/neuradp_latency.py, held-out eval days 500,000-500,004): a cap of
     40 brings the p99 decision time under 50 ms but fills about 25 orders a day fewer, so
-    it is off by default.
+    it is off by default. ``nearest`` and ``max_columns`` are the scale pruning of Myopic-ILP
+    (:data:`app.policies.myopic.NEAREST_ORDERS`, :data:`~app.policies.myopic.MAX_COLUMNS`):
+    they only bite far above the paper's size, where the ILP keeps each worker's best
+    batches by ``immediate + gamma * V`` (after scoring).
     """
 
     def __init__(
@@ -92,6 +95,8 @@ class NeurADPPolicy:
         time_limit_s: float = 1.0,
         beta: float | None = None,
         max_batches: int | None = None,
+        nearest: int | None = NEAREST_ORDERS,
+        max_columns: int | None = MAX_COLUMNS,
         meta: dict[str, Any] | None = None,
         allow_mismatch: bool = False,
     ) -> None:
@@ -101,6 +106,8 @@ class NeurADPPolicy:
         self.time_limit_s = time_limit_s
         self.beta = beta
         self.max_batches = max_batches
+        self.nearest = nearest
+        self.max_columns = max_columns
         self.meta = meta or {}
         self.allow_mismatch = allow_mismatch
         self._checked: set[int] = set()
@@ -152,11 +159,12 @@ class NeurADPPolicy:
             self.check(state.warehouse)
         t0 = time.perf_counter()
         beta = self.beta if self.beta is not None else state.warehouse.scenario.beta
-        cands = build_candidates(state, beta, max_batches=self.max_batches)
+        options = state.options_for(self.nearest)
+        cands = build_candidates(state, beta, max_batches=self.max_batches, options=options)
         t1 = time.perf_counter()
         values = self.values(cands)
         t2 = time.perf_counter()
-        result = solve_assignment(worker_choices(cands, values, self.gamma), time_limit_s=self.time_limit_s)
+        result = solve_assignment(worker_choices(cands, values, self.gamma), time_limit_s=self.time_limit_s, max_columns=self.max_columns)
         if self.max_batches is not None:
             result = to_option_indices(cands, result)
         d = decision_from_assignment(
@@ -169,6 +177,7 @@ class NeurADPPolicy:
                 "forward_ms": (t2 - t1) * 1e3,
                 "model": self.meta.get("name"),
             },
+            options,
         )
         return d
 
