@@ -30,6 +30,17 @@ from ortools.sat.python import cp_model
 SCALE = 1e6
 #: with ``max_columns``, each worker keeps at least this many of its best batches
 MIN_COLUMNS_PER_WORKER = 8
+#: share of a decision's time limit kept back for the solver's overrun and reading its answer
+DEADLINE_MARGIN = 0.1
+
+
+def decision_deadline(started: float, time_limit_s: float) -> float:
+    """The ``deadline`` for :func:`solve_assignment` of a decision that started at ``started``
+    (``time.perf_counter()``) and must answer within ``time_limit_s``: the search gets what is
+    left after enumeration and scoring, less ``DEADLINE_MARGIN`` of the limit, and at least
+    ``DEADLINE_MARGIN`` of it."""
+    margin = DEADLINE_MARGIN * time_limit_s
+    return max(started + time_limit_s - margin, time.perf_counter() + margin)
 
 
 @dataclass(frozen=True)
@@ -146,6 +157,7 @@ def solve_assignment(
     scale: float = SCALE,
     max_batches_per_worker: int | None = None,
     max_columns: int | None = None,
+    deadline: float | None = None,
 ) -> Assignment:
     """Solve the assignment ILP over the workers' candidate actions.
 
@@ -156,7 +168,8 @@ def solve_assignment(
     in all: each worker then keeps its best ``max(MIN_COLUMNS_PER_WORKER, max_columns //
     workers with columns)``; an epoch under the limit is solved exactly.
     The model is written straight into CP-SAT's proto with numpy, so building it costs a
-    few microseconds per variable; ``time_limit_s`` bounds the search itself.
+    few microseconds per variable; ``time_limit_s`` bounds the search itself, and
+    ``deadline`` (a ``time.perf_counter()`` instant) ends it sooner when that comes first.
     """
     t0 = time.perf_counter()
     model = cp_model.CpModel()
@@ -245,7 +258,8 @@ def solve_assignment(
     solver.parameters.cp_model_presolve = False
     solver.parameters.cp_model_probing_level = 0
     solver.parameters.linearization_level = 2
-    solver.parameters.max_time_in_seconds = max(0.001, float(time_limit_s))
+    limit = float(time_limit_s) if deadline is None else min(float(time_limit_s), deadline - time.perf_counter())
+    solver.parameters.max_time_in_seconds = max(0.001, limit)
     status = solver.solve(model)
     name = solver.status_name(status)
     if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):

@@ -9,7 +9,7 @@ import numpy as np
 from app.domain.feasibility import BatchOptions, remaining_route_minutes
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, WorkerKind
 from app.policies.base import Decision, EpochState
-from app.policies.ilp import Assignment, WorkerChoices, solve_assignment
+from app.policies.ilp import Assignment, WorkerChoices, decision_deadline, solve_assignment
 
 #: score of the charge action of an idle AGV under opportunity charging: above hold (0),
 #: far below any batch (beta - max delay > 0), so an AGV left without orders charges.
@@ -69,6 +69,10 @@ class MyopicILP:
     ``hold_reward``: ``"zero"`` scores holding 0 and a batch ``beta*n - minutes to drop-off``;
     ``"route"`` also scores a busy worker's hold as ``-minutes to the drop-off of its current
     route`` (so adding orders is scored by the minutes it adds).
+
+    ``time_limit_s`` bounds the whole decision: the ILP's search gets what is left after
+    enumeration and scoring (:func:`app.policies.ilp.decision_deadline`). ``nearest`` and
+    ``max_columns``: the scale pruning (``NEAREST_ORDERS``, ``MAX_COLUMNS``; None: exact).
     """
 
     def __init__(
@@ -102,7 +106,11 @@ class MyopicILP:
         return out
 
     def decide(self, state: EpochState) -> Decision:
-        result = solve_assignment(self.choices(state), time_limit_s=self.time_limit_s, max_columns=self.max_columns)
+        started = time.perf_counter()
+        choices = self.choices(state)
+        result = solve_assignment(
+            choices, time_limit_s=self.time_limit_s, max_columns=self.max_columns, deadline=decision_deadline(started, self.time_limit_s)
+        )
         return decision_from_assignment(state, result, {"policy": self.name}, state.options_for(self.nearest))
 
 

@@ -19,12 +19,14 @@ import torch
 from app.domain.params import Scenario
 from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState
-from app.policies.ilp import Assignment, WorkerChoices, solve_assignment
+from app.policies.ilp import MIN_COLUMNS_PER_WORKER, Assignment, WorkerChoices, decision_deadline, solve_assignment
 from app.policies.myopic import MAX_COLUMNS, NEAREST_ORDERS, decision_from_assignment
 from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, KIND_HOLD, Candidates, build_candidates
 from app.policies.neuradp.model import DEFAULT_MODEL, ValueNet, check_model, read_model, value_of
 
 GAMMA = 0.9
+#: scale pruning before V (see :class:`NeurADPPolicy`)
+MAX_ROWS = 6000
 
 
 def default_model_path() -> Path:
@@ -84,7 +86,10 @@ class NeurADPPolicy:
     it is off by default. ``nearest`` and ``max_columns`` are the scale pruning of Myopic-ILP
     (:data:`app.policies.myopic.NEAREST_ORDERS`, :data:`~app.policies.myopic.MAX_COLUMNS`):
     they only bite far above the paper's size, where the ILP keeps each worker's best
-    batches by ``immediate + gamma * V`` (after scoring).
+    batches by ``immediate + gamma * V`` (after scoring). ``max_rows`` bounds the
+    post-decision states scored: an epoch with more batches than that keeps each worker's
+    best ``max(8, max_rows // workers with batches)`` by immediate score before V (the
+    baseline's largest epochs have ~1,700 batches, so it never bites there).
     """
 
     def __init__(
@@ -97,6 +102,7 @@ class NeurADPPolicy:
         max_batches: int | None = None,
         nearest: int | None = NEAREST_ORDERS,
         max_columns: int | None = MAX_COLUMNS,
+        max_rows: int | None = MAX_ROWS,
         meta: dict[str, Any] | None = None,
         allow_mismatch: bool = False,
     ) -> None:
@@ -108,6 +114,7 @@ class NeurADPPolicy:
         self.max_batches = max_batches
         self.nearest = nearest
         self.max_columns = max_columns
+        self.max_rows = max_rows
         self.meta = meta or {}
         self.allow_mismatch = allow_mismatch
         self._checked: set[int] = set()
@@ -160,12 +167,24 @@ class NeurADPPolicy:
         t0 = time.perf_counter()
         beta = self.beta if self.beta is not None else state.warehouse.scenario.beta
         options = state.options_for(self.nearest)
-        cands = build_candidates(state, beta, max_batches=self.max_batches, options=options)
+        cap = self.max_batches
+        if self.max_rows is not None:
+            total = sum(len(o) for o in options)
+            if total > self.max_rows:  # scale pruning before V: each worker's best batches by immediate score
+                busy = sum(1 for o in options if len(o))
+                rows_cap = max(MIN_COLUMNS_PER_WORKER, self.max_rows // max(1, busy))
+                cap = rows_cap if cap is None else min(cap, rows_cap)
+        cands = build_candidates(state, beta, max_batches=cap, options=options)
         t1 = time.perf_counter()
         values = self.values(cands)
         t2 = time.perf_counter()
-        result = solve_assignment(worker_choices(cands, values, self.gamma), time_limit_s=self.time_limit_s, max_columns=self.max_columns)
-        if self.max_batches is not None:
+        result = solve_assignment(
+            worker_choices(cands, values, self.gamma),
+            time_limit_s=self.time_limit_s,
+            max_columns=self.max_columns,
+            deadline=decision_deadline(t0, self.time_limit_s),
+        )
+        if cap is not None:
             result = to_option_indices(cands, result)
         d = decision_from_assignment(
             state,
