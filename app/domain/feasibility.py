@@ -241,15 +241,15 @@ def _empty(worker: Worker, eo: EpochOrders, width: int) -> BatchOptions:
     )
 
 
-def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float, nearest: int | None = None) -> BatchOptions:
+def enumerate_batches(
+    wh: Warehouse, worker: Worker, eo: EpochOrders, now: float, *, only: np.ndarray | None = None, max_size: int | None = None
+) -> BatchOptions:
     """Every feasible batch of the epoch's orders for ``worker`` at minute ``now``.
 
-    ``nearest`` (scale pruning; None: exact): when more than ``nearest`` orders are feasible
-    alone for the worker, only the ``nearest`` of them with the earliest drop-off alone (ties:
-    the lower order index) form its batches, singles included. It changes nothing on an epoch
-    with at most ``nearest`` orders.
+    Scale pruning (None: exact): ``only`` limits the batches to those order indices (see
+    :func:`allot_orders`), ``max_size`` the batch size.
     """
-    free = worker.free
+    free = worker.free if max_size is None else min(worker.free, max_size)
     if free <= 0 or len(eo) == 0:
         return _empty(worker, eo, free)
     T = wh.minutes[worker.kind]
@@ -268,6 +268,8 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
     else:
         budget_at = None
         cand = np.arange(len(eo))
+    if only is not None:
+        cand = np.intersect1d(cand, only)
     dt = sc.epoch_minutes
     sem = sc.semantics
     wait_rule = sem.battery_rule
@@ -313,8 +315,6 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
         if not ok.any():
             break  # monotone: no larger batch can be feasible
         idx = np.flatnonzero(ok)
-        if s == 1 and nearest is not None and idx.size > nearest:
-            idx = np.sort(idx[np.argsort(minutes[idx], kind="stable")[:nearest]])  # the nearest orders only
         pad = np.full((idx.size, width), -1, dtype=np.int64)
         pad[:, :s] = combos[idx]
         rpad = np.full((idx.size, width + k), -1, dtype=np.int64)
@@ -335,6 +335,36 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
         np.concatenate(minutes_out),
         np.concatenate(routes_out),
     )
+
+
+def allot_orders(singles: Sequence[BatchOptions], n_orders: int, per_worker: int) -> list[np.ndarray]:
+    """Scale pruning: which orders each worker's batches are built from (order indices, sorted).
+
+    Every (worker, order) pair feasible alone, by the minutes to the drop-off of that single
+    route (ties: worker, then order index), is taken in turn while the worker holds fewer than
+    ``per_worker`` orders and the order is offered to fewer than ``m`` workers, ``m =
+    max(2, ceil(workers x per_worker / orders feasible for someone))``: each worker gets orders
+    near it, and workers standing together (after a drop-off) get different ones, so the
+    epoch's orders are spread over the fleet instead of every worker keeping the same few.
+    ``singles[w]``: worker w's feasible single-order batches (``enumerate_batches(max_size=1)``).
+    """
+    if not any(len(o) for o in singles):
+        return [np.zeros(0, dtype=np.int64) for _ in singles]
+    ws = np.concatenate([np.full(len(o), w, dtype=np.int64) for w, o in enumerate(singles)])
+    os_ = np.concatenate([o.members[: len(o), 0] for o in singles])
+    mins = np.concatenate([o.minutes for o in singles])
+    reachable = np.unique(os_).size
+    m = max(2, -(-len(singles) * per_worker // max(1, reachable)))
+    order = np.lexsort((os_, ws, mins))
+    held = [0] * len(singles)
+    offered = [0] * n_orders
+    out: list[list[int]] = [[] for _ in singles]
+    for w, o in zip(ws[order].tolist(), os_[order].tolist(), strict=True):
+        if held[w] < per_worker and offered[o] < m:
+            held[w] += 1
+            offered[o] += 1
+            out[w].append(o)
+    return [np.array(sorted(x), dtype=np.int64) for x in out]
 
 
 def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) -> Batch | None:

@@ -8,7 +8,7 @@ from functools import cached_property
 from typing import Protocol, runtime_checkable
 
 from app.domain.dynamics import InvalidDecision
-from app.domain.feasibility import BatchOptions, EpochOrders, battery_short, enumerate_batches, hold_allowed, plan_route
+from app.domain.feasibility import BatchOptions, EpochOrders, allot_orders, battery_short, enumerate_batches, hold_allowed, plan_route
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 
@@ -37,17 +37,20 @@ class EpochState:
         return {}
 
     def options_for(self, nearest: int | None) -> tuple[BatchOptions, ...]:
-        """Each worker's feasible batches over its ``nearest`` nearest orders (None: all; see
-        :func:`enumerate_batches`), computed once per value. Equal to :attr:`options` (the same
-        object) while no worker has more than ``nearest`` orders feasible alone."""
-        if nearest is None:
-            return self.options
+        """Each worker's feasible batches, with scale pruning above ``nearest`` orders (None: all).
+
+        An epoch offering at most ``nearest`` orders gets :attr:`options` itself (exact); a
+        bigger one builds each worker's batches from ``nearest`` orders only, allotted by
+        :func:`allot_orders` (near ones, spread over workers standing together). Computed once
+        per value."""
+        if nearest is None or len(self.orders) <= nearest:
+            return self.options  # nothing to prune: the exact enumeration
         hit = self._options_near.get(nearest)
         if hit is None:
-            if len(self.orders) <= nearest:
-                hit = self.options  # nothing to prune: share the exact enumeration
-            else:
-                hit = tuple(enumerate_batches(self.warehouse, w, self.epoch_orders, self.now, nearest) for w in self.workers)
+            wh, eo, now = self.warehouse, self.epoch_orders, self.now
+            singles = [enumerate_batches(wh, w, eo, now, max_size=1) for w in self.workers]
+            allotted = allot_orders(singles, len(self.orders), nearest)
+            hit = tuple(enumerate_batches(wh, w, eo, now, only=a) for w, a in zip(self.workers, allotted, strict=True))
             self._options_near[nearest] = hit
         return hit
 

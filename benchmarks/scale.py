@@ -1,0 +1,229 @@
+"""Decisions at 10x the paper's warehouse: the scale presets, Myopic-ILP and NeurADP, epoch by epoch.
+
+Run: .venv/bin/python benchmarks/scale.py [--scenario scale-50x100,scale-100x200] [--first-epoch 150]
+     [--epochs 30] [--warmup 4] [--limit 1.0] [--reference 2] [--model PATH] [--json]
+
+For each preset, one generated day (``--seed``, ``--day``) is played from an empty morning:
+the epochs before ``--first-epoch - --warmup`` offer no orders (the fleet idles and charges),
+the ``--warmup`` epochs before the window are decided but not counted, then ``--epochs``
+epochs of the day's real orders are measured. The floor follows Myopic-ILP's decisions;
+NeurADP decides the very same states (a fresh ``EpochState`` each, so enumeration is timed
+for both), alternating which goes first. Per policy: the whole decision time per epoch
+(enumeration, scoring, ILP model building and search; median, p99, max), the optimality gap
+of each answer against the CP-SAT bound of the model it solved (median, p99), how many
+epochs were not proven optimal and how many fell back to the greedy answer.
+
+``--reference N``: on the N busiest epochs of the window, Myopic-ILP's model without scale
+pruning (every feasible batch, ``nearest``/``max_columns`` off) is solved with a 20 s limit;
+the fast answer's objective is compared with that bound (what the pruning and the time limit
+cost together, in immediate reward).
+
+NeurADP: the shipped baseline model cannot be used here (its node embedding is sized for the
+100-node baseline layout), so without ``--model`` it runs a value network of the preset's
+shape, seeded (``torch.manual_seed(0)``) with a non-zero output layer: untrained, so its
+choices mean nothing, but every step costs what a trained model's does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import p99  # noqa: E402
+
+from app.domain.params import scenario  # noqa: E402
+from app.domain.warehouse import Warehouse  # noqa: E402
+from app.policies.base import Decision, EpochState, Policy  # noqa: E402
+from app.policies.ilp import solve_assignment  # noqa: E402
+from app.policies.myopic import MyopicILP  # noqa: E402
+from sim_client.arrivals import OrderGenerator  # noqa: E402
+from sim_client.fleet import generate_fleet  # noqa: E402
+from sim_client.simulator import simulate_day  # noqa: E402
+
+
+def neuradp_for(wh: Warehouse, model: str | None, limit: float) -> Policy:
+    import torch
+
+    from app.policies.neuradp.model import ModelConfig, ValueNet
+    from app.policies.neuradp.policy import NeurADPPolicy
+
+    if model:
+        return NeurADPPolicy.from_model(model, warehouse=wh, time_limit_s=limit)
+    torch.manual_seed(0)
+    net = ValueNet(ModelConfig.for_warehouse(wh))
+    head = net.mlp[-1]
+    assert isinstance(head, torch.nn.Linear)
+    torch.nn.init.normal_(head.weight, std=0.05)
+    return NeurADPPolicy(net, time_limit_s=limit)
+
+
+def gap(d: Decision) -> float:
+    if d.optimal:
+        return 0.0
+    if d.bound is None or d.objective is None:
+        return float("nan")
+    return max(0.0, d.bound - d.objective) / max(1e-9, abs(d.bound))
+
+
+class Timed:
+    """Decides each measured epoch with every policy (the floor follows the first one) and records it."""
+
+    def __init__(self, policies: dict[str, Policy], first: int) -> None:
+        self.name = "timed"
+        self.policies = policies
+        self.first = first
+        self.rows: dict[str, list[dict[str, float]]] = {n: [] for n in policies}
+        self.states: list[EpochState] = []
+        self.flip = False
+
+    def decide(self, state: EpochState) -> Decision:
+        names = list(self.policies)
+        lead = names[0]
+        if state.epoch < self.first:
+            return self.policies[lead].decide(state)
+        self.states.append(state)
+        order = names[::-1] if self.flip else names
+        self.flip = not self.flip
+        out: Decision | None = None
+        for name in order:
+            st = EpochState(state.warehouse, state.epoch, state.now, state.workers, state.orders)
+            t = time.perf_counter()
+            d = self.policies[name].decide(st)
+            ms = (time.perf_counter() - t) * 1e3
+            cands = d.info.get("candidates")
+            self.rows[name].append(
+                {
+                    "epoch": state.epoch,
+                    "orders": len(state.orders),
+                    "ms": ms,
+                    "gap": gap(d),
+                    "optimal": float(d.optimal),
+                    "fallback": float(d.fallback),
+                    "objective": float(d.objective or 0.0),
+                    "candidates": float(cands) if isinstance(cands, int) else float("nan"),
+                }
+            )
+            if name == lead:
+                out = d
+        assert out is not None
+        return out
+
+
+def summary(rows: list[dict[str, float]]) -> dict[str, float]:
+    ms = [r["ms"] for r in rows]
+    gaps = [r["gap"] for r in rows]
+    return {
+        "epochs": len(rows),
+        "median_ms": statistics.median(ms),
+        "p99_ms": p99(ms),
+        "max_ms": max(ms),
+        "gap_median": statistics.median(gaps),
+        "gap_p99": p99(gaps),
+        "not_optimal": sum(1 for r in rows if not r["optimal"]),
+        "fallbacks": sum(1 for r in rows if r["fallback"]),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scenario", default="scale-50x100,scale-100x200", help="comma-separated presets")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--day", type=int, default=0)
+    ap.add_argument("--first-epoch", type=int, default=150, help="first measured epoch (150: the busy part of the day)")
+    ap.add_argument("--epochs", type=int, default=30, help="measured epochs")
+    ap.add_argument("--warmup", type=int, default=4, help="epochs decided (Myopic-ILP) before the window, not measured")
+    ap.add_argument("--limit", type=float, default=1.0, help="decision time limit, seconds")
+    ap.add_argument("--policies", default="myopic-ilp,neuradp", help="the floor follows the first")
+    ap.add_argument("--model", default=None, help="a NeurADP model trained for the preset (default: untrained, see above)")
+    ap.add_argument("--reference", type=int, default=2, help="busiest epochs solved without pruning for a reference bound")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+
+    report: dict[str, object] = {}
+    for name in [s.strip() for s in a.scenario.split(",") if s.strip()]:
+        sc = scenario(name)
+        t = time.perf_counter()
+        wh = Warehouse.from_scenario(sc)
+        layout_s = time.perf_counter() - t
+        pols: dict[str, Policy] = {}
+        for p in [x.strip() for x in a.policies.split(",") if x.strip()]:
+            pols[p] = MyopicILP(time_limit_s=a.limit) if p == "myopic-ilp" else neuradp_for(wh, a.model, a.limit)
+        timed = Timed(pols, a.first_epoch)
+        day = OrderGenerator(sc, a.seed).day(a.day)
+        start = max(0, a.first_epoch - a.warmup)
+        window = [[] for _ in range(start)] + [list(e) for e in day[start : a.first_epoch + a.epochs]]
+        t = time.perf_counter()
+        res = simulate_day(wh, timed, window, generate_fleet(wh, a.seed, a.day), day=a.day)
+        wall = time.perf_counter() - t
+        out: dict[str, object] = {
+            "workers": sc.workers,
+            "layout": sc.layout,
+            "layout_tables_s": layout_s,
+            "orders_per_epoch_median": statistics.median(r["orders"] for r in timed.rows[next(iter(pols))]),
+            "orders_per_epoch_max": max(r["orders"] for r in timed.rows[next(iter(pols))]),
+            "wall_s": wall,
+            "floor_seen": res.seen,
+            "floor_filled": res.filled,
+        }
+        for p, rows in timed.rows.items():
+            out[p] = summary(rows)
+            cands = [r["candidates"] for r in rows if r["candidates"] == r["candidates"]]
+            if cands:
+                out[p]["candidates_median"] = statistics.median(cands)  # type: ignore[index]
+        if a.reference and "myopic-ilp" in timed.rows:
+            myo = timed.rows["myopic-ilp"]
+            busiest = sorted(range(len(myo)), key=lambda i: (-myo[i]["orders"], i))[: a.reference]
+            refs = []
+            exact = MyopicILP(nearest=None, max_columns=None)
+            for i in busiest:
+                st = timed.states[i]
+                fresh = EpochState(st.warehouse, st.epoch, st.now, st.workers, st.orders)
+                choices = exact.choices(fresh)
+                cols = sum(len(c.batch_scores) for c in choices)
+                ref = solve_assignment(choices, time_limit_s=20.0)
+                bound = ref.bound if ref.bound is not None else float("nan")
+                refs.append(
+                    {
+                        "epoch": st.epoch,
+                        "orders": len(st.orders),
+                        "columns_unpruned": cols,
+                        "reference_status": ref.status,
+                        "loss_vs_unpruned_bound": (bound - myo[i]["objective"]) / abs(bound),
+                    }
+                )
+            out["reference"] = refs
+        report[name] = out
+        if not a.json:
+            print(
+                f"{name}: {sc.workers} workers on {sc.layout}, orders per epoch median {out['orders_per_epoch_median']:.0f} "
+                f"max {out['orders_per_epoch_max']}, epochs {a.first_epoch}..{a.first_epoch + a.epochs - 1} "
+                f"(warm-up {a.warmup}), limit {a.limit} s, layout tables {layout_s:.2f} s, run {wall:.0f} s",
+                flush=True,
+            )
+            for p in timed.rows:
+                r = out[p]
+                print(
+                    f"  {p:11s} decision median {r['median_ms']:6.0f} ms  p99 {r['p99_ms']:6.0f}  max {r['max_ms']:6.0f}  "  # type: ignore[index]
+                    f"gap median {r['gap_median']:.3%}  p99 {r['gap_p99']:.3%}  not optimal {r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
+                    f"fallbacks {r['fallbacks']}"  # type: ignore[index]
+                    + (f"  scored rows median {r['candidates_median']:.0f}" if "candidates_median" in r else ""),  # type: ignore[operator,index]
+                    flush=True,
+                )
+            for ref in out.get("reference", []):  # type: ignore[attr-defined]
+                print(
+                    f"  reference epoch {ref['epoch']} ({ref['orders']} orders, {ref['columns_unpruned']} unpruned columns, "
+                    f"{ref['reference_status']} in 20 s): Myopic-ILP's answer {ref['loss_vs_unpruned_bound']:.3%} below its bound",
+                    flush=True,
+                )
+    if a.json:
+        print(json.dumps(report, indent=2, default=float))
+
+
+if __name__ == "__main__":
+    main()
