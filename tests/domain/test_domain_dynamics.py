@@ -16,6 +16,7 @@ from app.domain.warehouse import Warehouse
 
 WH = Warehouse.from_scenario(BASELINE)
 WH_SLOW_AGV = Warehouse.from_scenario(BASELINE.replace(agv_edge_minutes=1.0))
+WH_DROPS = Warehouse.from_scenario(BASELINE.replace(layout="grid-20x20"))  # three drop-offs
 SHELVES = WH.layout.shelf_nodes
 
 
@@ -54,7 +55,7 @@ def _run_until_idle(wh: Warehouse, worker: Worker, now: float, dt: float, limit:
 # ---------------------------------------------------------------- properties
 @st.composite
 def busy_workers(draw):
-    wh = draw(st.sampled_from([WH, WH_SLOW_AGV]))
+    wh = draw(st.sampled_from([WH, WH_SLOW_AGV, WH_DROPS]))
     kind = draw(st.sampled_from([WorkerKind.HUMAN, WorkerKind.AGV]))
     cap = draw(st.integers(1, 3))
     node = draw(st.integers(0, wh.layout.n - 1))
@@ -66,7 +67,7 @@ def busy_workers(draw):
     battery = float(draw(st.integers(40, 100))) if kind is WorkerKind.AGV else 100.0
     w = Worker("w", kind, cap, node, battery=battery, next_node=nxt, to_next=rem)
     orders = [
-        _order(f"o{i}", draw(st.sampled_from(SHELVES)), now, delay=40.0) for i in range(draw(st.integers(1, cap)))
+        _order(f"o{i}", draw(st.sampled_from(wh.layout.shelf_nodes)), now, delay=40.0) for i in range(draw(st.integers(1, cap)))
     ]
     return wh, w, orders, now
 
@@ -74,7 +75,7 @@ def busy_workers(draw):
 @settings(max_examples=80, deadline=None)
 @given(busy_workers(), st.sampled_from([5.0, 1.0, 0.3, 2.5]))
 def test_following_a_plan_delivers_at_the_planned_minute(case, dt) -> None:
-    """A worker that follows its batch picks every order (in route order unless it picks orders at nodes it passes) and drops all at exactly now + route_minutes."""
+    """A worker that follows its batch picks every order (in route order unless it picks orders at nodes it passes) and drops all at exactly now + route_minutes, at the drop-off nearest its last pick-up."""
     wh, w, orders, now = case
     planned, batch = _assign(wh, w, orders, now)
     end, picked, delivered, batteries = _run_until_idle(wh, planned, now, dt)
@@ -85,7 +86,7 @@ def test_following_a_plan_delivers_at_the_planned_minute(case, dt) -> None:
     assert sorted(o.id for o, _ in delivered) == sorted(o.id for o in orders)
     for _, at in delivered:
         assert at == pytest.approx(now + batch.route_minutes, abs=1e-6)
-    assert end.node == wh.dropoff and end.to_next == 0.0
+    assert end.node == wh.dropoff_for(batch.route[-1].node) and end.to_next == 0.0  # the drop-off nearest the last pick-up
     if w.kind is WorkerKind.AGV:
         assert all(b >= 0.0 and math.isfinite(b) for b in batteries)
     else:

@@ -29,8 +29,8 @@ EPS = 1e-9
 
 
 @cache
-def warehouse(human_edge: float, agv_edge: float, drain: float) -> Warehouse:
-    sc = BASELINE.replace(human_edge_minutes=human_edge, agv_edge_minutes=agv_edge, battery_drain=drain)
+def warehouse(human_edge: float, agv_edge: float, drain: float, layout: str = "grid-10x10") -> Warehouse:
+    sc = BASELINE.replace(human_edge_minutes=human_edge, agv_edge_minutes=agv_edge, battery_drain=drain, layout=layout)
     return Warehouse.from_scenario(sc)
 
 
@@ -46,8 +46,10 @@ def cases(draw):
         draw(st.sampled_from([0.5, 1.0, 0.25])),
         draw(st.sampled_from([0.5, 1.0, 0.75])),
         draw(st.sampled_from([0.5, 0.5, 2.0, 0.0])),
+        draw(st.sampled_from(["grid-10x10", "grid-10x10", "grid-20x20"])),  # one drop-off, and three
     )
     lay = wh.layout
+    shelves = lay.shelf_nodes
     now = draw(st.integers(0, 287)) * 5.0
     kind = draw(st.sampled_from([WorkerKind.HUMAN, WorkerKind.AGV]))
     cap = draw(st.integers(1, 3))
@@ -61,7 +63,7 @@ def cases(draw):
     n_old = draw(st.integers(0, cap))
     n_pending = draw(st.integers(0, n_old))
     old = [
-        Order(f"old{i}", draw(st.sampled_from(SHELVES)), now - 5.0, now + draw(st.integers(0, 40)) * 0.5)
+        Order(f"old{i}", draw(st.sampled_from(shelves)), now - 5.0, now + draw(st.integers(0, 40)) * 0.5)
         for i in range(n_old)
     ]
     pending, onboard = tuple(old[:n_pending]), tuple(old[n_pending:])
@@ -81,7 +83,7 @@ def cases(draw):
     new = [
         Order(
             f"n{i}",
-            draw(st.sampled_from(SHELVES)),
+            draw(st.sampled_from(shelves)),
             now,
             now + draw(st.sampled_from([15.0, 10.0, 20.0, 5.0, 2.5])),
             draw(st.booleans()) if draw(st.booleans()) else False,
@@ -102,12 +104,15 @@ def oracle(wh: Warehouse, worker: Worker, new: tuple[Order, ...], now: float) ->
     start, offset = (worker.next_node, worker.to_next) if worker.to_next > 0 else (worker.node, 0.0)
     pool = worker.pending + new
     best: tuple[float, tuple[str, ...]] | None = None
+    best_drop = -1
     for perm in permutations(pool):
         legs = sum(dist[a.node, b.node] for a, b in zip(perm, perm[1:], strict=False))
-        hops = dist[start, perm[0].node] + legs + dist[perm[-1].node, wh.dropoff]
+        drop = min(wh.layout.dropoffs, key=lambda d: dist[perm[-1].node, d])  # the nearest (ties: the first listed)
+        hops = dist[start, perm[0].node] + legs + dist[perm[-1].node, drop]
         minutes = offset + hops * em
         if best is None or minutes < best[0] - EPS:
             best = (minutes, tuple(o.id for o in perm))
+            best_drop = drop
     assert best is not None
     deadline = min(o.deadline for o in pool + worker.onboard)
     if now + best[0] > deadline + 1e-6:
@@ -115,7 +120,7 @@ def oracle(wh: Warehouse, worker: Worker, new: tuple[Order, ...], now: float) ->
     if worker.kind is WorkerKind.AGV:
         dt = wh.scenario.epoch_minutes
         wait = math.ceil(best[0] / dt - 1e-9) * dt - best[0]  # idle at the drop-off until the next epoch
-        need = wh.scenario.battery_drain * (best[0] + wait + wh.layout.to_charger[wh.dropoff] * em)
+        need = wh.scenario.battery_drain * (best[0] + wait + wh.layout.to_charger[best_drop] * wh.edge_minutes[WorkerKind.AGV])
         if need > worker.battery + 1e-6:
             return None
     return best
@@ -174,7 +179,7 @@ def test_every_offered_batch_respects_the_rules(case) -> None:
         assert now + b.route_minutes <= deadline + 1e-9
         if worker.kind is WorkerKind.AGV:
             assert not any(o.human_only for o in b.orders)
-            reserve = wh.layout.to_charger[wh.dropoff] * em
+            reserve = wh.layout.to_charger[wh.dropoff_for(b.route[-1].node)] * em  # from the route's drop-off
             dt = wh.scenario.epoch_minutes
             wait = math.ceil(b.route_minutes / dt - 1e-9) * dt - b.route_minutes
             assert wh.scenario.battery_drain * (b.route_minutes + wait + reserve) <= worker.battery + 1e-9

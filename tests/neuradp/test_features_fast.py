@@ -38,10 +38,10 @@ from sim_client.simulator import simulate_day
 
 
 @cache
-def warehouse(pick_all: bool, next_edge: bool, agv_edge: float, capacity: int) -> Warehouse:
+def warehouse(pick_all: bool, next_edge: bool, agv_edge: float, capacity: int, layout: str = "grid-10x10") -> Warehouse:
     sem = Semantics(pick_all_at_node=pick_all, next_edge_at_boundary=next_edge)
     return Warehouse.from_scenario(
-        BASELINE.replace(semantics=sem, agv_edge_minutes=agv_edge, human_capacity=capacity, agv_capacity=capacity)
+        BASELINE.replace(semantics=sem, agv_edge_minutes=agv_edge, human_capacity=capacity, agv_capacity=capacity, layout=layout)
     )
 
 
@@ -70,7 +70,13 @@ def reference_features(state: EpochState, c: Candidates) -> tuple[list[Worker], 
 @st.composite
 def states(draw: st.DrawFn) -> EpochState:
     """A random epoch: one or two workers anywhere (standing or on an edge, with pending and on-board orders)."""
-    wh = warehouse(draw(st.booleans()), draw(st.booleans()), draw(st.sampled_from([1.0, 0.5, 1.5])), draw(st.sampled_from([2, 4])))
+    wh = warehouse(
+        draw(st.booleans()),
+        draw(st.booleans()),
+        draw(st.sampled_from([1.0, 0.5, 1.5])),
+        draw(st.sampled_from([2, 4])),
+        draw(st.sampled_from(["grid-10x10", "grid-20x20"])),  # one drop-off, and three
+    )
     n = wh.layout.n
     edges = sorted(wh.edge_length)
     now = draw(st.sampled_from([0.0, 300.0, 715.0]))
@@ -119,7 +125,7 @@ def states(draw: st.DrawFn) -> EpochState:
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(states())
 def test_fast_post_states_equal_apply_action_advance(state: EpochState) -> None:
-    """On random states under every movement switch, each candidate's post-decision worker and features equal the reference."""
+    """On random states under every movement switch (one drop-off or three), each candidate's post-decision worker and features equal the reference."""
     c = build_candidates(state, state.warehouse.scenario.beta, keep_post=True)
     posts, nodes, floats = reference_features(state, c)
     assert c.post == posts
