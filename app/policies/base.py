@@ -8,7 +8,15 @@ from functools import cached_property
 from typing import Protocol, runtime_checkable
 
 from app.domain.dynamics import InvalidDecision
-from app.domain.feasibility import BatchOptions, EpochOrders, allot_orders, battery_short, enumerate_batches, hold_allowed, plan_route
+from app.domain.feasibility import (
+    BatchOptions,
+    EpochOrders,
+    allot_orders,
+    battery_short,
+    enumerate_batches,
+    hold_allowed,
+    plan_route,
+)
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 
