@@ -69,7 +69,10 @@ class LayoutSpec(Strict):
     description: str | None = Field(None, max_length=1000)
     nodes: list[NodeSpec] = Field(min_length=1, max_length=L.MAX_LAYOUT_NODES)
     edges: Annotated[list[Edge], BeforeValidator(_edges_as_tuples)] = Field(max_length=L.MAX_LAYOUT_EDGES)
-    dropoff: NodeId | None = None
+    dropoff: NodeId | None = Field(None, description="the drop-off (default: every node of kind dropoff)")
+    dropoffs: list[NodeId] | None = Field(
+        None, min_length=1, max_length=L.MAX_LAYOUT_NODES, description="several drop-offs (the first = dropoff); a route ends at the one nearest its last pick-up"
+    )
     chargers: list[NodeId] | None = Field(None, max_length=L.MAX_LAYOUT_NODES)
 
 
@@ -129,7 +132,7 @@ class PolicySpec(Strict):
 class WarehouseCreate(Strict):
     id: str | None = Field(None, min_length=1, max_length=64, pattern=L.WAREHOUSE_ID_PATTERN, description="letters, digits, '_', '-', '.', ':' (starting with a letter or digit); default: generated")
     name: str | None = Field(None, max_length=128)
-    layout: PresetName | LayoutSpec = Field("grid-10x10", description="a preset (grid-10x10, corridors-9x20) or an inline graph")
+    layout: PresetName | LayoutSpec = Field("grid-10x10", description="a preset (grid-10x10, corridors-9x20, grid-20x20, grid-30x30) or an inline graph")
     parameters: ParametersSpec = Field(default_factory=ParametersSpec)
     fleet: list[WorkerSpec] = Field(min_length=1, max_length=L.MAX_FLEET)
     policy: PolicySpec = Field(default_factory=PolicySpec)
@@ -143,6 +146,7 @@ class WarehouseOut(BaseModel):
     layout: str
     nodes: int
     dropoff: int
+    dropoffs: list[int] = Field(description="every drop-off (the first = dropoff)")
     chargers: list[int]
     parameters: dict[str, Any]
     fleet: list[dict[str, Any]]
@@ -155,6 +159,7 @@ class LayoutOut(BaseModel):
     nodes: list[dict[str, Any]] = Field(description="id, kind (shelf, aisle, dropoff, charger), row/col when known")
     edges: list[list[float]] = Field(description="[a, b, length]: undirected, length in edge units")
     dropoff: int
+    dropoffs: list[int] = Field(description="every drop-off (the first = dropoff); a route ends at the one nearest its last pick-up")
     chargers: list[int]
     edge_minutes: dict[str, float] = Field(description="minutes per edge unit, per worker kind")
     battery_drain: float = Field(description="AGV battery % per minute while not charging")
