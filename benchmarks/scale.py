@@ -6,12 +6,13 @@ Run: .venv/bin/python benchmarks/scale.py [--scenario scale-50x100,scale-100x200
 For each preset, one generated day (``--seed``, ``--day``) is played from an empty morning:
 the epochs before ``--first-epoch - --warmup`` offer no orders (the fleet idles and charges),
 the ``--warmup`` epochs before the window are decided but not counted, then ``--epochs``
-epochs of the day's real orders are measured. The floor follows Myopic-ILP's decisions;
+epochs of the day's real orders are measured. The floor follows the first policy's decisions (Myopic-ILP);
 NeurADP decides the very same states (a fresh ``EpochState`` each, so enumeration is timed
 for both), alternating which goes first. Per policy: the whole decision time per epoch
 (enumeration, scoring, ILP model building and search; median, p99, max), the optimality gap
 of each answer against the CP-SAT bound of the model it solved (median, p99), how many
-epochs were not proven optimal and how many fell back to the greedy answer.
+epochs were not proven optimal and how many fell back to the greedy answer (no solution
+within the limit; no bound then, so the gap figures are over the other epochs).
 
 ``--reference N``: on the N busiest epochs of the window, Myopic-ILP's model without scale
 pruning (every feasible batch, ``nearest``/``max_columns`` off) is solved with a 20 s limit;
@@ -117,14 +118,14 @@ class Timed:
 
 def summary(rows: list[dict[str, float]]) -> dict[str, float]:
     ms = [r["ms"] for r in rows]
-    gaps = [r["gap"] for r in rows]
+    gaps = [r["gap"] for r in rows if r["gap"] == r["gap"]]  # a fallback has no bound: counted apart
     return {
         "epochs": len(rows),
         "median_ms": statistics.median(ms),
         "p99_ms": p99(ms),
         "max_ms": max(ms),
-        "gap_median": statistics.median(gaps),
-        "gap_p99": p99(gaps),
+        "gap_median": statistics.median(gaps) if gaps else float("nan"),
+        "gap_p99": p99(gaps) if gaps else float("nan"),
         "not_optimal": sum(1 for r in rows if not r["optimal"]),
         "fallbacks": sum(1 for r in rows if r["fallback"]),
     }
@@ -210,15 +211,17 @@ def main() -> None:
                 r = out[p]
                 print(
                     f"  {p:11s} decision median {r['median_ms']:6.0f} ms  p99 {r['p99_ms']:6.0f}  max {r['max_ms']:6.0f}  "  # type: ignore[index]
-                    f"gap median {r['gap_median']:.3%}  p99 {r['gap_p99']:.3%}  not optimal {r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
+                    f"gap median {r['gap_median']:.2%}  p99 {r['gap_p99']:.2%} (solved epochs)  not optimal {r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
                     f"fallbacks {r['fallbacks']}"  # type: ignore[index]
                     + (f"  scored rows median {r['candidates_median']:.0f}" if "candidates_median" in r else ""),  # type: ignore[operator,index]
                     flush=True,
                 )
             for ref in out.get("reference", []):  # type: ignore[attr-defined]
+                loss = ref["loss_vs_unpruned_bound"]
+                what = f"Myopic-ILP's answer {loss:.2%} below its bound" if loss == loss else "no bound found"
                 print(
                     f"  reference epoch {ref['epoch']} ({ref['orders']} orders, {ref['columns_unpruned']} unpruned columns, "
-                    f"{ref['reference_status']} in 20 s): Myopic-ILP's answer {ref['loss_vs_unpruned_bound']:.3%} below its bound",
+                    f"{ref['reference_status']} in 20 s): {what}",
                     flush=True,
                 )
     if a.json:

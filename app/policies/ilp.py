@@ -47,12 +47,13 @@ def decision_deadline(started: float, time_limit_s: float) -> float:
 class WorkerChoices:
     """One worker's candidate actions and their scores.
 
-    ``batches[j]`` lists the order indices of batch j, ``batch_scores[j]`` its score;
+    ``batches[j]`` lists the order indices of batch j (a sequence, or the rows of an int
+    array padded with -1), ``batch_scores[j]`` its score;
     ``charge_score`` is None when charging is not allowed for this worker; with
     ``hold_allowed`` False the worker may not hold (``charge_score`` is then required).
     """
 
-    batches: Sequence[Sequence[int]]
+    batches: Sequence[Sequence[int]] | np.ndarray
     batch_scores: np.ndarray
     hold_score: float = 0.0
     charge_score: float | None = None
@@ -95,28 +96,42 @@ class Assignment:
 
 
 def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str, int]], float]:
-    """A feasible answer without a solver: the best (action, score) gains first."""
-    cands: list[tuple[float, int, str, int]] = []
+    """A feasible answer without a solver: the best (action, score) gains first (ties: worker, then batch index)."""
+    gains: list[np.ndarray] = []
+    wis: list[np.ndarray] = []
+    js: list[np.ndarray] = []
     for wi, wc in enumerate(workers):
         base_kind, base = wc.default
-        for j, s in enumerate(wc.batch_scores):
-            cands.append((float(s) - base, wi, "assign", j))
+        g = np.asarray(wc.batch_scores, dtype=np.float64) - base
+        j = np.arange(g.size, dtype=np.int64)
         if wc.charge_score is not None and base_kind == "hold":
-            cands.append((wc.charge_score - base, wi, "charge", -1))
-    cands.sort(key=lambda c: (-c[0], c[1], c[3]))
+            g = np.append(g, wc.charge_score - base)
+            j = np.append(j, -1)  # -1: the charge action
+        keep = g > 0
+        gains.append(g[keep])
+        wis.append(np.full(int(keep.sum()), wi, dtype=np.int64))
+        js.append(j[keep])
     choices: list[tuple[str, int]] = _defaults(workers)
+    if not workers:
+        return choices, 0.0
+    g_all, w_all, j_all = np.concatenate(gains), np.concatenate(wis), np.concatenate(js)
+    order = np.lexsort((j_all, w_all, -g_all))
     done: set[int] = set()
     used: set[int] = set()
-    for gain, wi, kind, j in cands:
-        if gain <= 0 or wi in done:
+    left = len({int(w) for w in w_all})
+    for wi, j in zip(w_all[order].tolist(), j_all[order].tolist(), strict=True):
+        if wi in done:
             continue
-        if kind == "assign":
+        if j >= 0:
             orders = [int(o) for o in workers[wi].batches[j] if o >= 0]
             if any(o in used for o in orders):
                 continue
             used.update(orders)
-        choices[wi] = (kind, j)
+        choices[wi] = ("assign", j) if j >= 0 else ("charge", -1)
         done.add(wi)
+        left -= 1
+        if left == 0:
+            break
     return choices, objective_of(workers, choices)
 
 
@@ -245,9 +260,12 @@ def solve_assignment(
     greedy, _ = greedy_assignment(workers)
     lookup = {(int(w), int(j)): v for v, (w, j) in enumerate(zip(worker_of, j_of, strict=True))}
     hinted = (lookup.get((wi, j if k == "assign" else -2)) for wi, (k, j) in enumerate(greedy) if k != "hold")
-    hint = [h for h in hinted if h is not None]
-    proto.solution_hint.vars.extend(hint)
-    proto.solution_hint.values.extend([1] * len(hint))
+    hint = np.zeros(n, dtype=np.int64)
+    hint[[h for h in hinted if h is not None]] = 1
+    # a complete hint (every variable, the greedy answer): CP-SAT takes it as its first solution,
+    # so a search stopped early by the time limit still returns at least the greedy answer
+    proto.solution_hint.vars.extend(range(n))
+    proto.solution_hint.values.extend(hint.tolist())
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = 1
     solver.parameters.random_seed = 0

@@ -102,7 +102,7 @@ class MyopicILP:
             hold = -remaining_route_minutes(state.warehouse, w) if self.hold_reward == "route" else 0.0
             charge = hold + bonus if (w.kind is WorkerKind.AGV and w.idle) else None
             scores = immediate_scores(opts, beta, sem.doubled_delay)
-            out.append(WorkerChoices(opts.order_sets(), scores, hold, charge, hold_ok))
+            out.append(WorkerChoices(opts.members, scores, hold, charge, hold_ok))  # order indices, -1 padded
         return out
 
     def decide(self, state: EpochState) -> Decision:

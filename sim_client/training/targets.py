@@ -47,6 +47,8 @@ def separable_rows(cands: Candidates, values: np.ndarray, gamma: float) -> np.nd
             continue
         j = int(r - np.searchsorted(cands.worker, w))  # assign rows come first, in batch order
         for o in cands.order_sets[w][j]:
+            if o < 0:  # padding
+                continue
             if o in used:
                 return None
             used.add(int(o))

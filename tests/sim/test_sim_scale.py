@@ -145,3 +145,46 @@ def test_a_peak_decision_at_scale_is_feasible(name: str) -> None:
         assert sum(len(a.orders) for a in actions.values()) >= scenario(name).workers // 2  # at least one order per two workers
         assert d.bound is not None and d.objective is not None and d.bound >= d.objective - 1e-6
 
+
+
+def _greedy_reference(workers: list[WorkerChoices]) -> list[tuple[str, int]]:
+    """The greedy rule spelled out: candidates by (-gain, worker, batch), take what still fits."""
+    cands = []
+    for wi, wc in enumerate(workers):
+        kind, base = wc.default
+        cands += [(float(s) - base, wi, "assign", j) for j, s in enumerate(wc.batch_scores)]
+        if wc.charge_score is not None and kind == "hold":
+            cands.append((wc.charge_score - base, wi, "charge", -1))
+    cands.sort(key=lambda c: (-c[0], c[1], c[3]))
+    out, done, used = [(wc.default[0], -1) for wc in workers], set(), set()
+    for gain, wi, kind, j in cands:
+        if gain <= 0 or wi in done:
+            continue
+        orders = [int(o) for o in workers[wi].batches[j] if o >= 0] if kind == "assign" else []
+        if any(o in used for o in orders):
+            continue
+        used.update(orders)
+        out[wi] = (kind, j)
+        done.add(wi)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_greedy_assignment_follows_the_rule(seed: int) -> None:
+    """The vectorised greedy answer equals the rule spelled out, on random workers with ties, charges and no-hold AGVs."""
+    from app.policies.ilp import greedy_assignment
+
+    rng = np.random.default_rng(seed)
+    ws = []
+    for _ in range(12):
+        m = int(rng.integers(0, 8))
+        batches = np.full((m, 2), -1, dtype=np.int64)
+        for j in range(m):
+            k = int(rng.integers(1, 3))
+            batches[j, :k] = rng.choice(10, k, replace=False)
+        scores = rng.integers(-3, 6, m).astype(np.float64)  # integers: many ties
+        hold_ok = bool(rng.random() < 0.8)
+        charge = float(rng.integers(-1, 3)) if (not hold_ok or rng.random() < 0.5) else None
+        ws.append(WorkerChoices(batches, scores, 0.0, charge, hold_ok))
+    choices, _ = greedy_assignment(ws)
+    assert choices == _greedy_reference(ws)

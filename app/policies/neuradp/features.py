@@ -56,6 +56,7 @@ def n_float(wh: Warehouse) -> int:
 class Candidates:
     """All candidate actions of one epoch, one row per (worker, action).
 
+    ``order_sets[w]``: worker w's candidate batches as rows of order indices (-1 padded).
     ``worker[r]`` is the worker index of row r, ``kind[r]`` its action kind, ``batch[r]``
     the batch index in that worker's options (-1 for hold/charge), ``immediate[r]`` the
     immediate score (as Myopic-ILP); ``nodes``/``floats`` the post-decision features;
@@ -69,7 +70,7 @@ class Candidates:
     immediate: np.ndarray
     nodes: np.ndarray
     floats: np.ndarray
-    order_sets: list[list[tuple[int, ...]]]
+    order_sets: list[np.ndarray]
     post: list[Worker] | None = None
     hold_ok: tuple[bool, ...] | None = None
 
@@ -249,7 +250,7 @@ def build_candidates(
     immediate = np.zeros(n, dtype=np.float64)
     nodes = np.empty((n, 1 + cap), dtype=np.int64)
     floats = np.empty((n, n_float(wh)), dtype=np.float32)
-    order_sets: list[list[tuple[int, ...]]] = []
+    order_sets: list[np.ndarray] = []
     rows = _Rows()
     posts: list[Worker] | None = [] if keep_post else None
     rest = np.zeros(n, dtype=np.float64)
@@ -257,8 +258,7 @@ def build_candidates(
     for wi, (w, opts) in enumerate(zip(state.workers, all_options, strict=True)):
         sel = np.arange(len(opts)) if keep[wi] is None else keep[wi]
         assert sel is not None
-        sets = [tuple(row[:z]) for row, z in zip(opts.members.tolist(), opts.sizes.tolist(), strict=True)]  # = opts.order_sets()
-        order_sets.append(sets if keep[wi] is None else [sets[int(j)] for j in sel])
+        order_sets.append(opts.members if keep[wi] is None else opts.members[sel])  # order indices, -1 padded
         m = len(sel)
         sl = slice(r, r + m)
         worker[sl], kind[sl], batch[sl] = wi, KIND_ASSIGN, sel
