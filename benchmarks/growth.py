@@ -9,9 +9,11 @@ with ``ratio x W`` orders, and --orders orders with --sweep-at workers. Every (c
 epoch is decided by each policy from a fresh ``EpochState`` (so enumeration is timed too);
 the table gives the whole decision time (median and max over --reps seeds), the candidate
 count (feasible (worker, batch) pairs enumerated, timed alone as "(enumeration)"; NeurADP:
-the post-decision states it scored) and how many answers were the greedy fallback or not
-proven optimal within --limit. NeurADP and Myopic-ILP are skipped on cells with more
-feasible batches than --max-candidates (they build one ILP column per batch).
+the post-decision states it scored; Myopic-ILP: the batches left by its scale pruning, see
+``app.policies.myopic.NEAREST_ORDERS``) and how many answers were the greedy fallback or not
+proven optimal within --limit (a limit on the whole decision). NeurADP and Myopic-ILP are
+skipped on cells with more feasible batches than --max-candidates (default: never; with
+pruning they never build one ILP column per feasible batch).
 
 NeurADP runs the shipped baseline model with ``allow_mismatch`` (trained for 5+5 workers):
 its timings are what matter here, not its choices. The plot has one panel per sweep.
@@ -78,7 +80,9 @@ def measure(policies: dict[str, Policy], workers: int, orders: int, reps: int, m
             d = pol.decide(state)
             ms.append((time.perf_counter() - t) * 1e3)
             info_c = d.info.get("candidates")
-            cands.append(int(info_c) if isinstance(info_c, int) else sum(len(o) for o in state.options))
+            # what the policy scored: NeurADP's post-decision states, else the batches it chose from (scale pruning)
+            used = state.options_for(getattr(pol, "nearest", None))
+            cands.append(int(info_c) if isinstance(info_c, int) else sum(len(o) for o in used))
             fallbacks += int(d.fallback)
             not_optimal += int(not d.optimal)
         out[name] = {
@@ -101,7 +105,7 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=2, help="epochs (seeds) per cell")
     ap.add_argument("--limit", type=float, default=1.0, help="ILP time limit, seconds")
     ap.add_argument(
-        "--max-candidates", type=int, default=130_000, help="skip NeurADP and Myopic-ILP on cells with more feasible batches (memory, minutes)"
+        "--max-candidates", type=int, default=10**9, help="skip NeurADP and Myopic-ILP on cells with more feasible batches (default: never)"
     )
     ap.add_argument("--plot", type=Path, default=Path("docs/figures/growth.png"), help="PNG to write ('' for none)")
     args = ap.parse_args()

@@ -166,7 +166,7 @@ def replay_cmd(
     fmt: Annotated[Fmt, typer.Option("--format", help="table or json (on stdout)")] = Fmt.table,
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
     no_db: Annotated[bool, typer.Option("--no-db", help="do not record the run")] = False,
-    time_limit: Annotated[float, typer.Option(min=0.001, help="ILP time limit per epoch, seconds")] = 1.0,
+    time_limit: Annotated[float, typer.Option(min=0.001, help="decision time limit per epoch, seconds (ILP policies: the search gets what enumeration and scoring leave)")] = 1.0,
     model: Annotated[
         str | None,
         typer.Option(help="NeurADP model file (default: the shipped model); over --url the server loads the file of that name from its model folder"),
