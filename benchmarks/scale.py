@@ -108,6 +108,9 @@ class Timed:
                     "fallback": float(d.fallback),
                     "objective": float(d.objective or 0.0),
                     "candidates": float(cands) if isinstance(cands, int) else float("nan"),
+                    "ilp_ms": float(d.solve_ms),  # model building + search
+                    "features_ms": float(d.info.get("features_ms", 0.0)),  # type: ignore[arg-type]
+                    "forward_ms": float(d.info.get("forward_ms", 0.0)),  # type: ignore[arg-type]
                 }
             )
             if name == lead:
@@ -119,7 +122,9 @@ class Timed:
 def summary(rows: list[dict[str, float]]) -> dict[str, float]:
     ms = [r["ms"] for r in rows]
     gaps = [r["gap"] for r in rows if r["gap"] == r["gap"]]  # a fallback has no bound: counted apart
+    worst = max(rows, key=lambda r: r["ms"])
     return {
+        "worst_epoch": {k: worst[k] for k in ("epoch", "orders", "ms", "ilp_ms", "features_ms", "forward_ms")},
         "epochs": len(rows),
         "median_ms": statistics.median(ms),
         "p99_ms": p99(ms),
@@ -214,6 +219,14 @@ def main() -> None:
                     f"gap median {r['gap_median']:.2%}  p99 {r['gap_p99']:.2%} (solved epochs)  not optimal {r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
                     f"fallbacks {r['fallbacks']}"  # type: ignore[index]
                     + (f"  scored rows median {r['candidates_median']:.0f}" if "candidates_median" in r else ""),  # type: ignore[operator,index]
+                    flush=True,
+                )
+                wst = r["worst_epoch"]  # type: ignore[index]
+                rest = wst["ms"] - wst["ilp_ms"] - wst["features_ms"] - wst["forward_ms"]
+                print(
+                    f"    slowest epoch {wst['epoch']:.0f} ({wst['orders']:.0f} orders): {wst['ms']:.0f} ms = ILP build+search {wst['ilp_ms']:.0f}"
+                    + (f" + post-decision features {wst['features_ms']:.0f} + forward {wst['forward_ms']:.0f}" if wst["features_ms"] else "")
+                    + f" + enumeration and the rest {rest:.0f}",
                     flush=True,
                 )
             for ref in out.get("reference", []):  # type: ignore[attr-defined]

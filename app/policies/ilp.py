@@ -13,7 +13,8 @@ charge), charge is that worker's default instead: the charge variable is elimina
 same way (gains relative to the charge score), so the worker takes exactly one of its
 batches or charges. The solver runs single-threaded with a fixed seed, so an epoch's answer is
 reproducible. When the time limit stops it before optimality, the best solution found
-is returned and flagged; if it found none, a greedy feasible answer is returned and
+is returned and flagged; if it found none, or only one worse than the greedy answer
+(:func:`greedy_assignment`, also the search's hint), the greedy answer is returned and
 flagged as a fallback. Each worker's default (hold, or charge where hold is not allowed)
 is always feasible, so an answer always exists.
 """
@@ -257,15 +258,12 @@ def solve_assignment(
     proto.objective.vars.extend(range(n))
     proto.objective.coeffs.extend((-gain_of).tolist())
     proto.objective.scaling_factor = -1.0
-    greedy, _ = greedy_assignment(workers)
+    greedy, greedy_obj = greedy_assignment(workers)
     lookup = {(int(w), int(j)): v for v, (w, j) in enumerate(zip(worker_of, j_of, strict=True))}
     hinted = (lookup.get((wi, j if k == "assign" else -2)) for wi, (k, j) in enumerate(greedy) if k != "hold")
-    hint = np.zeros(n, dtype=np.int64)
-    hint[[h for h in hinted if h is not None]] = 1
-    # a complete hint (every variable, the greedy answer): CP-SAT takes it as its first solution,
-    # so a search stopped early by the time limit still returns at least the greedy answer
-    proto.solution_hint.vars.extend(range(n))
-    proto.solution_hint.values.extend(hint.tolist())
+    hint = [h for h in hinted if h is not None]
+    proto.solution_hint.vars.extend(hint)
+    proto.solution_hint.values.extend([1] * len(hint))
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = 1
     solver.parameters.random_seed = 0
@@ -289,6 +287,8 @@ def solve_assignment(
         obj = objective_of(workers, choices)
         base_total = sum(wc.default[1] for wc in workers)
         bound = solver.best_objective_bound / scale + base_total
+        if obj < greedy_obj - 1e-9:  # stopped early on a worse solution than the greedy one: answer with that
+            return Assignment(greedy, greedy_obj, False, True, (time.perf_counter() - t0) * 1e3, name + " (greedy better)", bound)
         return Assignment(choices, obj, status == cp_model.OPTIMAL, False, (time.perf_counter() - t0) * 1e3, name, bound)
     obj = objective_of(workers, greedy)
     return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name, None)
