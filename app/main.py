@@ -2,7 +2,8 @@
 
 Start-up (lifespan): read the settings, open the database and apply the Alembic migrations
 to head, build the service, load every stored warehouse (their policies and value models
-built once), create the configured default warehouse if it is missing. Run with
+built once), create the configured default warehouse if it is missing, then freeze what it
+built out of the cyclic garbage collector (``gc.freeze()``). Run with
 ``uvicorn app.main:app`` (the ``app`` object builds itself from ``DISPATCH_*`` variables
 on start-up) or ``sim_client serve``.
 
@@ -14,6 +15,7 @@ WebSocket's query key would otherwise be in the access lines).
 
 from __future__ import annotations
 
+import gc
 import logging
 import re
 import sys
@@ -201,6 +203,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.hub = hub
         app.state.service = service
         app.state.body_limit = cfg.max_body_bytes
+        # what start-up built (models, layouts, engines) lives as long as the process: keep it out of
+        # the cyclic collector's scans, so its pauses in the deciding path stay short
+        gc.collect()
+        gc.freeze()
         log.info("dispatch service ready: database %s, %d warehouse(s) restored", safe_url(url), n)
         try:
             yield
