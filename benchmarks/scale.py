@@ -11,8 +11,10 @@ NeurADP decides the very same states (a fresh ``EpochState`` each, so enumeratio
 for both), alternating which goes first. Per policy: the whole decision time per epoch
 (enumeration, scoring, ILP model building and search; median, p99, max), the optimality gap
 of each answer against the CP-SAT bound of the model it solved (median, p99), how many
-epochs were not proven optimal and how many fell back to the greedy answer (no solution
-within the limit; no bound then, so the gap figures are over the other epochs).
+epochs were not proven optimal, how many fell back to the greedy answer (no solution
+within the limit; no bound then, so the gap figures are over the other epochs) and how many
+answered with the greedy solution because the search had stopped on a worse one ("greedy
+better": a feasible answer with the solver's bound, counted in the gap figures).
 
 ``--reference N``: on the N busiest epochs of the window, Myopic-ILP's model without scale
 pruning (every feasible batch, ``nearest``/``max_columns`` off) is solved with a 20 s limit;
@@ -41,7 +43,7 @@ from _common import p99  # noqa: E402
 from app.domain.params import scenario  # noqa: E402
 from app.domain.warehouse import Warehouse  # noqa: E402
 from app.policies.base import Decision, EpochState, Policy  # noqa: E402
-from app.policies.ilp import solve_assignment  # noqa: E402
+from app.policies.ilp import GREEDY_BETTER, solve_assignment  # noqa: E402
 from app.policies.myopic import MyopicILP  # noqa: E402
 from sim_client.arrivals import OrderGenerator  # noqa: E402
 from sim_client.fleet import generate_fleet  # noqa: E402
@@ -106,6 +108,7 @@ class Timed:
                     "gap": gap(d),
                     "optimal": float(d.optimal),
                     "fallback": float(d.fallback),
+                    "greedy_better": float(d.info.get("status") == GREEDY_BETTER),
                     "objective": float(d.objective or 0.0),
                     "candidates": float(cands) if isinstance(cands, int) else float("nan"),
                     "ilp_ms": float(d.solve_ms),  # model building + search
@@ -133,6 +136,7 @@ def summary(rows: list[dict[str, float]]) -> dict[str, float]:
         "gap_p99": p99(gaps) if gaps else float("nan"),
         "not_optimal": sum(1 for r in rows if not r["optimal"]),
         "fallbacks": sum(1 for r in rows if r["fallback"]),
+        "greedy_better": sum(1 for r in rows if r["greedy_better"]),
     }
 
 
@@ -217,7 +221,7 @@ def main() -> None:
                 print(
                     f"  {p:11s} decision median {r['median_ms']:6.0f} ms  p99 {r['p99_ms']:6.0f}  max {r['max_ms']:6.0f}  "  # type: ignore[index]
                     f"gap median {r['gap_median']:.2%}  p99 {r['gap_p99']:.2%} (solved epochs)  not optimal {r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
-                    f"fallbacks {r['fallbacks']}"  # type: ignore[index]
+                    f"fallbacks {r['fallbacks']}  greedy better {r['greedy_better']}"  # type: ignore[index]
                     + (f"  scored rows median {r['candidates_median']:.0f}" if "candidates_median" in r else ""),  # type: ignore[operator,index]
                     flush=True,
                 )

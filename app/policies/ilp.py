@@ -13,9 +13,10 @@ charge), charge is that worker's default instead: the charge variable is elimina
 same way (gains relative to the charge score), so the worker takes exactly one of its
 batches or charges. The solver runs single-threaded with a fixed seed, so an epoch's answer is
 reproducible. When the time limit stops it before optimality, the best solution found
-is returned and flagged; if it found none, or only one worse than the greedy answer
-(:func:`greedy_assignment`, also the search's hint), the greedy answer is returned and
-flagged as a fallback. Each worker's default (hold, or charge where hold is not allowed)
+is returned and flagged; if that is worse than the greedy answer (:func:`greedy_assignment`,
+also the search's hint), the greedy answer is returned instead (not optimal, status
+``GREEDY_BETTER``, with the solver's bound); if it found none, the greedy answer is returned
+and flagged as a fallback. Each worker's default (hold, or charge where hold is not allowed)
 is always feasible, so an answer always exists.
 """
 
@@ -29,6 +30,8 @@ import numpy as np
 from ortools.sat.python import cp_model
 
 SCALE = 1e6
+#: status of an answer where the search stopped on a solution worse than the greedy one (which is returned)
+GREEDY_BETTER = "FEASIBLE (greedy better)"
 #: with ``max_columns``, each worker keeps at least this many of its best batches
 MIN_COLUMNS_PER_WORKER = 8
 #: share of a decision's time limit kept back for the solver's overrun and reading its answer
@@ -287,8 +290,8 @@ def solve_assignment(
         obj = objective_of(workers, choices)
         base_total = sum(wc.default[1] for wc in workers)
         bound = solver.best_objective_bound / scale + base_total
-        if obj < greedy_obj - 1e-9:  # stopped early on a worse solution than the greedy one: answer with that
-            return Assignment(greedy, greedy_obj, False, True, (time.perf_counter() - t0) * 1e3, name + " (greedy better)", bound)
+        if obj < greedy_obj - 1e-9:  # stopped early on a worse solution than its greedy hint: answer with that
+            return Assignment(greedy, greedy_obj, False, False, (time.perf_counter() - t0) * 1e3, GREEDY_BETTER, bound)
         return Assignment(choices, obj, status == cp_model.OPTIMAL, False, (time.perf_counter() - t0) * 1e3, name, bound)
     obj = objective_of(workers, greedy)
     return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name, None)
