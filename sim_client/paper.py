@@ -746,7 +746,7 @@ def paper(
     out: Annotated[Path, typer.Option(help="Markdown file whose marked section gets the tables")] = Path("docs/results.md"),
     figures: Annotated[Path, typer.Option(help="folder for the PNG figures")] = Path("docs/figures"),
     seed: Annotated[int, typer.Option(help="order generator seed")] = 0,
-    time_limit: Annotated[float, typer.Option(min=0.001, help="ILP time limit per epoch, seconds")] = 1.0,
+    time_limit: Annotated[float, typer.Option(min=0.001, help="decision time limit per epoch, seconds (ILP policies: the search gets what enumeration and scoring leave)")] = 1.0,
     no_bound: Annotated[bool, typer.Option("--no-bound", help="skip the upper bound")] = False,
     semantics: Annotated[str, typer.Option(help="floor rules: project (default) or authors (the authors' simulator)")] = "project",
 ) -> None:

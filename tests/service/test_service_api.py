@@ -279,3 +279,22 @@ async def test_warehouses_are_independent(client: httpx.AsyncClient) -> None:
     assert ra.status_code == rb.status_code == 200
     assert ra.json()["solve"]["policy"] == "myopic-ilp" and rb.json()["solve"]["policy"] == "greedy"
     assert (await client.get("/v1/warehouses/a/metrics")).json()["orders_seen"] == 3
+
+
+async def test_inline_layout_with_two_dropoffs(client: httpx.AsyncClient) -> None:
+    """An inline layout with two drop-offs is stored with both, and a route's drop-off ETA is the trip to the nearest one."""
+    line = {  # 0 (drop-off) - 1 (shelf) - 2 (charger) - 3 (shelf) - 4 (drop-off)
+        "nodes": [{"id": 0, "kind": "dropoff"}, {"id": 1, "kind": "shelf"}, {"id": 2, "kind": "charger"}, {"id": 3, "kind": "shelf"}, {"id": 4, "kind": "dropoff"}],
+        "edges": [[0, 1], [1, 2], [2, 3], [3, 4]],
+    }
+    r = await client.post("/v1/warehouses", json={"id": "line", "layout": line, "fleet": [{"id": "h", "kind": "human", "node": 2}]})
+    assert r.status_code == 201, r.text
+    assert r.json()["dropoff"] == 0 and r.json()["dropoffs"] == [0, 4]
+    assert (await client.get("/v1/warehouses/line/layout")).json()["dropoffs"] == [0, 4]
+    r = await client.post("/v1/warehouses/line/epoch", json={"epoch": 0, "time": 0, "orders": [{"id": "o", "node": 3}]})
+    assert r.status_code == 200, r.text
+    (d,) = r.json()["decisions"]
+    assert d["action"] == "assign" and d["dropoff_eta"] == 1.0  # 2 -> 3 -> 4: two edges of 0.5 min, not back to 0
+    bad = {**line, "dropoffs": [0, 1]}
+    r = await client.post("/v1/warehouses", json={"id": "bad", "layout": bad, "fleet": [{"id": "h", "kind": "human", "node": 2}]})
+    assert r.status_code == 422 and "dropoff" in r.text
