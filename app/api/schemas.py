@@ -275,7 +275,7 @@ class WorkerExplanation(BaseModel):
 
 class UnassignedReason(BaseModel):
     order_id: str
-    reason: Literal["no_feasible_worker", "lost_to_better_assignment"]
+    reason: Literal["no_feasible_worker", "lost_to_better_assignment", "pruned"]
     detail: str
     best_worker: str | None = None
     best_score: float | None = None

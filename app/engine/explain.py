@@ -9,7 +9,8 @@ terms and the best few alternatives it was weighed against, each alternative's o
 with the worker that got them instead. Per order left unassigned: ``no_feasible_worker`` (no
 worker can drop it off by its deadline, whatever else it does) or ``lost_to_better_assignment``
 (some worker could have taken it; the best such option is named with the score of what that
-worker did instead).
+worker did instead) or, far above the paper's size, ``pruned`` (feasible for some worker, but the
+policy's scale pruning left it out of every worker's candidates).
 
 Policies that do not score actions (Myopic-HF/RF-x, greedy, hold) and fallback answers are
 explained with the immediate terms only (``basis`` says which).
@@ -22,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from app.domain.feasibility import BatchOptions
+from app.domain.feasibility import BatchOptions, enumerate_batches
 from app.domain.model import Action, ActionKind, WorkerKind
 from app.policies.base import Decision, EpochState
 from app.policies.myopic import OPPORTUNITY_CHARGE, MyopicILP, immediate_scores
@@ -128,9 +129,26 @@ def explain_epoch(policy: Any, state: EpochState, actions: Mapping[str, Action],
                 if oid not in best_for or s > best_for[oid][0]:
                     best_for[oid] = (s, w.id)
     chosen_score = {x["worker_id"]: x["chosen"]["score"] for x in workers}
+    feasible_alone: set[str] = set()
+    if options is not state.options:  # scale pruning left some feasible (worker, order) pairs out
+        for w in state.workers:
+            singles = enumerate_batches(state.warehouse, w, state.epoch_orders, state.now, max_size=1)
+            feasible_alone.update(state.orders[int(i)].id for i in singles.members[: len(singles), 0])
     unassigned: list[dict[str, Any]] = []
     for o in state.orders:
         if o.id in owner:
+            continue
+        if o.id not in best_for and o.id in feasible_alone:
+            unassigned.append(
+                {
+                    "order_id": o.id,
+                    "reason": "pruned",
+                    "detail": "some worker could take it, but the scale pruning left it out of every worker's candidates",
+                    "best_worker": None,
+                    "best_score": None,
+                    "worker_chosen_score": None,
+                }
+            )
             continue
         if o.id not in best_for:
             unassigned.append(

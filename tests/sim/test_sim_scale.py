@@ -188,3 +188,22 @@ def test_greedy_assignment_follows_the_rule(seed: int) -> None:
         ws.append(WorkerChoices(batches, scores, 0.0, charge, hold_ok))
     choices, _ = greedy_assignment(ws)
     assert choices == _greedy_reference(ws)
+
+
+def test_explain_names_orders_left_out_by_the_pruning() -> None:
+    """With more than NEAREST_ORDERS orders, an order feasible for a worker but in no worker's candidates is explained as pruned."""
+    from app.engine.explain import explain_epoch
+
+    wh = Warehouse.from_scenario(BASELINE)
+    workers = (Worker("h0", WorkerKind.HUMAN, 2, 0), Worker("h1", WorkerKind.HUMAN, 2, 0))
+    orders = tuple(Order(f"o{k}", int(n), 0.0, 15.0) for k, n in enumerate(wh.layout.shelf_nodes[:40]))
+    st = EpochState(wh, 0, 0.0, workers, orders)
+    pol = MyopicILP()
+    d = pol.decide(st)
+    actions = validate_decision(wh, st, d)
+    out = explain_epoch(pol, st, actions, d)
+    candidates = {st.orders[int(i)].id for o in st.options_for(NEAREST_ORDERS) for i in o.members[: len(o), 0]}
+    pruned = {u["order_id"] for u in out["unassigned"] if u["reason"] == "pruned"}
+    assert pruned and not pruned & candidates
+    feasible = {st.orders[int(i)].id for o in st.options for i in o.members[: len(o), 0]}
+    assert pruned <= feasible
