@@ -84,15 +84,18 @@ def _wait(minutes: np.ndarray | float, dt: float) -> np.ndarray | float:
     return np.ceil(np.asarray(minutes) / dt - 1e-9) * dt - minutes
 
 
-def batch_battery_need(wh: Warehouse, minutes: float) -> float:
+def batch_battery_need(wh: Warehouse, minutes: float, last: int | None = None) -> float:
     """Battery (%) an AGV needs to take a route that drops off ``minutes`` from now.
 
     The route, the wait at the drop-off until the next decision epoch, and the trip from
-    the drop-off to its nearest charger (the battery rule, module docstring).
+    the drop-off to its nearest charger (the battery rule, module docstring). ``last``: the
+    route's last pick-up node (its drop-off is the one nearest to it; default: the first
+    drop-off, the only one on most layouts).
     """
     sc = wh.scenario
     wait = float(_wait(minutes, sc.epoch_minutes)) if sc.semantics.battery_rule else 0.0
-    return sc.battery_drain * (minutes + max(0.0, wait) + float(wh.to_charger_minutes[WorkerKind.AGV][wh.dropoff]))
+    after = wh.drop_to_charger_minutes[last] if last is not None else wh.to_charger_minutes[WorkerKind.AGV][wh.dropoff]
+    return sc.battery_drain * (minutes + max(0.0, wait) + float(after))
 
 
 def reach_charger_need(wh: Warehouse, worker: Worker) -> float:
@@ -130,7 +133,8 @@ def battery_short(wh: Warehouse, worker: Worker) -> bool:
         return False
     if worker.idle:
         return worker.battery < reach_charger_need(wh, worker) - EPS
-    return worker.battery < batch_battery_need(wh, remaining_route_minutes(wh, worker)) - EPS
+    last = worker.pending[-1].node if worker.pending else worker.start[0]
+    return worker.battery < batch_battery_need(wh, remaining_route_minutes(wh, worker), last) - EPS
 
 
 def day_end_limit(wh: Warehouse) -> float:
@@ -139,8 +143,10 @@ def day_end_limit(wh: Warehouse) -> float:
     return sc.horizon_minutes + sc.semantics.day_end if sc.semantics.dropoff_before_day_end else np.inf
 
 
-def node_set_route(T: np.ndarray, start: int, nodes: Sequence[int], drop: int) -> tuple[list[int], float]:
+def node_set_route(T: np.ndarray, start: int, nodes: Sequence[int], to_drop: np.ndarray) -> tuple[list[int], float]:
     """Semantics rule 7: the route over ``nodes`` as the authors' code picks it, and its minutes from ``start``.
+
+    ``to_drop[n]``: minutes from node ``n`` to the drop-off nearest to it (where the route ends).
 
     The first permutation of the *set* of pick-up nodes (Python's set order, the set built in
     the order of ``nodes``) with the strictly earliest drop-off; the orders at one node are
@@ -150,7 +156,7 @@ def node_set_route(T: np.ndarray, start: int, nodes: Sequence[int], drop: int) -
     best = np.inf
     best_seq: tuple[int, ...] = ()
     for seq in permutations(uniq):
-        c = float(T[start, seq[0]]) + float(T[seq[-1], drop])
+        c = float(T[start, seq[0]]) + float(to_drop[seq[-1]])
         for a, b in zip(seq, seq[1:], strict=False):
             c += float(T[a, b])
         if c < best - EPS:
@@ -235,14 +241,20 @@ def _empty(worker: Worker, eo: EpochOrders, width: int) -> BatchOptions:
     )
 
 
-def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float) -> BatchOptions:
-    """Every feasible batch of the epoch's orders for ``worker`` at minute ``now``."""
-    free = worker.free
+def enumerate_batches(
+    wh: Warehouse, worker: Worker, eo: EpochOrders, now: float, *, only: np.ndarray | None = None, max_size: int | None = None
+) -> BatchOptions:
+    """Every feasible batch of the epoch's orders for ``worker`` at minute ``now``.
+
+    Scale pruning (None: exact): ``only`` limits the batches to those order indices (see
+    :func:`allot_orders`), ``max_size`` the batch size.
+    """
+    free = worker.free if max_size is None else min(worker.free, max_size)
     if free <= 0 or len(eo) == 0:
         return _empty(worker, eo, free)
     T = wh.minutes[worker.kind]
+    D = wh.to_dropoff_minutes[worker.kind]
     start, offset = worker.start
-    drop = wh.dropoff
     sc = wh.scenario
     old = worker.pending
     k = len(old)
@@ -250,11 +262,14 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
     dl0 = min((o.deadline for o in old + worker.onboard), default=np.inf)
     is_agv = worker.kind is WorkerKind.AGV
     if is_agv:
-        budget = worker.battery / sc.battery_drain - float(wh.to_charger_minutes[WorkerKind.AGV][drop]) if sc.battery_drain > 0 else np.inf
+        # battery minutes left once the trip from the route's drop-off to a charger is reserved, per last node
+        budget_at = worker.battery / sc.battery_drain - wh.drop_to_charger_minutes if sc.battery_drain > 0 else None
         cand = np.flatnonzero(~eo.human_only)
     else:
-        budget = np.inf
+        budget_at = None
         cand = np.arange(len(eo))
+    if only is not None:
+        cand = np.intersect1d(cand, only)
     dt = sc.epoch_minutes
     sem = sc.semantics
     wait_rule = sem.battery_rule
@@ -277,7 +292,7 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
             nodes = eo.nodes[combos]
         perms = _perms(length)
         mp = nodes[:, perms]  # (m, P, L)
-        cost = T[start, mp[:, :, 0]] + T[mp[:, :, -1], drop]
+        cost = T[start, mp[:, :, 0]] + D[mp[:, :, -1]]
         if length > 1:
             cost = cost + T[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2)
         best = np.argmin(cost, axis=1)
@@ -288,14 +303,15 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
             if ties.size:
                 route_rows = route_rows.copy()
                 for r in ties:
-                    order, _ = node_set_route(T, start, [int(x) for x in nodes[r]], drop)
+                    order, _ = node_set_route(T, start, [int(x) for x in nodes[r]], D)
                     route_rows[r] = order
         limit = np.minimum(limit_base, eo.deadlines[combos].min(axis=1) - now)
         ok = minutes <= limit + EPS
         if day_end < np.inf:
             ok &= minutes < day_end - EPS
-        if is_agv:
-            ok &= minutes + (_wait(minutes, dt) if wait_rule else 0.0) <= budget + EPS
+        if budget_at is not None:
+            last_node = nodes[np.arange(nodes.shape[0]), route_rows[:, length - 1]]
+            ok &= minutes + (_wait(minutes, dt) if wait_rule else 0.0) <= budget_at[last_node] + EPS
         if not ok.any():
             break  # monotone: no larger batch can be feasible
         idx = np.flatnonzero(ok)
@@ -321,6 +337,36 @@ def enumerate_batches(wh: Warehouse, worker: Worker, eo: EpochOrders, now: float
     )
 
 
+def allot_orders(singles: Sequence[BatchOptions], n_orders: int, per_worker: int) -> list[np.ndarray]:
+    """Scale pruning: which orders each worker's batches are built from (order indices, sorted).
+
+    Every (worker, order) pair feasible alone, by the minutes to the drop-off of that single
+    route (ties: worker, then order index), is taken in turn while the worker holds fewer than
+    ``per_worker`` orders and the order is offered to fewer than ``m`` workers, ``m =
+    max(2, ceil(workers x per_worker / orders feasible for someone))``: each worker gets orders
+    near it, and workers standing together (after a drop-off) get different ones, so the
+    epoch's orders are spread over the fleet instead of every worker keeping the same few.
+    ``singles[w]``: worker w's feasible single-order batches (``enumerate_batches(max_size=1)``).
+    """
+    if not any(len(o) for o in singles):
+        return [np.zeros(0, dtype=np.int64) for _ in singles]
+    ws = np.concatenate([np.full(len(o), w, dtype=np.int64) for w, o in enumerate(singles)])
+    os_ = np.concatenate([o.members[: len(o), 0] for o in singles])
+    mins = np.concatenate([o.minutes for o in singles])
+    reachable = np.unique(os_).size
+    m = max(2, -(-len(singles) * per_worker // max(1, reachable)))
+    order = np.lexsort((os_, ws, mins))
+    held = [0] * len(singles)
+    offered = [0] * n_orders
+    out: list[list[int]] = [[] for _ in singles]
+    for w, o in zip(ws[order].tolist(), os_[order].tolist(), strict=True):
+        if held[w] < per_worker and offered[o] < m:
+            held[w] += 1
+            offered[o] += 1
+            out[w].append(o)
+    return [np.array(sorted(x), dtype=np.int64) for x in out]
+
+
 def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) -> Batch | None:
     """The best feasible route serving ``new`` on top of the worker's orders, or None.
 
@@ -334,8 +380,8 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
     if len(set(ids)) != len(ids):
         return None
     T = wh.minutes[worker.kind]
+    D = wh.to_dropoff_minutes[worker.kind]
     start, offset = worker.start
-    drop = wh.dropoff
     pool = worker.pending + tuple(new)
     if not pool:
         return None
@@ -343,10 +389,10 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
     best_cost = np.inf
     best_perm: tuple[int, ...] | None = None
     if wh.scenario.semantics.node_set_route_tie:
-        order, best_cost = node_set_route(T, start, [o.node for o in pool], drop)
+        order, best_cost = node_set_route(T, start, [o.node for o in pool], D)
         best_perm = tuple(order)
     for perm in () if best_perm is not None else permutations(range(len(pool))):
-        c = T[start, pool[perm[0]].node] + T[pool[perm[-1]].node, drop]
+        c = T[start, pool[perm[0]].node] + D[pool[perm[-1]].node]
         for a, b in zip(perm, perm[1:], strict=False):
             c += T[pool[a].node, pool[b].node]
         if c < best_cost - EPS:
@@ -355,7 +401,7 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
     minutes = offset + float(best_cost)
     if now + minutes > deadline + EPS or now + minutes >= day_end_limit(wh) - EPS:
         return None
-    if worker.kind is WorkerKind.AGV and batch_battery_need(wh, minutes) > worker.battery + EPS:
+    if worker.kind is WorkerKind.AGV and batch_battery_need(wh, minutes, pool[best_perm[-1]].node) > worker.battery + EPS:
         return None
     return Batch(orders=tuple(new), route=tuple(pool[i] for i in best_perm), route_minutes=minutes)
 
@@ -369,4 +415,4 @@ def remaining_route_minutes(wh: Warehouse, worker: Worker) -> float:
     for o in worker.pending:
         t += float(T[node, o.node])
         node = o.node
-    return t + float(T[node, wh.dropoff])
+    return t + float(wh.to_dropoff_minutes[worker.kind][node])

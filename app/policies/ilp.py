@@ -13,8 +13,10 @@ charge), charge is that worker's default instead: the charge variable is elimina
 same way (gains relative to the charge score), so the worker takes exactly one of its
 batches or charges. The solver runs single-threaded with a fixed seed, so an epoch's answer is
 reproducible. When the time limit stops it before optimality, the best solution found
-is returned and flagged; if it found none, a greedy feasible answer is returned and
-flagged as a fallback. Each worker's default (hold, or charge where hold is not allowed)
+is returned and flagged; if that is worse than the greedy answer (:func:`greedy_assignment`,
+also the search's hint), the greedy answer is returned instead (not optimal, status
+``GREEDY_BETTER``, with the solver's bound); if it found none, the greedy answer is returned
+and flagged as a fallback. Each worker's default (hold, or charge where hold is not allowed)
 is always feasible, so an answer always exists.
 """
 
@@ -28,18 +30,34 @@ import numpy as np
 from ortools.sat.python import cp_model
 
 SCALE = 1e6
+#: status of an answer where the search stopped on a solution worse than the greedy one (which is returned)
+GREEDY_BETTER = "FEASIBLE (greedy better)"
+#: with ``max_columns``, each worker keeps at least this many of its best batches
+MIN_COLUMNS_PER_WORKER = 8
+#: share of a decision's time limit kept back for the solver's overrun and reading its answer
+DEADLINE_MARGIN = 0.1
+
+
+def decision_deadline(started: float, time_limit_s: float) -> float:
+    """The ``deadline`` for :func:`solve_assignment` of a decision that started at ``started``
+    (``time.perf_counter()``) and must answer within ``time_limit_s``: the search gets what is
+    left after enumeration and scoring, less ``DEADLINE_MARGIN`` of the limit, and at least
+    ``DEADLINE_MARGIN`` of it."""
+    margin = DEADLINE_MARGIN * time_limit_s
+    return max(started + time_limit_s - margin, time.perf_counter() + margin)
 
 
 @dataclass(frozen=True)
 class WorkerChoices:
     """One worker's candidate actions and their scores.
 
-    ``batches[j]`` lists the order indices of batch j, ``batch_scores[j]`` its score;
+    ``batches[j]`` lists the order indices of batch j (a sequence, or the rows of an int
+    array padded with -1), ``batch_scores[j]`` its score;
     ``charge_score`` is None when charging is not allowed for this worker; with
     ``hold_allowed`` False the worker may not hold (``charge_score`` is then required).
     """
 
-    batches: Sequence[Sequence[int]]
+    batches: Sequence[Sequence[int]] | np.ndarray
     batch_scores: np.ndarray
     hold_score: float = 0.0
     charge_score: float | None = None
@@ -82,28 +100,42 @@ class Assignment:
 
 
 def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str, int]], float]:
-    """A feasible answer without a solver: the best (action, score) gains first."""
-    cands: list[tuple[float, int, str, int]] = []
+    """A feasible answer without a solver: the best (action, score) gains first (ties: worker, then batch index)."""
+    gains: list[np.ndarray] = []
+    wis: list[np.ndarray] = []
+    js: list[np.ndarray] = []
     for wi, wc in enumerate(workers):
         base_kind, base = wc.default
-        for j, s in enumerate(wc.batch_scores):
-            cands.append((float(s) - base, wi, "assign", j))
+        g = np.asarray(wc.batch_scores, dtype=np.float64) - base
+        j = np.arange(g.size, dtype=np.int64)
         if wc.charge_score is not None and base_kind == "hold":
-            cands.append((wc.charge_score - base, wi, "charge", -1))
-    cands.sort(key=lambda c: (-c[0], c[1], c[3]))
+            g = np.append(g, wc.charge_score - base)
+            j = np.append(j, -1)  # -1: the charge action
+        keep = g > 0
+        gains.append(g[keep])
+        wis.append(np.full(int(keep.sum()), wi, dtype=np.int64))
+        js.append(j[keep])
     choices: list[tuple[str, int]] = _defaults(workers)
+    if not workers:
+        return choices, 0.0
+    g_all, w_all, j_all = np.concatenate(gains), np.concatenate(wis), np.concatenate(js)
+    order = np.lexsort((j_all, w_all, -g_all))
     done: set[int] = set()
     used: set[int] = set()
-    for gain, wi, kind, j in cands:
-        if gain <= 0 or wi in done:
+    left = len({int(w) for w in w_all})
+    for wi, j in zip(w_all[order].tolist(), j_all[order].tolist(), strict=True):
+        if wi in done:
             continue
-        if kind == "assign":
+        if j >= 0:
             orders = [int(o) for o in workers[wi].batches[j] if o >= 0]
             if any(o in used for o in orders):
                 continue
             used.update(orders)
-        choices[wi] = (kind, j)
+        choices[wi] = ("assign", j) if j >= 0 else ("charge", -1)
         done.add(wi)
+        left -= 1
+        if left == 0:
+            break
     return choices, objective_of(workers, choices)
 
 
@@ -143,13 +175,20 @@ def solve_assignment(
     time_limit_s: float = 1.0,
     scale: float = SCALE,
     max_batches_per_worker: int | None = None,
+    max_columns: int | None = None,
+    deadline: float | None = None,
 ) -> Assignment:
     """Solve the assignment ILP over the workers' candidate actions.
 
     ``max_batches_per_worker`` keeps only each worker's best batches by score (an
     approximation for very large epochs; None, the default, keeps them all: exact).
+    ``max_columns`` (scale pruning; None: exact) does the same only when the model would
+    have more than ``max_columns`` batch columns (batches better than the worker's default)
+    in all: each worker then keeps its best ``max(MIN_COLUMNS_PER_WORKER, max_columns //
+    workers with columns)``; an epoch under the limit is solved exactly.
     The model is written straight into CP-SAT's proto with numpy, so building it costs a
-    few microseconds per variable; ``time_limit_s`` bounds the search itself.
+    few microseconds per variable; ``time_limit_s`` bounds the search itself, and
+    ``deadline`` (a ``time.perf_counter()`` instant) ends it sooner when that comes first.
     """
     t0 = time.perf_counter()
     model = cp_model.CpModel()
@@ -160,16 +199,26 @@ def solve_assignment(
     order_members: list[np.ndarray] = []
     order_vars: list[np.ndarray] = []
     n = 0
+    kept: list[tuple[np.ndarray, np.ndarray]] = []
+    for wc in workers:
+        scores = np.asarray(wc.batch_scores, dtype=np.float64)
+        gains = np.rint((scores - wc.default[1]) * scale).astype(np.int64)
+        kept.append((gains, np.flatnonzero(gains > 0)))  # never better than the default: never strictly improves an answer
+    cap = max_batches_per_worker
+    if max_columns is not None:
+        total = sum(k.size for _, k in kept)
+        if total > max_columns:
+            busy = sum(1 for _, k in kept if k.size)
+            scale_cap = max(MIN_COLUMNS_PER_WORKER, max_columns // max(1, busy))
+            cap = scale_cap if cap is None else min(cap, scale_cap)
     for wi, wc in enumerate(workers):
         first = n
         base_kind, base = wc.default
-        scores = np.asarray(wc.batch_scores, dtype=np.float64)
-        if scores.size:
-            gains = np.rint((scores - base) * scale).astype(np.int64)
-            keep = np.flatnonzero(gains > 0)  # never better than the default: never strictly improves an answer
-            if max_batches_per_worker is not None and keep.size > max_batches_per_worker:
-                top = np.argpartition(-gains[keep], max_batches_per_worker - 1)[:max_batches_per_worker]
-                keep = np.sort(keep[top])
+        gains, keep = kept[wi]
+        if gains.size:
+            if cap is not None and keep.size > cap:
+                # the best by gain; ties: the lower batch index (a stable sort, deterministic)
+                keep = np.sort(keep[np.argsort(-gains[keep], kind="stable")[:cap]])
             if keep.size:
                 members = _members(wc.batches)[keep]
                 ids = np.arange(n, n + keep.size, dtype=np.int64)
@@ -212,7 +261,7 @@ def solve_assignment(
     proto.objective.vars.extend(range(n))
     proto.objective.coeffs.extend((-gain_of).tolist())
     proto.objective.scaling_factor = -1.0
-    greedy, _ = greedy_assignment(workers)
+    greedy, greedy_obj = greedy_assignment(workers)
     lookup = {(int(w), int(j)): v for v, (w, j) in enumerate(zip(worker_of, j_of, strict=True))}
     hinted = (lookup.get((wi, j if k == "assign" else -2)) for wi, (k, j) in enumerate(greedy) if k != "hold")
     hint = [h for h in hinted if h is not None]
@@ -228,7 +277,8 @@ def solve_assignment(
     solver.parameters.cp_model_presolve = False
     solver.parameters.cp_model_probing_level = 0
     solver.parameters.linearization_level = 2
-    solver.parameters.max_time_in_seconds = max(0.001, float(time_limit_s))
+    limit = float(time_limit_s) if deadline is None else min(float(time_limit_s), deadline - time.perf_counter())
+    solver.parameters.max_time_in_seconds = max(0.001, limit)
     status = solver.solve(model)
     name = solver.status_name(status)
     if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
@@ -240,6 +290,8 @@ def solve_assignment(
         obj = objective_of(workers, choices)
         base_total = sum(wc.default[1] for wc in workers)
         bound = solver.best_objective_bound / scale + base_total
+        if obj < greedy_obj - 1e-9:  # stopped early on a worse solution than its greedy hint: answer with that
+            return Assignment(greedy, greedy_obj, False, False, (time.perf_counter() - t0) * 1e3, GREEDY_BETTER, bound)
         return Assignment(choices, obj, status == cp_model.OPTIMAL, False, (time.perf_counter() - t0) * 1e3, name, bound)
     obj = objective_of(workers, greedy)
     return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name, None)
