@@ -176,8 +176,14 @@ def _errors(errors: list[tuple[tuple[str | int, ...], str]]) -> list[dict[str, A
     return [{"loc": list(loc), "msg": msg, "type": "value_error"} for loc, msg in errors]
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the application; the settings default to the ``DISPATCH_*`` environment, read at start-up."""
+def create_app(settings: Settings | None = None, *, decide_inline: bool = False) -> FastAPI:
+    """Build the application; the settings default to the ``DISPATCH_*`` environment, read at start-up.
+
+    ``decide_inline``: decide and write each epoch on the event loop instead of the decision
+    pool, for an app with a single caller that waits for every answer (the simulator's
+    embedded service, ``sim_client.transports.EmbeddedClient``): the same work, without two
+    thread hand-offs per request. A server never sets it (one slow epoch would stall every
+    other request)."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -191,7 +197,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine = make_engine(url)  # applies the Alembic migrations to head
         tune_sqlite(engine)
         hub = StreamHub(cfg.stream_queue)
-        service = DispatchService(cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers)
+        service = DispatchService(cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers, inline=decide_inline)
         n = service.load_all()
         service.ensure_default()
         observer = EpochObserver()

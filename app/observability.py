@@ -145,7 +145,6 @@ def epoch_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]
     """The service's epoch hook feeding ``observer`` (engine, step result, seconds)."""
 
     def hook(eng: Any, result: Any, seconds: float) -> None:
-        live = sum(1 for r in result.state.orders.values() if r.live)
-        observer.epoch(eng.config.id, result.response, result.summary, result.changed_orders, live, seconds)
+        observer.epoch(eng.config.id, result.response, result.summary, result.changed_orders, result.open_orders, seconds)
 
     return hook

@@ -4,9 +4,10 @@ Run: .venv/bin/python benchmarks/embedded_overhead.py [--policy hf-20] [--days 2
 
 Replays ``--days`` baseline days of one policy with ``sim_client.replay.run_replay`` and
 prints the wall and CPU time (``time.process_time``: every thread of the process) of the
-replay, and the wall time spent in each layer of the embedded path: the simulator's HTTP
-call (``ServiceDispatcher._post``: everything from request to answer), the service's
-decision-and-commit (``DispatchService._step_and_commit``, in a worker thread), inside it
+replay, and the wall time and the calling thread's CPU time (``time.thread_time``; the
+embedded service runs on the caller's thread) spent in each layer of the embedded path: the simulator's call of
+the service (``ServiceDispatcher._post``: everything from request to answer), the service's
+decision-and-commit (``DispatchService._epoch_transaction``), inside it
 the engine's step and the epoch's database writes, and the stream message. Run it with
 ``--transport direct`` for the policy alone. The layers are timed by wrapping the methods;
 the wrappers add well under a microsecond per call.
@@ -28,15 +29,17 @@ from app.domain.params import scenario
 from sim_client.replay import ReplaySpec, _dispatcher, close_dispatchers, run_replay
 
 spent: dict[str, float] = collections.defaultdict(float)
+spent_cpu: dict[str, float] = collections.defaultdict(float)
 
 
 def _timed(fn: Callable[..., Any], label: str) -> Callable[..., Any]:
     def wrapper(*a: Any, **k: Any) -> Any:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         try:
             return fn(*a, **k)
         finally:
             spent[label] += time.perf_counter() - t
+            spent_cpu[label] += time.thread_time() - c
 
     return wrapper
 
@@ -49,7 +52,7 @@ def main() -> None:
     args = ap.parse_args()
 
     tr.ServiceDispatcher._post = _timed(tr.ServiceDispatcher._post, "simulator -> service -> simulator (HTTP call)")  # type: ignore[method-assign]
-    svc.DispatchService._step_and_commit = _timed(svc.DispatchService._step_and_commit, "  decide + commit (worker thread)")  # type: ignore[method-assign]
+    svc.DispatchService._epoch_transaction = _timed(svc.DispatchService._epoch_transaction, "  decide + commit (the epoch transaction)")  # type: ignore[method-assign]
     core.WarehouseEngine.step = _timed(core.WarehouseEngine.step, "    engine step (policy included)")  # type: ignore[method-assign]
     repo.record_epoch = _timed(repo.record_epoch, "    epoch database writes (record_epoch)")
     svc.DispatchService.stream_message = staticmethod(_timed(svc.DispatchService.stream_message, "  stream message"))  # type: ignore[method-assign]
@@ -73,7 +76,8 @@ def main() -> None:
     print(f"{args.policy}, {args.days} baseline day(s), {args.transport}: wall {wall:.2f} s, CPU {cpu:.2f} s, {epochs} epochs")
     print(f"  CPU per epoch: {cpu / epochs * 1e3:.2f} ms")
     for label, s in spent.items():
-        print(f"  {label:48s} {s:7.2f} s wall  ({s / epochs * 1e3:.2f} ms per epoch)")
+        c = spent_cpu[label]
+        print(f"  {label:48s} {s:7.2f} s wall ({s / epochs * 1e3:.2f} ms/epoch), CPU of its thread {c:6.2f} s ({c / epochs * 1e3:.2f} ms/epoch)")
 
 
 if __name__ == "__main__":

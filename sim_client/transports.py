@@ -9,15 +9,17 @@ turns the answer into a ``Decision``. The floor (``simulate_day``) checks and ap
 as it does any policy's, so both transports and the direct policy call give the same day.
 
 * ``embedded``: the real application in-process: ``create_app()`` with its lifespan
-  (migrations, warehouse loading) on a background event loop, reached through an
-  ``httpx.Client`` whose transport hands each request to the ASGI app; the database is a
-  temporary SQLite file unless one is named.
+  (migrations, warehouse loading), reached through :class:`EmbeddedClient`, which hands
+  each request (JSON body, API key header) to the ASGI app and runs it to the answer on the
+  calling thread; the service decides on that thread too (``decide_inline``). The
+  database is a temporary SQLite file unless one is named.
 * ``http``: an ``httpx.Client`` on ``--url http://HOST:PORT`` (a running service).
 """
 
 from __future__ import annotations
 
 import asyncio
+import json as _json
 import secrets
 import shutil
 import tempfile
@@ -46,56 +48,167 @@ class TransportError(RuntimeError):
     """The service refused a request or could not be reached."""
 
 
-class _ASGIBridge(httpx.BaseTransport):
-    """A synchronous httpx transport that runs an ASGI app (and its lifespan) on a background event loop."""
+class EmbeddedResponse:
+    """The answer of an embedded request: what the simulator reads of an ``httpx.Response``
+    (``status_code``, ``content``, ``text``, ``json()``, ``headers``), without building one."""
 
-    def __init__(self, asgi_app: Any) -> None:
-        self._app = asgi_app
+    __slots__ = ("status_code", "content", "_raw_headers")
+
+    def __init__(self, status_code: int, raw_headers: list[tuple[bytes, bytes]], content: bytes) -> None:
+        self.status_code = status_code
+        self.content = content
+        self._raw_headers = raw_headers
+
+    @property
+    def headers(self) -> httpx.Headers:
+        return httpx.Headers(self._raw_headers)
+
+    @property
+    def text(self) -> str:
+        return self.content.decode("utf-8", errors="replace")
+
+    @property
+    def is_success(self) -> bool:
+        return 200 <= self.status_code < 300
+
+    def json(self) -> Any:
+        return _json.loads(self.content)
+
+
+class EmbeddedClient:
+    """A synchronous client of an ASGI app running in this process (the embedded service).
+
+    Each request is one ASGI call of the app (its middleware, routing, key check, validation
+    and handlers: the real service contract), run to completion on this client's event loop
+    in the calling thread: no HTTP library in between and no hand-off to another thread.
+    The app's lifespan (migrations, warehouse loading) runs on the same loop when the
+    client opens and when it closes. Requests are answered one at a time (a lock), in the
+    order they come; the answers are :class:`EmbeddedResponse` objects (read like an
+    ``httpx.Response``).
+    """
+
+    def __init__(self, asgi_app: Any, *, headers: Mapping[str, str] | None = None) -> None:
+        self.app = asgi_app
+        self.headers = dict(headers or {})
+        self._raw_headers = [(k.lower().encode("latin-1"), v.encode("latin-1")) for k, v in self.headers.items()]
+        self._lock = threading.Lock()
         self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(target=self._loop.run_forever, name="embedded-service", daemon=True)
-        self._thread.start()
-        self._inner = httpx.ASGITransport(app=asgi_app)
         self._lifespan = asgi_app.router.lifespan_context(asgi_app)
         try:
             self._run(self._lifespan.__aenter__())
         except BaseException:
-            self._stop()
+            self._loop.close()
             raise
 
     def _run(self, coro: Coroutine[Any, Any, T]) -> T:
-        return asyncio.run_coroutine_threadsafe(coro, self._loop).result()
+        with self._lock:
+            if self._loop.is_closed():
+                raise httpx.TransportError("the embedded service is closed")
+            return self._loop.run_until_complete(coro)
 
-    def handle_request(self, request: httpx.Request) -> httpx.Response:
-        content = request.read()
+    def request(self, method: str, path: str, *, json: Any = None, content: bytes | None = None, headers: Mapping[str, str] | None = None) -> EmbeddedResponse:
+        """Send one request to the app; ``json`` is encoded as a client would send it."""
+        raw = list(self._raw_headers)
+        if json is not None:
+            content = _json.dumps(json, ensure_ascii=False, separators=(",", ":"), allow_nan=False).encode()
+            raw.append((b"content-type", b"application/json"))
+        body = content or b""
+        if body or method in ("POST", "PUT", "PATCH"):
+            raw.append((b"content-length", str(len(body)).encode()))
+        for k, v in (headers or {}).items():
+            raw.append((k.lower().encode("latin-1"), v.encode("latin-1")))
+        target, _, query = path.partition("?")
+        scope = {
+            "type": "http",
+            "asgi": {"version": "3.0"},
+            "http_version": "1.1",
+            "method": method,
+            "scheme": "http",
+            "path": target,
+            "raw_path": target.encode(),
+            "query_string": query.encode(),
+            "root_path": "",
+            "headers": raw,
+            "client": ("127.0.0.1", 0),
+            "server": ("embedded", 80),
+        }
+        status, out_headers, chunks = self._run(self._call(scope, body))
+        return EmbeddedResponse(status, out_headers, chunks[0] if len(chunks) == 1 else b"".join(chunks))
 
-        async def go() -> tuple[int, list[tuple[bytes, bytes]], bytes]:
-            req = httpx.Request(request.method, request.url, headers=request.headers, content=content)
-            resp = await self._inner.handle_async_request(req)
-            body = await resp.aread()
-            await resp.aclose()
-            return resp.status_code, resp.headers.raw, body
+    async def _call(self, scope: dict[str, Any], body: bytes) -> tuple[int, list[tuple[bytes, bytes]], list[bytes]]:
+        sent = False
+        status = 500
+        out_headers: list[tuple[bytes, bytes]] = []
+        chunks: list[bytes] = []
+        done = asyncio.Event()
 
-        status, headers, body = self._run(go())
-        return httpx.Response(status, headers=headers, content=body, request=request)
+        async def receive() -> dict[str, Any]:
+            nonlocal sent
+            if not sent:
+                sent = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            await done.wait()  # the app waits for a disconnect only after it answered
+            return {"type": "http.disconnect"}
 
-    def _stop(self) -> None:
-        self._loop.call_soon_threadsafe(self._loop.stop)
-        self._thread.join(timeout=10)
-        self._loop.close()
+        async def send(message: dict[str, Any]) -> None:
+            nonlocal status, out_headers
+            if message["type"] == "http.response.start":
+                status = int(message["status"])
+                out_headers = list(message.get("headers", ()))
+            elif message["type"] == "http.response.body":
+                chunks.append(bytes(message.get("body", b"")))
+                if not message.get("more_body", False):
+                    done.set()
+
+        try:
+            await self.app(scope, receive, send)
+        except Exception as exc:  # what a server would answer with a 500
+            raise httpx.TransportError(f"the embedded service failed: {type(exc).__name__}: {exc}") from exc
+        finally:
+            done.set()
+        return status, out_headers, chunks
+
+    def get(self, path: str, **kw: Any) -> EmbeddedResponse:
+        return self.request("GET", path, **kw)
+
+    def post(self, path: str, **kw: Any) -> EmbeddedResponse:
+        return self.request("POST", path, **kw)
+
+    def put(self, path: str, **kw: Any) -> EmbeddedResponse:
+        return self.request("PUT", path, **kw)
+
+    def delete(self, path: str, **kw: Any) -> EmbeddedResponse:
+        return self.request("DELETE", path, **kw)
 
     def close(self) -> None:
-        if self._loop.is_closed():
-            return
-        try:
-            self._run(self._lifespan.__aexit__(None, None, None))
-        finally:
-            self._stop()
+        """Run the app's shutdown and close the loop (idempotent)."""
+        with self._lock:
+            if self._loop.is_closed():
+                return
+            try:
+                self._loop.run_until_complete(self._lifespan.__aexit__(None, None, None))
+            finally:
+                try:
+                    self._loop.run_until_complete(self._loop.shutdown_default_executor())
+                finally:
+                    self._loop.close()
+
+    def __enter__(self) -> EmbeddedClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
-def embedded_client(*, database_url: str | None = None, api_key: str | None = None, settings: Mapping[str, Any] | None = None) -> tuple[httpx.Client, str | None]:
-    """An ``httpx.Client`` on an in-process service; returns (client, temp folder to remove or None).
+Client = httpx.Client | EmbeddedClient
 
-    The in-process service gets its own random key unless ``api_key`` is given (no environment needed)."""
+
+def embedded_client(*, database_url: str | None = None, api_key: str | None = None, settings: Mapping[str, Any] | None = None) -> tuple[EmbeddedClient, str | None]:
+    """A client of an in-process service; returns (client, temp folder to remove or None).
+
+    The in-process service gets its own random key unless ``api_key`` is given (no environment
+    needed); it decides on the client's thread (``create_app(..., decide_inline=True)``): one
+    client, one request at a time, so there is nothing to hand off to a thread pool."""
     api_key = api_key or secrets.token_urlsafe(24)
     from app.main import create_app
     from app.settings import Settings
@@ -105,8 +218,13 @@ def embedded_client(*, database_url: str | None = None, api_key: str | None = No
         tmp = tempfile.mkdtemp(prefix="dispatch-embedded-")
         database_url = f"sqlite:///{Path(tmp) / 'dispatch.db'}"
     cfg = Settings(database_url=database_url, api_key=api_key, log_level="warning", **dict(settings or {}))
-    transport = _ASGIBridge(create_app(cfg))
-    return httpx.Client(transport=transport, base_url="http://embedded", headers={"X-API-Key": api_key}, timeout=60.0), tmp
+    try:
+        client = EmbeddedClient(create_app(cfg, decide_inline=True), headers={"X-API-Key": api_key})
+    except BaseException:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return client, tmp
 
 
 def warehouse_definition(wh: Warehouse, state: EpochState, policy: str, policy_options: Mapping[str, Any] | None, warehouse_id: str) -> dict[str, Any]:
@@ -133,7 +251,7 @@ class ServiceDispatcher:
 
     def __init__(
         self,
-        client: httpx.Client,
+        client: Client,
         policy: str,
         *,
         mode: str = "http",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import statistics
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 from sqlalchemy import Table, bindparam, func, insert, select, update
 from sqlalchemy.orm import Session
@@ -35,12 +35,32 @@ def get_warehouse(session: Session, *, warehouse_id: str) -> ServiceWarehouse | 
     return session.get(ServiceWarehouse, warehouse_id)
 
 
-def lock_warehouse(session: Session, *, warehouse_id: str) -> ServiceWarehouse | None:
-    """The warehouse row, locked until the transaction ends (``SELECT ... FOR NO KEY UPDATE`` on PostgreSQL:
-    one epoch per warehouse at a time across processes; SQLite ignores it: one process only)."""
-    return session.scalar(
-        select(ServiceWarehouse).where(ServiceWarehouse.id == warehouse_id).with_for_update(key_share=True).execution_options(populate_existing=True)
-    )
+class WarehouseHead(NamedTuple):
+    """How far a stored warehouse has gone (its row without the configuration)."""
+
+    id: str
+    created_at: Any
+    last_epoch: int | None
+    last_time: float | None
+
+
+_W = cast(Table, ServiceWarehouse.__table__)
+_LOCK_WAREHOUSE = select(_W.c.id, _W.c.created_at, _W.c.last_epoch, _W.c.last_time).where(_W.c.id == bindparam("warehouse_id")).with_for_update(key_share=True)
+
+
+def lock_warehouse(session: Session, *, warehouse_id: str) -> WarehouseHead | None:
+    """The warehouse's progress, its row locked until the transaction ends (``SELECT ... FOR NO KEY UPDATE``
+    on PostgreSQL: one epoch per warehouse at a time across processes; SQLite ignores it: one process only).
+
+    A Core select of four columns (one statement built once): this runs on every epoch; the
+    configuration is read with :func:`warehouse_config` only when an engine must be rebuilt."""
+    row = session.connection().execute(_LOCK_WAREHOUSE, {"warehouse_id": warehouse_id}).first()
+    return None if row is None else WarehouseHead(row[0], row[1], row[2], row[3])
+
+
+def warehouse_config(session: Session, *, warehouse_id: str) -> dict[str, Any] | None:
+    """A stored warehouse's definition, or None when it does not exist."""
+    return session.scalar(select(ServiceWarehouse.config).where(ServiceWarehouse.id == warehouse_id))
 
 
 def warehouse_version(session: Session, *, warehouse_id: str) -> tuple[Any, int | None] | None:
@@ -101,12 +121,41 @@ def load_orders(session: Session, *, warehouse_id: str) -> list[ServiceOrder]:
 
 
 # ---------------------------------------------------------------------- epochs
-def _update_by_key(table: Any, keys: tuple[str, ...], rows: Sequence[Mapping[str, Any]]) -> Any:
+# The statements of the per-epoch writes, built once per process: a statement object built anew
+# on every epoch costs SQLAlchemy a cache-key walk (every bound parameter, every column type) before
+# it finds the compiled form in its cache; the same object is keyed once.
+_STATEMENTS: dict[tuple[Any, ...], Any] = {}
+
+
+def _update_by_key(table: Any, keys: tuple[str, ...], rows: Sequence[Mapping[str, Any]]) -> tuple[Any, list[dict[str, Any]]]:
     """A Core UPDATE of ``rows`` (executemany) matched on the primary-key columns ``keys``."""
-    cols = [c for c in rows[0] if c not in keys]
-    stmt = update(table).where(*(table.c[k] == bindparam(f"k_{k}") for k in keys)).values({c: bindparam(f"v_{c}") for c in cols})
+    cols = tuple(c for c in rows[0] if c not in keys)
+    key = ("update", table.name, keys, cols)
+    stmt = _STATEMENTS.get(key)
+    if stmt is None:
+        stmt = _STATEMENTS[key] = (
+            update(table).where(*(table.c[k] == bindparam(f"k_{k}") for k in keys)).values({c: bindparam(f"v_{c}") for c in cols})
+        )
     params = [{**{f"k_{k}": r[k] for k in keys}, **{f"v_{c}": r[c] for c in cols}} for r in rows]
     return stmt, params
+
+
+def _insert(table: Any) -> Any:
+    key = ("insert", table.name)
+    stmt = _STATEMENTS.get(key)
+    if stmt is None:
+        stmt = _STATEMENTS[key] = insert(table)
+    return stmt
+
+
+def _advance_warehouse() -> Any:
+    stmt = _STATEMENTS.get(("advance",))
+    if stmt is None:
+        t = cast(Table, ServiceWarehouse.__table__)
+        stmt = _STATEMENTS[("advance",)] = (
+            update(t).where(t.c.id == bindparam("k_id")).values(last_epoch=bindparam("v_epoch"), last_time=bindparam("v_time"), updated_at=bindparam("v_now"))
+        )
+    return stmt
 
 
 def record_epoch(
@@ -125,11 +174,14 @@ def record_epoch(
 ) -> None:
     """Write one answered epoch: the request and answer, the orders and worker states, the warehouse's progress.
 
-    Plain Core statements (one executemany per table): this runs on every epoch.
+    Plain Core statements built once (one executemany per table), on the session's connection
+    (no ORM layer): this runs on every epoch. ``workers`` may hold only the workers whose stored
+    state changed.
     """
     now = utcnow()
-    session.execute(
-        insert(cast(Table, ServiceEpoch.__table__)),
+    conn = session.connection()
+    conn.execute(
+        _insert(ServiceEpoch.__table__),
         {
             "warehouse_id": warehouse_id,
             "epoch": epoch,
@@ -148,18 +200,14 @@ def record_epoch(
     )
     orders = cast(Table, ServiceOrder.__table__)
     if new_orders:
-        session.execute(insert(orders), [{"warehouse_id": warehouse_id, **o} for o in new_orders])
+        conn.execute(_insert(orders), [{"warehouse_id": warehouse_id, **o} for o in new_orders])
     if changed_orders:
         stmt, params = _update_by_key(orders, ("warehouse_id", "order_id"), [{"warehouse_id": warehouse_id, **o} for o in changed_orders])
-        session.execute(stmt, params)
+        conn.execute(stmt, params)
     if workers:
         stmt, params = _update_by_key(ServiceWorker.__table__, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers])
-        session.execute(stmt, params)
-    session.execute(
-        update(cast(Table, ServiceWarehouse.__table__))
-        .where(ServiceWarehouse.__table__.c.id == warehouse_id)
-        .values(last_epoch=epoch, last_time=time, updated_at=now)
-    )
+        conn.execute(stmt, params)
+    conn.execute(_advance_warehouse(), {"k_id": warehouse_id, "v_epoch": epoch, "v_time": time, "v_now": now})
 
 
 def get_epoch(session: Session, *, warehouse_id: str, epoch: int) -> ServiceEpoch | None:

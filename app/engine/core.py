@@ -116,6 +116,13 @@ class StepResult:
     changed_orders: list[OrderRecord] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def open_orders(self) -> int:
+        """How many orders are live (assigned or picked) after the epoch: every live order is on
+        exactly one worker's plan (pending or on board), so this counts the plans, not every order
+        the warehouse ever received (tests check it against that scan)."""
+        return sum(len(w.pending) + len(w.onboard) for w in self.state.workers)
+
 
 # ---------------------------------------------------------------------- helpers
 def route_etas(wh: Warehouse, w: Worker, now: float) -> tuple[list[dict[str, Any]], float | None]:

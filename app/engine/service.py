@@ -235,8 +235,11 @@ class DispatchService:
         sessions: sessionmaker[Session],
         publish: Publish | None = None,
         listeners: Callable[[str], int] | None = None,
+        inline: bool = False,
     ) -> None:
         self.settings = settings
+        #: run the decision-pool work on the calling (event-loop) thread: a single waiting caller (embedded)
+        self.inline = inline
         self.sessions = sessions
         self.publish = publish
         #: how many stream subscribers a warehouse has (None: publish every epoch); an epoch's stream
@@ -251,7 +254,9 @@ class DispatchService:
         self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
 
     async def _off_loop(self, fn: Callable[..., T], *args: Any) -> T:
-        """Run ``fn(*args)`` in the decision pool (never on the event loop)."""
+        """Run ``fn(*args)`` in the decision pool (never on the event loop, unless ``inline``)."""
+        if self.inline:
+            return fn(*args)
         return await asyncio.get_running_loop().run_in_executor(self._pool, functools.partial(fn, *args))
 
     def close(self) -> None:
@@ -266,7 +271,7 @@ class DispatchService:
                 self._sync(s, row)
         return len(self.engines)
 
-    def _sync(self, s: Session, row: ServiceWarehouse) -> WarehouseEngine:
+    def _sync(self, s: Session, row: ServiceWarehouse | repo.WarehouseHead) -> WarehouseEngine:
         """The engine of ``row``, reloaded from the database when its in-memory copy is missing or stale
         (another replica created it anew or answered an epoch since)."""
         version = (row.created_at, row.last_epoch)
@@ -274,7 +279,11 @@ class DispatchService:
         if eng is not None and self._versions.get(row.id) == version:
             return eng
         if eng is None or self._versions.get(row.id, (None,))[0] != row.created_at:
-            cfg = build_config(row.config)
+            definition = row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
+            if definition is None:  # deleted between the two reads
+                self._forget(row.id)
+                raise UnknownWarehouse(row.id)
+            cfg = build_config(definition)
             eng = WarehouseEngine(cfg, self.policies.get(cfg.policy, cfg.model, cfg.time_limit_s))
         records = [_record(o) for o in repo.load_orders(s, warehouse_id=row.id)]
         eng.state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
@@ -466,6 +475,7 @@ class DispatchService:
             if lt is not None and inp.time <= lt:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
             result = eng.step(inp, explain=explain)
+            before = {w.id: w for w in eng.state.workers}  # as stored (the committed state)
             repo.record_epoch(
                 s,
                 warehouse_id=warehouse_id,
@@ -477,7 +487,7 @@ class DispatchService:
                 summary=result.summary,
                 new_orders=[order_row(r) for r in result.new_orders],
                 changed_orders=[order_row(r) for r in result.changed_orders],
-                workers=[worker_row(w) for w in result.state.workers],
+                workers=[worker_row(w) for w in result.state.workers if before.get(w.id) != w],
             )
         wanted = self.publish is not None and (self.listeners is None or self.listeners(warehouse_id) > 0)
         message = self.stream_message(eng, result) if wanted else None

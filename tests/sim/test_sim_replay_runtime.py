@@ -45,7 +45,7 @@ def test_one_embedded_service_serves_every_policy_with_the_direct_figures() -> N
         for p, i, r in run_replay(spec):
             svc = replay._EMBEDDED
             seen_services.append(svc)
-            engines = svc.client._transport._app.state.service.engines  # the embedded app's served warehouses
+            engines = svc.client.app.state.service.engines  # the embedded app's served warehouses
             live_counts.append(len(engines))
             results[(p, i)] = {k: v for k, v in r.to_dict().items() if k not in TIMING}
     finally:
@@ -119,7 +119,7 @@ def test_stream_message_is_built_only_for_a_warehouse_with_subscribers(monkeypat
     monkeypatch.setattr(DispatchService, "stream_message", staticmethod(counting))
     with EmbeddedService() as svc:
         disp = svc.dispatcher("greedy")
-        state = svc.client._transport._app.state  # type: ignore[attr-defined]
+        state = svc.client.app.state
         hub = state.hub
         wh = Warehouse.from_scenario(SHORT)
         epochs = OrderGenerator(SHORT, 1).day(0)
