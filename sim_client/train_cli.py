@@ -38,6 +38,9 @@ def train(
     fleet: Annotated[Path | None, typer.Option(help="starting fleet per recorded day (JSON, as for replay)")] = None,
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
     no_db: Annotated[bool, typer.Option("--no-db", help="do not record the run")] = False,
+    ray: Annotated[bool, typer.Option("--ray", help="simulate the days on Ray workers (experience collection), learn here: a local Ray runtime, or the cluster of --ray-address")] = False,
+    ray_address: Annotated[str | None, typer.Option(help="with --ray: the cluster, e.g. ray://HEAD:10001 or auto (default: start a local runtime)")] = None,
+    jobs: Annotated[int | None, typer.Option(min=1, help="with --ray: the number of day workers (default one per CPU of the runtime); the run is deterministic for a fixed seed and --jobs")] = None,
 ) -> None:
     """Train a NeurADP model (Algorithm 3, docs/training.md); resumable after an interruption."""
     from app.domain.layout import LayoutError
@@ -65,8 +68,37 @@ def train(
     except (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, OSError) as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
         raise typer.Exit(2) from None
+    if not ray and (ray_address is not None or jobs is not None):
+        console.print(f"[red]error:[/red] {'--ray-address' if ray_address is not None else '--jobs'} needs --ray", highlight=False)
+        raise typer.Exit(2)
     path = out if out is not None else Path("models") / f"neuradp-{sc.name}"
-    trainer = Trainer(wh, cfg, path, days=source)
+    ray_started = False
+    trainer: Trainer
+    if ray:
+        try:  # before anything is recorded or written: an unreachable cluster leaves nothing behind
+            from sim_client.ray_runner import RayUnavailable, connect
+
+            ray_started = connect(ray_address)
+        except (ImportError, RayUnavailable) as exc:
+            console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+        from sim_client.training.distributed import RayTrainer
+
+        trainer = RayTrainer(wh, cfg, path, days=source, address=ray_address, jobs=jobs)
+    else:
+        trainer = Trainer(wh, cfg, path, days=source)
+    try:
+        _run(trainer, sc, cfg, orders, fleet, resume, db, no_db, ray, ray_address)
+    finally:
+        if ray_started:
+            from sim_client.ray_runner import shutdown
+
+            shutdown()
+
+
+def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | None, resume: bool, db: str | None, no_db: bool,
+         ray: bool, ray_address: str | None) -> None:
+    wh = trainer.wh
     if resume:
         try:
             resumed = trainer.load_checkpoint()
@@ -98,7 +130,8 @@ def train(
                 code_version=code_version(),
                 orders_source=str(orders.resolve()) if orders else None,  # None: generated days
                 fleet_source=str(fleet.resolve()) if fleet else None,
-                params={"train_config": _plain(cfg), "out": str(trainer.out), "resumed": resume},
+                params={"train_config": _plain(cfg), "out": str(trainer.out), "resumed": resume,
+                        "ray": (ray_address or "local") if ray else None, "jobs": getattr(trainer, "jobs", None)},
             )
         except Exception as exc:  # noqa: BLE001 - recording is best effort; say why it is off
             console.print(f"[yellow]not recording the run:[/yellow] {str(exc).splitlines()[0]}")

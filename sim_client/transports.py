@@ -459,7 +459,7 @@ def make_dispatcher(
         key = api_key or (environment().api_key or "").strip()
         if not key:
             raise ValueError("the http transport needs the service's API key: set DISPATCH_API_KEY")
-        client = httpx.Client(base_url=url.rstrip("/"), headers={"X-API-Key": key}, timeout=timeout_s)
-        return ServiceDispatcher(client, policy_name, mode="http", policy_options=policy_options)
+        http = httpx.Client(base_url=url.rstrip("/"), headers={"X-API-Key": key}, timeout=timeout_s)
+        return ServiceDispatcher(http, policy_name, mode="http", policy_options=policy_options)
     client, tmp = embedded_client(database_url=database_url, api_key=api_key, settings=settings)
     return ServiceDispatcher(client, policy_name, mode="embedded", policy_options=policy_options, cleanup_dir=tmp)
