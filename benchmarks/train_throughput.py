@@ -8,13 +8,16 @@ serial :class:`~sim_client.training.Trainer` and once with
 CPUs and collectors), and prints for each the wall time of the training days (from the
 trainer's own clock, evaluation excluded: ``eval_every`` is set past the last day and the
 final evaluation is not timed; Ray's start-up is timed separately) and the days per minute.
-The Ray figure also splits the driver's time into waiting for collectors and learning.
+The Ray figure also splits the driver's time into waiting for collectors and learning. With
+the default ``learn_start`` (576 experiences: two days) the first two days only collect, so
+use at least 4 days for a figure with learning in it.
 The models are written to a temporary folder and removed.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import tempfile
 import time
@@ -42,10 +45,8 @@ def _days_wall(trainer: Trainer, days: int) -> float:
         if len(seen) == days:
             raise _Stop  # before the final evaluation
 
-    try:
+    with contextlib.suppress(_Stop):
         trainer.train(on_day=on_day)
-    except _Stop:
-        pass
     return seen[-1]
 
 

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import statistics
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, NamedTuple, cast
 
-from sqlalchemy import Table, bindparam, func, insert, select, update
+from sqlalchemy import Connection, Table, bindparam, func, insert, select, update
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
 from app.db.service_models import ServiceEpoch, ServiceOrder, ServiceWarehouse, ServiceWorker, utcnow
@@ -140,6 +141,53 @@ def _update_by_key(table: Any, keys: tuple[str, ...], rows: Sequence[Mapping[str
     return stmt, params
 
 
+class _Prepared(NamedTuple):
+    """A statement compiled once for a dialect: its SQL, its parameters in order and their type processors."""
+
+    sql: str
+    names: tuple[str, ...]
+    procs: tuple[Callable[[Any], Any] | None, ...]
+
+
+_PREPARED: dict[tuple[Any, ...], _Prepared] = {}
+#: the SQLite fast path of :func:`_execute` (tests switch it off to compare the two paths)
+SQLITE_FAST_PATH = True
+
+
+def _execute(conn: Connection, key: tuple[Any, ...], stmt: Any, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Execute ``stmt`` (built once, cached under ``key``) for ``rows`` (one execute or an executemany).
+
+    On SQLite the statement is compiled once and each row's values go through the columns' own
+    bind processors (SQLAlchemy's: JSON, timestamps, booleans) straight to the driver's cursor,
+    in the session's transaction: the same SQL and the same stored values as ``conn.execute``
+    (``tests/db`` compares the rows), without SQLAlchemy's per-statement and per-row execution
+    machinery, which costs more than the statements themselves on this hot path. Other
+    databases get ``conn.execute``."""
+    dialect = conn.dialect
+    if not SQLITE_FAST_PATH or dialect.name != "sqlite" or not dialect.positional:
+        conn.execute(stmt, list(rows) if len(rows) != 1 else rows[0])
+        return
+    pkey = (*key, tuple(rows[0]), id(dialect))
+    prep = _PREPARED.get(pkey)
+    if prep is None:
+        compiled = stmt.compile(dialect=dialect, column_keys=list(rows[0]))
+        names = tuple(compiled.positiontup or ())
+        procs = tuple(compiled.binds[n].type.dialect_impl(dialect).bind_processor(dialect) for n in names)
+        prep = _PREPARED[pkey] = _Prepared(compiled.string, names, procs)
+    pairs = tuple(zip(prep.names, prep.procs, strict=True))
+    params = [tuple(r[n] if f is None else f(r[n]) for n, f in pairs) for r in rows]
+    cursor = conn.connection.driver_connection.cursor()  # type: ignore[union-attr]
+    try:
+        if len(params) == 1:
+            cursor.execute(prep.sql, params[0])
+        else:
+            cursor.executemany(prep.sql, params)
+    except dialect.loaded_dbapi.Error as exc:
+        raise DBAPIError.instance(prep.sql, params, exc, dialect.loaded_dbapi.Error) from exc
+    finally:
+        cursor.close()
+
+
 def _insert(table: Any) -> Any:
     key = ("insert", table.name)
     stmt = _STATEMENTS.get(key)
@@ -180,9 +228,12 @@ def record_epoch(
     """
     now = utcnow()
     conn = session.connection()
-    conn.execute(
-        _insert(ServiceEpoch.__table__),
-        {
+    epochs = cast(Table, ServiceEpoch.__table__)
+    _execute(
+        conn,
+        ("insert", epochs.name),
+        _insert(epochs),
+        [{
             "warehouse_id": warehouse_id,
             "epoch": epoch,
             "time": time,
@@ -196,18 +247,19 @@ def record_epoch(
             "solve_ms": float(summary["solve_ms"]),
             "fallback": bool(summary["fallback"]),
             "created_at": now,
-        },
+        }],
     )
     orders = cast(Table, ServiceOrder.__table__)
     if new_orders:
-        conn.execute(_insert(orders), [{"warehouse_id": warehouse_id, **o} for o in new_orders])
+        _execute(conn, ("insert", orders.name), _insert(orders), [{"warehouse_id": warehouse_id, **o} for o in new_orders])
     if changed_orders:
         stmt, params = _update_by_key(orders, ("warehouse_id", "order_id"), [{"warehouse_id": warehouse_id, **o} for o in changed_orders])
-        conn.execute(stmt, params)
+        _execute(conn, ("update", orders.name), stmt, params)
     if workers:
-        stmt, params = _update_by_key(ServiceWorker.__table__, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers])
-        conn.execute(stmt, params)
-    conn.execute(_advance_warehouse(), {"k_id": warehouse_id, "v_epoch": epoch, "v_time": time, "v_now": now})
+        wt = cast(Table, ServiceWorker.__table__)
+        stmt, params = _update_by_key(wt, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers])
+        _execute(conn, ("update", wt.name), stmt, params)
+    _execute(conn, ("advance",), _advance_warehouse(), [{"k_id": warehouse_id, "v_epoch": epoch, "v_time": time, "v_now": now}])
 
 
 def get_epoch(session: Session, *, warehouse_id: str, epoch: int) -> ServiceEpoch | None:
