@@ -176,8 +176,12 @@ def _errors(errors: list[tuple[tuple[str | int, ...], str]]) -> list[dict[str, A
     return [{"loc": list(loc), "msg": msg, "type": "value_error"} for loc, msg in errors]
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the application; the settings default to the ``DISPATCH_*`` environment, read at start-up."""
+def create_app(settings: Settings | None = None, served: bool = False) -> FastAPI:
+    """Build the application; the settings default to the ``DISPATCH_*`` environment, read at start-up.
+
+    ``served``: the app is served over HTTP (``uvicorn app.main:app``): ``DISPATCH_DECISION_MODE=auto``
+    decides in worker processes; an app embedded in another program (``sim_client``'s embedded
+    transport) decides in threads."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -191,7 +195,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine = make_engine(url)  # applies the Alembic migrations to head
         tune_sqlite(engine)
         hub = StreamHub(cfg.stream_queue)
-        service = DispatchService(cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers)
+        service = DispatchService(cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers, served=served)
         n = service.load_all()
         service.ensure_default()
         observer = EpochObserver()
@@ -288,7 +292,7 @@ def _served_app() -> FastAPI:
     except SettingsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
-    return create_app(cfg)
+    return create_app(cfg, served=True)
 
 
 def __getattr__(name: str) -> Any:

@@ -34,6 +34,9 @@ class Settings(BaseSettings):
     log_format: Literal["auto", "json", "text"] = "auto"
     metrics_require_key: bool = True
     decision_threads: int = Field(4, ge=1, le=64)
+    decision_mode: Literal["auto", "process", "thread"] = "auto"
+    decision_processes: int = Field(0, ge=0, le=64)  # 0: one per CPU core
+    decision_nice: int = Field(5, ge=0, le=19)
     switch_interval_ms: float = Field(1.0, gt=0, le=100)
 
     @field_validator("api_key")
@@ -52,6 +55,19 @@ class Settings(BaseSettings):
         if v not in ("critical", "error", "warning", "info", "debug"):
             raise ValueError("log_level must be one of critical, error, warning, info, debug")
         return v
+
+    def resolved_decision_mode(self, served: bool) -> Literal["process", "thread"]:
+        """``process`` or ``thread``: ``auto`` is ``process`` for a service served over HTTP (``uvicorn
+        app.main:app``, ``sim_client serve``), ``thread`` for an app embedded in another program's process."""
+        if self.decision_mode == "auto":
+            return "process" if served else "thread"
+        return self.decision_mode
+
+    def resolved_decision_processes(self) -> int:
+        """How many decision worker processes: ``decision_processes``, or one per CPU core when 0."""
+        import os
+
+        return self.decision_processes or max(1, os.cpu_count() or 1)
 
     def resolved_database_url(self) -> str:
         """The configured URL, or the project default (``var/dispatch.db`` under the working directory)."""

@@ -57,7 +57,7 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_server(db: Path, threads: int) -> tuple[subprocess.Popen[bytes], str]:
+def start_server(db: Path, threads: int, mode: str | None, profile: bool) -> tuple[subprocess.Popen[bytes], str]:
     port = free_port()
     env = {
         **os.environ,
@@ -66,8 +66,14 @@ def start_server(db: Path, threads: int) -> tuple[subprocess.Popen[bytes], str]:
         "DISPATCH_LOG_LEVEL": "warning",
         "DISPATCH_DECISION_THREADS": str(threads),
     }
+    if mode is not None:
+        env["DISPATCH_DECISION_MODE"] = mode
+    if profile:  # the same app, with the event-loop lag probe (benchmarks/_profiled_server.py)
+        cmd = [sys.executable, str(ROOT / "benchmarks" / "_profiled_server.py"), "--port", str(port)]
+    else:
+        cmd = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
+        cmd,
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,
@@ -135,8 +141,37 @@ def window(day: list, start: int, count: int, dt: float) -> list:
     return [[replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch] for epoch in day[start : start + count]]
 
 
-def run_wave(url: str, policy: str, sc, n: int, seed: int, probe_s: float, start: int, count: int) -> dict:
-    """``n`` warehouses each run the seeded day's window (day ``i`` for warehouse ``i``) at once."""
+def tree_cpu(pid: int) -> float:
+    """CPU seconds (user + system) used so far by process ``pid`` and its live descendants."""
+    tick = os.sysconf("SC_CLK_TCK")
+    parent: dict[int, int] = {}
+    cpu: dict[int, float] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            parent[int(d)], cpu[int(d)] = int(fields[1]), (int(fields[11]) + int(fields[12])) / tick
+    total = 0.0
+    for p in cpu:
+        q: int | None = p
+        while q is not None and q > 1:
+            if q == pid:
+                total += cpu[p]
+                break
+            q = parent.get(q)
+    return total
+
+
+def run_wave(
+    url: str, policy: str, sc, n: int, seed: int, probe_s: float, start: int, count: int, server_pid: int, client_nice: int, profile: bool
+) -> dict:
+    """``n`` warehouses each run the seeded day's window (day ``i`` for warehouse ``i``) at once.
+
+    ``client_nice``: each client thread lowers its own priority by that much (Linux nice is per
+    thread), so the service and the prober (forked before) keep theirs."""
     wh = Warehouse.from_scenario(sc)
     gen = OrderGenerator(sc, seed)
     days = [(window(gen.day(i), start, count, sc.epoch_minutes), generate_fleet(wh, seed, i)) for i in range(n)]
@@ -145,6 +180,8 @@ def run_wave(url: str, policy: str, sc, n: int, seed: int, probe_s: float, start
     start = threading.Barrier(n + 1)
 
     def one(i: int) -> None:
+        if client_nice:
+            os.nice(client_nice)
         try:
             with make_dispatcher(policy, "http", url, api_key=KEY, timeout_s=120.0) as disp:
                 start.wait()
@@ -158,13 +195,20 @@ def run_wave(url: str, policy: str, sc, n: int, seed: int, probe_s: float, start
     threads = [threading.Thread(target=one, args=(i,)) for i in range(n)]
     for t in threads:
         t.start()
+    if profile:
+        httpx.post(f"{url}/_probe/reset", timeout=10)
     start.wait()
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
+    c0, s0 = time.process_time(), tree_cpu(server_pid)
     prober.begin()
     for t in threads:
         t.join()
     wall = time.perf_counter() - t0
+    client_cpu, server_cpu = time.process_time() - c0, tree_cpu(server_pid) - s0
+    load1 = os.getloadavg()[0]
     prober.finish()
+    lag = httpx.get(f"{url}/_probe", timeout=10).json() if profile else None
     if errors:
         raise SystemExit("error: " + "; ".join(errors[:3]))
     flat = [x for lat in latencies for x in lat]
@@ -179,6 +223,10 @@ def run_wave(url: str, policy: str, sc, n: int, seed: int, probe_s: float, start
         "health_p50": pct(prober.latencies_ms, 0.5),
         "health_p99": pct(prober.latencies_ms, 0.99),
         "health_failures": prober.failures,
+        "client_cores": client_cpu / wall,
+        "server_cores": server_cpu / wall,
+        "load": (load0, load1),
+        "lag": lag,
     }
 
 
@@ -190,36 +238,67 @@ def main() -> None:
     ap.add_argument("--window", default="150:48", help="START:N: the day's epochs played (default 150:48, the busy part)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=4, help="DISPATCH_DECISION_THREADS of the service")
+    ap.add_argument("--mode", choices=("process", "thread"), help="DISPATCH_DECISION_MODE of the service (default: the service's default)")
     ap.add_argument("--probe-ms", type=float, default=20.0)
+    ap.add_argument("--client-nice", type=int, default=0, metavar="N", help="the client threads run at nice +N (the service and the prober do not)")
+    ap.add_argument("--profile", action="store_true", help="serve through benchmarks/_profiled_server.py and print where the event loop waited")
+    ap.add_argument("--only-crowd", action="store_true", help="skip the one-warehouse reference wave")
     args = ap.parse_args()
     sc = scenario(args.scenario)
     start, count = (int(x) for x in args.window.split(":"))
 
     with tempfile.TemporaryDirectory(prefix="load-bench-") as tmp:
-        proc, url = start_server(Path(tmp) / "load.db", args.threads)
+        proc, url = start_server(Path(tmp) / "load.db", args.threads, args.mode, args.profile)
         try:
-            alone = run_wave(url, args.policy, sc, 1, args.seed, args.probe_ms / 1000.0, start, count)
-            crowd = run_wave(url, args.policy, sc, args.warehouses, args.seed, args.probe_ms / 1000.0, start, count)
+            common = (args.seed, args.probe_ms / 1000.0, start, count, proc.pid, args.client_nice, args.profile)
+            waves = [] if args.only_crowd else [run_wave(url, args.policy, sc, 1, *common)]
+            waves.append(run_wave(url, args.policy, sc, args.warehouses, *common))
         finally:
             proc.terminate()
             proc.wait(20)
 
     print(
         f"policy {args.policy}, scenario {sc.name}, epochs {start}-{start + count - 1} of each day, seed {args.seed}, "
-        f"{os.cpu_count()} cores shared by the service and the client threads, DISPATCH_DECISION_THREADS={args.threads}"
+        f"{os.cpu_count()} cores shared by the service and the client threads, DISPATCH_DECISION_THREADS={args.threads}, "
+        f"DISPATCH_DECISION_MODE={args.mode or '(default)'}, client threads at nice +{args.client_nice}"
     )
-    head = f"{'warehouses':>10} {'epochs':>7} {'wall s':>8} {'epochs/s':>9} {'epoch p50 ms':>13} {'epoch p99 ms':>13} {'healthz p50 ms':>15} {'healthz p99 ms':>15} {'probes':>7}"
+    head = (
+        f"{'warehouses':>10} {'epochs':>7} {'wall s':>8} {'epochs/s':>9} {'epoch p50 ms':>13} {'epoch p99 ms':>13} {'healthz p50 ms':>15}"
+        f" {'healthz p99 ms':>15} {'probes':>7} {'server cores':>13} {'client cores':>13} {'load avg':>11}"
+    )
     print(head)
-    for r in (alone, crowd):
+    for r in waves:
         print(
             f"{r['warehouses']:>10} {r['epochs']:>7} {r['wall_s']:>8.1f} {r['epochs_per_s']:>9.1f} {r['epoch_p50']:>13.1f} {r['epoch_p99']:>13.1f}"
-            f" {r['health_p50']:>15.1f} {r['health_p99']:>15.1f} {r['health_n']:>7}"
+            f" {r['health_p50']:>15.1f} {r['health_p99']:>15.1f} {r['health_n']:>7} {r['server_cores']:>13.2f} {r['client_cores']:>13.2f}"
+            f" {r['load'][0]:>5.1f}-{r['load'][1]:<5.1f}"
         )
+    crowd = waves[-1]
+    ratios = ""
+    if len(waves) == 2:
+        alone = waves[0]
+        ratios = f"throughput ratio {crowd['epochs_per_s'] / alone['epochs_per_s']:.2f}x, epoch p99 ratio {crowd['epoch_p99'] / alone['epoch_p99']:.2f}x; "
     print(
-        f"throughput ratio {crowd['epochs_per_s'] / alone['epochs_per_s']:.2f}x, epoch p99 ratio {crowd['epoch_p99'] / alone['epoch_p99']:.2f}x; "
-        f"/healthz p99 under load {crowd['health_p99']:.1f} ms (target <= 50 ms: {'met' if crowd['health_p99'] <= 50 else 'NOT met'}); "
-        f"failed probes {crowd['health_failures'] + alone['health_failures']}"
+        f"{ratios}/healthz p99 under load {crowd['health_p99']:.1f} ms (target <= 50 ms: {'met' if crowd['health_p99'] <= 50 else 'NOT met'}); "
+        f"failed probes {sum(r['health_failures'] for r in waves)}"
     )
+    for r in waves:
+        lag = r["lag"]
+        if lag is None:
+            continue
+        print(
+            f"event loop, {r['warehouses']} warehouse(s): lag p50 {lag['lag_p50_ms']:.1f} ms, p99 {lag['lag_p99_ms']:.1f} ms, max {lag['lag_max_ms']:.1f} ms; "
+            f"threads' CPU s {', '.join(f'{k} {v:.1f}' for k, v in sorted(lag['threads_cpu_s'].items()) if v >= 0.05)}; child processes {lag['children_cpu_s']:.1f} s"
+        )
+        for part in ("all", "slow"):
+            d = lag[part]
+            if d["lag_s"] > 0:
+                label = "every interval" if part == "all" else f"intervals late by > {lag['slow_ms']:.0f} ms ({d['intervals']})"
+                print(
+                    f"  {label}: lag {d['lag_s']:.2f} s = loop's own CPU {100 * d['loop_cpu_s'] / d['lag_s']:.0f}%"
+                    f" + waiting for a core (OS run queue) {100 * d['runqueue_s'] / d['lag_s']:.0f}%"
+                    f" + blocked, not runnable (the GIL) {100 * d['blocked_s'] / d['lag_s']:.0f}%"
+                )
 
 
 if __name__ == "__main__":

@@ -14,6 +14,10 @@ class InputError(ValueError):
         self.errors = [(tuple(loc), msg) for loc, msg in errors]
         super().__init__("; ".join(f"{'.'.join(str(p) for p in loc)}: {msg}" for loc, msg in self.errors))
 
+    def __reduce__(self) -> tuple[type[InputError], tuple[list[tuple[Loc, str]]]]:
+        # rebuilt from its errors when it crosses a process boundary (a decision worker's step)
+        return (type(self), (self.errors,))
+
     @classmethod
     def at(cls, loc: Loc, msg: str) -> InputError:
         return cls([(loc, msg)])

@@ -53,6 +53,7 @@ from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
+from app.engine.workers import DecisionWorkers
 from app.policies.base import Decision, EpochState, Policy
 from app.policies.registry import make_policy
 from app.settings import Settings
@@ -235,6 +236,7 @@ class DispatchService:
         sessions: sessionmaker[Session],
         publish: Publish | None = None,
         listeners: Callable[[str], int] | None = None,
+        served: bool = False,
     ) -> None:
         self.settings = settings
         self.sessions = sessions
@@ -249,14 +251,21 @@ class DispatchService:
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
         self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
+        #: ``process`` mode: epochs are stepped in worker processes (app.engine.workers); None: in the pool's threads
+        self.decision_mode = settings.resolved_decision_mode(served)
+        self.workers: DecisionWorkers | None = None
+        if self.decision_mode == "process":
+            self.workers = DecisionWorkers(settings, settings.resolved_decision_processes(), settings.decision_nice)
 
     async def _off_loop(self, fn: Callable[..., T], *args: Any) -> T:
         """Run ``fn(*args)`` in the decision pool (never on the event loop)."""
         return await asyncio.get_running_loop().run_in_executor(self._pool, functools.partial(fn, *args))
 
     def close(self) -> None:
-        """Stop the decision pool (after the last request)."""
+        """Stop the decision pool and the decision worker processes (after the last request)."""
         self._pool.shutdown(wait=True, cancel_futures=True)
+        if self.workers is not None:
+            self.workers.close()
 
     # ------------------------------------------------------------------ start-up
     def load_all(self) -> int:
@@ -405,6 +414,8 @@ class DispatchService:
 
                 await self._off_loop(_delete)
                 self._forget(warehouse_id)
+                if self.workers is not None:
+                    self.workers.forget(warehouse_id)
             self._locks.pop(warehouse_id, None)
 
     # ------------------------------------------------------------------ epochs
@@ -465,7 +476,11 @@ class DispatchService:
             lt = row.last_time
             if lt is not None and inp.time <= lt:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
-            result = eng.step(inp, explain=explain)
+            if self.workers is not None:  # decided in the warehouse's worker process, committed here
+                result, encoded = self.workers.step(eng, (row.created_at, last), inp, explain)
+            else:
+                result = eng.step(inp, explain=explain)
+                encoded = encode(result.response)
             repo.record_epoch(
                 s,
                 warehouse_id=warehouse_id,
@@ -481,7 +496,7 @@ class DispatchService:
             )
         wanted = self.publish is not None and (self.listeners is None or self.listeners(warehouse_id) > 0)
         message = self.stream_message(eng, result) if wanted else None
-        return eng, result, result.response, encode(result.response), message
+        return eng, result, result.response, encoded, message
 
     @staticmethod
     def stream_message(eng: WarehouseEngine, result: StepResult) -> dict[str, Any]:

@@ -1,0 +1,276 @@
+"""Deciding epochs in worker processes: the service's event loop never waits for the interpreter lock.
+
+A threaded service decides in the HTTP process: the policy's Python (enumeration, scoring,
+model building) holds the GIL, and the event loop waits for it (``benchmarks/load.py
+--profile`` measures how long). :class:`DecisionWorkers` runs the engine's ``step`` in
+``DISPATCH_DECISION_PROCESSES`` worker processes instead; the parent keeps HTTP, the database
+transaction (row lock, idempotency, writes, commit) and the order of epochs.
+
+* **Sticky**: a warehouse is decided by one worker (the one with the fewest warehouses when it
+  is first seen), so its engine (the layout's shortest paths, the feature caches) and the
+  loaded policy (the NeurADP value model) stay warm in that process.
+* **Small messages**: the worker keeps the warehouse's state after each step, keyed by its
+  version ``(created_at, last_epoch)``; a call sends the epoch input and the version the parent
+  holds, and the worker answers the step's *delta* (new and changed orders, the planned
+  workers, the answer already JSON-encoded). A worker that lacks the configuration or that
+  version's state says so and gets it in a second call (a new or restarted worker, a state
+  another replica committed, a step whose commit failed).
+* **Nothing lost on a crash**: the worker computes, the parent commits. A worker that dies
+  mid-step (killed, out of memory) loses only a computation: the step is redone in a fresh
+  worker from the parent's state; should that one die too, the epoch is answered by the
+  engine's greedy fallback, flagged (``fallback_reason`` names the crash) -- never a 5xx.
+* **Priority**: workers run ``DISPATCH_DECISION_NICE`` steps below the HTTP process, so on a
+  busy machine the process answering requests gets a core first.
+
+Workers are started lazily (the first epoch a worker gets), from a ``forkserver`` that has
+imported the engine once, and are shut down with the service (:meth:`DecisionWorkers.close`).
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import threading
+from collections.abc import Mapping
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Any
+
+from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine
+from app.policies.base import Decision, EpochState
+
+log = logging.getLogger("dispatch.workers")
+
+Version = tuple[Any, int | None]  # (created_at, last_epoch) of the committed state a step starts from
+
+_PRELOAD = ["app.engine.core", "app.engine.config", "app.engine.service", "app.policies.registry", "app.policies.myopic"]
+
+
+# ---------------------------------------------------------------------- messages
+@dataclass(frozen=True)
+class Need:
+    """The worker cannot step yet: it lacks the warehouse's configuration or the state of this version."""
+
+    config: bool
+    state: bool
+
+
+@dataclass(frozen=True)
+class StepDelta:
+    """A step's result without the unchanged orders: the parent rebuilds the state from its own."""
+
+    workers: tuple[Any, ...]
+    response: dict[str, Any]
+    encoded: bytes
+    new_orders: list[OrderRecord]
+    changed_orders: list[OrderRecord]
+    summary: dict[str, Any]
+
+    def result(self, before: EngineState, inp: EpochInput) -> StepResult:
+        """The full :class:`StepResult`: ``before``'s orders updated with the new and changed ones."""
+        orders = dict(before.orders)
+        for r in self.new_orders:
+            orders[r.order.id] = r
+        for r in self.changed_orders:
+            orders[r.order.id] = r
+        state = EngineState(self.workers, orders, int(inp.epoch), float(inp.time))
+        return StepResult(state, self.response, self.new_orders, self.changed_orders, self.summary)
+
+
+# ---------------------------------------------------------------------- the worker process
+class _Held:
+    """One warehouse in a worker: its engine and the states it may step from (by last epoch)."""
+
+    def __init__(self, created_at: Any, engine: WarehouseEngine) -> None:
+        self.created_at = created_at
+        self.engine = engine
+        self.states: dict[int | None, EngineState] = {}
+
+
+_HELD: dict[str, _Held] = {}
+_PROVIDER: Any = None
+
+
+def _init(settings: Any, nice: int) -> None:
+    """The worker's start: its priority and its own policy provider (one instance per policy)."""
+    global _PROVIDER
+    if nice:
+        try:
+            os.nice(nice)
+        except OSError:  # pragma: no cover - lowering one's own priority is always allowed on Linux
+            pass
+    from app.engine.service import PolicyProvider
+
+    _PROVIDER = PolicyProvider(settings)
+
+
+def _step(
+    warehouse_id: str,
+    version: Version,
+    inp: EpochInput,
+    explain: bool,
+    definition: Mapping[str, Any] | None = None,
+    state: EngineState | None = None,
+) -> Need | StepDelta:
+    """In the worker: step the warehouse from the state of ``version`` (the parent's committed state)."""
+    from app.engine.config import build_config
+    from app.engine.service import encode
+
+    created_at, last_epoch = version
+    held = _HELD.get(warehouse_id)
+    if held is None or held.created_at != created_at:
+        if definition is None:
+            return Need(config=True, state=True)
+        cfg = build_config(definition)
+        held = _HELD[warehouse_id] = _Held(created_at, WarehouseEngine(cfg, _PROVIDER.get(cfg.policy, cfg.model, cfg.time_limit_s)))
+    if state is not None:
+        held.states = {last_epoch: state}
+    base = held.states.get(last_epoch)
+    if base is None:
+        return Need(config=False, state=True)
+    eng = held.engine
+    eng.state = base
+    result = eng.step(inp, explain=explain)
+    # keep the base (the parent's commit may fail) and the result (the next epoch's base once committed)
+    held.states = {last_epoch: base, int(inp.epoch): result.state}
+    return StepDelta(
+        result.state.workers,
+        result.response,
+        encode(result.response),
+        result.new_orders,
+        result.changed_orders,
+        result.summary,
+    )
+
+
+def _forget(warehouse_id: str) -> None:
+    _HELD.pop(warehouse_id, None)
+
+
+def _ping() -> int:
+    return os.getpid()
+
+
+# ---------------------------------------------------------------------- the parent's side
+class WorkerCrashed(RuntimeError):
+    """A decision worker process died while it stepped an epoch."""
+
+
+class _Crashed(PolicyBox):
+    """The policy of an epoch whose worker died twice: deciding raises, so the engine answers greedily, flagged."""
+
+    def __init__(self, box: PolicyBox, reason: str) -> None:
+        super().__init__(box.policy, box.model_version)
+        self.reason = reason
+
+    def decide(self, state: EpochState) -> Decision:
+        raise WorkerCrashed(self.reason)
+
+
+class DecisionWorkers:
+    """``size`` sticky decision processes (one epoch at a time each), started on first use."""
+
+    def __init__(self, settings: Any, size: int, nice: int = 0) -> None:
+        self.settings = settings.model_copy(update={"decision_threads": 1})
+        self.size = max(1, size)
+        self.nice = max(0, nice)
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(_PRELOAD)
+        self._ctx = ctx
+        self._pools: list[ProcessPoolExecutor | None] = [None] * self.size
+        self._home: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._closed = False
+        self.restarts = 0
+
+    def _pool(self, i: int) -> ProcessPoolExecutor:
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("the decision workers are shut down")
+            pool = self._pools[i]
+            if pool is None:
+                pool = self._pools[i] = ProcessPoolExecutor(1, mp_context=self._ctx, initializer=_init, initargs=(self.settings, self.nice))
+            return pool
+
+    def _replace(self, i: int, broken: ProcessPoolExecutor) -> None:
+        with self._lock:
+            if self._pools[i] is broken:
+                self._pools[i] = None
+                self.restarts += 1
+        broken.shutdown(wait=False, cancel_futures=True)
+
+    def home(self, warehouse_id: str) -> int:
+        """The worker deciding ``warehouse_id`` (assigned to the least busy one when first seen)."""
+        with self._lock:
+            i = self._home.get(warehouse_id)
+            if i is None:
+                counts = [0] * self.size
+                for j in self._home.values():
+                    counts[j] += 1
+                i = self._home[warehouse_id] = min(range(self.size), key=lambda j: (counts[j], j))
+            return i
+
+    def pids(self) -> list[int]:
+        """Process ids of the workers running now (started ones only)."""
+        out = []
+        for pool in list(self._pools):
+            procs = getattr(pool, "_processes", None) or {}
+            out.extend(int(p) for p in procs)
+        return out
+
+    def _call(self, i: int, *args: Any) -> Need | StepDelta:
+        pool = self._pool(i)
+        try:
+            return pool.submit(_step, *args).result()
+        except BrokenProcessPool:
+            self._replace(i, pool)
+            raise
+
+    def step(self, eng: WarehouseEngine, version: Version, inp: EpochInput, explain: bool) -> tuple[StepResult, bytes]:
+        """``eng.step(inp)`` decided in the warehouse's worker; returns the result and the encoded answer.
+
+        Blocks the calling thread (a thread of the service's pool), not the event loop. A bad input
+        raises the engine's ``InputError`` as a threaded step would."""
+        wid = eng.config.id
+        i = self.home(wid)
+        definition = eng.config.definition
+        crashes: list[str] = []
+        for _attempt in range(2):
+            try:
+                out = self._call(i, wid, version, inp, explain)
+                if isinstance(out, Need):
+                    out = self._call(i, wid, version, inp, explain, definition if out.config else None, eng.state)
+                if isinstance(out, Need):  # pragma: no cover - the second call carries what was missing
+                    raise RuntimeError(f"decision worker still lacks {out}")
+                return out.result(eng.state, inp), out.encoded
+            except BrokenProcessPool as exc:
+                crashes.append(str(exc) or type(exc).__name__)
+                log.error("decision worker %d died while stepping warehouse %s epoch %d; %s", i, wid, inp.epoch, "redoing it" if len(crashes) == 1 else "answering greedily")
+        from app.engine.service import encode
+
+        reason = f"the decision worker process died twice while deciding this epoch ({crashes[-1]})"
+        result = WarehouseEngine(eng.config, _Crashed(eng.policy, reason), eng.state).step(inp, explain=explain)
+        return result, encode(result.response)
+
+    def forget(self, warehouse_id: str) -> None:
+        """Drop a deleted warehouse from its worker (best effort)."""
+        with self._lock:
+            i = self._home.pop(warehouse_id, None)
+            pool = None if i is None or self._closed else self._pools[i]
+        if pool is not None:
+            try:
+                pool.submit(_forget, warehouse_id)
+            except (BrokenProcessPool, RuntimeError):
+                pass
+
+    def close(self) -> None:
+        """Stop every worker (waits for the step in progress, cancels queued ones)."""
+        with self._lock:
+            self._closed = True
+            pools, self._pools = self._pools, [None] * self.size
+        for pool in pools:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+
