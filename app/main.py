@@ -198,6 +198,7 @@ def create_app(settings: Settings | None = None, served: bool = False) -> FastAP
         service = DispatchService(cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers, served=served)
         n = service.load_all()
         service.ensure_default()
+        service.start_workers()  # process mode: the decision workers start in the background
         observer = EpochObserver()
         service.epoch_hooks.append(epoch_hook(observer))
         app.state.observer = observer

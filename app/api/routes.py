@@ -71,12 +71,16 @@ async def healthz() -> dict[str, str]:
 
 @health.get("/readyz")
 async def readyz(service: ServiceDep, response: Response) -> dict[str, Any]:
-    """Readiness: the database answers and the stored warehouses are loaded."""
+    """Readiness: the database answers, the stored warehouses are loaded and (process mode) the decision workers have started."""
     try:
         await service.read(lambda s: s.execute(text("SELECT 1")).scalar())
     except Exception:
         response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
         return {"status": "unavailable", "database": "unreachable"}
+    workers = service.workers
+    if workers is not None and not workers.ready.is_set():  # process mode: the decision workers are starting
+        response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
+        return {"status": "starting", "database": "ok", "decision_workers": "starting"}
     return {"status": "ready", "database": "ok", "warehouses": len(service.engines)}
 
 

@@ -261,6 +261,11 @@ class DispatchService:
         """Run ``fn(*args)`` in the decision pool (never on the event loop)."""
         return await asyncio.get_running_loop().run_in_executor(self._pool, functools.partial(fn, *args))
 
+    def start_workers(self) -> None:
+        """Start the decision worker processes in the background (process mode; no wait)."""
+        if self.workers is not None:
+            self._pool.submit(self.workers.warm)
+
     def close(self) -> None:
         """Stop the decision pool and the decision worker processes (after the last request)."""
         self._pool.shutdown(wait=True, cancel_futures=True)

@@ -22,8 +22,9 @@ transaction (row lock, idempotency, writes, commit) and the order of epochs.
 * **Priority**: workers run ``DISPATCH_DECISION_NICE`` steps below the HTTP process, so on a
   busy machine the process answering requests gets a core first.
 
-Workers are started lazily (the first epoch a worker gets), from a ``forkserver`` that has
-imported the engine once, and are shut down with the service (:meth:`DecisionWorkers.close`).
+Workers are started in the background when the service starts (``warm``; a worker that died
+is started again by the next epoch it gets), from a ``forkserver`` that has imported the
+engine once, and are shut down with the service (:meth:`DecisionWorkers.close`).
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import signal
 import threading
+import time
 from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -45,7 +48,8 @@ log = logging.getLogger("dispatch.workers")
 
 Version = tuple[Any, int | None]  # (created_at, last_epoch) of the committed state a step starts from
 
-_PRELOAD = ["app.engine.core", "app.engine.config", "app.engine.service", "app.policies.registry", "app.policies.myopic"]
+# imported once by the forkserver, so a worker (forked from it) starts in milliseconds; torch for NeurADP
+_PRELOAD = ["app.engine.core", "app.engine.config", "app.engine.service", "app.policies.registry", "app.policies.myopic", "app.policies.neuradp.policy"]
 
 
 # ---------------------------------------------------------------------- messages
@@ -93,9 +97,34 @@ _HELD: dict[str, _Held] = {}
 _PROVIDER: Any = None
 
 
-def _init(settings: Any, nice: int) -> None:
-    """The worker's start: its priority and its own policy provider (one instance per policy)."""
+def _started(pid: int) -> str | None:
+    """The start time of process ``pid`` (None when it is gone or a zombie): a pid and its start time name one process."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return None if fields[0] == "Z" else fields[19]
+
+
+def _orphan_watch(service: int, started: str | None) -> None:
+    """Exit when the service process is gone (SIGKILLed: no shutdown ran), so no orphan keeps a model in memory.
+
+    The forkserver cannot tell: every worker holds its liveness pipe, so it outlives a killed service
+    as long as the workers do; once they exit, it exits too."""
+    while _started(service) == started:
+        time.sleep(0.5)
+    os._exit(0)
+
+
+def _init(settings: Any, nice: int, service: int) -> None:
+    """The worker's start: its priority, its own policy provider (one instance per policy), and
+    its exit with the service (Ctrl-C is the service's to handle; a dead service ends the worker)."""
     global _PROVIDER
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    started = _started(service)
+    if started is not None:  # Linux (/proc): watched; elsewhere the pool's own pipes end the worker with a clean shutdown
+        threading.Thread(target=_orphan_watch, args=(service, started), name="orphan-watch", daemon=True).start()
     if nice:
         try:
             os.nice(nice)
@@ -184,6 +213,8 @@ class DecisionWorkers:
         self._lock = threading.Lock()
         self._closed = False
         self.restarts = 0
+        #: set once :meth:`warm` has started every worker (or given up)
+        self.ready = threading.Event()
 
     def _pool(self, i: int) -> ProcessPoolExecutor:
         with self._lock:
@@ -191,7 +222,7 @@ class DecisionWorkers:
                 raise RuntimeError("the decision workers are shut down")
             pool = self._pools[i]
             if pool is None:
-                pool = self._pools[i] = ProcessPoolExecutor(1, mp_context=self._ctx, initializer=_init, initargs=(self.settings, self.nice))
+                pool = self._pools[i] = ProcessPoolExecutor(1, mp_context=self._ctx, initializer=_init, initargs=(self.settings, self.nice, os.getpid()))
             return pool
 
     def _replace(self, i: int, broken: ProcessPoolExecutor) -> None:
@@ -211,6 +242,20 @@ class DecisionWorkers:
                     counts[j] += 1
                 i = self._home[warehouse_id] = min(range(self.size), key=lambda j: (counts[j], j))
             return i
+
+    def warm(self) -> None:
+        """Start every worker and wait until each answers (the service's start-up, in a thread; ``/readyz``
+        says ``starting`` until then), so the first epochs do not wait for a worker to start. A worker that
+        cannot start is logged; its first epoch tries again."""
+        try:
+            futures = [self._pool(i).submit(_ping) for i in range(self.size)]
+            for f in futures:
+                f.result()
+        except (BrokenProcessPool, RuntimeError, OSError) as exc:  # shut down meanwhile, or a worker that cannot start
+            if not self._closed:
+                log.error("decision workers did not start: %s", exc)
+        finally:
+            self.ready.set()
 
     def pids(self) -> list[int]:
         """Process ids of the workers running now (started ones only)."""
