@@ -18,11 +18,14 @@ decides, writes and commits. Reads refresh a stale copy the same way (``fresh``)
 killed mid-epoch leaves nothing: its transaction is rolled back and the lock released. On
 SQLite the row lock does not exist: one process is supported (``--workers 1``).
 
-Nothing slow runs on the event loop: decisions (the policy's enumeration, scoring and
-ILP), layout building (every shortest path) and database work run in a pool of
-``DISPATCH_DECISION_THREADS`` worker threads, so ``/healthz``, reads and other warehouses'
-epochs are answered while one epoch is solved (torch and OR-Tools release the GIL in their
-cores). Each warehouse has its own lock: one epoch per warehouse at a time, in order.
+Nothing slow runs on the event loop: the epoch's transaction, layout building (every
+shortest path) and database work run in a pool of ``DISPATCH_DECISION_THREADS`` worker threads;
+the decision itself (the policy's enumeration, scoring and ILP: the engine's ``step``) runs in
+decision worker processes (``DISPATCH_DECISION_MODE=process``, app.engine.workers: the
+transaction's thread waits for it; the commit stays here) or, in ``thread`` mode, in that same
+thread (the policy's Python then holds the GIL the event loop needs). ``/healthz``, reads and
+other warehouses' epochs are answered while one epoch is solved. Each warehouse has its own
+lock: one epoch per warehouse at a time, in order.
 
 Policies are built once per (name, model, time limit) and pooled: a policy instance decides
 one epoch at a time, and a pool grows up to the thread count, so warehouses sharing a

@@ -29,6 +29,7 @@ engine once, and are shut down with the service (:meth:`DecisionWorkers.close`).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -126,10 +127,8 @@ def _init(settings: Any, nice: int, service: int) -> None:
     if started is not None:  # Linux (/proc): watched; elsewhere the pool's own pipes end the worker with a clean shutdown
         threading.Thread(target=_orphan_watch, args=(service, started), name="orphan-watch", daemon=True).start()
     if nice:
-        try:
+        with contextlib.suppress(OSError):  # lowering one's own priority is always allowed on Linux
             os.nice(nice)
-        except OSError:  # pragma: no cover - lowering one's own priority is always allowed on Linux
-            pass
     from app.engine.service import PolicyProvider
 
     _PROVIDER = PolicyProvider(settings)
@@ -259,7 +258,7 @@ class DecisionWorkers:
 
     def pids(self) -> list[int]:
         """Process ids of the workers running now (started ones only)."""
-        out = []
+        out: list[int] = []
         for pool in list(self._pools):
             procs = getattr(pool, "_processes", None) or {}
             out.extend(int(p) for p in procs)
@@ -305,10 +304,8 @@ class DecisionWorkers:
             i = self._home.pop(warehouse_id, None)
             pool = None if i is None or self._closed else self._pools[i]
         if pool is not None:
-            try:
+            with contextlib.suppress(BrokenProcessPool, RuntimeError):
                 pool.submit(_forget, warehouse_id)
-            except (BrokenProcessPool, RuntimeError):
-                pass
 
     def close(self) -> None:
         """Stop every worker (waits for the step in progress, cancels queued ones)."""

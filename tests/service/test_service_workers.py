@@ -129,7 +129,11 @@ def test_a_killed_worker_loses_no_epoch_and_answers_as_threads_do(proc_server: S
                     (worker,) = wait_for(lambda: worker_pids(proc_server.proc.pid))
                     os.kill(worker, signal.SIGSTOP)
                     out: dict[str, httpx.Response] = {}
-                    t = threading.Thread(target=lambda: out.update(r=c.post("/v1/warehouses/w1/epoch", json=epoch_body(2))))
+
+                    def post(out: dict[str, httpx.Response] = out) -> None:
+                        out["r"] = c.post("/v1/warehouses/w1/epoch", json=epoch_body(2))
+
+                    t = threading.Thread(target=post)
                     t.start()
                     time.sleep(0.5)
                     os.kill(worker, signal.SIGKILL)
@@ -153,9 +157,10 @@ def test_workers_end_with_the_service_stopped_or_killed(tmp_path: Path) -> None:
         srv = Server(tmp_path / f"{stop}.db", DISPATCH_DECISION_MODE="process", DISPATCH_DECISION_PROCESSES="2").start()
         assert srv.proc is not None
         try:
-            pids = wait_for(lambda: len(worker_pids(srv.proc.pid)) == 2 and worker_pids(srv.proc.pid))  # started at start-up
+            pids = worker_pids(srv.proc.pid)
+            assert len(pids) == 2  # started before /readyz said ready
             srv.stop() if stop == "terminate" else srv.kill()
-            wait_for(lambda: not any(alive(p) for p in pids), timeout=30)
+            wait_for(lambda pids=pids: not any(alive(p) for p in pids), timeout=30)
         finally:
             srv.stop()
 
