@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -135,6 +136,31 @@ class Prober:
         self._proc.join(timeout=10)
 
 
+def _hog(stop: Any) -> None:
+    """A CPU-bound process (another job saturating the machine's cores) until ``stop`` is set."""
+    x = 0
+    while not stop.is_set():
+        for _ in range(100_000):
+            x += 1
+
+
+class Hogs:
+    """``n`` CPU-bound processes at normal priority, running while the waves run: a saturated machine
+    that the benchmark sets up itself, so the figures do not depend on whatever else happens to run."""
+
+    def __init__(self, n: int) -> None:
+        ctx = multiprocessing.get_context("fork")
+        self._stop = ctx.Event()
+        self._procs = [ctx.Process(target=_hog, args=(self._stop,), daemon=True) for _ in range(n)]
+        for p in self._procs:
+            p.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        for p in self._procs:
+            p.join(10)
+
+
 def window(day: list, start: int, count: int, dt: float) -> list:
     """Epochs ``start .. start + count - 1`` of a day, shifted to begin at minute 0."""
     shift = start * dt
@@ -243,24 +269,28 @@ def main() -> None:
     ap.add_argument("--client-nice", type=int, default=0, metavar="N", help="the client threads run at nice +N (the service and the prober do not)")
     ap.add_argument("--profile", action="store_true", help="serve through benchmarks/_profiled_server.py and print where the event loop waited")
     ap.add_argument("--only-crowd", action="store_true", help="skip the one-warehouse reference wave")
+    ap.add_argument("--hogs", type=int, default=0, metavar="N", help="run N CPU-bound processes (nice 0) alongside: a saturated machine")
     args = ap.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # a terminated run still stops its server and hogs
     sc = scenario(args.scenario)
     start, count = (int(x) for x in args.window.split(":"))
 
     with tempfile.TemporaryDirectory(prefix="load-bench-") as tmp:
         proc, url = start_server(Path(tmp) / "load.db", args.threads, args.mode, args.profile)
+        hogs = Hogs(args.hogs)
         try:
             common = (args.seed, args.probe_ms / 1000.0, start, count, proc.pid, args.client_nice, args.profile)
             waves = [] if args.only_crowd else [run_wave(url, args.policy, sc, 1, *common)]
             waves.append(run_wave(url, args.policy, sc, args.warehouses, *common))
         finally:
+            hogs.close()
             proc.terminate()
             proc.wait(20)
 
     print(
         f"policy {args.policy}, scenario {sc.name}, epochs {start}-{start + count - 1} of each day, seed {args.seed}, "
         f"{os.cpu_count()} cores shared by the service and the client threads, DISPATCH_DECISION_THREADS={args.threads}, "
-        f"DISPATCH_DECISION_MODE={args.mode or '(default)'}, client threads at nice +{args.client_nice}"
+        f"DISPATCH_DECISION_MODE={args.mode or '(default)'}, client threads at nice +{args.client_nice}, {args.hogs} CPU-bound processes alongside"
     )
     head = (
         f"{'warehouses':>10} {'epochs':>7} {'wall s':>8} {'epochs/s':>9} {'epoch p50 ms':>13} {'epoch p99 ms':>13} {'healthz p50 ms':>15}"

@@ -270,10 +270,11 @@ class DispatchService:
             self._pool.submit(self.workers.warm)
 
     def close(self) -> None:
-        """Stop the decision pool and the decision worker processes (after the last request)."""
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        """Stop the decision worker processes and the decision pool (after the last request): the workers
+        first, so a start-up still waiting for one (``start_workers``) ends at once."""
         if self.workers is not None:
             self.workers.close()
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
     # ------------------------------------------------------------------ start-up
     def load_all(self) -> int:
