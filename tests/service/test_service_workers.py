@@ -79,7 +79,7 @@ def proc_server(tmp_path: Path) -> Any:
 
 def test_healthz_answers_while_a_decision_is_stopped_in_its_worker_and_epochs_stay_in_order(proc_server: Server) -> None:
     """With the only decision worker stopped (SIGSTOP) mid-epoch, /healthz and reads answer, the warehouse's next epoch waits
-    its turn, and after SIGCONT both epochs are answered in order."""
+    its turn, after SIGCONT both epochs are answered in order, and the worker ends with the service (SIGTERM)."""
     assert proc_server.proc is not None
     with httpx.Client(base_url=proc_server.url, headers={"X-API-Key": API_KEY}, timeout=60) as c:
         assert c.post("/v1/warehouses", json=warehouse_body(policy="greedy")).status_code == 201
@@ -109,6 +109,8 @@ def test_healthz_answers_while_a_decision_is_stopped_in_its_worker_and_epochs_st
         assert answers[1].status_code == 200 and answers[2].status_code == 200, (answers[1].text, answers[2].text)
         page = c.get("/v1/warehouses/w1/epochs").json()
         assert [e["epoch"] for e in page["items"]] == [0, 1, 2]
+    proc_server.stop()  # SIGTERM: the service shuts its worker down with it
+    wait_for(lambda: not alive(worker), timeout=30)
 
 
 def test_a_killed_worker_loses_no_epoch_and_answers_as_threads_do(proc_server: Server, tmp_path: Path) -> None:
@@ -151,18 +153,17 @@ def test_a_killed_worker_loses_no_epoch_and_answers_as_threads_do(proc_server: S
         reference.stop()
 
 
-def test_workers_end_with_the_service_stopped_or_killed(tmp_path: Path) -> None:
-    """The decision workers exit when the service shuts down (SIGTERM) and when it is SIGKILLed (no orphans)."""
-    for stop in ("terminate", "kill"):
-        srv = Server(tmp_path / f"{stop}.db", DISPATCH_DECISION_MODE="process", DISPATCH_DECISION_PROCESSES="2").start()
-        assert srv.proc is not None
-        try:
-            pids = worker_pids(srv.proc.pid)
-            assert len(pids) == 2  # started before /readyz said ready
-            srv.stop() if stop == "terminate" else srv.kill()
-            wait_for(lambda pids=pids: not any(alive(p) for p in pids), timeout=30)
-        finally:
-            srv.stop()
+def test_workers_exit_when_the_service_is_killed(tmp_path: Path) -> None:
+    """A SIGKILLed service (no shutdown runs) leaves no decision worker behind: both exit on their own."""
+    srv = Server(tmp_path / "dispatch.db", DISPATCH_DECISION_MODE="process", DISPATCH_DECISION_PROCESSES="2").start()
+    assert srv.proc is not None
+    try:
+        pids = worker_pids(srv.proc.pid)
+        assert len(pids) == 2  # started before /readyz said ready
+        srv.kill()
+        wait_for(lambda: not any(alive(p) for p in pids), timeout=30)
+    finally:
+        srv.stop()
 
 
 def _engine(policy: str = "myopic-ilp") -> WarehouseEngine:
