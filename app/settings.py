@@ -35,7 +35,7 @@ class Settings(BaseSettings):
     metrics_require_key: bool = True
     decision_threads: int = Field(4, ge=1, le=64)
     decision_mode: Literal["auto", "process", "thread"] = "auto"
-    decision_processes: int = Field(0, ge=0, le=64)  # 0: one per CPU core
+    decision_processes: int = Field(0, ge=0, le=64)  # 0: one per CPU core, at most decision_threads
     decision_nice: int = Field(5, ge=0, le=19)
     switch_interval_ms: float = Field(1.0, gt=0, le=100)
 
@@ -64,10 +64,11 @@ class Settings(BaseSettings):
         return self.decision_mode
 
     def resolved_decision_processes(self) -> int:
-        """How many decision worker processes: ``decision_processes``, or one per CPU core when 0."""
+        """How many decision worker processes: ``decision_processes``, or when 0 one per CPU core, at most
+        ``decision_threads`` (each epoch in a worker holds one of those threads: more workers would idle)."""
         import os
 
-        return self.decision_processes or max(1, os.cpu_count() or 1)
+        return self.decision_processes or max(1, min(os.cpu_count() or 1, self.decision_threads))
 
     def resolved_database_url(self) -> str:
         """The configured URL, or the project default (``var/dispatch.db`` under the working directory)."""
