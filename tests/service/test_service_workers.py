@@ -211,3 +211,16 @@ def test_a_worker_steps_as_the_engine_does_from_whichever_committed_state_it_is_
     finally:
         workers.close()
     assert not alive(pids[0])
+
+
+def test_auto_mode_decides_in_processes_when_served_and_in_threads_when_embedded() -> None:
+    """DISPATCH_DECISION_MODE=auto is process mode under uvicorn and thread mode in-process; an explicit mode wins, and
+    the worker count defaults to the cores, at most the decision threads."""
+    base = Settings(api_key=API_KEY)
+    assert base.resolved_decision_mode(served=True) == "process"
+    assert base.resolved_decision_mode(served=False) == "thread"
+    assert Settings(api_key=API_KEY, decision_mode="thread").resolved_decision_mode(served=True) == "thread"
+    assert Settings(api_key=API_KEY, decision_mode="process").resolved_decision_mode(served=False) == "process"
+    assert Settings(api_key=API_KEY, decision_threads=1).resolved_decision_processes() == 1
+    assert Settings(api_key=API_KEY, decision_processes=3, decision_threads=1).resolved_decision_processes() == 3
+    assert 1 <= base.resolved_decision_processes() <= min(os.cpu_count() or 1, base.decision_threads)
