@@ -114,19 +114,29 @@ def prime_source(spec: ReplaySpec, source: DaySource) -> None:
     _SOURCE_KEY = _source_key(spec)
 
 
-# one decision maker per (policy, transport) per process: models and the embedded service
-# start once, each day then gets a fresh policy state / a fresh warehouse on the service
-_DISPATCHERS: dict[tuple[str, str, str | None], Policy] = {}
+# one decision maker per (policy, transport, options) per process: models and the embedded
+# service start once, each day then gets a fresh policy state / a fresh warehouse on the service
+_DISPATCHERS: dict[tuple[str, str, str | None, str], Policy] = {}
 # one embedded service per process, shared by every policy's dispatcher
 _EMBEDDED: Any = None
 
 
+def _dispatcher_key(spec: ReplaySpec, policy: str) -> tuple[tuple[str, str, str | None, str], dict[str, Any]]:
+    """The cache key of a replay's dispatcher for ``policy`` and the options it is built with."""
+    kwargs = dict(spec.policy_kwargs.get(policy, {}))
+    if policy == "neuradp" and "model_path" not in kwargs and spec.transport == "direct":
+        kwargs["scenario"] = spec.scenario  # no model named: the scenario's own shipped model, else the baseline's
+    return (policy, spec.transport, spec.url, repr(sorted(kwargs.items()))), kwargs
+
+
 def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
     global _EMBEDDED
-    key = (policy, spec.transport, spec.url)
+    # the options (e.g. the model file) are part of the key: two replays in one process with
+    # different models must not share a dispatcher
+    key, kwargs = _dispatcher_key(spec, policy)
     if key not in _DISPATCHERS:
         if spec.transport == "direct":
-            _DISPATCHERS[key] = make_policy(policy, **spec.policy_kwargs.get(policy, {}))
+            _DISPATCHERS[key] = make_policy(policy, **kwargs)
         else:
             from sim_client.transports import EmbeddedService, make_dispatcher
 
@@ -151,7 +161,7 @@ def use_policies(spec: ReplaySpec, policies: dict[str, Policy]) -> None:
     """Reuse already built policy objects for the direct transport in this process."""
     if spec.transport == "direct":
         for name, pol in policies.items():
-            _DISPATCHERS[(name, "direct", None)] = pol
+            _DISPATCHERS[_dispatcher_key(spec, name)[0]] = pol
 
 
 def close_dispatchers() -> None:
