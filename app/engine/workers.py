@@ -152,7 +152,8 @@ def _step(
         if definition is None:
             return Need(config=True, state=True)
         cfg = build_config(definition)
-        held = _HELD[warehouse_id] = _Held(created_at, WarehouseEngine(cfg, _PROVIDER.get(cfg.policy, cfg.model, cfg.time_limit_s)))
+        box = _PROVIDER.get(cfg.policy, _PROVIDER.model_for(cfg), cfg.time_limit_s)  # the model the service picks
+        held = _HELD[warehouse_id] = _Held(created_at, WarehouseEngine(cfg, box))
     if state is not None:
         held.states = {last_epoch: state}
     base = held.states.get(last_epoch)
