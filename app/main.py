@@ -178,8 +178,12 @@ def _errors(errors: list[tuple[tuple[str | int, ...], str]]) -> list[dict[str, A
     return [{"loc": list(loc), "msg": msg, "type": "value_error"} for loc, msg in errors]
 
 
-def create_app(settings: Settings | None = None, *, decide_inline: bool = False) -> FastAPI:
+def create_app(settings: Settings | None = None, served: bool = False, *, decide_inline: bool = False) -> FastAPI:
     """Build the application; the settings default to the ``DISPATCH_*`` environment, read at start-up.
+
+    ``served``: the app is served over HTTP (``uvicorn app.main:app``): ``DISPATCH_DECISION_MODE=auto``
+    decides in worker processes; an app embedded in another program (``sim_client``'s embedded
+    transport) decides in threads.
 
     ``decide_inline``: decide and write each epoch on the event loop instead of the decision
     pool, for an app with a single caller that waits for every answer (the simulator's
@@ -199,9 +203,12 @@ def create_app(settings: Settings | None = None, *, decide_inline: bool = False)
         engine = make_engine(url)  # applies the Alembic migrations to head
         tune_sqlite(engine)
         hub = StreamHub(cfg.stream_queue)
-        service = DispatchService(cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers, inline=decide_inline)
+        service = DispatchService(
+            cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers, served=served, inline=decide_inline
+        )
         n = service.load_all()
         service.ensure_default()
+        service.start_workers()  # process mode: the decision workers start in the background
         observer = EpochObserver()
         service.epoch_hooks.append(epoch_hook(observer))
         app.state.observer = observer
@@ -300,7 +307,7 @@ def _served_app() -> FastAPI:
     except SettingsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
-    return create_app(cfg)
+    return create_app(cfg, served=True)
 
 
 def __getattr__(name: str) -> Any:

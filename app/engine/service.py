@@ -18,11 +18,14 @@ decides, writes and commits. Reads refresh a stale copy the same way (``fresh``)
 killed mid-epoch leaves nothing: its transaction is rolled back and the lock released. On
 SQLite the row lock does not exist: one process is supported (``--workers 1``).
 
-Nothing slow runs on the event loop: decisions (the policy's enumeration, scoring and
-ILP), layout building (every shortest path) and database work run in a pool of
-``DISPATCH_DECISION_THREADS`` worker threads, so ``/healthz``, reads and other warehouses'
-epochs are answered while one epoch is solved (torch and OR-Tools release the GIL in their
-cores). Each warehouse has its own lock: one epoch per warehouse at a time, in order.
+Nothing slow runs on the event loop: the epoch's transaction, layout building (every
+shortest path) and database work run in a pool of ``DISPATCH_DECISION_THREADS`` worker threads;
+the decision itself (the policy's enumeration, scoring and ILP: the engine's ``step``) runs in
+decision worker processes (``DISPATCH_DECISION_MODE=process``, app.engine.workers: the
+transaction's thread waits for it; the commit stays here) or, in ``thread`` mode, in that same
+thread (the policy's Python then holds the GIL the event loop needs). ``/healthz``, reads and
+other warehouses' epochs are answered while one epoch is solved. Each warehouse has its own
+lock: one epoch per warehouse at a time, in order.
 
 Policies are built once per (name, model, time limit) and pooled: a policy instance decides
 one epoch at a time, and a pool grows up to the thread count, so warehouses sharing a
@@ -53,6 +56,7 @@ from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
+from app.engine.workers import DecisionWorkers
 from app.policies.base import Decision, EpochState, Policy
 from app.policies.registry import make_policy
 from app.settings import Settings
@@ -256,6 +260,7 @@ class DispatchService:
         sessions: sessionmaker[Session],
         publish: Publish | None = None,
         listeners: Callable[[str], int] | None = None,
+        served: bool = False,
         inline: bool = False,
     ) -> None:
         self.settings = settings
@@ -273,6 +278,11 @@ class DispatchService:
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
         self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
+        #: ``process`` mode: epochs are stepped in worker processes (app.engine.workers); None: in the pool's threads
+        self.decision_mode = settings.resolved_decision_mode(served)
+        self.workers: DecisionWorkers | None = None
+        if self.decision_mode == "process":
+            self.workers = DecisionWorkers(settings, settings.resolved_decision_processes(), settings.decision_nice)
 
     async def _off_loop(self, fn: Callable[..., T], *args: Any) -> T:
         """Run ``fn(*args)`` in the decision pool (never on the event loop, unless ``inline``)."""
@@ -280,8 +290,16 @@ class DispatchService:
             return fn(*args)
         return await asyncio.get_running_loop().run_in_executor(self._pool, functools.partial(fn, *args))
 
+    def start_workers(self) -> None:
+        """Start the decision worker processes in the background (process mode; no wait)."""
+        if self.workers is not None:
+            self._pool.submit(self.workers.warm)
+
     def close(self) -> None:
-        """Stop the decision pool (after the last request)."""
+        """Stop the decision worker processes and the decision pool (after the last request): the workers
+        first, so a start-up still waiting for one (``start_workers``) ends at once."""
+        if self.workers is not None:
+            self.workers.close()
         self._pool.shutdown(wait=True, cancel_futures=True)
 
     # ------------------------------------------------------------------ start-up
@@ -435,6 +453,8 @@ class DispatchService:
 
                 await self._off_loop(_delete)
                 self._forget(warehouse_id)
+                if self.workers is not None:
+                    self.workers.forget(warehouse_id)
             self._locks.pop(warehouse_id, None)
 
     # ------------------------------------------------------------------ epochs
@@ -495,7 +515,11 @@ class DispatchService:
             lt = row.last_time
             if lt is not None and inp.time <= lt:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
-            result = eng.step(inp, explain=explain)
+            if self.workers is not None:  # decided in the warehouse's worker process, committed here
+                result, encoded = self.workers.step(eng, (row.created_at, last), inp, explain)
+            else:
+                result = eng.step(inp, explain=explain)
+                encoded = encode(result.response)
             before = {w.id: w for w in eng.state.workers}  # as stored (the committed state)
             repo.record_epoch(
                 s,
@@ -512,7 +536,7 @@ class DispatchService:
             )
         wanted = self.publish is not None and (self.listeners is None or self.listeners(warehouse_id) > 0)
         message = self.stream_message(eng, result) if wanted else None
-        return eng, result, result.response, encode(result.response), message
+        return eng, result, result.response, encoded, message
 
     @staticmethod
     def stream_message(eng: WarehouseEngine, result: StepResult) -> dict[str, Any]:
