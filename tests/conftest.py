@@ -1,8 +1,10 @@
-"""Fixtures shared by every test folder: a PostgreSQL server started by the tests themselves."""
+"""Fixtures shared by every test folder: a PostgreSQL server started by the tests themselves, and
+``db_url`` over both backends (tests/db overrides it with a results database of its own)."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from pg_helpers import PgServer, find_bindir
@@ -31,3 +33,11 @@ def pg_server() -> Iterator[PgServer]:
 
         dispose_engines()
         server.stop()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """The test's database: a SQLite file in tmp_path, or a fresh database on the session's PostgreSQL server."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'dispatch.db'}"
+    return request.getfixturevalue("pg_server").url(request.path.parent.name)

@@ -277,14 +277,7 @@ class RayTrainer(Trainer):
                 )
                 if on_day is not None:
                     on_day(info)
-                if self.state.days_done % self.cfg.eval_every == 0 or self.state.days_done == self.cfg.days:
-                    t2 = time.perf_counter()
-                    rec = self.run_eval()
-                    self.state.wall_s += time.perf_counter() - t2
-                    rec["wall_s"] = self.state.wall_s
-                    if on_eval is not None:
-                        on_eval(rec)
-                self.save_checkpoint()
+                self.end_day(on_eval)
         finally:
             for a in self._actors:
                 with contextlib.suppress(Exception):
@@ -292,17 +285,8 @@ class RayTrainer(Trainer):
             self._actors = []
             if started:
                 ray.shutdown()
-        self._finish()
+        self.finish()
         return self.state
-
-    def _finish(self) -> None:
-        from app.policies.neuradp.model import load_model, save_model
-
-        if self.state.best_eval is None or not self.out.exists():
-            save_model(self.net, self.out, self.wh, self.metadata(self.out.stem))
-        else:
-            net, _ = load_model(self.out, self.wh)
-            save_model(net, self.out, self.wh, self.metadata(self.out.stem))
 
     def metadata(self, name: str) -> dict[str, Any]:
         meta = super().metadata(name)

@@ -395,20 +395,28 @@ class Trainer:
             info["wall_s"] = self.state.wall_s
             if on_day is not None:
                 on_day(info)
-            if self.state.days_done % self.cfg.eval_every == 0 or self.state.days_done == self.cfg.days:
-                t1 = time.perf_counter()
-                rec = self.run_eval()
-                self.state.wall_s += time.perf_counter() - t1
-                rec["wall_s"] = self.state.wall_s
-                if on_eval is not None:
-                    on_eval(rec)
-            self.save_checkpoint()
+            self.end_day(on_eval)
+        self.finish()
+        return self.state
+
+    def end_day(self, on_eval: Callable[[dict[str, Any]], None] | None = None) -> None:
+        """After a training day: evaluate when one is due (every ``eval_every`` days and after the last), then checkpoint."""
+        if self.state.days_done % self.cfg.eval_every == 0 or self.state.days_done == self.cfg.days:
+            t1 = time.perf_counter()
+            rec = self.run_eval()
+            self.state.wall_s += time.perf_counter() - t1
+            rec["wall_s"] = self.state.wall_s
+            if on_eval is not None:
+                on_eval(rec)
+        self.save_checkpoint()
+
+    def finish(self) -> None:
+        """Write the model file: the best evaluation's weights with the full run's metadata (the last weights if none)."""
         if self.state.best_eval is None or not self.out.exists():
             save_model(self.net, self.out, self.wh, self.metadata(self.out.stem))
         else:  # refresh the metadata of the best model with the full run's figures
             net, _ = load_model(self.out, self.wh)
             save_model(net, self.out, self.wh, self.metadata(self.out.stem))
-        return self.state
 
 
 def _slim(c: Candidates) -> Candidates:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import AsyncIterator
-from pathlib import Path
 
 import httpx
 import pytest
@@ -11,14 +10,6 @@ from fastapi import FastAPI
 from ops_helpers import API_KEY, settings
 
 from app.main import create_app
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
-    """The test's database: a SQLite file in tmp_path, or a fresh database on the session's PostgreSQL server."""
-    if request.param == "sqlite":
-        return f"sqlite:///{tmp_path / 'ops.db'}"
-    return request.getfixturevalue("pg_server").url("ops")
 
 
 @pytest.fixture

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -12,18 +11,11 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from api_helpers import ROOT, fleet, free_port
 
 from app.settings import Settings
 
 API_KEY = "ops-test-key"
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def fleet(humans: int = 2, agvs: int = 2) -> list[dict[str, Any]]:
-    """A small fleet on the grid-10x10 preset (shelf nodes 11..88)."""
-    out: list[dict[str, Any]] = [{"id": f"h{i}", "kind": "human", "node": 11 + i} for i in range(humans)]
-    out += [{"id": f"a{i}", "kind": "agv", "node": 21 + i, "battery": 90.0} for i in range(agvs)]
-    return out
 
 
 def warehouse_body(wid: str = "w1", policy: str = "greedy", humans: int = 2, agvs: int = 2) -> dict[str, Any]:
@@ -32,12 +24,6 @@ def warehouse_body(wid: str = "w1", policy: str = "greedy", humans: int = 2, agv
 
 def settings(url: str, **kw: Any) -> Settings:
     return Settings(database_url=url, api_key=API_KEY, log_level="warning", **kw)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Replica:

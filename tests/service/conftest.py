@@ -15,14 +15,6 @@ from app.main import create_app
 from app.settings import Settings
 
 
-@pytest.fixture(params=["sqlite", "postgresql"])
-def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
-    """The test's database: a SQLite file in tmp_path, or a fresh database on the session's PostgreSQL server."""
-    if request.param == "sqlite":
-        return f"sqlite:///{tmp_path / 'dispatch.db'}"
-    return request.getfixturevalue("pg_server").url("svc")
-
-
 @pytest.fixture
 def settings(tmp_path: Path, db_url: str) -> Settings:
     return make_settings(tmp_path, database_url=db_url)

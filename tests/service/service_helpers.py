@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -11,18 +10,11 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from api_helpers import ROOT, fleet, free_port
 
 from app.settings import Settings
 
 API_KEY = "test-key"
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def fleet(humans: int = 2, agvs: int = 2) -> list[dict[str, Any]]:
-    """A small fleet on the grid-10x10 preset (shelf nodes 11..88)."""
-    out: list[dict[str, Any]] = [{"id": f"h{i}", "kind": "human", "node": 11 + i} for i in range(humans)]
-    out += [{"id": f"a{i}", "kind": "agv", "node": 21 + i, "battery": 90.0} for i in range(agvs)]
-    return out
 
 
 def warehouse_body(wid: str = "w1", policy: str = "myopic-ilp", **extra: Any) -> dict[str, Any]:
@@ -33,12 +25,6 @@ def make_settings(tmp_path: Path, database_url: str | None = None, **kw: Any) ->
     """Settings of a test app: a SQLite file in ``tmp_path`` unless ``database_url`` names another database."""
     url = database_url or f"sqlite:///{tmp_path / 'dispatch.db'}"
     return Settings(database_url=url, api_key=API_KEY, log_level="warning", **kw)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_ready(url: str, proc: subprocess.Popen[bytes], timeout: float = 120.0) -> None:
