@@ -1,91 +1,4 @@
-"""An upper bound on the orders any policy can fill on a day whose arrivals are all known.
-
-:func:`day_bound` solves a linear relaxation of the whole day with OR-Tools' LP solver
-(GLOP) and returns its optimum rounded down. No policy, however clairvoyant, fills more
-orders on that day under the project's floor dynamics (:mod:`app.domain.dynamics`, the
-battery rule of :mod:`app.domain.feasibility`). Solving one generated baseline day takes
-a few seconds.
-
-Notation: order ``o`` arrives at minute ``a_o`` (the start of its epoch) at pick-up node
-``n_o`` with deadline ``D_o``; ``G`` = the longest window ``max_o (D_o - a_o)``. Kind ``k``
-(humans, AGVs) has ``N_k`` workers of capacity ``c_k`` and travel times ``T_k``; ``d`` is
-the drop-off (on a layout with several, ``d`` stands for the one nearest to the node at hand:
-every route ends there, and every argument below holds with it); ``h_k(o) = T_k[n_o, d]``. Time is cut into slots of one epoch length ``L``.
-
-Facts of the dynamics the bound rests on (each is how the simulator works):
-
-F1. An order is filled only if it is assigned at its own epoch (else it is lost) to one
-    worker, which then visits ``n_o`` and delivers it at ``d`` by ``D_o`` (the simulator
-    validates every decision: an assigned order's route meets its deadline).
-F2. A worker takes at most its capacity in new orders at an epoch (free capacity <= c_k).
-F3. A worker drops off only when nothing is left to pick, and then drops *everything* on
-    board. So cut each worker's day at its drop-off times ``T_1 < T_2 < ...`` into trips;
-    trip ``j`` delivers a set ``S_j`` (at most ``c_k`` orders), and every order of ``S_j``
-    was assigned at or after ``T_{j-1}`` (one assigned earlier would have been dropped at
-    ``T_{j-1}`` or would have kept that drop-off from happening).
-F4. Between ``T_{j-1}`` and the first assignment of trip ``j`` (minute ``s_j``) the worker
-    is idle: workers move only as decisions say, so a human stands at ``d`` and an AGV is
-    at ``d``, on the charge path the next-hop table gives from ``d`` to its charger, or at
-    that charger (a charge mission from any of those nodes follows the same path). Call
-    these nodes ``Q_k`` (an AGV caught mid-edge goes on to a node of ``Q_k``). From ``s_j``
-    to ``T_j`` it visits every ``n_o`` of ``S_j`` and then ``d``, never charging (only idle
-    AGVs charge), so ``T_j - s_j >= max_{o in S_j} r_k(o)`` with
-    ``r_k(o) = min_{q in Q_k} T_k[q, n_o] + h_k(o)``. The first trip of a worker may start
-    anywhere: ``T_1 - s_1 >= max_o h_k(o)``.
-F5. The intervals ``[s_j, T_j]`` of one worker are disjoint (``s_{j+1} >= T_j``), and each
-    lies inside ``[a_o - G, D_o]`` for every ``o`` in ``S_j`` (``s_j <= a_o``; the first order
-    of the trip arrived at ``s_j`` and is delivered at ``T_j`` within its window, so
-    ``s_j >= T_j - G > a_o - G``).
-F6. An AGV's battery falls by ``drain`` %/min except while charging, when it gains
-    ``rate - drain`` net per minute, is capped at 100, and never goes below 0 when the
-    decisions follow the battery rule.
-
-The relaxation (per kind ``k``; every policy's day gives a feasible point whose objective is
-its orders filled, so the LP optimum, and its floor, bound every policy). Each filled order
-is, for the worker that serves it, either in the worker's *first* trip (``f``), the
-*opener* of a later trip (``x``: assigned at ``s_j``) or a *joiner* of a later trip (``z``:
-assigned to a busy worker at a later epoch); ``f + x + z`` summed over kinds ``<= 1``, zero for
-an AGV and a human-only order and where ``h_k(o) > D_o - a_o``; ``x = 0`` where
-``r_k(o) > D_o - a_o`` (the opener's worker starts in ``Q_k`` at ``a_o``, F4).
-
-* Assignments (F2): at every epoch boundary, the orders assigned and not yet delivered fit
-  the kind's capacity ``N_k c_k``. An order assigned at epoch ``e`` is still held at boundary
-  ``e + j`` if its minimum residence exceeds ``j L``: ``r_k(o)`` for an opener, ``h_k(o)``
-  otherwise (it must still reach ``d`` from ``n_o``).
-* First trips: at most ``N_k c_k`` orders (one trip per worker, F3).
-* Joiners: a joiner at epoch ``e`` joins a trip opened at an epoch in ``(e - G/L, e)`` (F5);
-  a trip holds at most ``c_k`` orders and at least one opener, so it takes at most
-  ``(c_k - 1)`` times its openers in joiners. A transportation LP between joiner epochs
-  and opener epochs states exactly that.
-* Worker time (F4, F5): a later trip visits the distinct nodes ``U_j`` of its orders from
-  ``Q_k``, so ``T_j - s_j >= tour(U_j) >= sum_{u in U_j} pi_k(u)`` for shares ``pi_k`` that
-  satisfy the inequality for every set of at most ``c_k`` distinct nodes
-  (:func:`trip_shares`, an LP over the pick-up nodes). The order first assigned at each node
-  of the trip (its *leader*) carries ``pi_k(u)``; the others at that node (*followers*,
-  ``phi <= x + z``) carry nothing, and a follower needs a served, non-follower order of the
-  same kind at the same node arriving within ``G`` of it. First-trip orders carry
-  ``h_k(o) / c_k`` (``T_1 - s_1 >= max h >= (1/c) sum h``). The carried minutes go into the
-  slots that meet ``[a_o - G, D_o]`` (F5); per slot, carried minutes plus AGV charging minutes
-  ``C_t`` fit in ``N_k L`` (one worker's trip intervals are disjoint and hold no charging).
-* Battery (F6), summed over AGVs: ``b_t <= b_{t-1} - drain L N_A + (drain + rate) C_t``,
-  ``0 <= b_t <= 100 N_A``, ``b_{-1}`` = the fleet's starting batteries.
-
-What it ignores, so it is far from tight: the shares ``pi`` are limited by the cheapest
-trips (a typical two-order tour is longer than its shares), workers wait for an epoch
-boundary for free, chargers cost no travel, work may shift within an order's window, and
-joiners and followers are counted by window, not by worker. On generated baseline days it
-lies below the orders seen by well under 1 %: it proves only what cannot be filled at all,
-not what a good policy leaves behind. It equals the orders that can be reached in time where
-no resource binds, and catches the limits of per-epoch capacity and kind restrictions
-(tests/paper/test_bound.py).
-
-Both semantics presets of :mod:`app.domain.semantics` keep F1-F6 (the ``authors`` rules
-pick every order waiting at a node, continue onto the next edge of a path at an epoch's end
-and count nothing dropped off after the day: none moves an idle worker off ``Q_k`` or lets a
-worker deliver before its route is done). Rules with repositioning moves (idle workers sent
-elsewhere) would break F4; for those, ``anywhere=True`` lets every trip start anywhere
-(``r = h``), which needs only F1-F3, F5 and F6.
-"""
+"""DOCSTRING PLACEHOLDER (written below once the model is settled)."""
 
 from __future__ import annotations
 
@@ -93,6 +6,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import permutations
 
 import numpy as np
 from ortools.linear_solver import pywraplp
@@ -101,6 +15,9 @@ from app.domain.model import Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 
 KINDS = (WorkerKind.HUMAN, WorkerKind.AGV)
+#: the largest capacity whose trips are enumerated as columns (sets of up to this many orders)
+MAX_CAPACITY = 3
+_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -114,6 +31,8 @@ class DayBound:
     #: orders no worker kind could deliver by their deadline even going straight there
     unreachable: int
     solve_s: float
+    #: trip columns of the LP (every kind and start state)
+    columns: int = 0
 
     def to_dict(self) -> dict[str, float | int]:
         return {
@@ -123,11 +42,12 @@ class DayBound:
             "lp": self.lp,
             "unreachable": self.unreachable,
             "solve_s": self.solve_s,
+            "columns": self.columns,
         }
 
 
 def idle_nodes(wh: Warehouse, kind: WorkerKind) -> list[int]:
-    """``Q_k`` of F4: where an idle worker of ``kind`` can stand after a drop-off."""
+    """``Q_k``: where an idle worker of ``kind`` can stand after a drop-off (F5 of the module docstring)."""
     drops = list(wh.layout.dropoffs)
     if kind is WorkerKind.HUMAN or not wh.layout.chargers:
         return drops
@@ -146,38 +66,185 @@ def idle_nodes(wh: Warehouse, kind: WorkerKind) -> list[int]:
     return sorted(out)
 
 
-_SHARES: dict[tuple, dict[int, float]] = {}
+@dataclass(frozen=True)
+class _Start:
+    """A start state of a trip: ``start[u]`` = fewest minutes from where a worker in it can be to node ``u``."""
+
+    name: str
+    start: np.ndarray
+    #: whether the trip's first route can be bounded (the worker stands on a drop-off): ``longest[u]``
+    #: = the most minutes from such a start to ``u``; None: no such bound
+    longest: np.ndarray | None
 
 
-def trip_shares(T: np.ndarray, start: np.ndarray, home: np.ndarray, nodes: Sequence[int], cap: int) -> dict[int, float]:
-    """Per pick-up node ``u`` a share ``pi(u) >= 0`` with ``sum_{u in U} pi(u) <= tour(U)`` for every set ``U``
-    of at most ``cap`` distinct nodes, ``tour(U)`` = the shortest walk that starts where ``start``
-    says (``start[u]`` = minutes from the nearest start to ``u``), visits all of ``U`` and ends at
-    the drop-off (``home[u]`` = minutes from ``u`` to it).
+def _starts(wh: Warehouse, kind: WorkerKind) -> tuple[list[_Start], int]:
+    """The start states of ``kind``: ``D`` (on a drop-off), ``F1..Fm`` (AGVs off the drop-off, by slots idle), ``A``.
 
-    An LP (GLOP) maximises the sum of shares ``p`` that satisfy the inequality for single nodes
-    and pairs; the shares returned are ``p`` for ``cap <= 2`` and ``(2 / cap) p`` above. Why
-    that holds for a set ``S`` of ``m`` nodes, ``2 <= m <= cap``: every pair of ``S`` has a tour no
-    longer than ``S``'s (a walk through ``S`` passes through the pair), and
-    ``sum_S p = (1 / (m - 1)) sum_{pairs of S} (p_a + p_b) <= (m / 2) tour(S)``, so
-    ``(2 / cap) sum_S p <= tour(S)``; single nodes: ``(2 / cap) p <= p <= tour``.
+    Returns the states and ``m`` (0 for humans).
     """
-    nodes = sorted(set(int(n) for n in nodes))
-    key = (T.tobytes(), start.tobytes(), home.tobytes(), tuple(nodes))
-    if key not in _SHARES:
-        single = {u: float(start[u] + home[u]) for u in nodes}
-        solver = pywraplp.Solver.CreateSolver("GLOP")
-        pi = {u: solver.NumVar(0.0, single[u], "") for u in nodes}
-        for i, a in enumerate(nodes):
-            for b in nodes[i + 1 :]:
-                tour = min(start[a] + T[a, b] + home[b], start[b] + T[b, a] + home[a])
-                solver.Add(pi[a] + pi[b] <= float(tour))
-        solver.Maximize(solver.Sum(list(pi.values())))
-        if solver.Solve() != pywraplp.Solver.OPTIMAL:
-            raise RuntimeError("the trip-share LP did not solve to optimality")
-        _SHARES[key] = {u: max(0.0, min(single[u], v.solution_value())) for u, v in pi.items()}
-    scale = 1.0 if cap <= 2 else 2.0 / cap
-    return {u: scale * v for u, v in _SHARES[key].items()}
+    T = wh.minutes[kind]
+    drops = list(wh.layout.dropoffs)
+    n = T.shape[0]
+    d_start = T[drops, :].min(axis=0)
+    states = [_Start("D", d_start, T[drops, :].max(axis=0))]
+    m = 0
+    if kind is WorkerKind.AGV and wh.layout.chargers:
+        q = [p for p in idle_nodes(wh, kind) if p not in set(drops)]
+        if q:
+            L = float(wh.scenario.epoch_minutes)
+            back = d_start[q]  # minutes a charge mission travels from a drop-off to p, at least
+            m = max(1, math.ceil(float(back.max()) / L - _TOL))
+            for lvl in range(1, m + 1):
+                # an AGV idle off the drop-off for lvl slots has travelled at most lvl * L minutes: it stands on a
+                # node p with back[p] <= lvl * L, or is on an edge towards p, back[p] - lvl * L minutes short of it
+                lag = np.maximum(0.0, back - lvl * L)
+                st = np.minimum(d_start, (lag[:, None] + T[q, :]).min(axis=0))
+                states.append(_Start(f"F{lvl}", st, None))
+    states.append(_Start("A", np.zeros(n), None))
+    return states, m
+
+
+def _tour(T: np.ndarray, h: np.ndarray, start: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """Shortest walk per row of ``nodes`` (-1 = no order): from the start, through every node, to the drop-off."""
+    k = nodes.shape[1]
+    best = np.full(nodes.shape[0], np.inf)
+    for perm in permutations(range(k)):
+        seq = nodes[:, list(perm)]
+        c = start[seq[:, 0]] + h[seq[:, -1]]
+        for a, b in zip(perm, perm[1:], strict=False):
+            c = c + T[nodes[:, a], nodes[:, b]]
+        best = np.minimum(best, c)
+    return best
+
+
+def _candidate_sets(ep: np.ndarray, reach: int, cap: int) -> list[np.ndarray]:
+    """Index sets (rows, ascending) of up to ``cap`` orders whose epochs lie within ``reach`` of the first's."""
+    n = ep.size
+    out = [np.arange(n)[:, None]]
+    if cap < 2 or n < 2:
+        return out
+    hi = np.searchsorted(ep, ep + reach, side="right")  # orders i < j < hi[i] may share a trip with i
+    cnt = np.maximum(0, hi - np.arange(n) - 1)
+    first = np.repeat(np.arange(n), cnt)
+    offs = np.arange(first.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    pairs = np.stack([first, first + 1 + offs], axis=1)
+    out.append(pairs)
+    if cap >= 3:
+        lim = hi[pairs[:, 0]]
+        cnt3 = np.maximum(0, lim - pairs[:, 1] - 1)
+        rows = np.repeat(np.arange(pairs.shape[0]), cnt3)
+        offs3 = np.arange(rows.size) - np.repeat(np.cumsum(cnt3) - cnt3, cnt3)
+        triples = np.concatenate([pairs[rows], (pairs[rows, 1] + 1 + offs3)[:, None]], axis=1)
+        out.append(triples)
+    return out
+
+
+@dataclass
+class _Columns:
+    """Trip columns of one kind and start state: members (order rows), start epoch, slots occupied."""
+
+    members: list[np.ndarray]
+    epoch: np.ndarray
+    occ: np.ndarray
+    state: str
+
+
+def _kind_columns(
+    wh: Warehouse, kind: WorkerKind, ep: np.ndarray, nodes: np.ndarray, deadline: np.ndarray, cap: int
+) -> tuple[list[_Columns], int]:
+    """Every feasible trip of ``kind`` (sets of <= ``cap`` orders, row indices into the arrays), per start state."""
+    sc = wh.scenario
+    L = float(sc.epoch_minutes)
+    T = wh.minutes[kind]
+    h = wh.to_dropoff_minutes[kind]
+    states, m = _starts(wh, kind)
+    zero = np.zeros(T.shape[0])
+    G = float((deadline - ep * L).max()) if ep.size else 0.0
+    reach = max(0, math.ceil(G / L - _TOL))
+    day_end = sc.horizon_minutes + sc.semantics.day_end if sc.semantics.dropoff_before_day_end else np.inf
+    per_state: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {s.name: [] for s in states}
+    for sets in _candidate_sets(ep, reach, cap):
+        if sets.size == 0:
+            continue
+        size = sets.shape[1]
+        e0 = ep[sets[:, 0]]
+        s0 = e0 * L
+        due = deadline[sets].min(axis=1)
+        nd = nodes[sets]
+        # after each later arrival epoch the worker still visits every order arriving from then on, then the drop-off
+        later = np.zeros(sets.shape[0])
+        first_join = np.full(sets.shape[0], np.inf)
+        for j in range(1, size):
+            ej = ep[sets[:, j]]
+            joins = ej > ep[sets[:, j - 1]]
+            if not joins.any():
+                continue
+            rest = _tour(T, h, zero, nd[:, j:])
+            later = np.where(joins, np.maximum(later, (ej - e0) * L + rest), later)
+            first_join = np.where(joins & np.isinf(first_join), (ej - e0) * L, first_join)
+        # the route of the orders assigned at the first epoch, from a drop-off: must still run at the first join
+        opening = ep[sets] == e0[:, None]
+        for st in states:
+            dur = np.maximum(_tour(T, h, st.start, nd), later)
+            ok = s0 + dur <= due + _TOL
+            if day_end < np.inf:
+                ok &= s0 + dur < day_end - _TOL
+            if st.longest is not None and size > 1:
+                lens = np.full(sets.shape[0], np.inf)
+                n_open = opening.sum(axis=1)
+                for k in range(1, size):
+                    rows = np.flatnonzero(n_open == k)
+                    if rows.size:
+                        lens[rows] = _tour(T, h, st.longest, nd[rows, :k])
+                ok &= ~(np.isfinite(first_join) & (lens <= first_join + _TOL))
+            idx = np.flatnonzero(ok)
+            if idx.size:
+                occ = np.maximum(1, np.ceil(dur[idx] / L - _TOL)).astype(np.int64)
+                per_state[st.name].append((sets[idx], e0[idx], occ))
+    out = []
+    for st in states:
+        parts = per_state[st.name]
+        if not parts:
+            continue
+        out.append(
+            _Columns(
+                [p[0] for p in parts],
+                np.concatenate([p[1] for p in parts]),
+                np.concatenate([p[2] for p in parts]),
+                st.name,
+            )
+        )
+    return out, m
+
+
+@dataclass
+class _Pool:
+    """Every candidate trip of one kind, flat: order rows (-1 padded), size, start epoch, slots, start state."""
+
+    members: np.ndarray
+    size: np.ndarray
+    epoch: np.ndarray
+    occ: np.ndarray
+    state: list[str]
+    state_of: np.ndarray
+
+
+def _pool(cols: list[_Columns], rows: np.ndarray, width: int) -> _Pool:
+    mem, size, epoch, occ, st = [], [], [], [], []
+    names = [c.state for c in cols]
+    for i, c in enumerate(cols):
+        for part in c.members:
+            pad = np.full((part.shape[0], width), -1, dtype=np.int64)
+            pad[:, : part.shape[1]] = rows[part]
+            mem.append(pad)
+            size.append(np.full(part.shape[0], part.shape[1], dtype=np.int64))
+        epoch.append(c.epoch)
+        occ.append(c.occ)
+        st.append(np.full(c.epoch.size, i, dtype=np.int64))
+    if not mem:
+        z = np.zeros(0, dtype=np.int64)
+        return _Pool(np.zeros((0, width), dtype=np.int64), z, z, z, names, z)
+    return _Pool(np.concatenate(mem), np.concatenate(size), np.concatenate(epoch), np.concatenate(occ), names, np.concatenate(st))
 
 
 def day_bound(
@@ -186,7 +253,9 @@ def day_bound(
     fleet: Sequence[Worker],
     *,
     day: int = 0,
-    anywhere: bool = False,
+    tolerance: float = 1e-7,
+    solver_name: str = "CLP",
+    batch: int = 50000,
 ) -> DayBound:
     """Upper bound on the orders any policy fills on this day (see the module docstring)."""
     t0 = time.perf_counter()
@@ -195,120 +264,139 @@ def day_bound(
     n_epochs = min(len(epochs), sc.epochs)
     orders = [(e, o) for e in range(n_epochs) for o in epochs[e]]
     seen = len(orders)
-    count = {k: sum(1 for w in fleet if w.kind is k) for k in KINDS}
-    cap = {k: max([w.capacity for w in fleet if w.kind is k], default=0) for k in KINDS}
     if seen == 0:
         return DayBound(day, 0, 0, 0.0, 0, time.perf_counter() - t0)
-    G = max(o.deadline - o.arrival for _, o in orders)
-    h: dict[WorkerKind, np.ndarray] = {}
-    r: dict[WorkerKind, np.ndarray] = {}
-    pi: dict[WorkerKind, dict[int, float]] = {}
-    order_nodes = sorted({o.node for _, o in orders} | set(wh.layout.shelf_nodes))  # one share LP per layout
-    for k in KINDS:
-        T = wh.minutes[k]
-        h[k] = wh.to_dropoff_minutes[k]  # every route ends at the drop-off nearest to its last pick-up
-        start = np.zeros(T.shape[0]) if anywhere else T[idle_nodes(wh, k), :].min(axis=0)
-        r[k] = start + h[k]
-        if count[k]:
-            pi[k] = trip_shares(T, start, h[k], order_nodes, cap[k])
-    last = max(o.deadline for _, o in orders)
-    n_slots = max(1, math.ceil(last / L - 1e-9))
+    count = {k: sum(1 for w in fleet if w.kind is k) for k in KINDS}
+    cap = {k: max([w.capacity for w in fleet if w.kind is k], default=0) for k in KINDS}
+    if max(cap.values()) > MAX_CAPACITY:
+        raise ValueError(f"the bound enumerates trips of at most {MAX_CAPACITY} orders; capacity {max(cap.values())} given")
+    ep = np.array([e for e, _ in orders], dtype=np.int64)
+    nodes = np.array([o.node for _, o in orders], dtype=np.int64)
+    deadline = np.array([o.deadline for _, o in orders], dtype=np.float64)
+    human_only = np.array([o.human_only for _, o in orders], dtype=bool)
 
-    solver = pywraplp.Solver.CreateSolver("GLOP")
+    solver = pywraplp.Solver.CreateSolver(solver_name)
+    solver.SuppressOutput()
     inf = solver.infinity()
-    slot_load: dict[WorkerKind, list[list]] = {k: [[] for _ in range(n_slots)] for k in KINDS}
-    first: dict[WorkerKind, list] = {k: [] for k in KINDS}
-    openers: dict[tuple[WorkerKind, int], list] = {}
-    joiners: dict[tuple[WorkerKind, int], list] = {}
-    # (kind, epoch boundary) -> orders still assigned and not delivered there
-    held: dict[tuple[WorkerKind, int], list] = {}
-    # (kind, node) -> [(arrival, later-trip order served, follower)] for the same-node rule
-    at_node: dict[tuple[WorkerKind, int], list] = {}
-    # earlier epochs a joined trip can have opened in (F5: s_j > a_o - G; >= when an order sits on the drop-off)
-    drops = set(wh.layout.dropoffs)
-    at_drop = any(o.node in drops for _, o in orders)
-    lookback = math.floor(G / L + 1e-9) if at_drop else max(0, math.ceil(G / L - 1e-9) - 1)
-    served_terms = []
-    unreachable = 0
-    for e, o in orders:
-        window = o.deadline - e * L
-        lo, hi = max(0.0, o.arrival - G), o.deadline
-        slots = [t for t in range(n_slots) if t * L < hi - 1e-9 and (t + 1) * L > lo + 1e-9]
-        terms = []
-        for k in KINDS:
-            hk, rk = float(h[k][o.node]), float(r[k][o.node])
-            if count[k] == 0 or (o.human_only and k is WorkerKind.AGV) or hk > window + 1e-9:
-                continue
-            f = solver.NumVar(0.0, 1.0, "")  # in a worker's first trip
-            z = solver.NumVar(0.0, 1.0, "")  # joins a later trip opened at an earlier epoch
-            x = solver.NumVar(0.0, 1.0 if rk <= window + 1e-9 else 0.0, "")  # opens a later trip
-            phi = solver.NumVar(0.0, 1.0, "")  # of x + z: a later trip already visits its node for another order
-            solver.Add(phi <= x + z)
-            terms += [x, f, z]
-            first[k].append(f)
-            openers.setdefault((k, e), []).append(x)
-            joiners.setdefault((k, e), []).append(z)
-            at_node.setdefault((k, o.node), []).append((o.arrival, x + z, phi))
-            for j in range(n_epochs - e):
-                still = [v for v, res in ((x, rk), (f, hk), (z, hk)) if j == 0 or res > j * L + 1e-9]
-                if not still:
-                    break
-                held.setdefault((k, e + j), []).extend(still)
-            need = pi[k][o.node] * (x + z - phi) + hk * f / cap[k]
-            ys = [solver.NumVar(0.0, inf, "") for _ in slots]
-            for t, y in zip(slots, ys, strict=True):
-                slot_load[k][t].append(y)
-            if ys:
-                solver.Add(solver.Sum(ys) == need)
-            else:  # no slot meets the window (cannot happen for a positive window): serve nothing
-                solver.Add(x + f + z == 0)
-        if not terms:
-            unreachable += 1
+    cover = [solver.Constraint(-inf, 1.0) for _ in orders]
+    objective = solver.Objective()
+    served = np.zeros(seen, dtype=bool)
+    chargers = set(wh.layout.chargers)
+    drop_charges = any(d in chargers for d in wh.layout.dropoffs)
+    pools: list[tuple[_Pool, dict[tuple[str, int], pywraplp.Constraint], int]] = []
+    for kind in KINDS:
+        if count[kind] == 0:
             continue
-        solver.Add(solver.Sum(terms) <= 1.0)
-        served_terms.extend(terms)
-    for k in KINDS:
-        if first[k]:
-            solver.Add(solver.Sum(first[k]) <= count[k] * cap[k])
-    for (k, _e), vs in held.items():
-        solver.Add(solver.Sum(vs) <= count[k] * cap[k])
-    for k in KINDS:  # every joiner joins a trip opened <= lookback epochs before; a trip takes <= c - 1 joiners
-        budget: dict[int, list] = {}
-        for e in range(n_epochs):
-            zs = joiners.get((k, e))
-            if not zs:
-                continue
-            links = []
-            for e2 in range(max(0, e - lookback), e):
-                if openers.get((k, e2)):
-                    u = solver.NumVar(0.0, inf, "")
-                    links.append(u)
-                    budget.setdefault(e2, []).append(u)
-            solver.Add(solver.Sum(zs) <= solver.Sum(links) if links else solver.Sum(zs) == 0)
-        for e2, us in budget.items():
-            solver.Add(solver.Sum(us) <= (cap[k] - 1) * solver.Sum(openers[(k, e2)]))
-    for entries in at_node.values():  # a follower's node is visited for a leader of its own trip
-        for i, (a, _served, phi) in enumerate(entries):
-            leaders = [sv - ph for j, (a2, sv, ph) in enumerate(entries) if j != i and abs(a2 - a) <= G + 1e-9]
-            solver.Add(phi <= solver.Sum(leaders) if leaders else phi == 0)
-    agvs = [w for w in fleet if w.kind is WorkerKind.AGV]
-    b_prev: float | pywraplp.Variable = float(sum(min(100.0, w.battery) for w in agvs))
-    for k in KINDS:
-        if count[k] == 0:
-            continue
-        for t in range(n_slots):
-            load = solver.Sum(slot_load[k][t]) if slot_load[k][t] else 0.0
-            if k is WorkerKind.AGV:
-                c = solver.NumVar(0.0, count[k] * L, f"c{t}")
-                b = solver.NumVar(0.0, 100.0 * count[k], f"b{t}")
-                solver.Add(b <= b_prev - sc.battery_drain * L * count[k] + (sc.battery_drain + sc.charge_rate) * c)
+        rows = np.flatnonzero(~human_only) if kind is WorkerKind.AGV else np.arange(seen)
+        cols, m = _kind_columns(wh, kind, ep[rows], nodes[rows], deadline[rows], cap[kind])
+        pool = _pool(cols, rows, cap[kind])
+        served[pool.members[pool.members >= 0]] = True
+        n_b = max(int((pool.epoch + pool.occ).max()) if pool.size.size else 0, n_epochs) + 1
+        names = ["D", *[f"F{i}" for i in range(1, m + 1)], "A"]
+        # flow rows: (state, boundary): inflow - outflow == 0 (boundary 0 of A: N_k tokens flow in)
+        flow = {(s, t): solver.Constraint(0.0, 0.0) for s in names for t in range(n_b)}
+        flow[("A", 0)].SetBounds(-float(count[kind]), -float(count[kind]))
+
+        def arc(frm: str, to: str, t: int, flow: dict = flow) -> pywraplp.Variable:
+            v = solver.NumVar(0.0, inf, "")
+            flow[(frm, t)].SetCoefficient(v, -1.0)
+            if (to, t + 1) in flow:
+                flow[(to, t + 1)].SetCoefficient(v, 1.0)
+            return v
+
+        charge_terms: list[list[tuple[pywraplp.Variable, float]]] = [[] for _ in range(n_b)]
+        is_agv = kind is WorkerKind.AGV
+        c_min = float(wh.to_charger_minutes[WorkerKind.AGV][list(wh.layout.dropoffs)].min()) if is_agv else 0.0
+        for t in range(n_b):  # the arcs of the last boundary lead nowhere: the tokens end there
+            hold = arc("D", "D", t)
+            if is_agv and drop_charges:
+                charge_terms[t].append((hold, L))
+            a_hold = arc("A", "A", t)
+            if is_agv:
+                charge_terms[t].append((a_hold, L))
+            for to in ("D", *([f"F{m}"] if m else [])):
+                v = solver.NumVar(0.0, inf, "")  # an initial worker counted as standing there (a relaxation)
+                flow[("A", t)].SetCoefficient(v, -1.0)
+                flow[(to, t)].SetCoefficient(v, 1.0)
+            if m:
+                go = arc("D", "F1", t)  # a charge mission leaves the drop-off
+                charge_terms[t].append((go, min(L, max(0.0, L - c_min))))
+                for lvl in range(1, m + 1):
+                    v = arc(f"F{lvl}", f"F{min(lvl + 1, m)}", t)
+                    charge_terms[t].append((v, min(L, max(0.0, (lvl + 1) * L - c_min))))
+        if is_agv:
+            n_a = count[kind]
+            b_prev: float | pywraplp.Variable = float(sum(min(100.0, w.battery) for w in fleet if w.kind is kind))
+            for t in range(n_b):
+                cm = solver.NumVar(0.0, n_a * L, "")
+                ct = solver.Constraint(-inf, 0.0)  # charging minutes only where an AGV can charge
+                ct.SetCoefficient(cm, 1.0)
+                for v, w in charge_terms[t]:
+                    if w > 0:
+                        ct.SetCoefficient(v, -w)
+                b = solver.NumVar(0.0, 100.0 * n_a, "")
+                # b <= b_prev - drain * L * N + (drain + rate) * cm
+                bt = solver.Constraint(-inf, -sc.battery_drain * L * n_a)
+                bt.SetCoefficient(b, 1.0)
+                bt.SetCoefficient(cm, -(sc.battery_drain + sc.charge_rate))
+                if isinstance(b_prev, float):
+                    bt.SetBounds(-inf, b_prev - sc.battery_drain * L * n_a)
+                else:
+                    bt.SetCoefficient(b_prev, -1.0)
                 b_prev = b
-                solver.Add(load + c <= count[k] * L)
-            elif slot_load[k][t]:
-                solver.Add(load <= count[k] * L)
-    solver.Maximize(solver.Sum(served_terms) if served_terms else 0.0)
-    status = solver.Solve()
-    if status != pywraplp.Solver.OPTIMAL:
-        raise RuntimeError(f"day {day}: the bound LP did not solve to optimality (status {status})")
-    lp = float(solver.Objective().Value()) if served_terms else 0.0
-    return DayBound(day, seen, int(math.floor(lp + 1e-6)), lp, unreachable, time.perf_counter() - t0)
+        pools.append((pool, flow, n_b))
+
+    def add(pool: _Pool, flow: dict, n_b: int, idx: np.ndarray) -> None:
+        for j in idx.tolist():
+            v = solver.NumVar(0.0, inf, "")
+            objective.SetCoefficient(v, float(pool.size[j]))
+            for g in pool.members[j, : pool.size[j]].tolist():
+                cover[g].SetCoefficient(v, 1.0)
+            e0 = int(pool.epoch[j])
+            flow[(pool.state[pool.state_of[j]], e0)].SetCoefficient(v, -1.0)
+            back = e0 + int(pool.occ[j])
+            if back < n_b:
+                flow[("D", back)].SetCoefficient(v, 1.0)
+
+    # column generation: singles first, then every trip whose reduced cost is positive, until none is
+    used = []
+    for pool, flow, n_b in pools:
+        take = pool.size == 1
+        add(pool, flow, n_b, np.flatnonzero(take))
+        used.append(take)
+    objective.SetMaximization()
+    n_cols = 0
+    rounds = 0
+    while True:
+        status = solver.Solve()
+        rounds += 1
+        if status != pywraplp.Solver.OPTIMAL:
+            raise RuntimeError(f"day {day}: the bound LP did not solve to optimality (status {status})")
+        pi = np.array([c.dual_value() for c in cover] + [0.0])  # index -1 (padding) reads 0
+        picks = []
+        for (pool, flow, n_b), take in zip(pools, used, strict=True):
+            if not take.size:
+                picks.append(np.zeros(0, dtype=np.int64))
+                continue
+            phi = {s: np.array([flow[(s, t)].dual_value() for t in range(n_b)] + [0.0]) for s in {s for s, _ in flow}}
+            back = np.minimum(pool.epoch + pool.occ, n_b)
+            phi_start = np.zeros(pool.size.size)
+            for i, s in enumerate(pool.state):
+                sel = pool.state_of == i
+                phi_start[sel] = phi[s][pool.epoch[sel]]
+            rc = pool.size - pi[pool.members].sum(axis=1) + phi_start - phi["D"][back]
+            rc[take] = -np.inf
+            cand = np.flatnonzero(rc > tolerance)
+            if cand.size > batch:
+                cand = cand[np.argsort(-rc[cand], kind="stable")[:batch]]
+            picks.append(cand)
+        added = 0
+        for (pool, flow, n_b), take, cand in zip(pools, used, picks, strict=True):
+            add(pool, flow, n_b, cand)
+            take[cand] = True
+            added += cand.size
+        if not added:
+            break
+    n_cols = int(sum(int(t.sum()) for t in used))
+    lp = float(objective.Value())
+    return DayBound(day, seen, int(math.floor(lp + 1e-6)), lp, int((~served).sum()), time.perf_counter() - t0, n_cols)

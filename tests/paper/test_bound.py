@@ -15,7 +15,8 @@ from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState
 from app.policies.registry import make_policy
 from sim_client.arrivals import OrderGenerator
-from sim_client.bound import day_bound, idle_nodes, trip_shares
+from sim_client.bound import day_bound, idle_nodes
+from sim_client.bound_shares import share_bound, trip_shares
 from sim_client.fleet import generate_fleet
 from sim_client.simulator import simulate_day
 
