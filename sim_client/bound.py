@@ -1,4 +1,117 @@
-"""DOCSTRING PLACEHOLDER (written below once the model is settled)."""
+"""An upper bound on the orders any policy can fill on a day whose arrivals are all known.
+
+:func:`day_bound` solves a linear relaxation of the whole day in which each worker's day is
+a sequence of *trips* (the orders it delivers at one drop-off), each trip a column: a set of
+at most ``c_k`` orders with the fewest whole epochs a worker of kind ``k`` needs for it,
+packed by a flow of workers over the decision epochs, with the AGVs' charging and battery.
+The LP optimum, rounded down, is the bound: no policy, however clairvoyant, fills more
+orders on that day under the project's floor dynamics (:mod:`app.domain.dynamics`,
+:mod:`app.domain.feasibility`). The LP is solved exactly by column generation (GLOP);
+a generated baseline day takes a few seconds. The looser relaxation it replaces (per-order
+trip shares, ``lp-v2``) is :mod:`sim_client.bound_shares`.
+
+Notation: epoch ``e`` starts at minute ``e L``; order ``o`` is offered at epoch ``e_o`` at
+pick-up node ``n_o`` with deadline ``D_o``. Kind ``k`` (humans, AGVs) has ``N_k`` workers of
+capacity ``c_k``, travel minutes ``T_k`` (shortest paths) and ``h_k(u)`` = minutes from
+``u`` to the drop-off nearest to it. For a start vector ``st`` (minutes to each node) and a
+set ``S``, ``tour(st, S)`` = the shortest walk from the start through every node of ``S`` and
+on to the drop-off: ``min over orders of S's nodes of st[first] + T_k legs + h_k[last]``.
+
+Facts of the dynamics the bound rests on (each is how the simulator works):
+
+F1. An order is offered only at its own epoch and is filled only if it is assigned then, to
+    one worker, for good (:func:`sim_client.simulator.simulate_day`; unassigned orders are
+    lost). A batch is accepted only if it fits the worker's free capacity, holds no human-only
+    order for an AGV and its route (every pending pick-up, then the drop-off) meets every
+    deadline of the orders pending and on board, and, with the day-end rule, ends before the
+    horizon + 1 (:func:`~app.policies.base.validate_decision` re-plans every batch with
+    :func:`~app.domain.feasibility.plan_route`). The worker then follows that route
+    (:func:`~app.domain.dynamics.walk`; picking every order waiting at a node only shortens
+    it), so every order assigned is delivered by its deadline: the orders filled are the
+    orders assigned.
+F2. A worker drops off only when nothing is left to pick, and then drops everything on board
+    (:func:`~app.domain.dynamics.walk`). So cut a worker's day at its drop-offs into trips:
+    trip ``j`` delivers the set ``S_j`` of the orders assigned to it from its first
+    assignment at minute ``s_j`` to its drop-off at ``T_j``. All of ``S_j`` is on the worker
+    before ``T_j``, so ``|S_j| <= c_k``; ``s_j`` is the epoch of ``S_j``'s earliest order
+    (``e_j``); every later order of ``S_j`` is assigned at its own epoch, before ``T_j``.
+F3. One action per worker and epoch, and a new trip starts only when the worker is idle
+    (its first assignment after a drop-off): ``s_{j+1} >= max(s_j + L, ceil(T_j / L) L)``, so
+    trip ``j`` keeps its worker from every other trip for ``occ_j = max(1, ceil((T_j - s_j) / L))``
+    whole epochs from ``e_j`` on.
+F4. Workers move only as their plans say (:func:`~app.domain.dynamics.apply_action`): an idle
+    worker that holds stays where it stands; the only other idle action is an AGV's charge
+    mission, which takes it along the next-hop path to its nearest charger
+    (:meth:`~app.domain.warehouse.Warehouse.charger_for`) and charges it there. After a drop-off
+    a human stands on that drop-off until its next trip; an AGV stands on it, or on a node of
+    ``Q`` (:func:`idle_nodes`: drop-offs and every node a charge mission can reach from one), or
+    on an edge towards such a node ``p``, having travelled at least ``back(p) = min_d T[d, p]``
+    minutes minus what is left of the edge since its last drop-off, all of it on charge
+    missions that began at decision epochs; nothing but a trip takes it back to a drop-off.
+    Before its first trip a worker stands where the day found it (or, an AGV, where charge
+    missions took it).
+F5. During trip ``j`` the worker walks from its start through every node of ``S_j`` to a
+    drop-off, so ``T_j - s_j >= tour(st, S_j)`` for its start; and after each later epoch
+    ``e'`` of the trip it still walks from where it is through the nodes of the orders
+    assigned at or after ``e'`` to a drop-off: ``T_j - s_j >= (e' - e_j) L + tour(0, those)``.
+    A worker that starts on a drop-off follows the shortest route of its first batch
+    (:func:`~app.domain.feasibility.plan_route`) and, unless an order joins first, drops off
+    after at most ``tour(longest, opening orders)`` minutes (``longest[u]`` = the most minutes
+    from a drop-off to ``u``): a later order joins only before then.
+F6. An AGV's battery falls by ``drain`` %/min except while charging, when it gains
+    ``rate - drain`` net per minute (capped at 100). It charges only on a charge mission
+    standing on a charger: never during a trip, never between a drop-off and the next epoch,
+    and not in the first ``c_min`` minutes of a mission (``c_min`` = the fewest minutes from a
+    drop-off to a charger) unless a drop-off is a charger. The battery rule
+    (:mod:`app.domain.feasibility`) keeps every battery at or above 0.
+
+The relaxation, per kind ``k``: a flow of ``N_k`` tokens (workers) over the epoch boundaries
+``t = 0, 1, ...`` (one slot = one epoch). A token is idle in state ``D`` (on a drop-off),
+``F1 .. Fm`` (an AGV idle off the drop-offs for 1, .., ``m`` or more slots since it left one,
+``m = ceil(max back / L)``) or ``A`` (before its first trip; all ``N_k`` tokens start there),
+or busy in a trip. A trip column (a set ``S`` of ``<= c_k`` orders the kind may take, whose
+epochs lie within ``ceil(G / L)`` of the first's, ``G`` = the longest window) takes a token
+from state ``sigma`` at boundary ``e = min e_o`` and gives it back in ``D`` at ``e + occ``, where
+``occ = max(1, ceil(dur / L))`` and ``dur = max(tour(st_sigma, S), max over later epochs e' of
+(e' - e) L + tour(0, orders from e' on))`` (F3, F5); it exists only if ``e L + dur`` meets every
+deadline of ``S`` (and the day's end with that rule), and, from ``D``, if the opening orders'
+route can still run at the first join (F5). Start vectors (F4): ``D``: from the nearest drop-off;
+``Fl``: ``min over p in Q of max(0, back(p) - l L) + T[p, u]`` (an AGV that has travelled at most
+``l L`` minutes); ``A``: 0 (anywhere). Idle arcs per slot: ``D -> D``, ``D -> F1`` (a charge
+mission leaves), ``Fl -> F(l+1)``, ``Fm -> Fm``, ``A -> A``, and, as relaxations, ``A -> D`` and
+``A -> Fm`` at any boundary. Each order is covered at most once. AGV charging minutes per slot
+are at most ``L`` per token on ``Fm -> Fm`` or ``A -> A`` (or ``D -> D`` where a drop-off is a
+charger), ``max(0, (l + 1) L - c_min)`` (at most ``L``) per token on ``Fl -> F(l+1)`` and
+``max(0, L - c_min)`` per token leaving ``D`` (F6); the fleet's summed battery follows
+``b_t <= b_{t-1} - drain L N_A + (drain + rate) C_t``, ``0 <= b_t <= 100 N_A``, from the fleet's
+starting batteries. The objective is the orders of all trips.
+
+Why it bounds every policy: take any day the simulator can play. By F2-F5 every trip of every
+worker is a column (its set, its start state and epoch; its true duration is at least ``dur``,
+so it is back in ``D`` no later than the column says, F3), one token per worker follows its
+trips and idle spells through the states (an AGV counted in ``Fl`` has travelled at most
+``l L`` minutes since its drop-off; the charging it does fits the arc caps, F6), each order in
+at most one trip (F1), and the orders of the trips are the orders filled (F1): a feasible LP
+point whose objective is that day's orders filled. So the LP optimum, and its floor, bound them.
+Column generation starts from the one-order trips and adds every trip whose reduced cost
+exceeds ``1e-7`` until none does; the optimum over every column is then below
+``lp + 1e-7 * seen`` (a solution has at most ``seen`` trips), which the rounding allows for.
+
+What it leaves out (its slack): the LP is fractional (half trips, half tokens); an AGV off the
+drop-offs starts from the best node it could have reached, and a charge visit costs no more
+than its first slot; the battery is summed over the fleet; a later join is checked only
+against the remaining tour (and, from a drop-off, against the first join); first trips start
+anywhere. It catches what the old per-order shares missed: tours of two or three orders cost
+their full length, every trip is rounded up to whole epochs, workers wait on the drop-off for
+the next epoch, and each worker does one trip at a time. Tests: tests/paper/test_bound.py
+(exhaustive optima on tiny days, every policy on real days, the old bound).
+
+Both semantics presets of :mod:`app.domain.semantics` keep F1-F6 (the ``authors`` rules pick
+every order waiting at a node, continue onto the next edge of a path at an epoch's end and
+count nothing dropped off after the day: none moves an idle worker, and the day-end rule is a
+column filter). Rules with repositioning moves (idle workers sent elsewhere) would break F4.
+Capacities above :data:`MAX_CAPACITY` (3) are refused: their columns are not enumerated.
+"""
 
 from __future__ import annotations
 
@@ -18,6 +131,8 @@ KINDS = (WorkerKind.HUMAN, WorkerKind.AGV)
 #: the largest capacity whose trips are enumerated as columns (sets of up to this many orders)
 MAX_CAPACITY = 3
 _TOL = 1e-9
+#: column generation stops when no trip left out has a reduced cost above this
+_RC_TOL = 1e-7
 
 
 @dataclass(frozen=True)
@@ -253,11 +368,15 @@ def day_bound(
     fleet: Sequence[Worker],
     *,
     day: int = 0,
-    tolerance: float = 1e-7,
-    solver_name: str = "CLP",
+    generate: bool = True,
     batch: int = 50000,
 ) -> DayBound:
-    """Upper bound on the orders any policy fills on this day (see the module docstring)."""
+    """Upper bound on the orders any policy fills on this day (see the module docstring).
+
+    ``generate``: price the multi-order trips in by column generation (the default; the LP
+    optimum is the same as with every column from the start, ``generate=False``, only
+    faster); ``batch``: the most columns added per kind and round.
+    """
     t0 = time.perf_counter()
     sc = wh.scenario
     L = float(sc.epoch_minutes)
@@ -275,8 +394,7 @@ def day_bound(
     deadline = np.array([o.deadline for _, o in orders], dtype=np.float64)
     human_only = np.array([o.human_only for _, o in orders], dtype=bool)
 
-    solver = pywraplp.Solver.CreateSolver(solver_name)
-    solver.SuppressOutput()
+    solver = pywraplp.Solver.CreateSolver("GLOP")
     inf = solver.infinity()
     cover = [solver.Constraint(-inf, 1.0) for _ in orders]
     objective = solver.Objective()
@@ -361,15 +479,12 @@ def day_bound(
     # column generation: singles first, then every trip whose reduced cost is positive, until none is
     used = []
     for pool, flow, n_b in pools:
-        take = pool.size == 1
+        take = pool.size == 1 if generate else np.ones(pool.size.size, dtype=bool)
         add(pool, flow, n_b, np.flatnonzero(take))
         used.append(take)
     objective.SetMaximization()
-    n_cols = 0
-    rounds = 0
     while True:
         status = solver.Solve()
-        rounds += 1
         if status != pywraplp.Solver.OPTIMAL:
             raise RuntimeError(f"day {day}: the bound LP did not solve to optimality (status {status})")
         pi = np.array([c.dual_value() for c in cover] + [0.0])  # index -1 (padding) reads 0
@@ -386,7 +501,7 @@ def day_bound(
                 phi_start[sel] = phi[s][pool.epoch[sel]]
             rc = pool.size - pi[pool.members].sum(axis=1) + phi_start - phi["D"][back]
             rc[take] = -np.inf
-            cand = np.flatnonzero(rc > tolerance)
+            cand = np.flatnonzero(rc > _RC_TOL)
             if cand.size > batch:
                 cand = cand[np.argsort(-rc[cand], kind="stable")[:batch]]
             picks.append(cand)
@@ -399,4 +514,7 @@ def day_bound(
             break
     n_cols = int(sum(int(t.sum()) for t in used))
     lp = float(objective.Value())
-    return DayBound(day, seen, int(math.floor(lp + 1e-6)), lp, int((~served).sum()), time.perf_counter() - t0, n_cols)
+    # no column left out has a reduced cost above _RC_TOL, and the trips of a solution number at most
+    # the orders seen (each covers one at least): the LP over every column is below lp + _RC_TOL * seen
+    bound = int(math.floor(lp + _RC_TOL * seen + 1e-6))
+    return DayBound(day, seen, bound, lp, int((~served).sum()), time.perf_counter() - t0, n_cols)

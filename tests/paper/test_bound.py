@@ -193,3 +193,96 @@ def test_bound_holds_for_the_benchmark_policies_on_a_generated_day() -> None:
     b = day_bound(wh, epochs, fleet, day=3)
     res = simulate_day(wh, make_policy("hf-20"), epochs, fleet, day=3)
     assert res.filled <= b.bound <= b.seen == res.seen
+
+
+def _random_day2(seed: int) -> tuple[Warehouse, list[list[Order]], list[Worker]]:
+    """3 short epochs, a human of capacity 1-3 and an AGV that must charge (slow, fast-draining, low battery)."""
+    rng = np.random.default_rng(100 + seed)
+    delay = float(rng.choice([5.0, 7.5]))
+    cap_h = int(rng.integers(1, 4))
+    wh = _wh(
+        3,
+        humans=1,
+        agvs=1,
+        max_delay=delay,
+        human_capacity=cap_h,
+        agv_edge_minutes=float(rng.choice([0.5, 1.0])),
+        battery_drain=4.0,
+        charge_rate=20.0,
+    )
+    shelves = list(LAYOUT.shelf_nodes)
+    epochs = [_orders(e, [int(x) for x in rng.choice(shelves, size=int(rng.integers(2, 4)))], delay) for e in range(3)]
+    fleet = [
+        Worker("h0", WorkerKind.HUMAN, cap_h, int(rng.choice(shelves))),
+        Worker("a0", WorkerKind.AGV, 2, int(rng.choice(shelves)), battery=float(rng.integers(15, 40))),
+    ]
+    return wh, epochs, fleet
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bound_is_at_least_the_exhaustive_optimum_when_charging_and_triples_matter(seed: int) -> None:
+    """On tiny days where the AGV must charge and the human may carry three orders, no valid play fills more than the bound."""
+    wh, epochs, fleet = _random_day2(seed)
+    opt = best_fill(wh, epochs, fleet)
+    b = day_bound(wh, epochs, fleet)
+    assert opt <= b.bound <= b.seen
+
+
+def test_bound_counts_whole_epochs_per_trip() -> None:
+    """A human busy for two epochs with a far order cannot take the next epoch's: the bound says so, the share LP does not."""
+    wh = _wh(3, humans=1, agvs=0, human_capacity=1, human_edge_minutes=1.0)
+    # node 4 is 1 hop from the drop-off; node 11 (row 2, col 3) 5 hops: a 10-minute trip; node 7 4 hops
+    epochs = [_orders(0, [4], 15.0), _orders(1, [11], 15.0), _orders(2, [7], 15.0)]
+    fleet = [Worker("h0", WorkerKind.HUMAN, 1, 0)]
+    b = day_bound(wh, epochs, fleet)
+    assert best_fill(wh, epochs, fleet) == b.bound == 2
+    assert share_bound(wh, epochs, fleet).bound == 3
+
+
+def test_bound_refuses_capacities_it_does_not_enumerate() -> None:
+    """A capacity above 3 is refused with a message naming it, not bounded wrongly."""
+    wh = _wh(1, humans=1, agvs=0, human_capacity=4)
+    with pytest.raises(ValueError, match="capacity 4"):
+        day_bound(wh, [_orders(0, [4], 15.0)], [Worker("h0", WorkerKind.HUMAN, 4, 0)])
+
+
+def _peak(name: str, day: int, start: int = 170, n: int = 36) -> tuple[Warehouse, list[list[Order]], list[Worker]]:
+    """``n`` epochs of a generated day from epoch ``start`` on (its busiest hours), moved to minute 0."""
+    sc = PRESETS[name]
+    wh = Warehouse.from_scenario(sc)
+    shift = start * sc.epoch_minutes
+    days = OrderGenerator(sc, 0).day(day)[start : start + n]
+    epochs = [[Order(o.id, o.node, o.arrival - shift, o.deadline - shift, o.human_only) for o in e] for e in days]
+    return wh, epochs, generate_fleet(wh, 0, day)
+
+
+def test_column_generation_reaches_the_lp_over_every_trip() -> None:
+    """At the baseline's peak, pricing trips in gives the LP optimum of the model that holds every trip from the start."""
+    wh, epochs, fleet = _peak("baseline", 1, n=24)
+    gen = day_bound(wh, epochs, fleet, batch=300)
+    full = day_bound(wh, epochs, fleet, generate=False)
+    assert gen.columns < full.columns
+    assert gen.lp == pytest.approx(full.lp, abs=1e-5)
+    assert gen.bound == full.bound
+
+
+def test_bound_holds_every_policy_at_the_peak_and_is_tighter_than_the_share_bound() -> None:
+    """Three peak hours of a baseline day: HF-20, Myopic-ILP and NeurADP fill at most the bound, which lies below the old one."""
+    wh, epochs, fleet = _peak("baseline", 2)
+    b = day_bound(wh, epochs, fleet)
+    old = share_bound(wh, epochs, fleet)
+    fills = {}
+    for name, kw in (("hf-20", {}), ("myopic-ilp", {"time_limit_s": 1.0}), ("neuradp", {"warehouse": wh})):
+        fills[name] = simulate_day(wh, make_policy(name, **kw), epochs, fleet).filled
+    assert max(fills.values()) <= b.bound < old.bound <= b.seen
+    again = day_bound(wh, epochs, fleet)
+    assert (again.bound, again.lp, again.columns) == (b.bound, b.lp, b.columns)
+
+
+@pytest.mark.parametrize("name", ["capacity-a2-h3", "speed-h0.5-a1"])
+def test_bound_holds_the_heuristic_on_peaks_of_sensitivity_rows(name: str) -> None:
+    """Three peak hours with humans of capacity 3 (triples) or slow AGVs (two idle levels): HF-20 fills at most the bound."""
+    wh, epochs, fleet = _peak(name, 0)
+    b = day_bound(wh, epochs, fleet)
+    res = simulate_day(wh, make_policy("hf-20"), epochs, fleet)
+    assert res.filled <= b.bound <= b.seen
