@@ -44,7 +44,7 @@ from sim_client.progress import day_progress
 REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "models"
 BOUND = "bound"
-BOUND_VERSION = "lp-v2"
+BOUND_VERSION = "trips-v1"
 BEGIN = "<!-- paper:begin -->"
 END = "<!-- paper:end -->"
 
@@ -243,6 +243,7 @@ def run_task(
             "mean_agv_battery": None,
             "bound_lp": b.lp,
             "unreachable": b.unreachable,
+            "bound_columns": b.columns,
             "wall_s": b.solve_s,
         }
     pol = _policy(task.policy, sc, Path(model) if model else None, time_limit_s)
@@ -533,7 +534,7 @@ def cost_table(res: PaperResult) -> list[str]:
     lines = [
         "### Cost per scenario-day",
         "",
-        "Wall seconds of one simulated day (or one bound LP), as each day recorded it in its own process; "
+        "Wall seconds of one simulated day (or one day's bound), as each day recorded it in its own process; "
         "the sum over policies is one scenario-day of this command with `--jobs 1`.",
         "",
         "| policy | days | mean s | max s |",
@@ -571,7 +572,8 @@ def render(res: PaperResult, figures: Sequence[Path], command: str, code: str | 
         "Orders filled = delivered by their deadline. \"% incr. vs Myopic-ILP\" = (policy − Myopic-ILP) / orders seen × 100, "
         f"the paper's definition (its figures use its {PAPER_SEEN:,.2f} orders seen). \"Gap to bound\" = "
         "(upper bound − filled) / upper bound × 100, with the upper bound of `sim_client/bound.py` (an LP relaxation of "
-        "each day with every arrival known: no policy can fill more; see that module for why it is valid and what it leaves out). "
+        "each day with every arrival known, whose columns are workers' trips rounded up to whole epochs: no policy can fill more; "
+        "see that module for why it is valid and what it leaves out). "
         "NeurADP runs only where `models/neuradp-<scenario>.pt` exists; elsewhere its cells say \"no model\". "
         "The paper publishes delivery time and AGV battery for the baseline only.",
         "",
