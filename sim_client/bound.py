@@ -369,7 +369,7 @@ def day_bound(
     *,
     day: int = 0,
     generate: bool = True,
-    batch: int = 50000,
+    batch: int = 3000,
 ) -> DayBound:
     """Upper bound on the orders any policy fills on this day (see the module docstring).
 

@@ -247,8 +247,12 @@ def test_bound_refuses_capacities_it_does_not_enumerate() -> None:
 
 
 def _peak(name: str, day: int, start: int = 170, n: int = 36) -> tuple[Warehouse, list[list[Order]], list[Worker]]:
-    """``n`` epochs of a generated day from epoch ``start`` on (its busiest hours), moved to minute 0."""
-    sc = PRESETS[name]
+    """``n`` epochs of a generated day from epoch ``start`` on (its busiest hours), moved to minute 0.
+
+    ``name``: a preset, or ``<preset>@authors`` for it under the authors' semantics.
+    """
+    preset, _, semantics = name.partition("@")
+    sc = PRESETS[preset] if not semantics else PRESETS[preset].replace(semantics=semantics)
     wh = Warehouse.from_scenario(sc)
     shift = start * sc.epoch_minutes
     days = OrderGenerator(sc, 0).day(day)[start : start + n]
@@ -279,9 +283,9 @@ def test_bound_holds_every_policy_at_the_peak_and_is_tighter_than_the_share_boun
     assert (again.bound, again.lp, again.columns) == (b.bound, b.lp, b.columns)
 
 
-@pytest.mark.parametrize("name", ["capacity-a2-h3", "speed-h0.5-a1"])
+@pytest.mark.parametrize("name", ["capacity-a2-h3", "speed-h0.5-a1", "baseline@authors"])
 def test_bound_holds_the_heuristic_on_peaks_of_sensitivity_rows(name: str) -> None:
-    """Three peak hours with humans of capacity 3 (triples) or slow AGVs (two idle levels): HF-20 fills at most the bound."""
+    """Three peak hours with humans of capacity 3 (triples), slow AGVs (two idle levels) or the authors' rules: HF-20 fills at most the bound."""
     wh, epochs, fleet = _peak(name, 0)
     b = day_bound(wh, epochs, fleet)
     res = simulate_day(wh, make_policy("hf-20"), epochs, fleet)
