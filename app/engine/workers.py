@@ -124,6 +124,8 @@ def _init(settings: Any, nice: int, service: int) -> None:
     global _PROVIDER
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     started = _started(service)
+    if started is None and os.path.exists(f"/proc/{os.getpid()}/stat"):
+        os._exit(0)  # the service died while this worker was starting (before it could be watched): nobody to serve
     if started is not None:  # Linux (/proc): watched; elsewhere the pool's own pipes end the worker with a clean shutdown
         threading.Thread(target=_orphan_watch, args=(service, started), name="orphan-watch", daemon=True).start()
     if nice:

@@ -166,6 +166,33 @@ def test_workers_exit_when_the_service_is_killed(tmp_path: Path) -> None:
         srv.stop()
 
 
+def _start_worker_then_wait(service: int) -> None:
+    """A decision worker's start for ``service``, then waiting for work as a pool worker would."""
+    from app.engine import workers
+
+    workers._init(Settings(api_key=API_KEY), 0, service)
+    time.sleep(60)
+
+
+def test_a_worker_starting_after_the_service_died_exits_at_once() -> None:
+    """A worker whose service is already gone when it starts (killed during start-up, before any watch) exits instead of lingering."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    gone = ctx.Process(target=time.sleep, args=(0,))
+    gone.start()
+    gone.join()
+    assert gone.pid is not None and not alive(gone.pid)
+    child = ctx.Process(target=_start_worker_then_wait, args=(gone.pid,))
+    child.start()
+    try:
+        child.join(timeout=20)
+        assert child.exitcode == 0, "the worker did not exit on its own"
+    finally:
+        child.kill()
+        child.join()
+
+
 def _engine(policy: str = "myopic-ilp") -> WarehouseEngine:
     cfg = build_config(warehouse_body(policy=policy))
     return WarehouseEngine(cfg, PolicyBox(make_policy(policy)))
