@@ -199,7 +199,7 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
     if problems and not allow_mismatch:
         raise ValueError(
             f"NeurADP model {where} was trained for another setting: {'; '.join(problems)}. "
-            "Train a model for this scenario or pass allow_mismatch=True to use it anyway."
+            "Train a model for this warehouse (sim_client train --scenario ..., docs/training.md)."
         )
 
 
