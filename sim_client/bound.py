@@ -43,21 +43,21 @@ F4. Workers move only as their plans say (:func:`~app.domain.dynamics.apply_acti
     worker that holds stays where it stands; the only other idle action is an AGV's charge
     mission, which takes it along the next-hop path to its nearest charger
     (:meth:`~app.domain.warehouse.Warehouse.charger_for`) and charges it there. After a drop-off
-    a human stands on that drop-off until its next trip; an AGV stands on it, or on a node of
-    ``Q`` (:func:`idle_nodes`: drop-offs and every node a charge mission can reach from one), or
-    on an edge towards such a node ``p``, having travelled at least ``back(p) = min_d T[d, p]``
-    minutes minus what is left of the edge since its last drop-off, all of it on charge
-    missions that began at decision epochs; nothing but a trip takes it back to a drop-off.
-    Before its first trip a worker stands where the day found it (or, an AGV, where charge
-    missions took it).
+    a human stands on that drop-off until its next trip. An AGV stands on it, or, once sent on
+    charge missions, is in one of the positions (node, next node, minutes left on the edge) that
+    epochs of hold and charge reach from a drop-off under the movement rules, no sooner than the
+    fewest epochs that takes (:func:`idle_positions` replays every such sequence with
+    :func:`~app.domain.dynamics.walk`); nothing but a trip takes it back to a drop-off. Before
+    its first trip a worker stands where the day found it (or, an AGV, where charge missions
+    took it).
 F5. During trip ``j`` the worker walks from its start through every node of ``S_j`` to a
     drop-off, so ``T_j - s_j >= tour(st, S_j)`` for its start; and after each later epoch
     ``e'`` of the trip it still walks from where it is through the nodes of the orders
     assigned at or after ``e'`` to a drop-off: ``T_j - s_j >= (e' - e_j) L + tour(0, those)``.
-    A worker that starts on a drop-off follows the shortest route of its first batch
-    (:func:`~app.domain.feasibility.plan_route`) and, unless an order joins first, drops off
-    after at most ``tour(longest, opening orders)`` minutes (``longest[u]`` = the most minutes
-    from a drop-off to ``u``): a later order joins only before then.
+    A worker that starts on a drop-off or an idle position follows the shortest route of its
+    first batch (:func:`~app.domain.feasibility.plan_route`) and, unless an order joins first,
+    drops off after at most ``tour(longest, opening orders)`` minutes (``longest[u]`` = the most
+    minutes from such a start to ``u``): a later order joins only before then.
 F6. An AGV's battery falls by ``drain`` %/min except while charging, when it gains
     ``rate - drain`` net per minute (capped at 100). It charges only on a charge mission
     standing on a charger: never during a trip, never between a drop-off and the next epoch,
@@ -68,16 +68,17 @@ F6. An AGV's battery falls by ``drain`` %/min except while charging, when it gai
 The relaxation, per kind ``k``: a flow of ``N_k`` tokens (workers) over the epoch boundaries
 ``t = 0, 1, ...`` (one slot = one epoch). A token is idle in state ``D`` (on a drop-off),
 ``F1 .. Fm`` (an AGV idle off the drop-offs for 1, .., ``m`` or more slots since it left one,
-``m = ceil(max back / L)``) or ``A`` (before its first trip; all ``N_k`` tokens start there),
+``m`` = the most epochs :func:`idle_positions` needs to reach a position) or ``A`` (before its first trip; all ``N_k`` tokens start there),
 or busy in a trip. A trip column (a set ``S`` of ``<= c_k`` orders the kind may take, whose
 epochs lie within ``ceil(G / L)`` of the first's, ``G`` = the longest window) takes a token
 from state ``sigma`` at boundary ``e = min e_o`` and gives it back in ``D`` at ``e + occ``, where
 ``occ = max(1, ceil(dur / L))`` and ``dur = max(tour(st_sigma, S), max over later epochs e' of
 (e' - e) L + tour(0, orders from e' on))`` (F3, F5); it exists only if ``e L + dur`` meets every
-deadline of ``S`` (and the day's end with that rule), and, from ``D``, if the opening orders'
-route can still run at the first join (F5). Start vectors (F4): ``D``: from the nearest drop-off;
-``Fl``: ``min over p in Q of max(0, back(p) - l L) + T[p, u]`` (an AGV that has travelled at most
-``l L`` minutes); ``A``: 0 (anywhere). Idle arcs per slot: ``D -> D``, ``D -> F1`` (a charge
+deadline of ``S`` (and the day's end with that rule), and, from ``D`` or ``Fl``, if the opening
+orders' route can still run at the first join (F5). Start vectors (F4): ``D``: from the nearest
+drop-off (``longest``: the farthest); ``Fl``: the least (``longest``: the most) over the positions
+reachable within ``l`` epochs of minutes left on the edge plus ``T`` from its end; ``A``: 0
+(anywhere). Idle arcs per slot: ``D -> D``, ``D -> F1`` (a charge
 mission leaves), ``Fl -> F(l+1)``, ``Fm -> Fm``, ``A -> A``, and, as relaxations, ``A -> D`` and
 ``A -> Fm`` at any boundary. Each order is covered at most once. AGV charging minutes per slot
 are at most ``L`` per token on ``Fm -> Fm`` or ``A -> A`` (or ``D -> D`` where a drop-off is a
@@ -89,8 +90,8 @@ starting batteries. The objective is the orders of all trips.
 Why it bounds every policy: take any day the simulator can play. By F2-F5 every trip of every
 worker is a column (its set, its start state and epoch; its true duration is at least ``dur``,
 so it is back in ``D`` no later than the column says, F3), one token per worker follows its
-trips and idle spells through the states (an AGV counted in ``Fl`` has travelled at most
-``l L`` minutes since its drop-off; the charging it does fits the arc caps, F6), each order in
+trips and idle spells through the states (an AGV counted in ``Fl`` stands on a position
+reachable within ``l`` epochs; the charging it does fits the arc caps, F6), each order in
 at most one trip (F1), and the orders of the trips are the orders filled (F1): a feasible LP
 point whose objective is that day's orders filled. So the LP optimum, and its floor, bound them.
 Column generation starts from the one-order trips and adds every trip whose reduced cost
@@ -98,8 +99,8 @@ exceeds ``1e-7`` until none does; the optimum over every column is then below
 ``lp + 1e-7 * seen`` (a solution has at most ``seen`` trips), which the rounding allows for.
 
 What it leaves out (its slack): the LP is fractional (half trips, half tokens); an AGV off the
-drop-offs starts from the best node it could have reached, and a charge visit costs no more
-than its first slot; the battery is summed over the fleet; a later join is checked only
+drop-offs starts from the best position it could have reached, and a charge visit costs no
+more than its first slot; the battery is summed over the fleet; a later join is checked only
 against the remaining tour (and, from a drop-off, against the first join); first trips start
 anywhere. It catches what the old per-order shares missed: tours of two or three orders cost
 their full length, every trip is rounded up to whole epochs, workers wait on the drop-off for
@@ -124,6 +125,7 @@ from itertools import permutations
 import numpy as np
 from ortools.linear_solver import pywraplp
 
+from app.domain.dynamics import walk
 from app.domain.model import Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 
@@ -161,24 +163,30 @@ class DayBound:
         }
 
 
-def idle_nodes(wh: Warehouse, kind: WorkerKind) -> list[int]:
-    """``Q_k``: where an idle worker of ``kind`` can stand after a drop-off (F5 of the module docstring)."""
-    drops = list(wh.layout.dropoffs)
-    if kind is WorkerKind.HUMAN or not wh.layout.chargers:
-        return drops
-    nh = wh.next_hop_list
-    out = set(drops)
-    todo = list(drops)
-    while todo:  # every node a charge mission can reach from a node already reachable
-        u = todo.pop()
-        target = wh.charger_for(u)
-        v = u
-        while v != target:
-            v = nh[v][target]
-            if v not in out:
-                out.add(v)
-                todo.append(v)
-    return sorted(out)
+def idle_positions(wh: Warehouse) -> dict[tuple[int, int, float], int]:
+    """Where an idle AGV can be at a decision epoch after a drop-off (F4 of the module docstring).
+
+    ``(node, next node, minutes to it)`` -> the fewest epochs after the drop-off it takes to get
+    there: every sequence of hold and charge actions from a drop-off, moved with the floor's own
+    movement rules (:func:`app.domain.dynamics.walk`), until no new position appears.
+    """
+    L = float(wh.scenario.epoch_minutes)
+    start = {(int(d), -1, 0.0): 0 for d in wh.layout.dropoffs}
+    out = dict(start)
+    frontier = list(start)
+    level = 0
+    while frontier:
+        level += 1
+        nxt = []
+        for node, nn, rem in frontier:
+            for charging in (False, True):
+                w = walk(wh, WorkerKind.AGV, node, nn, rem, [], False, charging, 100.0, L)
+                key = (int(w.node), int(w.next_node), round(float(w.to_next), 9))
+                if key not in out:
+                    out[key] = level
+                    nxt.append(key)
+        frontier = nxt
+    return out
 
 
 @dataclass(frozen=True)
@@ -204,17 +212,14 @@ def _starts(wh: Warehouse, kind: WorkerKind) -> tuple[list[_Start], int]:
     states = [_Start("D", d_start, T[drops, :].max(axis=0))]
     m = 0
     if kind is WorkerKind.AGV and wh.layout.chargers:
-        q = [p for p in idle_nodes(wh, kind) if p not in set(drops)]
-        if q:
-            L = float(wh.scenario.epoch_minutes)
-            back = d_start[q]  # minutes a charge mission travels from a drop-off to p, at least
-            m = max(1, math.ceil(float(back.max()) / L - _TOL))
-            for lvl in range(1, m + 1):
-                # an AGV idle off the drop-off for lvl slots has travelled at most lvl * L minutes: it stands on a
-                # node p with back[p] <= lvl * L, or is on an edge towards p, back[p] - lvl * L minutes short of it
-                lag = np.maximum(0.0, back - lvl * L)
-                st = np.minimum(d_start, (lag[:, None] + T[q, :]).min(axis=0))
-                states.append(_Start(f"F{lvl}", st, None))
+        pos = idle_positions(wh)
+        m = max(pos.values())
+        for lvl in range(1, m + 1):
+            # an AGV idle off the drop-offs for lvl epochs (at least lvl at level m) stands where those epochs of
+            # hold and charge can take it: minutes from there to u = what is left of its edge + T from the edge's end
+            rows = [rem + T[nn if rem > 0 else node, :] for (node, nn, rem), first in pos.items() if first <= lvl]
+            dist = np.array(rows)
+            states.append(_Start(f"F{lvl}", dist.min(axis=0), dist.max(axis=0)))
     states.append(_Start("A", np.zeros(n), None))
     return states, m
 

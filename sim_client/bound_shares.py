@@ -99,9 +99,29 @@ from ortools.linear_solver import pywraplp
 
 from app.domain.model import Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
-from sim_client.bound import DayBound, idle_nodes
+from sim_client.bound import DayBound
 
 KINDS = (WorkerKind.HUMAN, WorkerKind.AGV)
+
+
+def idle_nodes(wh: Warehouse, kind: WorkerKind) -> list[int]:
+    """``Q_k`` of F4: where an idle worker of ``kind`` can stand after a drop-off."""
+    drops = list(wh.layout.dropoffs)
+    if kind is WorkerKind.HUMAN or not wh.layout.chargers:
+        return drops
+    nh = wh.next_hop_list
+    out = set(drops)
+    todo = list(drops)
+    while todo:  # every node a charge mission can reach from a node already reachable
+        u = todo.pop()
+        target = wh.charger_for(u)
+        v = u
+        while v != target:
+            v = nh[v][target]
+            if v not in out:
+                out.add(v)
+                todo.append(v)
+    return sorted(out)
 
 
 _SHARES: dict[tuple, dict[int, float]] = {}

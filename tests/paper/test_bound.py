@@ -15,8 +15,8 @@ from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState
 from app.policies.registry import make_policy
 from sim_client.arrivals import OrderGenerator
-from sim_client.bound import day_bound, idle_nodes
-from sim_client.bound_shares import share_bound, trip_shares
+from sim_client.bound import day_bound, idle_positions
+from sim_client.bound_shares import idle_nodes, share_bound, trip_shares
 from sim_client.fleet import generate_fleet
 from sim_client.simulator import simulate_day
 
@@ -290,3 +290,11 @@ def test_bound_holds_the_heuristic_on_peaks_of_sensitivity_rows(name: str) -> No
     b = day_bound(wh, epochs, fleet)
     res = simulate_day(wh, make_policy("hf-20"), epochs, fleet)
     assert res.filled <= b.bound <= b.seen
+
+
+def test_idle_positions_follow_the_movement_rules() -> None:
+    """An idle AGV leaves the baseline's drop-off only for the charger (one epoch away); slow AGVs also stop halfway."""
+    base = idle_positions(Warehouse.from_scenario(PRESETS["baseline"]))
+    assert base == {(0, -1, 0.0): 0, (9, -1, 0.0): 1}
+    slow = idle_positions(Warehouse.from_scenario(PRESETS["speed-h0.5-a1"]))
+    assert slow == {(0, -1, 0.0): 0, (5, -1, 0.0): 1, (9, -1, 0.0): 2}
