@@ -7,7 +7,8 @@ packed by a flow of workers over the decision epochs, with the AGVs' charging an
 The LP optimum, rounded down, is the bound: no policy, however clairvoyant, fills more
 orders on that day under the project's floor dynamics (:mod:`app.domain.dynamics`,
 :mod:`app.domain.feasibility`). The LP is solved exactly by column generation (GLOP);
-a generated baseline day takes a few seconds. The looser relaxation it replaces (per-order
+a generated baseline day takes about 6.5 s of CPU (17 s where humans carry three
+orders), ``benchmarks/bound.py``. The looser relaxation it replaces (per-order
 trip shares, ``lp-v2``) is :mod:`sim_client.bound_shares`.
 
 Notation: epoch ``e`` starts at minute ``e L``; order ``o`` is offered at epoch ``e_o`` at
@@ -101,7 +102,7 @@ exceeds ``1e-7`` until none does; the optimum over every column is then below
 What it leaves out (its slack): the LP is fractional (half trips, half tokens); an AGV off the
 drop-offs starts from the best position it could have reached, and a charge visit costs no
 more than its first slot; the battery is summed over the fleet; a later join is checked only
-against the remaining tour (and, from a drop-off, against the first join); first trips start
+against the remaining tour (and, from a drop-off or an idle position, against the first join); first trips start
 anywhere. It catches what the old per-order shares missed: tours of two or three orders cost
 their full length, every trip is rounded up to whole epochs, workers wait on the drop-off for
 the next epoch, and each worker does one trip at a time. Tests: tests/paper/test_bound.py
