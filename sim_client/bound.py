@@ -7,7 +7,7 @@ packed by a flow of workers over the decision epochs, with the AGVs' charging an
 The LP optimum, rounded down, is the bound: no policy, however clairvoyant, fills more
 orders on that day under the project's floor dynamics (:mod:`app.domain.dynamics`,
 :mod:`app.domain.feasibility`). The LP is solved exactly by column generation (GLOP);
-a generated baseline day takes about 6.5 s of CPU (17 s where humans carry three
+a generated baseline day takes about 6.5 s of CPU (19 s where humans carry three
 orders), ``benchmarks/bound.py``. The looser relaxation it replaces (per-order
 trip shares, ``lp-v2``) is :mod:`sim_client.bound_shares`.
 
