@@ -221,19 +221,21 @@ class Walks:
     """Where many workers' plans take them in one step, one row per worker (see :func:`walk_routes`).
 
     Per row, as :class:`Walk`: ``node``, ``next_node`` (-1 when standing), ``to_next``,
-    ``battery``, ``travel_minutes``; ``delivered_at`` (NaN: no drop-off in the step);
-    per route slot (row, slot): ``picked`` and ``pick_minute`` (NaN where not picked). The
-    slots still to pick are ``valid & ~picked``; the picking order is by (minute, slot).
-    Nobody is on a charge mission, so ``charging`` is False and ``charge_minutes`` 0.
+    ``battery``, ``charging``, ``charge_minutes``, ``travel_minutes``; ``delivered_at`` (NaN:
+    no drop-off in the step); per route slot (row, slot): ``picked`` and ``pick_minute`` (NaN
+    where not picked). The slots still to pick are the route's slots not picked; the picking
+    order is by (minute, slot).
     """
 
     node: np.ndarray
     next_node: np.ndarray
     to_next: np.ndarray
     battery: np.ndarray
+    charging: np.ndarray
     picked: np.ndarray
     pick_minute: np.ndarray
     delivered_at: np.ndarray
+    charge_minutes: np.ndarray
     travel_minutes: np.ndarray
 
 
@@ -245,123 +247,124 @@ def walk_routes(
     to_next: np.ndarray,
     routes: np.ndarray,
     carrying: np.ndarray,
+    charging: np.ndarray,
     battery: np.ndarray,
     dt: float,
 ) -> Walks:
-    """:func:`walk` for many rows at once with numpy, for workers not on a charge mission.
+    """:func:`walk` for many rows at once with numpy: row r is ``walk(wh, kind, node[r], ...)``.
 
-    Row r: a worker of kind AGV when ``is_agv[r]`` at ``node[r]`` (on the edge to
-    ``next_node[r]`` with ``to_next[r]`` minutes left when that is > 0), following the route
-    ``routes[r]`` (pick-up nodes, -1 padded at the end; it may be empty), with orders on board
-    when ``carrying[r]``. The rules are :func:`walk`'s, applied to every row in lock-step, one
-    edge per iteration (the same sums in the same order, so the times are bit-identical):
-    pick-ups on arrival (every order of the route waiting at the node under ``pick_all_at_node``,
-    else the head of the route), the drop-off nearest to where the worker stands once nothing is
-    left to pick (any drop-off reached then), ``next_edge_at_boundary``, the AGVs' drain.
-    Tested against :func:`walk` row by row (tests/domain/test_walk_routes.py).
+    Row r: a worker (an AGV when ``is_agv[r]``) at ``node[r]``, on the edge to ``next_node[r]``
+    with ``to_next[r]`` minutes left when that is > 0, following the route ``routes[r]``
+    (pick-up nodes, -1 padded at the end; it may be empty), with orders on board when
+    ``carrying[r]``, on a charge mission when ``charging[r]``. The rules are :func:`walk`'s,
+    applied to every row in lock-step, one edge per iteration (the same sums in the same
+    order, so every minute is bit-identical): pick-ups on arrival (every order of the route
+    waiting at the node under ``pick_all_at_node``, else the head of the route), the drop-off
+    nearest to where the worker stands once nothing is left to pick (any drop-off reached
+    then), an AGV on a charge mission heads for its nearest charger and charges there,
+    ``next_edge_at_boundary``, the AGVs' drain. Tested against :func:`walk` row by row
+    (tests/domain/test_walk_routes.py).
     """
     sc = wh.scenario
     sem = sc.semantics
     m = routes.shape[0]
+    is_agv = np.asarray(is_agv, dtype=bool)
     em = np.where(is_agv, float(wh.edge_minutes[WorkerKind.AGV]), float(wh.edge_minutes[WorkerKind.HUMAN]))
     nh = wh.layout.next_hop
     hop = wh.hop_length
     is_drop = wh.dropoff_mask
     drop_of = wh.layout.nearest_dropoff
+    charger_of = wh.layout.nearest_charger
     pick_all = sem.pick_all_at_node
+    rows = np.arange(m)
+    rnode = np.where(routes >= 0, routes, -1)
     left = routes >= 0  # slots still to pick
-    rnode = np.where(left, routes, -1)
     pick_minute = np.full(routes.shape, np.nan)
     onboard = np.array(carrying, dtype=bool)
+    charging = np.array(charging, dtype=bool)
+    to_charger = charging & is_agv  # rows that head for a charger once nothing is left to do
     delivered_at = np.full(m, np.nan)
+    charge_minutes = np.zeros(m)
     node = np.array(node, dtype=np.int64)
     nxt = np.array(next_node, dtype=np.int64)
     rem = np.array(to_next, dtype=np.float64)
-    t = np.zeros(m)
-    travel = np.zeros(m)
     arrived_at = np.full(m, -1.0)  # when the row last reached a node by travelling (rule 2)
 
-    def arrive(r: np.ndarray) -> None:
-        """Rows ``r`` stand on ``node[r]`` at minute ``t[r]``: pick-ups, then the drop-off."""
-        if r.size == 0:
-            return
-        lf = left[r]
-        at = rnode[r] == node[r][:, None]
-        if pick_all:
-            pick = at & lf
-        else:  # the head of the route and the slots right after it at the same node
-            pick = np.logical_and.accumulate(at | ~lf, axis=1) & lf
+    def arrive(on: np.ndarray) -> None:
+        """Rows where ``on`` stand on ``node`` at minute ``t``: pick-ups, then the drop-off."""
+        nonlocal left, onboard
+        at = (rnode == node[:, None]) & left & on[:, None]
+        # pick-all: every slot waiting at the node; else the head of the route and the slots right after it there
+        pick = at if pick_all else np.logical_and.accumulate(at | ~left, axis=1) & left & on[:, None]
         got = pick.any(axis=1)
         if got.any():
-            pick_minute[r] = np.where(pick, t[r][:, None], pick_minute[r])
-            lf &= ~pick
-            left[r] = lf
-            onboard[r] |= got
-        drop = is_drop[node[r]] & onboard[r] & ~lf.any(axis=1)
+            np.copyto(pick_minute, t[:, None], where=pick)
+            left = left & ~pick
+            onboard = onboard | got
+        drop = on & is_drop[node] & onboard & ~left.any(axis=1)
         if drop.any():
-            d = r[drop]
-            delivered_at[d] = t[d]
-            onboard[d] = False
+            np.copyto(delivered_at, t, where=drop)
+            onboard = onboard & ~drop
 
     moving = rem > EPS
     stay = moving & (rem > dt + EPS)  # on the same edge the whole step
-    rem[stay] = rem[stay] - dt
-    t[stay] = dt
-    travel[stay] = dt
-    reach = moving & ~stay
-    t[reach] = rem[reach]
-    travel[reach] = rem[reach]
-    node[reach] = nxt[reach]
-    arrived_at[reach] = t[reach]
-    rem[~stay] = 0.0
-    nxt[~stay] = -1
-    arrive(np.flatnonzero(~stay))
+    reach = moving & ~stay  # reaches the end of its edge within the step
+    t = np.where(stay, dt, np.where(reach, rem, 0.0))
+    travel = t.copy()
+    rem = np.where(stay, rem - dt, 0.0)
+    node = np.where(reach, nxt, node)
+    arrived_at = np.where(reach, t, arrived_at)
+    nxt = np.where(stay, nxt, -1)
+    arrive(~stay)
 
-    r = np.flatnonzero((t < dt - EPS) & (left.any(axis=1) | onboard))
-    while r.size:
-        lf = left[r]
-        has = lf.any(axis=1)
-        head = rnode[r, lf.argmax(axis=1)]
-        here = node[r]
-        target = np.where(has, head, drop_of[here])
-        same = here == target  # an order picked at the node the worker stands on
-        arrive(r[same])
-        mv = ~same
-        r_mv, at_mv, tg_mv = r[mv], here[mv], target[mv]
-        step = nh[at_mv, tg_mv]
-        e = hop[at_mv, tg_mv] * em[r_mv]
-        t0 = t[r_mv]
-        te = t0 + e
-        over = te > dt + EPS
-        o = r_mv[over]
-        travel[o] = travel[o] + (dt - t0[over])
-        nxt[o] = step[over]
-        rem[o] = te[over] - dt
-        t[o] = dt
-        ok = ~over
-        g = r_mv[ok]
-        t[g] = te[ok]
-        travel[g] = travel[g] + e[ok]
-        node[g] = step[ok]
-        arrived_at[g] = te[ok]
-        arrive(g)
-        r = r[(t[r] < dt - EPS) & (left[r].any(axis=1) | onboard[r])]
+    lim = dt + EPS
+    act = (t < dt - EPS) & (left.any(axis=1) | onboard | to_charger)
+    while act.any():
+        has = left.any(axis=1)
+        head = rnode[rows, left.argmax(axis=1)]
+        target = np.where(has, head, np.where(onboard, drop_of[node], charger_of[node]))
+        same = act & (node == target)
+        if same.any():
+            charge = same & ~has & ~onboard  # only rows on a charge mission: at the charger, it charges
+            if charge.any():
+                np.copyto(charge_minutes, dt - t, where=charge)
+                t = np.where(charge, dt, t)
+            arrive(same & ~charge)  # an order picked at the node the worker stands on
+        mv = act & ~same
+        step = nh[node, target]
+        e = hop[node, target] * em
+        te = t + e
+        over = mv & (te > lim)
+        if over.any():  # the step ends on this edge
+            travel = np.where(over, travel + (dt - t), travel)
+            nxt = np.where(over, step, nxt)
+            rem = np.where(over, te - dt, rem)
+            t = np.where(over, dt, t)
+            mv = mv & ~over
+        t = np.where(mv, te, t)
+        travel = np.where(mv, travel + e, travel)
+        node = np.where(mv, step, node)
+        arrived_at = np.where(mv, te, arrived_at)
+        arrive(mv)
+        act = act & (t < dt - EPS) & (left.any(axis=1) | onboard | to_charger)
 
     if sem.next_edge_at_boundary:
         # rule 2: reaching a node exactly at the step's end, the worker is already on the next edge of its path
-        b = np.flatnonzero((rem <= EPS) & (arrived_at >= dt - EPS))
-        if b.size:
-            lf = left[b]
-            nb = node[b]
-            goal = np.where(lf.any(axis=1), rnode[b, lf.argmax(axis=1)], np.where(onboard[b], drop_of[nb], nb))
-            go = goal != nb
-            b, nb, goal = b[go], nb[go], goal[go]
-            nxt[b] = nh[nb, goal]
-            rem[b] = hop[nb, goal] * em[b]
+        b = (rem <= EPS) & (arrived_at >= dt - EPS)
+        if b.any():
+            has = left.any(axis=1)
+            goal = np.where(
+                has, rnode[rows, left.argmax(axis=1)],
+                np.where(onboard, drop_of[node], np.where(to_charger, charger_of[node], node)),
+            )
+            b = b & (goal != node)
+            nxt = np.where(b, nh[node, goal], nxt)
+            rem = np.where(b, hop[node, goal] * em, rem)
 
     bat = np.array(battery, dtype=np.float64)
     if is_agv.any():
-        drained = bat - sc.battery_drain * dt  # no charge minutes: nobody charges
+        drained = bat - sc.battery_drain * (dt - charge_minutes)
+        drained = np.where(charge_minutes > 0, np.minimum(100.0, drained + sc.charge_rate * charge_minutes), drained)
         drained = np.where(drained > -1e-6, np.maximum(0.0, drained), drained)
         bat = np.where(is_agv, drained, bat)
     standing = rem <= EPS
@@ -370,9 +373,11 @@ def walk_routes(
         next_node=np.where(standing, -1, nxt),
         to_next=np.where(standing, 0.0, rem),
         battery=bat,
+        charging=charging & ~left.any(axis=1) & ~onboard,
         picked=(routes >= 0) & ~left,
         pick_minute=pick_minute,
         delivered_at=delivered_at,
+        charge_minutes=charge_minutes,
         travel_minutes=travel,
     )
 

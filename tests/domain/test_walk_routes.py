@@ -1,7 +1,8 @@
 """The vectorised movement (:func:`app.domain.dynamics.walk_routes`) equals :func:`walk` row by row.
 
-Random rows (humans and AGVs, standing or on an edge, with or without orders on board, routes of
-0 to 4 pick-ups that often lie on the way or repeat a node) under every movement switch, on the
+Random rows (humans and AGVs, standing or on an edge, with or without orders on board, on a charge
+mission or not, routes of 0 to 4 pick-ups that often lie on the way or repeat a node) under every
+movement switch, on the
 one-drop-off 10×10 grid and the three-drop-off 20×20 grid, at several edge times (so workers
 reach nodes exactly at the end of the step too).
 """
@@ -28,8 +29,8 @@ def warehouse(pick_all: bool, next_edge: bool, agv_edge: float, layout: str) -> 
 
 
 @st.composite
-def cases(draw: st.DrawFn) -> tuple[Warehouse, list[tuple[WorkerKind, int, int, float, list[int], bool, float]]]:
-    """A warehouse and rows (kind, node, next node, minutes to it, route nodes, carrying, battery)."""
+def cases(draw: st.DrawFn) -> tuple[Warehouse, list[tuple[WorkerKind, int, int, float, list[int], bool, bool, float]]]:
+    """A warehouse and rows (kind, node, next node, minutes to it, route nodes, carrying, charging, battery)."""
     wh = warehouse(
         draw(st.booleans()),
         draw(st.booleans()),
@@ -55,10 +56,11 @@ def cases(draw: st.DrawFn) -> tuple[Warehouse, list[tuple[WorkerKind, int, int, 
             at = wh.next_hop_list[at][goal]
             path.append(at)
         carrying = draw(st.booleans())
+        charging = draw(st.booleans())  # a charge mission: an idle AGV's (the others show it is ignored until idle)
         battery = draw(st.floats(0.0, 100.0)) if kind is WorkerKind.AGV else 100.0
         for _ in range(draw(st.integers(1, 8))):  # several routes from the same start, as a worker's batches
             route: list[int] = []
-            for _ in range(draw(st.integers(0, 4))):
+            for _ in range(draw(st.integers(0, 4) if not charging else st.sampled_from([0, 0, 1]))):
                 pick = draw(st.sampled_from(["path", "any", "repeat"]))
                 if pick == "repeat" and route:
                     route.append(draw(st.sampled_from(route)))
@@ -66,7 +68,7 @@ def cases(draw: st.DrawFn) -> tuple[Warehouse, list[tuple[WorkerKind, int, int, 
                     route.append(draw(st.sampled_from(path)))
                 else:
                     route.append(draw(st.integers(0, n - 1)))
-            rows.append((kind, node, nxt, to_next, route, carrying, battery))
+            rows.append((kind, node, nxt, to_next, route, carrying and not charging, charging, battery))
     return wh, rows
 
 
@@ -76,8 +78,9 @@ def as_walk(res, r: int, length: int) -> tuple:
     picked.sort(key=lambda x: (x[1], x[0]))
     d = float(res.delivered_at[r])
     return (
-        int(res.node[r]), int(res.next_node[r]), float(res.to_next[r]), float(res.battery[r]), False, picked,
-        [j for j in range(length) if not res.picked[r, j]], None if np.isnan(d) else d, 0.0, float(res.travel_minutes[r]),
+        int(res.node[r]), int(res.next_node[r]), float(res.to_next[r]), float(res.battery[r]), bool(res.charging[r]), picked,
+        [j for j in range(length) if not res.picked[r, j]], None if np.isnan(d) else d, float(res.charge_minutes[r]),
+        float(res.travel_minutes[r]),
     )
 
 
@@ -88,7 +91,7 @@ def of_walk(w: Walk) -> tuple:
 @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cases())
 def test_walk_routes_equals_walk_row_by_row(case) -> None:
-    """Every row's position, edge, minutes, battery, picks (with their minutes and order), drop-off and travel equal walk's, bit for bit."""
+    """Every row's position, edge, minutes, battery, charging, picks (with their minutes and order), drop-off, charge minutes and travel equal walk's, bit for bit."""
     wh, rows = case
     dt = wh.scenario.epoch_minutes
     width = max(1, max(len(r[4]) for r in rows))
@@ -104,15 +107,16 @@ def test_walk_routes_equals_walk_row_by_row(case) -> None:
         routes,
         np.array([r[5] for r in rows]),
         np.array([r[6] for r in rows]),
+        np.array([r[7] for r in rows]),
         dt,
     )
-    for i, (kind, node, nxt, to_next, route, carrying, battery) in enumerate(rows):
-        ref = walk(wh, kind, node, nxt, to_next, route, carrying, False, battery, dt)
+    for i, (kind, node, nxt, to_next, route, carrying, charging, battery) in enumerate(rows):
+        ref = walk(wh, kind, node, nxt, to_next, route, carrying, charging, battery, dt)
         assert as_walk(res, i, len(route)) == of_walk(ref), (i, rows[i])
 
 
 def test_walk_routes_covers_the_rules() -> None:
-    """On hand-made rows the rules' cases occur and match walk: a pick on the way before the head, a drop-off within the step, a node reached exactly at the step's end (rule 2: on the next edge), a step ending mid-edge, an AGV's drain."""
+    """On hand-made rows the rules' cases occur and match walk: a pick on the way before the head, a drop-off within the step, a node reached exactly at the step's end (rule 2: on the next edge), a step ending mid-edge, an AGV's drain, a charge at the charger."""
     wh = warehouse(True, True, 0.7, "grid-10x10")
     dt = wh.scenario.epoch_minutes
     drop = wh.dropoff
@@ -120,16 +124,20 @@ def test_walk_routes_covers_the_rules() -> None:
     assert wh.minutes[WorkerKind.HUMAN][drop, far] > dt  # humans: 0.5 min per edge, so 10 edges end exactly at dt
     near = wh.next_hop_list[drop][far]
     beyond = wh.next_hop_list[near][far]
-    routes = np.array([[near, -1], [far, -1], [beyond, near], [far, -1]])  # near lies on the way to beyond
-    is_agv = np.array([False, False, False, True])  # AGVs: 0.7 min per edge, so the step ends mid-edge
-    battery = np.array([100.0, 100.0, 100.0, 50.0])
-    res = walk_routes(wh, is_agv, np.full(4, drop), np.full(4, -1), np.zeros(4), routes, np.zeros(4, dtype=bool), battery, dt)
+    charger = wh.layout.chargers[0]
+    routes = np.array([[near, -1], [far, -1], [beyond, near], [far, -1], [-1, -1]])  # near lies on the way to beyond
+    is_agv = np.array([False, False, False, True, True])  # AGVs: 0.7 min per edge, so the step ends mid-edge
+    charging = np.array([False, False, False, False, True])
+    battery = np.array([100.0, 100.0, 100.0, 50.0, 40.0])
+    start = np.array([drop, drop, drop, drop, charger])
+    res = walk_routes(wh, is_agv, start, np.full(5, -1), np.zeros(5), routes, np.zeros(5, dtype=bool), charging, battery, dt)
     assert res.delivered_at[0] == 2 * wh.edge_minutes[WorkerKind.HUMAN]  # one hop out and back
     assert res.next_node[1] >= 0 and res.to_next[1] == wh.edge_minutes[WorkerKind.HUMAN]  # rule 2
     assert res.picked[2].all() and res.pick_minute[2, 1] < res.pick_minute[2, 0]  # picked on the way, before the head
     assert 0 < res.to_next[3] < 0.7 and res.battery[3] == 50.0 - wh.scenario.battery_drain * dt
-    for i in range(4):
+    assert res.charge_minutes[4] == dt and res.charging[4] and res.battery[4] == min(100.0, 40.0 + wh.scenario.charge_rate * dt)
+    for i in range(5):
         route = [int(x) for x in routes[i] if x >= 0]
         kind = WorkerKind.AGV if is_agv[i] else WorkerKind.HUMAN
-        ref = walk(wh, kind, drop, -1, 0.0, route, False, False, float(battery[i]), dt)
+        ref = walk(wh, kind, int(start[i]), -1, 0.0, route, False, bool(charging[i]), float(battery[i]), dt)
         assert as_walk(res, i, len(route)) == of_walk(ref)

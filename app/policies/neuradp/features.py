@@ -15,9 +15,9 @@ Feature version ``FEATURE_VERSION`` (bump it whenever the layout below changes):
   of the epoch's orders, orders this epoch / 20).
 
 The post-decision state is the simulator's own movement code (:mod:`app.domain.dynamics`):
-``apply_action`` + ``advance`` for hold and charge, and for batches ``walk`` (the movement
-``advance`` runs, on route nodes) shared between batches whose routes start alike; the
-result equals ``apply_action`` + ``advance`` on every batch (tests/neuradp/test_features_fast.py).
+``walk_routes`` (the rules of ``walk``, which ``advance`` runs, for every candidate row of
+the epoch at once with numpy, after the row's ``apply_action``); the result equals
+``apply_action`` + ``advance`` on every candidate (tests/neuradp/test_features_fast.py).
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from itertools import chain
 
 import numpy as np
 
-from app.domain.dynamics import Walk, advance, apply_action, walk
-from app.domain.feasibility import BatchOptions, remaining_route_minutes
-from app.domain.model import CHARGE, HOLD, Worker, WorkerKind
+from app.domain.dynamics import walk_routes
+from app.domain.feasibility import BatchOptions
+from app.domain.model import EPS, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState
 from app.policies.myopic import OPPORTUNITY_CHARGE, immediate_scores
@@ -98,7 +98,7 @@ def fleet_context(state: EpochState) -> np.ndarray:
 
 
 class _Rows:
-    """Post-decision states of candidate rows, column by column (what the features read).
+    """Post-decision states of workers given one by one (the reference form of the rows' columns).
 
     Per row: the node the worker will next stand on, minutes to it, battery, charging,
     orders on board and their earliest deadline (inf: none), the pending orders' nodes and
@@ -154,7 +154,7 @@ def features_of_workers(
         rows.add_worker(p)
     nodes = np.empty((len(posts), 1 + max_capacity(wh)), dtype=np.int64)
     floats = np.empty((len(posts), n_float(wh)), dtype=np.float32)
-    _fill_rows(wh, kinds, capacity, rows, rest, t_end, context, nodes, floats)
+    _fill_rows(wh, kinds, capacity, rows.columns(), rest, t_end, context, nodes, floats)
     return nodes, floats
 
 
@@ -162,14 +162,14 @@ def _fill_rows(
     wh: Warehouse,
     is_agv: np.ndarray,
     capacity: np.ndarray,
-    rows: _Rows,
+    c: dict[str, np.ndarray],
     rest: np.ndarray,
     t_end: float,
     context: np.ndarray,
     nodes: np.ndarray,
     floats: np.ndarray,
 ) -> None:
-    """Write the features of the post-decision states ``rows`` (at minute ``t_end``) into the buffers.
+    """Write the features of the post-decision states ``c`` (columns, at minute ``t_end``) into the buffers.
 
     ``is_agv[r]``/``capacity[r]``: row r's worker; ``rest[r]`` = minutes left on its route after the epoch.
     """
@@ -177,7 +177,6 @@ def _fill_rows(
     cap = max_capacity(wh)
     md = sc.max_delay
     pad = wh.layout.n
-    c = rows.columns()
     pos = c["pos"]
     nodes[:, 0] = pos
     nodes[:, 1:] = pad
@@ -251,130 +250,157 @@ def build_candidates(
     nodes = np.empty((n, 1 + cap), dtype=np.int64)
     floats = np.empty((n, n_float(wh)), dtype=np.float32)
     order_sets: list[np.ndarray] = []
-    rows = _Rows()
-    posts: list[Worker] | None = [] if keep_post else None
+    sels: list[np.ndarray] = []
     rest = np.zeros(n, dtype=np.float64)
     r = 0
     for wi, (w, opts) in enumerate(zip(state.workers, all_options, strict=True)):
         sel = np.arange(len(opts)) if keep[wi] is None else keep[wi]
         assert sel is not None
+        sels.append(sel)
         order_sets.append(opts.members if keep[wi] is None else opts.members[sel])  # order indices, -1 padded
         m = len(sel)
         sl = slice(r, r + m)
         worker[sl], kind[sl], batch[sl] = wi, KIND_ASSIGN, sel
         immediate[sl] = immediate_scores(opts, beta, doubled)[sel]
         rest[sl] = np.maximum(0.0, opts.minutes[sel] - dt)  # the worker follows the route it was given
-        _assign_posts(wh, w, opts, sel, state.now, dt, rows, posts)
         r += m
-        extra = [(KIND_HOLD, HOLD, 0.0)]
+        worker[r], kind[r] = wi, KIND_HOLD
+        r += 1
         if w.kind is WorkerKind.AGV and w.idle:
-            extra.append((KIND_CHARGE, CHARGE, OPPORTUNITY_CHARGE))
-        for kd, a, sc in extra:
-            pw = advance(wh, apply_action(wh, w, a), state.now, dt).worker
-            worker[r], kind[r], immediate[r] = wi, kd, sc
-            rest[r] = remaining_route_minutes(wh, pw)
-            rows.add_worker(pw)
-            if posts is not None:
-                posts.append(pw)
+            worker[r], kind[r], immediate[r] = wi, KIND_CHARGE, OPPORTUNITY_CHARGE
             r += 1
+    c, rest_after, posts = _post_rows(wh, state.workers, all_options, sels, worker, kind, dt, keep_post)
+    idle_rows = kind != KIND_ASSIGN
+    rest[idle_rows] = rest_after[idle_rows]  # hold and charge: what is left of the plan after the epoch
     is_agv = np.array([w.kind is WorkerKind.AGV for w in state.workers], dtype=bool)[worker]
     capacity = np.array([w.capacity for w in state.workers], dtype=np.float64)[worker]
-    _fill_rows(wh, is_agv, capacity, rows, rest, t_end, context, nodes, floats)
+    _fill_rows(wh, is_agv, capacity, c, rest, t_end, context, nodes, floats)
     return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, posts, state.hold_ok)
 
 
-def _assign_posts(
+def _post_rows(
     wh: Warehouse,
-    w: Worker,
-    opts: BatchOptions,
-    sel: np.ndarray,
-    now: float,
+    workers: tuple[Worker, ...],
+    all_options: tuple[BatchOptions, ...],
+    sels: list[np.ndarray],
+    worker: np.ndarray,
+    kind: np.ndarray,
     dt: float,
-    rows: _Rows,
-    posts: list[Worker] | None,
-) -> None:
-    """Post-decision states of the batches ``sel`` of ``w``, sharing walks between batches.
+    keep_post: bool,
+) -> tuple[dict[str, np.ndarray], np.ndarray, list[Worker] | None]:
+    """Post-decision states of every candidate row (``worker[r]``, ``kind[r]``; the batches ``sels[w]``).
 
-    The movement is :func:`app.domain.dynamics.walk` (what ``advance`` runs), which reads
-    only the nodes of a route. Within one epoch a worker only reaches the stops of its route
-    up to the first one it cannot reach before the epoch ends (by the travel-time table;
-    cutting later than necessary is harmless, so arrival times are compared with a small
-    margin): each batch's route is cut after that stop (the prefix), the walk runs once per
-    distinct prefix of nodes, and the rest of the route (the tail) is still pending
-    afterwards. The prefix stands for the whole route only while some prefix stop is left
-    unpicked at the end (then the worker heads for a prefix stop all epoch) and, under the
-    semantics' ``pick_all_at_node``, no tail order waits at a node it reached; otherwise the
-    whole route is walked. ``posts`` (when given) receives the post-decision ``Worker``s.
+    Each row's worker takes its action (``apply_action``: a batch's whole route, hold keeps
+    the plan, charge starts a charge mission) and moves for ``dt`` minutes:
+    :func:`app.domain.dynamics.walk_routes` moves all rows of the epoch at once with the
+    rules of ``advance``. Returns the rows' columns (see :class:`_Rows`), the minutes left on
+    each row's plan after the step (:func:`remaining_route_minutes` of the post-decision
+    worker) and, with ``keep_post``, the post-decision ``Worker`` of each row.
     """
-    m = len(sel)
-    if m == 0:
-        return
-    eo = opts.epoch_orders
-    old = w.pending
-    k = len(old)
-    ri = opts.routes[sel]
-    members = opts.members[sel]
-    valid = ri >= 0
-    ri0 = np.where(valid, ri, 0)
-    is_old = ri0 < k
-    new_idx = np.take_along_axis(members, np.clip(ri0 - k, 0, members.shape[1] - 1), axis=1)
-    old_nodes = np.array([o.node for o in old] + [0], dtype=np.int64)
-    old_dls = np.array([o.deadline for o in old] + [0.0], dtype=np.float64)
-    rnodes = np.where(is_old, old_nodes[np.minimum(ri0, k)], eo.nodes[np.maximum(new_idx, 0)])
-    rdls = np.where(is_old, old_dls[np.minimum(ri0, k)], eo.deadlines[np.maximum(new_idx, 0)])
-    T = wh.minutes[w.kind]
-    start, offset = w.start
-    legs = np.empty(rnodes.shape, dtype=np.float64)
-    legs[:, 0] = T[start, rnodes[:, 0]]
-    if rnodes.shape[1] > 1:
-        legs[:, 1:] = T[rnodes[:, :-1], rnodes[:, 1:]]
-    legs[~valid] = 0.0
-    arrive = offset + np.cumsum(legs, axis=1)
-    length = valid.sum(axis=1)
-    late = (arrive > dt + 1e-6) & valid
-    plen = np.where(late.any(axis=1), late.argmax(axis=1) + 1, length)
-    pick_all = wh.scenario.semantics.pick_all_at_node
-    carrying = bool(w.onboard)
-    onboard_dl = min((o.deadline for o in w.onboard), default=np.inf)
-    n_on = len(w.onboard)
-    node_rows = rnodes.tolist()
-    dl_rows = rdls.tolist()
-    plens = plen.tolist()
-    lengths = length.tolist()
-    cache: dict[tuple[int, ...], tuple[Walk, int, float, set[int]]] = {}
-
-    def walked(route: list[int]) -> tuple[Walk, int, float, set[int]]:
-        key = tuple(route)
-        hit = cache.get(key)
-        if hit is None:
-            wk = walk(wh, w.kind, w.node, w.next_node, w.to_next, route, carrying, False, w.battery, dt)
-            pos = wk.next_node if wk.to_next > 0 else wk.node
-            hit = (wk, pos, wk.to_next, set(wk.visited))
-            cache[key] = hit
-        return hit
-
-    push = rows.items.append
-    for j in range(m):
-        p, L = plens[j], lengths[j]
-        rn, rd = node_rows[j], dl_rows[j]
-        wk, pos, to_next, visited = walked(rn[:p])
-        if p < L and (not wk.left or (pick_all and any(x in visited for x in rn[p:L]))):
-            wk, pos, to_next, visited = walked(rn[:L])
-            left = wk.left
-        else:
-            left = wk.left + list(range(p, L))
-        if wk.delivered_at is not None:
-            nb, ndl = 0, np.inf
-        else:
-            nb = n_on + len(wk.picked)
-            ndl = min([onboard_dl] + [rd[i] for i, _ in wk.picked])
-        push((pos, to_next, wk.battery, wk.charging, nb, ndl, [rn[i] for i in left], [rd[i] for i in left]))
-        if posts is not None:
-            route = opts.batch(int(sel[j])).route
-            carried = () if wk.delivered_at is not None else w.onboard + tuple(route[i] for i, _ in wk.picked)
-            posts.append(
-                w.with_(
-                    node=wk.node, next_node=wk.next_node, to_next=wk.to_next, pending=tuple(route[i] for i in left),
-                    onboard=carried, battery=wk.battery, charging=wk.charging,
+    cap = max_capacity(wh)
+    n = len(kind)
+    nw = len(workers)
+    k_of = np.array([len(w.pending) for w in workers], dtype=np.int64)
+    old_nodes = np.zeros((nw, cap), dtype=np.int64)
+    old_dls = np.zeros((nw, cap), dtype=np.float64)
+    for wi, w in enumerate(workers):
+        if w.pending:
+            old_nodes[wi, : len(w.pending)] = [o.node for o in w.pending]
+            old_dls[wi, : len(w.pending)] = [o.deadline for o in w.pending]
+    # per row: the slots of its route as indices into the worker's old pending orders + the batch's new orders
+    pool_nodes = old_nodes[worker]
+    pool_dls = old_dls[worker]
+    routes = np.full((n, cap), -1, dtype=np.int64)
+    hold = kind == KIND_HOLD
+    hr = np.flatnonzero(hold)
+    routes[hr] = np.where(np.arange(cap) < k_of[worker[hr]][:, None], np.arange(cap), -1)  # hold: the plan as it is
+    r = 0
+    for w, opts, sel in zip(workers, all_options, sels, strict=True):
+        m = len(sel)
+        if m:
+            k = len(w.pending)
+            full = m == len(opts)  # every batch, in order: no copies
+            ri = opts.routes if full else opts.routes[sel]
+            members = opts.members if full else opts.members[sel]
+            rows = slice(r, r + m)
+            routes[rows, : ri.shape[1]] = ri
+            mi = np.maximum(members, 0)
+            eo = opts.epoch_orders
+            pool_nodes[rows, k : k + members.shape[1]] = eo.nodes[mi]
+            pool_dls[rows, k : k + members.shape[1]] = eo.deadlines[mi]
+        r += m + 1 + int(w.kind is WorkerKind.AGV and w.idle)
+    valid = routes >= 0
+    at = np.where(valid, routes, 0)
+    rnodes = np.where(valid, np.take_along_axis(pool_nodes, at, axis=1), -1)
+    rdls = np.take_along_axis(pool_dls, at, axis=1)
+    w_agv = np.array([w.kind is WorkerKind.AGV for w in workers], dtype=bool)
+    n_on = np.array([len(w.onboard) for w in workers], dtype=np.int64)
+    on_dl = np.array([min((o.deadline for o in w.onboard), default=np.inf) for w in workers], dtype=np.float64)
+    is_agv = w_agv[worker]
+    wk = walk_routes(
+        wh,
+        is_agv,
+        np.array([w.node for w in workers], dtype=np.int64)[worker],
+        np.array([w.next_node for w in workers], dtype=np.int64)[worker],
+        np.array([w.to_next for w in workers], dtype=np.float64)[worker],
+        rnodes,
+        (n_on > 0)[worker],
+        kind == KIND_CHARGE,
+        np.array([w.battery for w in workers], dtype=np.float64)[worker],
+        dt,
+    )
+    delivered = ~np.isnan(wk.delivered_at)
+    picked = wk.picked
+    left = valid & ~picked
+    n_onboard = np.where(delivered, 0, n_on[worker] + picked.sum(axis=1))
+    n_pending = left.sum(axis=1)
+    onboard_dl = np.where(delivered, np.inf, np.minimum(on_dl[worker], np.where(picked, rdls, np.inf).min(axis=1)))
+    lr, ls = np.nonzero(left)
+    slot = (np.cumsum(left, axis=1) - 1)[lr, ls]
+    pend_nodes = np.full((n, cap), -1, dtype=np.int64)  # the orders still pending, in route order
+    pend_nodes[lr, slot] = rnodes[lr, ls]
+    cols = {
+        "pos": np.where(wk.to_next > 0, wk.next_node, wk.node),
+        "to_next": wk.to_next,
+        "battery": wk.battery,
+        "charging": wk.charging.astype(np.float64),
+        "n_onboard": n_onboard.astype(np.float64),
+        "n_pending": n_pending.astype(np.float64),
+        "min_dl": np.minimum(np.where(left, rdls, np.inf).min(axis=1), onboard_dl),
+        "row": lr,
+        "slot": slot,
+        "node": rnodes[lr, ls],
+        "dl": rdls[lr, ls],
+    }
+    # remaining_route_minutes of each post-decision worker: from where it starts, via its pending orders, to the drop-off
+    moving = wk.to_next > EPS
+    prev = np.where(moving, wk.next_node, wk.node)
+    minutes = np.where(moving, wk.to_next, 0.0)
+    t_h, t_a = wh.minutes[WorkerKind.HUMAN], wh.minutes[WorkerKind.AGV]
+    for j in range(cap):
+        has = j < n_pending
+        nj = np.where(has, pend_nodes[:, j], prev)
+        minutes = np.where(has, minutes + np.where(is_agv, t_a[prev, nj], t_h[prev, nj]), minutes)
+        prev = nj
+    to_drop = np.where(is_agv, wh.to_dropoff_minutes[WorkerKind.AGV][prev], wh.to_dropoff_minutes[WorkerKind.HUMAN][prev])
+    rest = np.where((n_pending == 0) & (n_onboard == 0), 0.0, minutes + to_drop)
+    posts: list[Worker] | None = None
+    if keep_post:
+        posts = []
+        r = 0
+        for w, opts, sel in zip(workers, all_options, sels, strict=True):
+            plans = [opts.batch(j).route for j in sel.tolist()] + [w.pending]
+            if w.kind is WorkerKind.AGV and w.idle:
+                plans.append(())
+            for route in plans:
+                got = sorted((float(wk.pick_minute[r, i]), i) for i in range(len(route)) if picked[r, i])
+                carried = () if delivered[r] else w.onboard + tuple(route[i] for _, i in got)
+                posts.append(
+                    w.with_(
+                        node=int(wk.node[r]), next_node=int(wk.next_node[r]), to_next=float(wk.to_next[r]),
+                        pending=tuple(route[i] for i in range(len(route)) if left[r, i]), onboard=carried,
+                        battery=float(wk.battery[r]), charging=bool(wk.charging[r]),
+                    )
                 )
-            )
+                r += 1
+    return cols, rest, posts
