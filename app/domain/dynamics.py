@@ -271,7 +271,7 @@ def walk_routes(
     is_agv = np.asarray(is_agv, dtype=bool)
     em = np.where(is_agv, float(wh.edge_minutes[WorkerKind.AGV]), float(wh.edge_minutes[WorkerKind.HUMAN]))
     nh = wh.layout.next_hop
-    hop = wh.hop_length
+    hop = wh.layout.hop_length
     is_drop = wh.dropoff_mask
     drop_of = wh.layout.nearest_dropoff
     charger_of = wh.layout.nearest_charger

@@ -214,6 +214,15 @@ class Layout:
         return self._tables[1]
 
     @cached_property
+    def hop_length(self) -> np.ndarray:
+        """``hop_length[a, b]``: the length of the first edge on the path from a to b (the edge
+        ``a -> next_hop[a, b]``; 0 when ``a == b``), for the vectorised movement."""
+        dense = np.zeros((self.n, self.n), dtype=np.float64)
+        for a, b, length in self.edges:
+            dense[a, b] = dense[b, a] = float(length)
+        return dense[np.arange(self.n)[:, None], self.next_hop]
+
+    @cached_property
     def nearest_charger(self) -> np.ndarray:
         """Per node, the nearest charger (-1 when the layout has none)."""
         if not self.chargers:

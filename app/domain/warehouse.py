@@ -54,16 +54,6 @@ class Warehouse:
         object.__setattr__(self, "edge_length", lengths)
 
     @cached_property
-    def hop_length(self) -> np.ndarray:
-        """``hop_length[a, b]``: the length (edge units) of the first edge on the path from a to b
-        (the edge ``a -> next_hop[a, b]``; 0 when ``a == b``), for the vectorised movement."""
-        lay = self.layout
-        dense = np.zeros((lay.n, lay.n), dtype=np.float64)
-        for (a, b), length in self.edge_length.items():
-            dense[a, b] = length
-        return dense[np.arange(lay.n)[:, None], lay.next_hop]
-
-    @cached_property
     def dropoff_mask(self) -> np.ndarray:
         """Per node, whether it is a drop-off (``is_dropoff`` as a numpy array)."""
         return np.array(self.is_dropoff, dtype=bool)

@@ -1,10 +1,11 @@
 """The fast post-decision states of the NeurADP features equal apply_action + advance on every candidate.
 
-``build_candidates`` shares one :func:`app.domain.dynamics.walk` between batches whose routes
-start at the same nodes and never builds a ``Worker`` per candidate; these tests check it
-against the reference (``apply_action`` + ``advance`` on each batch's full route, then the
-features of those workers) on random states under every semantics switch that moves workers,
-and over a simulated day (identical actions).
+``build_candidates`` moves every candidate row of an epoch at once
+(:func:`app.domain.dynamics.walk_routes`) and never builds a ``Worker`` per candidate; these
+tests check it against the reference (``apply_action`` + ``advance`` on each candidate, then the
+features of those workers) on random states under every semantics switch that moves workers
+and the authors' semantics, at capacities 2 to 4, on layouts with one, three and five
+drop-offs, and over simulated days (identical actions).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -20,7 +22,7 @@ from app.domain.dynamics import advance, apply_action
 from app.domain.feasibility import remaining_route_minutes
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, Order, Worker, WorkerKind
 from app.domain.params import BASELINE
-from app.domain.semantics import Semantics
+from app.domain.semantics import AUTHORS, Semantics
 from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState
 from app.policies.neuradp.features import (
@@ -38,8 +40,11 @@ from sim_client.simulator import simulate_day
 
 
 @cache
-def warehouse(pick_all: bool, next_edge: bool, agv_edge: float, capacity: int, layout: str = "grid-10x10") -> Warehouse:
-    sem = Semantics(pick_all_at_node=pick_all, next_edge_at_boundary=next_edge)
+def warehouse(
+    pick_all: bool, next_edge: bool, agv_edge: float, capacity: int, layout: str = "grid-10x10", authors: bool = False
+) -> Warehouse:
+    """A floor with the movement switches given, or the authors' semantics (every switch theirs)."""
+    sem = AUTHORS if authors else Semantics(pick_all_at_node=pick_all, next_edge_at_boundary=next_edge)
     return Warehouse.from_scenario(
         BASELINE.replace(semantics=sem, agv_edge_minutes=agv_edge, human_capacity=capacity, agv_capacity=capacity, layout=layout)
     )
@@ -74,8 +79,9 @@ def states(draw: st.DrawFn) -> EpochState:
         draw(st.booleans()),
         draw(st.booleans()),
         draw(st.sampled_from([1.0, 0.5, 1.5])),
-        draw(st.sampled_from([2, 4])),
-        draw(st.sampled_from(["grid-10x10", "grid-20x20"])),  # one drop-off, and three
+        draw(st.sampled_from([2, 3, 4])),
+        draw(st.sampled_from(["grid-10x10", "grid-20x20", "grid-30x30"])),  # one drop-off, three (scale-50x100), five (scale-100x200)
+        draw(st.booleans()),  # the authors' semantics
     )
     n = wh.layout.n
     edges = sorted(wh.edge_length)
@@ -122,10 +128,10 @@ def states(draw: st.DrawFn) -> EpochState:
     return EpochState(wh, int(now // 5), now, tuple(workers), tuple(new))
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(states())
 def test_fast_post_states_equal_apply_action_advance(state: EpochState) -> None:
-    """On random states under every movement switch (one drop-off or three), each candidate's post-decision worker and features equal the reference."""
+    """On random states under every movement switch or the authors' semantics (capacity 2-4; one, three or five drop-offs), each candidate's post-decision worker and features equal the reference."""
     c = build_candidates(state, state.warehouse.scenario.beta, keep_post=True)
     posts, nodes, floats = reference_features(state, c)
     assert c.post == posts
@@ -146,9 +152,18 @@ class Recorder:
         return d
 
 
-def test_day_identical_actions_with_reference_features(baseline: Warehouse, random_net, monkeypatch) -> None:
-    """A simulated baseline morning gives identical NeurADP actions with the fast features and with apply_action + advance per candidate."""
-    wh = Warehouse.from_scenario(baseline.scenario.replace(horizon_minutes=150.0))
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"semantics": AUTHORS},
+        {"layout": "grid-20x20", "human_capacity": 3, "agv_capacity": 3},  # three drop-offs, capacity 3
+    ],
+    ids=["baseline", "authors", "grid-20x20-capacity-3"],
+)
+def test_day_identical_actions_with_reference_features(baseline: Warehouse, random_net, monkeypatch, changes) -> None:
+    """A simulated morning (baseline, authors' semantics, three drop-offs at capacity 3) gives identical NeurADP actions with the fast features and with apply_action + advance per candidate."""
+    wh = Warehouse.from_scenario(baseline.scenario.replace(horizon_minutes=150.0, **changes))
     net = random_net(wh, 5)
     gen = OrderGenerator(wh.scenario, 0)
 
