@@ -190,6 +190,7 @@ def replay_cmd(
     from sim_client.replay import (
         TEST_DAY_LIMIT,
         ReplaySpec,
+        batch_gc,
         close_dispatchers,
         day_source,
         orders_source,
@@ -289,6 +290,7 @@ def replay_cmd(
 
     results: dict[str, dict[int, Any]] = {n: {} for n in names}
     status = "finished"
+    batch_gc()  # a throughput job: fewer garbage-collector passes (the pool's processes inherit it)
     t0 = time.perf_counter()
     progress = day_progress(err, disable=not err.is_terminal and fmt is Fmt.json)
     try:

@@ -9,6 +9,7 @@ default from 0); training uses day indices from 1,000,000 up and its held-out ev
 
 from __future__ import annotations
 
+import gc
 import math
 import multiprocessing
 import statistics
@@ -185,9 +186,29 @@ def run_one(spec: ReplaySpec, policy: str, i: int, factory: DispatcherFactory | 
     return simulate_day(src.wh, pol, epochs, fleet, day=day)
 
 
+#: the cyclic garbage collector's thresholds in a replay process (Python's default: 700, 10, 10)
+REPLAY_GC_THRESHOLDS = (10_000, 10, 10)
+
+
+def batch_gc() -> None:
+    """Run the cyclic garbage collector less often in this (replay) process.
+
+    A replay allocates a few hundred thousand objects per simulated day (orders, answers,
+    request bodies), nearly all freed by reference counting; with Python's default thresholds
+    the collector still scans the young objects every 700 allocations and the whole heap of
+    services, policies and models every 70,000 (measured on 2 days of all eight policies
+    through the embedded service: 1.5 s of 26 s of CPU in collections, 12 full ones). With
+    ``REPLAY_GC_THRESHOLDS`` it does the same work 14 times less often (0.7 s, one full
+    collection); what it would collect waits at most 14 times longer. The figures do not
+    depend on it (``sim_client replay`` calls it; the pool's processes inherit it)."""
+    gc.set_threshold(*REPLAY_GC_THRESHOLDS)
+
+
 def _worker_init() -> None:
     import atexit
     import signal
+
+    batch_gc()
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the parent, which stops the pool
     atexit.register(close_dispatchers)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields
 from enum import StrEnum
 
 #: times below this (minutes) count as zero: a worker this close to its next node stands on it
@@ -71,7 +71,21 @@ class Worker:
         return self.node, 0.0
 
     def with_(self, **changes: object) -> Worker:
-        return replace(self, **changes)  # type: ignore[arg-type]
+        """A copy with ``changes`` (what ``dataclasses.replace`` gives, without its per-call overhead:
+        the movement and the service's engine copy workers every epoch)."""
+        new = object.__new__(Worker)
+        for f in _WORKER_FIELD_NAMES:
+            _set(new, f, getattr(self, f))
+        for k, v in changes.items():
+            if k not in _WORKER_FIELDS:
+                raise TypeError(f"Worker has no field {k!r}")
+            _set(new, k, v)
+        return new
+
+
+_set = object.__setattr__
+_WORKER_FIELDS = frozenset(f.name for f in fields(Worker))
+_WORKER_FIELD_NAMES = tuple(f.name for f in fields(Worker))
 
 
 class ActionKind(StrEnum):

@@ -254,3 +254,16 @@ def test_tiny_to_next_is_planned_and_moved_alike() -> None:
     batch = plan_route(WH, w, [_order("o", 12)], 0.0)
     step = advance(WH, w.with_(pending=batch.route), 0.0, 5.0)
     assert [t for _, t in step.delivered] == [pytest.approx(batch.route_minutes, abs=1e-6)]
+
+
+def test_worker_with_equals_dataclasses_replace_and_refuses_unknown_fields() -> None:
+    """``Worker.with_`` gives what ``dataclasses.replace`` gives (equal, same hash) for any changed fields, and an unknown field is a TypeError."""
+    import dataclasses
+
+    w = Worker("a1", WorkerKind.AGV, 2, 5, 80.0, 6, 0.25, (_order("o1", 7),), (_order("o2", 8),), False)
+    for changes in ({}, {"node": 6, "next_node": -1, "to_next": 0.0}, {"pending": (), "onboard": (), "charging": True, "battery": 12.5}):
+        a, b = w.with_(**changes), dataclasses.replace(w, **changes)  # type: ignore[arg-type]
+        assert a == b and hash(a) == hash(b) and repr(a) == repr(b)
+    assert w.with_(node=1) is not w and w.node == 5
+    with pytest.raises(TypeError, match="no field 'nod'"):
+        w.with_(nod=1)

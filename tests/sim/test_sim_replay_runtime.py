@@ -132,3 +132,30 @@ def test_stream_message_is_built_only_for_a_warehouse_with_subscribers(monkeypat
         assert built == [2]
         msg = sub.queue.get_nowait()
         assert msg["type"] == "epoch" and msg["epoch"] == 2
+
+
+def test_replay_command_collects_garbage_less_often_with_the_same_figures(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``sim_client replay`` runs the days with the replay's garbage-collector thresholds, and the figures equal a replay under Python's defaults."""
+    import gc
+
+    import sim_client.replay as replay
+
+    spec = ReplaySpec(scenario=SHORT, policies=["hf-20"], days=1, seed=4, transport="direct")
+    before = gc.get_threshold()
+    seen: list[tuple[int, int, int]] = []
+    orig = replay.run_replay
+
+    def spy(*a: object, **kw: object):  # type: ignore[no-untyped-def]
+        seen.append(gc.get_threshold())
+        yield from orig(*a, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(replay, "run_replay", spy)  # the command imports it from sim_client.replay when it runs
+    try:
+        gc.set_threshold(700, 10, 10)
+        default = _figures(spec)
+        res = runner.invoke(app, ["replay", "--days", "1", "--seed", "4", "--policy", "hf-20", "--no-db", "--format", "json", "--transport", "direct"])
+        assert res.exit_code == 0, res.output
+        assert seen == [replay.REPLAY_GC_THRESHOLDS] and gc.get_threshold() == replay.REPLAY_GC_THRESHOLDS
+        assert _figures(spec) == default
+    finally:
+        gc.set_threshold(*before)
