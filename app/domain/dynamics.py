@@ -290,18 +290,21 @@ def walk_routes(
     rem = np.array(to_next, dtype=np.float64)
     arrived_at = np.full(m, -1.0)  # when the row last reached a node by travelling (rule 2)
 
+    has = left.any(axis=1)  # whether the row has orders left to pick
+
     def arrive(on: np.ndarray) -> None:
         """Rows where ``on`` stand on ``node`` at minute ``t``: pick-ups, then the drop-off."""
-        nonlocal left, onboard
-        at = (rnode == node[:, None]) & left & on[:, None]
+        nonlocal left, onboard, has
+        at = (rnode == np.where(on, node, -2)[:, None]) & left
         # pick-all: every slot waiting at the node; else the head of the route and the slots right after it there
-        pick = at if pick_all else np.logical_and.accumulate(at | ~left, axis=1) & left & on[:, None]
+        pick = at if pick_all else np.logical_and.accumulate(at | ~left, axis=1) & left
         got = pick.any(axis=1)
         if got.any():
             np.copyto(pick_minute, t[:, None], where=pick)
             left = left & ~pick
             onboard = onboard | got
-        drop = on & is_drop[node] & onboard & ~left.any(axis=1)
+            has = left.any(axis=1)
+        drop = on & onboard & ~has & is_drop[node]
         if drop.any():
             np.copyto(delivered_at, t, where=drop)
             onboard = onboard & ~drop
@@ -318,9 +321,10 @@ def walk_routes(
     arrive(~stay)
 
     lim = dt + EPS
-    act = (t < dt - EPS) & (left.any(axis=1) | onboard | to_charger)
+    n_nodes = wh.layout.n
+    nh_flat, hop_flat = nh.ravel(), hop.ravel()  # indexed by node * n + target
+    act = (t < dt - EPS) & (has | onboard | to_charger)
     while act.any():
-        has = left.any(axis=1)
         head = rnode[rows, left.argmax(axis=1)]
         target = np.where(has, head, np.where(onboard, drop_of[node], charger_of[node]))
         same = act & (node == target)
@@ -331,8 +335,9 @@ def walk_routes(
                 t = np.where(charge, dt, t)
             arrive(same & ~charge)  # an order picked at the node the worker stands on
         mv = act & ~same
-        step = nh[node, target]
-        e = hop[node, target] * em
+        at_target = node * n_nodes + target
+        step = nh_flat.take(at_target)
+        e = hop_flat.take(at_target) * em
         te = t + e
         over = mv & (te > lim)
         if over.any():  # the step ends on this edge
@@ -346,13 +351,12 @@ def walk_routes(
         node = np.where(mv, step, node)
         arrived_at = np.where(mv, te, arrived_at)
         arrive(mv)
-        act = act & (t < dt - EPS) & (left.any(axis=1) | onboard | to_charger)
+        act = act & (t < dt - EPS) & (has | onboard | to_charger)
 
     if sem.next_edge_at_boundary:
         # rule 2: reaching a node exactly at the step's end, the worker is already on the next edge of its path
         b = (rem <= EPS) & (arrived_at >= dt - EPS)
         if b.any():
-            has = left.any(axis=1)
             goal = np.where(
                 has, rnode[rows, left.argmax(axis=1)],
                 np.where(onboard, drop_of[node], np.where(to_charger, charger_of[node], node)),
