@@ -23,6 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from app.domain.model import EPS, Action, ActionKind, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
 
@@ -211,6 +213,176 @@ def walk(
         charge_minutes=charge_minutes,
         travel_minutes=travel,
         visited=visited,
+    )
+
+
+@dataclass(slots=True)
+class Walks:
+    """Where many workers' plans take them in one step, one row per worker (see :func:`walk_routes`).
+
+    Per row, as :class:`Walk`: ``node``, ``next_node`` (-1 when standing), ``to_next``,
+    ``battery``, ``charging``, ``charge_minutes``, ``travel_minutes``; ``delivered_at`` (NaN:
+    no drop-off in the step); per route slot (row, slot): ``picked`` and ``pick_minute`` (NaN
+    where not picked). The slots still to pick are the route's slots not picked; the picking
+    order is by (minute, slot).
+    """
+
+    node: np.ndarray
+    next_node: np.ndarray
+    to_next: np.ndarray
+    battery: np.ndarray
+    charging: np.ndarray
+    picked: np.ndarray
+    pick_minute: np.ndarray
+    delivered_at: np.ndarray
+    charge_minutes: np.ndarray
+    travel_minutes: np.ndarray
+
+
+def walk_routes(
+    wh: Warehouse,
+    is_agv: np.ndarray,
+    node: np.ndarray,
+    next_node: np.ndarray,
+    to_next: np.ndarray,
+    routes: np.ndarray,
+    carrying: np.ndarray,
+    charging: np.ndarray,
+    battery: np.ndarray,
+    dt: float,
+) -> Walks:
+    """:func:`walk` for many rows at once with numpy: row r is ``walk(wh, kind, node[r], ...)``.
+
+    Row r: a worker (an AGV when ``is_agv[r]``) at ``node[r]``, on the edge to ``next_node[r]``
+    with ``to_next[r]`` minutes left when that is > 0, following the route ``routes[r]``
+    (pick-up nodes, -1 padded at the end; it may be empty), with orders on board when
+    ``carrying[r]``, on a charge mission when ``charging[r]``. The rules are :func:`walk`'s,
+    applied to every row in lock-step, one edge per iteration (the same sums in the same
+    order, so every minute is bit-identical): pick-ups on arrival (every order of the route
+    waiting at the node under ``pick_all_at_node``, else the head of the route), the drop-off
+    nearest to where the worker stands once nothing is left to pick (any drop-off reached
+    then), an AGV on a charge mission heads for its nearest charger and charges there,
+    ``next_edge_at_boundary``, the AGVs' drain. Tested against :func:`walk` row by row
+    (tests/domain/test_walk_routes.py).
+    """
+    sc = wh.scenario
+    sem = sc.semantics
+    m = routes.shape[0]
+    is_agv = np.asarray(is_agv, dtype=bool)
+    em = np.where(is_agv, float(wh.edge_minutes[WorkerKind.AGV]), float(wh.edge_minutes[WorkerKind.HUMAN]))
+    nh = wh.layout.next_hop
+    hop = wh.layout.hop_length
+    is_drop = wh.dropoff_mask
+    drop_of = wh.layout.nearest_dropoff
+    charger_of = wh.layout.nearest_charger
+    pick_all = sem.pick_all_at_node
+    rows = np.arange(m)
+    rnode = np.where(routes >= 0, routes, -1)
+    left = routes >= 0  # slots still to pick
+    pick_minute = np.full(routes.shape, np.nan)
+    onboard = np.array(carrying, dtype=bool)
+    charging = np.array(charging, dtype=bool)
+    to_charger = charging & is_agv  # rows that head for a charger once nothing is left to do
+    delivered_at = np.full(m, np.nan)
+    charge_minutes = np.zeros(m)
+    node = np.array(node, dtype=np.int64)
+    nxt = np.array(next_node, dtype=np.int64)
+    rem = np.array(to_next, dtype=np.float64)
+    arrived_at = np.full(m, -1.0)  # when the row last reached a node by travelling (rule 2)
+
+    has = left.any(axis=1)  # whether the row has orders left to pick
+
+    def arrive(on: np.ndarray) -> None:
+        """Rows where ``on`` stand on ``node`` at minute ``t``: pick-ups, then the drop-off."""
+        nonlocal left, onboard, has
+        at = (rnode == np.where(on, node, -2)[:, None]) & left
+        # pick-all: every slot waiting at the node; else the head of the route and the slots right after it there
+        pick = at if pick_all else np.logical_and.accumulate(at | ~left, axis=1) & left
+        got = pick.any(axis=1)
+        if got.any():
+            np.copyto(pick_minute, t[:, None], where=pick)
+            left = left & ~pick
+            onboard = onboard | got
+            has = left.any(axis=1)
+        drop = on & onboard & ~has & is_drop[node]
+        if drop.any():
+            np.copyto(delivered_at, t, where=drop)
+            onboard = onboard & ~drop
+
+    moving = rem > EPS
+    stay = moving & (rem > dt + EPS)  # on the same edge the whole step
+    reach = moving & ~stay  # reaches the end of its edge within the step
+    t = np.where(stay, dt, np.where(reach, rem, 0.0))
+    travel = t.copy()
+    rem = np.where(stay, rem - dt, 0.0)
+    node = np.where(reach, nxt, node)
+    arrived_at = np.where(reach, t, arrived_at)
+    nxt = np.where(stay, nxt, -1)
+    arrive(~stay)
+
+    lim = dt + EPS
+    n_nodes = wh.layout.n
+    nh_flat, hop_flat = nh.ravel(), hop.ravel()  # indexed by node * n + target
+    act = (t < dt - EPS) & (has | onboard | to_charger)
+    while act.any():
+        head = rnode[rows, left.argmax(axis=1)]
+        target = np.where(has, head, np.where(onboard, drop_of[node], charger_of[node]))
+        same = act & (node == target)
+        if same.any():
+            charge = same & ~has & ~onboard  # only rows on a charge mission: at the charger, it charges
+            if charge.any():
+                np.copyto(charge_minutes, dt - t, where=charge)
+                t = np.where(charge, dt, t)
+            arrive(same & ~charge)  # an order picked at the node the worker stands on
+        mv = act & ~same
+        at_target = node * n_nodes + target
+        step = nh_flat.take(at_target)
+        e = hop_flat.take(at_target) * em
+        te = t + e
+        over = mv & (te > lim)
+        if over.any():  # the step ends on this edge
+            travel = np.where(over, travel + (dt - t), travel)
+            nxt = np.where(over, step, nxt)
+            rem = np.where(over, te - dt, rem)
+            t = np.where(over, dt, t)
+            mv = mv & ~over
+        t = np.where(mv, te, t)
+        travel = np.where(mv, travel + e, travel)
+        node = np.where(mv, step, node)
+        arrived_at = np.where(mv, te, arrived_at)
+        arrive(mv)
+        act = act & (t < dt - EPS) & (has | onboard | to_charger)
+
+    if sem.next_edge_at_boundary:
+        # rule 2: reaching a node exactly at the step's end, the worker is already on the next edge of its path
+        b = (rem <= EPS) & (arrived_at >= dt - EPS)
+        if b.any():
+            goal = np.where(
+                has, rnode[rows, left.argmax(axis=1)],
+                np.where(onboard, drop_of[node], np.where(to_charger, charger_of[node], node)),
+            )
+            b = b & (goal != node)
+            nxt = np.where(b, nh[node, goal], nxt)
+            rem = np.where(b, hop[node, goal] * em, rem)
+
+    bat = np.array(battery, dtype=np.float64)
+    if is_agv.any():
+        drained = bat - sc.battery_drain * (dt - charge_minutes)
+        drained = np.where(charge_minutes > 0, np.minimum(100.0, drained + sc.charge_rate * charge_minutes), drained)
+        drained = np.where(drained > -1e-6, np.maximum(0.0, drained), drained)
+        bat = np.where(is_agv, drained, bat)
+    standing = rem <= EPS
+    return Walks(
+        node=node,
+        next_node=np.where(standing, -1, nxt),
+        to_next=np.where(standing, 0.0, rem),
+        battery=bat,
+        charging=charging & ~left.any(axis=1) & ~onboard,
+        picked=(routes >= 0) & ~left,
+        pick_minute=pick_minute,
+        delivered_at=delivered_at,
+        charge_minutes=charge_minutes,
+        travel_minutes=travel,
     )
 
 

@@ -7,6 +7,7 @@ simulator and the service.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -51,6 +52,11 @@ class Warehouse:
             lengths[(a, b)] = length
             lengths[(b, a)] = length
         object.__setattr__(self, "edge_length", lengths)
+
+    @cached_property
+    def dropoff_mask(self) -> np.ndarray:
+        """Per node, whether it is a drop-off (``is_dropoff`` as a numpy array)."""
+        return np.array(self.is_dropoff, dtype=bool)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> Warehouse:
