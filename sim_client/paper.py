@@ -127,9 +127,16 @@ class PaperConfig:
     figures: Path | None = REPO_ROOT / "docs" / "figures"
     time_limit_s: float = 1.0
     bound: bool = True
+    #: the bound only on test days 0 .. bound_days-1 (None: every day); it costs several seconds a day
+    bound_days: int | None = None
     models_dir: Path = MODELS_DIR
     #: floor rules (app/domain/semantics.py): "project" (default) or "authors"
     semantics: str = "project"
+
+    @property
+    def n_bound(self) -> int:
+        """How many test days (0, 1, ...) get the upper bound."""
+        return self.days if self.bound_days is None else min(self.days, self.bound_days)
 
     def scenario(self, name: str) -> Scenario:
         """The preset ``name`` under this run's semantics."""
@@ -367,9 +374,10 @@ def run_paper(
                 continue
             key = paper_key(cfg, s, p, _model_version(cfg.model(s)) if p == "neuradp" else None)
             keys[(s, p)] = key
-            have = {d: m for d, m in stored_days(store, s, p, key).items() if d in wanted}
+            want = range(cfg.n_bound) if p == BOUND else wanted
+            have = {d: m for d, m in stored_days(store, s, p, key).items() if d in want}
             days[(s, p)] = have
-            tasks.extend(Task(s, p, d) for d in wanted if d not in have)
+            tasks.extend(Task(s, p, d) for d in want if d not in have)
     # the bound first (cheap), then the heuristics, the ILP policies last: short tasks finish early
     weight = {BOUND: 0, "myopic-ilp": 2, "neuradp": 3}
     tasks.sort(key=lambda t: (weight.get(t.policy, 1), t.scenario, t.policy, t.day))
@@ -456,7 +464,8 @@ def scenario_table(res: PaperResult, s: str) -> list[str]:
     n = res.cfg.days
     paper = paper_figures(s)
     cells = {p: cell(res.days.get((s, p), {}), n) for p in res.cfg.policies}
-    bound = cell(res.days.get((s, BOUND), {}), n) if res.cfg.bound else None
+    nb = res.cfg.n_bound
+    bound = cell(res.days.get((s, BOUND), {}), nb) if res.cfg.bound else None
     ref = cells.get("myopic-ilp")
     sc = PRESETS[s]
     lines = [
@@ -480,7 +489,8 @@ def scenario_table(res: PaperResult, s: str) -> list[str]:
             lines.append(f"| {p} | not run | {_f(pf)} | - | {paper_inc} | - | - | - | - | - |")
             continue
         inc = "-" if ref is None or p == "myopic-ilp" else _pct(c.filled, ref.filled, (c.seen + ref.seen) / 2)
-        gap = "-" if bound is None or bound.filled <= 0 else f"{100.0 * (bound.filled - c.filled) / bound.filled:.2f}"
+        cb = cell(res.days.get((s, p), {}), nb)  # the policy on the bound's days
+        gap = "-" if bound is None or cb is None or bound.filled <= 0 else f"{100.0 * (bound.filled - cb.filled) / bound.filled:.2f}"
         lines.append(
             f"| {p} | {c.filled:,.2f} ± {c.sd:.2f} | {_f(pf)} | {inc} | {paper_inc} | {_f(c.delivery)} | "
             f"{_f(PAPER_DELIVERY.get(p) if s == 'baseline' else None)} | {_f(c.battery if sc.agvs else None)} | "
@@ -490,9 +500,14 @@ def scenario_table(res: PaperResult, s: str) -> list[str]:
     lines.append("")
     lines.append(
         f"Orders seen: {_f(seen)} a day (paper: {PAPER_SEEN:,.2f}). Upper bound: "
-        + (f"{bound.filled:,.2f} ± {bound.sd:.2f} orders a day." if bound else "not computed.")
+        + (f"{bound.filled:,.2f} ± {bound.sd:.2f} orders a day{_bound_days_note(res.cfg)}." if bound else "not computed.")
     )
     return lines
+
+
+def _bound_days_note(cfg: PaperConfig) -> str:
+    """`` on test days 0–K`` when the bound covers fewer days than the policies, else nothing."""
+    return f" on test days 0–{cfg.n_bound - 1}" if cfg.n_bound < cfg.days else ""
 
 
 def summary_table(res: PaperResult) -> list[str]:
@@ -505,7 +520,7 @@ def summary_table(res: PaperResult) -> list[str]:
     for s in res.cfg.scenarios:
         paper = paper_figures(s)
         c = {p: cell(res.days.get((s, p), {}), n) for p in ("neuradp", "myopic-ilp", "hf-20")}
-        b = cell(res.days.get((s, BOUND), {}), n)
+        b = cell(res.days.get((s, BOUND), {}), res.cfg.n_bound)
         seen = next((x.seen for x in [*c.values(), b] if x is not None), None)
 
         def show(p: str, cells: dict[str, Cell | None] = c, scen: str = s) -> str:
@@ -573,8 +588,14 @@ def render(res: PaperResult, figures: Sequence[Path], command: str, code: str | 
         f"the paper's definition (its figures use its {PAPER_SEEN:,.2f} orders seen). \"Gap to bound\" = "
         "(upper bound − filled) / upper bound × 100, with the upper bound of `sim_client/bound.py` (an LP relaxation of "
         "each day with every arrival known, whose columns are workers' trips rounded up to whole epochs: no policy can fill more; "
-        "see that module for why it is valid and what it leaves out). "
-        "NeurADP runs only where `models/neuradp-<scenario>.pt` exists; elsewhere its cells say \"no model\". "
+        "see that module for why it is valid and what it leaves out)"
+        + (
+            f"; the bound was computed on test days 0–{cfg.n_bound - 1} only (`--bound-days {cfg.n_bound}`), and every gap "
+            "to it and every \"upper bound\" cell is over those days. "
+            if cfg.bound and cfg.n_bound < cfg.days
+            else ". "
+        )
+        + "NeurADP runs only where `models/neuradp-<scenario>.pt` exists; elsewhere its cells say \"no model\". "
         "The paper publishes delivery time and AGV battery for the baseline only.",
         "",
         "### Summary: every scenario",
@@ -650,9 +671,10 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
         ax.bar(xs, ys, width, yerr=es, label=p, color=colors(j % 10), capsize=2)
         ax.scatter(px, py, marker="_", s=120, color="black", zorder=3, label="paper" if j == 0 else None)
     for i, s in enumerate(cfg.scenarios):
-        b = cell(res.days.get((s, BOUND), {}), n)
+        b = cell(res.days.get((s, BOUND), {}), cfg.n_bound)
         if b is not None:
-            ax.hlines(b.filled, i - 0.42, i + 0.42, colors="grey", linestyles="dashed", label="upper bound" if i == 0 else "_nolegend_")
+            label = "upper bound" + _bound_days_note(cfg)
+            ax.hlines(b.filled, i - 0.42, i + 0.42, colors="grey", linestyles="dashed", label=label if i == 0 else "_nolegend_")
     ax.set_xticks(range(len(cfg.scenarios)), cfg.scenarios, rotation=25, ha="right")
     ax.set_ylabel(f"orders filled per day (mean of {n} test day(s))")
     lows = [c.filled for (s, p), d in res.days.items() if p != BOUND and (c := cell(d, n)) is not None]
@@ -757,6 +779,7 @@ def paper(
     seed: Annotated[int, typer.Option(help="order generator seed")] = 0,
     time_limit: Annotated[float, typer.Option(min=0.001, help="decision time limit per epoch, seconds (ILP policies: the search gets what enumeration and scoring leave)")] = 1.0,
     no_bound: Annotated[bool, typer.Option("--no-bound", help="skip the upper bound")] = False,
+    bound_days: Annotated[int | None, typer.Option(min=1, help="compute the upper bound on test days 0..K-1 only (default: every day; a day's bound costs several seconds); gaps to it are over those days")] = None,
     semantics: Annotated[str, typer.Option(help="floor rules: project (default) or authors (the authors' simulator)")] = "project",
 ) -> None:
     """Replay every paper scenario x policy, compute the bound, write the tables and draw the figures (resumable)."""
@@ -774,6 +797,7 @@ def paper(
             figures=figures,
             time_limit_s=time_limit,
             bound=not no_bound,
+            bound_days=bound_days,
             semantics=semantics,
         )
         if semantics not in SEMANTICS:

@@ -170,3 +170,20 @@ def test_render_states_the_days_and_the_code(tmp_path: Path) -> None:
     res = run_paper(cfg, progress=False)
     text = render(res, [], "sim_client paper --days 1")
     assert "`sim_client paper --days 1`" in text and "test days 0–0" in text and "code " in text
+
+
+def test_bound_days_bound_only_the_first_days_and_gaps_use_those_days(tmp_path: Path) -> None:
+    """With --bound-days 1 of 2 days the bound is computed for day 0 only, and the gap compares it with the policy's day 0, not its 2-day mean."""
+    cfg = _cfg(tmp_path, "bd.db", days=2, scenarios=["delay-10"], policies=["hf-20"], bound=True, bound_days=1)
+    res = run_paper(cfg, progress=False)
+    assert sorted(res.days[("delay-10", "bound")]) == [0]
+    assert sorted(res.days[("delay-10", "hf-20")]) == [0, 1]
+    bound = res.days[("delay-10", "bound")][0]["filled"]
+    day0 = res.days[("delay-10", "hf-20")][0]["filled"]
+    row = next(line for line in scenario_table(res, "delay-10") if line.startswith("| hf-20"))
+    gap = float(row.rstrip(" |").rsplit("|", 1)[1])
+    assert gap == pytest.approx(round(100.0 * (bound - day0) / bound, 2))
+    text = render(res, [], "sim_client paper --days 2 --bound-days 1")
+    assert "on test days 0–0" in text and "`--bound-days 1`" in text
+    again = run_paper(cfg, progress=False)
+    assert again.simulated == []  # the bound's day 0 and both policy days are reused
