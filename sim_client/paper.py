@@ -514,7 +514,7 @@ def summary_table(res: PaperResult) -> list[str]:
     """One row per scenario: NeurADP, Myopic-ILP and HF-20 beside the paper, the bound."""
     n = res.cfg.days
     lines = [
-        "| scenario | seen | upper bound | NeurADP | paper | Myopic-ILP | paper | HF-20 | paper | NeurADP − Myopic-ILP, % of seen | paper |",
+        f"| scenario | seen | upper bound{_bound_days_note(res.cfg)} | NeurADP | paper | Myopic-ILP | paper | HF-20 | paper | NeurADP − Myopic-ILP, % of seen | paper |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in res.cfg.scenarios:

@@ -184,6 +184,6 @@ def test_bound_days_bound_only_the_first_days_and_gaps_use_those_days(tmp_path: 
     gap = float(row.rstrip(" |").rsplit("|", 1)[1])
     assert gap == pytest.approx(round(100.0 * (bound - day0) / bound, 2))
     text = render(res, [], "sim_client paper --days 2 --bound-days 1")
-    assert "on test days 0–0" in text and "`--bound-days 1`" in text
+    assert "on test days 0–0" in text and "`--bound-days 1`" in text and "| upper bound on test days 0–0 |" in text
     again = run_paper(cfg, progress=False)
     assert again.simulated == []  # the bound's day 0 and both policy days are reused
