@@ -164,6 +164,31 @@ class DayBound:
         }
 
 
+@dataclass(frozen=True)
+class DayInputs:
+    """What every bound reads of a day: the epoch length ``L``, the epochs played, the orders
+    as (epoch, order), and per worker kind the fleet's count and largest capacity."""
+
+    L: float
+    n_epochs: int
+    orders: list[tuple[int, Order]]
+    count: dict[WorkerKind, int]
+    cap: dict[WorkerKind, int]
+
+
+def day_inputs(wh: Warehouse, epochs: Sequence[Sequence[Order]], fleet: Sequence[Worker]) -> DayInputs:
+    """The day's orders and fleet as the bounds use them (this module's and ``bound_shares``)."""
+    sc = wh.scenario
+    n_epochs = min(len(epochs), sc.epochs)
+    return DayInputs(
+        L=float(sc.epoch_minutes),
+        n_epochs=n_epochs,
+        orders=[(e, o) for e in range(n_epochs) for o in epochs[e]],
+        count={k: sum(1 for w in fleet if w.kind is k) for k in KINDS},
+        cap={k: max([w.capacity for w in fleet if w.kind is k], default=0) for k in KINDS},
+    )
+
+
 def idle_positions(wh: Warehouse) -> dict[tuple[int, int, float], int]:
     """Where an idle AGV can be at a decision epoch after a drop-off (F4 of the module docstring).
 
@@ -385,14 +410,11 @@ def day_bound(
     """
     t0 = time.perf_counter()
     sc = wh.scenario
-    L = float(sc.epoch_minutes)
-    n_epochs = min(len(epochs), sc.epochs)
-    orders = [(e, o) for e in range(n_epochs) for o in epochs[e]]
+    d = day_inputs(wh, epochs, fleet)
+    L, n_epochs, orders, count, cap = d.L, d.n_epochs, d.orders, d.count, d.cap
     seen = len(orders)
     if seen == 0:
         return DayBound(day, 0, 0, 0.0, 0, time.perf_counter() - t0)
-    count = {k: sum(1 for w in fleet if w.kind is k) for k in KINDS}
-    cap = {k: max([w.capacity for w in fleet if w.kind is k], default=0) for k in KINDS}
     if max(cap.values()) > MAX_CAPACITY:
         raise ValueError(f"the bound enumerates trips of at most {MAX_CAPACITY} orders; capacity {max(cap.values())} given")
     ep = np.array([e for e, _ in orders], dtype=np.int64)

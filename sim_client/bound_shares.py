@@ -99,9 +99,7 @@ from ortools.linear_solver import pywraplp
 
 from app.domain.model import Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
-from sim_client.bound import DayBound
-
-KINDS = (WorkerKind.HUMAN, WorkerKind.AGV)
+from sim_client.bound import KINDS, DayBound, day_inputs
 
 
 def idle_nodes(wh: Warehouse, kind: WorkerKind) -> list[int]:
@@ -169,12 +167,9 @@ def share_bound(
     """Upper bound on the orders any policy fills on this day (see the module docstring)."""
     t0 = time.perf_counter()
     sc = wh.scenario
-    L = float(sc.epoch_minutes)
-    n_epochs = min(len(epochs), sc.epochs)
-    orders = [(e, o) for e in range(n_epochs) for o in epochs[e]]
+    d = day_inputs(wh, epochs, fleet)
+    L, n_epochs, orders, count, cap = d.L, d.n_epochs, d.orders, d.count, d.cap
     seen = len(orders)
-    count = {k: sum(1 for w in fleet if w.kind is k) for k in KINDS}
-    cap = {k: max([w.capacity for w in fleet if w.kind is k], default=0) for k in KINDS}
     if seen == 0:
         return DayBound(day, 0, 0, 0.0, 0, time.perf_counter() - t0)
     G = max(o.deadline - o.arrival for _, o in orders)

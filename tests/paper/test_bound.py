@@ -89,6 +89,14 @@ def _orders(e: int, nodes: list[int], delay: float, human_only: tuple[int, ...] 
     ]
 
 
+def _fleet(rng: np.random.Generator, shelves: list[int], cap_h: int, battery: tuple[int, int]) -> list[Worker]:
+    """A human of capacity ``cap_h`` and an AGV of 2 on random shelves, the AGV's battery drawn from ``battery``."""
+    return [
+        Worker("h0", WorkerKind.HUMAN, cap_h, int(rng.choice(shelves))),
+        Worker("a0", WorkerKind.AGV, 2, int(rng.choice(shelves)), battery=float(rng.integers(*battery))),
+    ]
+
+
 def _random_day(seed: int) -> tuple[Warehouse, list[list[Order]], list[Worker]]:
     """3 epochs of 2-4 orders (30 % human-only), tight deadlines, a human of capacity 1 and an AGV of 2."""
     rng = np.random.default_rng(seed)
@@ -100,11 +108,7 @@ def _random_day(seed: int) -> tuple[Warehouse, list[list[Order]], list[Worker]]:
         k = int(rng.integers(2, 5))
         ho = tuple(j for j in range(k) if rng.random() < 0.3)
         epochs.append(_orders(e, [int(x) for x in rng.choice(shelves, size=k)], delay, ho))
-    fleet = [
-        Worker("h0", WorkerKind.HUMAN, 1, int(rng.choice(shelves))),
-        Worker("a0", WorkerKind.AGV, 2, int(rng.choice(shelves)), battery=float(rng.integers(20, 101))),
-    ]
-    return wh, epochs, fleet
+    return wh, epochs, _fleet(rng, shelves, 1, (20, 101))
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -212,11 +216,7 @@ def _random_day2(seed: int) -> tuple[Warehouse, list[list[Order]], list[Worker]]
     )
     shelves = list(LAYOUT.shelf_nodes)
     epochs = [_orders(e, [int(x) for x in rng.choice(shelves, size=int(rng.integers(2, 4)))], delay) for e in range(3)]
-    fleet = [
-        Worker("h0", WorkerKind.HUMAN, cap_h, int(rng.choice(shelves))),
-        Worker("a0", WorkerKind.AGV, 2, int(rng.choice(shelves)), battery=float(rng.integers(15, 40))),
-    ]
-    return wh, epochs, fleet
+    return wh, epochs, _fleet(rng, shelves, cap_h, (15, 40))
 
 
 @pytest.mark.parametrize("seed", range(6))
