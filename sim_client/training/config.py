@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, get_type_hints
 
+from app.policies.neuradp.features import DEFAULT_FEATURES, FEATURE_VERSIONS
+
 
 class TrainConfigError(ValueError):
     """A training configuration that cannot be used (names the field and the problem)."""
@@ -69,6 +71,8 @@ class TrainConfig:
     emb_dim: int = 16
     hidden: int = 128
     value_scale: float = 100.0
+    #: feature version of the network's inputs (app/policies/neuradp/features.py)
+    features: str = DEFAULT_FEATURES
     #: gradient-norm clip
     grad_clip: float = 1.0
 
@@ -93,6 +97,8 @@ class TrainConfig:
         for f in ("explore_start", "explore_end", "per_alpha", "per_beta0"):
             if getattr(self, f) < 0:
                 raise TrainConfigError(f"training config: {f} must be >= 0, got {getattr(self, f)}")
+        if self.features not in FEATURE_VERSIONS:
+            raise TrainConfigError(f"training config: features must be one of {', '.join(FEATURE_VERSIONS)}, got {self.features!r}")
         if not 0 < self.explore_frac <= 1:
             raise TrainConfigError(f"training config: explore_frac must lie in (0, 1], got {self.explore_frac}")
 

@@ -80,7 +80,7 @@ class ExploringPolicy:
 
     def decide(self, state: EpochState) -> Decision:
         cfg = self.cfg
-        cands = build_candidates(state, state.warehouse.scenario.beta)
+        cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features)
         self.experiences.append(Experience(self.prev[0], self.prev[1], _slim(cands)) if self.prev is not None else None)
         values = value_of(self.net, cands.nodes, cands.floats)
         sd = self.share * state.warehouse.scenario.beta
@@ -104,7 +104,9 @@ class Collector:
         self.wh = wh
         self.cfg = cfg
         self.days = days
-        self.net = ValueNet(ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale))
+        self.net = ValueNet(
+            ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features)
+        )
 
     def _load(self, weights: Weights) -> ValueNet:
         self.net.load_state_dict(weights)

@@ -47,7 +47,7 @@ from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState
 from app.policies.ilp import solve_assignment
 from app.policies.myopic import MyopicILP, decision_from_assignment
-from app.policies.neuradp.features import FEATURE_VERSION, Candidates, build_candidates
+from app.policies.neuradp.features import Candidates, build_candidates
 from app.policies.neuradp.model import ARCH_VERSION, ModelConfig, ValueNet, load_model, save_model, value_of
 from app.policies.neuradp.policy import NeurADPPolicy, chosen_rows, worker_choices
 from sim_client.simulator import simulate_day
@@ -96,7 +96,7 @@ class Trainer:
         np.random.seed(cfg.train_seed)
         torch.manual_seed(cfg.train_seed)
         self.rng = np.random.default_rng(cfg.train_seed)
-        mcfg = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale)
+        mcfg = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features)
         self.net = ValueNet(mcfg)
         self.target = copy.deepcopy(self.net)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
@@ -121,7 +121,7 @@ class Trainer:
     def decide(self, state: EpochState) -> Decision:
         """The learning policy's decision (this object is handed to simulate_day as the policy)."""
         cfg = self.cfg
-        cands = build_candidates(state, state.warehouse.scenario.beta)
+        cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features)
         if self._prev is not None:
             self.buffer.add(Experience(self._prev[0], self._prev[1], _slim(cands)))
         self.net.eval()
@@ -309,7 +309,7 @@ class Trainer:
             "train_wall_s": s.wall_s,
             "targets": {"total": s.targets, "cached": s.targets_cached, "ilp_solved": s.targets_solved},
             "eval_history": s.history,
-            "feature_version": FEATURE_VERSION,
+            "feature_version": self.cfg.features,
             "arch_version": ARCH_VERSION,
         }
 
@@ -347,7 +347,7 @@ class Trainer:
                 "sync_gen": self._sync_gen,
                 "rng": self.rng.bit_generator.state,
                 "torch_rng": torch.get_rng_state(),
-                "feature_version": FEATURE_VERSION,
+                "feature_version": self.cfg.features,
             },
             buf,
         )
@@ -361,12 +361,12 @@ class Trainer:
         if not self.ckpt.exists():
             return False
         ck = torch.load(self.ckpt, map_location="cpu", weights_only=False)
-        if ck.get("feature_version") != FEATURE_VERSION:
-            raise ValueError(f"checkpoint {self.ckpt} has feature version {ck.get('feature_version')!r}, not {FEATURE_VERSION!r}")
         try:
             old = TrainConfig(**ck["cfg"])
         except TypeError:
             raise ValueError(f"checkpoint {self.ckpt} was written by another trainer version: start afresh") from None
+        if ck.get("feature_version") != old.features:
+            raise ValueError(f"checkpoint {self.ckpt} has feature version {ck.get('feature_version')!r}, not {old.features!r}")
         self.cfg = old.replace(days=self.cfg.days)
         self.net.load_state_dict(ck["net"])
         self.target.load_state_dict(ck["target"])

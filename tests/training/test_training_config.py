@@ -30,6 +30,8 @@ def _changed_values() -> dict[str, object]:
             out[f.name] = "soft" if v == "hard" else "hard"
         elif f.name == "loss":
             out[f.name] = "mse" if v == "huber" else "huber"
+        elif f.name == "features":
+            out[f.name] = "pds-v2" if v == "pds-v1" else "pds-v1"
         else:  # pragma: no cover - a new string field needs a value here
             raise AssertionError(f"no test value for {f.name}")
     return out

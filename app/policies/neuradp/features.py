@@ -13,6 +13,15 @@ Feature version ``FEATURE_VERSION`` (bump it whenever the layout below changes):
   deadline slack of each pending slot / max delay, and fleet context of the epoch (share
   of AGVs charging, mean AGV battery, mean human and AGV load / capacity, human-only share
   of the epoch's orders, orders this epoch / 20).
+* ``pds-v2`` only (``N_LOCAL`` more floats after those): the local supply and demand around
+  the post-decision position, from the epoch's pre-decision snapshot: the orders this worker's
+  kind may take, each weighted by ``max(0, 1 - d / epoch)`` (``d`` = this worker's minutes from
+  its post-decision position to the order's pick-up node), summed / 5; the same count over the
+  whole floor / 20; the other workers' spare capacity shares weighted by the same kernel of the
+  minutes to where they stand (their next node), summed / 5.
+
+A model records its feature version (``ModelConfig.features``); models saved before there was a
+choice are ``pds-v1``. ``DEFAULT_FEATURES`` is what a new training run uses.
 
 The post-decision state is the simulator's own movement code (:mod:`app.domain.dynamics`):
 ``walk_routes`` (the rules of ``walk``, which ``advance`` runs, for every candidate row of
@@ -34,10 +43,15 @@ from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState
 from app.policies.myopic import OPPORTUNITY_CHARGE, immediate_scores
 
+FEATURE_VERSIONS = ("pds-v1", "pds-v2")
+#: the feature version of models saved before the choice existed
 FEATURE_VERSION = "pds-v1"
+#: the feature version a new training run uses
+DEFAULT_FEATURES = "pds-v1"
 TOD_BUCKETS = 12
 N_BASE = 11
 N_CONTEXT = 6
+N_LOCAL = 3
 
 #: action kinds of candidate rows
 KIND_ASSIGN, KIND_HOLD, KIND_CHARGE = 0, 1, 2
@@ -48,8 +62,16 @@ def max_capacity(wh: Warehouse) -> int:
     return max(sc.human_capacity if sc.humans else 1, sc.agv_capacity if sc.agvs else 1)
 
 
-def n_float(wh: Warehouse) -> int:
-    return N_BASE + TOD_BUCKETS + max_capacity(wh) + N_CONTEXT
+def check_features(features: str) -> str:
+    """``features`` if it names a feature version, else ValueError naming the known ones."""
+    if features not in FEATURE_VERSIONS:
+        raise ValueError(f"unknown feature version {features!r} (known: {', '.join(FEATURE_VERSIONS)})")
+    return features
+
+
+def n_float(wh: Warehouse, features: str = FEATURE_VERSION) -> int:
+    """The number of float features per row for ``wh`` under feature version ``features``."""
+    return N_BASE + TOD_BUCKETS + max_capacity(wh) + N_CONTEXT + (N_LOCAL if check_features(features) == "pds-v2" else 0)
 
 
 @dataclass
@@ -95,6 +117,41 @@ def fleet_context(state: EpochState) -> np.ndarray:
         ],
         dtype=np.float32,
     )
+
+
+def local_context(state: EpochState, pos: np.ndarray, is_agv: np.ndarray, worker: np.ndarray | None) -> np.ndarray:
+    """Local supply and demand around each row's post-decision node ``pos`` (``N_LOCAL`` values per row).
+
+    ``is_agv[r]``: row r's worker kind; ``worker[r]``: its index in ``state.workers`` (its own
+    spare capacity is left out of the supply; None: rows that are no worker of the epoch).
+    From the pre-decision snapshot: orders and workers as the epoch began.
+    """
+    wh = state.warehouse
+    dt = wh.scenario.epoch_minutes
+    n = len(pos)
+    out = np.zeros((n, N_LOCAL), dtype=np.float32)
+    if n == 0:
+        return out
+    t_h, t_a = wh.minutes[WorkerKind.HUMAN], wh.minutes[WorkerKind.AGV]
+    orders = state.orders
+    if orders:
+        o_node = np.fromiter((o.node for o in orders), dtype=np.int64, count=len(orders))
+        o_agv_ok = np.fromiter((not o.human_only for o in orders), dtype=bool, count=len(orders))
+        d = np.where(is_agv[:, None], t_a[pos][:, o_node], t_h[pos][:, o_node])
+        ok = np.where(is_agv[:, None], o_agv_ok[None, :], True)
+        k = np.maximum(0.0, 1.0 - d / dt) * ok
+        out[:, 0] = k.sum(axis=1) / 5.0
+        out[:, 1] = np.where(is_agv, o_agv_ok.sum(), len(orders)) / 20.0
+    ws = state.workers
+    if ws:
+        w_node = np.fromiter((w.start[0] for w in ws), dtype=np.int64, count=len(ws))
+        spare = np.fromiter((max(0, w.free) / w.capacity for w in ws), dtype=np.float64, count=len(ws))
+        d = np.where(is_agv[:, None], t_a[pos][:, w_node], t_h[pos][:, w_node])
+        k = np.maximum(0.0, 1.0 - d / dt) * spare[None, :]
+        if worker is not None:
+            k[np.arange(n), worker] = 0.0
+        out[:, 2] = k.sum(axis=1) / 5.0
+    return out
 
 
 class _Rows:
@@ -146,15 +203,19 @@ class _Rows:
 
 
 def features_of_workers(
-    wh: Warehouse, kinds: np.ndarray, capacity: np.ndarray, posts: list[Worker], rest: np.ndarray, t_end: float, context: np.ndarray
+    wh: Warehouse, kinds: np.ndarray, capacity: np.ndarray, posts: list[Worker], rest: np.ndarray, t_end: float, context: np.ndarray,
+    local: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Features of post-decision workers given as ``Worker`` objects (the reference form of the rows)."""
+    """Features of post-decision workers given as ``Worker`` objects (the reference form of the rows).
+
+    ``local``: the rows' :func:`local_context` (pds-v2 features); None: pds-v1.
+    """
     rows = _Rows()
     for p in posts:
         rows.add_worker(p)
     nodes = np.empty((len(posts), 1 + max_capacity(wh)), dtype=np.int64)
-    floats = np.empty((len(posts), n_float(wh)), dtype=np.float32)
-    _fill_rows(wh, kinds, capacity, rows.columns(), rest, t_end, context, nodes, floats)
+    floats = np.empty((len(posts), n_float(wh, "pds-v1" if local is None else "pds-v2")), dtype=np.float32)
+    _fill_rows(wh, kinds, capacity, rows.columns(), rest, t_end, context, nodes, floats, local)
     return nodes, floats
 
 
@@ -168,10 +229,12 @@ def _fill_rows(
     context: np.ndarray,
     nodes: np.ndarray,
     floats: np.ndarray,
+    local: np.ndarray | None = None,
 ) -> None:
     """Write the features of the post-decision states ``c`` (columns, at minute ``t_end``) into the buffers.
 
-    ``is_agv[r]``/``capacity[r]``: row r's worker; ``rest[r]`` = minutes left on its route after the epoch.
+    ``is_agv[r]``/``capacity[r]``: row r's worker; ``rest[r]`` = minutes left on its route after the epoch;
+    ``local``: the pds-v2 columns (None: pds-v1).
     """
     sc = wh.scenario
     cap = max_capacity(wh)
@@ -206,7 +269,10 @@ def _fill_rows(
     f[:, 10] = tod
     f[:, N_BASE : N_BASE + TOD_BUCKETS] = 0.0
     f[:, N_BASE + min(TOD_BUCKETS - 1, int(tod * TOD_BUCKETS))] = 1.0
-    f[:, s0 + cap :] = context
+    c0 = s0 + cap
+    f[:, c0 : c0 + N_CONTEXT] = context
+    if local is not None:
+        f[:, c0 + N_CONTEXT :] = local
 
 
 def build_candidates(
@@ -216,8 +282,11 @@ def build_candidates(
     keep_post: bool = False,
     max_batches: int | None = None,
     options: tuple[BatchOptions, ...] | None = None,
+    features: str = FEATURE_VERSION,
 ) -> Candidates:
     """Every (worker, action) of the epoch with its immediate score and post-decision features.
+
+    ``features``: the feature version (``pds-v1``, or ``pds-v2`` with :func:`local_context`).
 
     Actions per worker: each feasible batch, hold, and charge for idle AGVs (as Myopic-ILP).
     ``options``: the workers' batches (default ``state.options``; e.g. ``state.options_for(k)``).
@@ -248,7 +317,7 @@ def build_candidates(
     batch = np.full(n, -1, dtype=np.int64)
     immediate = np.zeros(n, dtype=np.float64)
     nodes = np.empty((n, 1 + cap), dtype=np.int64)
-    floats = np.empty((n, n_float(wh)), dtype=np.float32)
+    floats = np.empty((n, n_float(wh, features)), dtype=np.float32)
     order_sets: list[np.ndarray] = []
     sels: list[np.ndarray] = []
     rest = np.zeros(n, dtype=np.float64)
@@ -274,7 +343,8 @@ def build_candidates(
     rest[idle_rows] = rest_after[idle_rows]  # hold and charge: what is left of the plan after the epoch
     is_agv = np.array([w.kind is WorkerKind.AGV for w in state.workers], dtype=bool)[worker]
     capacity = np.array([w.capacity for w in state.workers], dtype=np.float64)[worker]
-    _fill_rows(wh, is_agv, capacity, c, rest, t_end, context, nodes, floats)
+    local = local_context(state, c["pos"], is_agv, worker) if features == "pds-v2" else None
+    _fill_rows(wh, is_agv, capacity, c, rest, t_end, context, nodes, floats, local)
     return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, posts, state.hold_ok)
 
 

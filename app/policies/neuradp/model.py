@@ -34,7 +34,7 @@ from torch import nn
 
 from app.domain.semantics import Semantics
 from app.domain.warehouse import Warehouse
-from app.policies.neuradp.features import FEATURE_VERSION, max_capacity, n_float
+from app.policies.neuradp.features import FEATURE_VERSION, FEATURE_VERSIONS, check_features, max_capacity, n_float
 
 ARCH_VERSION = "mlp-emb-v1"
 DEFAULT_MODEL = Path(__file__).resolve().parents[3] / "models" / "neuradp-baseline.pt"
@@ -68,10 +68,13 @@ class ModelConfig:
     emb_dim: int = 16
     hidden: int = 128
     value_scale: float = 100.0
+    #: the feature version the network reads (:mod:`.features`); checkpoints without it are pds-v1
+    features: str = FEATURE_VERSION
 
     @classmethod
     def for_warehouse(cls, wh: Warehouse, **kw: Any) -> ModelConfig:
-        return cls(n_nodes=wh.layout.n, slots=1 + max_capacity(wh), n_float=n_float(wh), **kw)
+        features = check_features(kw.pop("features", FEATURE_VERSION))
+        return cls(n_nodes=wh.layout.n, slots=1 + max_capacity(wh), n_float=n_float(wh, features), features=features, **kw)
 
 
 class ValueNet(nn.Module):
@@ -130,7 +133,7 @@ def save_model(net: ValueNet, path: str | Path, wh: Warehouse, metadata: dict[st
     p = p if p.suffix == ".pt" else p.with_name(p.name + ".pt")
     p.parent.mkdir(parents=True, exist_ok=True)
     meta = {
-        "feature_version": FEATURE_VERSION,
+        "feature_version": net.cfg.features,
         "arch_version": ARCH_VERSION,
         "scenario": scenario_key(wh),
         "layout_fingerprint": layout_fingerprint(wh),
@@ -173,8 +176,9 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
     """
     where = meta.get("path", "model")
     problems = []
-    if meta.get("feature_version") != FEATURE_VERSION:
-        problems.append(f"feature version {meta.get('feature_version')!r} != {FEATURE_VERSION!r}")
+    if meta.get("feature_version") not in FEATURE_VERSIONS or meta.get("feature_version") != net.cfg.features:
+        problems.append(f"feature version {meta.get('feature_version')!r} is not the network's {net.cfg.features!r} "
+                        f"(known: {', '.join(FEATURE_VERSIONS)})")
     if meta.get("arch_version") != ARCH_VERSION:
         problems.append(f"architecture {meta.get('arch_version')!r} != {ARCH_VERSION!r}")
     mine = scenario_key(wh)
@@ -193,7 +197,9 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
             "scenario differs in " + ", ".join(f"{k} (model {theirs.get(k)!r}, warehouse {mine.get(k)!r})" for k in diff)
         )
     cfg = net.cfg
-    want = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale)
+    if cfg.features not in FEATURE_VERSIONS:
+        raise ValueError(f"NeurADP model {where} reads unknown features {cfg.features!r} (known: {', '.join(FEATURE_VERSIONS)})")
+    want = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features)
     if cfg != want:
         raise ValueError(f"NeurADP model {where} does not fit this warehouse: network shape {cfg} != {want}")
     if problems and not allow_mismatch:
