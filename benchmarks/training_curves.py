@@ -2,17 +2,23 @@
 
 Reads the ``.json`` beside each model (``eval_history``: every evaluation of the run on its
 held-out days, with Myopic-ILP on the same days) and prints one row per evaluation, plus the
-best and the last evaluation. Usage::
+best and the last evaluation; with ``--by-variant``, then per variant (the file name without a
+trailing ``-s<seed>``: ``big-s0.json``, ``big-s1.json`` … are variant ``big``) the mean ± sd
+over its seeds of the margin at each evaluation day, of the best and of the last evaluation.
+Usage::
 
     .venv/bin/python benchmarks/training_curves.py /tmp/runs/old.json /tmp/runs/new-s0.json ...
+    .venv/bin/python benchmarks/training_curves.py --by-variant /tmp/runs/*-s?.json
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
 import sys
+from collections import defaultdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -29,7 +35,13 @@ def seen_mean(meta: dict) -> float:
     return statistics.fmean(sum(len(e) for e in gen.day(d)) for d in meta["eval_day_indices"])
 
 
-def main(paths: list[str]) -> None:
+def _msd(xs: list[float]) -> str:
+    return f"{statistics.fmean(xs):+.2f} ± {statistics.stdev(xs):.2f}" if len(xs) > 1 else f"{xs[0]:+.2f}"
+
+
+def main(paths: list[str], by_variant: bool = False) -> None:
+    #: variant -> per file: {eval day: points}, best points, last points
+    groups: dict[str, list[tuple[dict[int, float], float, float]]] = defaultdict(list)
     for p in paths:
         try:
             meta = json.loads(Path(p).read_text())
@@ -50,9 +62,24 @@ def main(paths: list[str]) -> None:
         fills = [h["eval_filled_mean"] for h in hist]
         print(f"  best {max(fills):.1f} (day {hist[fills.index(max(fills))]['training_day']}), last {fills[-1]:.1f}, "
               f"last - best {100.0 * (fills[-1] - max(fills)) / seen:+.2f} points; orders seen {seen:.1f}")
+        curve = {h["training_day"]: 100.0 * (h["eval_filled_mean"] - my) / seen for h in hist}
+        groups[re.sub(r"-s\d+$", "", Path(p).stem)].append((curve, max(curve.values()), curve[hist[-1]["training_day"]]))
+    if not by_variant:
+        return
+    print("\nper variant, points over Myopic-ILP on the held-out days, mean ± sd over seeds:")
+    for name, runs in groups.items():
+        days = sorted(set().union(*(c for c, _, _ in runs)))
+        cells = []
+        for d in days:
+            xs = [c[d] for c, _, _ in runs if d in c]
+            cells.append(f"day {d}: {_msd(xs)} (n={len(xs)})")
+        print(f"  {name} ({len(runs)} runs): " + "; ".join(cells))
+        print(f"    best {_msd([b for _, b, _ in runs])}, last {_msd([last for _, _, last in runs])}")
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("metadata", nargs="+", help="the .json written beside a model by `sim_client train`")
-    main(ap.parse_args().metadata)
+    ap.add_argument("--by-variant", action="store_true", help="also mean ± sd per variant (file name less -s<seed>)")
+    a = ap.parse_args()
+    main(a.metadata, a.by_variant)
