@@ -73,6 +73,9 @@ class TrainConfig:
     value_scale: float = 100.0
     #: feature version of the network's inputs (app/policies/neuradp/features.py)
     features: str = DEFAULT_FEATURES
+    #: decay of an exponential moving average of the online weights per gradient step (0: off); when on,
+    #: the average is the network evaluated, selected and saved (the online one still decides the training days)
+    ema: float = 0.0
     #: gradient-norm clip
     grad_clip: float = 1.0
 
@@ -99,6 +102,8 @@ class TrainConfig:
                 raise TrainConfigError(f"training config: {f} must be >= 0, got {getattr(self, f)}")
         if self.features not in FEATURE_VERSIONS:
             raise TrainConfigError(f"training config: features must be one of {', '.join(FEATURE_VERSIONS)}, got {self.features!r}")
+        if not 0 <= self.ema < 1:
+            raise TrainConfigError(f"training config: ema must lie in [0, 1), got {self.ema}")
         if not 0 < self.explore_frac <= 1:
             raise TrainConfigError(f"training config: explore_frac must lie in (0, 1], got {self.explore_frac}")
 

@@ -99,6 +99,8 @@ class Trainer:
         mcfg = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features)
         self.net = ValueNet(mcfg)
         self.target = copy.deepcopy(self.net)
+        #: the moving average of the online weights (cfg.ema > 0): what is evaluated and saved
+        self.ema_net = copy.deepcopy(self.net) if cfg.ema > 0 else None
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
         self.buffer = ReplayBuffer(cfg.buffer_size, cfg.per_alpha, cfg.per_eps)
         self.state = TrainState()
@@ -221,6 +223,8 @@ class Trainer:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.grad_clip)
         self.opt.step()
+        if self.ema_net is not None:
+            soft_update(self.ema_net, self.net, 1.0 - cfg.ema)
         self.state.updates += 1
         if cfg.target_update == "soft":
             soft_update(self.target, self.net, cfg.tau)
@@ -268,8 +272,13 @@ class Trainer:
             seen.append(r.seen)
         return filled, seen
 
+    @property
+    def played_net(self) -> ValueNet:
+        """The network evaluated, selected and saved: the weights' moving average when ``ema`` is on, else the online one."""
+        return self.ema_net if self.ema_net is not None else self.net
+
     def greedy_policy(self) -> NeurADPPolicy:
-        net = copy.deepcopy(self.net).eval()
+        net = copy.deepcopy(self.played_net).eval()
         return NeurADPPolicy(net, gamma=self.cfg.gamma, time_limit_s=self.cfg.ilp_time_limit_s)
 
     def points(self, filled_mean: float) -> float:
@@ -330,7 +339,7 @@ class Trainer:
                "points_over_myopic": self.points(mean), "wall_s": s.wall_s, "best": improved}
         s.history.append(rec)
         if improved:
-            save_model(self.net, self.out, self.wh, self.metadata(self.out.stem))
+            save_model(self.played_net, self.out, self.wh, self.metadata(self.out.stem))
         return rec
 
     # ------------------------------------------------------------------ checkpoints
@@ -341,6 +350,7 @@ class Trainer:
                 "cfg": asdict(self.cfg),
                 "net": self.net.state_dict(),
                 "target": self.target.state_dict(),
+                "ema": self.ema_net.state_dict() if self.ema_net is not None else None,
                 "opt": self.opt.state_dict(),
                 "buffer": (self.buffer.items, self.buffer.prio, self.buffer.pos, self.buffer.version),
                 "state": asdict(self.state),
@@ -370,6 +380,9 @@ class Trainer:
         self.cfg = old.replace(days=self.cfg.days)
         self.net.load_state_dict(ck["net"])
         self.target.load_state_dict(ck["target"])
+        self.ema_net = copy.deepcopy(self.net) if self.cfg.ema > 0 else None  # the run's own setting
+        if self.ema_net is not None and ck.get("ema") is not None:
+            self.ema_net.load_state_dict(ck["ema"])
         self.opt.load_state_dict(ck["opt"])
         self.buffer.items, self.buffer.prio, self.buffer.pos, self.buffer.version = ck["buffer"]
         self.state = TrainState(**ck["state"])
@@ -413,7 +426,7 @@ class Trainer:
     def finish(self) -> None:
         """Write the model file: the best evaluation's weights with the full run's metadata (the last weights if none)."""
         if self.state.best_eval is None or not self.out.exists():
-            save_model(self.net, self.out, self.wh, self.metadata(self.out.stem))
+            save_model(self.played_net, self.out, self.wh, self.metadata(self.out.stem))
         else:  # refresh the metadata of the best model with the full run's figures
             net, _ = load_model(self.out, self.wh)
             save_model(net, self.out, self.wh, self.metadata(self.out.stem))

@@ -223,3 +223,24 @@ def test_many_epochs_in_one_model_match_one_solve_each(tiny: Warehouse) -> None:
     assert any(solved for _, solved in many) and not all(solved for _, solved in many)
     for (cc, v), (rows, _) in zip(items, many, strict=True):
         np.testing.assert_array_equal(rows, joint_best_rows(cc, v, 0.5)[0])
+
+
+def test_weight_average_follows_each_step_and_is_what_is_played_and_resumed(tiny: Warehouse, tmp_path: Path) -> None:
+    """With ema = d every gradient step moves the average to d * average + (1 - d) * online; the greedy policy plays the average, and a checkpoint restores it."""
+    cfg = TrainConfig(days=1, eval_days=1, batch_experiences=2, lr=1e-2, ema=0.75)
+    tr = Trainer(tiny, cfg, tmp_path / "ema")
+    assert tr.ema_net is not None and tr.played_net is tr.ema_net
+    tr.train_day(0)
+    before = [p.detach().clone() for p in tr.ema_net.parameters()]
+    tr.update()
+    for b, a, o in zip(before, tr.ema_net.parameters(), tr.net.parameters(), strict=True):
+        torch.testing.assert_close(a, 0.75 * b + 0.25 * o)
+    assert not all(torch.equal(a, o) for a, o in zip(tr.ema_net.parameters(), tr.net.parameters(), strict=True))
+    played = tr.greedy_policy().net
+    assert all(torch.equal(a, p) for a, p in zip(tr.ema_net.parameters(), played.parameters(), strict=True))
+    tr.save_checkpoint()
+    back = Trainer(tiny, cfg, tmp_path / "ema")
+    assert back.load_checkpoint() and back.ema_net is not None
+    assert all(torch.equal(a, b) for a, b in zip(tr.ema_net.parameters(), back.ema_net.parameters(), strict=True))
+    plain = Trainer(tiny, cfg.replace(ema=0.0), tmp_path / "plain")
+    assert plain.ema_net is None and plain.played_net is plain.net
