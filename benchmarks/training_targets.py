@@ -1,10 +1,13 @@
 """What a TD target costs: the ILP on every sampled experience vs the separable fast path vs the target cache.
 
-Fills a replay buffer with ``--days`` baseline training days (no learning), then times the
-target computation of ``--steps`` batches of ``--batch`` experiences sampled from it, three ways:
+Fills a replay buffer with ``--days`` baseline training days (no learning), or takes the buffer
+and networks of a training checkpoint (``--checkpoint``: a trained network, where far more
+epochs need the ILP), then times the target computation of ``--steps`` batches of ``--batch``
+experiences sampled from it:
 
 * ``ilp``: the old trainer's rule, one CP-SAT solve per sampled experience per step;
 * ``batched``: the same ILPs as one CP-SAT model per step (independent blocks);
+* ``fast-each``: the separable fast path, the other epochs' ILPs solved one by one;
 * ``fast``: the joint choice from the per-worker maxima when no two workers' best batches
   share an order (exact), the ILP otherwise;
 * ``cached``: ``fast`` + targets cached until the next hard target-network copy (every 288 steps).
@@ -38,13 +41,28 @@ def main() -> None:
     ap.add_argument("--days", type=int, default=2)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--checkpoint", type=Path, help="a baseline training checkpoint (<out>.ckpt.pt) to take the buffer and networks from")
+    ap.add_argument("--modes", default="ilp,batched,fast-each,fast,cached")
     args = ap.parse_args()
     wh = Warehouse.from_scenario(BASELINE)
-    tr = Trainer(wh, TrainConfig(days=args.days, learn_start=10**9, explore_start=0.2), "/tmp/bench-targets")
-    t0 = time.perf_counter()
-    for d in range(args.days):
-        tr.train_day(d)
-    print(f"buffer: {len(tr.buffer)} experiences from {args.days} day(s) in {time.perf_counter() - t0:.1f} s")
+    if args.checkpoint is not None:
+        import shutil
+        import tempfile
+
+        import torch
+
+        ck = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
+        tmp = Path(tempfile.mkdtemp()) / "bench"
+        shutil.copy(args.checkpoint, tmp.with_name("bench.ckpt.pt"))
+        tr = Trainer(wh, TrainConfig(**ck["cfg"]), tmp)
+        tr.load_checkpoint()
+        print(f"buffer: {len(tr.buffer)} experiences from checkpoint {args.checkpoint} ({tr.state.days_done} days trained)")
+    else:
+        tr = Trainer(wh, TrainConfig(days=args.days, learn_start=10**9, explore_start=0.2), "/tmp/bench-targets")
+        t0 = time.perf_counter()
+        for d in range(args.days):
+            tr.train_day(d)
+        print(f"buffer: {len(tr.buffer)} experiences from {args.days} day(s) in {time.perf_counter() - t0:.1f} s")
     torch_net = tr.target
     rng = np.random.default_rng(0)
     batches = [rng.integers(0, len(tr.buffer), size=args.batch) for _ in range(args.steps)]
@@ -80,6 +98,20 @@ def main() -> None:
             off += n_orders
         solve_assignment(workers, time_limit_s=1.0)
 
+    def each_targets(idx: np.ndarray) -> None:
+        """The separable fast path; every other epoch's ILP solved on its own."""
+        from sim_client.training.targets import joint_best_rows
+
+        for i in idx:
+            e = tr.buffer.items[int(i)]
+            if e.cands is None:
+                continue
+            v = value_of(torch_net, e.cands.nodes, e.cands.floats)
+            rows, solved = joint_best_rows(e.cands, v, tr.cfg.gamma, time_limit_s=1.0)
+            tr.state.targets += 1
+            tr.state.targets_solved += int(solved)
+            _ = e.cands.immediate[rows] + tr.cfg.gamma * v[rows]
+
     def run(mode: str) -> tuple[list[float], float, float]:
         ms: list[float] = []
         tr.state.targets = tr.state.targets_cached = tr.state.targets_solved = 0
@@ -90,6 +122,8 @@ def main() -> None:
                 ilp_targets(idx)
             elif mode == "batched":
                 batched_targets(idx)
+            elif mode == "fast-each":
+                each_targets(idx)
             else:
                 tr.targets(idx)
                 if mode == "fast":
@@ -100,7 +134,7 @@ def main() -> None:
         return ms, s.targets_solved / computed, s.targets_cached / max(1, s.targets)
 
     print(f"{'mode':8} {'median ms/step':>15} {'p90 ms/step':>12} {'ILP share':>10} {'cache share':>12}")
-    for mode in ("ilp", "batched", "fast", "cached"):
+    for mode in args.modes.split(","):
         ms, solved, cached = run(mode)
         ilp = "1.00" if mode in ("ilp", "batched") else f"{solved:.2f}"
         print(f"{mode:8} {statistics.median(ms):15.1f} {np.percentile(ms, 90):12.1f} {ilp:>10} {cached:12.2f}")

@@ -13,18 +13,19 @@ target 0 for every worker.
 The joint choice is cheap when the ILP separates: if every worker's own best action uses
 orders no other worker's best action uses, those per-worker maxima are the ILP's optimum
 (their sum bounds every joint answer from above and is attained), so the solver runs only
-when two workers' best batches share an order; the epochs of one gradient step that need it
-are solved as one CP-SAT model (:func:`joint_best_rows_many`).
+when two workers' best batches share an order, once per such epoch
+(:func:`joint_best_rows_many`). Measured (``benchmarks/training_targets.py --checkpoint``, a
+network trained 30 days, where 98 % of the sampled epochs need the ILP): one solve per epoch
+takes 450 ms per gradient step of 32 experiences, one CP-SAT model holding all of a step's
+epochs 1,158 ms, past the 1 s limit, so that model could stop before its optimum.
 """
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import torch
 
-from app.policies.ilp import WorkerChoices, solve_assignment
+from app.policies.ilp import solve_assignment
 from app.policies.neuradp.features import KIND_ASSIGN, KIND_HOLD, Candidates
 from app.policies.neuradp.policy import chosen_rows, worker_choices
 
@@ -67,33 +68,13 @@ def joint_best_rows(cands: Candidates, values: np.ndarray, gamma: float, *, time
 def joint_best_rows_many(
     items: list[tuple[Candidates, np.ndarray]], gamma: float, *, time_limit_s: float = 1.0
 ) -> list[tuple[np.ndarray, bool]]:
-    """:func:`joint_best_rows` for many epochs, the non-separable ones solved as one CP-SAT model.
+    """:func:`joint_best_rows` of each epoch (the ILP for the epochs that do not separate, one solve each).
 
-    The epochs' ILPs share no variable or constraint (order indices are offset per epoch), so
-    the joint optimum is each epoch's optimum; one model saves the solver's per-call set-up.
+    The epochs' ILPs share no variable or constraint, so each is solved on its own: a small
+    model reaches its optimum in milliseconds, one model of all of them took longer than the
+    time limit (module docstring).
     """
-    out: list[tuple[np.ndarray, bool] | None] = [None] * len(items)
-    workers: list[WorkerChoices] = []
-    spans: list[tuple[int, int, int]] = []
-    off = 0
-    for k, (c, v) in enumerate(items):
-        rows = separable_rows(c, v, gamma)
-        if rows is not None:
-            out[k] = (rows, False)
-            continue
-        first = len(workers)
-        n_orders = 0
-        for wc in worker_choices(c, v, gamma):
-            batches = [tuple(int(o) + off for o in b) for b in wc.batches]
-            n_orders = max(n_orders, 1 + max((int(o) for b in wc.batches for o in b), default=-1))
-            workers.append(dataclasses.replace(wc, batches=batches))
-        spans.append((k, first, len(workers)))
-        off += n_orders
-    if spans:
-        res = solve_assignment(workers, time_limit_s=time_limit_s)
-        for k, lo, hi in spans:
-            out[k] = (chosen_rows(items[k][0], dataclasses.replace(res, choices=res.choices[lo:hi])), True)
-    return [o for o in out if o is not None]
+    return [joint_best_rows(c, v, gamma, time_limit_s=time_limit_s) for c, v in items]
 
 
 def td_target(

@@ -212,8 +212,10 @@ def test_joint_choice_never_holds_a_worker_that_may_not_hold(tiny: Warehouse) ->
     np.testing.assert_allclose(td_target(c, 2, v, v, 0.5)[0], [29.0, 0.001], rtol=1e-6)
 
 
-def test_many_epochs_in_one_model_match_one_solve_each(tiny: Warehouse) -> None:
-    """Solving several epochs' ILPs as one CP-SAT model gives each epoch the rows of its own solve."""
+def test_many_epochs_each_get_the_brute_force_optimum(tiny: Warehouse) -> None:
+    """Every epoch of a gradient step gets rows whose joint objective is the brute-force optimum over all feasible joint actions."""
+    from itertools import product
+
     from sim_client.training.targets import joint_best_rows_many
 
     c = _cands(tiny)
@@ -221,8 +223,13 @@ def test_many_epochs_in_one_model_match_one_solve_each(tiny: Warehouse) -> None:
     items = [(c, rng.normal(0.0, 40.0, size=len(c))) for _ in range(12)]
     many = joint_best_rows_many(items, 0.5)
     assert any(solved for _, solved in many) and not all(solved for _, solved in many)
+    members = {0: (0,), 1: (0, 1), 3: (1,)}  # assign rows -> their orders
     for (cc, v), (rows, _) in zip(items, many, strict=True):
-        np.testing.assert_array_equal(rows, joint_best_rows(cc, v, 0.5)[0])
+        coef = cc.immediate + 0.5 * v
+        best = max(
+            coef[a] + coef[b] for a, b in product([0, 1, 2], [3, 4, 5]) if not set(members.get(a, ())) & set(members.get(b, ()))
+        )
+        assert coef[rows].sum() == pytest.approx(best)
 
 
 def test_weight_average_follows_each_step_and_is_what_is_played_and_resumed(tiny: Warehouse, tmp_path: Path) -> None:
