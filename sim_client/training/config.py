@@ -68,8 +68,8 @@ class TrainConfig:
     #: CP-SAT time limit for decisions and target solves
     ilp_time_limit_s: float = 1.0
     #: value network sizes
-    emb_dim: int = 16
-    hidden: int = 128
+    emb_dim: int = 32
+    hidden: int = 256
     value_scale: float = 100.0
     #: feature version of the network's inputs (app/policies/neuradp/features.py)
     features: str = DEFAULT_FEATURES

@@ -31,7 +31,8 @@ def _cands(wh: Warehouse) -> Candidates:
     n = len(worker)
     slots = 1 + max(wh.scenario.human_capacity, wh.scenario.agv_capacity)
     nodes = np.arange(n * slots, dtype=np.int64).reshape(n, slots) % wh.layout.n
-    floats = np.linspace(0.0, 1.0, n * n_float(wh), dtype=np.float32).reshape(n, n_float(wh))
+    k = n_float(wh, TrainConfig().features)  # the width the trainer's default network reads
+    floats = np.linspace(0.0, 1.0, n * k, dtype=np.float32).reshape(n, k)
     return Candidates(worker, kind, batch, immediate, nodes, floats, [[(0,), (0, 1)], [(1,)]], None)
 
 

@@ -47,7 +47,7 @@ FEATURE_VERSIONS = ("pds-v1", "pds-v2")
 #: the feature version of models saved before the choice existed
 FEATURE_VERSION = "pds-v1"
 #: the feature version a new training run uses
-DEFAULT_FEATURES = "pds-v1"
+DEFAULT_FEATURES = "pds-v2"
 TOD_BUCKETS = 12
 N_BASE = 11
 N_CONTEXT = 6

@@ -9,9 +9,10 @@ by two dense ELU layers (``hidden``) and one linear output, times ``value_scale`
 Departure from the authors' network (100-d embeddings, LSTM 200, dense 300+300, ~435k
 parameters): the path here has at most ``1 + capacity`` slots (3 at the baseline), so a
 concatenation of slot embeddings carries the same information as an LSTM over it with
-no recurrence; 16-d embeddings and 128-unit layers (~30k parameters) keep one batched
-forward pass over ~800 candidate actions at well under a millisecond on one CPU core
-and let the network learn from the few training days this budget allows. Every input
+no recurrence. The trainer's default sizes are 32-d embeddings and 256-unit layers (~100k
+parameters with the pds-v2 features; one batched forward pass over ~800 candidate actions
+≈ 2 ms on one loaded CPU core); ``ModelConfig``'s own defaults (16, 128: ~30k, the shipped
+models before them, < 1 ms) are what a network built without sizes gets. Every input
 is normalised (see :mod:`.features`) and the output is scaled by ``value_scale`` so the
 network regresses values of order 1.
 
