@@ -8,7 +8,9 @@ over its seeds of the margin at each evaluation day, of the best and of the last
 Usage::
 
     .venv/bin/python benchmarks/training_curves.py /tmp/runs/old.json /tmp/runs/new-s0.json ...
-    .venv/bin/python benchmarks/training_curves.py --by-variant /tmp/runs/*-s?.json
+    .venv/bin/python benchmarks/training_curves.py --by-variant /tmp/runs/*-s?.json --plot curves.png
+
+``--plot PATH`` draws the per-variant mean (line) and min–max over seeds (band) per evaluation day.
 """
 
 from __future__ import annotations
@@ -39,7 +41,30 @@ def _msd(xs: list[float]) -> str:
     return f"{statistics.fmean(xs):+.2f} ± {statistics.stdev(xs):.2f}" if len(xs) > 1 else f"{xs[0]:+.2f}"
 
 
-def main(paths: list[str], by_variant: bool = False) -> None:
+def plot(groups: dict[str, list[tuple[dict[int, float], float, float]]], path: str) -> None:
+    """Per variant: the mean margin over its seeds per evaluation day, the band from the lowest to the highest seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, runs in groups.items():
+        days = sorted(set().union(*(c for c, _, _ in runs)))
+        xs = [[c[d] for c, _, _ in runs if d in c] for d in days]
+        ax.plot(days, [statistics.fmean(x) for x in xs], marker="o", label=f"{name} ({len(runs)} seeds)")
+        ax.fill_between(days, [min(x) for x in xs], [max(x) for x in xs], alpha=0.15)
+    ax.axhline(0.0, color="grey", lw=0.8)
+    ax.set_xlabel("training days")
+    ax.set_ylabel("points of orders seen over Myopic-ILP\n(held-out days)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    print(f"wrote {path}")
+
+
+def main(paths: list[str], by_variant: bool = False, plot_path: str | None = None) -> None:
     #: variant -> per file: {eval day: points}, best points, last points
     groups: dict[str, list[tuple[dict[int, float], float, float]]] = defaultdict(list)
     for p in paths:
@@ -64,6 +89,8 @@ def main(paths: list[str], by_variant: bool = False) -> None:
               f"last - best {100.0 * (fills[-1] - max(fills)) / seen:+.2f} points; orders seen {seen:.1f}")
         curve = {h["training_day"]: 100.0 * (h["eval_filled_mean"] - my) / seen for h in hist}
         groups[re.sub(r"-s\d+$", "", Path(p).stem)].append((curve, max(curve.values()), curve[hist[-1]["training_day"]]))
+    if plot_path:
+        plot(groups, plot_path)
     if not by_variant:
         return
     print("\nper variant, points over Myopic-ILP on the held-out days, mean ± sd over seeds:")
@@ -81,5 +108,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("metadata", nargs="+", help="the .json written beside a model by `sim_client train`")
     ap.add_argument("--by-variant", action="store_true", help="also mean ± sd per variant (file name less -s<seed>)")
+    ap.add_argument("--plot", help="draw the per-variant curves into this PNG file")
     a = ap.parse_args()
-    main(a.metadata, a.by_variant)
+    main(a.metadata, a.by_variant, a.plot)
