@@ -214,12 +214,15 @@ def test_joint_choice_never_holds_a_worker_that_may_not_hold(tiny: Warehouse) ->
 
 
 def test_many_epochs_each_get_the_brute_force_optimum(tiny: Warehouse) -> None:
-    """Every epoch of a gradient step gets rows whose joint objective is the brute-force optimum over all feasible joint actions."""
+    """Every epoch of a gradient step gets rows whose joint objective is the brute-force optimum over all feasible joint actions (batches -1 padded, as enumerated)."""
     from itertools import product
 
     from sim_client.training.targets import joint_best_rows_many
 
     c = _cands(tiny)
+    # padded like real candidates: a one-order batch of capacity 2 is [o, -1] (one model of all epochs once read
+    # the padding, offset per epoch, as another epoch's order, and coupled the epochs)
+    c.order_sets = [np.array([[0, -1], [0, 1]]), np.array([[1, -1]])]
     rng = np.random.default_rng(3)
     items = [(c, rng.normal(0.0, 40.0, size=len(c))) for _ in range(12)]
     many = joint_best_rows_many(items, 0.5)
