@@ -6,7 +6,9 @@ epochs need the ILP), then times the target computation of ``--steps`` batches o
 experiences sampled from it:
 
 * ``ilp``: the old trainer's rule, one CP-SAT solve per sampled experience per step;
-* ``batched``: the same ILPs as one CP-SAT model per step (independent blocks);
+* ``batched``: the same ILPs as one CP-SAT model per step, order indices offset per epoch, as
+  the trainer did until round 5; like it, it offsets the ``-1`` padding of one-order batches
+  too, which couples each epoch to the previous one (docs/training.md);
 * ``fast-each``: the separable fast path, the other epochs' ILPs solved one by one;
 * ``fast``: the joint choice from the per-worker maxima when no two workers' best batches
   share an order (exact), the ILP otherwise;

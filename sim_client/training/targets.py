@@ -17,7 +17,9 @@ when two workers' best batches share an order, once per such epoch
 (:func:`joint_best_rows_many`). Measured (``benchmarks/training_targets.py --checkpoint``, a
 network trained 30 days, where 98 % of the sampled epochs need the ILP): one solve per epoch
 takes 450 ms per gradient step of 32 experiences, one CP-SAT model holding all of a step's
-epochs 1,158 ms, past the 1 s limit, so that model could stop before its optimum.
+epochs 1,158 ms, past the 1 s limit, so that model could stop before its optimum; it also
+read the ``-1`` padding of one-order batches, offset per epoch, as the previous epoch's highest
+order, so its epochs were coupled and its targets lower than the exact ones (docs/training.md).
 """
 
 from __future__ import annotations
