@@ -69,12 +69,15 @@ def main() -> None:
     rng = np.random.default_rng(0)
     batches = [rng.integers(0, len(tr.buffer), size=args.batch) for _ in range(args.steps)]
 
-    def ilp_targets(idx: np.ndarray) -> None:
+    def live(idx: np.ndarray):  # type: ignore[no-untyped-def]
+        """The sampled experiences that have a next epoch, with the target network's values of its candidates."""
         for i in idx:
             e = tr.buffer.items[int(i)]
-            if e.cands is None:
-                continue
-            v = value_of(torch_net, e.cands.nodes, e.cands.floats)
+            if e.cands is not None:
+                yield e, value_of(torch_net, e.cands.nodes, e.cands.floats)
+
+    def ilp_targets(idx: np.ndarray) -> None:
+        for e, v in live(idx):
             res = solve_assignment(worker_choices(e.cands, v, tr.cfg.gamma), time_limit_s=1.0)
             rows = chosen_rows(e.cands, res)
             _ = e.cands.immediate[rows] + tr.cfg.gamma * v[rows]
@@ -86,11 +89,7 @@ def main() -> None:
         workers: list[WorkerChoices] = []
         spans = []
         off = 0
-        for i in idx:
-            e = tr.buffer.items[int(i)]
-            if e.cands is None:
-                continue
-            v = value_of(torch_net, e.cands.nodes, e.cands.floats)
+        for e, v in live(idx):
             wcs = worker_choices(e.cands, v, tr.cfg.gamma)
             n_orders = 1 + max((o for wc in wcs for b in wc.batches for o in b), default=-1)
             for wc in wcs:
@@ -104,11 +103,7 @@ def main() -> None:
         """The separable fast path; every other epoch's ILP solved on its own."""
         from sim_client.training.targets import joint_best_rows
 
-        for i in idx:
-            e = tr.buffer.items[int(i)]
-            if e.cands is None:
-                continue
-            v = value_of(torch_net, e.cands.nodes, e.cands.floats)
+        for e, v in live(idx):
             rows, solved = joint_best_rows(e.cands, v, tr.cfg.gamma, time_limit_s=1.0)
             tr.state.targets += 1
             tr.state.targets_solved += int(solved)

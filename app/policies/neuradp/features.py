@@ -137,7 +137,7 @@ def local_context(state: EpochState, pos: np.ndarray, is_agv: np.ndarray, worker
     if orders:
         o_node = np.fromiter((o.node for o in orders), dtype=np.int64, count=len(orders))
         o_agv_ok = np.fromiter((not o.human_only for o in orders), dtype=bool, count=len(orders))
-        d = np.where(is_agv[:, None], t_a[pos][:, o_node], t_h[pos][:, o_node])
+        d = np.where(is_agv[:, None], t_a[np.ix_(pos, o_node)], t_h[np.ix_(pos, o_node)])
         ok = np.where(is_agv[:, None], o_agv_ok[None, :], True)
         k = np.maximum(0.0, 1.0 - d / dt) * ok
         out[:, 0] = k.sum(axis=1) / 5.0
@@ -146,7 +146,7 @@ def local_context(state: EpochState, pos: np.ndarray, is_agv: np.ndarray, worker
     if ws:
         w_node = np.fromiter((w.start[0] for w in ws), dtype=np.int64, count=len(ws))
         spare = np.fromiter((max(0, w.free) / w.capacity for w in ws), dtype=np.float64, count=len(ws))
-        d = np.where(is_agv[:, None], t_a[pos][:, w_node], t_h[pos][:, w_node])
+        d = np.where(is_agv[:, None], t_a[np.ix_(pos, w_node)], t_h[np.ix_(pos, w_node)])
         k = np.maximum(0.0, 1.0 - d / dt) * spare[None, :]
         if worker is not None:
             k[np.arange(n), worker] = 0.0
