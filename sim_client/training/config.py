@@ -62,6 +62,9 @@ class TrainConfig:
     explore_start: float = 0.5
     explore_end: float = 0.02
     explore_frac: float = 0.6
+    #: target-policy smoothing: the TD target's joint action is chosen with |N(0, share * beta)| noise on
+    #: every coefficient (0: off, the exact greedy maximum) and scored without it
+    target_noise: float = 0.0
     #: evaluate every this many training days on this many held-out days
     eval_every: int = 5
     eval_days: int = 20
@@ -97,7 +100,7 @@ class TrainConfig:
         for f in ("lr", "lr_final", "huber_delta", "value_scale", "grad_clip", "ilp_time_limit_s", "per_eps"):
             if not getattr(self, f) > 0:
                 raise TrainConfigError(f"training config: {f} must be positive, got {getattr(self, f)}")
-        for f in ("explore_start", "explore_end", "per_alpha", "per_beta0"):
+        for f in ("explore_start", "explore_end", "per_alpha", "per_beta0", "target_noise"):
             if getattr(self, f) < 0:
                 raise TrainConfigError(f"training config: {f} must be >= 0, got {getattr(self, f)}")
         if self.features not in FEATURE_VERSIONS:

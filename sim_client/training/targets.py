@@ -7,8 +7,11 @@ epoch has candidates ``c`` (Algorithm 3 of the paper):
 
 where ``a*`` is the joint action the assignment ILP picks on ``r + gamma * V_choose``; with
 ``V_choose = V_eval = V_target`` this is the paper's rule, with ``V_choose = V_online`` and
-``V_eval = V_target`` double-Q. A terminal experience (after the day's last epoch) has
-target 0 for every worker.
+``V_eval = V_target`` double-Q. With target-policy smoothing (``target_noise`` of the config)
+``a*`` is picked on ``r + gamma * V_choose + |noise|``, the noise drawn like the exploration
+noise, and ``y`` still reads the noise-free ``r + gamma * V_eval``: the value of a noisy
+greedy action, at most the greedy maximum. A terminal experience (after the day's last epoch)
+has target 0 for every worker.
 
 The joint choice is cheap when the ILP separates: if every worker's own best action uses
 orders no other worker's best action uses, those per-worker maxima are the ILP's optimum
@@ -41,9 +44,10 @@ def per_worker_best(cands: Candidates, coef: np.ndarray) -> np.ndarray:
     return np.array([int(bounds[w]) + int(np.argmax(coef[bounds[w] : bounds[w + 1]])) for w in range(n_w)], dtype=np.int64)
 
 
-def separable_rows(cands: Candidates, values: np.ndarray, gamma: float) -> np.ndarray | None:
+def separable_rows(cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None) -> np.ndarray | None:
     """The per-worker best rows when no two of them share an order (then they are the ILP optimum), else None."""
-    rows = per_worker_best(cands, cands.immediate + gamma * values)
+    coef = cands.immediate + gamma * values
+    rows = per_worker_best(cands, coef if noise is None else coef + noise)
     used: set[int] = set()
     for w, r in enumerate(rows):
         if cands.kind[r] != KIND_ASSIGN:
@@ -58,25 +62,32 @@ def separable_rows(cands: Candidates, values: np.ndarray, gamma: float) -> np.nd
     return rows
 
 
-def joint_best_rows(cands: Candidates, values: np.ndarray, gamma: float, *, time_limit_s: float = 1.0) -> tuple[np.ndarray, bool]:
-    """Rows of the ILP's best joint action on ``immediate + gamma * values``; also whether the solver ran."""
-    rows = separable_rows(cands, values, gamma)
+def joint_best_rows(
+    cands: Candidates, values: np.ndarray, gamma: float, *, time_limit_s: float = 1.0, noise: np.ndarray | None = None
+) -> tuple[np.ndarray, bool]:
+    """Rows of the ILP's best joint action on ``immediate + gamma * values (+ noise)``; also whether the solver ran."""
+    rows = separable_rows(cands, values, gamma, noise)
     if rows is not None:
         return rows, False
-    res = solve_assignment(worker_choices(cands, values, gamma), time_limit_s=time_limit_s)
+    res = solve_assignment(worker_choices(cands, values, gamma, noise), time_limit_s=time_limit_s)
     return chosen_rows(cands, res), True
 
 
 def joint_best_rows_many(
-    items: list[tuple[Candidates, np.ndarray]], gamma: float, *, time_limit_s: float = 1.0
+    items: list[tuple[Candidates, np.ndarray]],
+    gamma: float,
+    *,
+    time_limit_s: float = 1.0,
+    noises: list[np.ndarray | None] | None = None,
 ) -> list[tuple[np.ndarray, bool]]:
     """:func:`joint_best_rows` of each epoch (the ILP for the epochs that do not separate, one solve each).
 
     The epochs' ILPs share no variable or constraint, so each is solved on its own: a small
     model reaches its optimum in milliseconds, one model of all of them took longer than the
-    time limit (module docstring).
+    time limit (module docstring). ``noises``: per epoch, noise added to its coefficients (or None).
     """
-    return [joint_best_rows(c, v, gamma, time_limit_s=time_limit_s) for c, v in items]
+    ns = noises if noises is not None else [None] * len(items)
+    return [joint_best_rows(c, v, gamma, time_limit_s=time_limit_s, noise=n) for (c, v), n in zip(items, ns, strict=True)]
 
 
 def td_target(

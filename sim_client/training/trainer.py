@@ -165,6 +165,7 @@ class Trainer:
             off = 0
             items: list[tuple[Candidates, np.ndarray]] = []
             evals: list[np.ndarray] = []
+            sd = cfg.target_noise * self.wh.scenario.beta
             for k in todo:
                 c = exps[k].cands
                 assert c is not None
@@ -172,7 +173,10 @@ class Trainer:
                 off += len(c)
                 items.append((c, v_c[sl]))
                 evals.append(v_t[sl])
-            chosen = joint_best_rows_many(items, cfg.gamma, time_limit_s=cfg.ilp_time_limit_s)
+            noises: list[np.ndarray | None] | None = (
+                [np.abs(self.rng.normal(0.0, sd, size=len(c))) for c, _ in items] if sd > 0 else None
+            )
+            chosen = joint_best_rows_many(items, cfg.gamma, time_limit_s=cfg.ilp_time_limit_s, noises=noises)
             for k, (c, _), v_e, (rows, solved) in zip(todo, items, evals, chosen, strict=True):
                 y = (c.immediate[rows] + cfg.gamma * v_e[rows]).astype(np.float32)
                 self.state.targets_solved += int(solved)

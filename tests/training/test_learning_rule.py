@@ -62,6 +62,34 @@ def test_td_target_hand_computed_with_gamma() -> None:
     np.testing.assert_allclose(td_target(c, 2, v, v_eval, 0.5)[0], [55.0 + 0.5 * 100.0, 0.001 + 0.5 * 130.0], rtol=1e-6)
 
 
+def test_target_noise_changes_the_chosen_action_not_the_scored_values(tiny: Warehouse) -> None:
+    """With target-policy smoothing the noise enters only the choice of a*: y is the noise-free r + gamma * V of the rows the noisy coefficients pick."""
+    from sim_client.training.targets import joint_best_rows_many
+
+    c = _cands(tiny)
+    v = np.array([10.0, 0.0, 4.0, 6.0, 2.0, 30.0])  # noise-free a*: w0 {0,1} + w1 charge (70.001 > 65)
+    noise = np.array([0.0, 0.0, 0.0, 6.0, 0.0, 0.0])  # w1's {1} now 37: w0 {0} + w1 {1} = 71 wins
+    (exact, _), (noisy, solved) = joint_best_rows_many([(c, v), (c, v)], 0.5, noises=[None, noise])
+    np.testing.assert_array_equal(exact, [1, 5])
+    np.testing.assert_array_equal(noisy, [0, 3])
+    assert solved
+    np.testing.assert_allclose((c.immediate + 0.5 * v)[noisy], [34.0, 31.0], rtol=1e-6)  # scored without the noise
+
+
+def test_trainer_target_noise_lowers_no_target_below_its_chosen_rows_value(tiny: Warehouse, tmp_path: Path) -> None:
+    """A trainer with target_noise draws noise only for its targets: every target is at most the exact greedy one's sum, and at zero noise they are equal."""
+    cfg = TrainConfig(days=1, learn_start=10_000, eval_days=1, eval_every=1)
+    exact = Trainer(tiny, cfg, tmp_path / "a")
+    exact.train_day(0)
+    noisy = Trainer(tiny, cfg.replace(target_noise=0.5), tmp_path / "b")
+    noisy.buffer = exact.buffer
+    hard_update(noisy.target, exact.target)
+    idx = [i for i, e in enumerate(exact.buffer.items) if e.cands is not None][:40]
+    ys, yn = exact.targets(idx), noisy.targets(idx)
+    assert all(float(b.sum()) <= float(a.sum()) + 1e-3 for a, b in zip(ys, yn, strict=True))
+    assert any(float(b.sum()) < float(a.sum()) - 1e-3 for a, b in zip(ys, yn, strict=True))
+
+
 def test_terminal_experience_has_target_zero() -> None:
     """After the day's last epoch (no next candidates) every worker's target is 0, whatever the values."""
     y, solved = td_target(None, 3, None, None, 0.9)
