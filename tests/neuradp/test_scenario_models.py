@@ -72,3 +72,16 @@ def test_a_model_name_with_a_dot_keeps_it(tmp_path: Path) -> None:
     assert read_model(tmp_path / "neuradp-speed-h1-a0.5")[1]["path"] == str(p)
     tr = Trainer(wh, TrainConfig(days=1), tmp_path / "neuradp-speed-h1-a0.5")
     assert (tr.out.name, tr.ckpt.name) == ("neuradp-speed-h1-a0.5.pt", "neuradp-speed-h1-a0.5.ckpt.pt")
+
+
+def test_a_model_is_played_with_the_discount_it_was_trained_with(tmp_path: Path) -> None:
+    """A model whose training config says gamma = 0.8 is played with 0.8 (an explicit gamma still wins); a model without one, with 0.9."""
+    wh = Warehouse.from_scenario(PRESETS["baseline"])
+    net = ValueNet(ModelConfig.for_warehouse(wh))
+    p08, _ = save_model(net, tmp_path / "g08", wh, {"train_config": {"gamma": 0.8}})
+    legacy, _ = save_model(net, tmp_path / "legacy", wh, {})
+    assert NeurADPPolicy.from_model(p08, warehouse=wh).gamma == 0.8
+    assert NeurADPPolicy.from_model(p08, warehouse=wh, gamma=0.9).gamma == 0.9
+    assert NeurADPPolicy.from_model(legacy, warehouse=wh).gamma == 0.9
+    shipped = NeurADPPolicy.from_model(warehouse=wh)
+    assert shipped.gamma == shipped.meta["train_config"]["gamma"] == 0.9

@@ -34,6 +34,16 @@ def default_model_path() -> Path:
     return DEFAULT_MODEL
 
 
+def model_gamma(meta: dict[str, Any]) -> float:
+    """The discount a model was trained and selected with (its training config's ``gamma``; GAMMA for older files).
+
+    The value network learnt ``V`` for the coefficients ``immediate + gamma * V`` of that
+    discount, so the policy plays it with the same one.
+    """
+    g = (meta.get("train_config") or {}).get("gamma")
+    return float(g) if isinstance(g, int | float) and not isinstance(g, bool) else GAMMA
+
+
 def worker_choices(cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None) -> list[WorkerChoices]:
     """ILP inputs: per worker, batch/hold/charge coefficients = immediate + gamma * V (+ noise)."""
     coef = cands.immediate + gamma * values
@@ -145,6 +155,7 @@ class NeurADPPolicy:
             sc = warehouse.scenario
             chosen = default_model_for(sc.name, sc.semantics.name)
         net, meta = read_model(chosen)
+        kw.setdefault("gamma", model_gamma(meta))
         pol = cls(net, meta=meta, allow_mismatch=allow_mismatch, **kw)
         if warehouse is not None:
             pol.check(warehouse)
