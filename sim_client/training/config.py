@@ -30,8 +30,9 @@ class TrainConfig:
     seed: int = 0
     #: seed of random/numpy/torch (initial weights, exploration, replay sampling)
     train_seed: int = 0
-    #: discount of the post-decision value in the ILP coefficients
-    gamma: float = 0.9
+    #: discount of the post-decision value in the ILP coefficients and the TD targets (the paper: 0.9;
+    #: 0.8 since round 6, docs/training.md); the model file records it and is played with it
+    gamma: float = 0.8
     #: Adam learning rate at the start, and its final value (cosine decay over the run)
     lr: float = 1e-3
     lr_final: float = 1e-4

@@ -25,7 +25,7 @@ def _changed_values() -> dict[str, object]:
         elif isinstance(v, int):
             out[f.name] = v + 1
         elif isinstance(v, float):
-            out[f.name] = 0.8 if f.name == "gamma" else v / 2 if v else 0.5
+            out[f.name] = (0.9 if v != 0.9 else 0.8) if f.name == "gamma" else v / 2 if v else 0.5
         elif f.name == "target_update":
             out[f.name] = "soft" if v == "hard" else "hard"
         elif f.name == "loss":
