@@ -76,8 +76,8 @@ def test_target_noise_changes_the_chosen_action_not_the_scored_values(tiny: Ware
     np.testing.assert_allclose((c.immediate + 0.5 * v)[noisy], [34.0, 31.0], rtol=1e-6)  # scored without the noise
 
 
-def test_trainer_target_noise_lowers_no_target_below_its_chosen_rows_value(tiny: Warehouse, tmp_path: Path) -> None:
-    """A trainer with target_noise draws noise only for its targets: every target is at most the exact greedy one's sum, and at zero noise they are equal."""
+def test_trainer_target_noise_never_raises_a_target_above_the_exact_one(tiny: Warehouse, tmp_path: Path) -> None:
+    """On the same buffer and target network, a trainer with target_noise gives targets whose sum is at most the exact ones' (some lower), and at zero noise the same ones."""
     cfg = TrainConfig(days=1, learn_start=10_000, eval_days=1, eval_every=1)
     exact = Trainer(tiny, cfg, tmp_path / "a")
     exact.train_day(0)
@@ -88,6 +88,11 @@ def test_trainer_target_noise_lowers_no_target_below_its_chosen_rows_value(tiny:
     ys, yn = exact.targets(idx), noisy.targets(idx)
     assert all(float(b.sum()) <= float(a.sum()) + 1e-3 for a, b in zip(ys, yn, strict=True))
     assert any(float(b.sum()) < float(a.sum()) - 1e-3 for a, b in zip(ys, yn, strict=True))
+    zero = Trainer(tiny, cfg.replace(target_noise=0.0), tmp_path / "c")
+    zero.buffer = exact.buffer
+    hard_update(zero.target, exact.target)
+    for a, b in zip(ys, zero.targets(idx), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6)
 
 
 def test_terminal_experience_has_target_zero() -> None:
