@@ -143,7 +143,8 @@ def test_a_peak_decision_at_scale_is_feasible(name: str) -> None:
         actions = validate_decision(wh, fresh, d)
         assert sum(len(a.orders) for a in actions.values()) >= scenario(name).workers // 2  # at least one order per two workers
         if not d.fallback:  # (whether the search finds a solution in time depends on the machine)
-            assert d.bound is not None and d.objective is not None and d.bound >= d.objective - 1e-6
+            # CP-SAT scales float coefficients to integers: its bound and the objective agree to ~1e-9 relative
+            assert d.bound is not None and d.objective is not None and d.bound >= d.objective - 1e-6 * max(1.0, abs(d.objective))
 
 
 
