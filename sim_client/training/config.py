@@ -64,8 +64,8 @@ class TrainConfig:
     explore_end: float = 0.02
     explore_frac: float = 0.6
     #: target-policy smoothing: the TD target's joint action is chosen with |N(0, share * beta)| noise on
-    #: every coefficient (0: off, the exact greedy maximum) and scored without it
-    target_noise: float = 0.0
+    #: every coefficient (0: off, the exact greedy maximum) and scored without it (0.1 since round 7, docs/training.md)
+    target_noise: float = 0.1
     #: evaluate every this many training days on this many held-out days
     eval_every: int = 5
     eval_days: int = 20

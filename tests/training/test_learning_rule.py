@@ -78,7 +78,7 @@ def test_target_noise_changes_the_chosen_action_not_the_scored_values(tiny: Ware
 
 def test_trainer_target_noise_never_raises_a_target_above_the_exact_one(tiny: Warehouse, tmp_path: Path) -> None:
     """On the same buffer and target network, a trainer with target_noise gives targets whose sum is at most the exact ones' (some lower), and at zero noise the same ones."""
-    cfg = TrainConfig(days=1, learn_start=10_000, eval_days=1, eval_every=1)
+    cfg = TrainConfig(days=1, learn_start=10_000, eval_days=1, eval_every=1, target_noise=0.0)
     exact = Trainer(tiny, cfg, tmp_path / "a")
     exact.train_day(0)
     noisy = Trainer(tiny, cfg.replace(target_noise=0.5), tmp_path / "b")
@@ -115,7 +115,7 @@ def test_separable_choice_skips_the_solver_and_matches_it(tiny: Warehouse) -> No
 
 def test_trainer_targets_use_the_target_network(tiny: Warehouse, tmp_path: Path) -> None:
     """Trainer targets read V from the target network, not the online one (double-Q: online chooses, target scores)."""
-    cfg = TrainConfig(days=1, gamma=0.5, eval_days=1)
+    cfg = TrainConfig(days=1, gamma=0.5, eval_days=1, target_noise=0.0)
     tr = Trainer(tiny, cfg, tmp_path / "t")
     _constant(tr.target, 10.0)
     _constant(tr.net, -40.0)
