@@ -1,0 +1,76 @@
+"""Compare NeurADP model files on held-out days that chose none of them, against Myopic-ILP.
+
+A training run keeps its best evaluation on held-out days 500,000 … 500,000+E−1 (``--eval-days
+E``), so its figure there is an optimistic pick. To decide between two such models (say, a
+shipped model and a retrained one) without touching the test days, play both on held-out days
+past the ones either run selected on: ``--from E --to E+K``. Every model and Myopic-ILP play the
+same days (the trainer's own held-out days: order generator seed 0, generated fleets). Prints one
+line per model: orders filled, points of orders seen over Myopic-ILP (mean and sd over the
+days), and on how many days it is ahead. Usage::
+
+    .venv/bin/python benchmarks/heldout_compare.py --scenario workers-10h-0a --from 10 --to 30 \\
+        models/neuradp-workers-10h-0a.pt runs/workers-10h-0a.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from app.domain.params import PRESETS  # noqa: E402
+from app.domain.warehouse import Warehouse  # noqa: E402
+from app.policies.myopic import MyopicILP  # noqa: E402
+from app.policies.neuradp.policy import NeurADPPolicy  # noqa: E402
+from sim_client.simulator import simulate_day  # noqa: E402
+from sim_client.training.days import TrainingDays  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("models", nargs="+", type=Path, help="NeurADP model files (.pt)")
+    ap.add_argument("--scenario", default="baseline", help="preset name")
+    ap.add_argument("--from", dest="first", type=int, default=10, help="first held-out day (0 = day 500,000)")
+    ap.add_argument("--to", dest="last", type=int, default=30, help="held-out days up to this one, exclusive")
+    ap.add_argument("--seed", type=int, default=0, help="order generator seed")
+    args = ap.parse_args()
+    if args.scenario not in PRESETS:
+        sys.exit(f"error: unknown scenario {args.scenario!r}")
+    if not 0 <= args.first < args.last:
+        sys.exit("error: need 0 <= --from < --to")
+    for m in args.models:
+        if not m.is_file():
+            sys.exit(f"error: model file {m} not found")
+    wh = Warehouse.from_scenario(PRESETS[args.scenario])
+    days = TrainingDays(wh, seed=args.seed, eval_days=args.last)
+    ids = days.eval_ids()[args.first : args.last]
+    policies = [("myopic-ilp", MyopicILP(time_limit_s=1.0))]
+    policies += [(str(m), NeurADPPolicy.from_model(m, warehouse=wh)) for m in args.models]
+    filled: dict[str, list[int]] = {}
+    seen: list[int] = []
+    for name, pol in policies:
+        filled[name] = []
+        for d in ids:
+            day, epochs, fleet = days.get(d)
+            r = simulate_day(wh, pol, epochs, fleet, day=day)
+            filled[name].append(r.filled)
+            if name == "myopic-ilp":
+                seen.append(r.seen)
+            print(f"{name}: day {d} filled {r.filled}", file=sys.stderr, flush=True)
+    mean_seen = statistics.fmean(seen)
+    my = filled["myopic-ilp"]
+    print(f"{args.scenario}, held-out days {ids[0]}–{ids[-1]} ({len(ids)}): {mean_seen:,.1f} seen, "
+          f"Myopic-ILP {statistics.fmean(my):,.2f}")
+    for name, _ in policies[1:]:
+        pts = [100.0 * (a - b) / mean_seen for a, b in zip(filled[name], my, strict=True)]
+        sd = statistics.stdev(pts) if len(pts) > 1 else 0.0
+        ahead = sum(p > 0 for p in pts)
+        print(f"{name}: {statistics.fmean(filled[name]):,.2f} filled, {statistics.fmean(pts):+.2f} ± {sd:.2f} "
+              f"points over Myopic-ILP, ahead on {ahead} of {len(pts)} days")
+
+
+if __name__ == "__main__":
+    main()
