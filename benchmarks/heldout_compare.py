@@ -36,6 +36,8 @@ def main() -> None:
     ap.add_argument("--from", dest="first", type=int, default=10, help="first held-out day (0 = day 500,000)")
     ap.add_argument("--to", dest="last", type=int, default=30, help="held-out days up to this one, exclusive")
     ap.add_argument("--seed", type=int, default=0, help="order generator seed")
+    ap.add_argument("--semantics", choices=["project", "authors"], default=None,
+                    help="floor rules (default: the preset's own, project)")
     args = ap.parse_args()
     if args.scenario not in PRESETS:
         sys.exit(f"error: unknown scenario {args.scenario!r}")
@@ -44,7 +46,10 @@ def main() -> None:
     for m in args.models:
         if not m.is_file():
             sys.exit(f"error: model file {m} not found")
-    wh = Warehouse.from_scenario(PRESETS[args.scenario])
+    sc = PRESETS[args.scenario]
+    if args.semantics is not None:
+        sc = sc.replace(semantics=args.semantics)
+    wh = Warehouse.from_scenario(sc)
     days = TrainingDays(wh, seed=args.seed, eval_days=args.last)
     ids = days.eval_ids()[args.first : args.last]
     policies = [("myopic-ilp", MyopicILP(time_limit_s=1.0))]
