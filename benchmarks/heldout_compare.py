@@ -25,7 +25,6 @@ from app.domain.params import PRESETS  # noqa: E402
 from app.domain.warehouse import Warehouse  # noqa: E402
 from app.policies.myopic import MyopicILP  # noqa: E402
 from app.policies.neuradp.policy import NeurADPPolicy  # noqa: E402
-from sim_client.simulator import simulate_day  # noqa: E402
 from sim_client.training.days import TrainingDays  # noqa: E402
 
 
@@ -55,16 +54,9 @@ def main() -> None:
     policies = [("myopic-ilp", MyopicILP(time_limit_s=1.0))]
     policies += [(str(m), NeurADPPolicy.from_model(m, warehouse=wh)) for m in args.models]
     filled: dict[str, list[int]] = {}
-    seen: list[int] = []
     for name, pol in policies:
-        filled[name] = []
-        for d in ids:
-            day, epochs, fleet = days.get(d)
-            r = simulate_day(wh, pol, epochs, fleet, day=day)
-            filled[name].append(r.filled)
-            if name == "myopic-ilp":
-                seen.append(r.seen)
-            print(f"{name}: day {d} filled {r.filled}", file=sys.stderr, flush=True)
+        filled[name], seen = days.play(pol, ids)  # the same days: the same orders seen by every policy
+        print(f"{name}: {len(ids)} days played", file=sys.stderr, flush=True)
     mean_seen = statistics.fmean(seen)
     my = filled["myopic-ilp"]
     print(f"{args.scenario}, held-out days {ids[0]}–{ids[-1]} ({len(ids)}): {mean_seen:,.1f} seen, "

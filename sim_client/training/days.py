@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from app.domain.model import Order, Worker
 from app.domain.warehouse import Warehouse
@@ -22,6 +23,7 @@ from sim_client.arrivals import OrderGenerator
 from sim_client.fleet import generate_fleet, load_fleets
 from sim_client.orders_io import read_orders
 from sim_client.replay import EVAL_DAY_BASE, TRAIN_DAY_BASE
+from sim_client.simulator import simulate_day
 
 Day = tuple[int, list[list[Order]], list[Worker]]
 
@@ -94,6 +96,16 @@ class TrainingDays:
         else:
             fleet = generate_fleet(self.wh, self.seed, day)
         return day, epochs, fleet
+
+    def play(self, policy: Any, ids: list[int]) -> tuple[list[int], list[int]]:
+        """Orders filled by ``policy`` and orders seen on each of the day ids ``ids``, in order."""
+        filled, seen = [], []
+        for day_id in ids:
+            day, epochs, fleet = self.get(day_id)
+            r = simulate_day(self.wh, policy, epochs, fleet, day=day)
+            filled.append(r.filled)
+            seen.append(r.seen)
+        return filled, seen
 
     def split(self, days_trained: int) -> DaySplit:
         if self._recorded is None:

@@ -268,13 +268,7 @@ class Trainer:
 
     def evaluate(self, policy: Any) -> tuple[list[int], list[int]]:
         """Orders filled by ``policy`` and orders seen on each held-out evaluation day."""
-        filled, seen = [], []
-        for day_id in self.eval_days():
-            day, epochs, fleet = self.days.get(day_id)
-            r = simulate_day(self.wh, policy, epochs, fleet, day=day)
-            filled.append(r.filled)
-            seen.append(r.seen)
-        return filled, seen
+        return self.days.play(policy, self.eval_days())
 
     @property
     def played_net(self) -> ValueNet:
