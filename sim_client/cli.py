@@ -19,7 +19,7 @@ from app.domain.params import PRESETS, Scenario, ScenarioError, scenario
 from sim_client.fleet import FleetError
 from sim_client.orders_io import OrdersFileError, parse_column_map
 from sim_client.paper import paper
-from sim_client.progress import day_progress
+from sim_client.progress import day_progress, sigterm_interrupts
 from sim_client.results_cli import results_app
 from sim_client.train_cli import train
 from sim_client.watch_cli import serve, watch
@@ -294,7 +294,7 @@ def replay_cmd(
     t0 = time.perf_counter()
     progress = day_progress(err, disable=not err.is_terminal and fmt is Fmt.json)
     try:
-        with progress:
+        with sigterm_interrupts(), progress:
             task = progress.add_task("replay", total=days * len(names), info="")
             if use_ray:
                 from sim_client.ray_runner import run_replay_ray

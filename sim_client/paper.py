@@ -39,7 +39,7 @@ from app.domain.params import PRESETS, Scenario
 from app.domain.semantics import SEMANTICS
 from app.policies.base import Policy
 from app.policies.registry import BENCHMARK_POLICIES, make_policy
-from sim_client.progress import day_progress
+from sim_client.progress import day_progress, default_sigterm, sigterm_interrupts
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "models"
@@ -260,9 +260,7 @@ def run_task(
 
 
 def _pool_init() -> None:
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+    default_sigterm()  # the parent handles Ctrl-C and SIGTERM and stops the pool
 
 
 def _pool_task(args: tuple[Task, int, int, float, str | None, str]) -> tuple[Task, dict[str, Any]]:
@@ -402,7 +400,7 @@ def run_paper(
     t0 = time.perf_counter()
     bar = day_progress(err, disable=not progress)
     try:
-        with bar:
+        with sigterm_interrupts(), bar:
             task_id = bar.add_task("paper", total=len(tasks), info="")
             for t, res in run_tasks(tasks, cfg):
                 store.add_day(run_ids[(t.scenario, t.policy)], res)

@@ -26,6 +26,7 @@ from app.policies.registry import make_policy
 from sim_client.arrivals import OrderGenerator
 from sim_client.fleet import generate_fleet, load_fleets
 from sim_client.orders_io import read_orders
+from sim_client.progress import default_sigterm
 from sim_client.simulator import DayResult, simulate_day
 
 TRAIN_DAY_BASE = 1_000_000
@@ -206,11 +207,10 @@ def batch_gc() -> None:
 
 def _worker_init() -> None:
     import atexit
-    import signal
 
     batch_gc()
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the parent, which stops the pool
+    default_sigterm()  # Ctrl-C and SIGTERM are handled by the parent, which stops the pool
     atexit.register(close_dispatchers)
 
 

@@ -11,7 +11,6 @@ held-out evaluation days 500,000 + k, so training never sees a test day (replays
 
 from __future__ import annotations
 
-import signal
 import statistics
 from pathlib import Path
 from typing import Annotated, Any
@@ -19,6 +18,8 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from sim_client.progress import sigterm_interrupts
 
 console = Console(stderr=True)
 
@@ -184,19 +185,14 @@ def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | Non
                            "points_over_myopic": rec["points_over_myopic"]},
                 )
 
-        def on_term(signum: int, frame: Any) -> None:
-            raise KeyboardInterrupt
-
-        previous = signal.signal(signal.SIGTERM, on_term)  # a kill stops cleanly like Ctrl-C
         try:
-            state = trainer.train(on_day=on_day, on_epoch=on_epoch, on_eval=on_eval)
+            with sigterm_interrupts():  # a kill stops cleanly like Ctrl-C
+                state = trainer.train(on_day=on_day, on_epoch=on_epoch, on_eval=on_eval)
         except KeyboardInterrupt:
             if store is not None and run_id is not None:
                 store.finish_run(run_id, "interrupted")
             console.print(f"interrupted: resume with --resume (checkpoint {trainer.ckpt}, {trainer.state.days_done} days)")
             raise typer.Exit(130) from None
-        finally:
-            signal.signal(signal.SIGTERM, previous)
     if store is not None and run_id is not None:
         store.finish_run(run_id, "finished")
     last = state.history[-1] if state.history else None
