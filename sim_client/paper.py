@@ -732,24 +732,41 @@ def draw_figures(res: PaperResult, out_dir: Path) -> list[Path]:
         if m.get("eval_history"):
             metas.append((s, m))
     if metas:
-        fig, ax = plt.subplots(figsize=(9, 5))
+        fig, ax = plt.subplots(figsize=(10, 5))
+        palette = plt.get_cmap("tab20")
         for j, (s, m) in enumerate(metas):
             hist = m["eval_history"]
-            xs = [h["training_day"] for h in hist]
-            ax.plot(xs, [h["eval_filled_mean"] for h in hist], marker="o", color=colors(j % 10), label=f"NeurADP {s}")
-            my = m.get("myopic_eval_filled_mean")
-            if my is not None:
-                ax.axhline(my, color=colors(j % 10), ls=":", label=f"Myopic-ILP {s} (same eval days)")
+            pts = [_points_over_myopic(h, m) for h in hist]
+            xs = [h["training_day"] for h, p in zip(hist, pts, strict=True) if p is not None]
+            ys = [p for p in pts if p is not None]
+            if not xs:
+                continue
+            color = palette(j % 20)
+            ax.plot(xs, ys, marker="o", ms=4, color=color, label=s)
             best = m.get("best_eval_training_day")
-            if best is not None:
-                ax.axvline(best, color=colors(j % 10), ls="--", lw=0.8)
+            if best in xs:
+                ax.plot([best], [ys[xs.index(best)]], marker="o", ms=11, mfc="none", mec=color, mew=1.5)
+        ax.axhline(0.0, color="black", lw=0.8)
         ax.set_xlabel("training days")
-        ax.set_ylabel("orders filled per eval day (mean)")
-        ax.set_title("NeurADP training: held-out evaluation (dashed: the weights kept)")
-        ax.legend(fontsize=8)
+        ax.set_ylabel("points of orders seen over Myopic-ILP")
+        ax.set_title("NeurADP training: each model's held-out evaluations against Myopic-ILP on the same days (circled: the weights kept)")
+        ax.title.set_fontsize(10)
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
         fig.tight_layout()
         made.append(_save(fig, out_dir / "training_curve.png"))
     return made
+
+
+def _points_over_myopic(h: dict[str, Any], meta: dict[str, Any]) -> float | None:
+    """One evaluation's points of orders seen over Myopic-ILP on the same days (as the trainer logged it, or from its means)."""
+    if h.get("points_over_myopic") is not None:
+        return float(h["points_over_myopic"])
+    my, seen = h.get("myopic_mean", meta.get("myopic_eval_filled_mean")), meta.get("eval_seen")
+    if isinstance(seen, list):
+        seen = statistics.fmean(seen) if seen else None
+    if my is None or not seen or h.get("eval_filled_mean") is None:
+        return None
+    return (float(h["eval_filled_mean"]) - float(my)) / float(seen) * 100.0
 
 
 def _series(res: PaperResult, s: str, p: str, n: int) -> list[dict[str, list]]:

@@ -187,3 +187,14 @@ def test_bound_days_bound_only_the_first_days_and_gaps_use_those_days(tmp_path: 
     assert "on test days 0–0" in text and "`--bound-days 1`" in text and "| upper bound on test days 0–0 |" in text
     again = run_paper(cfg, progress=False)
     assert again.simulated == []  # the bound's day 0 and both policy days are reused
+
+
+def test_training_curve_points_come_from_the_log_or_from_the_means() -> None:
+    """An evaluation's points over Myopic-ILP are the trainer's logged figure, else (filled − Myopic-ILP) / mean seen × 100, else unknown."""
+    from sim_client.paper import _points_over_myopic
+
+    meta = {"eval_seen": [2000, 3000], "myopic_eval_filled_mean": 1900.0}
+    assert _points_over_myopic({"points_over_myopic": 1.25, "eval_filled_mean": 0.0}, meta) == 1.25
+    assert _points_over_myopic({"eval_filled_mean": 1950.0}, meta) == pytest.approx(2.0)
+    assert _points_over_myopic({"eval_filled_mean": 1950.0, "myopic_mean": 1925.0}, meta) == pytest.approx(1.0)
+    assert _points_over_myopic({"eval_filled_mean": 1950.0}, {}) is None
