@@ -7,6 +7,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -33,17 +34,22 @@ def _count(db: Path, sql: str) -> int:
         con.close()
 
 
-def _term_after_first_day(cmd: list[str], db: Path, cwd: Path) -> tuple[int, str]:
-    """Start ``cmd``, send SIGTERM once a day is stored, return its exit code and stderr."""
+def _term_when(cmd: list[str], ready: Callable[[], bool], what: str, cwd: Path) -> tuple[int, str]:
+    """Start ``cmd``, send SIGTERM once ``ready()`` holds, return its exit code and stderr."""
     proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 180
-    while _count(db, "select count(*) from day_results") < 1:
-        assert proc.poll() is None, f"the job ended before a day was stored: {proc.communicate()[1][-2000:]}"
-        assert time.monotonic() < deadline, "no day stored within 180 s"
+    while not ready():
+        assert proc.poll() is None, f"the job ended before {what}: {proc.communicate()[1][-2000:]}"
+        assert time.monotonic() < deadline, f"no {what} within 180 s"
         time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
     _out, err = proc.communicate(timeout=120)
     return proc.returncode, err
+
+
+def _term_after_first_day(cmd: list[str], db: Path, cwd: Path) -> tuple[int, str]:
+    """Start ``cmd``, send SIGTERM once a day is stored, return its exit code and stderr."""
+    return _term_when(cmd, lambda: _count(db, "select count(*) from day_results") >= 1, "a stored day", cwd)
 
 
 def _runs(db: Path) -> list[tuple[str, str]]:
@@ -93,16 +99,9 @@ def test_sigterm_stops_training_at_a_checkpoint_and_resume_goes_on(tmp_path: Pat
     cfg.write_text("days = 4\neval_days = 1\neval_every = 100\nlearn_start = 100000\nhidden = 16\nemb_dim = 8\n")
     out = tmp_path / "model"
     cmd = _cli("train", "--config", str(cfg), "--db", f"sqlite:///{db}", "--out", str(out))
-    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ckpt = tmp_path / "model.ckpt.pt"
-    deadline = time.monotonic() + 180
-    while not ckpt.exists():
-        assert proc.poll() is None, f"training ended before its first checkpoint: {proc.communicate()[1][-2000:]}"
-        assert time.monotonic() < deadline, "no checkpoint within 180 s"
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
-    _out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err[-2000:]
+    code, err = _term_when(cmd, ckpt.exists, "its first checkpoint", tmp_path)
+    assert code == 130, err[-2000:]
     assert "Traceback" not in err and "--resume" in err
     assert [s for _p, s in _runs(db)] == ["interrupted"]
     again = subprocess.run([*cmd, "--resume"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
