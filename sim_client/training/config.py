@@ -66,6 +66,9 @@ class TrainConfig:
     #: target-policy smoothing: the TD target's joint action is chosen with |N(0, share * beta)| noise on
     #: every coefficient (0: off, the exact greedy maximum) and scored without it (0.1 since round 7, docs/training.md)
     target_noise: float = 0.1
+    #: steps of the TD target: 1 = the one-step target of Algorithm 3; n > 1 adds the immediate scores of the
+    #: actions the learning policy took at the next n - 1 epochs before bootstrapping (docs/training.md)
+    n_step: int = 1
     #: evaluate every this many training days on this many held-out days
     eval_every: int = 5
     eval_days: int = 20
@@ -85,7 +88,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         for f in ("days", "batch_experiences", "update_every", "steps_per_update", "buffer_size", "eval_every",
-                  "eval_days", "target_sync", "emb_dim", "hidden"):
+                  "eval_days", "target_sync", "emb_dim", "hidden", "n_step"):
             if getattr(self, f) < 1:
                 raise TrainConfigError(f"training config: {f} must be at least 1, got {getattr(self, f)}")
         if self.learn_start < 0:

@@ -81,12 +81,15 @@ class ExploringPolicy:
     def decide(self, state: EpochState) -> Decision:
         cfg = self.cfg
         cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features)
-        self.experiences.append(Experience(self.prev[0], self.prev[1], _slim(cands)) if self.prev is not None else None)
         values = value_of(self.net, cands.nodes, cands.floats)
         sd = self.share * state.warehouse.scenario.beta
         noise = np.abs(self.rng.normal(0.0, sd, size=len(cands))) if sd > 0 else None
         result = solve_assignment(worker_choices(cands, values, cfg.gamma, noise), time_limit_s=cfg.ilp_time_limit_s)
         rows = chosen_rows(cands, result)
+        self.experiences.append(
+            Experience(self.prev[0], self.prev[1], _slim(cands), cands.immediate[rows].astype(np.float32))
+            if self.prev is not None else None
+        )
         self.prev = (cands.nodes[rows].astype(np.int32), cands.floats[rows].copy())
         return decision_from_assignment(state, result, {"policy": self.name})
 

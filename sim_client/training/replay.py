@@ -18,11 +18,17 @@ from app.policies.neuradp.features import Candidates
 
 
 class Experience(NamedTuple):
-    """Each worker's previous post-decision features and the next epoch's candidates (None: terminal)."""
+    """Each worker's previous post-decision features and the next epoch's candidates (None: terminal).
+
+    ``taken``: per worker, the immediate score of the action the learning policy took at that
+    epoch (what n-step targets add up; None for a terminal experience and in buffers written
+    before there were n-step targets).
+    """
 
     prev_nodes: np.ndarray
     prev_floats: np.ndarray
     cands: Candidates | None
+    taken: np.ndarray | None = None
 
 
 def importance_weights(prio: np.ndarray, idx: np.ndarray, alpha: float, beta: float) -> np.ndarray:
@@ -61,6 +67,13 @@ class ReplayBuffer:
         self.version[slot] += 1
         self.pos = (self.pos + 1) % self.capacity
         return slot
+
+    def successor(self, slot: int) -> int | None:
+        """The slot of the experience added right after the one in ``slot`` (None: it is the newest)."""
+        if not self.items or slot == (self.pos - 1) % self.capacity:
+            return None
+        nxt = (slot + 1) % self.capacity
+        return nxt if nxt < len(self.items) else None
 
     def probabilities(self) -> np.ndarray:
         p = self.prio[: len(self.items)] ** self.alpha

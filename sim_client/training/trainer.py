@@ -124,14 +124,14 @@ class Trainer:
         """The learning policy's decision (this object is handed to simulate_day as the policy)."""
         cfg = self.cfg
         cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features)
-        if self._prev is not None:
-            self.buffer.add(Experience(self._prev[0], self._prev[1], _slim(cands)))
         self.net.eval()
         values = value_of(self.net, cands.nodes, cands.floats)
         sd = cfg.explore_share(self.state.days_done) * state.warehouse.scenario.beta
         noise = np.abs(self.rng.normal(0.0, sd, size=len(cands))) if sd > 0 else None
         result = solve_assignment(worker_choices(cands, values, cfg.gamma, noise), time_limit_s=cfg.ilp_time_limit_s)
         rows = chosen_rows(cands, result)
+        if self._prev is not None:
+            self.buffer.add(Experience(self._prev[0], self._prev[1], _slim(cands), cands.immediate[rows].astype(np.float32)))
         self._prev = (cands.nodes[rows].astype(np.int32), cands.floats[rows].copy())
         self._epoch_in_day += 1
         if len(self.buffer) >= max(cfg.learn_start, 1) and self._epoch_in_day % cfg.update_every == 0:
@@ -140,7 +140,42 @@ class Trainer:
         return decision_from_assignment(state, result, {"policy": self.name})
 
     def targets(self, idx: list[int] | np.ndarray) -> list[np.ndarray]:
-        """TD targets of the buffer experiences ``idx`` (cached per target-network copy when that is exact)."""
+        """TD targets of the buffer experiences ``idx``: one-step (:meth:`one_step_targets`), or n-step.
+
+        With ``n_step = n > 1`` the target of experience ``i`` (candidates of epoch t) is
+        ``taken_i + gamma * y^(n-1)_{i+1}``: the immediate score of the action the learning policy
+        took at t, then the (n-1)-step target of the experience that follows it (whose previous
+        post-decision state is the one that action led to); ``y^(1)`` is the one-step target, a
+        terminal experience's target is 0 and the chain is cut (one-step) at the newest experience
+        of the buffer, whose successor is not there yet.
+        """
+        n = self.cfg.n_step
+        if n == 1:
+            return self.one_step_targets(idx)
+        chains: list[list[int]] = []
+        for i in idx:
+            chain = [int(i)]
+            while len(chain) < n:
+                e = self.buffer.items[chain[-1]]
+                nxt = self.buffer.successor(chain[-1])
+                if e.cands is None or e.taken is None or nxt is None:
+                    break
+                chain.append(nxt)
+            chains.append(chain)
+        need = sorted({s for chain in chains for s in chain})
+        one = dict(zip(need, self.one_step_targets(need), strict=True))
+        out: list[np.ndarray] = []
+        for chain in chains:
+            y = one[chain[-1]]
+            for s in reversed(chain[:-1]):
+                taken = self.buffer.items[s].taken
+                assert taken is not None
+                y = (taken + self.cfg.gamma * y).astype(np.float32)
+            out.append(y)
+        return out
+
+    def one_step_targets(self, idx: list[int] | np.ndarray) -> list[np.ndarray]:
+        """One-step TD targets of the buffer experiences ``idx`` (cached per target-network copy when that is exact)."""
         cfg = self.cfg
         exps = [self.buffer.items[int(i)] for i in idx]
         out: list[np.ndarray | None] = [None] * len(exps)

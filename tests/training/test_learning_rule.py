@@ -288,3 +288,62 @@ def test_weight_average_follows_each_step_and_is_what_is_played_and_resumed(tiny
     assert all(torch.equal(a, b) for a, b in zip(tr.ema_net.parameters(), back.ema_net.parameters(), strict=True))
     plain = Trainer(tiny, cfg.replace(ema=0.0), tmp_path / "plain")
     assert plain.ema_net is None and plain.played_net is plain.net
+
+
+def test_n_step_target_adds_the_taken_scores_then_bootstraps(tiny: Warehouse, tmp_path: Path) -> None:
+    """With n_step = 2 an experience's target is its taken scores + gamma * the next experience's one-step target; a terminal successor adds 0, the newest experience keeps its one-step target, and n_step = 3 chains twice."""
+    cfg = TrainConfig(days=1, gamma=0.5, eval_days=1, target_noise=0.0, n_step=2)
+    tr = Trainer(tiny, cfg, tmp_path / "n")
+    _constant(tr.target, 10.0)
+    c = _cands(tiny)
+    prev_n, prev_f = c.nodes[[0, 3]].copy(), c.floats[[0, 3]].copy()
+    taken = np.array([29.0, 28.0], dtype=np.float32)
+    for e in (Experience(prev_n, prev_f, c, taken), Experience(prev_n, prev_f, c, taken + 1.0),
+              Experience(prev_n, prev_f, None), Experience(prev_n, prev_f, c, taken + 2.0)):
+        tr.buffer.add(e)
+    one = [34.0, 33.0]  # one-step: w0 {0} + w1 {1} with 0.5 * V_target = 5 each (test_trainer_targets_use_the_target_network)
+    y = tr.targets([0, 1, 2, 3])
+    np.testing.assert_allclose(y[0], [29.0 + 0.5 * 34.0, 28.0 + 0.5 * 33.0], rtol=1e-6)
+    np.testing.assert_allclose(y[1], [30.0, 29.0], rtol=1e-6)  # the day ended after it: taken + gamma * 0
+    np.testing.assert_array_equal(y[2], [0.0, 0.0])
+    np.testing.assert_allclose(y[3], one, rtol=1e-6)  # the newest: its successor is not there yet
+    tr3 = Trainer(tiny, cfg.replace(n_step=3), tmp_path / "n3")
+    _constant(tr3.target, 10.0)
+    tr3.buffer = tr.buffer
+    np.testing.assert_allclose(tr3.targets([0])[0], [29.0 + 0.5 * (30.0 + 0.5 * 0.0), 28.0 + 0.5 * (29.0 + 0.5 * 0.0)], rtol=1e-6)
+    tr1 = Trainer(tiny, cfg.replace(n_step=1), tmp_path / "n1")
+    _constant(tr1.target, 10.0)
+    tr1.buffer = tr.buffer
+    np.testing.assert_allclose(tr1.targets([0])[0], one, rtol=1e-6)
+
+
+def test_ring_buffer_successor_is_the_next_experience_added() -> None:
+    """The successor of a slot is the slot written right after it, across the wrap-around, and none for the newest."""
+    buf = ReplayBuffer(3, alpha=1.0)
+    e = Experience(np.zeros((1, 3), dtype=np.int32), np.zeros((1, 2), dtype=np.float32), None)
+    assert buf.successor(0) is None
+    buf.add(e)
+    buf.add(e)
+    assert (buf.successor(0), buf.successor(1)) == (1, None)
+    buf.add(e)
+    buf.add(e)  # overwrites slot 0: the order of addition is 1, 2, 0
+    assert (buf.successor(1), buf.successor(2), buf.successor(0)) == (2, 0, None)
+
+
+def test_trainer_records_the_scores_of_the_actions_it_took(tiny: Warehouse, tmp_path: Path) -> None:
+    """Every stored experience's taken scores are the immediate scores of the rows whose post-decision states the next experience starts from."""
+    tr = Trainer(tiny, TrainConfig(days=1, eval_days=1, learn_start=10_000), tmp_path / "r")
+    tr.train_day(0)
+    items = tr.buffer.items
+    checked = 0
+    for i in range(len(items) - 1):
+        e, nxt = items[i], items[i + 1]
+        assert e.cands is not None and e.taken is not None
+        for w in range(len(e.taken)):
+            rows = np.flatnonzero((e.cands.worker == w) & (e.cands.nodes == nxt.prev_nodes[w]).all(axis=1)
+                                  & np.isclose(e.cands.floats, nxt.prev_floats[w]).all(axis=1))
+            assert len(rows) >= 1
+            assert np.isclose(e.cands.immediate[rows], e.taken[w]).any()
+            checked += 1
+    assert items[-1].cands is None and items[-1].taken is None
+    assert checked > 20
