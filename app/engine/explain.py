@@ -63,7 +63,8 @@ def _rows_myopic(policy: MyopicILP, state: EpochState) -> list[list[dict[str, An
 def _rows_neuradp(policy: Any, state: EpochState, beta: float) -> list[list[dict[str, Any]]]:
     from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, build_candidates
 
-    cands = build_candidates(state, beta, max_batches=policy.max_batches, options=_options(policy, state), features=policy.net.cfg.features)
+    cands = build_candidates(state, beta, max_batches=policy.max_batches, options=_options(policy, state),
+                             features=policy.net.cfg.features, demand=policy.net.demand_map())
     values = policy.gamma * np.asarray(policy.values(cands), dtype=np.float64)
     out: list[list[dict[str, Any]]] = [[] for _ in state.workers]
     for r in range(len(cands)):

@@ -82,6 +82,10 @@ class TrainingDays:
             return TRAIN_DAY_BASE + d
         return self._train_ids[d % len(self._train_ids)]
 
+    def train_ids(self, days: int) -> list[int]:
+        """The distinct day ids that ``days`` training days play, in order (a recorded history cycles)."""
+        return list(dict.fromkeys(self.train_id(d) for d in range(days)))
+
     def eval_ids(self) -> list[int]:
         if self._recorded is None:
             return [EVAL_DAY_BASE + k for k in range(self.n_eval)]

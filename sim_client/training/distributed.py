@@ -80,7 +80,7 @@ class ExploringPolicy:
 
     def decide(self, state: EpochState) -> Decision:
         cfg = self.cfg
-        cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features)
+        cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features, demand=self.net.demand_map())
         values = value_of(self.net, cands.nodes, cands.floats)
         sd = self.share * state.warehouse.scenario.beta
         noise = np.abs(self.rng.normal(0.0, sd, size=len(cands))) if sd > 0 else None

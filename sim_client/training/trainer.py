@@ -47,7 +47,7 @@ from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState
 from app.policies.ilp import solve_assignment
 from app.policies.myopic import MyopicILP, decision_from_assignment
-from app.policies.neuradp.features import Candidates, build_candidates
+from app.policies.neuradp.features import Candidates, build_candidates, demand_map, uses_demand
 from app.policies.neuradp.model import ARCH_VERSION, ModelConfig, ValueNet, load_model, save_model, value_of
 from app.policies.neuradp.policy import NeurADPPolicy, chosen_rows, worker_choices
 from sim_client.simulator import simulate_day
@@ -98,13 +98,15 @@ class Trainer:
         self.rng = np.random.default_rng(cfg.train_seed)
         mcfg = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features)
         self.net = ValueNet(mcfg)
+        self.days = days if days is not None else TrainingDays(wh, seed=cfg.seed, eval_days=cfg.eval_days)
+        if uses_demand(cfg.features):  # the demand map the features read: the training days' orders, never the held-out ones
+            self.net.set_demand_map(demand_map([self.days.get(i)[1] for i in self.days.train_ids(cfg.days)], wh))
         self.target = copy.deepcopy(self.net)
         #: the moving average of the online weights (cfg.ema > 0): what is evaluated and saved
         self.ema_net = copy.deepcopy(self.net) if cfg.ema > 0 else None
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
         self.buffer = ReplayBuffer(cfg.buffer_size, cfg.per_alpha, cfg.per_eps)
         self.state = TrainState()
-        self.days = days if days is not None else TrainingDays(wh, seed=cfg.seed, eval_days=cfg.eval_days)
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._epoch_in_day = 0
         self._sync_gen = 0
@@ -123,7 +125,7 @@ class Trainer:
     def decide(self, state: EpochState) -> Decision:
         """The learning policy's decision (this object is handed to simulate_day as the policy)."""
         cfg = self.cfg
-        cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features)
+        cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features, demand=self.net.demand_map())
         self.net.eval()
         values = value_of(self.net, cands.nodes, cands.floats)
         sd = cfg.explore_share(self.state.days_done) * state.warehouse.scenario.beta

@@ -20,6 +20,15 @@ Feature version ``FEATURE_VERSION`` (bump it whenever the layout below changes):
   whole floor / 20; the other workers' spare capacity shares weighted by the same kernel of the
   minutes to where they stand (their next node), summed / 5.
 
+* ``pds-v3`` only (``N_DEMAND`` more floats after the ``pds-v2`` ones): the expected demand ahead,
+  from the model's demand map (per epoch of the day and node, the mean number of orders arriving
+  there, estimated from the training days' orders; ``demand`` below; the worker kind's eligible
+  share, ``1 - human_only_share`` for AGVs): the orders expected in the next epoch around the
+  post-decision position, weighted by the same kernel as the local supply, / 5; the orders
+  expected around where and when the worker is free again (its drop-off node, in the epoch its
+  route ends; its position in the next epoch when it has no route), / 5; and the orders expected
+  on the whole floor in the next epoch / 20. Epochs past the end of the day expect nothing.
+
 A model records its feature version (``ModelConfig.features``); models saved before there was a
 choice are ``pds-v1``. ``DEFAULT_FEATURES`` is what a new training run uses.
 
@@ -33,6 +42,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from itertools import chain
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +53,7 @@ from app.domain.warehouse import Warehouse
 from app.policies.base import EpochState
 from app.policies.myopic import OPPORTUNITY_CHARGE, immediate_scores
 
-FEATURE_VERSIONS = ("pds-v1", "pds-v2")
+FEATURE_VERSIONS = ("pds-v1", "pds-v2", "pds-v3")
 #: the feature version of models saved before the choice existed
 FEATURE_VERSION = "pds-v1"
 #: the feature version a new training run uses
@@ -52,6 +62,7 @@ TOD_BUCKETS = 12
 N_BASE = 11
 N_CONTEXT = 6
 N_LOCAL = 3
+N_DEMAND = 3
 
 #: action kinds of candidate rows
 KIND_ASSIGN, KIND_HOLD, KIND_CHARGE = 0, 1, 2
@@ -71,7 +82,61 @@ def check_features(features: str) -> str:
 
 def n_float(wh: Warehouse, features: str = FEATURE_VERSION) -> int:
     """The number of float features per row for ``wh`` under feature version ``features``."""
-    return N_BASE + TOD_BUCKETS + max_capacity(wh) + N_CONTEXT + (N_LOCAL if check_features(features) == "pds-v2" else 0)
+    f = check_features(features)
+    return N_BASE + TOD_BUCKETS + max_capacity(wh) + N_CONTEXT + (N_LOCAL if f != "pds-v1" else 0) + (N_DEMAND if f == "pds-v3" else 0)
+
+
+def uses_demand(features: str) -> bool:
+    """Whether feature version ``features`` reads a demand map (:func:`demand_context`)."""
+    return check_features(features) == "pds-v3"
+
+
+def demand_map(days: list[list[list[Any]]], wh: Warehouse) -> np.ndarray:
+    """The mean number of orders arriving per epoch of the day and node over ``days`` (each a list of
+    epochs, each a list of orders with a ``node``): shape ``(epochs, n_nodes)``, float32."""
+    epochs = wh.scenario.epochs
+    out = np.zeros((epochs, wh.layout.n), dtype=np.float64)
+    for day in days:
+        for e, orders in enumerate(day[:epochs]):
+            for o in orders:
+                out[e, o.node] += 1.0
+    return (out / max(1, len(days))).astype(np.float32)
+
+
+def demand_context(
+    state: EpochState, demand: np.ndarray, pos: np.ndarray, free_node: np.ndarray, rest: np.ndarray, is_agv: np.ndarray
+) -> np.ndarray:
+    """The expected demand ahead of each row (``N_DEMAND`` values per row; see the module docstring).
+
+    ``pos[r]``: row r's post-decision node; ``free_node[r]``/``rest[r]``: where it is free again and
+    the minutes of route left after the epoch (0: free at ``pos`` in the next epoch).
+    """
+    wh = state.warehouse
+    sc = wh.scenario
+    dt = sc.epoch_minutes
+    n = len(pos)
+    out = np.zeros((n, N_DEMAND), dtype=np.float32)
+    if n == 0:
+        return out
+    share = np.where(is_agv, 1.0 - sc.human_only_share, 1.0)
+    nxt = state.epoch + 1
+    free_epoch = nxt + np.ceil(np.maximum(rest / dt - EPS, 0.0)).astype(np.int64)  # the first epoch at or after it is free
+    for kind, rows in ((WorkerKind.HUMAN, ~is_agv), (WorkerKind.AGV, is_agv)):
+        if not rows.any():
+            continue
+        kern = np.maximum(0.0, 1.0 - wh.minutes[kind] / dt)  # (from, to)
+        if nxt < demand.shape[0]:
+            out[rows, 0] = (kern @ demand[nxt].astype(np.float64))[pos[rows]] / 5.0
+        fe, fn = free_epoch[rows], free_node[rows]
+        ok = fe < demand.shape[0]
+        vals = np.zeros(len(fe))
+        vals[ok] = np.einsum("ij,ij->i", kern[fn[ok]], demand[fe[ok]].astype(np.float64))
+        out[rows, 1] = vals / 5.0
+    if nxt < demand.shape[0]:
+        out[:, 2] = share * float(demand[nxt].sum()) / 20.0
+    out[:, 0] *= share
+    out[:, 1] *= share
+    return out
 
 
 @dataclass
@@ -208,13 +273,15 @@ def features_of_workers(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Features of post-decision workers given as ``Worker`` objects (the reference form of the rows).
 
-    ``local``: the rows' :func:`local_context` (pds-v2 features); None: pds-v1.
+    ``local``: the rows' :func:`local_context` (pds-v2 features), or that and their
+    :func:`demand_context` side by side (pds-v3); None: pds-v1.
     """
     rows = _Rows()
     for p in posts:
         rows.add_worker(p)
     nodes = np.empty((len(posts), 1 + max_capacity(wh)), dtype=np.int64)
-    floats = np.empty((len(posts), n_float(wh, "pds-v1" if local is None else "pds-v2")), dtype=np.float32)
+    features = "pds-v1" if local is None else ("pds-v2" if local.shape[1] == N_LOCAL else "pds-v3")
+    floats = np.empty((len(posts), n_float(wh, features)), dtype=np.float32)
     _fill_rows(wh, kinds, capacity, rows.columns(), rest, t_end, context, nodes, floats, local)
     return nodes, floats
 
@@ -283,10 +350,12 @@ def build_candidates(
     max_batches: int | None = None,
     options: tuple[BatchOptions, ...] | None = None,
     features: str = FEATURE_VERSION,
+    demand: np.ndarray | None = None,
 ) -> Candidates:
     """Every (worker, action) of the epoch with its immediate score and post-decision features.
 
-    ``features``: the feature version (``pds-v1``, or ``pds-v2`` with :func:`local_context`).
+    ``features``: the feature version (``pds-v1``; ``pds-v2`` with :func:`local_context`; ``pds-v3``
+    with :func:`demand_context` too, which reads ``demand``, the model's demand map).
 
     Actions per worker: each feasible batch, hold, and charge for idle AGVs (as Myopic-ILP).
     ``options``: the workers' batches (default ``state.options``; e.g. ``state.options_for(k)``).
@@ -295,6 +364,9 @@ def build_candidates(
     """
     all_options = state.options if options is None else options
     wh = state.warehouse
+    if uses_demand(features) and (demand is None or demand.shape != (wh.scenario.epochs, wh.layout.n)):
+        got = "none" if demand is None else f"shape {demand.shape}"
+        raise ValueError(f"features {features} need a demand map of shape ({wh.scenario.epochs}, {wh.layout.n}), got {got}")
     dt = wh.scenario.epoch_minutes
     t_end = state.now + dt
     context = fleet_context(state)
@@ -343,7 +415,10 @@ def build_candidates(
     rest[idle_rows] = rest_after[idle_rows]  # hold and charge: what is left of the plan after the epoch
     is_agv = np.array([w.kind is WorkerKind.AGV for w in state.workers], dtype=bool)[worker]
     capacity = np.array([w.capacity for w in state.workers], dtype=np.float64)[worker]
-    local = local_context(state, c["pos"], is_agv, worker) if features == "pds-v2" else None
+    local = local_context(state, c["pos"], is_agv, worker) if features != "pds-v1" else None
+    if local is not None and uses_demand(features):
+        assert demand is not None
+        local = np.concatenate([local, demand_context(state, demand, c["pos"], c["free_node"], rest, is_agv)], axis=1)
     _fill_rows(wh, is_agv, capacity, c, rest, t_end, context, nodes, floats, local)
     return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, posts, state.hold_ok)
 
@@ -453,7 +528,9 @@ def _post_rows(
         minutes = np.where(has, minutes + np.where(is_agv, t_a[prev, nj], t_h[prev, nj]), minutes)
         prev = nj
     to_drop = np.where(is_agv, wh.to_dropoff_minutes[WorkerKind.AGV][prev], wh.to_dropoff_minutes[WorkerKind.HUMAN][prev])
-    rest = np.where((n_pending == 0) & (n_onboard == 0), 0.0, minutes + to_drop)
+    free = (n_pending == 0) & (n_onboard == 0)
+    rest = np.where(free, 0.0, minutes + to_drop)
+    cols["free_node"] = np.where(free, cols["pos"], wh.layout.nearest_dropoff[prev])
     posts: list[Worker] | None = None
     if keep_post:
         posts = []

@@ -35,7 +35,14 @@ from torch import nn
 
 from app.domain.semantics import Semantics
 from app.domain.warehouse import Warehouse
-from app.policies.neuradp.features import FEATURE_VERSION, FEATURE_VERSIONS, check_features, max_capacity, n_float
+from app.policies.neuradp.features import (
+    FEATURE_VERSION,
+    FEATURE_VERSIONS,
+    check_features,
+    max_capacity,
+    n_float,
+    uses_demand,
+)
 
 ARCH_VERSION = "mlp-emb-v1"
 DEFAULT_MODEL = Path(__file__).resolve().parents[3] / "models" / "neuradp-baseline.pt"
@@ -71,11 +78,14 @@ class ModelConfig:
     value_scale: float = 100.0
     #: the feature version the network reads (:mod:`.features`); checkpoints without it are pds-v1
     features: str = FEATURE_VERSION
+    #: epochs of the day of the demand map the network carries (pds-v3; 0: none)
+    demand_epochs: int = 0
 
     @classmethod
     def for_warehouse(cls, wh: Warehouse, **kw: Any) -> ModelConfig:
         features = check_features(kw.pop("features", FEATURE_VERSION))
-        return cls(n_nodes=wh.layout.n, slots=1 + max_capacity(wh), n_float=n_float(wh, features), features=features, **kw)
+        return cls(n_nodes=wh.layout.n, slots=1 + max_capacity(wh), n_float=n_float(wh, features), features=features,
+                   demand_epochs=wh.scenario.epochs if uses_demand(features) else 0, **kw)
 
 
 class ValueNet(nn.Module):
@@ -97,6 +107,22 @@ class ValueNet(nn.Module):
         assert isinstance(head, nn.Linear)
         nn.init.zeros_(head.weight)
         nn.init.zeros_(head.bias)
+        if cfg.demand_epochs:
+            #: the demand map (pds-v3): mean orders arriving per epoch of the day and node, from the training days
+            self.register_buffer("demand", torch.zeros(cfg.demand_epochs, cfg.n_nodes))
+
+    def demand_map(self) -> Any:
+        """The demand map the features read (numpy float32, (epochs, nodes)), or None for a network without one."""
+        d = getattr(self, "demand", None)
+        return None if d is None else d.numpy()
+
+    def set_demand_map(self, demand: Any) -> None:
+        """Store a demand map (:func:`app.policies.neuradp.features.demand_map`) in the network."""
+        buf = getattr(self, "demand", None)
+        if not isinstance(buf, torch.Tensor):
+            raise ValueError(f"this network reads {self.cfg.features} features: it carries no demand map")
+        with torch.no_grad():
+            buf.copy_(torch.as_tensor(demand, dtype=torch.float32))
 
     def forward(self, nodes: torch.Tensor, floats: torch.Tensor) -> torch.Tensor:
         e = self.emb(nodes).flatten(1)

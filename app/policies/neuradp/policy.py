@@ -190,7 +190,8 @@ class NeurADPPolicy:
                 busy = sum(1 for o in options if len(o))
                 rows_cap = max(MIN_COLUMNS_PER_WORKER, self.max_rows // max(1, busy))
                 cap = rows_cap if cap is None else min(cap, rows_cap)
-        cands = build_candidates(state, beta, max_batches=cap, options=options, features=self.net.cfg.features)
+        cands = build_candidates(state, beta, max_batches=cap, options=options, features=self.net.cfg.features,
+                                 demand=self.net.demand_map())
         t1 = time.perf_counter()
         values = self.values(cands)
         t2 = time.perf_counter()
