@@ -5,8 +5,9 @@ flags below are the common few and override the file. Seed convention: ``--seed`
 the order generator (arrival profile + per-epoch location weights: the warehouse's demand
 pattern); day indices pick days. Training days are day indices 1,000,000 + d and the
 held-out evaluation days 500,000 + k, so training never sees a test day (replays use
-0..N-1). With ``--orders history.csv`` the recorded days are used instead: the last
-``eval_days`` of them are held out for evaluation.
+0..N-1). With ``--orders history.csv`` the recorded days are used instead (``--orders-days
+A-B``: only the days numbered A to B): the last ``eval_days`` of them are held out for
+evaluation.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ def train(
     eval_every: Annotated[int | None, typer.Option(min=1, help="evaluate every N training days (config: eval_every)")] = None,
     eval_days: Annotated[int | None, typer.Option(min=1, help="held-out evaluation days per evaluation (config: eval_days, default 20)")] = None,
     orders: Annotated[Path | None, typer.Option(help="train on recorded days from this orders CSV (the replay's formats); the last eval_days are held out")] = None,
+    orders_days: Annotated[str | None, typer.Option(help="with --orders: use only the file's days numbered A to B, e.g. 50-99 (the others are neither trained nor evaluated on)")] = None,
     columns: Annotated[str | None, typer.Option(help="map CSV columns, e.g. 'epoch=slot,minute=t,pickup_node=loc'")] = None,
     fleet: Annotated[Path | None, typer.Option(help="starting fleet per recorded day (JSON, as for replay)")] = None,
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
@@ -62,6 +64,8 @@ def train(
         cfg = load_config(config) if config is not None else TrainConfig()
         flags = {"days": days, "seed": seed, "train_seed": train_seed, "eval_every": eval_every, "eval_days": eval_days}
         cfg = cfg.replace(**{k: v for k, v in flags.items() if v is not None})
+        if orders_days is not None and orders is None:
+            raise ValueError("--orders-days needs --orders")
         source = TrainingDays(
             wh,
             seed=cfg.seed,
@@ -69,6 +73,7 @@ def train(
             orders_file=str(orders) if orders else None,
             columns=parse_column_map(columns),
             fleet_file=str(fleet) if fleet else None,
+            day_range=parse_day_range(orders_days) if orders_days is not None else None,
         )
     except (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, OSError) as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
@@ -99,6 +104,18 @@ def train(
             from sim_client.ray_runner import shutdown
 
             shutdown()
+
+
+def parse_day_range(spec: str) -> tuple[int, int]:
+    """``"50-99"`` -> ``(50, 99)`` (a ValueError naming the flag otherwise)."""
+    a, sep, b = spec.partition("-")
+    try:
+        lo, hi = int(a), int(b)
+    except ValueError:
+        raise ValueError(f"--orders-days must be FIRST-LAST (day numbers, e.g. 50-99), got {spec!r}") from None
+    if not sep or lo > hi or lo < 0:
+        raise ValueError(f"--orders-days must be FIRST-LAST with 0 <= FIRST <= LAST, got {spec!r}")
+    return lo, hi
 
 
 def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | None, resume: bool, db: str | None, no_db: bool,

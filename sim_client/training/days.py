@@ -5,8 +5,9 @@ scenario's order generator (seed = the demand pattern) and evaluation day k is
 ``EVAL_DAY_BASE + k``; test days (0..499,999; in practice 0..N-1) are never used.
 
 Recorded (``--orders history.csv``, the replay's CSV formats): the file's days sorted by
-their day number; the last ``eval_days`` of them are held out for evaluation and model
-selection, training cycles through the others (day d of training = the
+their day number (with ``--orders-days A-B`` only the days numbered A to B, e.g. to keep a
+history's test days out of training); the last ``eval_days`` of them are held out for
+evaluation and model selection, training cycles through the others (day d of training = the
 ``d mod n_train``-th training day). Starting fleets come from ``--fleet`` (one per
 recorded day, by position, as in a replay) or are generated from the seed and day number.
 """
@@ -49,6 +50,7 @@ class TrainingDays:
         orders_file: str | None = None,
         columns: Mapping[str, str] | None = None,
         fleet_file: str | None = None,
+        day_range: tuple[int, int] | None = None,
     ) -> None:
         self.wh = wh
         self.seed = seed
@@ -60,15 +62,19 @@ class TrainingDays:
         self._position: dict[int, int] = {}
         if orders_file is not None:
             self._recorded = read_orders(orders_file, wh, columns)
-            ids = sorted(self._recorded)
+            every = sorted(self._recorded)
+            self._position = {d: i for i, d in enumerate(every)}  # a day's fleet: its position in the whole file
+            ids = every if day_range is None else [d for d in every if day_range[0] <= d <= day_range[1]]
+            within = "" if day_range is None else f" within days {day_range[0]}-{day_range[1]}"
             if len(ids) < eval_days + 1:
                 raise ValueError(
-                    f"orders file {orders_file}: {len(ids)} day(s), but {eval_days} are held out for evaluation "
+                    f"orders file {orders_file}: {len(ids)} day(s){within}, but {eval_days} are held out for evaluation "
                     "and at least one more is needed for training (lower eval_days)"
                 )
             self._train_ids = ids[: len(ids) - eval_days]
             self._eval_ids = ids[len(ids) - eval_days :]
-            self._position = {d: i for i, d in enumerate(ids)}
+        elif day_range is not None:
+            raise ValueError("a day range selects recorded days: it needs an orders file")
         if fleet_file is not None:
             self._fleets = load_fleets(fleet_file, wh)
 
