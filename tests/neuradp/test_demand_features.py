@@ -81,26 +81,13 @@ def test_demand_context_hand_computed() -> None:
     assert not demand_context(late, dem + 1.0, pos, free, rest, is_agv).any()  # past the day's end nothing is expected
 
 
-def test_pds_v3_rows_extend_pds_v2_rows(baseline: Warehouse) -> None:
+def test_pds_v3_rows_extend_pds_v2_rows(baseline: Warehouse, epochs_of_a_day) -> None:
     """On simulated epochs pds-v3 rows are the pds-v2 rows plus the demand context of each row's post-decision worker (where and when its route ends)."""
     wh = baseline
     gen = OrderGenerator(wh.scenario, 0)
     short = Warehouse.from_scenario(wh.scenario.replace(horizon_minutes=120.0))
     dem = demand_map([gen.day(500_000 + k) for k in range(3)], short)  # the first 24 epochs
-    seen: list[EpochState] = []
-
-    class Grab:
-        name = "grab"
-
-        def __init__(self) -> None:
-            self.inner = NeurADPPolicy(ValueNet(ModelConfig.for_warehouse(wh)).eval())
-
-        def decide(self, state: EpochState):  # type: ignore[no-untyped-def]
-            if state.epoch % 15 == 5:
-                seen.append(state)
-            return self.inner.decide(state)
-
-    simulate_day(short, Grab(), gen.day(3), generate_fleet(wh, 0, 3), day=3)  # type: ignore[arg-type]
+    seen = epochs_of_a_day(wh, 3, 120.0, lambda e: e % 15 == 5)
     assert seen
     busy_rows = 0
     for st in seen:

@@ -16,9 +16,6 @@ from app.policies.base import EpochState
 from app.policies.neuradp.features import N_LOCAL, build_candidates, local_context, n_float
 from app.policies.neuradp.model import ModelConfig, ValueNet, check_model, load_model, read_model, save_model
 from app.policies.neuradp.policy import NeurADPPolicy
-from sim_client.arrivals import OrderGenerator
-from sim_client.fleet import generate_fleet
-from sim_client.simulator import simulate_day
 from sim_client.training.config import TrainConfig, TrainConfigError
 
 
@@ -64,24 +61,10 @@ def test_local_context_hand_computed(baseline: Warehouse) -> None:
     assert got[0, 0] > 0 and got[0, 2] > 0  # the case is not all zeros
 
 
-def test_pds_v2_rows_extend_pds_v1_rows(baseline: Warehouse) -> None:
+def test_pds_v2_rows_extend_pds_v1_rows(baseline: Warehouse, epochs_of_a_day) -> None:
     """On simulated epochs pds-v2 rows are the pds-v1 rows plus the local context of each row's post-decision node."""
     wh = baseline
-    gen = OrderGenerator(wh.scenario, 0)
-    seen: list[EpochState] = []
-
-    class Grab:
-        name = "grab"
-
-        def __init__(self) -> None:
-            self.inner = NeurADPPolicy(ValueNet(ModelConfig.for_warehouse(wh)).eval())
-
-        def decide(self, state: EpochState):  # type: ignore[no-untyped-def]
-            if state.epoch % 20 == 0:
-                seen.append(state)
-            return self.inner.decide(state)
-
-    simulate_day(Warehouse.from_scenario(wh.scenario.replace(horizon_minutes=120.0)), Grab(), gen.day(3), generate_fleet(wh, 0, 3), day=3)  # type: ignore[arg-type]
+    seen = epochs_of_a_day(wh, 3, 120.0, lambda e: e % 20 == 0)
     assert seen
     for st in seen:
         v1 = build_candidates(st, wh.scenario.beta)
