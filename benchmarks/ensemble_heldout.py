@@ -14,7 +14,6 @@ features. Prints one line per policy: orders filled, points of orders seen over 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 from pathlib import Path
 from typing import Any
@@ -26,9 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.domain.params import PRESETS  # noqa: E402
 from app.domain.warehouse import Warehouse  # noqa: E402
-from app.policies.myopic import MyopicILP  # noqa: E402
 from app.policies.neuradp.model import ValueNet, load_model  # noqa: E402
 from app.policies.neuradp.policy import NeurADPPolicy, model_gamma  # noqa: E402
+from benchmarks.heldout_compare import play_and_report  # noqa: E402
 from sim_client.training.days import TrainingDays  # noqa: E402
 
 
@@ -69,22 +68,9 @@ def main() -> None:
         sys.exit("error: the members read different feature versions")
     days = TrainingDays(wh, seed=0, eval_days=args.last)
     ids = days.eval_ids()[args.first : args.last]
-    policies: list[tuple[str, Any]] = [("myopic-ilp", MyopicILP(time_limit_s=1.0))]
-    policies += [(str(m), NeurADPPolicy(n, gamma=model_gamma(meta))) for m, (n, meta) in zip(args.models, loaded, strict=True)]
+    policies: list[tuple[str, Any]] = [(str(m), NeurADPPolicy(n, gamma=model_gamma(meta))) for m, (n, meta) in zip(args.models, loaded, strict=True)]
     policies.append(("ensemble", NeurADPPolicy(MeanValue([n for n, _ in loaded]).eval(), gamma=model_gamma(loaded[0][1]))))  # type: ignore[arg-type]
-    filled: dict[str, list[int]] = {}
-    for name, pol in policies:
-        filled[name], seen = days.play(pol, ids)
-        print(f"{name}: {len(ids)} days played", file=sys.stderr, flush=True)
-    mean_seen = statistics.fmean(seen)
-    my = filled["myopic-ilp"]
-    print(f"{args.scenario}, held-out days {ids[0]}–{ids[-1]} ({len(ids)}): {mean_seen:,.1f} seen, Myopic-ILP {statistics.fmean(my):,.2f}")
-    for name, _ in policies[1:]:
-        pts = [100.0 * (a - b) / mean_seen for a, b in zip(filled[name], my, strict=True)]
-        sd = statistics.stdev(pts) if len(pts) > 1 else 0.0
-        print(f"{name}: {statistics.fmean(filled[name]):,.2f} filled, {statistics.fmean(pts):+.2f} ± {sd:.2f} points over "
-              f"Myopic-ILP, ahead on {sum(p > 0 for p in pts)} of {len(pts)} days")
-
+    play_and_report(args.scenario, days, ids, policies)
 
 if __name__ == "__main__":
     main()

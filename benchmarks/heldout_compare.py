@@ -18,6 +18,7 @@ import argparse
 import statistics
 import sys
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -51,15 +52,20 @@ def main() -> None:
     wh = Warehouse.from_scenario(sc)
     days = TrainingDays(wh, seed=args.seed, eval_days=args.last)
     ids = days.eval_ids()[args.first : args.last]
-    policies = [("myopic-ilp", MyopicILP(time_limit_s=1.0))]
-    policies += [(str(m), NeurADPPolicy.from_model(m, warehouse=wh)) for m in args.models]
+    policies = [(str(m), NeurADPPolicy.from_model(m, warehouse=wh)) for m in args.models]
+    play_and_report(args.scenario, days, ids, policies)
+
+
+def play_and_report(scenario: str, days: TrainingDays, ids: list[int], policies: list[tuple[str, Any]]) -> None:
+    """Play Myopic-ILP and each named policy on the day ids ``ids``; print each one's margin over Myopic-ILP."""
+    policies = [("myopic-ilp", MyopicILP(time_limit_s=1.0)), *policies]
     filled: dict[str, list[int]] = {}
     for name, pol in policies:
         filled[name], seen = days.play(pol, ids)  # the same days: the same orders seen by every policy
         print(f"{name}: {len(ids)} days played", file=sys.stderr, flush=True)
     mean_seen = statistics.fmean(seen)
     my = filled["myopic-ilp"]
-    print(f"{args.scenario}, held-out days {ids[0]}–{ids[-1]} ({len(ids)}): {mean_seen:,.1f} seen, "
+    print(f"{scenario}, held-out days {ids[0]}–{ids[-1]} ({len(ids)}): {mean_seen:,.1f} seen, "
           f"Myopic-ILP {statistics.fmean(my):,.2f}")
     for name, _ in policies[1:]:
         pts = [100.0 * (a - b) / mean_seen for a, b in zip(filled[name], my, strict=True)]
@@ -67,7 +73,6 @@ def main() -> None:
         ahead = sum(p > 0 for p in pts)
         print(f"{name}: {statistics.fmean(filled[name]):,.2f} filled, {statistics.fmean(pts):+.2f} ± {sd:.2f} "
               f"points over Myopic-ILP, ahead on {ahead} of {len(pts)} days")
-
 
 if __name__ == "__main__":
     main()
