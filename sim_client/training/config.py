@@ -51,6 +51,9 @@ class TrainConfig:
     tau: float = 0.001
     #: double-Q targets: the online network chooses the target action, the target network scores it
     double_q: bool = False
+    #: clipped targets: the chosen action's post-decision values are the smaller of the target and the online
+    #: network's (a pessimistic target against the max's upward bias; docs/training.md, Round 10)
+    clipped_target: bool = False
     #: loss: "huber" (delta in value_scale units) or "mse"
     loss: str = "huber"
     huber_delta: float = 0.3

@@ -110,8 +110,8 @@ class Trainer:
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._epoch_in_day = 0
         self._sync_gen = 0
-        #: slot -> (slot version, target generation, targets): valid while both match
-        self._tcache: dict[int, tuple[int, int, np.ndarray]] = {}
+        #: slot -> (slot version, target generation, targets, clipped_target's (rows, V_eval) or None): valid while both match
+        self._tcache: dict[int, tuple[int, int, np.ndarray, tuple[np.ndarray, np.ndarray] | None]] = {}
 
     # ------------------------------------------------------------------ learning policy
     @property
@@ -177,10 +177,17 @@ class Trainer:
         return out
 
     def one_step_targets(self, idx: list[int] | np.ndarray) -> list[np.ndarray]:
-        """One-step TD targets of the buffer experiences ``idx`` (cached per target-network copy when that is exact)."""
+        """One-step TD targets of the buffer experiences ``idx`` (cached per target-network copy when that is exact).
+
+        With ``clipped_target`` the target network's choice ``a*`` and its values are what is cached,
+        and each call scores those rows with the online network too: ``y = r(a*) + gamma *
+        min(V_eval, V_online)`` (:meth:`_clipped`).
+        """
         cfg = self.cfg
         exps = [self.buffer.items[int(i)] for i in idx]
         out: list[np.ndarray | None] = [None] * len(exps)
+        #: k -> (rows of a*, V_eval on those rows), for the clipped targets
+        picks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         todo: list[int] = []
         for k, (i, e) in enumerate(zip(idx, exps, strict=True)):
             self.state.targets += 1
@@ -190,6 +197,8 @@ class Trainer:
             hit = self._tcache.get(int(i)) if self.caches_targets else None
             if hit is not None and hit[0] == self.buffer.version[int(i)] and hit[1] == self._sync_gen:
                 out[k] = hit[2]
+                if hit[3] is not None:
+                    picks[k] = hit[3]
                 self.state.targets_cached += 1
             else:
                 todo.append(k)
@@ -218,10 +227,36 @@ class Trainer:
                 y = (c.immediate[rows] + cfg.gamma * v_e[rows]).astype(np.float32)
                 self.state.targets_solved += int(solved)
                 out[k] = y
+                pick = (rows, v_e[rows]) if cfg.clipped_target else None
+                if pick is not None:
+                    picks[k] = pick
                 if self.caches_targets:
                     i = int(idx[k])
-                    self._tcache[i] = (int(self.buffer.version[i]), self._sync_gen, y)
+                    self._tcache[i] = (int(self.buffer.version[i]), self._sync_gen, y, pick)
+        if cfg.clipped_target:
+            self._clipped(exps, out, picks)
         return [y for y in out if y is not None]
+
+    def _clipped(self, exps: list[Experience], out: list[np.ndarray | None], picks: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Clipped targets, in place: ``out[k] = r(a*) + gamma * min(V_eval, V_online)`` on the rows ``a*`` of ``picks[k]``.
+
+        The online network changes every step, so its part is computed at every call (one
+        forward pass over the chosen rows of the batch), never cached.
+        """
+        ks = sorted(picks)
+        if not ks:
+            return
+        nodes = np.concatenate([exps[k].cands.nodes[picks[k][0]] for k in ks])  # type: ignore[union-attr]
+        floats = np.concatenate([exps[k].cands.floats[picks[k][0]] for k in ks])  # type: ignore[union-attr]
+        v_on = value_of(self.net.eval(), nodes, floats)
+        off = 0
+        for k in ks:
+            c = exps[k].cands
+            assert c is not None
+            rows, v_e = picks[k]
+            v = np.minimum(v_e, v_on[off : off + len(rows)])
+            off += len(rows)
+            out[k] = (c.immediate[rows] + self.cfg.gamma * v).astype(np.float32)
 
     def loss_terms(self, exps: list[Experience], targets: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
         """Per-row errors (in value_scale units) with gradients, the per-row loss, and the rows per experience."""

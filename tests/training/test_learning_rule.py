@@ -215,6 +215,31 @@ def test_soft_update_is_the_tau_mixture(tiny: Warehouse, tmp_path: Path) -> None
     assert all(torch.equal(t, o) for t, o in zip(target.parameters(), online.parameters(), strict=True))
 
 
+def test_clipped_target_takes_the_smaller_of_target_and_online_values(tiny: Warehouse, tmp_path: Path) -> None:
+    """With clipped_target the target network's a* is scored by min(V_target, V_online): the online value where it is lower, the target's where it is higher, and a cached pick follows the online network as it moves."""
+    cfg = TrainConfig(days=1, gamma=0.5, eval_days=1, target_noise=0.0, clipped_target=True)
+    tr = Trainer(tiny, cfg, tmp_path / "t")
+    _constant(tr.target, 10.0)
+    _constant(tr.net, -40.0)
+    c = _cands(tiny)
+    prev_n, prev_f = c.nodes[[0, 3]].copy(), c.floats[[0, 3]].copy()
+    tr.buffer.add(Experience(prev_n, prev_f, c))
+    tr.buffer.add(Experience(prev_n, prev_f, None))
+    y = tr.targets([0, 1])
+    # constant V: a* = w0 {0} + w1 {1} (immediate 29, 28); min(10, -40) = -40: 0.5 * -40 = -20 each
+    np.testing.assert_allclose(y[0], [29.0 - 20.0, 28.0 - 20.0], rtol=1e-5)
+    np.testing.assert_array_equal(y[1], [0.0, 0.0])
+    _constant(tr.net, 40.0)  # the online network now above the target one: the target's 10 counts
+    again = tr.targets([0])
+    assert tr.state.targets_cached >= 1  # the pick came from the cache, the online part did not
+    np.testing.assert_allclose(again[0], [29.0 + 5.0, 28.0 + 5.0], rtol=1e-5)
+    plain = Trainer(tiny, cfg.replace(clipped_target=False), tmp_path / "p")
+    _constant(plain.target, 10.0)
+    _constant(plain.net, 40.0)
+    plain.buffer.add(Experience(prev_n, prev_f, c))
+    np.testing.assert_array_equal(plain.targets([0])[0], again[0])
+
+
 def test_cached_targets_match_fresh_ones_and_expire_on_copy(tiny: Warehouse, tmp_path: Path) -> None:
     """A cached target equals the one computed afresh with the same target network; a hard copy invalidates it."""
     tr = Trainer(tiny, TrainConfig(days=1, eval_days=1), tmp_path / "c")
