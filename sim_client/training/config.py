@@ -86,6 +86,9 @@ class TrainConfig:
     #: decay of an exponential moving average of the online weights per gradient step (0: off); when on,
     #: the average is the network evaluated, selected and saved (the online one still decides the training days)
     ema: float = 0.0
+    #: standardise the network's float inputs by each feature's mean and sd over the replay buffer's candidate
+    #: rows when learning starts (carried in the model file; False: the scenario-constant scaling alone)
+    input_norm: bool = False
     #: gradient-norm clip
     grad_clip: float = 1.0
 

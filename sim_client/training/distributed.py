@@ -48,13 +48,13 @@ from app.policies.base import Decision, EpochState
 from app.policies.ilp import solve_assignment
 from app.policies.myopic import MyopicILP, decision_from_assignment
 from app.policies.neuradp.features import build_candidates
-from app.policies.neuradp.model import ModelConfig, ValueNet, value_of
+from app.policies.neuradp.model import ValueNet, value_of
 from app.policies.neuradp.policy import NeurADPPolicy, chosen_rows, worker_choices
 from sim_client.simulator import simulate_day
 from sim_client.training.config import TrainConfig
 from sim_client.training.days import TrainingDays
 from sim_client.training.replay import Experience
-from sim_client.training.trainer import Trainer, TrainState, _slim
+from sim_client.training.trainer import Trainer, TrainState, _slim, model_config
 
 Weights = dict[str, torch.Tensor]
 
@@ -107,9 +107,7 @@ class Collector:
         self.wh = wh
         self.cfg = cfg
         self.days = days
-        self.net = ValueNet(
-            ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features)
-        )
+        self.net = ValueNet(model_config(wh, cfg))
 
     def _load(self, weights: Weights) -> ValueNet:
         self.net.load_state_dict(weights)

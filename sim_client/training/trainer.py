@@ -96,8 +96,7 @@ class Trainer:
         np.random.seed(cfg.train_seed)
         torch.manual_seed(cfg.train_seed)
         self.rng = np.random.default_rng(cfg.train_seed)
-        mcfg = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features)
-        self.net = ValueNet(mcfg)
+        self.net = ValueNet(model_config(wh, cfg))
         self.days = days if days is not None else TrainingDays(wh, seed=cfg.seed, eval_days=cfg.eval_days)
         if uses_demand(cfg.features):  # the demand map the features read: the training days' orders, never the held-out ones
             self.net.set_demand_map(demand_map([self.days.get(i)[1] for i in self.days.train_ids(cfg.days)], wh))
@@ -288,6 +287,8 @@ class Trainer:
     def update(self) -> float:
         """One gradient step on a prioritized batch of experiences; returns the loss."""
         cfg = self.cfg
+        if cfg.input_norm and self.state.updates == 0:
+            self.set_input_norm()
         idx, w_is = self.buffer.sample(cfg.batch_experiences, self.per_beta(), self.rng)
         exps = [self.buffer.items[int(i)] for i in idx]
         targets = self.targets(idx)
@@ -311,6 +312,20 @@ class Trainer:
         lv = float(loss.item())
         self.state.losses.append(lv)
         return lv
+
+    def set_input_norm(self) -> None:
+        """``input_norm``: standardise by the replay buffer's candidate rows (before the first gradient step).
+
+        The online, target and averaged networks get the same mean and sd, fixed from then on. The
+        head of a fresh network is zero, so its values (0) do not change when the inputs are rescaled.
+        """
+        rows = [e.cands.floats for e in self.buffer.items if e.cands is not None]
+        if not rows:
+            return
+        floats = np.concatenate(rows)
+        for net in (self.net, self.target, self.ema_net):
+            if net is not None:
+                net.set_input_norm(floats)
 
     def sync_target(self) -> None:
         """Hard update: the target network becomes a copy of the online one (cached targets expire)."""
@@ -448,6 +463,10 @@ class Trainer:
         if ck.get("feature_version") != old.features:
             raise ValueError(f"checkpoint {self.ckpt} has feature version {ck.get('feature_version')!r}, not {old.features!r}")
         self.cfg = old.replace(days=self.cfg.days)
+        if model_config(self.wh, self.cfg) != self.net.cfg:  # the run's own network, not the one the new config asks for
+            self.net = ValueNet(model_config(self.wh, self.cfg))  # its buffers (demand map, input norm) come with the weights
+            self.target = copy.deepcopy(self.net)
+            self.opt = torch.optim.Adam(self.net.parameters(), lr=self.cfg.lr)
         self.net.load_state_dict(ck["net"])
         self.target.load_state_dict(ck["target"])
         self.ema_net = copy.deepcopy(self.net) if self.cfg.ema > 0 else None  # the run's own setting
@@ -500,6 +519,12 @@ class Trainer:
         else:  # refresh the metadata of the best model with the full run's figures
             net, _ = load_model(self.out, self.wh)
             save_model(net, self.out, self.wh, self.metadata(self.out.stem))
+
+
+def model_config(wh: Warehouse, cfg: TrainConfig) -> ModelConfig:
+    """The value network a training config builds for ``wh``."""
+    return ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale,
+                                     features=cfg.features, input_norm=cfg.input_norm)
 
 
 def _slim(c: Candidates) -> Candidates:

@@ -3,7 +3,8 @@
 Architecture ``ARCH_VERSION`` ("mlp-emb-v1"): each path slot's node (position, then the
 pending pick-ups in visiting order) goes through a learned node embedding (``emb_dim``);
 the slot embeddings are concatenated with the normalised scalar features (deadline slack
-per slot, time of day, load, kind, battery, fleet context; see :mod:`.features`) and read
+per slot, time of day, load, kind, battery, fleet context; see :mod:`.features`; with
+``input_norm`` also standardised by a per-feature mean and sd from the training days) and read
 by two dense ELU layers (``hidden``) and one linear output, times ``value_scale``.
 
 Departure from the authors' network (100-d embeddings, LSTM 200, dense 300+300, ~435k
@@ -80,6 +81,9 @@ class ModelConfig:
     features: str = FEATURE_VERSION
     #: epochs of the day of the demand map the network carries (pds-v3; 0: none)
     demand_epochs: int = 0
+    #: standardise the float inputs with a per-feature mean and sd carried by the network (set from the
+    #: training days' rows, :meth:`ValueNet.set_input_norm`); False: the scenario-constant scaling alone
+    input_norm: bool = False
 
     @classmethod
     def for_warehouse(cls, wh: Warehouse, **kw: Any) -> ModelConfig:
@@ -90,6 +94,10 @@ class ModelConfig:
 
 class ValueNet(nn.Module):
     """V(post-decision state of one worker, fleet context)."""
+
+    #: buffers of a network built with ``input_norm`` (absent otherwise)
+    float_mean: torch.Tensor
+    float_std: torch.Tensor
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -110,6 +118,10 @@ class ValueNet(nn.Module):
         if cfg.demand_epochs:
             #: the demand map (pds-v3): mean orders arriving per epoch of the day and node, from the training days
             self.register_buffer("demand", torch.zeros(cfg.demand_epochs, cfg.n_nodes))
+        if cfg.input_norm:
+            #: the float inputs' mean and sd (identity until set: mean 0, sd 1)
+            self.register_buffer("float_mean", torch.zeros(cfg.n_float))
+            self.register_buffer("float_std", torch.ones(cfg.n_float))
 
     def demand_map(self) -> Any:
         """The demand map the features read (numpy float32, (epochs, nodes)), or None for a network without one."""
@@ -124,7 +136,31 @@ class ValueNet(nn.Module):
         with torch.no_grad():
             buf.copy_(torch.as_tensor(demand, dtype=torch.float32))
 
+    def set_input_norm(self, floats: Any, min_std: float = 1e-3) -> None:
+        """Set the input standardisation from feature rows ``floats`` ((rows, n_float)): each feature's
+        mean and sd over the rows; a feature whose sd is below ``min_std`` (constant over the rows, a
+        one-hot bucket never seen) keeps sd 1, so it is only shifted."""
+        mean = getattr(self, "float_mean", None)
+        std = getattr(self, "float_std", None)
+        if not isinstance(mean, torch.Tensor) or not isinstance(std, torch.Tensor):
+            raise ValueError("this network was built without input_norm: it carries no input standardisation")
+        x = torch.as_tensor(floats, dtype=torch.float64)
+        if x.ndim != 2 or x.shape[1] != self.cfg.n_float or x.shape[0] < 2:
+            raise ValueError(f"input standardisation needs at least 2 rows of {self.cfg.n_float} floats, got shape {tuple(x.shape)}")
+        sd = x.std(dim=0)
+        with torch.no_grad():
+            mean.copy_(x.mean(dim=0).float())
+            std.copy_(torch.where(sd < min_std, torch.ones_like(sd), sd).float())
+
+    def input_norm(self) -> tuple[Any, Any] | None:
+        """The (mean, sd) the float inputs are standardised with (numpy float32), or None without input_norm."""
+        mean = getattr(self, "float_mean", None)
+        std = getattr(self, "float_std", None)
+        return None if mean is None or std is None else (mean.numpy().copy(), std.numpy().copy())
+
     def forward(self, nodes: torch.Tensor, floats: torch.Tensor) -> torch.Tensor:
+        if self.cfg.input_norm:
+            floats = (floats - self.float_mean) / self.float_std
         e = self.emb(nodes).flatten(1)
         return self.mlp(torch.cat([e, floats], dim=1)).squeeze(1) * self.cfg.value_scale
 
@@ -226,7 +262,8 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
     cfg = net.cfg
     if cfg.features not in FEATURE_VERSIONS:
         raise ValueError(f"NeurADP model {where} reads unknown features {cfg.features!r} (known: {', '.join(FEATURE_VERSIONS)})")
-    want = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features)
+    want = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features,
+                                     input_norm=cfg.input_norm)
     if cfg != want:
         raise ValueError(f"NeurADP model {where} does not fit this warehouse: network shape {cfg} != {want}")
     if problems and not allow_mismatch:
