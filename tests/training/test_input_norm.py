@@ -87,3 +87,20 @@ def test_without_input_norm_the_network_has_no_standardisation(tiny: Warehouse, 
     tr.train_day(0)
     assert tr.state.updates > 0
     assert tr.net.input_norm() is None and "float_mean" not in tr.net.state_dict()
+
+
+def test_a_resume_keeps_the_network_its_checkpoint_was_trained_with(tiny: Warehouse, tmp_path: Path) -> None:
+    """Resuming a run with input_norm under a config without it rebuilds the run's own network (with its standardisation) instead of failing to load the weights."""
+    cfg = TrainConfig(days=2, eval_days=1, eval_every=1, learn_start=4, batch_experiences=2, input_norm=True)
+    tr = Trainer(tiny, cfg, tmp_path / "r")
+    tr.train_day(0)
+    tr.save_checkpoint()
+    back = Trainer(tiny, cfg.replace(input_norm=False), tmp_path / "r")
+    assert back.net.input_norm() is None
+    assert back.load_checkpoint()
+    assert back.cfg.input_norm and back.net.cfg.input_norm
+    np.testing.assert_array_equal(back.net.input_norm()[0], tr.net.input_norm()[0])  # type: ignore[index]
+    for a, b in zip(back.net.parameters(), tr.net.parameters(), strict=True):
+        assert torch.equal(a, b)
+    back.train_day(1)  # the optimizer steps the rebuilt network's parameters
+    assert any(not torch.equal(a, b) for a, b in zip(back.net.parameters(), tr.net.parameters(), strict=True))
