@@ -43,6 +43,20 @@ def _constant(net: torch.nn.Module, value: float) -> None:
         net.mlp[-1].bias.fill_(value / net.cfg.value_scale)
 
 
+def _constant_trainer(wh: Warehouse, cfg: TrainConfig, out: Path, target_v: float, online_v: float, *, terminal: bool = False) -> Trainer:
+    """A trainer whose target and online networks output constants, with one experience on :func:`_cands` in its buffer
+    (and a terminal one after it when ``terminal``)."""
+    tr = Trainer(wh, cfg, out)
+    _constant(tr.target, target_v)
+    _constant(tr.net, online_v)
+    c = _cands(wh)
+    prev_n, prev_f = c.nodes[[0, 3]].copy(), c.floats[[0, 3]].copy()
+    tr.buffer.add(Experience(prev_n, prev_f, c))
+    if terminal:
+        tr.buffer.add(Experience(prev_n, prev_f, None))
+    return tr
+
+
 def test_td_target_hand_computed_with_gamma() -> None:
     """y_i = r_i(a*) + gamma * V(post-state of a*), a* the ILP's joint argmax on r + gamma * V."""
     from app.domain.params import BASELINE
@@ -116,21 +130,12 @@ def test_separable_choice_skips_the_solver_and_matches_it(tiny: Warehouse) -> No
 def test_trainer_targets_use_the_target_network(tiny: Warehouse, tmp_path: Path) -> None:
     """Trainer targets read V from the target network, not the online one (double-Q: online chooses, target scores)."""
     cfg = TrainConfig(days=1, gamma=0.5, eval_days=1, target_noise=0.0)
-    tr = Trainer(tiny, cfg, tmp_path / "t")
-    _constant(tr.target, 10.0)
-    _constant(tr.net, -40.0)
-    c = _cands(tiny)
-    prev_n, prev_f = c.nodes[[0, 3]].copy(), c.floats[[0, 3]].copy()
-    tr.buffer.add(Experience(prev_n, prev_f, c))
-    tr.buffer.add(Experience(prev_n, prev_f, None))
+    tr = _constant_trainer(tiny, cfg, tmp_path / "t", 10.0, -40.0, terminal=True)
     y = tr.targets([0, 1])
     # constant V: the immediate scores choose w0 {0} + w1 {1}; each target adds 0.5 * V_target = 5
     np.testing.assert_allclose(y[0], [29.0 + 5.0, 28.0 + 5.0], rtol=1e-5)
     np.testing.assert_array_equal(y[1], [0.0, 0.0])
-    dq = Trainer(tiny, cfg.replace(double_q=True), tmp_path / "dq")
-    _constant(dq.target, 10.0)
-    _constant(dq.net, -40.0)
-    dq.buffer.add(Experience(prev_n, prev_f, c))
+    dq = _constant_trainer(tiny, cfg.replace(double_q=True), tmp_path / "dq", 10.0, -40.0)
     np.testing.assert_allclose(dq.targets([0])[0], [34.0, 33.0], rtol=1e-5)
 
 
@@ -218,13 +223,7 @@ def test_soft_update_is_the_tau_mixture(tiny: Warehouse, tmp_path: Path) -> None
 def test_clipped_target_takes_the_smaller_of_target_and_online_values(tiny: Warehouse, tmp_path: Path) -> None:
     """With clipped_target the target network's a* is scored by min(V_target, V_online): the online value where it is lower, the target's where it is higher, and a cached pick follows the online network as it moves."""
     cfg = TrainConfig(days=1, gamma=0.5, eval_days=1, target_noise=0.0, clipped_target=True)
-    tr = Trainer(tiny, cfg, tmp_path / "t")
-    _constant(tr.target, 10.0)
-    _constant(tr.net, -40.0)
-    c = _cands(tiny)
-    prev_n, prev_f = c.nodes[[0, 3]].copy(), c.floats[[0, 3]].copy()
-    tr.buffer.add(Experience(prev_n, prev_f, c))
-    tr.buffer.add(Experience(prev_n, prev_f, None))
+    tr = _constant_trainer(tiny, cfg, tmp_path / "t", 10.0, -40.0, terminal=True)
     y = tr.targets([0, 1])
     # constant V: a* = w0 {0} + w1 {1} (immediate 29, 28); min(10, -40) = -40: 0.5 * -40 = -20 each
     np.testing.assert_allclose(y[0], [29.0 - 20.0, 28.0 - 20.0], rtol=1e-5)
@@ -233,10 +232,7 @@ def test_clipped_target_takes_the_smaller_of_target_and_online_values(tiny: Ware
     again = tr.targets([0])
     assert tr.state.targets_cached >= 1  # the pick came from the cache, the online part did not
     np.testing.assert_allclose(again[0], [29.0 + 5.0, 28.0 + 5.0], rtol=1e-5)
-    plain = Trainer(tiny, cfg.replace(clipped_target=False), tmp_path / "p")
-    _constant(plain.target, 10.0)
-    _constant(plain.net, 40.0)
-    plain.buffer.add(Experience(prev_n, prev_f, c))
+    plain = _constant_trainer(tiny, cfg.replace(clipped_target=False), tmp_path / "p", 10.0, 40.0)
     np.testing.assert_array_equal(plain.targets([0])[0], again[0])
 
 
