@@ -13,6 +13,7 @@ days (pick them past the ones the model was selected on). Prints one line per mu
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 from pathlib import Path
 
@@ -48,10 +49,11 @@ def main() -> None:
     wh = Warehouse.from_scenario(PRESETS[args.scenario])
     days = TrainingDays(wh, seed=0, eval_days=args.last)
     ids = days.eval_ids()[args.first : args.last]
+    base = NeurADPPolicy.from_model(args.model, warehouse=wh)  # read and checked once; the copies share its network
     policies = []
     for m in mults:
-        pol = NeurADPPolicy.from_model(args.model, warehouse=wh)
-        pol.gamma *= m
+        pol = copy.copy(base)
+        pol.gamma = base.gamma * m
         policies.append((f"γ × {m:g} = {pol.gamma:.3f}", pol))
     play_and_report(args.scenario, days, ids, policies)
 
