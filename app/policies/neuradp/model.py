@@ -140,23 +140,19 @@ class ValueNet(nn.Module):
         """Set the input standardisation from feature rows ``floats`` ((rows, n_float)): each feature's
         mean and sd over the rows; a feature whose sd is below ``min_std`` (constant over the rows, a
         one-hot bucket never seen) keeps sd 1, so it is only shifted."""
-        mean = getattr(self, "float_mean", None)
-        std = getattr(self, "float_std", None)
-        if not isinstance(mean, torch.Tensor) or not isinstance(std, torch.Tensor):
+        if not self.cfg.input_norm:
             raise ValueError("this network was built without input_norm: it carries no input standardisation")
         x = torch.as_tensor(floats, dtype=torch.float64)
         if x.ndim != 2 or x.shape[1] != self.cfg.n_float or x.shape[0] < 2:
             raise ValueError(f"input standardisation needs at least 2 rows of {self.cfg.n_float} floats, got shape {tuple(x.shape)}")
         sd = x.std(dim=0)
         with torch.no_grad():
-            mean.copy_(x.mean(dim=0).float())
-            std.copy_(torch.where(sd < min_std, torch.ones_like(sd), sd).float())
+            self.float_mean.copy_(x.mean(dim=0).float())
+            self.float_std.copy_(torch.where(sd < min_std, torch.ones_like(sd), sd).float())
 
     def input_norm(self) -> tuple[Any, Any] | None:
         """The (mean, sd) the float inputs are standardised with (numpy float32), or None without input_norm."""
-        mean = getattr(self, "float_mean", None)
-        std = getattr(self, "float_std", None)
-        return None if mean is None or std is None else (mean.numpy().copy(), std.numpy().copy())
+        return (self.float_mean.numpy().copy(), self.float_std.numpy().copy()) if self.cfg.input_norm else None
 
     def forward(self, nodes: torch.Tensor, floats: torch.Tensor) -> torch.Tensor:
         if self.cfg.input_norm:
