@@ -19,36 +19,23 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.domain.params import PRESETS  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
 from app.policies.neuradp.policy import NeurADPPolicy  # noqa: E402
-from benchmarks.heldout_compare import play_and_report  # noqa: E402
-from sim_client.training.days import TrainingDays  # noqa: E402
+from benchmarks.heldout_compare import add_day_args, heldout_days, play_and_report  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("model", type=Path, help="NeurADP model file (.pt)")
-    ap.add_argument("--scenario", default="baseline", help="preset name")
-    ap.add_argument("--from", dest="first", type=int, default=20, help="first held-out day (0 = day 500,000)")
-    ap.add_argument("--to", dest="last", type=int, default=40, help="held-out days up to this one, exclusive")
+    add_day_args(ap, first=20, last=40)
     ap.add_argument("--mults", default="0.6,0.8,1,1.2,1.5", help="multipliers of the model's own γ, comma-separated")
     args = ap.parse_args()
-    if args.scenario not in PRESETS:
-        sys.exit(f"error: unknown scenario {args.scenario!r}")
-    if not 0 <= args.first < args.last:
-        sys.exit("error: need 0 <= --from < --to")
-    if not args.model.is_file():
-        sys.exit(f"error: model file {args.model} not found")
     try:
         mults = [float(m) for m in args.mults.split(",")]
     except ValueError:
         sys.exit(f"error: --mults must be numbers separated by commas, got {args.mults!r}")
     if any(m < 0 for m in mults):
         sys.exit("error: --mults must not be negative")
-    wh = Warehouse.from_scenario(PRESETS[args.scenario])
-    days = TrainingDays(wh, seed=0, eval_days=args.last)
-    ids = days.eval_ids()[args.first : args.last]
+    wh, days, ids = heldout_days(args, [args.model])
     base = NeurADPPolicy.from_model(args.model, warehouse=wh)  # read and checked once; the copies share its network
     policies = []
     for m in mults:

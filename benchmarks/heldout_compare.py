@@ -29,21 +29,24 @@ from app.policies.neuradp.policy import NeurADPPolicy  # noqa: E402
 from sim_client.training.days import TrainingDays  # noqa: E402
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("models", nargs="+", type=Path, help="NeurADP model files (.pt)")
+def add_day_args(ap: argparse.ArgumentParser, first: int, last: int) -> None:
+    """The options that pick the held-out days: scenario, day range, order seed, semantics."""
     ap.add_argument("--scenario", default="baseline", help="preset name")
-    ap.add_argument("--from", dest="first", type=int, default=10, help="first held-out day (0 = day 500,000)")
-    ap.add_argument("--to", dest="last", type=int, default=30, help="held-out days up to this one, exclusive")
+    ap.add_argument("--from", dest="first", type=int, default=first, help="first held-out day (0 = day 500,000)")
+    ap.add_argument("--to", dest="last", type=int, default=last, help="held-out days up to this one, exclusive")
     ap.add_argument("--seed", type=int, default=0, help="order generator seed")
     ap.add_argument("--semantics", choices=["project", "authors"], default=None,
                     help="floor rules (default: the preset's own, project)")
-    args = ap.parse_args()
+
+
+def heldout_days(args: argparse.Namespace, models: list[Path]) -> tuple[Warehouse, TrainingDays, list[int]]:
+    """The warehouse, the trainer's days and the held-out day ids that :func:`add_day_args`' options name;
+    exits with a one-line error on an unknown scenario, an empty range or a missing model file."""
     if args.scenario not in PRESETS:
         sys.exit(f"error: unknown scenario {args.scenario!r}")
     if not 0 <= args.first < args.last:
         sys.exit("error: need 0 <= --from < --to")
-    for m in args.models:
+    for m in models:
         if not m.is_file():
             sys.exit(f"error: model file {m} not found")
     sc = PRESETS[args.scenario]
@@ -51,7 +54,15 @@ def main() -> None:
         sc = sc.replace(semantics=args.semantics)
     wh = Warehouse.from_scenario(sc)
     days = TrainingDays(wh, seed=args.seed, eval_days=args.last)
-    ids = days.eval_ids()[args.first : args.last]
+    return wh, days, days.eval_ids()[args.first : args.last]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("models", nargs="+", type=Path, help="NeurADP model files (.pt)")
+    add_day_args(ap, first=10, last=30)
+    args = ap.parse_args()
+    wh, days, ids = heldout_days(args, args.models)
     policies = [(str(m), NeurADPPolicy.from_model(m, warehouse=wh)) for m in args.models]
     play_and_report(args.scenario, days, ids, policies)
 
@@ -73,6 +84,7 @@ def play_and_report(scenario: str, days: TrainingDays, ids: list[int], policies:
         ahead = sum(p > 0 for p in pts)
         print(f"{name}: {statistics.fmean(filled[name]):,.2f} filled, {statistics.fmean(pts):+.2f} ± {sd:.2f} "
               f"points over Myopic-ILP, ahead on {ahead} of {len(pts)} days")
+
 
 if __name__ == "__main__":
     main()
