@@ -184,4 +184,4 @@ def test_orders_days_misused_is_a_one_line_error(tmp_path: Path, extra: list[str
 def test_the_shipped_input_norm_config_is_the_default_with_input_norm_on() -> None:
     """docs/examples/train-input-norm.toml, the config two shipped models were trained with, loads and differs from the default only in input_norm."""
     cfg = load_config(Path(__file__).resolve().parents[2] / "docs" / "examples" / "train-input-norm.toml")
-    assert cfg == dataclasses.replace(TrainConfig(), input_norm=True)
+    assert cfg == TrainConfig().replace(input_norm=True)
