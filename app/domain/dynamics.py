@@ -21,6 +21,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,12 +34,37 @@ class InvalidDecision(ValueError):
     """A decision that the worker cannot carry out."""
 
 
+def pick_order(wh: Warehouse, worker: Worker) -> tuple[Order, ...]:
+    """The worker's pending orders in the order it picks them when it follows its plan.
+
+    Under ``pick_all_at_node`` a worker picks every order of its route waiting at a node it
+    passes, so a stop listed later can be picked on the way to an earlier one; the answer
+    lists the stops in the order they are picked (a WMS that visits them in the listed order
+    does what the plan says). The pick order's walk can pass other stops again, so this is
+    repeated until the listed order is the pick order (at most once per stop); without the
+    switch the listed order is the pick order. The times of the picks and of the drop-off are
+    the same for both orders (every pick is on a shortest path).
+    """
+    route = worker.pending
+    if len(route) < 2 or not wh.scenario.semantics.pick_all_at_node:
+        return route
+    for _ in range(len(route)):
+        w = walk(wh, worker.kind, worker.node, worker.next_node, worker.to_next, [o.node for o in route],
+                 bool(worker.onboard), False, worker.battery, float("inf"))
+        picked = tuple(route[i] for i, _ in w.picked) + tuple(route[i] for i in w.left)
+        if picked == route:
+            break
+        route = picked
+    return route
+
+
 def apply_action(wh: Warehouse, worker: Worker, action: Action) -> Worker:
-    """The worker's plan after ``action`` (no time passes)."""
+    """The worker's plan after ``action`` (no time passes); the route is kept in pick order (:func:`pick_order`)."""
     if action.kind is ActionKind.ASSIGN:
         if action.batch is None or not action.batch.orders:
             raise InvalidDecision(f"worker {worker.id}: assign without orders")
-        return worker.with_(pending=action.batch.route, charging=False)
+        planned = worker.with_(pending=action.batch.route, charging=False)
+        return planned.with_(pending=pick_order(wh, planned))
     if action.kind is ActionKind.CHARGE:
         if worker.kind is not WorkerKind.AGV:
             raise InvalidDecision(f"worker {worker.id}: only AGVs charge")
@@ -93,8 +119,13 @@ def walk(
     charging: bool,
     battery: float,
     dt: float,
+    edge_factor: Callable[[int, int], float] | None = None,
 ) -> Walk:
     """Move a worker for ``dt`` minutes along a route given by its pick-up nodes (the movement rules).
+
+    ``edge_factor(a, b)``, when given, scales the minutes of each edge ``a -> b`` the worker
+    enters during the step (a floor slower or faster than nominal; called once per edge entered);
+    the plan and the service's predictions use the nominal minutes (None).
 
     Only the nodes of the route matter to the movement, never which orders wait there, so
     this works on route positions: :func:`advance` maps them back to orders, and the
@@ -174,6 +205,8 @@ def walk(
             continue
         step = nh[node][target]
         e = lengths[(node, step)] * em
+        if edge_factor is not None:
+            e *= edge_factor(node, step)
         if t + e > dt + EPS:
             travel += dt - t
             nxt, rem = step, t + e - dt
@@ -386,12 +419,18 @@ def walk_routes(
     )
 
 
-def advance(wh: Warehouse, worker: Worker, now: float, dt: float) -> StepResult:
-    """Move ``worker`` for ``dt`` minutes from minute ``now`` following its plan (see :func:`walk`)."""
+def advance(
+    wh: Warehouse, worker: Worker, now: float, dt: float, edge_factor: Callable[[int, int], float] | None = None
+) -> StepResult:
+    """Move ``worker`` for ``dt`` minutes from minute ``now`` following its plan (see :func:`walk`).
+
+    A worker that is not available (on a break, offline) stands still: nothing changes."""
+    if not worker.available:
+        return StepResult(worker.with_(charging=False) if worker.charging else worker)
     pend = worker.pending
     w = walk(
         wh, worker.kind, worker.node, worker.next_node, worker.to_next, [o.node for o in pend],
-        bool(worker.onboard), worker.charging, worker.battery, dt,
+        bool(worker.onboard), worker.charging, worker.battery, dt, edge_factor,
     )
     picked = [(pend[i], now + t) for i, t in w.picked]
     carried = worker.onboard + tuple(o for o, _ in picked)

@@ -112,8 +112,8 @@ def hold_allowed(wh: Warehouse, worker: Worker) -> bool:
     reach its nearest charger (the battery rule, module docstring), and, with the
     semantics switch ``charge_at_charger``, not while it stands on a charger (it charges).
     """
-    if worker.kind is not WorkerKind.AGV or not worker.idle:
-        return True
+    if worker.kind is not WorkerKind.AGV or not worker.idle or not worker.available:
+        return True  # a worker that is not available stands still: hold is its only action
     sc = wh.scenario
     start, offset = worker.start
     if sc.semantics.charge_at_charger and offset <= EPS and wh.layout.to_charger[start] == 0:
@@ -250,7 +250,7 @@ def enumerate_batches(
     :func:`allot_orders`), ``max_size`` the batch size.
     """
     free = worker.free if max_size is None else min(worker.free, max_size)
-    if free <= 0 or len(eo) == 0:
+    if free <= 0 or len(eo) == 0 or not worker.available:
         return _empty(worker, eo, free)
     T = wh.minutes[worker.kind]
     D = wh.to_dropoff_minutes[worker.kind]
@@ -372,7 +372,7 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
 
     The scalar twin of :func:`enumerate_batches`, used to validate a single decision.
     """
-    if len(new) > worker.free:
+    if len(new) > worker.free or (new and not worker.available):
         return None
     if worker.kind is WorkerKind.AGV and any(o.human_only for o in new):
         return None

@@ -14,6 +14,17 @@ class WorkerKind(StrEnum):
     AGV = "agv"
 
 
+class WorkerStatus(StrEnum):
+    """Whether a worker can be planned for: ``available``, on a ``break``, or ``offline`` (down, out of service).
+
+    A worker that is not available stands still (it does not move, and an AGV's battery does not
+    change), gets no new order and no charge mission; what it carries stays with it."""
+
+    AVAILABLE = "available"
+    BREAK = "break"
+    OFFLINE = "offline"
+
+
 @dataclass(frozen=True, slots=True)
 class Order:
     """An order: where it is picked, when it arrived, its drop-off deadline (minutes)."""
@@ -33,7 +44,8 @@ class Worker:
     ``node -> next_node`` and reaches ``next_node`` in ``to_next`` minutes (it cannot turn
     back). ``pending`` are the orders still to pick, in visiting order; ``onboard`` the
     orders carried. ``charging`` marks an AGV on a charge mission (heading to or at the
-    charger) that has no orders.
+    charger) that has no orders. ``status``: see :class:`WorkerStatus` (only an available
+    worker moves or is given orders).
     """
 
     id: str
@@ -46,6 +58,16 @@ class Worker:
     pending: tuple[Order, ...] = ()
     onboard: tuple[Order, ...] = ()
     charging: bool = False
+    status: WorkerStatus = WorkerStatus.AVAILABLE
+
+    @property
+    def available(self) -> bool:
+        return self.status is WorkerStatus.AVAILABLE
+
+    @property
+    def can_charge(self) -> bool:
+        """Whether a charge mission is an action for this worker now (an available, idle AGV)."""
+        return self.kind is WorkerKind.AGV and not self.pending and not self.onboard and self.status is WorkerStatus.AVAILABLE
 
     @property
     def is_agv(self) -> bool:

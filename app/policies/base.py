@@ -144,7 +144,7 @@ class GreedyNearestPolicy:
                 taken.add(oi)
         for i, w in enumerate(state.workers):
             if w.id not in actions:
-                low = w.kind is WorkerKind.AGV and w.idle and w.battery <= self.charge_below
+                low = w.can_charge and w.battery <= self.charge_below
                 actions[w.id] = CHARGE if low else state.idle_action(i)
         return Decision(actions)
 
@@ -188,7 +188,7 @@ def validate_decision(wh: Warehouse, state: EpochState, decision: Decision) -> d
             if planned is None:
                 raise InvalidDecision(f"epoch {state.epoch}: infeasible batch for worker {w.id}")
             a = Action(ActionKind.ASSIGN, planned)
-        elif a.kind is ActionKind.CHARGE and (w.kind is not WorkerKind.AGV or not w.idle):
+        elif a.kind is ActionKind.CHARGE and not w.can_charge:
             raise InvalidDecision(f"epoch {state.epoch}: worker {w.id} cannot charge now")
         out[w.id] = a
     return out

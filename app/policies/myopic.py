@@ -100,7 +100,7 @@ class MyopicILP:
         out = []
         for w, opts, hold_ok in zip(state.workers, state.options_for(self.nearest), state.hold_ok, strict=True):
             hold = -remaining_route_minutes(state.warehouse, w) if self.hold_reward == "route" else 0.0
-            charge = hold + bonus if (w.kind is WorkerKind.AGV and w.idle) else None
+            charge = hold + bonus if w.can_charge else None
             scores = immediate_scores(opts, beta, sem.doubled_delay)
             out.append(WorkerChoices(opts.members, scores, hold, charge, hold_ok))  # order indices, -1 padded
         return out
@@ -139,7 +139,7 @@ class MyopicHeuristic:
         actions: dict[str, Action] = {}
         for i in order:
             w, opts = state.workers[i], state.options[i]
-            if w.kind is WorkerKind.AGV and w.idle and w.battery <= self.threshold:
+            if w.can_charge and w.battery <= self.threshold:
                 actions[w.id] = CHARGE  # automatic charging comes before any new batch
                 continue
             if len(opts):

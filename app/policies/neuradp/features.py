@@ -379,7 +379,7 @@ def build_candidates(
         else:
             keep.append(None)
     counts = [
-        (len(o) if kp is None else len(kp)) + 1 + int(w.kind is WorkerKind.AGV and w.idle)
+        (len(o) if kp is None else len(kp)) + 1 + int(w.can_charge)
         for w, o, kp in zip(state.workers, all_options, keep, strict=True)
     ]
     n = sum(counts)
@@ -407,7 +407,7 @@ def build_candidates(
         r += m
         worker[r], kind[r] = wi, KIND_HOLD
         r += 1
-        if w.kind is WorkerKind.AGV and w.idle:
+        if w.can_charge:
             worker[r], kind[r], immediate[r] = wi, KIND_CHARGE, OPPORTUNITY_CHARGE
             r += 1
     c, rest_after, posts = _post_rows(wh, state.workers, all_options, sels, worker, kind, dt, keep_post)
@@ -473,7 +473,7 @@ def _post_rows(
             eo = opts.epoch_orders
             pool_nodes[rows, k : k + members.shape[1]] = eo.nodes[mi]
             pool_dls[rows, k : k + members.shape[1]] = eo.deadlines[mi]
-        r += m + 1 + int(w.kind is WorkerKind.AGV and w.idle)
+        r += m + 1 + int(w.can_charge)
     valid = routes >= 0
     at = np.where(valid, routes, 0)
     rnodes = np.where(valid, np.take_along_axis(pool_nodes, at, axis=1), -1)
@@ -537,7 +537,7 @@ def _post_rows(
         r = 0
         for w, opts, sel in zip(workers, all_options, sels, strict=True):
             plans = [opts.batch(j).route for j in sel.tolist()] + [w.pending]
-            if w.kind is WorkerKind.AGV and w.idle:
+            if w.can_charge:
                 plans.append(())
             for route in plans:
                 got = sorted((float(wk.pick_minute[r, i]), i) for i in range(len(route)) if picked[r, i])
