@@ -61,6 +61,9 @@ class Scenario:
     #: how the floor is played: "project" (default) or "authors" (the authors' simulator), or a
     #: table of switches (see app/domain/semantics.py); a name or mapping is turned into Semantics
     semantics: Semantics = PROJECT
+    #: AGV battery (%) kept on top of the battery rule (app/domain/feasibility.py): room for a floor
+    #: slower than nominal; not part of what a NeurADP model is matched on
+    battery_reserve: float = 0.0
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -101,6 +104,8 @@ class Scenario:
                 raise bad(f, f"must be a positive number, got {v!r}")
         if not is_num(self.battery_drain) or not math.isfinite(self.battery_drain) or self.battery_drain < 0:
             raise bad("battery_drain", f"must be a non-negative number, got {self.battery_drain!r}")
+        if not is_num(self.battery_reserve) or not 0.0 <= self.battery_reserve <= 100.0:
+            raise bad("battery_reserve", f"must be a % in 0..100, got {self.battery_reserve!r}")
         if not is_num(self.human_only_share) or not 0.0 <= self.human_only_share <= 1.0:
             raise bad("human_only_share", f"must lie in [0, 1], got {self.human_only_share!r}")
         if self.horizon_minutes < self.epoch_minutes:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from app.domain.feasibility import BatchOptions, enumerate_batches
-from app.domain.model import Action, ActionKind, WorkerKind
+from app.domain.model import Action, ActionKind
 from app.policies.base import Decision, EpochState
 from app.policies.myopic import OPPORTUNITY_CHARGE, MyopicILP, immediate_scores
 
@@ -43,7 +43,7 @@ def _rows_immediate(state: EpochState, beta: float, options: tuple[BatchOptions,
         rows = [{"action": "assign", "batch": j, "immediate": float(imm[j]), "value": 0.0} for j in range(len(opts))]
         h = 0.0
         rows.append({"action": "hold", "batch": -1, "immediate": h, "value": 0.0})
-        if w.kind is WorkerKind.AGV and w.idle:
+        if w.can_charge:
             rows.append({"action": "charge", "batch": -1, "immediate": h + OPPORTUNITY_CHARGE, "value": 0.0})
         out.append(rows)
     return out

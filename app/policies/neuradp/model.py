@@ -172,10 +172,16 @@ def value_of(net: ValueNet, nodes: Any, floats: Any) -> Any:
     return v.numpy().astype(np.float64)
 
 
+#: scenario fields that describe how the floor is played or protected, not what a model learned:
+#: a model serves a warehouse whatever their values
+FLOOR_ONLY = ("description", "battery_reserve", "disruptions")
+
+
 def scenario_key(wh: Warehouse) -> dict[str, Any]:
     """The scenario parameters a model is tied to (description excluded)."""
     d = wh.scenario.to_dict()
-    d.pop("description", None)
+    for k in FLOOR_ONLY:
+        d.pop(k, None)
     return d
 
 
