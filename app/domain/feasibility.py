@@ -56,6 +56,12 @@ it), and an AGV moves only as its action says:
   at the next epoch, and the next decision may charge again (a charge mission still
   travelling). Mid-edge starts are covered by ``o``.
 
+**The reserve** (``battery_reserve``, % of battery, ``r``): the batch and hold rules ask for
+``r`` more than above (``battery >= d * (m + w(m) + c(dropoff)) + r``, ``battery - d * Δ >= d *
+(...) + r``); charge is still always allowed. The invariants then hold with ``r`` to spare at
+every epoch on a nominal floor, and a floor up to ``r / d`` minutes slower than the plan between
+two decisions still keeps every battery >= 0. :func:`battery_short` checks the rule without it.
+
 So at every epoch some action is allowed (charge, when hold is not) and no battery falls
 below 0 while the decisions are followed. A battery *reported* below the plan (telemetry)
 can break the invariant; :func:`battery_short` detects it. The answer stays well defined
@@ -120,7 +126,7 @@ def hold_allowed(wh: Warehouse, worker: Worker) -> bool:
         return False  # semantics rule 1: an idle AGV standing at a charger charges
     dt = sc.epoch_minutes
     after = max(0.0, offset - dt) + float(wh.to_charger_minutes[WorkerKind.AGV][start])
-    return worker.battery - sc.battery_drain * dt >= sc.battery_drain * after - EPS
+    return worker.battery - sc.battery_drain * dt >= sc.battery_drain * after + sc.battery_reserve - EPS
 
 
 def battery_short(wh: Warehouse, worker: Worker) -> bool:
@@ -263,7 +269,8 @@ def enumerate_batches(
     is_agv = worker.kind is WorkerKind.AGV
     if is_agv:
         # battery minutes left once the trip from the route's drop-off to a charger is reserved, per last node
-        budget_at = worker.battery / sc.battery_drain - wh.drop_to_charger_minutes if sc.battery_drain > 0 else None
+        usable = worker.battery - sc.battery_reserve
+        budget_at = usable / sc.battery_drain - wh.drop_to_charger_minutes if sc.battery_drain > 0 else None
         cand = np.flatnonzero(~eo.human_only)
     else:
         budget_at = None
@@ -401,7 +408,8 @@ def plan_route(wh: Warehouse, worker: Worker, new: Sequence[Order], now: float) 
     minutes = offset + float(best_cost)
     if now + minutes > deadline + EPS or now + minutes >= day_end_limit(wh) - EPS:
         return None
-    if worker.kind is WorkerKind.AGV and batch_battery_need(wh, minutes, pool[best_perm[-1]].node) > worker.battery + EPS:
+    need = batch_battery_need(wh, minutes, pool[best_perm[-1]].node) + wh.scenario.battery_reserve
+    if worker.kind is WorkerKind.AGV and need > worker.battery + EPS:
         return None
     return Batch(orders=tuple(new), route=tuple(pool[i] for i in best_perm), route_minutes=minutes)
 
