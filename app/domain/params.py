@@ -3,6 +3,11 @@
 Every field is documented below; :func:`scenario` returns a preset by name, and
 :meth:`Scenario.from_file` reads TOML or JSON (a ``preset`` key may name the base that the
 other keys override). Bad values raise :class:`ScenarioError` naming the field.
+
+:class:`Disruptions` (``Scenario.disruptions``, a ``[disruptions]`` table in a scenario file)
+describes how the simulated floor departs from the plan: noisy edge times, pauses, AGV faults,
+breaks, cancelled orders. Only the simulator's floor reads it (``sim_client/floor.py``): the
+service and the NeurADP model key never see it.
 """
 
 from __future__ import annotations
@@ -22,6 +27,108 @@ from app.domain.semantics import PROJECT, Semantics, SemanticsError
 
 class ScenarioError(ValueError):
     """Scenario parameters that cannot be used."""
+
+
+@dataclass(frozen=True)
+class Disruptions:
+    """How the simulated floor departs from the plan (``sim_client/floor.py`` plays it; defaults: none).
+
+    Everything is drawn from the day (scenario, seed, day): the same day gets the same floor.
+    The service is told only what a WMS would report (positions, ``status``, ``cancelled``).
+    """
+
+    #: lognormal sigma of the minutes of each edge a human enters (factor exp(sigma*Z - sigma^2/2): mean 1)
+    human_edge_sigma: float = 0.0
+    #: the same for AGVs
+    agv_edge_sigma: float = 0.0
+    #: probability per human per epoch that it pauses (stands still) during the epoch
+    human_pause_probability: float = 0.0
+    #: the same for AGVs (a paused AGV drains ``battery_drain`` %/min standing)
+    agv_pause_probability: float = 0.0
+    #: (min, max) minutes of a pause, uniform; at most one epoch
+    pause_minutes: tuple[float, float] = (1.0, 4.0)
+    #: AGV faults per day in the whole AGV fleet, each on an AGV drawn at random (status ``offline``)
+    agv_faults_per_day: int = 0
+    #: minutes an AGV fault lasts, from the start of the epoch it begins in
+    agv_fault_minutes: float = 60.0
+    #: breaks per human per day (status ``break``)
+    breaks_per_human: int = 0
+    #: minutes a break lasts, from the start of the epoch it begins in
+    human_break_minutes: float = 30.0
+    #: share of orders cancelled (0..1), each at a uniformly random minute between its arrival and its deadline
+    cancel_share: float = 0.0
+
+    def __post_init__(self) -> None:
+        def bad(field_name: str, why: str) -> ScenarioError:
+            return ScenarioError(f"disruptions: {field_name} {why}")
+
+        def num(f: str, v: object) -> float:
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise bad(f, f"must be a finite number, got {v!r}")
+            return float(v)
+
+        for f in ("human_edge_sigma", "agv_edge_sigma"):
+            v = num(f, getattr(self, f))
+            if not 0.0 <= v <= MAX_EDGE_SIGMA:
+                raise bad(f, f"must lie in [0, {MAX_EDGE_SIGMA:g}], got {getattr(self, f)!r}")
+            object.__setattr__(self, f, v)
+        for f in ("human_pause_probability", "agv_pause_probability", "cancel_share"):
+            v = num(f, getattr(self, f))
+            if not 0.0 <= v <= 1.0:
+                raise bad(f, f"must lie in [0, 1], got {getattr(self, f)!r}")
+            object.__setattr__(self, f, v)
+        pm = self.pause_minutes
+        if isinstance(pm, (str, bytes)) or not isinstance(pm, (list, tuple)) or len(pm) != 2:
+            raise bad("pause_minutes", f"must be [min, max] minutes, got {pm!r}")
+        lo, hi = num("pause_minutes", pm[0]), num("pause_minutes", pm[1])
+        if not 0.0 < lo <= hi:
+            raise bad("pause_minutes", f"must be [min, max] with 0 < min <= max, got {list(pm)!r}")
+        object.__setattr__(self, "pause_minutes", (lo, hi))
+        for f in ("agv_faults_per_day", "breaks_per_human"):
+            v = getattr(self, f)
+            if isinstance(v, float) and v.is_integer():
+                v = int(v)
+            if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v <= MAX_EVENTS_PER_DAY:
+                raise bad(f, f"must be an integer in [0, {MAX_EVENTS_PER_DAY}], got {v!r}")
+            object.__setattr__(self, f, v)
+        for f in ("agv_fault_minutes", "human_break_minutes"):
+            v = num(f, getattr(self, f))
+            if not 0.0 < v <= MAX_OUTAGE_MINUTES:
+                raise bad(f, f"must be a positive number of minutes up to {MAX_OUTAGE_MINUTES:g}, got {getattr(self, f)!r}")
+            object.__setattr__(self, f, v)
+
+    @property
+    def active(self) -> bool:
+        """Whether the floor departs from the plan at all."""
+        return bool(
+            self.human_edge_sigma or self.agv_edge_sigma or self.human_pause_probability or self.agv_pause_probability
+            or self.agv_faults_per_day or self.breaks_per_human or self.cancel_share
+        )
+
+    def replace(self, **changes: Any) -> Disruptions:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["pause_minutes"] = list(self.pause_minutes)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], base: Disruptions | None = None) -> Disruptions:
+        """A ``[disruptions]`` table; its keys override ``base`` (default: no disruption). Unknown keys are refused."""
+        if not isinstance(data, Mapping):
+            raise ScenarioError(f"disruptions: must be a table of parameters, got {type(data).__name__}")
+        known = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(str(k) for k in data if k not in known)
+        if unknown:
+            raise ScenarioError(f"disruptions: unknown key(s) {', '.join(unknown)} (known: {', '.join(known)})")
+        return dataclasses.replace(base or cls(), **dict(data))
+
+
+#: bounds of the disruption parameters (beyond them the floor is no longer a warehouse floor)
+MAX_EDGE_SIGMA = 3.0
+MAX_EVENTS_PER_DAY = 1000
+MAX_OUTAGE_MINUTES = 10080.0
 
 
 @dataclass(frozen=True)
@@ -64,6 +171,9 @@ class Scenario:
     #: AGV battery (%) kept on top of the battery rule (app/domain/feasibility.py): room for a floor
     #: slower than nominal; not part of what a NeurADP model is matched on
     battery_reserve: float = 0.0
+    #: how the simulated floor departs from the plan (None: it follows the plan exactly); a mapping is
+    #: turned into Disruptions. The simulator's floor only: not a service parameter, not in a model's key
+    disruptions: Disruptions | None = None
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -74,6 +184,13 @@ class Scenario:
             object.__setattr__(self, "semantics", Semantics.of(self.semantics))
         except SemanticsError as exc:
             raise ScenarioError(f"scenario {self.name!r}: {exc}") from None
+        if isinstance(self.disruptions, Mapping):
+            try:
+                object.__setattr__(self, "disruptions", Disruptions.from_dict(self.disruptions))
+            except ScenarioError as exc:
+                raise ScenarioError(f"scenario {self.name!r}: {exc}") from None
+        elif self.disruptions is not None and not isinstance(self.disruptions, Disruptions):
+            raise bad("disruptions", f"must be a table of disruption parameters, got {self.disruptions!r}")
 
         def is_num(v: object) -> bool:
             return isinstance(v, (int, float)) and not isinstance(v, bool)
@@ -121,6 +238,11 @@ class Scenario:
             raise bad("reward_beta", f"must be a positive number, got {self.reward_beta!r}")
         if not isinstance(self.layout, str) or not self.layout:
             raise bad("layout", "must be a preset name or a JSON file path")
+        if self.disruptions is not None and self.disruptions.pause_minutes[1] > self.epoch_minutes:
+            raise bad(
+                "disruptions: pause_minutes",
+                f"must not exceed one epoch ({self.epoch_minutes:g} min), got {list(self.disruptions.pause_minutes)!r}",
+            )
 
     # ------------------------------------------------------------------ derived
     @property
@@ -142,7 +264,13 @@ class Scenario:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The fields as plain data; ``disruptions`` only when set (a floor without them keeps the dict it had)."""
+        d = dataclasses.asdict(self)
+        if self.disruptions is None:
+            d.pop("disruptions")
+        else:
+            d["disruptions"] = self.disruptions.to_dict()
+        return d
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Scenario:
@@ -153,6 +281,12 @@ class Scenario:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ScenarioError(f"scenario: unknown field(s) {', '.join(unknown)}")
+        if data.get("disruptions") is not None:  # a table overrides the base's disruptions key by key
+            name = data.get("name", base.name)
+            try:
+                data["disruptions"] = Disruptions.from_dict(data["disruptions"], base.disruptions)
+            except ScenarioError as exc:
+                raise ScenarioError(f"scenario {name!r}: {exc}") from None
         for k in ("humans", "agvs", "human_capacity", "agv_capacity"):
             if k in data and isinstance(data[k], float) and data[k].is_integer():
                 data[k] = int(data[k])
@@ -224,6 +358,23 @@ PRESETS: dict[str, Scenario] = {
         description="50 humans + 50 AGVs, about 200 orders per epoch (20x), 30x30 grid with 5 drop-offs and 6 chargers",
     ),
 }
+#: the baseline on a floor that departs from the plan (issue 26): noisy edges, pauses, an AGV fault, breaks, cancellations
+PRESETS["baseline-disrupted"] = BASELINE.replace(
+    name="baseline-disrupted",
+    disruptions=Disruptions(
+        human_edge_sigma=0.25,
+        agv_edge_sigma=0.06,
+        human_pause_probability=0.05,
+        pause_minutes=(1.0, 4.0),
+        agv_faults_per_day=1,
+        agv_fault_minutes=60.0,
+        breaks_per_human=1,
+        human_break_minutes=30.0,
+        cancel_share=0.01,
+    ),
+    description="the baseline on a disrupted floor: edge times sigma 0.25 humans / 0.06 AGVs, 5 % pauses of 1-4 min "
+    "(humans), one 60-min AGV fault and one 30-min break per human a day, 1 % of orders cancelled",
+)
 
 
 def scenario(spec: str) -> Scenario:
@@ -236,4 +387,4 @@ def scenario(spec: str) -> Scenario:
     raise ScenarioError(f"unknown scenario {spec!r}: use one of {', '.join(PRESETS)} or a .toml/.json file")
 
 
-__all__ = ["BASELINE", "LAYOUT_PRESETS", "PRESETS", "Scenario", "ScenarioError", "scenario"]
+__all__ = ["BASELINE", "LAYOUT_PRESETS", "PRESETS", "Disruptions", "Scenario", "ScenarioError", "scenario"]
