@@ -89,6 +89,10 @@ class Decision:
     info: dict[str, object] = field(default_factory=dict)
     #: the solver's proven upper bound on ``objective`` (ILP policies; None when unknown)
     bound: float | None = None
+    #: each worker's route exactly as the answer lists it (the service's ``route``, in picking order; for
+    #: ``hold`` too: the service may re-plan a route without a new order), for a floor that follows the
+    #: answer literally; None (a policy called directly): the route ``apply_action`` plans
+    routes: Mapping[str, tuple[Order, ...]] | None = None
 
 
 @runtime_checkable
