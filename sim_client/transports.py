@@ -3,10 +3,13 @@
 :class:`ServiceDispatcher` has a ``name`` and ``decide(state) -> Decision``, so it plugs into
 ``simulate_day`` exactly where a policy goes. On a day's first epoch it creates a warehouse
 on the service (the scenario's parameters, the layout, the floor's fleet, the policy
-name); then every epoch it posts the floor's telemetry (positions, batteries, charge
-flags, what each worker picked and dropped since the last epoch) and the new orders, and
-turns the answer into a ``Decision``. The floor (``simulate_day``) checks and applies it
-as it does any policy's, so both transports and the direct policy call give the same day.
+name; never the floor's disruptions); then every epoch it posts the floor's telemetry
+(positions, batteries, charge flags, each worker's ``status`` when it is not available or has
+just come back, what each worker picked and dropped since the last epoch, with the minute of
+each drop-off), the new orders and the ids the WMS cancelled, and turns the answer into a
+``Decision`` that carries each worker's route as listed (``Decision.routes``: the floor follows
+it literally). The floor (``simulate_day``) checks and applies it as it does any policy's, so
+both transports and the direct policy call give the same day on a nominal floor.
 
 * ``embedded``: the real application in-process: ``create_app()`` with its lifespan
   (migrations, warehouse loading), reached through :class:`EmbeddedClient`, which hands
@@ -33,11 +36,12 @@ from typing import Any, TypeVar
 import httpx
 
 from app.domain.layout import PRESET_NAMES, load_layout
-from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order
+from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order, WorkerStatus
 from app.domain.warehouse import Warehouse
 from app.engine.config import PARAMETER_FIELDS
 from app.policies.base import Decision, EpochState
 from app.settings import environment
+from sim_client.floor import FloorState
 
 T = TypeVar("T")
 
@@ -272,6 +276,8 @@ class ServiceDispatcher:
         self.latencies_ms: list[float] = []
         self._carried: dict[str, list[str]] = {}
         self._onboard: dict[str, set[str]] = {}
+        #: the status last reported per worker (a worker back to ``available`` says so once)
+        self._status: dict[str, WorkerStatus] = {}
         self._cleanup_dir = cleanup_dir
         self._owns_client = owns_client
         #: delete a day's warehouse on the service when the next day starts (a throw-away service:
@@ -308,6 +314,7 @@ class ServiceDispatcher:
         self.warehouse_ids.append(wid)
         self._carried = {w.id: [] for w in state.workers}
         self._onboard = {w.id: set() for w in state.workers}
+        self._status = {w.id: WorkerStatus.AVAILABLE for w in state.workers}
 
     def _delete(self, warehouse_id: str) -> None:
         try:
@@ -318,14 +325,26 @@ class ServiceDispatcher:
             raise TransportError(f"{self.mode} service: delete {warehouse_id}: {r.status_code} {r.text[:500]}")
 
     def epoch_body(self, state: EpochState) -> dict[str, Any]:
-        """The floor's telemetry and the epoch's new orders, as the service's epoch request."""
+        """The floor's telemetry, the epoch's new orders and cancellations, as the service's epoch request.
+
+        A :class:`~sim_client.floor.FloorState` (what ``simulate_day`` hands over) says what the
+        WMS reports: the new orders (not those the floor offers again after their worker became
+        unavailable: the service re-plans those itself), the cancelled ids, each worker's picks and
+        drop-offs (with their minutes). For a plain ``EpochState`` the picks and drop-offs are
+        inferred from what each worker carried at the last answer."""
+        report = state if isinstance(state, FloorState) else None
         workers = []
         for w in state.workers:
-            now_ids = {o.id for o in w.pending} | {o.id for o in w.onboard}
-            prev_onboard = self._onboard.get(w.id, set())
-            picked = [o.id for o in w.onboard if o.id not in prev_onboard]
-            delivered = [i for i in self._carried.get(w.id, []) if i not in now_ids]
-            t: dict[str, Any] = {"id": w.id, "node": w.node, "battery": w.battery, "charging": w.charging}
+            if report is not None:
+                picked = list(report.picked.get(w.id, ()))
+                delivered: list[Any] = [{"id": i, "at": at} for i, at in report.delivered.get(w.id, ())]
+            else:
+                now_ids = {o.id for o in w.pending} | {o.id for o in w.onboard}
+                prev_onboard = self._onboard.get(w.id, set())
+                picked = [o.id for o in w.onboard if o.id not in prev_onboard]
+                delivered = [i for i in self._carried.get(w.id, []) if i not in now_ids]
+            # a battery sensor reads 0 at worst (the domain keeps a battery run below 0 negative, as a flag)
+            t: dict[str, Any] = {"id": w.id, "node": w.node, "battery": max(0.0, w.battery), "charging": w.charging}
             if w.to_next > 0:
                 t["next_node"] = w.next_node
                 t["to_next"] = w.to_next
@@ -333,14 +352,20 @@ class ServiceDispatcher:
                 t["picked"] = picked
             if delivered:
                 t["delivered"] = delivered
+            if w.status is not WorkerStatus.AVAILABLE or self._status.get(w.id, WorkerStatus.AVAILABLE) is not w.status:
+                t["status"] = w.status.value
+            self._status[w.id] = w.status
             workers.append(t)
         orders = []
-        for o in state.orders:
+        for o in report.new_orders if report is not None else state.orders:
             item: dict[str, Any] = {"id": o.id, "node": o.node, "human_only": o.human_only, "deadline": o.deadline}
             if o.arrival != state.now:
                 item["arrival"] = o.arrival
             orders.append(item)
-        return {"epoch": state.epoch, "time": state.now, "orders": orders, "workers": workers}
+        body: dict[str, Any] = {"epoch": state.epoch, "time": state.now, "orders": orders, "workers": workers}
+        if report is not None and report.cancelled:
+            body["cancelled"] = list(report.cancelled)
+        return body
 
     def _decision(self, state: EpochState, resp: Mapping[str, Any]) -> Decision:
         known: dict[str, Order] = {o.id: o for o in state.orders}
@@ -348,13 +373,18 @@ class ServiceDispatcher:
             for o in w.pending + w.onboard:
                 known[o.id] = o
         actions: dict[str, Action] = {}
+        routes: dict[str, tuple[Order, ...]] = {}
         by_worker = {w.id: w for w in state.workers}
         for d in resp["decisions"]:
             wid = d["worker_id"]
             kind = ActionKind(d["action"])
-            if kind is ActionKind.ASSIGN:
+            try:
+                route = tuple(known[s["order_id"]] for s in d.get("route") or ())
                 new = tuple(known[i] for i in d["new_order_ids"])
-                route = tuple(known[s["order_id"]] for s in d["route"])
+            except KeyError as exc:
+                raise TransportError(f"{self.mode} service: epoch {state.epoch}: worker {wid}: unknown order {exc} in the answer") from None
+            routes[wid] = route
+            if kind is ActionKind.ASSIGN:
                 minutes = float(d["dropoff_eta"]) - state.now if d["dropoff_eta"] is not None else 0.0
                 actions[wid] = Action(ActionKind.ASSIGN, Batch(new, route, minutes))
             else:
@@ -370,6 +400,7 @@ class ServiceDispatcher:
             fallback=bool(solve.get("fallback", False)),
             optimal=bool(solve.get("optimal", True)),
             info={"transport": self.mode, "latency_ms": self.latencies_ms[-1], "model_version": solve.get("model_version")},
+            routes=routes,
         )
 
     # ------------------------------------------------------------------ life cycle
