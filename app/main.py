@@ -37,7 +37,7 @@ from app.api.metrics import metrics as metrics_router
 from app.api.routes import api, default_epoch, health, stream
 from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory, sqlite_file_path
 from app.engine.config import build_config
-from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
+from app.engine.errors import EpochConflict, FleetConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
 from app.logging_setup import configure as configure_logging
 from app.observability import EpochObserver, epoch_hook
@@ -268,6 +268,10 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
 
     @app.exception_handler(EpochConflict)
     async def _conflict(_: Request, exc: EpochConflict) -> JSONResponse:
+        return JSONResponse(status_code=409, content={"detail": exc.reason})
+
+    @app.exception_handler(FleetConflict)
+    async def _fleet_conflict(_: Request, exc: FleetConflict) -> JSONResponse:
         return JSONResponse(status_code=409, content={"detail": exc.reason})
 
     @app.exception_handler(WarehouseExists)

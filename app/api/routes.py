@@ -17,11 +17,15 @@ from app.api.schemas import (
     EpochRequest,
     EpochResponse,
     EpochSummary,
+    FleetEventPage,
+    FleetList,
     LayoutOut,
     Metrics,
     WarehouseCreate,
     WarehouseList,
     WarehouseOut,
+    WorkerOut,
+    WorkerPut,
 )
 from app.db import service_repo as repo
 from app.domain.model import WorkerKind
@@ -39,6 +43,7 @@ Offset = Query(0, ge=0, le=L.MAX_OFFSET)
 Limit = Query(50, ge=1, le=L.MAX_PAGE)
 WarehouseId = Annotated[str, Path(min_length=1, max_length=64, pattern=L.WAREHOUSE_ID_PATTERN, description="the warehouse id")]
 EpochIndex = Annotated[int, Path(ge=0, le=L.MAX_EPOCH, description="the epoch index")]
+WorkerId = Annotated[str, Path(min_length=1, max_length=64, pattern=L.ID_PATTERN, description="the worker id")]
 
 
 def warehouse_out(eng: WarehouseEngine) -> WarehouseOut:
@@ -140,6 +145,40 @@ async def delete_warehouse(warehouse_id: WarehouseId, service: ServiceDep, reque
     if observer is not None:
         observer.forget(warehouse_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+# ---------------------------------------------------------------------- fleet
+@api.get("/warehouses/{warehouse_id}/workers", response_model=FleetList, tags=["fleet"])
+async def list_workers(warehouse_id: WarehouseId, service: ServiceDep) -> FleetList:
+    """The fleet now: every worker with its position, battery, status and orders."""
+    eng = await service.fresh(warehouse_id)
+    return FleetList(warehouse_id=warehouse_id, workers=[WorkerOut(**w) for w in service.fleet_view(eng)])
+
+
+@api.put("/warehouses/{warehouse_id}/workers/{worker_id}", response_model=WorkerOut, tags=["fleet"],
+         responses={201: {"description": "added", "model": WorkerOut}, 409: {"description": "a kind change while it carries orders"}})
+async def put_worker(warehouse_id: WarehouseId, worker_id: WorkerId, body: WorkerPut, service: ServiceDep, response: Response) -> WorkerOut:
+    """Add a worker (201) or replace one (200): it keeps what it carries; its unpicked orders are offered again at the next epoch."""
+    event = await service.change_fleet(warehouse_id, worker_id, body.model_dump(mode="json", exclude_none=True))
+    if event["action"] == "added":
+        response.status_code = status.HTTP_201_CREATED
+    return WorkerOut(**event["worker"])
+
+
+@api.delete("/warehouses/{warehouse_id}/workers/{worker_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["fleet"],
+            responses={409: {"description": "the worker carries orders, or is the last one"}})
+async def delete_worker(warehouse_id: WarehouseId, worker_id: WorkerId, service: ServiceDep) -> Response:
+    """The worker leaves the fleet; its unpicked orders are offered again at the next epoch."""
+    await service.change_fleet(warehouse_id, worker_id, None)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@api.get("/warehouses/{warehouse_id}/fleet-events", response_model=FleetEventPage, tags=["fleet"])
+async def list_fleet_events(warehouse_id: WarehouseId, service: ServiceDep, offset: int = Offset, limit: int = Limit) -> FleetEventPage:
+    """Every fleet change of the warehouse, oldest first (paged)."""
+    await service.fresh(warehouse_id)
+    items, total = await service.read(lambda s: repo.list_fleet_events(s, warehouse_id=warehouse_id, offset=offset, limit=limit))
+    return FleetEventPage(items=items, total=total, offset=offset, limit=limit)
 
 
 # ---------------------------------------------------------------------- epochs

@@ -14,6 +14,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 from app.domain.layout import PRESET_NAMES
+from app.domain.model import WorkerStatus
 from app.domain.params import PRESETS
 from app.engine import limits as L
 from app.engine.core import Delivery, EpochInput, OrderIn, Telemetry
@@ -192,11 +193,22 @@ class TelemetrySpec(Strict):
     id: str = Id
     node: NodeId = Field(description="the node the worker stands on, or the node it left")
     next_node: NodeId | None = Field(None, description="the node it is heading to, when between nodes")
-    to_next: float = Field(0.0, ge=0, le=L.MAX_EDGE_MINUTES * L.MAX_EDGE_LENGTH, allow_inf_nan=False, description="minutes until it reaches next_node")
+    to_next: float = Field(
+        0.0, ge=0, le=L.MAX_EDGE_MINUTES * L.MAX_EDGE_LENGTH, allow_inf_nan=False,
+        description="minutes until it reaches next_node (any value: a slow worker may need longer than the nominal edge)",
+    )
     battery: float | None = Field(None, ge=0, le=100, allow_inf_nan=False, description="AGVs: battery %")
     charging: bool | None = Field(None, description="AGVs: on a charge mission (heading to or at a charger)")
-    picked: list[str] = Field(default_factory=list, max_length=5, description="orders picked since the last epoch, in pick order")
-    delivered: list[str | DeliverySpec] = Field(default_factory=list, max_length=10, description="orders dropped since the last epoch")
+    picked: list[str] = Field(
+        default_factory=list, max_length=5,
+        description="orders picked since the last epoch, in pick order (its own, or one given to another worker: it moves to this one)",
+    )
+    delivered: list[str | DeliverySpec] = Field(
+        default_factory=list, max_length=10, description="orders dropped since the last epoch (a delivery implies its pick)"
+    )
+    status: Literal["available", "break", "offline"] = Field(
+        "available", description="available (default), on a break, or offline (down): only an available worker moves or gets orders"
+    )
 
 
 class EpochRequest(Strict):
@@ -204,6 +216,9 @@ class EpochRequest(Strict):
     time: float = Field(ge=0, le=L.MAX_MINUTES, allow_inf_nan=False, description="minutes since the start of the day")
     orders: list[OrderSpec] = Field(default_factory=list, max_length=L.MAX_ORDERS_PER_EPOCH)
     workers: list[TelemetrySpec] = Field(default_factory=list, max_length=L.MAX_FLEET)
+    cancelled: list[Annotated[str, Id]] = Field(
+        default_factory=list, max_length=L.MAX_ORDERS_PER_EPOCH, description="orders cancelled since the last epoch"
+    )
 
     def to_input(self) -> EpochInput:
         return EpochInput(
@@ -220,9 +235,11 @@ class EpochRequest(Strict):
                     t.charging,
                     tuple(t.picked),
                     tuple(Delivery(d) if isinstance(d, str) else Delivery(d.id, d.at) for d in t.delivered),
+                    WorkerStatus(t.status),
                 )
                 for t in self.workers
             ),
+            cancelled=tuple(self.cancelled),
         )
 
 
@@ -239,7 +256,9 @@ class WorkerDecision(BaseModel):
     route: list[Stop] = Field(description="every pending pick-up (old and new) in visiting order, with ETAs")
     dropoff_eta: float | None
     charger: int | None = Field(None, description="charge: the charger the AGV heads to")
-    rerouted: bool = Field(False, description="the worker was reported off its planned position and its route re-planned")
+    status: Literal["available", "break", "offline"] = Field("available", description="the worker's status (as last reported)")
+    rerouted: bool = Field(False, description="the worker's route was re-planned: reported off its plan, an order taken by another worker or cancelled")
+    delayed: bool = Field(False, description="the worker is behind its plan: its drop-off is later than the last answer planned")
     battery_short: bool = Field(
         False,
         description="an AGV reported with less battery than the battery rule guarantees (idle: sent to charge; "
@@ -250,6 +269,9 @@ class WorkerDecision(BaseModel):
 class SolveInfo(BaseModel):
     policy: str
     model_version: str | None
+    model_fleet: dict[str, Any] | None = Field(
+        None, description="learned policies: the fleet the model was trained on, the warehouse's now, the range it serves, within_range"
+    )
     objective: float | None
     solve_ms: float
     fallback: bool
@@ -275,7 +297,7 @@ class WorkerExplanation(BaseModel):
 
 class UnassignedReason(BaseModel):
     order_id: str
-    reason: Literal["no_feasible_worker", "lost_to_better_assignment", "pruned"]
+    reason: Literal["no_feasible_worker", "lost_to_better_assignment", "pruned", "worker_unavailable"]
     detail: str
     best_worker: str | None = None
     best_score: float | None = None
@@ -295,6 +317,7 @@ class EpochResponse(BaseModel):
     decisions: list[WorkerDecision]
     unassigned_order_ids: list[str]
     at_risk_order_ids: list[str]
+    cancelled_on_board: list[str] = Field(default_factory=list, description="cancelled orders already picked: the WMS takes them back")
     solve: SolveInfo
     explanation: Explanation | None = Field(None, description="only with ?explain=true")
 
@@ -329,6 +352,7 @@ class Metrics(BaseModel):
     orders_assigned: int
     orders_rejected: int
     orders_open: int
+    orders_cancelled: int = 0
     orders_delivered: int
     orders_on_time: int
     orders_late: int
@@ -343,3 +367,49 @@ class Metrics(BaseModel):
     solve_ms_median: float | None
     solve_ms_p99: float | None
     fallbacks: int
+
+
+class WorkerPut(Strict):
+    """``PUT .../workers/{worker_id}``: a fleet entry without its id."""
+
+    kind: Literal["human", "agv"]
+    node: NodeId
+    capacity: Capacity | None = None
+    battery: float = Field(100.0, ge=0, le=100, allow_inf_nan=False)
+    edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False, description="must match the warehouse's for this kind")
+    status: Literal["available", "break", "offline"] = "available"
+
+
+class WorkerOut(BaseModel):
+    id: str
+    kind: Literal["human", "agv"]
+    capacity: int
+    node: int
+    next_node: int | None
+    to_next: float
+    battery: float | None
+    status: Literal["available", "break", "offline"]
+    onboard: list[str]
+    pending: list[str]
+
+
+class FleetList(BaseModel):
+    warehouse_id: str
+    workers: list[WorkerOut]
+
+
+class FleetEvent(BaseModel):
+    seq: int = Field(description="1, 2, ... per warehouse")
+    after_epoch: int | None = Field(description="the last epoch answered before the change")
+    action: Literal["added", "replaced", "removed"]
+    worker_id: str
+    worker: dict[str, Any] | None = Field(description="the worker after the change (None when removed)")
+    released_order_ids: list[str] = Field(description="its unpicked orders, offered again at the next epoch")
+    at: str | None
+
+
+class FleetEventPage(BaseModel):
+    items: list[FleetEvent]
+    total: int
+    offset: int
+    limit: int

@@ -17,7 +17,8 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db.base import Base, UTCDateTime
 
-ORDER_STATUSES = ("assigned", "picked", "delivered", "rejected")
+ORDER_STATUSES = ("assigned", "picked", "delivered", "rejected", "cancelled", "released")
+WORKER_STATUSES = ("available", "break", "offline")
 
 
 def utcnow() -> datetime:
@@ -36,6 +37,8 @@ class ServiceWarehouse(Base):
     policy: Mapped[str] = mapped_column(String(64))
     last_epoch: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
     last_time: Mapped[float | None] = mapped_column(Float, nullable=True)
+    #: how many fleet changes (PUT/DELETE of a worker) the warehouse has had: part of a replica's version
+    fleet_version: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
 
@@ -104,3 +107,23 @@ class ServiceWorker(Base):
     charging: Mapped[bool] = mapped_column(Boolean)
     pending: Mapped[list[str]] = mapped_column(JSON)
     onboard: Mapped[list[str]] = mapped_column(JSON)
+    status: Mapped[str] = mapped_column(String(16), default="available", server_default="available")
+
+
+class ServiceFleetEvent(Base):
+    """One fleet change of a warehouse: a worker added, replaced or removed, after which epoch."""
+
+    __tablename__ = "service_fleet_events"
+    __table_args__ = (UniqueConstraint("warehouse_id", "seq"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    warehouse_id: Mapped[str] = mapped_column(
+        String(64), ForeignKey("service_warehouses.id", ondelete="CASCADE"), index=True
+    )
+    seq: Mapped[int] = mapped_column(Integer)
+    after_epoch: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
+    action: Mapped[str] = mapped_column(String(16))
+    worker_id: Mapped[str] = mapped_column(String(64))
+    worker: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    released: Mapped[list[str]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)

@@ -10,7 +10,7 @@ from sqlalchemy import Connection, Table, bindparam, func, insert, select, updat
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
-from app.db.service_models import ServiceEpoch, ServiceOrder, ServiceWarehouse, ServiceWorker, utcnow
+from app.db.service_models import ServiceEpoch, ServiceFleetEvent, ServiceOrder, ServiceWarehouse, ServiceWorker, utcnow
 
 
 def _p99(xs: Sequence[float]) -> float | None:
@@ -43,10 +43,13 @@ class WarehouseHead(NamedTuple):
     created_at: Any
     last_epoch: int | None
     last_time: float | None
+    fleet_version: int = 0
 
 
 _W = cast(Table, ServiceWarehouse.__table__)
-_LOCK_WAREHOUSE = select(_W.c.id, _W.c.created_at, _W.c.last_epoch, _W.c.last_time).where(_W.c.id == bindparam("warehouse_id")).with_for_update(key_share=True)
+_LOCK_WAREHOUSE = select(_W.c.id, _W.c.created_at, _W.c.last_epoch, _W.c.last_time, _W.c.fleet_version).where(
+    _W.c.id == bindparam("warehouse_id")
+).with_for_update(key_share=True)
 
 
 def lock_warehouse(session: Session, *, warehouse_id: str) -> WarehouseHead | None:
@@ -56,7 +59,7 @@ def lock_warehouse(session: Session, *, warehouse_id: str) -> WarehouseHead | No
     A Core select of four columns (one statement built once): this runs on every epoch; the
     configuration is read with :func:`warehouse_config` only when an engine must be rebuilt."""
     row = session.connection().execute(_LOCK_WAREHOUSE, {"warehouse_id": warehouse_id}).first()
-    return None if row is None else WarehouseHead(row[0], row[1], row[2], row[3])
+    return None if row is None else WarehouseHead(row[0], row[1], row[2], row[3], int(row[4] or 0))
 
 
 def warehouse_config(session: Session, *, warehouse_id: str) -> dict[str, Any] | None:
@@ -64,18 +67,25 @@ def warehouse_config(session: Session, *, warehouse_id: str) -> dict[str, Any] |
     return session.scalar(select(ServiceWarehouse.config).where(ServiceWarehouse.id == warehouse_id))
 
 
-def warehouse_version(session: Session, *, warehouse_id: str) -> tuple[Any, int | None] | None:
-    """One warehouse's (created_at, last_epoch), or None when it does not exist."""
+Version = tuple[Any, int | None, int]  # (created_at, last_epoch, fleet_version)
+
+
+def warehouse_version(session: Session, *, warehouse_id: str) -> Version | None:
+    """One warehouse's (created_at, last_epoch, fleet_version), or None when it does not exist."""
     row = session.execute(
-        select(ServiceWarehouse.created_at, ServiceWarehouse.last_epoch).where(ServiceWarehouse.id == warehouse_id)
+        select(ServiceWarehouse.created_at, ServiceWarehouse.last_epoch, ServiceWarehouse.fleet_version).where(
+            ServiceWarehouse.id == warehouse_id
+        )
     ).first()
-    return None if row is None else (row[0], row[1])
+    return None if row is None else (row[0], row[1], int(row[2] or 0))
 
 
-def warehouse_versions(session: Session) -> dict[str, tuple[Any, int | None]]:
-    """Every warehouse's (created_at, last_epoch): what a replica compares with its in-memory copy."""
-    rows = session.execute(select(ServiceWarehouse.id, ServiceWarehouse.created_at, ServiceWarehouse.last_epoch)).all()
-    return {wid: (created, last) for wid, created, last in rows}
+def warehouse_versions(session: Session) -> dict[str, Version]:
+    """Every warehouse's (created_at, last_epoch, fleet_version): what a replica compares with its in-memory copy."""
+    rows = session.execute(
+        select(ServiceWarehouse.id, ServiceWarehouse.created_at, ServiceWarehouse.last_epoch, ServiceWarehouse.fleet_version)
+    ).all()
+    return {wid: (created, last, int(fv or 0)) for wid, created, last, fv in rows}
 
 
 def list_warehouses(session: Session, *, offset: int = 0, limit: int | None = None) -> list[ServiceWarehouse]:
@@ -94,7 +104,7 @@ def delete_warehouse(session: Session, *, warehouse_id: str) -> bool:
     row = session.get(ServiceWarehouse, warehouse_id)
     if row is None:
         return False
-    for model in (ServiceEpoch, ServiceOrder, ServiceWorker):
+    for model in (ServiceEpoch, ServiceOrder, ServiceWorker, ServiceFleetEvent):
         session.query(model).filter(model.warehouse_id == warehouse_id).delete(synchronize_session=False)
     session.delete(row)
     return True
@@ -112,9 +122,79 @@ def load_workers(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]
             "charging": r.charging,
             "pending": list(r.pending),
             "onboard": list(r.onboard),
+            "status": r.status,
         }
         for r in rows
     ]
+
+
+# ---------------------------------------------------------------------- fleet changes
+def change_fleet(
+    session: Session,
+    *,
+    warehouse_id: str,
+    definition: Mapping[str, Any],
+    fleet_version: int,
+    after_epoch: int | None,
+    action: str,
+    worker_id: str,
+    worker: Mapping[str, Any] | None,
+    worker_row: Mapping[str, Any] | None,
+    position: int | None,
+    released: Sequence[Mapping[str, Any]],
+) -> dict[str, Any]:
+    """Write one fleet change: the new definition and fleet version, the worker's row (added, replaced
+    or deleted), the orders it released (status ``released``) and the event; returns the event."""
+    row = session.get(ServiceWarehouse, warehouse_id)
+    assert row is not None
+    row.config = dict(definition)
+    row.fleet_version = fleet_version
+    row.updated_at = utcnow()
+    old = session.get(ServiceWorker, (warehouse_id, worker_id))
+    if old is not None:
+        session.delete(old)
+        session.flush()
+    if worker_row is not None:
+        if position is None:
+            position = old.position if old is not None else int(
+                session.scalar(select(func.max(ServiceWorker.position)).where(ServiceWorker.warehouse_id == warehouse_id)) or 0
+            ) + 1
+        session.add(ServiceWorker(warehouse_id=warehouse_id, position=position, **dict(worker_row)))
+    for o in released:
+        rec = session.get(ServiceOrder, (warehouse_id, o["order_id"]))
+        if rec is not None:
+            rec.status = "released"
+            rec.worker_id = None
+            rec.at_risk = False
+    event = ServiceFleetEvent(
+        warehouse_id=warehouse_id, seq=fleet_version, after_epoch=after_epoch, action=action, worker_id=worker_id,
+        worker=dict(worker) if worker is not None else None, released=[o["order_id"] for o in released],
+    )
+    session.add(event)
+    session.flush()
+    return fleet_event_dict(event)
+
+
+def fleet_event_dict(e: ServiceFleetEvent) -> dict[str, Any]:
+    return {
+        "seq": e.seq,
+        "after_epoch": e.after_epoch,
+        "action": e.action,
+        "worker_id": e.worker_id,
+        "worker": e.worker,
+        "released_order_ids": list(e.released),
+        "at": e.created_at.isoformat() if e.created_at is not None else None,
+    }
+
+
+def list_fleet_events(session: Session, *, warehouse_id: str, offset: int, limit: int) -> tuple[list[dict[str, Any]], int]:
+    """One page of a warehouse's fleet changes (oldest first) and the total count."""
+    total = session.scalar(select(func.count()).select_from(ServiceFleetEvent).where(ServiceFleetEvent.warehouse_id == warehouse_id))
+    rows = session.scalars(
+        select(ServiceFleetEvent).where(ServiceFleetEvent.warehouse_id == warehouse_id).order_by(ServiceFleetEvent.seq)
+        .offset(offset).limit(limit)
+    )
+    return [fleet_event_dict(e) for e in rows], int(total or 0)
 
 
 def load_orders(session: Session, *, warehouse_id: str) -> list[ServiceOrder]:
@@ -307,6 +387,7 @@ def metrics(session: Session, *, warehouse_id: str) -> dict[str, Any]:
         "orders_assigned": seen - status_counts.get("rejected", 0),
         "orders_rejected": status_counts.get("rejected", 0),
         "orders_open": status_counts.get("assigned", 0) + status_counts.get("picked", 0),
+        "orders_cancelled": status_counts.get("cancelled", 0),
         "orders_delivered": len(delivered),
         "orders_on_time": on_time,
         "orders_late": len(delivered) - on_time,

@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from app.domain.layout import PRESET_NAMES, Layout, LayoutError, load_layout
-from app.domain.model import Worker, WorkerKind
+from app.domain.model import Worker, WorkerKind, WorkerStatus
 from app.domain.params import PRESETS, Scenario, ScenarioError
 from app.domain.semantics import Semantics, SemanticsError
 from app.domain.warehouse import Warehouse
@@ -178,3 +178,47 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
         time_limit_s=pol.get("time_limit_s"),
         definition=d,
     )
+
+
+def fleet_worker(cfg: WarehouseConfig, worker_id: str, spec: Mapping[str, Any]) -> tuple[dict[str, Any], Worker]:
+    """A fleet entry for ``PUT .../workers/{worker_id}`` checked against the warehouse: (its definition, the worker).
+
+    The body is a fleet entry without ``id`` (kind, node, capacity, battery, edge_minutes) plus an
+    optional ``status``; every problem raises :class:`InputError` naming the field."""
+    wh = cfg.warehouse
+    if not re.fullmatch(L.ID_PATTERN, worker_id):
+        raise InputError.at(("path", "worker_id"), "1-64 letters, digits, '_', '-', '.', ':'")
+    kind = WorkerKind(spec["kind"])
+    node = int(spec["node"])
+    errors: list[tuple[tuple[str | int, ...], str]] = []
+    if not 0 <= node < wh.layout.n:
+        errors.append((("body", "node"), f"unknown node {node} (the layout has nodes 0..{wh.layout.n - 1})"))
+    em = spec.get("edge_minutes")
+    if em is not None and not math.isclose(float(em), float(wh.edge_minutes[kind])):
+        errors.append((("body", "edge_minutes"), f"every {kind.value} of this warehouse takes {wh.edge_minutes[kind]} minutes per edge unit, got {em}"))
+    cap = int(spec["capacity"]) if spec.get("capacity") is not None else wh.capacity(kind)
+    if not 1 <= cap <= 5:
+        errors.append((("body", "capacity"), f"must lie in 1..5, got {cap}"))
+    battery = float(spec.get("battery", 100.0)) if kind is WorkerKind.AGV else 100.0
+    if not errors and kind is WorkerKind.AGV and battery + 1e-9 < wh.battery_to_charger(node):
+        errors.append((("body", "battery"), f"{battery}% cannot reach a charger from node {node} (needs {wh.battery_to_charger(node):.3g}%)"))
+    if errors:
+        raise InputError(errors)
+    status = WorkerStatus(spec.get("status") or WorkerStatus.AVAILABLE.value)
+    entry: dict[str, Any] = {"id": worker_id, "kind": kind.value, "node": node, "capacity": cap}
+    if kind is WorkerKind.AGV:
+        entry["battery"] = battery
+    return entry, Worker(worker_id, kind, cap, node, battery=battery, status=status)
+
+
+def with_fleet(cfg: WarehouseConfig, fleet_defs: list[dict[str, Any]]) -> WarehouseConfig:
+    """The configuration with another fleet (same layout and parameters: the warehouse object is shared).
+
+    ``fleet_defs`` are stored fleet entries (already checked when they were put)."""
+    fleet = []
+    for w in fleet_defs:
+        kind = WorkerKind(w["kind"])
+        cap = int(w["capacity"]) if w.get("capacity") is not None else cfg.warehouse.capacity(kind)
+        battery = float(w.get("battery", 100.0)) if kind is WorkerKind.AGV else 100.0
+        fleet.append(Worker(str(w["id"]), kind, cap, int(w["node"]), battery=battery))
+    return replace(cfg, fleet=tuple(fleet), definition={**cfg.definition, "fleet": list(fleet_defs)})

@@ -32,12 +32,13 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
-from app.domain.dynamics import advance, apply_action
-from app.domain.feasibility import plan_route
-from app.domain.model import Order, Worker, WorkerKind
+from app.domain.dynamics import advance, apply_action, pick_order
+from app.domain.feasibility import plan_route, remaining_route_minutes
+from app.domain.floor import cancel_orders, release_unavailable
+from app.domain.model import Order, Worker, WorkerKind, WorkerStatus
 from app.domain.warehouse import Warehouse
-from app.engine.config import WarehouseConfig
-from app.engine.errors import InputError
+from app.engine.config import WarehouseConfig, fleet_worker, with_fleet
+from app.engine.errors import FleetConflict, InputError, NotFound
 from app.policies.base import Decision, EpochState, GreedyNearestPolicy, Policy, validate_decision
 
 EPS = 1e-9
@@ -70,6 +71,7 @@ class Telemetry:
     charging: bool | None = None
     picked: tuple[str, ...] = ()
     delivered: tuple[Delivery, ...] = ()
+    status: WorkerStatus = WorkerStatus.AVAILABLE
 
 
 @dataclass(frozen=True)
@@ -78,12 +80,16 @@ class EpochInput:
     time: float
     orders: tuple[OrderIn, ...] = ()
     workers: tuple[Telemetry, ...] = ()
+    cancelled: tuple[str, ...] = ()
 
 
 # ---------------------------------------------------------------------- state
 @dataclass(frozen=True)
 class OrderRecord:
-    """An order and where it stands: assigned, picked, delivered or rejected."""
+    """An order and where it stands: assigned, picked, delivered, rejected (not kept), cancelled, or
+    released (its worker left the fleet: offered again at the next epoch).
+
+    A cancelled order already picked stays on board its worker (``picked_at`` set) until the drop-off."""
 
     order: Order
     status: str
@@ -100,12 +106,16 @@ class OrderRecord:
 
 @dataclass(frozen=True)
 class EngineState:
-    """Everything the engine knows after an epoch (post-decision: the plan it handed out)."""
+    """Everything the engine knows after an epoch (post-decision: the plan it handed out).
+
+    ``reoffer``: orders a fleet change took off a route between epochs (status ``released``),
+    offered again at the next epoch."""
 
     workers: tuple[Worker, ...]
     orders: Mapping[str, OrderRecord]
     last_epoch: int | None = None
     last_time: float | None = None
+    reoffer: tuple[Order, ...] = ()
 
 
 @dataclass
@@ -119,9 +129,10 @@ class StepResult:
     @property
     def open_orders(self) -> int:
         """How many orders are live (assigned or picked) after the epoch: every live order is on
-        exactly one worker's plan (pending or on board), so this counts the plans, not every order
-        the warehouse ever received (tests check it against that scan)."""
-        return sum(len(w.pending) + len(w.onboard) for w in self.state.workers)
+        exactly one worker's plan (pending or on board), so this counts the plans (less the cancelled
+        orders still on board), not every order the warehouse ever received (tests check it against that scan)."""
+        cancelled = self.summary.get("cancelled_on_board_now", 0)
+        return sum(len(w.pending) + len(w.onboard) for w in self.state.workers) - int(cancelled)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -139,13 +150,63 @@ def route_etas(wh: Warehouse, w: Worker, now: float) -> tuple[list[dict[str, Any
     return stops, now + t + float(wh.to_dropoff_minutes[w.kind][node])
 
 
-class PolicyBox:
-    """A policy shared by the warehouses that use it, one decision at a time."""
+@dataclass(frozen=True)
+class FleetChange:
+    """A fleet change's outcome: the new configuration and state, the worker as put (None when removed), the orders released."""
 
-    def __init__(self, policy: Policy, model_version: str | None = None) -> None:
+    action: str
+    config: WarehouseConfig
+    state: EngineState
+    worker: Worker | None
+    entry: dict[str, Any] | None
+    released: list[OrderRecord]
+
+
+@dataclass
+class Reconciled:
+    """The workers after the telemetry (and cancellations), and what the floor did differently from the plan."""
+
+    workers: list[Worker] = field(default_factory=list)
+    rerouted: set[str] = field(default_factory=set)
+    delayed: set[str] = field(default_factory=set)
+    picked_by_other: int = 0
+    cancelled: list[str] = field(default_factory=list)
+    cancelled_on_board: list[str] = field(default_factory=list)
+
+
+def _explain_released(explanation: dict[str, Any], lost: Sequence[Order], workers: Sequence[Worker]) -> None:
+    """Name ``worker_unavailable`` as the reason of every released order no other worker took."""
+    holder = {o.id: w for w in workers for o in w.pending}
+    ids = {o.id for o in lost}
+    for item in explanation.get("unassigned", []):
+        if item.get("order_id") in ids:
+            w = holder.get(item["order_id"])
+            why = f"its worker {w.id} is {w.status.value}" if w is not None else "its worker left the fleet"
+            item.update(reason="worker_unavailable", detail=f"{why} and no other worker could take it",
+                        best_worker=None, best_score=None, worker_chosen_score=None)
+
+
+FleetFit = Callable[[int, int], dict[str, Any]]
+
+
+class PolicyBox:
+    """A policy shared by the warehouses that use it, one decision at a time.
+
+    ``fleet_fit(humans, agvs)``: for a learned policy, how the fleet it decides for compares
+    with the one it was trained on (the answer's ``solve.model_fleet``); None otherwise."""
+
+    def __init__(self, policy: Policy, model_version: str | None = None, fleet_fit: FleetFit | None = None) -> None:
         self.policy = policy
         self.model_version = model_version
+        self.fleet_fit = fleet_fit
         self.lock = threading.Lock()
+
+    def model_fleet(self, workers: Sequence[Worker]) -> dict[str, Any] | None:
+        """The answer's ``solve.model_fleet`` for a fleet (None for policies that learned nothing)."""
+        if self.fleet_fit is None:
+            return None
+        humans = sum(1 for w in workers if w.kind is WorkerKind.HUMAN)
+        return self.fleet_fit(humans, len(workers) - humans)
 
     def decide(self, state: EpochState) -> Decision:
         with self.lock:
@@ -168,11 +229,10 @@ class WarehouseEngine:
         self._fallback = GreedyNearestPolicy()
 
     # ------------------------------------------------------------------ reconcile
-    def _reconcile(self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]) -> tuple[list[Worker], set[str]]:
-        wh, st = self.wh, self.state
-        now = inp.time
+    def _reports(self, inp: EpochInput) -> dict[str, tuple[int, Telemetry]]:
+        """Each reported worker's telemetry (and its index in the request); unknown or repeated ids refused."""
+        by_id = {w.id for w in self.state.workers}
         errors: list[tuple[tuple[str | int, ...], str]] = []
-        by_id = {w.id: i for i, w in enumerate(st.workers)}
         reports: dict[str, tuple[int, Telemetry]] = {}
         for i, t in enumerate(inp.workers):
             if t.id not in by_id:
@@ -183,13 +243,82 @@ class WarehouseEngine:
                 reports[t.id] = (i, t)
         if errors:
             raise InputError(errors)
+        return reports
+
+    def _position(self, w: Worker, i: int, t: Telemetry, errors: list[tuple[tuple[str | int, ...], str]]) -> tuple[int, float] | None:
+        """The reported (next node, minutes to it) of a worker, or None (an error is recorded).
+
+        Any finite ``to_next`` is accepted (a slow worker may need longer than the nominal edge);
+        the next node must be adjacent to ``node``."""
+        wh = self.wh
+        loc = ("body", "workers", i)
         n = wh.layout.n
+        if not 0 <= t.node < n:
+            errors.append(((*loc, "node"), f"unknown node {t.node} (the layout has nodes 0..{n - 1})"))
+            return None
+        if t.to_next <= EPS:
+            return -1, 0.0
+        if t.next_node is None:
+            errors.append(((*loc, "next_node"), "required when to_next > 0"))
+            return None
+        if (t.node, t.next_node) not in wh.edge_length:
+            errors.append(((*loc, "next_node"), f"no edge between node {t.node} and node {t.next_node}"))
+            return None
+        return int(t.next_node), float(t.to_next)
+
+    def _claims(
+        self, reports: Mapping[str, tuple[int, Telemetry]], orders: Mapping[str, OrderRecord]
+    ) -> tuple[dict[str, tuple[str, bool, float | None]], set[str]]:
+        """Every order a report says was picked or delivered: order id -> (worker id, delivered, minute).
+
+        A worker may pick (or deliver) an order of its own route, one given to another worker or one
+        released or cancelled (the floor is the source of truth); what cannot happen is refused: an
+        unknown order, one already delivered, one on board another worker, one claimed by two workers.
+        Also returns the orders taken from another worker's plan (``picked_by_other``)."""
+        onboard_of = {o.id: w.id for w in self.state.workers for o in w.onboard}
+        pending_of = {o.id: w.id for w in self.state.workers for o in w.pending}
+        errors: list[tuple[tuple[str | int, ...], str]] = []
+        claims: dict[str, tuple[str, bool, float | None]] = {}
+        others: set[str] = set()
+        for wid, (i, t) in reports.items():
+            loc = ("body", "workers", i)
+            delivered = {d.id: d.at for d in t.delivered}
+            items = [("picked", p, None) for p in t.picked] + [("delivered", d.id, d.at) for d in t.delivered]
+            for key, oid, at in items:
+                if key == "picked" and oid in delivered:
+                    continue  # picked and dropped within the epoch: the delivery says it all
+                rec = orders.get(oid)
+                if rec is None:
+                    errors.append(((*loc, key), f"unknown order {oid!r}"))
+                    continue
+                holder = onboard_of.get(oid)
+                if holder is not None and holder != wid:
+                    errors.append(((*loc, key), f"order {oid!r} is on board worker {holder}"))
+                    continue
+                if rec.status == "delivered":
+                    errors.append(((*loc, key), f"order {oid!r} was already delivered"))
+                    continue
+                if oid in claims and claims[oid][0] != wid:
+                    errors.append(((*loc, key), f"order {oid!r} is also reported by worker {claims[oid][0]}"))
+                    continue
+                claims[oid] = (wid, key == "delivered", at)
+                if holder is None and pending_of.get(oid) != wid:
+                    others.add(oid)
+        if errors:
+            raise InputError(errors)
+        return claims, others
+
+    def _reconcile(self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]) -> Reconciled:
+        """The workers as the floor reports them (the prediction for those not reported), and the order records moved on."""
+        wh, st = self.wh, self.state
+        now = inp.time
+        reports = self._reports(inp)
+        claims, others = self._claims(reports, orders)
+        errors: list[tuple[tuple[str | int, ...], str]] = []
         out: list[Worker] = []
-        rerouted: set[str] = set()
+        rec = Reconciled()
         for w in st.workers:
-            predicted = None
-            picked_t: dict[str, float] = {}
-            delivered_t: dict[str, float] = {}
+            predicted, picked_t, delivered_t = w, dict[str, float](), dict[str, float]()
             if st.last_time is not None:
                 step = advance(wh, w, st.last_time, now - st.last_time)
                 predicted = step.worker
@@ -197,97 +326,87 @@ class WarehouseEngine:
                 delivered_t = {o.id: at for o, at in step.delivered}
             rep = reports.get(w.id)
             if rep is None:
-                nw = predicted or w
-                picked = [oid for oid in picked_t if oid not in delivered_t]
-                delivered = [Delivery(oid, at) for oid, at in delivered_t.items()]
+                nw, picked, delivered = self._predicted(w, predicted, picked_t, delivered_t, claims)
             else:
                 i, t = rep
-                loc = ("body", "workers", i)
-                if not 0 <= t.node < n:
-                    errors.append(((*loc, "node"), f"unknown node {t.node} (the layout has nodes 0..{n - 1})"))
+                pos = self._position(w, i, t, errors)
+                if pos is None:
                     continue
-                nxt, rem = -1, 0.0
-                if t.to_next > EPS:
-                    if t.next_node is None:
-                        errors.append(((*loc, "next_node"), "required when to_next > 0"))
-                        continue
-                    if (t.node, t.next_node) not in wh.edge_length:
-                        errors.append(((*loc, "next_node"), f"no edge between node {t.node} and node {t.next_node}"))
-                        continue
-                    if t.to_next > wh.edge_length[(t.node, t.next_node)] * wh.edge_minutes[w.kind] + 1e-6:
-                        errors.append(((*loc, "to_next"), "longer than the edge takes"))
-                        continue
-                    nxt, rem = t.next_node, float(t.to_next)
-                pending_ids = {o.id for o in w.pending}
-                carried_ids = pending_ids | {o.id for o in w.onboard}
-                bad = [p for p in t.picked if p not in pending_ids]
-                if bad:
-                    errors.append(((*loc, "picked"), f"order(s) {bad} are not on worker {w.id}'s route"))
-                    continue
-                badd = [d.id for d in t.delivered if d.id not in carried_ids]
-                if badd:
-                    errors.append(((*loc, "delivered"), f"order(s) {badd} are not carried or planned by worker {w.id}"))
-                    continue
-                dset = {d.id for d in t.delivered}
-                pset = set(t.picked)
-                onboard = tuple(o for o in w.onboard if o.id not in dset) + tuple(
-                    o for p in t.picked for o in w.pending if o.id == p and p not in dset
-                )
-                pending = tuple(o for o in w.pending if o.id not in pset and o.id not in dset)
-                if w.kind is WorkerKind.AGV:
-                    battery = t.battery if t.battery is not None else (predicted or w).battery
-                else:
-                    battery = 100.0
-                charging = t.charging if t.charging is not None else bool(predicted and predicted.charging)
-                nw = w.with_(
-                    node=t.node,
-                    next_node=nxt,
-                    to_next=rem,
-                    battery=float(battery),
-                    pending=pending,
-                    onboard=onboard,
-                    charging=bool(charging) and not pending and not onboard and w.kind is WorkerKind.AGV,
-                )
-                moved = predicted is None or (nw.node, nw.next_node, nw.to_next) != (
-                    predicted.node,
-                    predicted.next_node,
-                    predicted.to_next,
-                )
-                if moved and len(nw.pending) > 1:
-                    better = plan_route(wh, nw.with_(pending=()), nw.pending, now)
-                    if better is not None and better.route != nw.pending:
-                        nw = nw.with_(pending=better.route)
-                        rerouted.add(w.id)
-                picked = list(t.picked)
-                delivered = list(t.delivered)
-            for oid in picked:
-                rec = orders[oid]
-                rec = replace(rec, status="picked", picked_at=picked_t.get(oid, now))
-                orders[oid] = changed[oid] = rec
-            for d in delivered:
-                rec = orders[d.id]
-                at = d.at if d.at is not None else delivered_t.get(d.id, now)
-                picked_at = rec.picked_at if rec.picked_at is not None else picked_t.get(d.id, at)
-                rec = replace(rec, status="delivered", delivered_at=float(at), picked_at=picked_at, at_risk=False)
-                orders[d.id] = changed[d.id] = rec
+                nw, picked, delivered = self._reported(w, predicted, t, pos, now, claims, orders, picked_t)
+            taken = [o.id for o in w.pending if o.id in claims and claims[o.id][0] != w.id]
+            if taken:
+                rec.rerouted.add(w.id)
+            if rep is not None and not nw.idle and st.last_time is not None:
+                planned_end = remaining_route_minutes(wh, predicted) if not predicted.idle else 0.0
+                if remaining_route_minutes(wh, nw) > planned_end + 1e-6:
+                    rec.delayed.add(w.id)
+            moved = (nw.node, nw.next_node, nw.to_next) != (predicted.node, predicted.next_node, predicted.to_next)
+            if (moved or taken or nw.pending != predicted.pending) and len(nw.pending) > 1:
+                better = plan_route(wh, nw.with_(pending=()), nw.pending, now)
+                route = better.route if better is not None else nw.pending
+                route = pick_order(wh, nw.with_(pending=route))
+                if route != nw.pending:
+                    nw = nw.with_(pending=route)
+                    rec.rerouted.add(w.id)
+            for oid, at in picked:
+                r = orders[oid]
+                status = "cancelled" if r.status == "cancelled" else "picked"
+                orders[oid] = changed[oid] = replace(r, status=status, worker_id=w.id, picked_at=at)
+            for oid, at in delivered:
+                r = orders[oid]
+                picked_at = r.picked_at if r.picked_at is not None else picked_t.get(oid, at)
+                status = "cancelled" if r.status == "cancelled" else "delivered"
+                orders[oid] = changed[oid] = replace(r, status=status, worker_id=w.id, delivered_at=float(at), picked_at=picked_at, at_risk=False)
             out.append(nw)
         if errors:
             raise InputError(errors)
-        return out, rerouted
+        rec.workers = out
+        rec.picked_by_other = len(others)
+        return rec
+
+    def _predicted(
+        self, w: Worker, predicted: Worker, picked_t: Mapping[str, float], delivered_t: Mapping[str, float],
+        claims: Mapping[str, tuple[str, bool, float | None]],
+    ) -> tuple[Worker, list[tuple[str, float]], list[tuple[str, float]]]:
+        """A worker left out of the telemetry: the literal execution of its last answer, less what another worker took."""
+        lost = {oid for oid, (wid, _, _) in claims.items() if wid != w.id}
+        nw = predicted
+        if lost & ({o.id for o in predicted.pending} | {o.id for o in predicted.onboard} | set(delivered_t)):
+            nw = predicted.with_(
+                pending=tuple(o for o in predicted.pending if o.id not in lost),
+                onboard=tuple(o for o in predicted.onboard if o.id not in lost),
+            )
+        picked = [(oid, at) for oid, at in picked_t.items() if oid not in delivered_t and oid not in lost]
+        delivered = [(oid, at) for oid, at in delivered_t.items() if oid not in lost]
+        return nw, picked, delivered
+
+    def _reported(
+        self, w: Worker, predicted: Worker, t: Telemetry, pos: tuple[int, float], now: float,
+        claims: Mapping[str, tuple[str, bool, float | None]], orders: Mapping[str, OrderRecord], picked_t: Mapping[str, float],
+    ) -> tuple[Worker, list[tuple[str, float]], list[tuple[str, float]]]:
+        """A reported worker: where it is, its status, what it carries now (its own picks and those it took)."""
+        mine = {oid: (dlv, at) for oid, (wid, dlv, at) in claims.items() if wid == w.id}
+        onboard = tuple(o for o in w.onboard if not (o.id in mine and mine[o.id][0]))
+        held = {o.id for o in onboard}
+        onboard += tuple(orders[oid].order for oid, (dlv, _) in mine.items() if not dlv and oid not in held)
+        pending = tuple(o for o in w.pending if o.id not in claims)  # a claimed order leaves every route
+        battery = (t.battery if t.battery is not None else predicted.battery) if w.kind is WorkerKind.AGV else 100.0
+        charging = t.charging if t.charging is not None else predicted.charging
+        nxt, rem = pos
+        can_charge = w.kind is WorkerKind.AGV and not pending and not onboard and t.status is WorkerStatus.AVAILABLE
+        nw = w.with_(
+            node=int(t.node), next_node=nxt, to_next=rem, battery=float(battery), pending=pending, onboard=onboard,
+            charging=bool(charging) and can_charge, status=t.status,
+        )
+        picked = [(oid, picked_t.get(oid, now)) for oid, (dlv, _) in mine.items() if not dlv]
+        delivered = [(oid, at if at is not None else now) for oid, (dlv, at) in mine.items() if dlv]
+        return nw, picked, delivered
 
     # ------------------------------------------------------------------ step
-    def step(self, inp: EpochInput, explain: bool = False) -> StepResult:
-        """Answer one epoch; returns the answer and the new state (``self`` is not changed).
-
-        ``explain``: add ``explanation`` to the answer (``app.engine.explain``), computed after
-        the decision (not counted in ``solve_ms``)."""
-        wh, st = self.wh, self.state
+    def _new_orders(self, inp: EpochInput, orders: Mapping[str, OrderRecord]) -> list[Order]:
+        """The epoch's new orders, checked (an id may come again only after it was not kept: rejected or released)."""
+        wh = self.wh
         now = float(inp.time)
-        orders = dict(st.orders)
-        changed: dict[str, OrderRecord] = {}
-        workers, rerouted = self._reconcile(inp, orders, changed)
-
-        # the epoch's new orders
         errors: list[tuple[tuple[str | int, ...], str]] = []
         new: list[Order] = []
         ids: set[str] = set()
@@ -299,7 +418,7 @@ class WarehouseEngine:
                 continue
             ids.add(o.id)
             known = orders.get(o.id)
-            if known is not None and known.status != "rejected":
+            if known is not None and known.status not in ("rejected", "released"):
                 errors.append(((*loc, "id"), f"order {o.id!r} is already {known.status}"))
                 continue
             if not 0 <= o.node < n:
@@ -316,8 +435,64 @@ class WarehouseEngine:
             new.append(Order(o.id, int(o.node), arrival, deadline, bool(o.human_only)))
         if errors:
             raise InputError(errors)
+        return new
 
-        state = EpochState(wh, int(inp.epoch), now, tuple(workers), tuple(new))
+    def _cancel(
+        self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord], workers: list[Worker],
+        new: list[Order], rec: Reconciled,
+    ) -> tuple[list[Worker], list[Order]]:
+        """Apply the epoch's cancellations: off every route, on-board ones named; returns the workers and the new orders kept."""
+        if not inp.cancelled:
+            return workers, new
+        errors: list[tuple[tuple[str | int, ...], str]] = []
+        new_ids = {o.id for o in new}
+        want: list[str] = []
+        for i, oid in enumerate(inp.cancelled):
+            r = orders.get(oid)
+            if r is None and oid not in new_ids:
+                errors.append((("body", "cancelled", i), f"unknown order {oid!r}"))
+            elif r is not None and r.status == "delivered" and oid not in new_ids:
+                errors.append((("body", "cancelled", i), f"order {oid!r} was already delivered at minute {r.delivered_at}"))
+            elif oid not in want:
+                want.append(oid)
+        if errors:
+            raise InputError(errors)
+        done = cancel_orders(workers, want)
+        rec.rerouted.update(done.unpicked.values())
+        for oid in want:
+            r = orders.get(oid)
+            if oid in new_ids and (r is None or r.status in ("rejected", "released")):
+                o = next(x for x in new if x.id == oid)
+                r = OrderRecord(o, "cancelled", int(inp.epoch))
+            elif r is None or r.status == "cancelled":
+                continue
+            else:
+                r = replace(r, status="cancelled", at_risk=False)
+            orders[oid] = changed[oid] = r
+            rec.cancelled.append(oid)
+        rec.cancelled_on_board.extend(oid for oid in want if oid in done.on_board)
+        return list(done.workers), [o for o in new if o.id not in set(want)]
+
+    def step(self, inp: EpochInput, explain: bool = False) -> StepResult:
+        """Answer one epoch; returns the answer and the new state (``self`` is not changed).
+
+        ``explain``: add ``explanation`` to the answer (``app.engine.explain``), computed after
+        the decision (not counted in ``solve_ms``)."""
+        wh, st = self.wh, self.state
+        now = float(inp.time)
+        orders = dict(st.orders)
+        changed: dict[str, OrderRecord] = {}
+        rec = self._reconcile(inp, orders, changed)
+        new = self._new_orders(inp, orders)
+        workers, new = self._cancel(inp, orders, changed, rec.workers, new, rec)
+        workers_t, released = release_unavailable(workers)
+        rec.rerouted.update(w.id for w, before in zip(workers_t, workers, strict=True) if w.pending != before.pending)
+        new_ids = {o.id for o in new}
+        again = [o for o in (*released, *st.reoffer) if orders[o.id].status in ("assigned", "released") and o.id not in new_ids]
+        unavailable_ids = {o.id for o in again}
+        offered = (*new, *again)
+
+        state = EpochState(wh, int(inp.epoch), now, workers_t, offered)
         t0 = _time.perf_counter()
         fallback_reason = None
         try:
@@ -341,15 +516,14 @@ class WarehouseEngine:
         planned: list[Worker] = []
         decisions = []
         assigned: set[str] = set()
-        for i, w in enumerate(workers):
+        for i, w in enumerate(workers_t):
             a = actions[w.id]
             pw = apply_action(wh, w, a)
             planned.append(pw)
             stops, drop = route_etas(wh, pw, now)
             for order in a.orders:
                 assigned.add(order.id)
-                rec = OrderRecord(order, "assigned", int(inp.epoch), worker_id=w.id)
-                orders[order.id] = changed[order.id] = rec
+                orders[order.id] = changed[order.id] = OrderRecord(order, "assigned", int(inp.epoch), worker_id=w.id)
             decisions.append(
                 {
                     "worker_id": w.id,
@@ -358,27 +532,23 @@ class WarehouseEngine:
                     "route": stops,
                     "dropoff_eta": drop,
                     "charger": wh.charger_for(pw.start[0]) if pw.charging else None,
-                    "rerouted": w.id in rerouted,
+                    "status": w.status.value,
+                    "rerouted": w.id in rec.rerouted,
+                    "delayed": w.id in rec.delayed,
                     "battery_short": state.battery_short[i],
                 }
             )
-        unassigned = [o.id for o in new if o.id not in assigned]
-        for order in new:
+        unassigned = [o.id for o in offered if o.id not in assigned]
+        released_lost = [o for o in again if o.id not in assigned]
+        for order in offered:
             if order.id not in assigned:
-                orders[order.id] = changed[order.id] = OrderRecord(order, "rejected", int(inp.epoch))
+                prev = orders.get(order.id)
+                epoch = prev.epoch if prev is not None and order.id in unavailable_ids else int(inp.epoch)
+                orders[order.id] = changed[order.id] = OrderRecord(order, "rejected", epoch)
+        if explanation is not None and released_lost:
+            _explain_released(explanation, released_lost, workers)
 
-        # deadline risk: every live order whose planned drop-off is past its deadline
-        at_risk: list[str] = []
-        for pw, dec in zip(planned, decisions, strict=True):
-            eta = dec["dropoff_eta"]
-            for held in pw.pending + pw.onboard:
-                risky = isinstance(eta, (int, float)) and eta > held.deadline + EPS
-                rec = orders[held.id]
-                if risky:
-                    at_risk.append(held.id)
-                if rec.at_risk != risky or held.id in changed:
-                    orders[held.id] = changed[held.id] = replace(rec, at_risk=risky)
-
+        at_risk = self._at_risk(planned, decisions, orders, changed)
         model_version = self.policy.model_version or decision.info.get("model_version")
         response = {
             "warehouse_id": self.config.id,
@@ -387,9 +557,11 @@ class WarehouseEngine:
             "decisions": decisions,
             "unassigned_order_ids": unassigned,
             "at_risk_order_ids": at_risk,
+            "cancelled_on_board": list(rec.cancelled_on_board),
             "solve": {
                 "policy": self.config.policy,
                 "model_version": None if model_version is None else str(model_version),
+                "model_fleet": self.policy.model_fleet(planned),
                 "objective": decision.objective,
                 "solve_ms": solve_ms,
                 "fallback": bool(decision.fallback),
@@ -399,19 +571,97 @@ class WarehouseEngine:
         }
         response["explanation"] = explanation  # None unless asked for
         agvs = [w for w in planned if w.kind is WorkerKind.AGV]
+        cancelled_now = sum(1 for w in planned for o in w.onboard if orders[o.id].status == "cancelled")
         summary = {
             "new_orders": len(new),
-            "assigned_orders": len(assigned),
+            "assigned_orders": len(assigned & new_ids),
             "agvs_charging": sum(1 for w in agvs if w.charging),
             "agv_battery_mean": (sum(w.battery for w in agvs) / len(agvs)) if agvs else None,
             "solve_ms": solve_ms,
             "fallback": bool(decision.fallback),
+            "cancelled": list(rec.cancelled),
+            "cancelled_on_board": list(rec.cancelled_on_board),
+            "cancelled_on_board_now": cancelled_now,
+            "floor": {
+                "rerouted": len(rec.rerouted),
+                "delayed": len(rec.delayed),
+                "picked_by_other": rec.picked_by_other,
+                "cancelled": len(rec.cancelled),
+                "cancelled_on_board": len(rec.cancelled_on_board),
+                "replanned_unavailable": len(again) - len(released_lost),
+                "released_unavailable": len(released_lost),
+                "unavailable": sum(1 for w in planned if not w.available),
+            },
         }
-        new_ids = {o.id for o in new if o.id not in st.orders}
-        new_recs = [changed[i] for i in changed if i in new_ids]
-        changed_recs = [changed[i] for i in changed if i not in new_ids]
+        new_recs = [changed[i] for i in changed if i in new_ids and i not in st.orders]
+        changed_recs = [changed[i] for i in changed if not (i in new_ids and i not in st.orders)]
         next_state = EngineState(tuple(planned), orders, int(inp.epoch), now)
         return StepResult(next_state, response, new_recs, changed_recs, summary)
+
+    @staticmethod
+    def _at_risk(planned: Sequence[Worker], decisions: Sequence[dict[str, Any]], orders: dict[str, OrderRecord],
+                 changed: dict[str, OrderRecord]) -> list[str]:
+        """Every live order whose planned drop-off is past its deadline, or on board a worker that cannot move."""
+        at_risk: list[str] = []
+        for pw, dec in zip(planned, decisions, strict=True):
+            eta = dec["dropoff_eta"]
+            for held in pw.pending + pw.onboard:
+                rec = orders[held.id]
+                if rec.status == "cancelled":
+                    continue
+                risky = not pw.available or (isinstance(eta, (int, float)) and eta > held.deadline + EPS)
+                if risky:
+                    at_risk.append(held.id)
+                if rec.at_risk != risky or held.id in changed:
+                    orders[held.id] = changed[held.id] = replace(rec, at_risk=risky)
+        return at_risk
+
+
+    # ------------------------------------------------------------------ fleet changes
+    def change_fleet(self, worker_id: str, spec: Mapping[str, Any] | None) -> FleetChange:
+        """``PUT`` (``spec``: a fleet entry) or ``DELETE`` (None) of a worker between epochs: the new
+        configuration and state (``self`` is not changed).
+
+        A replaced worker keeps what it carries (a change of kind while it carries orders is a
+        conflict); the unpicked orders of a replaced or removed worker are released (offered
+        again at the next epoch). A worker with orders on board cannot leave, nor can the last one."""
+        st, cfg = self.state, self.config
+        old = next((w for w in st.workers if w.id == worker_id), None)
+        defs = [dict(d) for d in cfg.definition.get("fleet") or []]
+        if spec is None:
+            if old is None:
+                raise NotFound(f"unknown worker {worker_id!r}")
+            if old.onboard:
+                raise FleetConflict(
+                    f"worker {worker_id} carries order(s) {[o.id for o in old.onboard]}: report them delivered or cancel them first"
+                )
+            if len(st.workers) == 1:
+                raise FleetConflict(f"worker {worker_id} is the warehouse's last worker")
+            entry, worker, action = None, None, "removed"
+            defs = [d for d in defs if d.get("id") != worker_id]
+            workers = tuple(w for w in st.workers if w.id != worker_id)
+        else:
+            entry, worker = fleet_worker(cfg, worker_id, spec)
+            if old is not None and old.onboard:
+                if old.kind is not worker.kind:
+                    raise FleetConflict(f"worker {worker_id} carries order(s) {[o.id for o in old.onboard]}: its kind cannot change now")
+                worker = worker.with_(onboard=old.onboard)
+            action = "added" if old is None else "replaced"
+            if old is None:
+                defs.append(entry)
+                workers = (*st.workers, worker)
+            else:
+                defs = [entry if d.get("id") == worker_id else d for d in defs]
+                workers = tuple(worker if w.id == worker_id else w for w in st.workers)
+        released = old.pending if old is not None else ()
+        orders = dict(st.orders)
+        recs = []
+        for o in released:
+            rec = replace(orders[o.id], status="released", worker_id=None, at_risk=False)
+            orders[o.id] = rec
+            recs.append(rec)
+        state = EngineState(workers, orders, st.last_epoch, st.last_time, st.reoffer + tuple(released))
+        return FleetChange(action, with_fleet(cfg, defs), state, worker, entry, recs)
 
     # ------------------------------------------------------------------ views
     def snapshot(self) -> dict[str, Any]:
@@ -431,6 +681,7 @@ class WarehouseEngine:
                     "to_next": w.to_next,
                     "battery": w.battery,
                     "charging": w.charging,
+                    "status": w.status.value,
                     "onboard": [o.id for o in w.onboard],
                     "route": stops,
                     "dropoff_eta": drop,
@@ -466,7 +717,9 @@ def restore_state(
     last_epoch: int | None,
     last_time: float | None,
 ) -> EngineState:
-    """Rebuild the engine state from stored worker rows (plans as order ids) and order records."""
+    """Rebuild the engine state from stored worker rows (plans as order ids) and order records.
+
+    Orders stored as ``released`` (a fleet change took them off a route) are offered again at the next epoch."""
     recs = {r.order.id: r for r in orders}
     by_id = {w["worker_id"]: w for w in workers}
     out = []
@@ -484,6 +737,8 @@ def restore_state(
                 charging=bool(row["charging"]),
                 pending=tuple(recs[i].order for i in row["pending"]),
                 onboard=tuple(recs[i].order for i in row["onboard"]),
+                status=WorkerStatus(row.get("status") or WorkerStatus.AVAILABLE.value),
             )
         )
-    return EngineState(tuple(out), recs, last_epoch, last_time)
+    reoffer = tuple(sorted((r.order for r in orders if r.status == "released"), key=lambda o: (o.arrival, o.id)))
+    return EngineState(tuple(out), recs, last_epoch, last_time, reoffer)

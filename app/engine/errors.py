@@ -31,6 +31,14 @@ class EpochConflict(Exception):
         super().__init__(reason)
 
 
+class FleetConflict(Exception):
+    """A fleet change that cannot be made now (409): the worker carries orders, or is the last one."""
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+        super().__init__(reason)
+
+
 class NotFound(LookupError):
     """Something the request names does not exist (404)."""
 

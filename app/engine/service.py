@@ -53,7 +53,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db import service_repo as repo
 from app.db.service_models import ServiceOrder, ServiceWarehouse
 from app.domain.model import Order, Worker
-from app.engine.config import WarehouseConfig, build_config
+from app.engine.config import WarehouseConfig, build_config, with_fleet
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
 from app.engine.workers import DecisionWorkers
@@ -89,6 +89,7 @@ def worker_row(w: Worker) -> dict[str, Any]:
         "charging": w.charging,
         "pending": [o.id for o in w.pending],
         "onboard": [o.id for o in w.onboard],
+        "status": w.status.value,
     }
 
 
@@ -273,7 +274,7 @@ class DispatchService:
         self.listeners = listeners
         self.policies = PolicyProvider(settings)
         self.engines: dict[str, WarehouseEngine] = {}
-        self._versions: dict[str, tuple[Any, int | None]] = {}  # (created_at, last_epoch) of each in-memory copy
+        self._versions: dict[str, repo.Version] = {}  # (created_at, last_epoch, fleet_version) of each in-memory copy
         self.epoch_hooks: list[EpochHook] = []  # metrics and the epoch log (app.observability)
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
@@ -313,17 +314,24 @@ class DispatchService:
     def _sync(self, s: Session, row: ServiceWarehouse | repo.WarehouseHead) -> WarehouseEngine:
         """The engine of ``row``, reloaded from the database when its in-memory copy is missing or stale
         (another replica created it anew or answered an epoch since)."""
-        version = (row.created_at, row.last_epoch)
+        version = (row.created_at, row.last_epoch, int(row.fleet_version or 0))
         eng = self.engines.get(row.id)
-        if eng is not None and self._versions.get(row.id) == version:
+        known = self._versions.get(row.id)
+        if eng is not None and known == version:
             return eng
-        if eng is None or self._versions.get(row.id, (None,))[0] != row.created_at:
+        if eng is None or known is None or known[0] != row.created_at or known[2] != version[2]:
             definition = row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
             if definition is None:  # deleted between the two reads
                 self._forget(row.id)
                 raise UnknownWarehouse(row.id)
-            cfg = build_config(definition)
-            eng = WarehouseEngine(cfg, self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s))
+            if eng is not None and known is not None and known[0] == row.created_at:  # a fleet change: same floor, new fleet
+                cfg = with_fleet(eng.config, list(definition.get("fleet") or []))
+                eng = WarehouseEngine(cfg, eng.policy)
+                if self.workers is not None:
+                    self.workers.forget(row.id)
+            else:
+                cfg = build_config(definition)
+                eng = WarehouseEngine(cfg, self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s))
         records = [_record(o) for o in repo.load_orders(s, warehouse_id=row.id)]
         eng.state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
         self.engines[row.id] = eng
@@ -342,7 +350,7 @@ class DispatchService:
         self.engines.pop(warehouse_id, None)
         self._versions.pop(warehouse_id, None)
 
-    def _version_sync(self, warehouse_id: str) -> tuple[Any, int | None] | None:
+    def _version_sync(self, warehouse_id: str) -> repo.Version | None:
         with self.sessions() as s:
             return repo.warehouse_version(s, warehouse_id=warehouse_id)
 
@@ -430,7 +438,7 @@ class DispatchService:
             created = row.created_at if row is not None else None
         eng = WarehouseEngine(cfg, box, EngineState(cfg.fleet, {}))
         self.engines[cfg.id] = eng
-        self._versions[cfg.id] = (created, None)
+        self._versions[cfg.id] = (created, None, 0)
         return eng
 
     async def create(self, definition: Mapping[str, Any]) -> WarehouseEngine:
@@ -481,7 +489,8 @@ class DispatchService:
             if result is None:
                 return answer, encoded, True
             eng.state = result.state
-            self._versions[warehouse_id] = (self._versions.get(warehouse_id, (None,))[0], inp.epoch)
+            known = self._versions.get(warehouse_id, (None, None, 0))
+            self._versions[warehouse_id] = (known[0], inp.epoch, known[2])
         for hook in self.epoch_hooks:
             try:
                 hook(eng, result, elapsed)
@@ -542,6 +551,7 @@ class DispatchService:
     def stream_message(eng: WarehouseEngine, result: StepResult) -> dict[str, Any]:
         st = result.state
         live = [r for r in st.orders.values() if r.live]
+        delayed = {d["worker_id"] for d in result.response["decisions"] if d.get("delayed")}
         return {
             "type": "epoch",
             **result.response,
@@ -556,11 +566,74 @@ class DispatchService:
                         "battery": w.battery,
                         "load": w.load,
                         "charging": w.charging,
+                        "status": w.status.value,
+                        "delayed": w.id in delayed,
                     }
                     for w in st.workers
                 ],
             },
         }
+
+    # ------------------------------------------------------------------ fleet changes
+    async def change_fleet(self, warehouse_id: str, worker_id: str, spec: Mapping[str, Any] | None) -> dict[str, Any]:
+        """``PUT`` (``spec``) or ``DELETE`` (None) a worker between epochs: one transaction (the warehouse row
+        locked, as an epoch), then the engine swapped and the change published; returns the event with the worker."""
+        if warehouse_id not in self.engines:
+            await self.fresh(warehouse_id)
+        async with self._lock(warehouse_id):
+            eng, event = await self._off_loop(self._fleet_transaction, warehouse_id, worker_id, spec)
+            self.engines[warehouse_id] = eng
+            if self.workers is not None:
+                self.workers.forget(warehouse_id)
+        if self.publish is not None:
+            self.publish(warehouse_id, {"type": "fleet", "warehouse_id": warehouse_id, **event, "fleet": self.fleet_view(eng)})
+        return event
+
+    def _fleet_transaction(self, warehouse_id: str, worker_id: str, spec: Mapping[str, Any] | None) -> tuple[WarehouseEngine, dict[str, Any]]:
+        with self.sessions() as s, s.begin():
+            row = repo.lock_warehouse(s, warehouse_id=warehouse_id)
+            if row is None:
+                self._forget(warehouse_id)
+                raise UnknownWarehouse(warehouse_id)
+            eng = self._sync(s, row)
+            change = eng.change_fleet(worker_id, spec)
+            version = int(row.fleet_version) + 1
+            w = change.worker
+            event = repo.change_fleet(
+                s,
+                warehouse_id=warehouse_id,
+                definition=change.config.definition,
+                fleet_version=version,
+                after_epoch=row.last_epoch,
+                action=change.action,
+                worker_id=worker_id,
+                worker=change.entry,
+                worker_row=None if w is None else {"kind": w.kind.value, "capacity": w.capacity, **worker_row(w)},
+                position=None,
+                released=[order_row(r) for r in change.released],
+            )
+        new = WarehouseEngine(change.config, eng.policy, change.state)
+        self._versions[warehouse_id] = (row.created_at, row.last_epoch, version)
+        if w is not None:
+            event["worker"] = self.worker_view(new, w.id)
+        return new, event
+
+    @staticmethod
+    def worker_view(eng: WarehouseEngine, worker_id: str) -> dict[str, Any]:
+        """One worker as ``GET .../workers`` lists it."""
+        w = next(x for x in eng.state.workers if x.id == worker_id)
+        return {
+            "id": w.id, "kind": w.kind.value, "capacity": w.capacity, "node": w.node,
+            "next_node": None if w.next_node < 0 else w.next_node, "to_next": w.to_next,
+            "battery": w.battery if w.kind.value == "agv" else None, "status": w.status.value,
+            "onboard": [o.id for o in w.onboard], "pending": [o.id for o in w.pending],
+        }
+
+    def fleet_view(self, eng: WarehouseEngine) -> list[dict[str, Any]]:
+        """The fleet now (``GET .../workers``)."""
+        return [self.worker_view(eng, w.id) for w in eng.state.workers]
+
+
 
     # ------------------------------------------------------------------ reads
     def _read(self, fn: Callable[[Session], Any]) -> Any:

@@ -17,7 +17,7 @@ from app.domain.feasibility import (
     hold_allowed,
     plan_route,
 )
-from app.domain.model import CHARGE, HOLD, Action, ActionKind, Order, Worker, WorkerKind
+from app.domain.model import CHARGE, HOLD, Action, ActionKind, Order, Worker
 from app.domain.warehouse import Warehouse
 
 
