@@ -17,7 +17,11 @@ Every series is labelled by ``warehouse``:
   their epoch), delivered_on_time, delivered_late;
 * ``dispatch_orders_open{warehouse}``, ``dispatch_orders_at_risk{warehouse}``,
   ``dispatch_last_epoch{warehouse}`` gauges;
-* ``dispatch_model_info{warehouse,policy,model_version}`` = 1 for the model that answers.
+* ``dispatch_model_info{warehouse,policy,model_version}`` = 1 for the model that answers;
+* ``dispatch_floor_events_total{warehouse,event}``: where the floor differed from the plan, per
+  epoch: ``rerouted`` and ``delayed`` workers, orders ``picked_by_other``, ``cancelled``,
+  ``cancelled_on_board``, orders of unavailable workers ``replanned_unavailable`` to others or
+  ``released_unavailable``; and ``fleet_added`` / ``fleet_replaced`` / ``fleet_removed`` changes.
 """
 
 from __future__ import annotations
@@ -31,6 +35,9 @@ log = logging.getLogger("dispatch.epoch")
 
 EPOCH_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
 EPS = 1e-9
+FLOOR_EVENTS = (
+    "rerouted", "delayed", "picked_by_other", "cancelled", "cancelled_on_board", "replanned_unavailable", "released_unavailable",
+)
 
 
 class EpochObserver:
@@ -53,6 +60,7 @@ class EpochObserver:
         self.at_risk = Gauge("dispatch_orders_at_risk", "Live orders whose planned drop-off is past their deadline", ["warehouse"], registry=r)
         self.last_epoch = Gauge("dispatch_last_epoch", "Index of the last answered epoch", ["warehouse"], registry=r)
         self.model_info = Gauge("dispatch_model_info", "The policy and value model answering a warehouse", ["warehouse", "policy", "model_version"], registry=r)
+        self.floor = Counter("dispatch_floor_events", "Where the floor differed from the plan, and fleet changes", ["warehouse", "event"], registry=r)
         self._models: dict[str, tuple[str, str]] = {}
 
     # ------------------------------------------------------------------ warehouses
@@ -72,7 +80,7 @@ class EpochObserver:
         all day, like the embedded replay, would otherwise keep their series for ever)."""
         for metric in (
             self.epoch_seconds, self.solve_seconds, self.epochs, self.fallbacks, self.decisions,
-            self.orders, self.open_orders, self.at_risk, self.last_epoch, self.model_info,
+            self.orders, self.open_orders, self.at_risk, self.last_epoch, self.model_info, self.floor,
         ):
             for labels in [k for k in list(metric._metrics) if k and k[0] == warehouse_id]:  # noqa: SLF001 (no public listing)
                 metric.remove(*labels)
@@ -115,6 +123,9 @@ class EpochObserver:
         }
         for outcome, n in counts.items():
             self.orders.labels(warehouse_id, outcome).inc(n)
+        floor = summary.get("floor") or {}
+        for event in FLOOR_EVENTS:
+            self.floor.labels(warehouse_id, event).inc(int(floor.get(event, 0)))
         at_risk = len(response.get("at_risk_order_ids", ()))
         self.open_orders.labels(warehouse_id).set(open_orders)
         self.at_risk.labels(warehouse_id).set(at_risk)
@@ -139,6 +150,17 @@ class EpochObserver:
                 "at_risk": at_risk,
             },
         )
+
+
+def fleet_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]
+    """The service's fleet hook feeding ``observer`` (warehouse id, the change's event)."""
+
+    def hook(warehouse_id: str, event: dict[str, Any]) -> None:
+        observer.floor.labels(warehouse_id, f"fleet_{event['action']}").inc()
+        log.info("fleet change %s of %s: %s %s", event.get("seq"), warehouse_id, event["action"], event["worker_id"],
+                 extra={"event": "fleet", "warehouse": warehouse_id, **{k: event.get(k) for k in ("seq", "action", "worker_id", "after_epoch")}})
+
+    return hook
 
 
 def epoch_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]

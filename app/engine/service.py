@@ -276,6 +276,7 @@ class DispatchService:
         self.engines: dict[str, WarehouseEngine] = {}
         self._versions: dict[str, repo.Version] = {}  # (created_at, last_epoch, fleet_version) of each in-memory copy
         self.epoch_hooks: list[EpochHook] = []  # metrics and the epoch log (app.observability)
+        self.fleet_hooks: list[Callable[[str, dict[str, Any]], None]] = []  # metrics and the log of fleet changes
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
         self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
@@ -585,6 +586,11 @@ class DispatchService:
             self.engines[warehouse_id] = eng
             if self.workers is not None:
                 self.workers.forget(warehouse_id)
+        for hook in self.fleet_hooks:
+            try:
+                hook(warehouse_id, event)
+            except Exception:  # an observer must never fail a committed change
+                log.exception("fleet hook failed")
         if self.publish is not None:
             self.publish(warehouse_id, {"type": "fleet", "warehouse_id": warehouse_id, **event, "fleet": self.fleet_view(eng)})
         return event
