@@ -117,6 +117,10 @@ class ParametersSpec(Strict):
     human_only_share: float | None = Field(None, ge=0, le=1, allow_inf_nan=False, description="expected share of human-only orders")
     arrival_multiplier: float | None = Field(None, gt=0, le=1000, allow_inf_nan=False, description="expected demand scale (mean orders per epoch at density 1)")
     arrival_profile: Literal["sampled", "exact"] | None = None
+    battery_reserve: float | None = Field(
+        None, ge=0, le=100, allow_inf_nan=False,
+        description="AGV battery % kept on top of the battery rule (room for AGVs slower than nominal); default: the scenario's",
+    )
     semantics: Literal["project", "authors"] | SemanticsSpec | None = Field(
         None,
         description="how the floor is played: 'project' (default) or 'authors' (the authors' simulator), or a table of "

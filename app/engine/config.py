@@ -38,6 +38,7 @@ PARAMETER_FIELDS = (
     "human_only_share",
     "arrival_multiplier",
     "arrival_profile",
+    "battery_reserve",
 )
 
 
