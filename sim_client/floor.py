@@ -156,13 +156,13 @@ class Floor:
                 if not orders:
                     continue
                 u = g.random((len(orders), 2))
-                for o, (u_cancel, u_minute) in zip(orders, u, strict=True):
+                for order, (u_cancel, u_minute) in zip(orders, u, strict=True):
                     if u_cancel >= d.cancel_share:
                         continue
-                    minute = o.arrival + float(u_minute) * max(0.0, o.deadline - o.arrival)
+                    minute = order.arrival + float(u_minute) * max(0.0, order.deadline - order.arrival)
                     k = max(e + 1, math.ceil(minute / self.dt - 1e-9))
-                    self.cancel_epoch[o.id] = k
-                    self._cancels.setdefault(k, []).append(o.id)
+                    self.cancel_epoch[order.id] = k
+                    self._cancels.setdefault(k, []).append(order.id)
 
     # ------------------------------------------------------------------ draws
     def _rng(self, stream: int, *more: int) -> np.random.Generator:

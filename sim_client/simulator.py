@@ -89,7 +89,7 @@ def _p99(xs: Sequence[float]) -> float:
 
 
 def _literal(planned: Worker, route: Sequence[Order] | None, epoch: int) -> Worker:
-    """The worker's plan set to the answer's route as listed (it must hold exactly the orders the worker has to pick)."""
+    """The worker's plan set to the answer's route as listed (exactly the orders the worker has to pick)."""
     if route is None:
         return planned
     route = tuple(route)

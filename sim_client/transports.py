@@ -382,7 +382,8 @@ class ServiceDispatcher:
                 route = tuple(known[s["order_id"]] for s in d.get("route") or ())
                 new = tuple(known[i] for i in d["new_order_ids"])
             except KeyError as exc:
-                raise TransportError(f"{self.mode} service: epoch {state.epoch}: worker {wid}: unknown order {exc} in the answer") from None
+                why = f"epoch {state.epoch}: worker {wid}: unknown order {exc} in the answer"
+                raise TransportError(f"{self.mode} service: {why}") from None
             routes[wid] = route
             if kind is ActionKind.ASSIGN:
                 minutes = float(d["dropoff_eta"]) - state.now if d["dropoff_eta"] is not None else 0.0

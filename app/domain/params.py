@@ -94,7 +94,8 @@ class Disruptions:
         for f in ("agv_fault_minutes", "human_break_minutes"):
             v = num(f, getattr(self, f))
             if not 0.0 < v <= MAX_OUTAGE_MINUTES:
-                raise bad(f, f"must be a positive number of minutes up to {MAX_OUTAGE_MINUTES:g}, got {getattr(self, f)!r}")
+                why = f"must be a positive number of minutes up to {MAX_OUTAGE_MINUTES:g}, got {getattr(self, f)!r}"
+                raise bad(f, why)
             object.__setattr__(self, f, v)
 
     @property
@@ -358,7 +359,8 @@ PRESETS: dict[str, Scenario] = {
         description="50 humans + 50 AGVs, about 200 orders per epoch (20x), 30x30 grid with 5 drop-offs and 6 chargers",
     ),
 }
-#: the baseline on a floor that departs from the plan (issue 26): noisy edges, pauses, an AGV fault, breaks, cancellations
+#: the baseline on a floor that departs from the plan (issue 26): noisy edges, pauses, an AGV fault,
+#: breaks, cancellations
 PRESETS["baseline-disrupted"] = BASELINE.replace(
     name="baseline-disrupted",
     disruptions=Disruptions(

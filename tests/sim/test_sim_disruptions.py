@@ -1,4 +1,4 @@
-"""The disrupted floor (issue 26): noisy edges, pauses, AGV faults, breaks, cancellations, and the answers followed literally."""
+"""The disrupted floor (issue 26): noisy edges, pauses, AGV faults, breaks, cancellations; literal answers."""
 
 from __future__ import annotations
 
@@ -108,7 +108,7 @@ NOMINAL = {
 
 @pytest.mark.parametrize(("policy", "semantics"), sorted(NOMINAL))
 def test_without_disruptions_the_day_is_unchanged(policy: str, semantics: str) -> None:
-    """With disruptions=None (and with an all-zero Disruptions) a day's figures are exactly those recorded before the disrupted floor."""
+    """With disruptions=None (or all-zero Disruptions) a day's figures are those recorded before the disrupted floor."""
     sc = BASELINE.replace(horizon_minutes=240.0, semantics=semantics)
     wh = Warehouse.from_scenario(sc)
     r = _figures(simulate_day(wh, make_policy(policy), *_day(sc, wh, 3, 1), day=1))
@@ -121,7 +121,7 @@ def test_without_disruptions_the_day_is_unchanged(policy: str, semantics: str) -
 
 # ------------------------------------------------------------------ movement
 def test_edge_noise_makes_edges_slower_and_faster_than_nominal() -> None:
-    """Lognormal edge factors (mean 1) are drawn both above and below 1, so a noisy worker is not where the nominal one is."""
+    """Lognormal edge factors (mean 1) fall above and below 1, so a noisy worker is not where the nominal one is."""
     d = Disruptions(human_edge_sigma=0.25)
     sc = BASELINE.replace(disruptions=d)
     wh = Warehouse.from_scenario(sc)
@@ -146,25 +146,28 @@ def test_edge_noise_makes_edges_slower_and_faster_than_nominal() -> None:
 
 
 def test_a_pause_stands_still() -> None:
-    """A paused worker stands still for the pause (an AGV draining as idle), and moves as nominal for the rest of the epoch."""
-    sc = BASELINE.replace(disruptions=Disruptions(human_pause_probability=1.0, agv_pause_probability=1.0, pause_minutes=(5.0, 5.0)))
+    """A paused worker stands still for the pause (an AGV drains as idle), then moves nominally for the rest."""
+    d = Disruptions(human_pause_probability=1.0, agv_pause_probability=1.0, pause_minutes=(5.0, 5.0))
+    sc = BASELINE.replace(disruptions=d)
     wh = Warehouse.from_scenario(sc)
     far = Order("far", 88, 0.0, 60.0)
     h = Worker("h0", WorkerKind.HUMAN, 2, 11, pending=(far,))
     a = Worker("a0", WorkerKind.AGV, 2, 12, battery=80.0, pending=(far,))
-    floor = Floor(wh, sc.disruptions, [[]], [h, a], day=0, seed=1)
+    floor = Floor(wh, d, [[]], [h, a], day=0, seed=1)
     sh, paused = floor.step(h, 0, 0.0, 5.0)
-    assert paused and (sh.worker.node, sh.worker.to_next, sh.worker.pending) == (11, 0.0, (far,)) and sh.travel_minutes == 0
+    assert paused and sh.travel_minutes == 0
+    assert (sh.worker.node, sh.worker.to_next, sh.worker.pending) == (11, 0.0, (far,))
     sa, paused = floor.step(a, 0, 0.0, 5.0)
     assert paused and sa.worker.node == 12 and sa.worker.battery == pytest.approx(80.0 - 5.0 * sc.battery_drain)
     assert advance(wh, h, 0.0, 5.0).worker.node != 11  # unpaused, it would have moved
     # a 2-minute pause: the worker travels the other 3 minutes, as far as 3 nominal minutes take it
-    sc2 = sc.replace(disruptions=sc.disruptions.replace(pause_minutes=(2.0, 2.0)))
-    wh2 = Warehouse.from_scenario(sc2)
-    step, paused = Floor(wh2, sc2.disruptions, [[]], [h], day=0, seed=1).step(h, 0, 0.0, 5.0)
+    d2 = d.replace(pause_minutes=(2.0, 2.0))
+    wh2 = Warehouse.from_scenario(sc.replace(disruptions=d2))
+    step, paused = Floor(wh2, d2, [[]], [h], day=0, seed=1).step(h, 0, 0.0, 5.0)
     three = advance(wh2, h, 0.0, 3.0).worker
     assert paused and step.travel_minutes == pytest.approx(3.0)
-    assert (step.worker.node, step.worker.next_node, step.worker.to_next) == pytest.approx((three.node, three.next_node, three.to_next))
+    got = (step.worker.node, step.worker.next_node, step.worker.to_next)
+    assert got == pytest.approx((three.node, three.next_node, three.to_next))
 
 
 def _fault_seed(wh: Warehouse, d: Disruptions, epochs, fleet, lo: int, hi: int) -> tuple[int, int]:
@@ -177,7 +180,8 @@ def _fault_seed(wh: Warehouse, d: Disruptions, epochs, fleet, lo: int, hi: int) 
 
 
 def test_a_faulted_agv_stands_still_for_its_minutes_and_its_orders_are_offered_again() -> None:
-    """A faulted AGV is offline and stands still (battery unchanged) for the fault's minutes; its unpicked order is offered again the same epoch with its id, arrival and deadline."""
+    """A faulted AGV is offline and stands still (battery unchanged) for the fault's minutes, and its unpicked order
+    is offered again in the same epoch with its id, arrival and deadline."""
     d = Disruptions(agv_faults_per_day=1, agv_fault_minutes=15.0)
     sc = BASELINE.replace(name="fault", humans=1, agvs=1, horizon_minutes=60.0, disruptions=d)
     wh = Warehouse.from_scenario(sc)
@@ -212,7 +216,7 @@ def test_a_faulted_agv_stands_still_for_its_minutes_and_its_orders_are_offered_a
 
 
 def test_cancellations_remove_unpicked_orders_and_on_board_ones_are_not_filled() -> None:
-    """A cancelled order still to pick leaves the route; one on board is carried to the drop-off and counted neither filled nor late."""
+    """A cancelled order still to pick leaves the route; one on board goes to the drop-off, neither filled nor late."""
     d = Disruptions(cancel_share=1.0)
     sc = BASELINE.replace(name="cancel", humans=1, agvs=0, horizon_minutes=30.0, disruptions=d)
     wh = Warehouse.from_scenario(sc)
@@ -242,7 +246,7 @@ def test_cancellations_remove_unpicked_orders_and_on_board_ones_are_not_filled()
 
 # ------------------------------------------------------------------ literal answers
 def test_the_floor_follows_the_answers_route_as_listed_and_refuses_another_set() -> None:
-    """With Decision.routes the worker picks in the listed order (not the planned one); a route with other orders is refused."""
+    """With Decision.routes the worker picks in the listed order (not the planned one); other orders are refused."""
     sc = BASELINE.replace(horizon_minutes=30.0)
     wh = Warehouse.from_scenario(sc)
     fleet = [Worker("h0", WorkerKind.HUMAN, 2, 11)]
@@ -277,12 +281,13 @@ def test_the_floor_follows_the_answers_route_as_listed_and_refuses_another_set()
 
 # ------------------------------------------------------------------ scenario files
 def test_disruptions_table_loads_and_bad_values_are_refused(tmp_path) -> None:
-    """A [disruptions] table loads (over a preset's), round-trips through to_dict, and bad or unknown keys are refused naming the key."""
+    """A [disruptions] table loads (over a preset's) and round-trips; bad or unknown keys are refused by name."""
     p = tmp_path / "noisy.toml"
     p.write_text('preset = "baseline-disrupted"\nname = "noisy"\n[disruptions]\nhuman_edge_sigma = 0.4\n'
                  'pause_minutes = [2, 3]\ncancel_share = 0.05\n')
     sc = Scenario.from_file(p)
     base = PRESETS["baseline-disrupted"].disruptions
+    assert base is not None
     assert sc.disruptions == base.replace(human_edge_sigma=0.4, pause_minutes=(2.0, 3.0), cancel_share=0.05)
     assert Scenario.from_dict(sc.to_dict()) == sc
     assert "disruptions" not in BASELINE.to_dict()  # a nominal scenario keeps the dict it had
@@ -309,7 +314,8 @@ def test_disruptions_table_loads_and_bad_values_are_refused(tmp_path) -> None:
 
 
 def test_the_preset_is_listed_and_kept_out_of_the_service_and_the_model_key() -> None:
-    """baseline-disrupted is the baseline plus the issue's disruptions, listed by `sim_client scenarios`; the service's warehouse and the NeurADP key never see them, so the baseline model serves it."""
+    """baseline-disrupted is the baseline plus the issue's disruptions, listed by `sim_client scenarios`; neither the
+    service's warehouse nor the NeurADP key sees them, so the shipped baseline model serves it."""
     from app.policies.neuradp.model import check_model, read_model, scenario_key
     from sim_client.cli import app
     from sim_client.transports import warehouse_definition
@@ -330,7 +336,7 @@ def test_the_preset_is_listed_and_kept_out_of_the_service_and_the_model_key() ->
 
 # ------------------------------------------------------------------ through the service
 def test_a_disrupted_day_through_the_embedded_service() -> None:
-    """A disrupted day through the embedded service: every epoch answered (status and cancellations posted), no AGV below 0 %."""
+    """A disrupted day through the embedded service: every epoch answered (status, cancellations sent), no AGV < 0 %."""
     from sim_client.transports import make_dispatcher
 
     sc = SHORT.replace(horizon_minutes=150.0)
