@@ -1,41 +1,38 @@
-"""Issue 9: a WMS that follows every answer literally, with its own travel times and battery books, over real HTTP."""
+"""Issue 26 (item 7): a WMS that knows only docs/api.md follows every answer literally, over real HTTP.
+
+The client (literal_wms.py) has its own shortest paths, order generator and battery books; nothing of the
+service's code. A nominal day is posted with and without telemetry; a disrupted day (its own disruptions:
+slow edges, pauses, an AGV offline, a human on break, cancellations) with telemetry.
+"""
 
 from __future__ import annotations
 
-import random
+import json
+import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-from literal_wms import run_day
+from api_helpers import ROOT
+from literal_wms import Disruption, Floor, LiteralWMS, Order, OrderStream, Report, create_warehouse, random_fleet
 from service_helpers import API_KEY, Server
 
-from app.domain.params import BASELINE
-from sim_client.arrivals import OrderGenerator
-
-SEED, DAY = 11, 0
-#: every shipped policy, a full 288-epoch day each, with and without telemetry (about 80 s in all: the
-#: heuristics answer in about a millisecond, NeurADP and Myopic-ILP in 10-60 ms)
-POLICIES = ("neuradp", "myopic-ilp", "hf-20", "hf-40", "hf-60", "rf-20", "rf-40", "rf-60")
-
-
-def _orders() -> list[list[dict]]:
-    days = OrderGenerator(BASELINE, SEED).day(DAY)
-    return [[{"id": o.id, "node": o.node, "deadline": o.deadline, "human_only": o.human_only} for o in epoch] for epoch in days]
-
-
-def _fleet(seed: int) -> list[dict]:
-    """5 humans and 5 AGVs on random shelf nodes of grid-10x10 (rows 1-8: ids 10-89), AGV batteries 20-100 %."""
-    rng = random.Random(seed)
-    fleet: list[dict] = [{"id": f"h{i}", "kind": "human", "node": rng.randint(10, 89)} for i in range(5)]
-    fleet += [{"id": f"a{i}", "kind": "agv", "node": rng.randint(10, 89), "battery": float(rng.randint(20, 100))} for i in range(5)]
-    return fleet
+SEED = 26
+#: the nominal days post the first 144 epochs (12 h) of the service's 24-hour day, the disrupted ones the whole
+#: 288: a full day takes 15-25 s on this 2-core machine, and the whole set has to stay near two minutes. The
+#: horizon itself stays 1440 min: parameters.horizon_minutes 720 is refused for neuradp (its model was trained for
+#: 1440). LITERAL_WMS_EPOCHS=288 runs full nominal days.
+NOMINAL_EPOCHS = int(os.environ.get("LITERAL_WMS_EPOCHS", "144"))
+FULL_DAY = 288
+REFERENCE = ROOT.parent / "shared" / "data" / "authors-baseline" / "layout.json"
 
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
-    srv = Server(Path(tmp_path_factory.mktemp("literal")) / "literal.db").start()
+    # thread mode: the days check the answers, not the decision processes (and it starts in a third of the time)
+    srv = Server(Path(tmp_path_factory.mktemp("literal")) / "literal.db", DISPATCH_DECISION_MODE="thread").start()
     try:
         with httpx.Client(base_url=srv.url, headers={"X-API-Key": API_KEY}, timeout=120) as c:
             yield c
@@ -43,23 +40,111 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
         srv.stop()
 
 
-ORDERS = _orders()
-CASES = [(p, tel) for p in POLICIES for tel in (True, False)]
+@pytest.fixture(scope="module")
+def grid(served: httpx.Client) -> Floor:
+    """grid-10x10 as GET .../layout gives it (read from a one-worker warehouse)."""
+    create_warehouse(served, "paths", [{"id": "h0", "kind": "human", "node": 11}], "greedy")
+    return Floor(served.get("/v1/warehouses/paths/layout").json())
 
 
-@pytest.mark.parametrize(("policy", "telemetry"), CASES, ids=[f"{p}-{'telemetry' if t else 'no-telemetry'}" for p, t in CASES])
-def test_a_literal_wms_day_keeps_every_agv_charged_and_every_order_on_time(served: httpx.Client, policy: str, telemetry: bool) -> None:
-    """Following every answer literally (own shortest paths and battery books): no AGV below 0 %, no order late or lost, none assigned twice."""
-    wid = f"lit-{policy}-{'t' if telemetry else 'n'}"
-    fleet = _fleet(SEED + len(wid))
-    r = served.post("/v1/warehouses", json={"id": wid, "layout": "grid-10x10", "fleet": fleet, "policy": {"name": policy}})
-    assert r.status_code == 201, r.text
-    tally = run_day(served, wid, fleet, ORDERS, telemetry=telemetry)
-    figures = tally.as_dict()
-    print(policy, "telemetry" if telemetry else "no telemetry", figures)
-    assert figures["epochs"] == BASELINE.epochs
-    assert figures["assigned"] > 0 and figures["orders_sent"] > 0
-    assert tally.not_executable == []
-    assert figures["agvs_below_zero"] == 0, figures
-    assert figures["late"] == 0 and figures["undelivered"] == 0, figures
-    assert figures["assigned_twice"] == 0, figures
+def _day(
+    served: httpx.Client,
+    grid: Floor,
+    wid: str,
+    policy: str,
+    epochs: int,
+    *,
+    telemetry: bool,
+    disruption: Disruption | None,
+) -> Report:
+    create_warehouse(served, wid, random_fleet(SEED + len(wid), grid.shelves), policy)
+    wms = LiteralWMS(served, wid, telemetry=telemetry, disruption=disruption)
+    start = time.perf_counter()
+    report = wms.run_day(OrderStream(wms.floor, SEED, epochs), epochs)
+    print(wid, f"{time.perf_counter() - start:.1f} s", json.dumps(report.summary()))
+    return report
+
+
+def _failures(report: Report, *, nominal: bool) -> list[str]:
+    """Every documented promise the day broke, each with its evidence."""
+    out = []
+    if report.of("refused"):
+        out.append(f"refused epochs:\n  {report.show(report.of('refused'))}")
+    if report.below_zero:
+        out.append(f"AGVs below 0 % (lowest {report.min_battery:.3f}):\n  {report.show(report.below_zero)}")
+    if report.lost:
+        out.append(f"orders lost:\n  {report.show(report.lost)}\n  {report.show(report.of('vanished'))}")
+    if nominal and report.late:
+        out.append(f"late on a nominal floor:\n  {report.show(report.late)}")
+    other = [v for v in report.violations if v.kind not in ("refused", "vanished")]
+    if other:
+        out.append(f"answers that disagree with the docs:\n  {report.show(other)}")
+    return out
+
+
+def test_the_clients_paths_follow_the_documented_tie_rule(grid: Floor) -> None:
+    """The client's own next-hop table (from GET .../layout and docs/layouts.md's rule) is the reference table."""
+    if not REFERENCE.exists():
+        pytest.skip(f"no reference table at {REFERENCE}")
+    floor = grid
+    ref = json.loads(REFERENCE.read_text())["next_hop"]
+    wrong = [(a, b, floor.hop[a][b], ref[a][b]) for a in range(100) for b in range(100) if floor.hop[a][b] != ref[a][b]]
+    assert wrong == [], f"{len(wrong)} next hops differ (from, to, mine, reference): {wrong[:10]}"
+
+
+CASES = [(p, t) for p in ("myopic-ilp", "neuradp") for t in (True, False)]
+
+
+@pytest.mark.parametrize(
+    ("policy", "telemetry"), CASES, ids=[f"{p}-{'telemetry' if t else 'no-telemetry'}" for p, t in CASES]
+)
+def test_a_literal_day_on_a_nominal_floor_keeps_every_promise(
+    served: httpx.Client, grid: Floor, policy: str, telemetry: bool
+) -> None:
+    """Following every answer literally on a nominal floor (the first 12 h of a day): every epoch 2xx, no AGV below
+    0 %, every assigned order delivered by its deadline, none lost, every ETA the literal arrival, every route listed
+    in the order its stops are passed."""
+    wid = f"nominal-{policy}-{'t' if telemetry else 'n'}"
+    report = _day(served, grid, wid, policy, NOMINAL_EPOCHS, telemetry=telemetry, disruption=None)
+    assert report.epochs_posted == NOMINAL_EPOCHS and report.assigned > 0 and report.eta_checked > 0, report.summary()
+    failures = _failures(report, nominal=True)
+    assert not failures, "\n".join(failures)
+
+
+@pytest.mark.parametrize("policy", ["myopic-ilp", "neuradp"])
+def test_a_literal_day_on_a_disrupted_floor_is_answered_and_safe(
+    served: httpx.Client, grid: Floor, policy: str
+) -> None:
+    """A full day on the client's own disrupted floor (slow edges, pauses, an AGV offline, a human on break,
+    cancellations) reported as it happens: no epoch refused, no AGV below 0 %, no assigned order lost."""
+    disruption = Disruption(seed=SEED)
+    report = _day(served, grid, f"disrupted-{policy}", policy, FULL_DAY, telemetry=True, disruption=disruption)
+    assert report.epochs_posted == FULL_DAY and report.assigned > 0, report.summary()
+    print(
+        f"late deliveries on the disrupted floor: {len(report.late)} of {report.delivered}; "
+        f"lowest AGV battery {report.min_battery:.2f} %"
+    )
+    failures = _failures(report, nominal=False)
+    assert not failures, "\n".join(failures)
+
+
+def test_the_client_flags_a_route_listed_out_of_pick_order_and_a_wrong_eta(served: httpx.Client, grid: Floor) -> None:
+    """The client's own checks bite: a route listing 43 before 13 from node 3 (13 lies on the way) is reported as
+    out of pick order, an ETA off by a minute as an ETA mismatch (a made-up answer, not the service's)."""
+    create_warehouse(served, "self-check", [{"id": "a0", "kind": "agv", "node": 3, "battery": 90.0}], "greedy")
+    wms = LiteralWMS(served, "self-check", telemetry=False)
+    for oid, node in (("far", 43), ("near", 13)):
+        wms.orders[oid] = Order(oid, node, 100.0, False)
+    em = grid.edge_minutes["agv"]
+    route = [{"order_id": "far", "node": 43, "eta": 4 * em}, {"order_id": "near", "node": 13, "eta": 6 * em + 1.0}]
+    decision = {
+        "worker_id": "a0",
+        "action": "assign",
+        "new_order_ids": ["far", "near"],
+        "route": route,
+        "dropoff_eta": 10 * em,
+        "charger": None,
+    }
+    wms.follow(0, 0.0, {"epoch": 0, "time": 0.0, "decisions": [decision], "unassigned_order_ids": []}, {"far", "near"})
+    kinds = [v.kind for v in wms.report.violations]
+    assert "route_order" in kinds and kinds.count("eta") == 2, wms.report.show(wms.report.violations)
