@@ -20,7 +20,8 @@ network regresses values of order 1.
 A checkpoint (``.pt``) holds the weights and the :class:`ModelConfig`; beside it a
 ``.json`` holds the metadata (scenario, versions, training days, seeds, eval figures,
 code version). :func:`load_model` refuses a model whose scenario or feature version
-does not match the warehouse unless ``allow_mismatch=True``.
+does not match the warehouse unless ``allow_mismatch=True``; the fleet size may differ from the
+training fleet's by up to :data:`FLEET_RANGE` workers of each kind (:func:`fleet_fit`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from app.domain.params import Scenario
 from app.domain.semantics import Semantics
 from app.domain.warehouse import Warehouse
 from app.policies.neuradp.features import (
@@ -233,8 +235,56 @@ def read_model(path: str | Path | None) -> tuple[ValueNet, dict[str, Any]]:
     return net, meta
 
 
+#: How many workers of each kind a warehouse's fleet may have more or fewer than the fleet a model was
+#: trained on, and still be served by that model (its value is per worker). Measured with
+#: benchmarks/fleet_range.py (the shipped baseline model, trained on 5 humans + 5 AGVs, against Myopic-ILP
+#: on test days 0-9 with 3..7 humans and 3..7 AGVs): NeurADP is ahead on every day at every fleet of the span,
+#: by +1.82 (7 humans, the smallest; it shrinks as humans are added) to +4.34 points of orders seen. Nothing
+#: beyond the span was measured. Figures: docs/results.md, "NeurADP on other fleet sizes".
+FLEET_RANGE = 2
+#: the scenario fields that count the fleet (matched within FLEET_RANGE, not exactly)
+FLEET_FIELDS = {"human": "humans", "agv": "agvs"}
+
+
+def fleet_fit(meta: dict[str, Any], humans: int, agvs: int) -> dict[str, Any]:
+    """How a fleet of ``humans`` + ``agvs`` fits the fleet the model of ``meta`` was trained on.
+
+    Returns ``{"trained": {"human": H, "agv": A}, "warehouse": {"human": h, "agv": a},
+    "range": {"human": [lo, hi], "agv": [lo, hi]}, "within_range": bool}``: per kind the model
+    serves ``trained - FLEET_RANGE … trained + FLEET_RANGE`` workers, never fewer than one of a
+    kind it was trained with and none of a kind it never saw (its range is then ``[0, 0]``).
+    A model whose metadata names no fleet counts as trained on the default scenario's.
+    """
+    sc = meta.get("scenario") or {}
+    trained = {k: int(sc[f]) if f in sc else getattr(Scenario(), f) for k, f in FLEET_FIELDS.items()}
+    have = {"human": int(humans), "agv": int(agvs)}
+    rng = {k: [max(1, n - FLEET_RANGE), n + FLEET_RANGE] if n > 0 else [0, 0] for k, n in trained.items()}
+    within = all(rng[k][0] <= have[k] <= rng[k][1] for k in FLEET_FIELDS)
+    return {"trained": trained, "warehouse": have, "range": rng, "within_range": within}
+
+
+def _fleet_words(fleet: dict[str, int]) -> str:
+    return f"{fleet['human']} humans + {fleet['agv']} AGVs"
+
+
+def fleet_problem(fit: dict[str, Any]) -> str | None:
+    """The refusal text of a :func:`fleet_fit` result beyond the range (None within it)."""
+    if fit["within_range"]:
+        return None
+    r = fit["range"]
+    return (
+        f"fleet beyond the model's range (model trained on {_fleet_words(fit['trained'])}, warehouse "
+        f"{_fleet_words(fit['warehouse'])}; range: ±{FLEET_RANGE} workers of each kind, humans "
+        f"{r['human'][0]}-{r['human'][1]}, AGVs {r['agv'][0]}-{r['agv'][1]}: benchmarks/fleet_range.py)"
+    )
+
+
 def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mismatch: bool = False) -> None:
     """Refuse (ValueError) a model whose scenario, feature or architecture version does not match ``wh``.
+
+    The fleet size is the one part of the scenario matched within a range: ``wh``'s humans and
+    AGVs may each differ by up to :data:`FLEET_RANGE` from the model's training fleet
+    (:func:`fleet_fit`); beyond it the refusal names both fleets and the range.
 
     A network whose input shape cannot fit the warehouse (another layout size or capacity)
     is refused even with ``allow_mismatch``.
@@ -250,7 +300,10 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
     # a model saved before scenarios carried semantics counts as trained for the default ones
     # (the shipped model predates the battery rule: see docs/results.md)
     theirs = {"semantics": Semantics().to_dict(), **meta.get("scenario", {})}
-    skip = {"name"}
+    skip = {"name", *FLEET_FIELDS.values()}  # the fleet size: within FLEET_RANGE of the model's (fleet_fit)
+    fleet = fleet_problem(fleet_fit(meta, wh.scenario.humans, wh.scenario.agvs))
+    if fleet is not None:
+        problems.append(fleet)
     fp = meta.get("layout_fingerprint")
     if fp is not None:  # compare the floor itself: a layout file and the same graph sent inline match
         skip.add("layout")
