@@ -2,7 +2,7 @@
 
 The page and its two assets need no key (they hold no data); everything they show comes from
 the keyed API: ``GET /v1/warehouses/{id}/layout`` (nodes with grid coordinates, edges, drop-off,
-chargers), ``/state`` and ``/metrics`` with the ``X-API-Key`` header, and the WebSocket stream
+chargers), ``/state``, ``/metrics`` and the last ``/epochs/{n}`` with the ``X-API-Key`` header, and the WebSocket stream
 (key in its ``api_key`` query: a browser WebSocket cannot send headers).
 """
 
@@ -31,7 +31,8 @@ async def dashboard_page() -> FileResponse:
 
 @dashboard.get("/dashboard/{asset}", include_in_schema=False)
 async def dashboard_asset(asset: str) -> FileResponse:
-    """The page's script and style sheet (only those two names)."""
+    """The page's script and style sheet (only those two names; its icon is inline, so a browser asks for no
+    ``/favicon.ico``)."""
     if asset not in ASSETS:
         raise NotFound(f"no dashboard asset {asset!r}")
     return FileResponse(STATIC / asset, media_type=ASSETS[asset], headers=_NO_CACHE)
