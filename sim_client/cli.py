@@ -347,7 +347,11 @@ def replay_cmd(
         sys.stdout.write(json.dumps(payload, indent=2) + "\n")
     else:
         t = Table(title=f"{sc.name}: {days} day(s), seed {seed if not orders else '-'}, {wall:.0f} s")
-        for col in ("policy", "days", "seen", "filled (mean ± sd)", "% seen", "delivery min", "AGV battery %"):
+        floor = sc.disruptions is not None
+        cols = ["policy", "days", "seen", "filled (mean ± sd)", "% seen", "delivery min", "AGV battery %"]
+        if floor:  # the real floor: what it cost and whether any battery ran flat
+            cols += ["late", "cancelled", "AGVs < 0 %", "lowest AGV %"]
+        for col in cols:
             t.add_column(col, justify="right" if col != "policy" else "left")
         if ref:
             t.add_column(f"% incr. {ref}", justify="right")
@@ -361,6 +365,8 @@ def replay_cmd(
                 f"{s.delivery_mean:.2f}",
                 f"{s.agv_battery_mean:.2f}",
             ]
+            if floor:
+                row += [f"{s.late:,}", f"{s.cancelled:,}", f"{s.agvs_below_zero:,}", f"{s.min_agv_battery:.2f}"]
             if ref:
                 row.append("-" if n == ref else f"{pct_increase(summaries[ref], s):+.2f}")
             t.add_row(*row)

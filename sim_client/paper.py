@@ -62,6 +62,8 @@ PAPER_SCENARIOS = (
     "human-only-20",
     "human-only-40",
 )
+#: scenarios beside the paper's that --scenarios also takes by name (not part of 'all'): the real floor
+FLOOR_SCENARIOS = ("baseline-disrupted",)
 PAPER_POLICIES = ("neuradp", *BENCHMARK_POLICIES)
 #: orders seen per day in the paper's tables (its 50 test days; every row replays the same days)
 PAPER_SEEN = 2618.88
@@ -160,8 +162,8 @@ def scenario_of(name: str, semantics: str = "project") -> Scenario:
     return sc if semantics == "project" else sc.replace(semantics=semantics)
 
 
-def parse_list(spec: str, allowed: Sequence[str], what: str) -> list[str]:
-    """A comma list of names from ``allowed`` ('all' for every one); a bad name raises PaperError."""
+def parse_list(spec: str, allowed: Sequence[str], what: str, extra: Sequence[str] = ()) -> list[str]:
+    """A comma list of names from ``allowed`` ('all' for every one) or ``extra`` (by name only); a bad name raises PaperError."""
     names = [s.strip() for s in spec.split(",") if s.strip()]
     if not names:
         raise PaperError(f"--{what}: give a comma-separated list or 'all'")
@@ -169,10 +171,10 @@ def parse_list(spec: str, allowed: Sequence[str], what: str) -> list[str]:
     for n in names:
         if n == "all":
             out.extend(allowed)
-        elif n in allowed:
+        elif n in allowed or n in extra:
             out.append(n)
         else:
-            raise PaperError(f"--{what}: unknown name {n!r}; use {', '.join(allowed)} or 'all'")
+            raise PaperError(f"--{what}: unknown name {n!r}; use {', '.join((*allowed, *extra))} or 'all'")
     return list(dict.fromkeys(out))
 
 
@@ -785,7 +787,7 @@ def _save(fig: Any, path: Path) -> Path:
 # ---------------------------------------------------------------------- the command
 def paper(
     days: Annotated[int, typer.Option(min=1, help="test days per scenario (days 0..N-1)")] = 50,
-    scenarios: Annotated[str, typer.Option(help="comma list of the paper's scenarios, or all")] = "all",
+    scenarios: Annotated[str, typer.Option(help="comma list of the paper's scenarios, or all; also baseline-disrupted (the real floor, by name only)")] = "all",
     policies: Annotated[str, typer.Option(help="comma list of neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, or all")] = "all",
     jobs: Annotated[int, typer.Option(min=1, help="scenario-days simulated in parallel processes")] = 1,
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
@@ -803,7 +805,7 @@ def paper(
     try:
         cfg = PaperConfig(
             days=days,
-            scenarios=parse_list(scenarios, PAPER_SCENARIOS, "scenarios"),
+            scenarios=parse_list(scenarios, PAPER_SCENARIOS, "scenarios", FLOOR_SCENARIOS),
             policies=parse_list(policies, PAPER_POLICIES, "policies"),
             seed=seed,
             jobs=jobs,

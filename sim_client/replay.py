@@ -264,6 +264,12 @@ class PolicySummary:
     decide_ms_p99: float
     fallbacks: int
     late: int
+    #: the real floor (zeros on a nominal one): orders cancelled while planned or on board, of them on board,
+    #: AGVs that went below 0 % (summed over days) and the lowest AGV battery of any day
+    cancelled: int = 0
+    cancelled_on_board: int = 0
+    agvs_below_zero: int = 0
+    min_agv_battery: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         return self.__dict__.copy()
@@ -287,6 +293,10 @@ def summarise(policy: str, results: Sequence[DayResult]) -> PolicySummary:
         decide_ms_p99=max(r.decide_ms_p99 for r in results),
         fallbacks=sum(r.fallbacks for r in results),
         late=sum(r.late for r in results),
+        cancelled=sum(r.cancelled for r in results),
+        cancelled_on_board=sum(r.cancelled_on_board for r in results),
+        agvs_below_zero=sum(r.agvs_below_zero for r in results),
+        min_agv_battery=min(r.min_agv_battery for r in results),
     )
 
 

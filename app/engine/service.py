@@ -129,7 +129,13 @@ class PolicyPool(PolicyBox):
     def __init__(self, factory: Callable[[], Policy], size: int) -> None:
         first = factory()
         version = getattr(first, "model_version", None) or getattr(first, "version", None)
-        super().__init__(first, None if version is None else str(version))
+        meta = getattr(first, "meta", None)  # a learned policy's model metadata (NeurADP): the fleet it was trained on
+        fit = None
+        if isinstance(meta, dict) and getattr(first, "name", None) == "neuradp":
+            from app.policies.neuradp.model import fleet_fit
+
+            fit = functools.partial(fleet_fit, meta)
+        super().__init__(first, None if version is None else str(version), fit)
         self._factory = factory
         self._size = max(1, size)
         self._free: list[Policy] = [first]

@@ -139,7 +139,8 @@ def test_shipped_model_loads_for_baseline(baseline: Warehouse) -> None:
 
 
 def test_shared_prefix_post_states_match_full_advance(baseline: Warehouse) -> None:
-    """Post-decision states built from shared route prefixes equal apply_action + advance on each full batch."""
+    """Post-decision states built from shared route prefixes equal advance on each full batch's enumerated route (the
+    plan then lists its stops in pick order: same picks at the same minutes, app.domain.dynamics.pick_order)."""
     from app.domain.dynamics import advance, apply_action
     from app.domain.model import Action, ActionKind
     from sim_client.simulator import validate_decision
@@ -158,8 +159,12 @@ def test_shared_prefix_post_states_match_full_advance(baseline: Warehouse) -> No
             if c.kind[r] != 0:
                 continue
             w, opts = state.workers[c.worker[r]], state.options[c.worker[r]]
-            ref = advance(wh, apply_action(wh, w, Action(ActionKind.ASSIGN, opts.batch(int(c.batch[r])))), state.now, 5.0)
+            batch = opts.batch(int(c.batch[r]))
+            ref = advance(wh, w.with_(pending=batch.route, charging=False), state.now, 5.0)
             assert c.post[r] == ref.worker
+            plan = advance(wh, apply_action(wh, w, Action(ActionKind.ASSIGN, batch)), state.now, 5.0)
+            assert sorted((o.id, t) for o, t in plan.picked) == sorted((o.id, t) for o, t in ref.picked)
+            assert plan.delivered == ref.delivered
             checked += 1
         actions = validate_decision(wh, state, policy.decide(state))
         workers = tuple(advance(wh, apply_action(wh, w, actions[w.id]), state.now, 5.0).worker for w in workers)
