@@ -75,7 +75,7 @@ class Floor:
             self.adj[b].append((a, length))
             self.length[(a, b)] = self.length[(b, a)] = length
         for u in self.ids:
-            self.adj[u].sort(key=lambda nb, u=u: self._rank(u, nb[0]))
+            self.adj[u].sort(key=lambda nb, u=u: self._rank(u, nb[0]))  # type: ignore[misc]
         self.dist: dict[int, dict[int, float]] = {}
         self.hop: dict[int, dict[int, int]] = {i: {} for i in self.ids}
         for target in self.ids:
@@ -376,11 +376,11 @@ class LiteralWMS:
         if self.disruption is not None:
             self._set_statuses(epoch, now)
         offers = list(new_orders)
-        for o in new_orders:
-            deadline = float(o.get("deadline", now + self.max_delay))
-            self.orders[o["id"]] = Order(o["id"], int(o["node"]), deadline, bool(o.get("human_only", False)))
+        for new in new_orders:
+            deadline = float(new.get("deadline", now + self.max_delay))
+            self.orders[new["id"]] = Order(new["id"], int(new["node"]), deadline, bool(new.get("human_only", False)))
             if self.disruption is not None and self.rng.random() < self.disruption.cancel_share:
-                self.orders[o["id"]].cancel_at = epoch + int(self.rng.integers(1, 4))
+                self.orders[new["id"]].cancel_at = epoch + int(self.rng.integers(1, 4))
         offered = {o["id"] for o in offers}
         for o in self.orders.values():  # docs: an order left unassigned is not kept; send it again under the same id
             if (

@@ -156,7 +156,7 @@ def test_an_unavailable_worker_gets_nothing_and_its_unpicked_orders_are_re_plann
     worker or is released, its picked one is at risk; reported available again, it is planned again."""
     wid = f"unavailable-{status}"
     me = "a0" if kind == "agv" else "h0"
-    fleet = [
+    fleet: list[dict[str, Any]] = [
         {"id": me, "kind": kind, "node": 44, **({"battery": 90.0} if kind == "agv" else {})},
         {
             "id": "a1" if kind == "human" else "h1",

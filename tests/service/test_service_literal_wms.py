@@ -20,12 +20,11 @@ from literal_wms import Disruption, Floor, LiteralWMS, Order, OrderStream, Repor
 from service_helpers import API_KEY, Server
 
 SEED = 26
-#: the nominal days post the first 144 epochs (12 h) of the service's 24-hour day, the disrupted ones the whole
-#: 288: a full day takes 15-25 s on this 2-core machine, and the whole set has to stay near two minutes. The
-#: horizon itself stays 1440 min: parameters.horizon_minutes 720 is refused for neuradp (its model was trained for
-#: 1440). LITERAL_WMS_EPOCHS=288 runs full nominal days.
-NOMINAL_EPOCHS = int(os.environ.get("LITERAL_WMS_EPOCHS", "144"))
+#: a full day is 288 epochs of 5 minutes; one takes 6-25 s on this shared 2-core machine (the whole set of these
+#: tests 1.5-2 min). LITERAL_WMS_EPOCHS=144 posts only the first 12 h of the nominal days when time is short (the
+#: horizon stays 1440 min: parameters.horizon_minutes 720 is refused for neuradp, its model was trained for 1440).
 FULL_DAY = 288
+NOMINAL_EPOCHS = int(os.environ.get("LITERAL_WMS_EPOCHS", str(FULL_DAY)))
 REFERENCE = ROOT.parent / "shared" / "data" / "authors-baseline" / "layout.json"
 
 
@@ -101,7 +100,7 @@ CASES = [(p, t) for p in ("myopic-ilp", "neuradp") for t in (True, False)]
 def test_a_literal_day_on_a_nominal_floor_keeps_every_promise(
     served: httpx.Client, grid: Floor, policy: str, telemetry: bool
 ) -> None:
-    """Following every answer literally on a nominal floor (the first 12 h of a day): every epoch 2xx, no AGV below
+    """Following every answer literally on a nominal floor for a whole day: every epoch 2xx, no AGV below
     0 %, every assigned order delivered by its deadline, none lost, every ETA the literal arrival, every route listed
     in the order its stops are passed."""
     wid = f"nominal-{policy}-{'t' if telemetry else 'n'}"
