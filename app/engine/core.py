@@ -386,6 +386,11 @@ class WarehouseEngine:
     ) -> tuple[Worker, list[tuple[str, float]], list[tuple[str, float]]]:
         """A reported worker: where it is, its status, what it carries now (its own picks and those it took)."""
         mine = {oid: (dlv, at) for oid, (wid, dlv, at) in claims.items() if wid == w.id}
+        if pos[1] <= EPS and self.wh.is_dropoff[int(t.node)]:
+            # standing on a drop-off: the cancelled orders it carried are handed back there (reported or not)
+            for o in w.onboard:
+                if orders[o.id].status == "cancelled" and o.id not in mine:
+                    mine[o.id] = (True, None)
         onboard = tuple(o for o in w.onboard if not (o.id in mine and mine[o.id][0]))
         held = {o.id for o in onboard}
         onboard += tuple(orders[oid].order for oid, (dlv, _) in mine.items() if not dlv and oid not in held)

@@ -167,6 +167,13 @@ def test_a_cancelled_order_leaves_its_route_and_one_on_board_is_named_and_not_co
     assert eng.state.orders[oid].status == "cancelled" and eng.state.orders[oid].delivered_at == 6.5
     with pytest.raises(InputError, match="unknown order"):
         eng.step(EpochInput(4, 8.0, (), (), ("never-seen",)))
+    # reported on the drop-off without a word about it: a cancelled order on board is handed back there
+    _step(eng, EpochInput(4, 8.0, (OrderIn("late-cancel", 22),)))
+    z = next(v for v in eng.state.workers if any(o.id == "late-cancel" for o in v.pending))
+    zid = "late-cancel"
+    _step(eng, EpochInput(5, 9.0, (), (Telemetry(z.id, 22, picked=(zid,), battery=z.battery),), (zid,)))
+    _step(eng, EpochInput(6, 10.0, (), (Telemetry(z.id, eng.wh.dropoff, battery=z.battery),)))
+    assert _holder(eng, zid) is None and eng.state.orders[zid].status == "cancelled"
 
 
 def test_fleet_changes_release_unpicked_orders_and_refuse_what_cannot_be_done() -> None:
