@@ -488,8 +488,9 @@ class WarehouseEngine:
         orders = dict(st.orders)
         changed: dict[str, OrderRecord] = {}
         rec = self._reconcile(inp, orders, changed)
-        new = self._new_orders(inp, orders)
-        workers, new = self._cancel(inp, orders, changed, rec.workers, new, rec)
+        arrived = self._new_orders(inp, orders)
+        arrived_ids = {o.id for o in arrived}
+        workers, new = self._cancel(inp, orders, changed, rec.workers, arrived, rec)
         workers_t, released = release_unavailable(workers)
         rec.rerouted.update(w.id for w, before in zip(workers_t, workers, strict=True) if w.pending != before.pending)
         new_ids = {o.id for o in new}
@@ -578,7 +579,7 @@ class WarehouseEngine:
         agvs = [w for w in planned if w.kind is WorkerKind.AGV]
         cancelled_now = sum(1 for w in planned for o in w.onboard if orders[o.id].status == "cancelled")
         summary = {
-            "new_orders": len(new),
+            "new_orders": len(arrived),
             "assigned_orders": len(assigned & new_ids),
             "agvs_charging": sum(1 for w in agvs if w.charging),
             "agv_battery_mean": (sum(w.battery for w in agvs) / len(agvs)) if agvs else None,
@@ -598,8 +599,8 @@ class WarehouseEngine:
                 "unavailable": sum(1 for w in planned if not w.available),
             },
         }
-        new_recs = [changed[i] for i in changed if i in new_ids and i not in st.orders]
-        changed_recs = [changed[i] for i in changed if not (i in new_ids and i not in st.orders)]
+        new_recs = [changed[i] for i in changed if i in arrived_ids and i not in st.orders]
+        changed_recs = [changed[i] for i in changed if not (i in arrived_ids and i not in st.orders)]
         next_state = EngineState(tuple(planned), orders, int(inp.epoch), now)
         return StepResult(next_state, response, new_recs, changed_recs, summary)
 

@@ -275,3 +275,17 @@ def test_statuses_fleet_changes_and_released_orders_survive_a_restart(tmp_path: 
         assert next(d for d in answer["decisions"] if d["worker_id"] == "a1")["status"] == "break"
     finally:
         c.close()
+
+
+def test_an_order_cancelled_in_the_epoch_it_arrives_is_recorded_and_never_offered(tmp_path: Path) -> None:
+    """An order that arrives and is cancelled in the same request is stored as cancelled (a new row), offered to no worker."""
+    c, _ = embedded_client(database_url=f"sqlite:///{tmp_path / 'c.db'}", api_key="k" * 24)
+    try:
+        assert c.post("/v1/warehouses", json={"id": "w", "fleet": FLEET, "policy": {"name": "myopic-ilp"}}).status_code == 201
+        body = {"epoch": 0, "time": 0, "orders": [{"id": "o1", "node": 33}, {"id": "o2", "node": 47}], "cancelled": ["o2"]}
+        answer = c.post("/v1/warehouses/w/epoch", json=body).json()
+        assert "o2" not in {o for d in answer["decisions"] for o in d["new_order_ids"]} | set(answer["unassigned_order_ids"])
+        m = c.get("/v1/warehouses/w/metrics").json()
+        assert m["orders_seen"] == 2 and m["orders_cancelled"] == 1
+    finally:
+        c.close()
