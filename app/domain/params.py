@@ -132,6 +132,13 @@ MAX_EVENTS_PER_DAY = 1000
 MAX_OUTAGE_MINUTES = 10080.0
 
 
+#: the battery reserve (%) of a served warehouse whose definition names none, and of the ``baseline-disrupted``
+#: preset: the smallest reserve that kept every AGV above 0 % over 50 days of that preset for every policy
+#: (docs/results.md, "The real floor"; with 0.5 % AGVs ran flat under Myopic-ILP on 4 of the 50 days, NeurADP on 1).
+#: The paper's nominal presets keep 0.
+DEFAULT_BATTERY_RESERVE = 1.0
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything that defines a simulated warehouse day (defaults: the paper's baseline)."""
@@ -363,6 +370,7 @@ PRESETS: dict[str, Scenario] = {
 #: breaks, cancellations
 PRESETS["baseline-disrupted"] = BASELINE.replace(
     name="baseline-disrupted",
+    battery_reserve=DEFAULT_BATTERY_RESERVE,
     disruptions=Disruptions(
         human_edge_sigma=0.25,
         agv_edge_sigma=0.06,
@@ -375,7 +383,8 @@ PRESETS["baseline-disrupted"] = BASELINE.replace(
         cancel_share=0.01,
     ),
     description="the baseline on a disrupted floor: edge times sigma 0.25 humans / 0.06 AGVs, 5 % pauses of 1-4 min "
-    "(humans), one 60-min AGV fault and one 30-min break per human a day, 1 % of orders cancelled",
+    "(humans), one 60-min AGV fault and one 30-min break per human a day, 1 % of orders cancelled; the service's "
+    "default battery reserve",
 )
 
 

@@ -15,7 +15,7 @@ from typing import Any
 
 from app.domain.layout import PRESET_NAMES, Layout, LayoutError, load_layout
 from app.domain.model import Worker, WorkerKind, WorkerStatus
-from app.domain.params import PRESETS, Scenario, ScenarioError
+from app.domain.params import DEFAULT_BATTERY_RESERVE, PRESETS, Scenario, ScenarioError
 from app.domain.semantics import Semantics, SemanticsError
 from app.domain.warehouse import Warehouse
 from app.engine import limits as L
@@ -96,6 +96,7 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
     if unknown:
         raise InputError.at(("body", "parameters", unknown[0]), "unknown parameter")
     overrides = {k: v for k, v in params.items() if v is not None}
+    overrides.setdefault("battery_reserve", DEFAULT_BATTERY_RESERVE)  # a served floor is a real one
     if isinstance(semantics, Mapping):
         semantics = {k: v for k, v in semantics.items() if v is not None}
     if semantics is not None:
