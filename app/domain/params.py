@@ -133,10 +133,10 @@ MAX_OUTAGE_MINUTES = 10080.0
 
 
 #: the battery reserve (%) of a served warehouse whose definition names none, and of the ``baseline-disrupted``
-#: preset: the smallest reserve that kept every AGV above 0 % over 50 days of that preset for every policy
-#: (docs/results.md, "The real floor"; with 0.5 % AGVs ran flat under Myopic-ILP on 4 of the 50 days, NeurADP on 1).
-#: The paper's nominal presets keep 0.
-DEFAULT_BATTERY_RESERVE = 1.0
+#: preset: the smallest reserve of those measured (0, 0.5, 1, 2 %) that kept every AGV above 0 % over 50 days of that
+#: preset for every policy (docs/results.md, "The real floor"; with 1 % one AGV reached -0.01 % under NeurADP on one
+#: day, with 0.5 % AGVs ran flat under Myopic-ILP on 4 of the 50 days). The paper's nominal presets keep 0.
+DEFAULT_BATTERY_RESERVE = 2.0
 
 
 @dataclass(frozen=True)
