@@ -28,6 +28,7 @@ class Settings(BaseSettings):
     default_warehouse_id: str = "default"
     model_path: str = "models"  # a folder (its neuradp-baseline.pt is the default) or one model file
     solver_time_limit_s: float = Field(1.0, gt=0)
+    reproducible: bool = True  # the ILP's search bounded by work (same request, same answer), else by the clock
     log_level: str = "info"
     max_body_bytes: int = Field(2_000_000, gt=0)
     stream_queue: int = Field(64, gt=0)

@@ -220,8 +220,9 @@ class PolicyProvider:
         return None
 
     def _factory(self, name: str, model: str | None, limit: float) -> Callable[[], Policy]:
+        reproducible = self.settings.reproducible
         if name == "myopic-ilp":
-            return lambda: make_policy(name, time_limit_s=limit)
+            return lambda: make_policy(name, time_limit_s=limit, reproducible=reproducible)
         if name == "neuradp":
             path = self.model_path(model)
 
@@ -229,6 +230,7 @@ class PolicyProvider:
                 policy = make_policy(name, model_path=path)
                 if hasattr(policy, "time_limit_s"):
                     policy.time_limit_s = limit  # type: ignore[attr-defined]
+                    policy.reproducible = reproducible  # type: ignore[attr-defined]
                 return policy
 
             return neuradp

@@ -11,9 +11,14 @@ score, at most one of them per worker), which shrinks the model without changing
 optimum. When hold is not allowed for a worker (the battery rule: an idle AGV that must
 charge), charge is that worker's default instead: the charge variable is eliminated the
 same way (gains relative to the charge score), so the worker takes exactly one of its
-batches or charges. The solver runs single-threaded with a fixed seed, so an epoch's answer is
-reproducible. When the time limit stops it before optimality, the best solution found
-is returned and flagged; if that is worse than the greedy answer (:func:`greedy_assignment`,
+batches or charges. The solver runs single-threaded with a fixed seed and, by default
+(``reproducible=True``), its search is bounded by CP-SAT's *deterministic time* (a count of
+the work done, not the clock): ``WORK_PER_SECOND`` units per second of the time limit. The same
+model then gets the same answer however busy the machine is. ``reproducible=False`` bounds the
+search by the wall clock instead (the time limit, or what a decision's ``deadline`` leaves): a
+decision never overruns its limit, but a search the clock cuts short may stop at another
+solution when the machine is busier (measured: benchmarks/reproducibility.py). When the
+limit stops the search before optimality, the best solution found is returned and flagged; if that is worse than the greedy answer (:func:`greedy_assignment`,
 also the search's hint), the greedy answer is returned instead (not optimal, status
 ``GREEDY_BETTER``, with the solver's bound); if it found none, the greedy answer is returned
 and flagged as a fallback. Each worker's default (hold, or charge where hold is not allowed)
@@ -36,6 +41,12 @@ GREEDY_BETTER = "FEASIBLE (greedy better)"
 MIN_COLUMNS_PER_WORKER = 8
 #: share of a decision's time limit kept back for the solver's overrun and reading its answer
 DEADLINE_MARGIN = 0.1
+#: deterministic time (CP-SAT's measure of search work) a reproducible search gets per second of its time
+#: limit. Measured on the baseline's NeurADP and Myopic-ILP days (benchmarks/reproducibility.py): the
+#: largest epochs' searches need at most 0.03 units and take 6-30 times their units in wall seconds on
+#: the 2-core machine, so 0.1 per second keeps a 1 s limit's search within about a second on it and
+#: never cuts a baseline search short
+WORK_PER_SECOND = 0.1
 
 
 def decision_deadline(started: float, time_limit_s: float) -> float:
@@ -177,6 +188,7 @@ def solve_assignment(
     max_batches_per_worker: int | None = None,
     max_columns: int | None = None,
     deadline: float | None = None,
+    reproducible: bool = True,
 ) -> Assignment:
     """Solve the assignment ILP over the workers' candidate actions.
 
@@ -187,8 +199,11 @@ def solve_assignment(
     in all: each worker then keeps its best ``max(MIN_COLUMNS_PER_WORKER, max_columns //
     workers with columns)``; an epoch under the limit is solved exactly.
     The model is written straight into CP-SAT's proto with numpy, so building it costs a
-    few microseconds per variable; ``time_limit_s`` bounds the search itself, and
-    ``deadline`` (a ``time.perf_counter()`` instant) ends it sooner when that comes first.
+    few microseconds per variable. ``reproducible`` (the default): the search may do
+    ``WORK_PER_SECOND * time_limit_s`` of CP-SAT's deterministic time, whatever the clock says
+    (``deadline`` is not read), so the same workers always get the same answer; otherwise
+    ``time_limit_s`` bounds the search's wall time, and ``deadline`` (a ``time.perf_counter()``
+    instant) ends it sooner when that comes first.
     """
     t0 = time.perf_counter()
     model = cp_model.CpModel()
@@ -277,8 +292,11 @@ def solve_assignment(
     solver.parameters.cp_model_presolve = False
     solver.parameters.cp_model_probing_level = 0
     solver.parameters.linearization_level = 2
-    limit = float(time_limit_s) if deadline is None else min(float(time_limit_s), deadline - time.perf_counter())
-    solver.parameters.max_time_in_seconds = max(0.001, limit)
+    if reproducible:  # bounded by work, not by the clock: the answer does not depend on the machine's load
+        solver.parameters.max_deterministic_time = max(1e-4, WORK_PER_SECOND * float(time_limit_s))
+    else:
+        limit = float(time_limit_s) if deadline is None else min(float(time_limit_s), deadline - time.perf_counter())
+        solver.parameters.max_time_in_seconds = max(0.001, limit)
     status = solver.solve(model)
     name = solver.status_name(status)
     if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):

@@ -70,8 +70,11 @@ class MyopicILP:
     ``"route"`` also scores a busy worker's hold as ``-minutes to the drop-off of its current
     route`` (so adding orders is scored by the minutes it adds).
 
-    ``time_limit_s`` bounds the whole decision: the ILP's search gets what is left after
-    enumeration and scoring (:func:`app.policies.ilp.decision_deadline`). ``nearest`` and
+    ``time_limit_s`` bounds the ILP's search: with ``reproducible`` (the default) by work (CP-SAT's
+    deterministic time, :data:`app.policies.ilp.WORK_PER_SECOND` per second), so the same epoch
+    always gets the same answer; without it by the clock, the whole decision then within the limit
+    (the search gets what is left after enumeration and scoring,
+    :func:`app.policies.ilp.decision_deadline`). ``nearest`` and
     ``max_columns``: the scale pruning (``NEAREST_ORDERS``, ``MAX_COLUMNS``; None: exact).
     """
 
@@ -83,6 +86,7 @@ class MyopicILP:
         beta: float | None = None,
         nearest: int | None = NEAREST_ORDERS,
         max_columns: int | None = MAX_COLUMNS,
+        reproducible: bool = True,
     ) -> None:
         if hold_reward not in ("zero", "route"):
             raise ValueError(f"hold_reward must be 'zero' or 'route', got {hold_reward!r}")
@@ -92,6 +96,7 @@ class MyopicILP:
         self.beta = beta
         self.nearest = nearest
         self.max_columns = max_columns
+        self.reproducible = reproducible
 
     def choices(self, state: EpochState) -> list[WorkerChoices]:
         beta = self.beta if self.beta is not None else state.warehouse.scenario.beta
@@ -109,7 +114,11 @@ class MyopicILP:
         started = time.perf_counter()
         choices = self.choices(state)
         result = solve_assignment(
-            choices, time_limit_s=self.time_limit_s, max_columns=self.max_columns, deadline=decision_deadline(started, self.time_limit_s)
+            choices,
+            time_limit_s=self.time_limit_s,
+            max_columns=self.max_columns,
+            deadline=decision_deadline(started, self.time_limit_s),
+            reproducible=self.reproducible,
         )
         return decision_from_assignment(state, result, {"policy": self.name}, state.options_for(self.nearest))
 

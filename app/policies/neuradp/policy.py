@@ -100,6 +100,14 @@ class NeurADPPolicy:
     post-decision states scored: an epoch with more batches than that keeps each worker's
     best ``max(8, max_rows // workers with batches)`` by immediate score before V (the
     baseline's largest epochs have ~1,700 batches, so it never bites there).
+
+    ``reproducible`` (the default): the same epoch always gets the same answer, the ILP's search
+    bounded by work, not by the clock (:func:`app.policies.ilp.solve_assignment`);
+    ``reproducible=False``: ``time_limit_s`` bounds the whole decision by the clock instead. The
+    value network always runs on one intra-op thread (fastest for it, and its float sums depend on
+    the thread count: a value moves by ~3e-5 with two threads, more than the ILP's 1e-6
+    resolution, which can turn a near-tie), set again before each forward pass should anything in
+    the process have changed it.
     """
 
     def __init__(
@@ -115,6 +123,7 @@ class NeurADPPolicy:
         max_rows: int | None = MAX_ROWS,
         meta: dict[str, Any] | None = None,
         allow_mismatch: bool = False,
+        reproducible: bool = True,
     ) -> None:
         self.name = "neuradp"
         self.net = net.eval()
@@ -127,6 +136,7 @@ class NeurADPPolicy:
         self.max_rows = max_rows
         self.meta = meta or {}
         self.allow_mismatch = allow_mismatch
+        self.reproducible = reproducible
         self._checked: set[int] = set()
         torch.set_num_threads(1)  # a small network: one intra-op thread is fastest and deterministic
 
@@ -175,6 +185,8 @@ class NeurADPPolicy:
         self._checked.add(id(wh))
 
     def values(self, cands: Candidates) -> np.ndarray:
+        if torch.get_num_threads() != 1:  # someone in this process changed it (a trainer, a notebook)
+            torch.set_num_threads(1)
         return value_of(self.net, cands.nodes, cands.floats)
 
     def decide(self, state: EpochState) -> Decision:
@@ -200,6 +212,7 @@ class NeurADPPolicy:
             time_limit_s=self.time_limit_s,
             max_columns=self.max_columns,
             deadline=decision_deadline(t0, self.time_limit_s),
+            reproducible=self.reproducible,
         )
         if cap is not None:
             result = to_option_indices(cands, result)
