@@ -40,7 +40,7 @@ from app.engine.config import build_config
 from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
 from app.logging_setup import configure as configure_logging
-from app.observability import EpochObserver, epoch_hook
+from app.observability import EpochObserver, ReloadCollector, epoch_hook
 from app.settings import Settings, SettingsError, load_settings
 
 log = logging.getLogger("dispatch")
@@ -210,6 +210,7 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
         service.ensure_default()
         service.start_workers()  # process mode: the decision workers start in the background
         observer = EpochObserver()
+        observer.registry.register(ReloadCollector(service.reloads))
         service.epoch_hooks.append(epoch_hook(observer))
         app.state.observer = observer
         app.state.settings = cfg

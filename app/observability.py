@@ -17,15 +17,20 @@ Every series is labelled by ``warehouse``:
   their epoch), delivered_on_time, delivered_late;
 * ``dispatch_orders_open{warehouse}``, ``dispatch_orders_at_risk{warehouse}``,
   ``dispatch_last_epoch{warehouse}`` gauges;
-* ``dispatch_model_info{warehouse,policy,model_version}`` = 1 for the model that answers.
+* ``dispatch_model_info{warehouse,policy,model_version}`` = 1 for the model that answers;
+* ``dispatch_state_reloads_total{warehouse,kind}``, ``dispatch_state_reload_seconds_total{warehouse,kind}``:
+  this replica catching up with what other replicas committed (:mod:`app.engine.sync`).
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
+from prometheus_client.core import CounterMetricFamily, Metric
+from prometheus_client.registry import Collector
 
 log = logging.getLogger("dispatch.epoch")
 
@@ -139,6 +144,23 @@ class EpochObserver:
                 "at_risk": at_risk,
             },
         )
+
+
+class ReloadCollector(Collector):
+    """``dispatch_state_reloads_total`` and ``dispatch_state_reload_seconds_total`` from a service's
+    :class:`app.engine.sync.ReloadStats`, read at each scrape."""
+
+    def __init__(self, stats: Any) -> None:
+        self.stats = stats
+
+    def collect(self) -> Iterator[Metric]:
+        count = CounterMetricFamily("dispatch_state_reloads", "Catch-ups with state other replicas committed", labels=["warehouse", "kind"])
+        seconds = CounterMetricFamily("dispatch_state_reload_seconds", "Seconds spent catching up", labels=["warehouse", "kind"])
+        for warehouse, kind, n, s in self.stats.snapshot():
+            count.add_metric([warehouse, kind], n)
+            seconds.add_metric([warehouse, kind], s)
+        yield count
+        yield seconds
 
 
 def epoch_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]

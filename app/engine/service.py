@@ -56,6 +56,7 @@ from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
+from app.engine.sync import ReloadStats
 from app.engine.workers import DecisionWorkers
 from app.policies.base import Decision, EpochState, Policy
 from app.policies.registry import make_policy
@@ -277,6 +278,8 @@ class DispatchService:
         self.engines: dict[str, WarehouseEngine] = {}
         self._versions: dict[str, tuple[Any, int | None]] = {}  # (created_at, last_epoch) of each in-memory copy
         self.epoch_hooks: list[EpochHook] = []  # metrics and the epoch log (app.observability)
+        #: catch-ups with what other replicas committed (app.engine.sync), exposed on /metrics
+        self.reloads = ReloadStats()
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
         self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
@@ -284,7 +287,7 @@ class DispatchService:
         self.decision_mode = settings.resolved_decision_mode(served)
         self.workers: DecisionWorkers | None = None
         if self.decision_mode == "process":
-            self.workers = DecisionWorkers(settings, settings.resolved_decision_processes(), settings.decision_nice)
+            self.workers = DecisionWorkers(settings, settings.resolved_decision_processes(), settings.decision_nice, self.reloads)
 
     async def _off_loop(self, fn: Callable[..., T], *args: Any) -> T:
         """Run ``fn(*args)`` in the decision pool (never on the event loop, unless ``inline``)."""
@@ -319,6 +322,7 @@ class DispatchService:
         eng = self.engines.get(row.id)
         if eng is not None and self._versions.get(row.id) == version:
             return eng
+        t0 = time.perf_counter()
         if eng is None or self._versions.get(row.id, (None,))[0] != row.created_at:
             definition = row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
             if definition is None:  # deleted between the two reads
@@ -330,6 +334,7 @@ class DispatchService:
         eng.state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
         self.engines[row.id] = eng
         self._versions[row.id] = version
+        self.reloads.add(row.id, "full", time.perf_counter() - t0)
         return eng
 
     def _fresh_sync(self, warehouse_id: str) -> WarehouseEngine:
@@ -343,6 +348,7 @@ class DispatchService:
     def _forget(self, warehouse_id: str) -> None:
         self.engines.pop(warehouse_id, None)
         self._versions.pop(warehouse_id, None)
+        self.reloads.forget(warehouse_id)
 
     def _version_sync(self, warehouse_id: str) -> tuple[Any, int | None] | None:
         with self.sessions() as s:

@@ -13,8 +13,8 @@ transaction (row lock, idempotency, writes, commit) and the order of epochs.
   version ``(created_at, last_epoch)``; a call sends the epoch input and the version the parent
   holds, and the worker answers the step's *delta* (new and changed orders, the planned
   workers, the answer already JSON-encoded). A worker that lacks the configuration or that
-  version's state says so and gets it in a second call (a new or restarted worker, a state
-  another replica committed, a step whose commit failed).
+  version's state says so, is sent it (``_install``) and steps (a new or restarted worker, a
+  state another replica committed, a step whose commit failed).
 * **Nothing lost on a crash**: the worker computes, the parent commits. A worker that dies
   mid-step (killed, out of memory) loses only a computation: the step is redone in a fresh
   worker from the parent's state; should that one die too, the epoch is answered by the
@@ -136,28 +136,29 @@ def _init(settings: Any, nice: int, service: int) -> None:
     _PROVIDER = PolicyProvider(settings)
 
 
-def _step(
-    warehouse_id: str,
-    version: Version,
-    inp: EpochInput,
-    explain: bool,
-    definition: Mapping[str, Any] | None = None,
-    state: EngineState | None = None,
-) -> Need | StepDelta:
-    """In the worker: step the warehouse from the state of ``version`` (the parent's committed state)."""
+def _install(warehouse_id: str, version: Version, definition: Mapping[str, Any] | None, state: EngineState) -> None:
+    """In the worker: take the warehouse's configuration (when sent) and the committed state of ``version``."""
     from app.engine.config import build_config
+
+    created_at, last_epoch = version
+    held = _HELD.get(warehouse_id)
+    if held is None or held.created_at != created_at:
+        if definition is None:  # pragma: no cover - the parent sends it whenever the worker said it lacks it
+            raise RuntimeError(f"decision worker: no configuration for warehouse {warehouse_id}")
+        cfg = build_config(definition)
+        box = _PROVIDER.get(cfg.policy, _PROVIDER.model_for(cfg), cfg.time_limit_s)  # the model the service picks
+        held = _HELD[warehouse_id] = _Held(created_at, WarehouseEngine(cfg, box))
+    held.states = {last_epoch: state}
+
+
+def _step(warehouse_id: str, version: Version, inp: EpochInput, explain: bool) -> Need | StepDelta:
+    """In the worker: step the warehouse from the state of ``version`` (the parent's committed state)."""
     from app.engine.service import encode
 
     created_at, last_epoch = version
     held = _HELD.get(warehouse_id)
     if held is None or held.created_at != created_at:
-        if definition is None:
-            return Need(config=True, state=True)
-        cfg = build_config(definition)
-        box = _PROVIDER.get(cfg.policy, _PROVIDER.model_for(cfg), cfg.time_limit_s)  # the model the service picks
-        held = _HELD[warehouse_id] = _Held(created_at, WarehouseEngine(cfg, box))
-    if state is not None:
-        held.states = {last_epoch: state}
+        return Need(config=True, state=True)
     base = held.states.get(last_epoch)
     if base is None:
         return Need(config=False, state=True)
@@ -203,8 +204,10 @@ class _Crashed(PolicyBox):
 class DecisionWorkers:
     """``size`` sticky decision processes (one epoch at a time each), started on first use."""
 
-    def __init__(self, settings: Any, size: int, nice: int = 0) -> None:
+    def __init__(self, settings: Any, size: int, nice: int = 0, reloads: Any = None) -> None:
         self.settings = settings.model_copy(update={"decision_threads": 1})
+        #: where the seconds spent bringing a worker up to date are counted (app.engine.sync.ReloadStats)
+        self.reloads = reloads
         self.size = max(1, size)
         self.nice = max(0, nice)
         ctx = multiprocessing.get_context("forkserver")
@@ -267,10 +270,10 @@ class DecisionWorkers:
             out.extend(int(p) for p in procs)
         return out
 
-    def _call(self, i: int, *args: Any) -> Need | StepDelta:
+    def _call(self, i: int, fn: Any, *args: Any) -> Any:
         pool = self._pool(i)
         try:
-            return pool.submit(_step, *args).result()
+            return pool.submit(fn, *args).result()
         except BrokenProcessPool:
             self._replace(i, pool)
             raise
@@ -286,10 +289,14 @@ class DecisionWorkers:
         crashes: list[str] = []
         for _attempt in range(2):
             try:
-                out = self._call(i, wid, version, inp, explain)
-                if isinstance(out, Need):
-                    out = self._call(i, wid, version, inp, explain, definition if out.config else None, eng.state)
-                if isinstance(out, Need):  # pragma: no cover - the second call carries what was missing
+                out = self._call(i, _step, wid, version, inp, explain)
+                if isinstance(out, Need):  # a new or restarted worker, or a state another replica committed
+                    t0 = time.perf_counter()
+                    self._call(i, _install, wid, version, definition if out.config else None, eng.state)
+                    if self.reloads is not None:
+                        self.reloads.add(wid, "worker", time.perf_counter() - t0)
+                    out = self._call(i, _step, wid, version, inp, explain)
+                if isinstance(out, Need):  # pragma: no cover - the worker was just given what it lacked
                     raise RuntimeError(f"decision worker still lacks {out}")
                 return out.result(eng.state, inp), out.encoded
             except BrokenProcessPool as exc:
