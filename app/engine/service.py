@@ -323,7 +323,9 @@ class DispatchService:
         if eng is not None and self._versions.get(row.id) == version:
             return eng
         t0 = time.perf_counter()
+        kind = "full"
         if eng is None or self._versions.get(row.id, (None,))[0] != row.created_at:
+            kind = "load"
             definition = row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
             if definition is None:  # deleted between the two reads
                 self._forget(row.id)
@@ -334,7 +336,7 @@ class DispatchService:
         eng.state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
         self.engines[row.id] = eng
         self._versions[row.id] = version
-        self.reloads.add(row.id, "full", time.perf_counter() - t0)
+        self.reloads.add(row.id, kind, time.perf_counter() - t0)
         return eng
 
     def _fresh_sync(self, warehouse_id: str) -> WarehouseEngine:

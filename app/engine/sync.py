@@ -6,9 +6,10 @@ When another replica answered epochs since (a load balancer that does not keep a
 on one replica), the copy is stale and is reloaded under the epoch's row lock, and the
 decision worker process deciding the warehouse is brought up to date.
 
-:class:`ReloadStats` counts those catch-ups and their seconds per warehouse and kind (``full``:
-reading the committed state from the database; ``worker``: bringing the decision worker up to
-date), exposed on ``/metrics`` as ``dispatch_state_reloads_total`` and
+:class:`ReloadStats` counts those catch-ups and their seconds per warehouse and kind: ``full``
+(a stale copy read again from the database), ``worker`` (a decision worker sent the state it
+lacks), and the first copy a replica or a worker builds of a warehouse (``load``, ``worker-load``:
+configuration and state, once per warehouse and process), exposed on ``/metrics`` as ``dispatch_state_reloads_total`` and
 ``dispatch_state_reload_seconds_total`` (``benchmarks/replicas.py`` reads them: the reload's share
 of an epoch's round trip).
 """
@@ -16,8 +17,6 @@ of an epoch's round trip).
 from __future__ import annotations
 
 import threading
-
-KINDS = ("full", "worker")
 
 
 class ReloadStats:

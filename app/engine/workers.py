@@ -294,7 +294,7 @@ class DecisionWorkers:
                     t0 = time.perf_counter()
                     self._call(i, _install, wid, version, definition if out.config else None, eng.state)
                     if self.reloads is not None:
-                        self.reloads.add(wid, "worker", time.perf_counter() - t0)
+                        self.reloads.add(wid, "worker-load" if out.config else "worker", time.perf_counter() - t0)
                     out = self._call(i, _step, wid, version, inp, explain)
                 if isinstance(out, Need):  # pragma: no cover - the worker was just given what it lacked
                     raise RuntimeError(f"decision worker still lacks {out}")
