@@ -34,7 +34,9 @@ from sqlalchemy.exc import SQLAlchemyError
 from app.api.dashboard import dashboard
 from app.api.hub import StreamHub
 from app.api.metrics import metrics as metrics_router
-from app.api.routes import api, default_epoch, health, stream
+from app.api.pg_stream import PgStreamHub
+from app.api.routes import api, default_epoch, health
+from app.api.stream import stream
 from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory, sqlite_file_path
 from app.engine.config import build_config
 from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
@@ -202,11 +204,12 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
         url = cfg.resolved_database_url()
         engine = make_engine(url)  # applies the Alembic migrations to head
         tune_sqlite(engine)
-        hub = StreamHub(cfg.stream_queue)
-        service = DispatchService(
-            cfg, session_factory(engine), publish=hub.publish, listeners=hub.subscribers, served=served, inline=decide_inline
-        )
+        sessions = session_factory(engine)
+        # one stream across replicas on PostgreSQL (LISTEN/NOTIFY, the stored epochs as the log); one process on SQLite
+        hub = PgStreamHub(url, sessions, cfg.stream_queue) if engine.dialect.name == "postgresql" else StreamHub(cfg.stream_queue)
+        service = DispatchService(cfg, sessions, publish=hub.publish, listeners=hub.subscribers, served=served, inline=decide_inline)
         n = service.load_all()
+        await hub.start()
         service.ensure_default()
         service.start_workers()  # process mode: the decision workers start in the background
         observer = EpochObserver()
@@ -225,6 +228,7 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
         try:
             yield
         finally:
+            await hub.stop()
             service.close()
 
     app = FastAPI(

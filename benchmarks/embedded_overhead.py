@@ -55,7 +55,7 @@ def main() -> None:
     svc.DispatchService._epoch_transaction = _timed(svc.DispatchService._epoch_transaction, "  decide + commit (the epoch transaction)")  # type: ignore[method-assign]
     core.WarehouseEngine.step = _timed(core.WarehouseEngine.step, "    engine step (policy included)")  # type: ignore[method-assign]
     repo.record_epoch = _timed(repo.record_epoch, "    epoch database writes (record_epoch)")
-    svc.DispatchService.stream_message = staticmethod(_timed(svc.DispatchService.stream_message, "  stream message"))  # type: ignore[method-assign]
+    svc.DispatchService.stream_summary = staticmethod(_timed(svc.DispatchService.stream_summary, "    stream summary (stored with the epoch)"))  # type: ignore[method-assign]
 
     spec = ReplaySpec(
         scenario=scenario("baseline"),

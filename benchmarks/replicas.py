@@ -76,7 +76,12 @@ class Routed:
         if path.endswith("/epoch") and self.alternate:
             c = self.clients[self.turn % len(self.clients)]
             self.turn += 1
-        return c.post(path, **kw)
+        try:
+            return c.post(path, **kw)
+        except httpx.TransportError:
+            # a kept-alive connection the server closed as it was reused (idle past uvicorn's keep-alive on a
+            # saturated machine): a WMS retries, which is safe (the same epoch and body get the stored answer)
+            return c.post(path, **kw)
 
     def delete(self, path: str, **kw: Any) -> httpx.Response:
         return self.clients[0].delete(path, **kw)

@@ -28,7 +28,8 @@ def stream_url(url: str, warehouse: str | None) -> str:
 def format_message(msg: dict) -> str:
     """One line per stream message."""
     if msg.get("type") == "hello":
-        return f"connected to {msg['warehouse_id']}: last epoch {msg['last_epoch']}, {msg['open_orders']} open orders"
+        resume = f", from epoch {msg['from_epoch']}" if msg.get("from_epoch") is not None else ""
+        return f"connected to {msg['warehouse_id']}: last epoch {msg['last_epoch']}, {msg['open_orders']} open orders{resume}"
     s = msg.get("summary", {})
     solve = msg.get("solve", {})
     acts = {"assign": 0, "charge": 0, "hold": 0}
@@ -51,12 +52,17 @@ def watch(
     api_key: Annotated[str | None, typer.Option(help="API key (default $DISPATCH_API_KEY)")] = None,
     count: Annotated[int | None, typer.Option(help="stop after this many epoch messages")] = None,
     raw: Annotated[bool, typer.Option("--json", help="print each message as JSON")] = False,
+    from_epoch: Annotated[
+        int | None, typer.Option("--from-epoch", min=0, help="first the stored epochs from this index on (resume after a reconnect), then the live ones")
+    ] = None,
 ) -> None:
     """Print a warehouse's live stream of decisions, one line per epoch."""
     from websockets.exceptions import ConnectionClosed, InvalidStatus
     from websockets.sync.client import connect
 
     target = stream_url(url, warehouse)
+    if from_epoch is not None:
+        target += ("&" if "?" in target else "?") + f"from_epoch={from_epoch}"
     key = (api_key or environment().api_key or "").strip()
     if not key:
         typer.echo("error: no API key: pass --api-key or set DISPATCH_API_KEY", err=True)
@@ -76,7 +82,7 @@ def watch(
         raise typer.Exit(2) from None
     except ConnectionClosed as exc:
         reason = exc.rcvd.reason if exc.rcvd else "connection closed"
-        if exc.rcvd and exc.rcvd.code in (1008, 4404):
+        if exc.rcvd and exc.rcvd.code in (1008, 4404, 4422):
             typer.echo(f"error: the service refused the stream ({reason})", err=True)
             raise typer.Exit(2) from None
         typer.echo(f"stream ended: {reason}")

@@ -2,7 +2,13 @@
 
 ``publish`` never waits: each subscriber has its own queue of ``maxsize`` messages; when it
 is full the oldest message is dropped (and counted, the subscriber sees ``dropped`` in the
-next message it gets). A subscriber's own task drains its queue into its socket.
+next message it gets). A subscriber's own task drains its queue into its socket; the epochs
+among dropped messages are read again from the stored epochs (``app.api.stream``), so a
+subscriber still gets every epoch.
+
+This hub serves one process (SQLite: the service is one process, so every epoch is published
+here, in commit order). Several replicas on PostgreSQL use :class:`app.api.pg_stream.PgStreamHub`,
+which adds the epochs the other replicas commit.
 """
 
 from __future__ import annotations
@@ -27,10 +33,20 @@ class StreamHub:
         self.maxsize = maxsize
         self._subs: dict[str, set[Subscriber]] = {}
 
+    async def start(self) -> None:
+        """Start what the hub needs (nothing for one process)."""
+
+    async def stop(self) -> None:
+        """Stop it (nothing for one process)."""
+
     def subscribe(self, warehouse_id: str) -> Subscriber:
         sub = Subscriber(warehouse_id, asyncio.Queue(maxsize=self.maxsize))
         self._subs.setdefault(warehouse_id, set()).add(sub)
         return sub
+
+    async def attach(self, warehouse_id: str, last_epoch: int | None) -> None:
+        """A subscriber of ``warehouse_id`` has subscribed and then read the warehouse at ``last_epoch``: from here on
+        its queue gets every epoch after that one (one process: every epoch is published here after its commit)."""
 
     def unsubscribe(self, sub: Subscriber) -> None:
         subs = self._subs.get(sub.warehouse_id)
@@ -42,8 +58,15 @@ class StreamHub:
     def subscribers(self, warehouse_id: str) -> int:
         return len(self._subs.get(warehouse_id, ()))
 
-    def publish(self, warehouse_id: str, message: dict[str, Any]) -> None:
-        """Queue ``message`` for every subscriber of the warehouse, dropping the oldest on overflow."""
+    def publish(self, warehouse_id: str, message: dict[str, Any], previous: int | None = None) -> None:
+        """Queue ``message`` for every subscriber of the warehouse, dropping the oldest on overflow.
+
+        ``previous``: for an epoch's message, the index of the epoch it follows (None: the first), which a
+        hub shared by replicas uses to keep the order; one process publishes in commit order anyway."""
+        self.deliver(warehouse_id, message)
+
+    def deliver(self, warehouse_id: str, message: dict[str, Any]) -> None:
+        """Queue ``message`` for every local subscriber of the warehouse."""
         for sub in list(self._subs.get(warehouse_id, ())):
             self._put(sub, message)
 

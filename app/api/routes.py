@@ -1,15 +1,13 @@
-"""The routers: warehouses, epochs, reads, health, the live stream."""
+"""The routers: warehouses, epochs, reads, health (the live stream: app.api.stream)."""
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query, Request, Response, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, Path, Query, Request, Response, status
 from sqlalchemy import text
 
-from app.api.deps import ApiKey, ServiceDep, SettingsDep, key_ok, websocket_key
+from app.api.deps import ApiKey, ServiceDep, SettingsDep
 from app.api.hub import StreamHub
 from app.api.schemas import (
     EpochPage,
@@ -33,7 +31,6 @@ from app.engine.errors import NotFound
 health = APIRouter(tags=["health"])
 api = APIRouter(prefix="/v1", dependencies=[ApiKey])
 default_epoch = APIRouter(dependencies=[ApiKey], tags=["epochs"])
-stream = APIRouter(tags=["stream"])
 
 Offset = Query(0, ge=0, le=L.MAX_OFFSET)
 Limit = Query(50, ge=1, le=L.MAX_PAGE)
@@ -202,60 +199,3 @@ async def get_metrics(warehouse_id: WarehouseId, service: ServiceDep) -> Metrics
         agvs_charging_now=sum(1 for w in agvs if w.charging),
         **figures,
     )
-
-
-# ---------------------------------------------------------------------- stream
-@stream.websocket("/v1/warehouses/{warehouse_id}/stream")
-async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
-    """Every epoch's decisions and a state summary, as JSON, to every subscriber.
-
-    Key: the ``X-API-Key`` / bearer header or the ``api_key`` query (browsers cannot set
-    headers on a WebSocket); a missing or wrong key refuses the handshake (403), an unknown
-    warehouse closes the socket with code 4404."""
-    app = websocket.app
-    supplied = websocket_key(websocket)
-    if not key_ok(app.state.settings, supplied):
-        await websocket.close(code=1008, reason="missing API key" if supplied is None else "invalid API key")
-        return
-    service = app.state.service
-    try:
-        await service.fresh(warehouse_id)  # it may have been created by another replica
-    except NotFound:
-        # a close code needs an open socket: accept, then close with 4404 (the WebSocket's 404)
-        await websocket.accept()
-        await websocket.close(code=4404, reason="unknown warehouse")
-        return
-    hub = app.state.hub
-    sub = hub.subscribe(warehouse_id)
-    await websocket.accept()
-
-    async def drain_client() -> None:
-        with contextlib.suppress(WebSocketDisconnect, RuntimeError):
-            while True:
-                await websocket.receive_text()
-
-    reader = asyncio.create_task(drain_client())
-    try:
-        eng = service.engines.get(warehouse_id)
-        if eng is not None:
-            snap = eng.snapshot()
-            await websocket.send_json({"type": "hello", "warehouse_id": warehouse_id, "last_epoch": snap["last_epoch"], "open_orders": len(snap["open_orders"])})
-        while True:
-            getter = asyncio.create_task(sub.queue.get())
-            done, _ = await asyncio.wait({getter, reader}, return_when=asyncio.FIRST_COMPLETED)
-            if getter not in done:
-                getter.cancel()
-                break
-            msg = getter.result()
-            if msg is None:
-                await websocket.close(code=1001, reason="warehouse deleted")
-                break
-            if sub.dropped:
-                msg = {**msg, "dropped": sub.dropped}
-            await websocket.send_json(msg)
-            sub.delivered += 1
-    except (WebSocketDisconnect, RuntimeError):
-        pass
-    finally:
-        hub.unsubscribe(sub)
-        reader.cancel()

@@ -198,14 +198,28 @@
     ui.pos = place(ui.layout);
     drawLayout();
     await refresh(gen);
+    listen(wid, gen, null);
+  }
+  // The stream of the selected warehouse. Behind a load balancer any replica serves it (each sends every
+  // epoch); a dropped connection (a replica restarting, an idle timeout) reconnects and resumes after the
+  // last epoch seen (?from_epoch=), so no epoch is missed or shown twice.
+  const FINAL = new Set([1000, 1001, 1008, 4404, 4422]);  // closed on purpose: deleted, refused, bad input
+  function listen(wid, gen, fromEpoch) {
     const proto = location.protocol === "https:" ? "wss" : "ws";
-    const ws = new WebSocket(`${proto}://${location.host}/v1/warehouses/${encodeURIComponent(wid)}/stream?api_key=${encodeURIComponent(ui.key)}`);
+    const resume = fromEpoch === null ? "" : `&from_epoch=${fromEpoch}`;
+    const ws = new WebSocket(`${proto}://${location.host}/v1/warehouses/${encodeURIComponent(wid)}/stream?api_key=${encodeURIComponent(ui.key)}${resume}`);
     ui.ws = ws;
+    let next = fromEpoch;
     ws.onmessage = (ev) => {
       const msg = JSON.parse(ev.data);
-      if (msg.type === "epoch") { ui.last = msg; refresh(gen).catch((e) => status(String(e))); }
+      if (msg.type === "hello" && next === null) next = msg.last_epoch === null ? 0 : msg.last_epoch + 1;
+      if (msg.type === "epoch") { ui.last = msg; next = msg.epoch + 1; refresh(gen).catch((e) => status(String(e))); }
     };
-    ws.onclose = (ev) => { if (gen === ui.gen) status(`stream closed (${ev.code}${ev.reason ? ": " + ev.reason : ""})`); };
+    ws.onclose = (ev) => {
+      if (gen !== ui.gen) return;
+      status(`stream closed (${ev.code}${ev.reason ? ": " + ev.reason : ""})${FINAL.has(ev.code) ? "" : ", reconnecting"}`);
+      if (!FINAL.has(ev.code)) setTimeout(() => { if (gen === ui.gen) listen(wid, gen, next); }, 1000);
+    };
   }
   async function connect(ev) {
     ev.preventDefault();

@@ -12,7 +12,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import JSON, BigInteger, Boolean, Float, ForeignKey, Integer, String, UniqueConstraint
+from sqlalchemy import JSON, BigInteger, Boolean, Float, ForeignKey, Index, Integer, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db.base import Base, UTCDateTime
@@ -62,12 +62,16 @@ class ServiceEpoch(Base):
     solve_ms: Mapped[float] = mapped_column(Float)
     fallback: Mapped[bool] = mapped_column(Boolean)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    #: the stream message's ``summary`` (the epoch's figures and the workers after it): the stream is
+    #: read back from these rows on every replica (resume, epochs answered elsewhere); None before it was stored
+    stream_summary: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
 
 
 class ServiceOrder(Base):
     """One order a warehouse received, with its life cycle (assigned, picked, delivered or rejected)."""
 
     __tablename__ = "service_orders"
+    __table_args__ = (Index("ix_service_orders_warehouse_updated", "warehouse_id", "updated_epoch"),)
 
     warehouse_id: Mapped[str] = mapped_column(
         String(64), ForeignKey("service_warehouses.id", ondelete="CASCADE"), primary_key=True
@@ -83,6 +87,9 @@ class ServiceOrder(Base):
     picked_at: Mapped[float | None] = mapped_column(Float, nullable=True)
     delivered_at: Mapped[float | None] = mapped_column(Float, nullable=True)
     at_risk: Mapped[bool] = mapped_column(Boolean, default=False)
+    #: the epoch whose transaction last wrote this row (a replica whose copy is at epoch k reads the rows
+    #: with ``updated_epoch > k``); every writer of the row sets it
+    updated_epoch: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
 
 
 class ServiceWorker(Base):

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import statistics
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, NamedTuple, cast
 
-from sqlalchemy import Connection, Table, bindparam, func, insert, select, update
+from sqlalchemy import Connection, Table, bindparam, func, insert, or_, select, text, update
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
@@ -117,8 +118,13 @@ def load_workers(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]
     ]
 
 
-def load_orders(session: Session, *, warehouse_id: str) -> list[ServiceOrder]:
-    return list(session.scalars(select(ServiceOrder).where(ServiceOrder.warehouse_id == warehouse_id)))
+def load_orders(session: Session, *, warehouse_id: str, since_epoch: int | None = None) -> list[ServiceOrder]:
+    """The warehouse's order rows; with ``since_epoch`` only those written by later epochs (and any row
+    whose writer did not say when)."""
+    q = select(ServiceOrder).where(ServiceOrder.warehouse_id == warehouse_id)
+    if since_epoch is not None:
+        q = q.where(or_(ServiceOrder.updated_epoch > since_epoch, ServiceOrder.updated_epoch.is_(None)))
+    return list(session.scalars(q))
 
 
 # ---------------------------------------------------------------------- epochs
@@ -219,12 +225,16 @@ def record_epoch(
     new_orders: Sequence[Mapping[str, Any]],
     changed_orders: Sequence[Mapping[str, Any]],
     workers: Sequence[Mapping[str, Any]],
+    stream_summary: Mapping[str, Any] | None = None,
 ) -> None:
     """Write one answered epoch: the request and answer, the orders and worker states, the warehouse's progress.
 
     Plain Core statements built once (one executemany per table), on the session's connection
     (no ORM layer): this runs on every epoch. ``workers`` may hold only the workers whose stored
-    state changed.
+    state changed. Every order row written carries ``updated_epoch = epoch``; ``stream_summary`` is
+    the stream message's summary, stored with the epoch (the stream's log). On PostgreSQL the
+    transaction also notifies ``STREAM_CHANNEL`` (delivered to every replica's listener when, and
+    only if, it commits; in commit order).
     """
     now = utcnow()
     conn = session.connection()
@@ -247,19 +257,62 @@ def record_epoch(
             "solve_ms": float(summary["solve_ms"]),
             "fallback": bool(summary["fallback"]),
             "created_at": now,
+            "stream_summary": None if stream_summary is None else dict(stream_summary),
         }],
     )
     orders = cast(Table, ServiceOrder.__table__)
     if new_orders:
-        _execute(conn, ("insert", orders.name), _insert(orders), [{"warehouse_id": warehouse_id, **o} for o in new_orders])
+        rows = [{"warehouse_id": warehouse_id, **o, "updated_epoch": epoch} for o in new_orders]
+        _execute(conn, ("insert", orders.name), _insert(orders), rows)
     if changed_orders:
-        stmt, params = _update_by_key(orders, ("warehouse_id", "order_id"), [{"warehouse_id": warehouse_id, **o} for o in changed_orders])
+        rows = [{"warehouse_id": warehouse_id, **o, "updated_epoch": epoch} for o in changed_orders]
+        stmt, params = _update_by_key(orders, ("warehouse_id", "order_id"), rows)
         _execute(conn, ("update", orders.name), stmt, params)
     if workers:
         wt = cast(Table, ServiceWorker.__table__)
         stmt, params = _update_by_key(wt, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers])
         _execute(conn, ("update", wt.name), stmt, params)
     _execute(conn, ("advance",), _advance_warehouse(), [{"k_id": warehouse_id, "v_epoch": epoch, "v_time": time, "v_now": now}])
+    if conn.dialect.name == "postgresql":
+        notify(session, {"w": warehouse_id, "e": epoch})
+
+
+# ---------------------------------------------------------------------- the stream's log
+#: the PostgreSQL channel every replica listens on (app.api.pg_stream): ``{"w": warehouse, "e": epoch}`` when an
+#: epoch commits; other stream events carry their message
+STREAM_CHANNEL = "dispatch_stream"
+_NOTIFY = text("SELECT pg_notify(:channel, :payload)")
+
+
+def notify(session: Session, payload: Mapping[str, Any]) -> None:
+    """Notify ``STREAM_CHANNEL`` with ``payload`` (JSON, at most ~8,000 bytes) when the session's transaction
+    commits (PostgreSQL only)."""
+    session.connection().execute(_NOTIFY, {"channel": STREAM_CHANNEL, "payload": json.dumps(payload, separators=(",", ":"))})
+
+
+class StoredEpoch(NamedTuple):
+    """One answered epoch as the stream sends it: its index, the stored answer and the stream summary."""
+
+    epoch: int
+    response: dict[str, Any]
+    summary: dict[str, Any]
+
+
+_E = cast(Table, ServiceEpoch.__table__)
+_LEGACY_SUMMARY = ("new_orders", "assigned_orders", "agvs_charging", "agv_battery_mean", "solve_ms", "fallback")
+
+
+def stream_epochs(session: Session, *, warehouse_id: str, after: int | None, limit: int) -> list[StoredEpoch]:
+    """The warehouse's answered epochs with an index above ``after`` (None: from the first), oldest first, at
+    most ``limit``. An epoch stored before the stream summary was kept gets the figures of its row."""
+    q = select(_E.c.epoch, _E.c.response, _E.c.stream_summary, *(_E.c[c] for c in _LEGACY_SUMMARY)).where(_E.c.warehouse_id == warehouse_id)
+    if after is not None:
+        q = q.where(_E.c.epoch > after)
+    out = []
+    for row in session.execute(q.order_by(_E.c.epoch).limit(limit)):
+        summary = row.stream_summary if row.stream_summary is not None else {c: getattr(row, c) for c in _LEGACY_SUMMARY}
+        out.append(StoredEpoch(int(row.epoch), row.response, summary))
+    return out
 
 
 def get_epoch(session: Session, *, warehouse_id: str, epoch: int) -> ServiceEpoch | None:

@@ -56,7 +56,7 @@ from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
-from app.engine.sync import ReloadStats
+from app.engine.sync import Delta, ReloadStats, delta_applies, delta_state
 from app.engine.workers import DecisionWorkers
 from app.policies.base import Decision, EpochState, Policy
 from app.policies.registry import make_policy
@@ -66,7 +66,7 @@ T = TypeVar("T")
 
 log = logging.getLogger("dispatch.service")
 
-Publish = Callable[[str, dict[str, Any]], None]
+Publish = Callable[[str, dict[str, Any], "int | None"], None]  # (warehouse, message, the epoch it follows)
 EpochHook = Callable[["WarehouseEngine", StepResult, float], None]  # (engine, result, seconds) after the commit
 
 
@@ -280,6 +280,8 @@ class DispatchService:
         self.epoch_hooks: list[EpochHook] = []  # metrics and the epoch log (app.observability)
         #: catch-ups with what other replicas committed (app.engine.sync), exposed on /metrics
         self.reloads = ReloadStats()
+        #: the last catch-up by delta of each warehouse, for its decision worker (process mode)
+        self._deltas: dict[str, Delta] = {}
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
         self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
@@ -317,13 +319,22 @@ class DispatchService:
 
     def _sync(self, s: Session, row: ServiceWarehouse | repo.WarehouseHead) -> WarehouseEngine:
         """The engine of ``row``, reloaded from the database when its in-memory copy is missing or stale
-        (another replica created it anew or answered an epoch since)."""
+        (another replica created it anew or answered an epoch since: then only the rows changed since the
+        copy's epoch are read, app.engine.sync)."""
         version = (row.created_at, row.last_epoch)
         eng = self.engines.get(row.id)
         if eng is not None and self._versions.get(row.id) == version:
             return eng
         t0 = time.perf_counter()
         kind = "full"
+        known = self._versions.get(row.id)
+        if eng is not None and delta_applies(known, version, eng):  # only what changed since the copy's epoch
+            eng.state, delta = delta_state(s, eng, row, _record)
+            if self.workers is not None:
+                self._deltas[row.id] = delta
+            self._versions[row.id] = version
+            self.reloads.add(row.id, "delta", time.perf_counter() - t0)
+            return eng
         if eng is None or self._versions.get(row.id, (None,))[0] != row.created_at:
             kind = "load"
             definition = row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
@@ -350,6 +361,7 @@ class DispatchService:
     def _forget(self, warehouse_id: str) -> None:
         self.engines.pop(warehouse_id, None)
         self._versions.pop(warehouse_id, None)
+        self._deltas.pop(warehouse_id, None)
         self.reloads.forget(warehouse_id)
 
     def _version_sync(self, warehouse_id: str) -> tuple[Any, int | None] | None:
@@ -490,6 +502,7 @@ class DispatchService:
             elapsed = time.perf_counter() - t0
             if result is None:
                 return answer, encoded, True
+            previous = eng.state.last_epoch  # the epoch this one follows (the stream keeps their order)
             eng.state = result.state
             self._versions[warehouse_id] = (self._versions.get(warehouse_id, (None,))[0], inp.epoch)
         for hook in self.epoch_hooks:
@@ -498,7 +511,7 @@ class DispatchService:
             except Exception:  # an observer must never fail an answered epoch
                 log.exception("epoch hook failed")
         if self.publish is not None and message is not None:
-            self.publish(warehouse_id, message)
+            self.publish(warehouse_id, message, previous)
         return answer, encoded, False
 
     def _epoch_transaction(
@@ -526,11 +539,13 @@ class DispatchService:
             if lt is not None and inp.time <= lt:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
             if self.workers is not None:  # decided in the warehouse's worker process, committed here
-                result, encoded = self.workers.step(eng, (row.created_at, last), inp, explain)
+                delta = self._deltas.pop(warehouse_id, None)
+                result, encoded = self.workers.step(eng, (row.created_at, last), inp, explain, delta if delta is not None and delta.epoch == last else None)
             else:
                 result = eng.step(inp, explain=explain)
                 encoded = encode(result.response)
             before = {w.id: w for w in eng.state.workers}  # as stored (the committed state)
+            stream = self.stream_summary(result)  # stored with the epoch: the stream's log on every replica
             repo.record_epoch(
                 s,
                 warehouse_id=warehouse_id,
@@ -543,33 +558,22 @@ class DispatchService:
                 new_orders=[order_row(r) for r in result.new_orders],
                 changed_orders=[order_row(r) for r in result.changed_orders],
                 workers=[worker_row(w) for w in result.state.workers if before.get(w.id) != w],
+                stream_summary=stream,
             )
         wanted = self.publish is not None and (self.listeners is None or self.listeners(warehouse_id) > 0)
-        message = self.stream_message(eng, result) if wanted else None
+        message = {"type": "epoch", **result.response, "summary": stream} if wanted else None
         return eng, result, result.response, encoded, message
 
     @staticmethod
-    def stream_message(eng: WarehouseEngine, result: StepResult) -> dict[str, Any]:
-        st = result.state
-        live = [r for r in st.orders.values() if r.live]
+    def stream_summary(result: StepResult) -> dict[str, Any]:
+        """The ``summary`` of an epoch's stream message: the epoch's figures, the open orders, every worker after it."""
         return {
-            "type": "epoch",
-            **result.response,
-            "summary": {
-                **result.summary,
-                "open_orders": len(live),
-                "workers": [
-                    {
-                        "id": w.id,
-                        "kind": w.kind.value,
-                        "node": w.node,
-                        "battery": w.battery,
-                        "load": w.load,
-                        "charging": w.charging,
-                    }
-                    for w in st.workers
-                ],
-            },
+            **result.summary,
+            "open_orders": result.open_orders,
+            "workers": [
+                {"id": w.id, "kind": w.kind.value, "node": w.node, "battery": w.battery, "load": w.load, "charging": w.charging}
+                for w in result.state.workers
+            ],
         }
 
     # ------------------------------------------------------------------ reads

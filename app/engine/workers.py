@@ -14,7 +14,9 @@ transaction (row lock, idempotency, writes, commit) and the order of epochs.
   holds, and the worker answers the step's *delta* (new and changed orders, the planned
   workers, the answer already JSON-encoded). A worker that lacks the configuration or that
   version's state says so, is sent it (``_install``) and steps (a new or restarted worker, a
-  state another replica committed, a step whose commit failed).
+  state another replica committed, a step whose commit failed). When the parent caught up with
+  another replica's epochs by a delta (app.engine.sync), the delta goes with the step and a
+  worker holding the epoch it starts from applies it instead.
 * **Nothing lost on a crash**: the worker computes, the parent commits. A worker that dies
   mid-step (killed, out of memory) loses only a computation: the step is redone in a fresh
   worker from the parent's state; should that one die too, the epoch is answered by the
@@ -43,6 +45,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine
+from app.engine.sync import Delta
 from app.policies.base import Decision, EpochState
 
 log = logging.getLogger("dispatch.workers")
@@ -72,6 +75,8 @@ class StepDelta:
     new_orders: list[OrderRecord]
     changed_orders: list[OrderRecord]
     summary: dict[str, Any]
+    #: seconds the worker spent applying a :class:`~app.engine.sync.Delta` before the step (None: none was applied)
+    caught_up_s: float | None = None
 
     def result(self, before: EngineState, inp: EpochInput) -> StepResult:
         """The full :class:`StepResult`: ``before``'s orders updated with the new and changed ones."""
@@ -151,8 +156,9 @@ def _install(warehouse_id: str, version: Version, definition: Mapping[str, Any] 
     held.states = {last_epoch: state}
 
 
-def _step(warehouse_id: str, version: Version, inp: EpochInput, explain: bool) -> Need | StepDelta:
-    """In the worker: step the warehouse from the state of ``version`` (the parent's committed state)."""
+def _step(warehouse_id: str, version: Version, inp: EpochInput, explain: bool, delta: Delta | None = None) -> Need | StepDelta:
+    """In the worker: step the warehouse from the state of ``version`` (the parent's committed state); ``delta``
+    brings the state the worker holds from its last step to that version (another replica answered since)."""
     from app.engine.service import encode
 
     created_at, last_epoch = version
@@ -160,6 +166,11 @@ def _step(warehouse_id: str, version: Version, inp: EpochInput, explain: bool) -
     if held is None or held.created_at != created_at:
         return Need(config=True, state=True)
     base = held.states.get(last_epoch)
+    caught_up_s = None
+    if base is None and delta is not None and delta.epoch == last_epoch and delta.since in held.states:
+        t0 = time.perf_counter()
+        base = delta.apply(held.states[delta.since])
+        caught_up_s = time.perf_counter() - t0
     if base is None:
         return Need(config=False, state=True)
     eng = held.engine
@@ -174,6 +185,7 @@ def _step(warehouse_id: str, version: Version, inp: EpochInput, explain: bool) -
         result.new_orders,
         result.changed_orders,
         result.summary,
+        caught_up_s,
     )
 
 
@@ -278,18 +290,22 @@ class DecisionWorkers:
             self._replace(i, pool)
             raise
 
-    def step(self, eng: WarehouseEngine, version: Version, inp: EpochInput, explain: bool) -> tuple[StepResult, bytes]:
+    def step(self, eng: WarehouseEngine, version: Version, inp: EpochInput, explain: bool, delta: Delta | None = None) -> tuple[StepResult, bytes]:
         """``eng.step(inp)`` decided in the warehouse's worker; returns the result and the encoded answer.
 
-        Blocks the calling thread (a thread of the service's pool), not the event loop. A bad input
-        raises the engine's ``InputError`` as a threaded step would."""
+        ``delta``: how the parent's copy caught up to ``version`` since its last epoch (sent along, so a
+        worker holding that epoch catches up without the whole state). Blocks the calling thread (a
+        thread of the service's pool), not the event loop. A bad input raises the engine's
+        ``InputError`` as a threaded step would."""
         wid = eng.config.id
         i = self.home(wid)
         definition = eng.config.definition
         crashes: list[str] = []
         for _attempt in range(2):
             try:
-                out = self._call(i, _step, wid, version, inp, explain)
+                out = self._call(i, _step, wid, version, inp, explain, delta)
+                if isinstance(out, StepDelta) and out.caught_up_s is not None and self.reloads is not None:
+                    self.reloads.add(wid, "worker-delta", out.caught_up_s)
                 if isinstance(out, Need):  # a new or restarted worker, or a state another replica committed
                     t0 = time.perf_counter()
                     self._call(i, _install, wid, version, definition if out.config else None, eng.state)

@@ -12,6 +12,7 @@ import psycopg
 import pytest
 from ops_helpers import Replica, warehouse_body
 from pg_helpers import PgServer
+from prometheus_client.parser import text_string_to_metric_families
 from sqlalchemy.engine import make_url
 
 from app.domain.params import BASELINE
@@ -36,6 +37,15 @@ def _bodies(n: int = EPOCHS, seed: int = 5) -> list[dict[str, Any]]:
 def _same(answer: dict[str, Any]) -> dict[str, Any]:
     """An answer without its timing (the only part that may differ between processes)."""
     return {**answer, "solve": {k: v for k, v in answer["solve"].items() if k != "solve_ms"}}
+
+
+def _reloads(client: httpx.Client, warehouse_id: str) -> dict[str, float]:
+    """A replica's catch-ups with the other's commits for one warehouse, by kind (its /metrics)."""
+    out = {}
+    for fam in text_string_to_metric_families(client.get("/metrics").text):
+        if fam.name == "dispatch_state_reloads":
+            out.update({s.labels["kind"]: s.value for s in fam.samples if s.labels.get("warehouse") == warehouse_id and s.name.endswith("_total")})
+    return out
 
 
 def _conninfo(url: str) -> str:
@@ -80,6 +90,11 @@ def test_two_replicas_alternately_answer_as_one_process(replicas: tuple[Replica,
             assert got.status_code == want.status_code == 200, got.text
             assert got.headers["Idempotent-Replayed"] == "false"
             assert _same(got.json()) == _same(want.json()), f"epoch {e} differs from the single process"
+        # each replica caught up with the other's epochs by reading only what changed (its decision worker too)
+        for c in (ca, cb):
+            reloads = _reloads(c, "dc")
+            assert reloads.get("delta", 0) >= (EPOCHS - 1) // 2 - 1 and reloads.get("worker-delta", 0) >= (EPOCHS - 1) // 2 - 1, reloads
+            assert reloads.get("full", 0) <= 1 and reloads.get("worker", 0) <= 1, reloads  # B's copy of epoch None: whole
         last = bodies[-2]
         for c in (ca, cb):  # a retry of the last epoch on either replica gets the stored answer
             again = c.post("/v1/warehouses/dc/epoch", json=last)

@@ -8,10 +8,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from app.api.stream import stored_message
+from app.db import service_repo as repo
 from app.db.results import ResultsStore
 from app.domain.params import BASELINE
 from app.domain.warehouse import Warehouse
-from app.engine.service import DispatchService
 from app.policies.base import EpochState
 from sim_client.arrivals import OrderGenerator
 from sim_client.cli import app
@@ -107,16 +108,8 @@ def test_bad_ray_options_are_one_line_errors_and_record_nothing(tmp_path: Path, 
     assert not (tmp_path / "results.db").exists() or ResultsStore(url).list_runs() == []
 
 
-def test_stream_message_is_built_only_for_a_warehouse_with_subscribers(monkeypatch: pytest.MonkeyPatch) -> None:
-    """An epoch of a warehouse nobody streams builds no stream message; once a subscriber listens, it gets each epoch's."""
-    built: list[int] = []
-    original = DispatchService.stream_message
-
-    def counting(eng, result):  # type: ignore[no-untyped-def]
-        built.append(result.response["epoch"])
-        return original(eng, result)
-
-    monkeypatch.setattr(DispatchService, "stream_message", staticmethod(counting))
+def test_every_epoch_stores_its_stream_message_and_only_a_subscriber_gets_it_queued() -> None:
+    """Each epoch stores its stream summary whether anyone listens or not; a subscriber's queue gets the epoch's message, equal to the stored one."""
     with EmbeddedService() as svc:
         disp = svc.dispatcher("greedy")
         state = svc.client.app.state
@@ -126,12 +119,15 @@ def test_stream_message_is_built_only_for_a_warehouse_with_subscribers(monkeypat
         fleet = generate_fleet(wh, 1, 0)
         disp.decide(EpochState(wh, 0, 0.0, tuple(fleet), tuple(epochs[0])))
         disp.decide(EpochState(wh, 1, 5.0, tuple(fleet), ()))
-        assert built == []
         sub = hub.subscribe(disp.warehouse_id)
         disp.decide(EpochState(wh, 2, 10.0, tuple(fleet), ()))
-        assert built == [2]
         msg = sub.queue.get_nowait()
-        assert msg["type"] == "epoch" and msg["epoch"] == 2
+        assert sub.queue.empty() and msg["type"] == "epoch" and msg["epoch"] == 2
+        with state.service.sessions() as s:
+            rows = repo.stream_epochs(s, warehouse_id=disp.warehouse_id, after=None, limit=10)
+        assert [r.epoch for r in rows] == [0, 1, 2]
+        assert all(len(r.summary["workers"]) == len(fleet) and "open_orders" in r.summary for r in rows)
+        assert json.loads(json.dumps(msg)) == stored_message(rows[2])
 
 
 def test_replay_command_collects_garbage_less_often_with_the_same_figures(monkeypatch: pytest.MonkeyPatch) -> None:

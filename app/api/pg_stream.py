@@ -1,0 +1,223 @@
+"""One stream across replicas: PostgreSQL LISTEN/NOTIFY, with the stored epochs as the log.
+
+Every epoch's transaction notifies the channel ``service_repo.STREAM_CHANNEL`` with
+``{"w": warehouse, "e": epoch}`` (:func:`app.db.service_repo.record_epoch`); PostgreSQL delivers a
+notification when, and only if, its transaction commits, in commit order, to every listening
+session. Each replica keeps one listening connection (:class:`PgStreamHub`) and, per warehouse
+that has subscribers here, a *cursor*: the last epoch it queued for them. On a notification past
+the cursor it reads the stored epochs after the cursor (``repo.stream_epochs``: every replica's
+commits, in index order) and queues each message, moving the cursor. An epoch this replica
+answered itself is queued at once, from memory, when it directly follows the cursor (the common
+case with sticky routing); otherwise it is read back like the others. So the messages queued for a
+warehouse's subscribers are every committed epoch after the cursor's start, in order, once: the
+cursor only moves by queueing the next stored epoch.
+
+A subscriber registers before it reads the warehouse, then calls :meth:`PgStreamHub.attach`: a
+warehouse without a cursor gets one at the epoch that subscriber read, and a read of the store
+right after catches whatever was notified meanwhile. A lost listening connection is opened again
+(with a growing pause); once it listens again, every cursor catches up from the store, so what was
+committed while nobody listened is queued then. Other messages (the stream's non-epoch events)
+are sent to the other replicas in the notification itself (live only), and a warehouse deleted on
+one replica closes its streams on all of them.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import uuid
+from collections.abc import Callable
+from typing import Any
+
+from sqlalchemy.engine import make_url
+from sqlalchemy.orm import Session
+
+from app.api.hub import StreamHub
+from app.api.stream import PAGE, stored_message
+from app.db import service_repo as repo
+
+log = logging.getLogger("dispatch.stream")
+
+#: pauses between attempts to open the listening connection again (seconds; the last one repeats)
+RECONNECT_S = (0.2, 0.5, 1.0, 2.0, 5.0)
+#: the largest notification payload PostgreSQL takes (bytes, less a margin)
+MAX_PAYLOAD = 7900
+
+
+def conninfo(url: str) -> str:
+    """A libpq connection string (URI) for a SQLAlchemy ``postgresql[+driver]://`` URL."""
+    return make_url(url).set(drivername="postgresql").render_as_string(hide_password=False)
+
+
+def _after(epoch: int, cursor: int | None) -> bool:
+    return cursor is None or epoch > cursor
+
+
+class PgStreamHub(StreamHub):
+    """The stream hub of one replica among several on one PostgreSQL database."""
+
+    def __init__(self, url: str, sessions: Callable[[], Session], maxsize: int = 64) -> None:
+        super().__init__(maxsize)
+        self._conninfo = conninfo(url)
+        self._sessions = sessions
+        self._origin = uuid.uuid4().hex  # this replica, in the notifications it sends
+        self._cursor: dict[str, int | None] = {}  # per warehouse with subscribers: the last epoch queued (None: none yet)
+        self._reading: dict[str, asyncio.Task[None]] = {}
+        self._again: set[str] = set()
+        self._listener: asyncio.Task[None] | None = None
+        self._tasks: set[asyncio.Task[Any]] = set()
+        #: set while the listening connection is open (tests and /readyz-style checks wait on it)
+        self.listening = asyncio.Event()
+        self._closing = False
+
+    # ------------------------------------------------------------------ life cycle
+    async def start(self) -> None:
+        """Open the listening connection (in the background; the first attempt is waited for, a few seconds at most)."""
+        self._listener = asyncio.create_task(self._listen(), name="dispatch-stream-listener")
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self.listening.wait(), 10.0)
+
+    async def stop(self) -> None:
+        self._closing = True
+        tasks = [t for t in (self._listener, *self._reading.values(), *self._tasks) if t is not None]
+        for t in tasks:
+            t.cancel()
+        for t in tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+
+    async def _listen(self) -> None:
+        import psycopg
+
+        attempt = 0
+        while not self._closing:
+            try:
+                conn = await psycopg.AsyncConnection.connect(self._conninfo, autocommit=True)
+                async with conn:
+                    await conn.execute(f"LISTEN {repo.STREAM_CHANNEL}")
+                    self.listening.set()
+                    if attempt:
+                        log.info("stream listener connected again")
+                    attempt = 0
+                    for wid in list(self._cursor):  # whatever was committed while nobody listened
+                        self._read_soon(wid)
+                    async for note in conn.notifies():
+                        self._on_notify(note.payload)
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:
+                if self._closing:
+                    return
+                log.warning("stream listener lost its connection (%s: %s); connecting again", type(exc).__name__, exc)
+            self.listening.clear()
+            await asyncio.sleep(RECONNECT_S[min(attempt, len(RECONNECT_S) - 1)])
+            attempt += 1
+
+    # ------------------------------------------------------------------ subscribers
+    async def attach(self, warehouse_id: str, last_epoch: int | None) -> None:
+        if warehouse_id not in self._cursor:
+            self._cursor[warehouse_id] = last_epoch
+            self._read_soon(warehouse_id)  # what was notified while the subscriber read the warehouse
+
+    def unsubscribe(self, sub: Any) -> None:
+        super().unsubscribe(sub)
+        if not self.subscribers(sub.warehouse_id):
+            self._cursor.pop(sub.warehouse_id, None)
+
+    # ------------------------------------------------------------------ publishing
+    def publish(self, warehouse_id: str, message: dict[str, Any], previous: int | None = None) -> None:
+        """An epoch this replica committed: queued now when it follows the cursor, else read back in order.
+        Any other message: queued here and sent to the other replicas."""
+        if message.get("type") != "epoch":
+            self.deliver(warehouse_id, message)
+            self._notify({"w": warehouse_id, "m": message, "o": self._origin})
+            return
+        if warehouse_id not in self._cursor:
+            return  # nobody here listens (or a subscriber is still attaching: it reads the store)
+        cursor = self._cursor[warehouse_id]
+        epoch = int(message["epoch"])
+        if not _after(epoch, cursor):
+            return
+        if previous == cursor and warehouse_id not in self._reading:
+            self.deliver(warehouse_id, message)
+            self._cursor[warehouse_id] = epoch
+        else:
+            self._read_soon(warehouse_id)
+
+    def close(self, warehouse_id: str) -> None:
+        super().close(warehouse_id)
+        self._notify({"w": warehouse_id, "x": "deleted", "o": self._origin})
+
+    def _on_notify(self, payload: str) -> None:
+        try:
+            note = json.loads(payload)
+            wid = str(note["w"])
+        except (ValueError, KeyError, TypeError):
+            log.warning("stream listener: unreadable notification %r", payload[:200])
+            return
+        if note.get("o") == self._origin:
+            return  # sent by this replica, already queued here
+        if "e" in note:
+            if wid in self._cursor and _after(int(note["e"]), self._cursor[wid]):
+                self._read_soon(wid)
+        elif note.get("x") == "deleted":
+            super().close(wid)
+        elif isinstance(note.get("m"), dict):
+            self.deliver(wid, note["m"])
+
+    def _notify(self, payload: dict[str, Any]) -> None:
+        text = json.dumps(payload, separators=(",", ":"))
+        if len(text.encode()) > MAX_PAYLOAD:
+            log.warning("stream event for %s too large to send to the other replicas (%d bytes)", payload.get("w"), len(text))
+            return
+
+        def send() -> None:
+            with self._sessions() as s, s.begin():
+                repo.notify(s, payload)
+
+        task = asyncio.get_running_loop().create_task(asyncio.to_thread(send))
+        self._tasks.add(task)
+        task.add_done_callback(self._sent)
+
+    def _sent(self, task: asyncio.Task[Any]) -> None:
+        self._tasks.discard(task)
+        if not task.cancelled() and task.exception() is not None:
+            log.warning("stream event not sent to the other replicas: %s", task.exception())
+
+    # ------------------------------------------------------------------ reading the log
+    def _read_soon(self, warehouse_id: str) -> None:
+        """Queue the stored epochs after the warehouse's cursor (one reader per warehouse; asked again while
+        it reads, it reads once more)."""
+        if self._closing:
+            return
+        if warehouse_id in self._reading:
+            self._again.add(warehouse_id)
+            return
+        self._reading[warehouse_id] = asyncio.get_running_loop().create_task(self._read(warehouse_id))
+
+    async def _read(self, warehouse_id: str) -> None:
+        try:
+            while warehouse_id in self._cursor:
+                self._again.discard(warehouse_id)
+                after = self._cursor[warehouse_id]
+                rows = await asyncio.to_thread(self._stored, warehouse_id, after)
+                for row in rows:
+                    if warehouse_id not in self._cursor:
+                        return
+                    if _after(row.epoch, self._cursor[warehouse_id]):
+                        self.deliver(warehouse_id, stored_message(row))
+                        self._cursor[warehouse_id] = row.epoch
+                if len(rows) < PAGE and warehouse_id not in self._again:
+                    return
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # the next notification (or reconnect) reads again from the same cursor
+            log.warning("stream: reading the stored epochs of %s failed (%s: %s)", warehouse_id, type(exc).__name__, exc)
+        finally:
+            self._reading.pop(warehouse_id, None)
+
+    def _stored(self, warehouse_id: str, after: int | None) -> list[repo.StoredEpoch]:
+        with self._sessions() as s:
+            return repo.stream_epochs(s, warehouse_id=warehouse_id, after=after, limit=PAGE)

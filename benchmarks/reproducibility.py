@@ -1,0 +1,124 @@
+"""Benchmark: the same requests, the same answers? One NeurADP day posted twice to fresh warehouses, per setting.
+
+For each setting of ``DISPATCH_REPRODUCIBLE`` (``true``: the ILP's search bounded by CP-SAT's
+deterministic time, the default; ``false``: by the wall clock) the simulator plays the same seeded
+day twice, closed loop, through the service embedded in this process (a fresh warehouse each
+time, the real app: validation, engine, policy, database), and compares every answer of the
+second run with the first (decisions, unassigned and at-risk orders, objective; ``solve_ms``
+aside). Prints, per setting: orders accepted in each run, the first epoch whose answer differs,
+the searches the limit stopped before optimality, and the decision time (the answers'
+``solve_ms``: enumeration, scoring and search) median, p99 and mean: what reproducibility costs.
+
+    .venv/bin/python benchmarks/reproducibility.py                      # neuradp, 1 s limit, day 0
+    .venv/bin/python benchmarks/reproducibility.py --time-limit 0.05    # a limit the searches hit (a busy machine)
+
+The wall-clock setting's answers change only where the clock stops a search, so on an idle
+machine with the default limit both settings may agree; a short ``--time-limit`` stands for a
+machine busy enough that they do not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.domain.params import BASELINE  # noqa: E402
+from app.domain.warehouse import Warehouse  # noqa: E402
+from sim_client.arrivals import OrderGenerator  # noqa: E402
+from sim_client.fleet import generate_fleet  # noqa: E402
+from sim_client.simulator import simulate_day  # noqa: E402
+from sim_client.transports import ServiceDispatcher, make_dispatcher  # noqa: E402
+
+
+def pct(xs: list[float], q: float) -> float:
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))] if s else float("nan")
+
+
+class Recording:
+    """The dispatcher's client, keeping every epoch's answer."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.answers: list[dict[str, Any]] = []
+
+    def post(self, path: str, **kw: Any) -> Any:
+        r = self.inner.post(path, **kw)
+        if path.endswith("/epoch") and r.status_code == 200:
+            self.answers.append(r.json())
+        return r
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+
+def without_timing(answer: dict[str, Any]) -> dict[str, Any]:
+    return {**answer, "solve": {k: v for k, v in answer["solve"].items() if k != "solve_ms"}}
+
+
+def run(policy: str, reproducible: bool, time_limit: float, day: int, seed: int, epochs: int) -> tuple[int, list[dict[str, Any]], float]:
+    wh = Warehouse.from_scenario(BASELINE)
+    disp: ServiceDispatcher = make_dispatcher(policy, "embedded", policy_options={"time_limit_s": time_limit}, settings={"reproducible": reproducible})
+    rec = Recording(disp.client)
+    disp.client = rec  # type: ignore[assignment]
+    t0 = time.perf_counter()
+    try:
+        res = simulate_day(wh, disp, OrderGenerator(BASELINE, seed).day(day)[:epochs], generate_fleet(wh, seed, day), day=day)
+    finally:
+        disp.client = rec.inner
+        disp.close()
+    return res.accepted, rec.answers, time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--policy", default="neuradp")
+    ap.add_argument("--time-limit", type=float, default=1.0, help="the warehouse's time_limit_s (default 1.0, the service's default)")
+    ap.add_argument("--day", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--epochs", type=int, default=288)
+    ap.add_argument("--runs", type=int, default=2, help="runs per setting (each compared with the first)")
+    args = ap.parse_args()
+    rows = []
+    for reproducible in (True, False):
+        results = [run(args.policy, reproducible, args.time_limit, args.day, args.seed, args.epochs) for _ in range(args.runs)]
+        first = [without_timing(a) for a in results[0][1]]
+        diffs = []
+        for _, answers, _ in results[1:]:
+            other = [without_timing(a) for a in answers]
+            at = next((i for i, (x, y) in enumerate(zip(first, other, strict=False)) if x != y), None)
+            if at is None and len(first) != len(other):
+                at = min(len(first), len(other))
+            diffs.append("identical" if at is None else f"differs from epoch {at}")
+        ms = [float(a["solve"]["solve_ms"]) for _, answers, _ in results for a in answers]
+        cut = sum(1 for _, answers, _ in results for a in answers if not a["solve"]["optimal"])
+        rows.append((
+            "true (default)" if reproducible else "false",
+            " / ".join(str(r[0]) for r in results),
+            "; ".join(diffs),
+            f"{cut} of {sum(len(r[1]) for r in results)}",
+            f"{statistics.median(ms):.1f}",
+            f"{pct(ms, 0.99):.1f}",
+            f"{statistics.fmean(ms):.1f}",
+            f"{sum(r[2] for r in results):.1f}",
+        ))
+        print(rows[-1], flush=True)
+    print()
+    print(f"{args.policy}, day {args.day} seed {args.seed}, {args.epochs} epochs, time limit {args.time_limit} s, "
+          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
+    print("| DISPATCH_REPRODUCIBLE | accepted (each run) | answers vs the first run | searches stopped early | decision p50 ms | p99 ms | mean ms | wall s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+
+
+if __name__ == "__main__":
+    main()
