@@ -1,7 +1,7 @@
 """Decisions at 10x the paper's warehouse: the scale presets, Myopic-ILP and NeurADP, epoch by epoch.
 
 Run: .venv/bin/python benchmarks/scale.py [--scenario scale-50x100,scale-100x200] [--first-epoch 150]
-     [--epochs 30] [--warmup 4] [--limit 1.0] [--reference 2] [--model PATH] [--json]
+     [--epochs 30] [--warmup 4] [--limit 1.0] [--clock] [--reference 2] [--model PATH] [--json]
 
 For each preset, one generated day (``--seed``, ``--day``) is played from an empty morning:
 the epochs before ``--first-epoch - --warmup`` offer no orders (the fleet idles and charges),
@@ -50,20 +50,20 @@ from sim_client.fleet import generate_fleet  # noqa: E402
 from sim_client.simulator import simulate_day  # noqa: E402
 
 
-def neuradp_for(wh: Warehouse, model: str | None, limit: float) -> Policy:
+def neuradp_for(wh: Warehouse, model: str | None, limit: float, reproducible: bool = True) -> Policy:
     import torch
 
     from app.policies.neuradp.model import ModelConfig, ValueNet
     from app.policies.neuradp.policy import NeurADPPolicy
 
     if model:
-        return NeurADPPolicy.from_model(model, warehouse=wh, time_limit_s=limit)
+        return NeurADPPolicy.from_model(model, warehouse=wh, time_limit_s=limit, reproducible=reproducible)
     torch.manual_seed(0)
     net = ValueNet(ModelConfig.for_warehouse(wh))
     head = net.mlp[-1]
     assert isinstance(head, torch.nn.Linear)
     torch.nn.init.normal_(head.weight, std=0.05)
-    return NeurADPPolicy(net, time_limit_s=limit)
+    return NeurADPPolicy(net, time_limit_s=limit, reproducible=reproducible)
 
 
 def gap(d: Decision) -> float:
@@ -149,6 +149,7 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=30, help="measured epochs")
     ap.add_argument("--warmup", type=int, default=4, help="epochs decided (Myopic-ILP) before the window, not measured")
     ap.add_argument("--limit", type=float, default=1.0, help="decision time limit, seconds")
+    ap.add_argument("--clock", action="store_true", help="bound each decision by the wall clock (DISPATCH_REPRODUCIBLE=false), not by the search's work")
     ap.add_argument("--policies", default="myopic-ilp,neuradp", help="the floor follows the first")
     ap.add_argument("--model", default=None, help="a NeurADP model trained for the preset (default: untrained, see above)")
     ap.add_argument("--reference", type=int, default=2, help="busiest epochs solved without pruning for a reference bound")
@@ -163,7 +164,9 @@ def main() -> None:
         layout_s = time.perf_counter() - t
         pols: dict[str, Policy] = {}
         for p in [x.strip() for x in a.policies.split(",") if x.strip()]:
-            pols[p] = MyopicILP(time_limit_s=a.limit) if p == "myopic-ilp" else neuradp_for(wh, a.model, a.limit)
+            pols[p] = (
+                MyopicILP(time_limit_s=a.limit, reproducible=not a.clock) if p == "myopic-ilp" else neuradp_for(wh, a.model, a.limit, not a.clock)
+            )
         timed = Timed(pols, a.first_epoch)
         day = OrderGenerator(sc, a.seed).day(a.day)
         start = max(0, a.first_epoch - a.warmup)
@@ -196,7 +199,7 @@ def main() -> None:
                 fresh = EpochState(st.warehouse, st.epoch, st.now, st.workers, st.orders)
                 choices = exact.choices(fresh)
                 cols = sum(len(c.batch_scores) for c in choices)
-                ref = solve_assignment(choices, time_limit_s=20.0)
+                ref = solve_assignment(choices, time_limit_s=20.0, reproducible=False)  # 20 s of search on the clock
                 bound = ref.bound if ref.bound is not None else float("nan")
                 refs.append(
                     {
@@ -213,7 +216,7 @@ def main() -> None:
             print(
                 f"{name}: {sc.workers} workers on {sc.layout}, orders per epoch median {out['orders_per_epoch_median']:.0f} "
                 f"max {out['orders_per_epoch_max']}, epochs {a.first_epoch}..{a.first_epoch + a.epochs - 1} "
-                f"(warm-up {a.warmup}), limit {a.limit} s, layout tables {layout_s:.2f} s, run {wall:.0f} s",
+                f"(warm-up {a.warmup}), limit {a.limit} s ({'clock' if a.clock else 'work'}), layout tables {layout_s:.2f} s, run {wall:.0f} s",
                 flush=True,
             )
             for p in timed.rows:

@@ -118,13 +118,33 @@ def load_workers(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]
     ]
 
 
-def load_orders(session: Session, *, warehouse_id: str, since_epoch: int | None = None) -> list[ServiceOrder]:
-    """The warehouse's order rows; with ``since_epoch`` only those written by later epochs (and any row
-    whose writer did not say when)."""
-    q = select(ServiceOrder).where(ServiceOrder.warehouse_id == warehouse_id)
-    if since_epoch is not None:
-        q = q.where(or_(ServiceOrder.updated_epoch > since_epoch, ServiceOrder.updated_epoch.is_(None)))
-    return list(session.scalars(q))
+def load_orders(session: Session, *, warehouse_id: str) -> list[ServiceOrder]:
+    return list(session.scalars(select(ServiceOrder).where(ServiceOrder.warehouse_id == warehouse_id)))
+
+
+_O = cast(Table, ServiceOrder.__table__)
+_WK = cast(Table, ServiceWorker.__table__)
+_CHANGED_ORDERS = select(_O).where(
+    _O.c.warehouse_id == bindparam("warehouse_id"), or_(_O.c.updated_epoch > bindparam("since"), _O.c.updated_epoch.is_(None))
+)
+_WORKER_ROWS = select(
+    _WK.c.worker_id, _WK.c.node, _WK.c.next_node, _WK.c.to_next, _WK.c.battery, _WK.c.charging, _WK.c.pending, _WK.c.onboard
+).where(_WK.c.warehouse_id == bindparam("warehouse_id")).order_by(_WK.c.position)
+
+
+def changed_orders(session: Session, *, warehouse_id: str, since_epoch: int) -> list[Any]:
+    """The warehouse's order rows written by epochs after ``since_epoch`` (and any row whose writer did not say
+    when), as Core rows with the columns' names (a replica catching up: one indexed statement built once)."""
+    return list(session.connection().execute(_CHANGED_ORDERS, {"warehouse_id": warehouse_id, "since": since_epoch}))
+
+
+def worker_rows(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]:
+    """:func:`load_workers` as one Core statement built once (a replica catching up)."""
+    rows = session.connection().execute(_WORKER_ROWS, {"warehouse_id": warehouse_id})
+    return [
+        {"worker_id": r[0], "node": r[1], "next_node": r[2], "to_next": r[3], "battery": r[4], "charging": r[5], "pending": list(r[6]), "onboard": list(r[7])}
+        for r in rows
+    ]
 
 
 # ---------------------------------------------------------------------- epochs

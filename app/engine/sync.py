@@ -74,12 +74,15 @@ def delta_state(
     (an older epoch of the same warehouse): the order rows written since, merged, and the worker rows."""
     since = eng.state.last_epoch
     assert since is not None
-    changed = tuple(record(o) for o in repo.load_orders(s, warehouse_id=head.id, since_epoch=since))
+    changed = tuple(record(o) for o in repo.changed_orders(s, warehouse_id=head.id, since_epoch=since))
     orders = dict(eng.state.orders)
     for r in changed:
         orders[r.order.id] = r
-    state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=head.id), list(orders.values()), head.last_epoch, head.last_time)
-    return state, Delta(since, int(head.last_epoch), head.last_time, changed, state.workers)
+    rows = repo.worker_rows(s, warehouse_id=head.id)
+    planned = [orders[i] for r in rows for i in (*r["pending"], *r["onboard"])]  # the plans' orders: all restore_state reads
+    workers = restore_state(eng.config.fleet, rows, planned, head.last_epoch, head.last_time).workers
+    state = EngineState(workers, orders, head.last_epoch, head.last_time)
+    return state, Delta(since, int(head.last_epoch), head.last_time, changed, workers)
 
 
 class ReloadStats:
