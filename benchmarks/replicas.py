@@ -12,7 +12,8 @@ the client side, as a load balancer in front of the replicas would route it:
 * ``crowd-sticky`` / ``crowd-alternating``: ``--warehouses`` warehouses at once (one client thread
   each, warehouse i on replica i % 2, or alternating), ``--window`` of the day each.
 
-For each setup: the round trip's median and p99, and the *reload's share*: the seconds the replicas
+For each setup: the round trip's median and p99, the server's mean epoch (decision to commit) and
+policy times (``dispatch_epoch_seconds``, ``dispatch_solve_seconds``), and the *reload's share*: the seconds the replicas
 spent catching up with state the other replica committed (``dispatch_state_reload_seconds_total``
 on both replicas' ``/metrics``, by kind: ``full`` or ``delta`` database reads, ``worker`` bringing the
 decision process up to date; a replica's or a worker's first copy of a warehouse, ``load`` and
@@ -121,18 +122,23 @@ class Subscriber(threading.Thread):
             self.ready.set()
 
 
-def reload_seconds(replicas: list[Replica], warehouse_ids: set[str]) -> dict[str, float]:
-    """Seconds of catch-up per kind on every replica, summed over ``warehouse_ids``."""
-    out: dict[str, float] = {}
+def server_figures(replicas: list[Replica], warehouse_ids: set[str]) -> tuple[dict[str, float], dict[str, float]]:
+    """From every replica's /metrics, summed over ``warehouse_ids``: seconds of catch-up per kind, and the
+    epochs' server-side seconds (``epoch``: decision to commit; ``solve``: the policy) with their count."""
+    reload: dict[str, float] = {}
+    server: dict[str, float] = {}
     for r in replicas:
         text = httpx.get(f"{r.url}/metrics", headers={"X-API-Key": API_KEY}, timeout=30).text
         for fam in text_string_to_metric_families(text):
-            if fam.name != "dispatch_state_reload_seconds":
-                continue
             for s in fam.samples:
-                if s.labels.get("warehouse") in warehouse_ids:
-                    out[s.labels["kind"]] = out.get(s.labels["kind"], 0.0) + s.value
-    return out
+                if s.labels.get("warehouse") not in warehouse_ids:
+                    continue
+                if fam.name == "dispatch_state_reload_seconds":
+                    reload[s.labels["kind"]] = reload.get(s.labels["kind"], 0.0) + s.value
+                elif fam.name in ("dispatch_epoch_seconds", "dispatch_solve_seconds") and s.name.endswith(("_sum", "_count")):
+                    key = fam.name.split("_")[1] + s.name[s.name.rindex("_") :]
+                    server[key] = server.get(key, 0.0) + s.value
+    return reload, server
 
 
 def window(day: list, start: int, count: int, dt: float) -> list:
@@ -192,14 +198,14 @@ def one_day(name: str, replicas: list[Replica], urls: list[str], alternate: bool
     wall = time.perf_counter() - t0
     lat = list(disp.latencies_ms)
     wids = set(disp.warehouse_ids)
-    reload = reload_seconds(replicas, wids)
+    reload, server = server_figures(replicas, wids)
     time.sleep(1.0)
     for s in subs:
         s.stop.set()
         s.join(10)
     want = list(range(len(day)))
     stream = [("ok" if s.epochs == want else f"{len(set(s.epochs))}/{len(want)}" + (f" {s.error}" if s.error else "")) for s in subs]
-    return {"setup": name, "epochs": len(lat), "accepted": res.accepted, "lat": lat, "wall_s": wall, "reload": reload, "stream": stream}
+    return {"setup": name, "epochs": len(lat), "accepted": res.accepted, "lat": lat, "wall_s": wall, "reload": reload, "server": server, "stream": stream}
 
 
 def crowd(name: str, replicas: list[Replica], alternate: bool, policy: str, n: int, start: int, count: int, seed: int) -> dict[str, Any]:
@@ -233,7 +239,8 @@ def crowd(name: str, replicas: list[Replica], alternate: bool, policy: str, n: i
         raise SystemExit("error: " + "; ".join(errors[:3]))
     lat = [x for r in results if r for x in r[1]]
     wids = {w for r in results if r for w in r[0].warehouse_ids}
-    return {"setup": name, "epochs": len(lat), "accepted": None, "lat": lat, "wall_s": wall, "reload": reload_seconds(replicas, wids), "stream": []}
+    reload, server = server_figures(replicas, wids)
+    return {"setup": name, "epochs": len(lat), "accepted": None, "lat": lat, "wall_s": wall, "reload": reload, "server": server, "stream": []}
 
 
 def row(r: dict[str, Any]) -> str:
@@ -244,9 +251,11 @@ def row(r: dict[str, Any]) -> str:
     # first loads (a replica's or a worker's first copy of a warehouse) happen once per process: listed, not counted
     share = 100 * sum(v for k, v in rel.items() if not k.endswith("load")) / total_s if total_s else 0.0
     stream = " / ".join(r["stream"]) if r["stream"] else "-"
+    sv = r["server"]
+    server = " / ".join(f"{1000 * sv[f'{k}_sum'] / sv[f'{k}_count']:.1f}" if sv.get(f"{k}_count") else "-" for k in ("epoch", "solve"))
     return (
         f"| {r['setup']} | {r['epochs']} | {statistics.median(lat):.1f} | {pct(lat, 0.99):.1f} | {statistics.fmean(lat):.1f} "
-        f"| {share:.1f}% ({kinds}) | {r['wall_s']:.1f} | {stream} |"
+        f"| {server} | {share:.1f}% ({kinds}) | {r['wall_s']:.1f} | {stream} |"
     )
 
 
@@ -304,8 +313,8 @@ def main() -> None:
     print()
     print(f"{args.policy}, seed {args.seed}, {os.cpu_count()} cores shared by the client, both replicas and PostgreSQL; "
           f"load average {os.getloadavg()[0]:.1f}")
-    print("| setup | epochs | p50 ms | p99 ms | mean ms | reload share (by kind) | wall s | stream (subscriber on A / on B) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| setup | epochs | p50 ms | p99 ms | mean ms | server mean ms (epoch / solve) | reload share (by kind) | wall s | stream (subscriber on A / on B) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in out:
         print(row(r))
 
