@@ -66,7 +66,7 @@ T = TypeVar("T")
 
 log = logging.getLogger("dispatch.service")
 
-Publish = Callable[[str, dict[str, Any], "int | None"], None]  # (warehouse, message, the epoch it follows)
+Publish = Callable[[str, dict[str, Any], int | None], None]  # (warehouse, message, the epoch it follows)
 EpochHook = Callable[["WarehouseEngine", StepResult, float], None]  # (engine, result, seconds) after the commit
 
 
