@@ -7,10 +7,13 @@ time, the real app: validation, engine, policy, database), and compares every an
 second run with the first (decisions, unassigned and at-risk orders, objective; ``solve_ms``
 aside). Prints, per setting: orders accepted in each run, the first epoch whose answer differs,
 the searches the limit stopped before optimality, and the decision time (the answers'
-``solve_ms``: enumeration, scoring and search) median, p99 and mean: what reproducibility costs.
+``solve_ms``: enumeration, scoring and search) median, p99 and mean. Then what reproducibility
+costs, paired: the same day once more with the policy called directly, every epoch's state
+decided under both settings in turn (alternating which goes first), the floor following the
+reproducible answer: how often the two agree, both decision times and their per-epoch ratio.
 
     .venv/bin/python benchmarks/reproducibility.py                      # neuradp, 1 s limit, day 0
-    .venv/bin/python benchmarks/reproducibility.py --time-limit 0.05    # a limit the searches hit (a busy machine)
+    .venv/bin/python benchmarks/reproducibility.py --time-limit 0.02    # a limit the searches hit (a busy machine)
 
 The wall-clock setting's answers change only where the clock stops a search, so on an idle
 machine with the default limit both settings may agree; a short ``--time-limit`` stands for a
@@ -61,7 +64,8 @@ class Recording:
 
 
 def without_timing(answer: dict[str, Any]) -> dict[str, Any]:
-    return {**answer, "solve": {k: v for k, v in answer["solve"].items() if k != "solve_ms"}}
+    """An answer without its timing and its warehouse's (generated) id."""
+    return {**answer, "warehouse_id": None, "solve": {k: v for k, v in answer["solve"].items() if k != "solve_ms"}}
 
 
 def run(policy: str, reproducible: bool, time_limit: float, day: int, seed: int, epochs: int) -> tuple[int, list[dict[str, Any]], float]:
@@ -76,6 +80,36 @@ def run(policy: str, reproducible: bool, time_limit: float, day: int, seed: int,
         disp.client = rec.inner
         disp.close()
     return res.accepted, rec.answers, time.perf_counter() - t0
+
+
+class Paired:
+    """A policy stand-in for ``simulate_day``: each epoch's state is decided by both settings' policies, in
+    alternating order, each on a fresh copy of the state; the floor follows the reproducible one."""
+
+    def __init__(self, policy: str, time_limit: float) -> None:
+        from app.policies.registry import make_policy
+
+        kw: dict[str, Any] = {"time_limit_s": time_limit} if policy == "myopic-ilp" else {}
+        self.pols = {True: make_policy(policy, **kw), False: make_policy(policy, **kw)}
+        for reproducible, pol in self.pols.items():
+            pol.time_limit_s = time_limit  # type: ignore[attr-defined]
+            pol.reproducible = reproducible  # type: ignore[attr-defined]
+        self.name = policy
+        self.ms: dict[bool, list[float]] = {True: [], False: []}
+        self.same = 0
+
+    def decide(self, state: Any) -> Any:
+        from app.policies.base import EpochState
+
+        order = (True, False) if len(self.ms[True]) % 2 == 0 else (False, True)
+        out = {}
+        for reproducible in order:
+            fresh = EpochState(state.warehouse, state.epoch, state.now, state.workers, state.orders)
+            t0 = time.perf_counter()
+            out[reproducible] = self.pols[reproducible].decide(fresh)
+            self.ms[reproducible].append((time.perf_counter() - t0) * 1000.0)
+        self.same += out[True].actions == out[False].actions
+        return out[True]
 
 
 def main() -> None:
@@ -111,6 +145,10 @@ def main() -> None:
             f"{sum(r[2] for r in results):.1f}",
         ))
         print(rows[-1], flush=True)
+    paired = Paired(args.policy, args.time_limit)
+    wh = Warehouse.from_scenario(BASELINE)
+    simulate_day(wh, paired, OrderGenerator(BASELINE, args.seed).day(args.day)[: args.epochs], generate_fleet(wh, args.seed, args.day), day=args.day)
+    ratio = statistics.median(r / w for r, w in zip(paired.ms[True], paired.ms[False], strict=True) if w > 0)
     print()
     print(f"{args.policy}, day {args.day} seed {args.seed}, {args.epochs} epochs, time limit {args.time_limit} s, "
           f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
@@ -118,6 +156,12 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print("| " + " | ".join(r) + " |")
+    print()
+    print(f"Paired (the policy called directly; each epoch's state decided under both settings, in turn): the same actions at "
+          f"{paired.same} of {len(paired.ms[True])} epochs; decision ms p50 / p99 / mean, true "
+          f"{statistics.median(paired.ms[True]):.1f} / {pct(paired.ms[True], 0.99):.1f} / {statistics.fmean(paired.ms[True]):.1f}, false "
+          f"{statistics.median(paired.ms[False]):.1f} / {pct(paired.ms[False], 0.99):.1f} / {statistics.fmean(paired.ms[False]):.1f}; "
+          f"median per-epoch ratio true/false {ratio:.3f}")
 
 
 if __name__ == "__main__":
