@@ -42,11 +42,11 @@ MIN_COLUMNS_PER_WORKER = 8
 #: share of a decision's time limit kept back for the solver's overrun and reading its answer
 DEADLINE_MARGIN = 0.1
 #: deterministic time (CP-SAT's measure of search work) a reproducible search gets per second of its time
-#: limit. Measured on the baseline's NeurADP and Myopic-ILP days (benchmarks/reproducibility.py): the
-#: largest epochs' searches need at most 0.03 units and take 6-30 times their units in wall seconds on
-#: the 2-core machine, so 0.1 per second keeps a 1 s limit's search within about a second on it and
-#: never cuts a baseline search short
-WORK_PER_SECOND = 0.1
+#: limit. Measured on the 2-core machine (load 4-5): a baseline day's searches need at most 0.03 units
+#: (never cut at 1 s); at the scale presets (benchmarks/scale.py) a unit takes 2-3 wall seconds, and
+#: 0.2 per second keeps a 1 s limit's decisions within it there (p99 0.6-0.75 s; 0.1: 0.3-0.55 s with
+#: more searches cut, 0.3: up to 1.8 s)
+WORK_PER_SECOND = 0.2
 
 
 def decision_deadline(started: float, time_limit_s: float) -> float:
