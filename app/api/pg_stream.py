@@ -135,7 +135,10 @@ class PgStreamHub(StreamHub):
             self._notify({"w": warehouse_id, "m": message, "o": self._origin})
             return
         if warehouse_id not in self._cursor:
-            return  # nobody here listens (or a subscriber is still attaching: it reads the store)
+            # no subscriber here has attached yet: queued for any that is attaching (it reads the store after,
+            # and skips what it already has); the cursor starts with the first attach
+            self.deliver(warehouse_id, message)
+            return
         cursor = self._cursor[warehouse_id]
         epoch = int(message["epoch"])
         if not _after(epoch, cursor):
