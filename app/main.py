@@ -39,10 +39,10 @@ from app.api.routes import api, default_epoch, health
 from app.api.stream import stream
 from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_factory, sqlite_file_path
 from app.engine.config import build_config
-from app.engine.errors import EpochConflict, InputError, NotFound, WarehouseExists
+from app.engine.errors import EpochConflict, FleetConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
 from app.logging_setup import configure as configure_logging
-from app.observability import EpochObserver, ReloadCollector, epoch_hook
+from app.observability import EpochObserver, ReloadCollector, epoch_hook, fleet_hook
 from app.settings import Settings, SettingsError, load_settings
 
 log = logging.getLogger("dispatch")
@@ -215,6 +215,7 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
         observer = EpochObserver()
         observer.registry.register(ReloadCollector(service.reloads))
         service.epoch_hooks.append(epoch_hook(observer))
+        service.fleet_hooks.append(fleet_hook(observer))
         app.state.observer = observer
         app.state.settings = cfg
         app.state.hub = hub
@@ -273,6 +274,10 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
 
     @app.exception_handler(EpochConflict)
     async def _conflict(_: Request, exc: EpochConflict) -> JSONResponse:
+        return JSONResponse(status_code=409, content={"detail": exc.reason})
+
+    @app.exception_handler(FleetConflict)
+    async def _fleet_conflict(_: Request, exc: FleetConflict) -> JSONResponse:
         return JSONResponse(status_code=409, content={"detail": exc.reason})
 
     @app.exception_handler(WarehouseExists)

@@ -18,7 +18,8 @@ right after catches whatever was notified meanwhile. A lost listening connection
 (with a growing pause); once it listens again, every cursor catches up from the store, so what was
 committed while nobody listened is queued then. Other messages (the stream's non-epoch events)
 are sent to the other replicas in the notification itself (live only), and a warehouse deleted on
-one replica closes its streams on all of them.
+one replica closes its streams on all of them. A fleet change's message that would not fit a
+notification (a large fleet) goes to the other replicas without its ``fleet`` list.
 """
 
 from __future__ import annotations
@@ -132,6 +133,8 @@ class PgStreamHub(StreamHub):
         Any other message: queued here and sent to the other replicas."""
         if message.get("type") != "epoch":
             self.deliver(warehouse_id, message)
+            if len(json.dumps(message, separators=(",", ":")).encode()) > MAX_PAYLOAD - 200 and "fleet" in message:
+                message = {k: v for k, v in message.items() if k != "fleet"}  # a large fleet's list: GET .../workers has it
             self._notify({"w": warehouse_id, "m": message, "o": self._origin})
             return
         if warehouse_id not in self._cursor:

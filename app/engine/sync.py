@@ -1,7 +1,8 @@
 """A replica catching up with what other replicas committed, and what that costs.
 
 Several replicas share one PostgreSQL database; each keeps an in-memory copy of every
-warehouse (its engine and state) and the version of that copy, ``(created_at, last_epoch)``.
+warehouse (its engine and state) and the version of that copy, ``(created_at, last_epoch,
+fleet_version)``.
 When another replica answered epochs since (a load balancer that does not keep a warehouse on
 one replica), the copy is stale and catches up under the epoch's row lock:
 
@@ -10,8 +11,9 @@ one replica), the copy is stale and catches up under the epoch's row lock:
   write sets it; a row without it is read too) and the worker rows (a few per warehouse) are read
   and merged into the copy, an order keeping its place. The merged state is the committed one:
   the copy was the committed state of epoch ``k``, and every row written since is read again;
-* **full** (a copy of no epoch yet, or anything else than epochs moved on): every order and
-  worker row is read, as at start-up; **load**: the first copy a replica builds of a warehouse.
+* **full** (a copy of no epoch yet, or a fleet change since: anything else than epochs moved on):
+  every order and worker row is read, as at start-up; **load**: the first copy a replica builds of
+  a warehouse.
 
 The decision worker process deciding the warehouse catches up the same way: it is sent the
 :class:`Delta` with the epoch (it holds the copy's epoch ``k`` from its own last step), else the
@@ -34,7 +36,7 @@ from sqlalchemy.orm import Session
 from app.db import service_repo as repo
 from app.engine.core import EngineState, OrderRecord, WarehouseEngine, restore_state
 
-Version = tuple[Any, int | None]  # (created_at, last_epoch)
+Version = tuple[Any, ...]  # (created_at, last_epoch, fleet_version)
 
 
 @dataclass(frozen=True)
@@ -60,7 +62,7 @@ class Delta:
 
 def delta_applies(known: Version | None, current: Version, eng: WarehouseEngine) -> bool:
     """Whether a copy of version ``known`` (held by ``eng``) catches up with ``current`` by a delta: the same
-    warehouse, the copy at an epoch, the database at a later one, and nothing else changed."""
+    warehouse, the copy at an epoch, the database at a later one, and nothing else changed (the fleet)."""
     if known is None or len(known) != len(current) or known[0] != current[0] or tuple(known[2:]) != tuple(current[2:]):
         return False
     k, m = known[1], current[1]

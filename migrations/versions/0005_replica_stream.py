@@ -1,8 +1,8 @@
 """One service across replicas: each epoch's stream summary is stored (the stream's log), and each order
 row carries the epoch that last wrote it (a replica catches up with what changed since its copy).
 
-Revision ID: 0004_replica_stream
-Revises: 0003_bigint_epochs
+Revision ID: 0005_replica_stream
+Revises: 0004_real_floor
 Create Date: 2026-12-16
 """
 
@@ -13,8 +13,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
-revision: str = "0004_replica_stream"
-down_revision: str | None = "0003_bigint_epochs"
+revision: str = "0005_replica_stream"
+down_revision: str | None = "0004_real_floor"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
