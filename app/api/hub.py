@@ -44,9 +44,10 @@ class StreamHub:
         self._subs.setdefault(warehouse_id, set()).add(sub)
         return sub
 
-    async def attach(self, warehouse_id: str, last_epoch: int | None) -> None:
-        """A subscriber of ``warehouse_id`` has subscribed and then read the warehouse at ``last_epoch``: from here on
-        its queue gets every epoch after that one (one process: every epoch is published here after its commit)."""
+    async def attach(self, warehouse_id: str, last_epoch: int | None, fleet_seq: int = 0) -> None:
+        """A subscriber of ``warehouse_id`` has subscribed and then read the warehouse at ``last_epoch`` and fleet
+        change ``fleet_seq``: from here on its queue gets every epoch and fleet change after those (one process:
+        every one is published here after its commit, in commit order)."""
 
     def unsubscribe(self, sub: Subscriber) -> None:
         subs = self._subs.get(sub.warehouse_id)
@@ -58,11 +59,12 @@ class StreamHub:
     def subscribers(self, warehouse_id: str) -> int:
         return len(self._subs.get(warehouse_id, ()))
 
-    def publish(self, warehouse_id: str, message: dict[str, Any], previous: int | None = None) -> None:
+    def publish(self, warehouse_id: str, message: dict[str, Any], previous: int | None = None, fleet_seq: int | None = None) -> None:
         """Queue ``message`` for every subscriber of the warehouse, dropping the oldest on overflow.
 
-        ``previous``: for an epoch's message, the index of the epoch it follows (None: the first), which a
-        hub shared by replicas uses to keep the order; one process publishes in commit order anyway."""
+        ``previous`` and ``fleet_seq``: for an epoch's message, the index of the epoch it follows (None: the
+        first) and the last fleet change before it, which a hub shared by replicas uses to keep the order;
+        one process publishes in commit order anyway."""
         self.deliver(warehouse_id, message)
 
     def deliver(self, warehouse_id: str, message: dict[str, Any]) -> None:

@@ -10,16 +10,17 @@ commits, in index order) and queues each message, moving the cursor. An epoch th
 answered itself is queued at once, from memory, when it directly follows the cursor (the common
 case with sticky routing); otherwise it is read back like the others. So the messages queued for a
 warehouse's subscribers are every committed epoch after the cursor's start, in order, once: the
-cursor only moves by queueing the next stored epoch.
+cursor only moves by queueing the next stored epoch. Fleet changes are a second log read the same
+way (``service_fleet_events``, notified as ``{"w", "f": seq}`` by their transaction), merged with the
+epochs in commit order: a change made after epoch k comes after it and before epoch k + 1.
 
 A subscriber registers before it reads the warehouse, then calls :meth:`PgStreamHub.attach`: a
 warehouse without a cursor gets one at the epoch that subscriber read, and a read of the store
 right after catches whatever was notified meanwhile. A lost listening connection is opened again
 (with a growing pause); once it listens again, every cursor catches up from the store, so what was
-committed while nobody listened is queued then. Other messages (the stream's non-epoch events)
-are sent to the other replicas in the notification itself (live only), and a warehouse deleted on
-one replica closes its streams on all of them. A fleet change's message that would not fit a
-notification (a large fleet) goes to the other replicas without its ``fleet`` list.
+committed while nobody listened is queued then. Any other message is sent to the other replicas
+in the notification itself (live only), and a warehouse deleted on one replica closes its streams
+on all of them.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
 from app.api.hub import StreamHub
-from app.api.stream import PAGE, stored_message
+from app.api.stream import PAGE, stored_fleet_message, stored_message
 from app.db import service_repo as repo
 
 log = logging.getLogger("dispatch.stream")
@@ -65,6 +66,7 @@ class PgStreamHub(StreamHub):
         self._sessions = sessions
         self._origin = uuid.uuid4().hex  # this replica, in the notifications it sends
         self._cursor: dict[str, int | None] = {}  # per warehouse with subscribers: the last epoch queued (None: none yet)
+        self._fleet: dict[str, int] = {}  # ... and the last fleet change queued
         self._reading: dict[str, asyncio.Task[None]] = {}
         self._again: set[str] = set()
         self._listener: asyncio.Task[None] | None = None
@@ -117,38 +119,49 @@ class PgStreamHub(StreamHub):
             attempt += 1
 
     # ------------------------------------------------------------------ subscribers
-    async def attach(self, warehouse_id: str, last_epoch: int | None) -> None:
+    async def attach(self, warehouse_id: str, last_epoch: int | None, fleet_seq: int = 0) -> None:
         if warehouse_id not in self._cursor:
             self._cursor[warehouse_id] = last_epoch
+            self._fleet[warehouse_id] = fleet_seq
             self._read_soon(warehouse_id)  # what was notified while the subscriber read the warehouse
 
     def unsubscribe(self, sub: Any) -> None:
         super().unsubscribe(sub)
         if not self.subscribers(sub.warehouse_id):
             self._cursor.pop(sub.warehouse_id, None)
+            self._fleet.pop(sub.warehouse_id, None)
 
     # ------------------------------------------------------------------ publishing
-    def publish(self, warehouse_id: str, message: dict[str, Any], previous: int | None = None) -> None:
-        """An epoch this replica committed: queued now when it follows the cursor, else read back in order.
-        Any other message: queued here and sent to the other replicas."""
-        if message.get("type") != "epoch":
+    def publish(self, warehouse_id: str, message: dict[str, Any], previous: int | None = None, fleet_seq: int | None = None) -> None:
+        """An epoch or fleet change this replica committed: queued now when it directly follows what was queued,
+        else read back from the store in order. Any other message: queued here and sent to the other replicas."""
+        kind = message.get("type")
+        if kind not in ("epoch", "fleet") or (kind == "fleet" and not isinstance(message.get("seq"), int)):
             self.deliver(warehouse_id, message)
-            if len(json.dumps(message, separators=(",", ":")).encode()) > MAX_PAYLOAD - 200 and "fleet" in message:
-                message = {k: v for k, v in message.items() if k != "fleet"}  # a large fleet's list: GET .../workers has it
             self._notify({"w": warehouse_id, "m": message, "o": self._origin})
             return
         if warehouse_id not in self._cursor:
-            # no subscriber here has attached yet: queued for any that is attaching (it reads the store after,
-            # and skips what it already has); the cursor starts with the first attach
+            # no subscriber here has attached yet: queued for any that is attaching (it reads the warehouse after,
+            # and skips what it already has); the cursors start with the first attach
             self.deliver(warehouse_id, message)
             return
-        cursor = self._cursor[warehouse_id]
-        epoch = int(message["epoch"])
-        if not _after(epoch, cursor):
-            return
-        if previous == cursor and warehouse_id not in self._reading:
+        cursor, fleet = self._cursor[warehouse_id], self._fleet[warehouse_id]
+        if kind == "epoch":
+            epoch = int(message["epoch"])
+            if not _after(epoch, cursor):
+                return
+            follows = previous == cursor and (fleet_seq is None or fleet_seq == fleet)
+        else:
+            seq = int(message["seq"])
+            if seq <= fleet:
+                return
+            follows = seq == fleet + 1 and message.get("after_epoch") == cursor
+        if follows and warehouse_id not in self._reading:
             self.deliver(warehouse_id, message)
-            self._cursor[warehouse_id] = epoch
+            if kind == "epoch":
+                self._cursor[warehouse_id] = epoch
+            else:
+                self._fleet[warehouse_id] = seq
         else:
             self._read_soon(warehouse_id)
 
@@ -167,6 +180,9 @@ class PgStreamHub(StreamHub):
             return  # sent by this replica, already queued here
         if "e" in note:
             if wid in self._cursor and _after(int(note["e"]), self._cursor[wid]):
+                self._read_soon(wid)
+        elif "f" in note:
+            if wid in self._fleet and int(note["f"]) > self._fleet[wid]:
                 self._read_soon(wid)
         elif note.get("x") == "deleted":
             super().close(wid)
@@ -207,23 +223,55 @@ class PgStreamHub(StreamHub):
         try:
             while warehouse_id in self._cursor:
                 self._again.discard(warehouse_id)
-                after = self._cursor[warehouse_id]
-                rows = await asyncio.to_thread(self._stored, warehouse_id, after)
-                for row in rows:
+                after, fleet_after = self._cursor[warehouse_id], self._fleet[warehouse_id]
+                epochs, changes, full = await asyncio.to_thread(self._stored, warehouse_id, after, fleet_after)
+                for kind, key, message in self._in_order(warehouse_id, epochs, changes):
                     if warehouse_id not in self._cursor:
                         return
-                    if _after(row.epoch, self._cursor[warehouse_id]):
-                        self.deliver(warehouse_id, stored_message(row))
-                        self._cursor[warehouse_id] = row.epoch
-                if len(rows) < PAGE and warehouse_id not in self._again:
+                    if kind == "epoch" and _after(key, self._cursor[warehouse_id]):
+                        self.deliver(warehouse_id, message)
+                        self._cursor[warehouse_id] = key
+                    elif kind == "fleet" and key > self._fleet[warehouse_id]:
+                        self.deliver(warehouse_id, message)
+                        self._fleet[warehouse_id] = key
+                if not full and warehouse_id not in self._again:
                     return
         except asyncio.CancelledError:
             raise
-        except Exception as exc:  # the next notification (or reconnect) reads again from the same cursor
+        except Exception as exc:  # the next notification (or reconnect) reads again from the same cursors
             log.warning("stream: reading the stored epochs of %s failed (%s: %s)", warehouse_id, type(exc).__name__, exc)
         finally:
             self._reading.pop(warehouse_id, None)
 
-    def _stored(self, warehouse_id: str, after: int | None) -> list[repo.StoredEpoch]:
+    @staticmethod
+    def _in_order(
+        warehouse_id: str, epochs: list[repo.StoredEpoch], changes: tuple[list[dict[str, Any]], list[dict[str, Any]]]
+    ) -> list[tuple[str, int, dict[str, Any]]]:
+        """The epochs and fleet changes read, in the order they were committed: a change made after epoch k
+        comes after it and before epoch k + 1. Where a page was full, only what precedes its last item."""
+        events, fleet = changes
+        items: list[tuple[tuple[int, int, int], str, int, dict[str, Any]]] = [
+            ((row.epoch, 0, 0), "epoch", row.epoch, stored_message(row)) for row in epochs
+        ]
+        for ev in events:
+            at = -1 if ev["after_epoch"] is None else int(ev["after_epoch"])
+            items.append(((at, 1, int(ev["seq"])), "fleet", int(ev["seq"]), stored_fleet_message(warehouse_id, ev, fleet)))
+        items.sort(key=lambda x: x[0])
+        bound: tuple[int, int, int] | None = None
+        if len(epochs) == PAGE:  # a fleet change after the last epoch read may come after epochs not read yet
+            bound = (epochs[-1].epoch, 1, 1 << 62)
+        if len(events) == PAGE:  # an epoch after the last change read may come after changes not read yet
+            last = max(k for k, kind, _, _ in items if kind == "fleet")
+            bound = last if bound is None else min(bound, last)
+        return [(kind, key, msg) for k, kind, key, msg in items if bound is None or k <= bound]
+
+    def _stored(
+        self, warehouse_id: str, after: int | None, fleet_after: int
+    ) -> tuple[list[repo.StoredEpoch], tuple[list[dict[str, Any]], list[dict[str, Any]]], bool]:
+        """The stored epochs after ``after`` and fleet changes after ``fleet_after`` (with the workers now, when
+        there are changes), and whether a page was full."""
         with self._sessions() as s:
-            return repo.stream_epochs(s, warehouse_id=warehouse_id, after=after, limit=PAGE)
+            epochs = repo.stream_epochs(s, warehouse_id=warehouse_id, after=after, limit=PAGE)
+            events = repo.stream_fleet_events(s, warehouse_id=warehouse_id, after_seq=fleet_after, limit=PAGE)
+            fleet = repo.fleet_rows(s, warehouse_id=warehouse_id) if events else []
+        return epochs, (events, fleet), len(epochs) == PAGE or len(events) == PAGE

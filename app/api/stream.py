@@ -9,10 +9,11 @@ are the log: every epoch's message is stored with it (``service_epochs.stream_su
 message read back equals the one sent live.
 
 Order and completeness: the subscriber is registered with the hub *before* the warehouse is read,
-so every epoch committed after that read reaches its queue; the ones before it come from the
-store (``from_epoch``) or are not asked for (the hello's ``last_epoch``). A queue that overflowed (a
-slow reader: ``dropped`` counts what it lost) is refilled from the store at the next epoch, so
-its epochs are still all sent; messages other than epochs lost that way are not.
+so every epoch (and fleet change) committed after that read reaches its queue, in commit order;
+the epochs before it come from the store (``from_epoch``) or are not asked for (the hello's
+``last_epoch``). Fleet changes are live only (``GET .../fleet-events`` lists them all). A queue that
+overflowed (a slow reader: ``dropped`` counts what it lost) is refilled from the store at the next
+epoch, so its epochs are still all sent; fleet messages lost that way are not.
 """
 
 from __future__ import annotations
@@ -56,14 +57,22 @@ def stored_message(row: repo.StoredEpoch) -> dict[str, Any]:
     return {"type": "epoch", **row.response, "summary": row.summary}
 
 
+def stored_fleet_message(warehouse_id: str, event: dict[str, Any], fleet: list[dict[str, Any]]) -> dict[str, Any]:
+    """A stored fleet change as its stream message, with the workers as read now (``fleet``, ``GET .../workers``):
+    the replica that made the change sends the same message, with the fleet just after it."""
+    worker = next((w for w in fleet if w["id"] == event["worker_id"]), None)
+    return {"type": "fleet", "warehouse_id": warehouse_id, **event, "worker": worker if worker is not None else event["worker"], "fleet": fleet}
+
+
 class _Sender:
     """One subscriber's socket: sends messages, tracks the last epoch sent, catches up from the store."""
 
-    def __init__(self, websocket: WebSocket, service: Any, sub: Subscriber, last_sent: int) -> None:
+    def __init__(self, websocket: WebSocket, service: Any, sub: Subscriber, last_sent: int, last_fleet: int) -> None:
         self.ws = websocket
         self.service = service
         self.sub = sub
         self.last_sent = last_sent  # -1: none yet
+        self.last_fleet = last_fleet  # the last fleet change sent, or before the subscription
 
     async def send(self, message: dict[str, Any]) -> None:
         if self.sub.dropped:
@@ -71,12 +80,12 @@ class _Sender:
         await self.ws.send_json(message)
         self.sub.delivered += 1
 
-    async def catch_up(self) -> None:
-        """Send every stored epoch after the last one sent, oldest first."""
+    async def catch_up(self, upto: int | None = None) -> None:
+        """Send every stored epoch after the last one sent (up to ``upto``: the live queue has the later ones), oldest first."""
         wid = self.sub.warehouse_id
         while True:
             after = self.last_sent
-            rows = await self.service.read(lambda s, after=after: repo.stream_epochs(s, warehouse_id=wid, after=after, limit=PAGE))
+            rows = await self.service.read(lambda s, after=after: repo.stream_epochs(s, warehouse_id=wid, after=after, limit=PAGE, upto=upto))
             for row in rows:
                 await self.send(stored_message(row))
                 self.last_sent = row.epoch
@@ -117,7 +126,9 @@ async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
             return
         snap = eng.snapshot()
         last = snap["last_epoch"]
-        await hub.attach(warehouse_id, last)
+        version = service.copy_version(warehouse_id)  # (created_at, last_epoch, fleet_version) of the copy just read
+        fleet_seq = int(version[2] or 0) if version is not None and len(version) > 2 else 0
+        await hub.attach(warehouse_id, last, fleet_seq)
         await websocket.accept()
 
         async def drain_client() -> None:
@@ -130,9 +141,10 @@ async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
         if from_epoch is not None:
             hello["from_epoch"] = from_epoch
         await websocket.send_json(hello)
-        out = _Sender(websocket, service, sub, (last if last is not None else -1) if from_epoch is None else from_epoch - 1)
-        if from_epoch is not None:
-            await out.catch_up()
+        base = last if last is not None else -1
+        out = _Sender(websocket, service, sub, base if from_epoch is None else from_epoch - 1, fleet_seq)
+        if from_epoch is not None and from_epoch <= base:
+            await out.catch_up(upto=base)  # the stored epochs; the queue holds every later one, fleet changes in order
         seen_dropped = sub.dropped
         while True:
             getter = asyncio.create_task(sub.queue.get())
@@ -151,6 +163,10 @@ async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
                 if int(msg["epoch"]) <= out.last_sent:
                     continue
                 out.last_sent = int(msg["epoch"])
+            elif msg.get("type") == "fleet" and isinstance(msg.get("seq"), int):
+                if msg["seq"] <= out.last_fleet:  # one this subscriber's read of the warehouse already included
+                    continue
+                out.last_fleet = msg["seq"]
             await out.send(msg)
     except (WebSocketDisconnect, RuntimeError):
         pass

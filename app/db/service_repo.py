@@ -175,6 +175,8 @@ def change_fleet(
     )
     session.add(event)
     session.flush()
+    if session.connection().dialect.name == "postgresql":  # the stream of the other replicas, in commit order
+        notify(session, {"w": warehouse_id, "f": fleet_version})
     return fleet_event_dict(event)
 
 
@@ -375,7 +377,7 @@ def record_epoch(
 
 # ---------------------------------------------------------------------- the stream's log
 #: the PostgreSQL channel every replica listens on (app.api.pg_stream): ``{"w": warehouse, "e": epoch}`` when an
-#: epoch commits; other stream events carry their message
+#: epoch commits, ``{"w": warehouse, "f": seq}`` when a fleet change does; other stream events carry their message
 STREAM_CHANNEL = "dispatch_stream"
 _NOTIFY = text("SELECT pg_notify(:channel, :payload)")
 
@@ -384,6 +386,31 @@ def notify(session: Session, payload: Mapping[str, Any]) -> None:
     """Notify ``STREAM_CHANNEL`` with ``payload`` (JSON, at most ~8,000 bytes) when the session's transaction
     commits (PostgreSQL only)."""
     session.connection().execute(_NOTIFY, {"channel": STREAM_CHANNEL, "payload": json.dumps(payload, separators=(",", ":"))})
+
+
+def stream_fleet_events(session: Session, *, warehouse_id: str, after_seq: int, limit: int) -> list[dict[str, Any]]:
+    """The warehouse's fleet changes after ``after_seq``, oldest first, at most ``limit`` (as ``GET .../fleet-events``)."""
+    rows = session.scalars(
+        select(ServiceFleetEvent)
+        .where(ServiceFleetEvent.warehouse_id == warehouse_id, ServiceFleetEvent.seq > after_seq)
+        .order_by(ServiceFleetEvent.seq)
+        .limit(limit)
+    )
+    return [fleet_event_dict(e) for e in rows]
+
+
+def fleet_rows(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]:
+    """The warehouse's workers now, in fleet order, as ``GET .../workers`` lists them."""
+    rows = session.scalars(select(ServiceWorker).where(ServiceWorker.warehouse_id == warehouse_id).order_by(ServiceWorker.position))
+    return [
+        {
+            "id": r.worker_id, "kind": r.kind, "capacity": r.capacity, "node": r.node,
+            "next_node": None if r.next_node < 0 else r.next_node, "to_next": r.to_next,
+            "battery": r.battery if r.kind == "agv" else None, "status": r.status,
+            "onboard": list(r.onboard), "pending": list(r.pending),
+        }
+        for r in rows
+    ]
 
 
 class StoredEpoch(NamedTuple):
@@ -398,12 +425,15 @@ _E = cast(Table, ServiceEpoch.__table__)
 _LEGACY_SUMMARY = ("new_orders", "assigned_orders", "agvs_charging", "agv_battery_mean", "solve_ms", "fallback")
 
 
-def stream_epochs(session: Session, *, warehouse_id: str, after: int | None, limit: int) -> list[StoredEpoch]:
-    """The warehouse's answered epochs with an index above ``after`` (None: from the first), oldest first, at
-    most ``limit``. An epoch stored before the stream summary was kept gets the figures of its row."""
+def stream_epochs(session: Session, *, warehouse_id: str, after: int | None, limit: int, upto: int | None = None) -> list[StoredEpoch]:
+    """The warehouse's answered epochs with an index above ``after`` (None: from the first) and at most ``upto``
+    (None: any), oldest first, at most ``limit``. An epoch stored before the stream summary was kept gets the
+    figures of its row."""
     q = select(_E.c.epoch, _E.c.response, _E.c.stream_summary, *(_E.c[c] for c in _LEGACY_SUMMARY)).where(_E.c.warehouse_id == warehouse_id)
     if after is not None:
         q = q.where(_E.c.epoch > after)
+    if upto is not None:
+        q = q.where(_E.c.epoch <= upto)
     out = []
     for row in session.execute(q.order_by(_E.c.epoch).limit(limit)):
         summary = row.stream_summary if row.stream_summary is not None else {c: getattr(row, c) for c in _LEGACY_SUMMARY}

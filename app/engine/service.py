@@ -66,7 +66,7 @@ T = TypeVar("T")
 
 log = logging.getLogger("dispatch.service")
 
-Publish = Callable[..., None]  # (warehouse, message[, previous: the epoch an epoch's message follows])
+Publish = Callable[..., None]  # (warehouse, message[, previous epoch, fleet change: what an epoch's message follows])
 EpochHook = Callable[["WarehouseEngine", StepResult, float], None]  # (engine, result, seconds) after the commit
 
 
@@ -377,6 +377,10 @@ class DispatchService:
         self._deltas.pop(warehouse_id, None)
         self.reloads.forget(warehouse_id)
 
+    def copy_version(self, warehouse_id: str) -> repo.Version | None:
+        """The version of this process's copy of a warehouse, ``(created_at, last_epoch, fleet_version)`` (None: no copy)."""
+        return self._versions.get(warehouse_id)
+
     def _version_sync(self, warehouse_id: str) -> repo.Version | None:
         with self.sessions() as s:
             return repo.warehouse_version(s, warehouse_id=warehouse_id)
@@ -518,6 +522,7 @@ class DispatchService:
             previous = eng.state.last_epoch  # the epoch this one follows (the stream keeps their order)
             eng.state = result.state
             known = self._versions.get(warehouse_id, (None, None, 0))
+            fleet_seq = known[2]  # the last fleet change before it
             self._versions[warehouse_id] = (known[0], inp.epoch, known[2])
         for hook in self.epoch_hooks:
             try:
@@ -525,7 +530,7 @@ class DispatchService:
             except Exception:  # an observer must never fail an answered epoch
                 log.exception("epoch hook failed")
         if self.publish is not None and message is not None:
-            self.publish(warehouse_id, message, previous)
+            self.publish(warehouse_id, message, previous, fleet_seq)
         return answer, encoded, False
 
     def _epoch_transaction(

@@ -193,3 +193,26 @@ def test_the_stream_log_survives_a_restart(sqlite_replica: Replica, tmp_path: Pa
             assert _epochs(again, 3) == live
     finally:
         r.stop()
+
+
+def test_a_fleet_change_on_one_replica_reaches_the_other_replicas_stream_and_epochs(pg_replicas: tuple[Replica, Replica]) -> None:
+    """A worker added on replica A reaches a subscriber on B as the same fleet message as on A, in order with the epochs, and B decides with it."""
+    a, b = pg_replicas
+    bodies = _bodies(4, seed=12)
+    with a.client() as ca, b.client() as cb, ExitStack() as stack:
+        assert ca.post("/v1/warehouses", json=warehouse_body("fl", "myopic-ilp")).status_code == 201
+        on_b, _ = _open(stack, b, "fl")
+        on_a, _ = _open(stack, a, "fl")
+        assert cb.post("/v1/warehouses/fl/epoch", json=bodies[0]).status_code == 200
+        assert ca.post("/v1/warehouses/fl/epoch", json=bodies[1]).status_code == 200
+        r = ca.put("/v1/warehouses/fl/workers/a9", json={"kind": "agv", "node": 45, "capacity": 2, "battery": 80.0})
+        assert r.status_code == 201, r.text
+        answers = [cb.post("/v1/warehouses/fl/epoch", json=body).json() for body in bodies[2:]]  # B read the new fleet
+        assert all("a9" in {d["worker_id"] for d in ans["decisions"]} for ans in answers)
+        got = [json.loads(on_b.recv(timeout=30)) for _ in range(5)]
+        assert [m["type"] for m in got] == ["epoch", "epoch", "fleet", "epoch", "epoch"]
+        assert [m["epoch"] for m in got if m["type"] == "epoch"] == [0, 1, 2, 3]
+        assert got[2]["worker_id"] == "a9" and "a9" in {w["id"] for w in got[2]["fleet"]}
+        assert [_answer(m) for m in got[3:]] == answers
+        assert [json.loads(on_a.recv(timeout=30)) for _ in range(5)] == got  # the change sent live on A, read back on B: the same
+        _quiet(on_b, 0.5)
