@@ -21,15 +21,20 @@ Every series is labelled by ``warehouse``:
 * ``dispatch_floor_events_total{warehouse,event}``: where the floor differed from the plan, per
   epoch: ``rerouted`` and ``delayed`` workers, orders ``picked_by_other``, ``cancelled``,
   ``cancelled_on_board``, orders of unavailable workers ``replanned_unavailable`` to others or
-  ``released_unavailable``; and ``fleet_added`` / ``fleet_replaced`` / ``fleet_removed`` changes.
+  ``released_unavailable``; and ``fleet_added`` / ``fleet_replaced`` / ``fleet_removed`` changes;
+* ``dispatch_state_reloads_total{warehouse,kind}``, ``dispatch_state_reload_seconds_total{warehouse,kind}``:
+  this replica catching up with what other replicas committed (:mod:`app.engine.sync`).
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
+from prometheus_client.core import CounterMetricFamily, Metric
+from prometheus_client.registry import Collector
 
 log = logging.getLogger("dispatch.epoch")
 
@@ -161,6 +166,23 @@ def fleet_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]
                  extra={"event": "fleet", "warehouse": warehouse_id, **{k: event.get(k) for k in ("seq", "action", "worker_id", "after_epoch")}})
 
     return hook
+
+
+class ReloadCollector(Collector):
+    """``dispatch_state_reloads_total`` and ``dispatch_state_reload_seconds_total`` from a service's
+    :class:`app.engine.sync.ReloadStats`, read at each scrape."""
+
+    def __init__(self, stats: Any) -> None:
+        self.stats = stats
+
+    def collect(self) -> Iterator[Metric]:
+        count = CounterMetricFamily("dispatch_state_reloads", "Catch-ups with state other replicas committed", labels=["warehouse", "kind"])
+        seconds = CounterMetricFamily("dispatch_state_reload_seconds", "Seconds spent catching up", labels=["warehouse", "kind"])
+        for warehouse, kind, n, s in self.stats.snapshot():
+            count.add_metric([warehouse, kind], n)
+            seconds.add_metric([warehouse, kind], s)
+        yield count
+        yield seconds
 
 
 def epoch_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]

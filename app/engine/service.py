@@ -56,6 +56,7 @@ from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config, with_fleet
 from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
+from app.engine.sync import Delta, ReloadStats, delta_applies, delta_state
 from app.engine.workers import DecisionWorkers
 from app.policies.base import Decision, EpochState, Policy
 from app.policies.registry import make_policy
@@ -65,7 +66,7 @@ T = TypeVar("T")
 
 log = logging.getLogger("dispatch.service")
 
-Publish = Callable[[str, dict[str, Any]], None]
+Publish = Callable[..., None]  # (warehouse, message[, previous epoch, fleet change: what an epoch's message follows])
 EpochHook = Callable[["WarehouseEngine", StepResult, float], None]  # (engine, result, seconds) after the commit
 
 
@@ -227,8 +228,9 @@ class PolicyProvider:
         return None
 
     def _factory(self, name: str, model: str | None, limit: float) -> Callable[[], Policy]:
+        reproducible = self.settings.reproducible
         if name == "myopic-ilp":
-            return lambda: make_policy(name, time_limit_s=limit)
+            return lambda: make_policy(name, time_limit_s=limit, reproducible=reproducible)
         if name == "neuradp":
             path = self.model_path(model)
 
@@ -236,6 +238,7 @@ class PolicyProvider:
                 policy = make_policy(name, model_path=path)
                 if hasattr(policy, "time_limit_s"):
                     policy.time_limit_s = limit  # type: ignore[attr-defined]
+                    policy.reproducible = reproducible  # type: ignore[attr-defined]
                 return policy
 
             return neuradp
@@ -283,6 +286,10 @@ class DispatchService:
         self._versions: dict[str, repo.Version] = {}  # (created_at, last_epoch, fleet_version) of each in-memory copy
         self.epoch_hooks: list[EpochHook] = []  # metrics and the epoch log (app.observability)
         self.fleet_hooks: list[Callable[[str, dict[str, Any]], None]] = []  # metrics and the log of fleet changes
+        #: catch-ups with what other replicas committed (app.engine.sync), exposed on /metrics
+        self.reloads = ReloadStats()
+        #: the last catch-up by delta of each warehouse, for its decision worker (process mode)
+        self._deltas: dict[str, Delta] = {}
         self._locks: dict[str, asyncio.Lock] = {}
         self._registry_lock = asyncio.Lock()
         self._pool = ThreadPoolExecutor(max_workers=settings.decision_threads, thread_name_prefix="dispatch-decide")
@@ -290,7 +297,7 @@ class DispatchService:
         self.decision_mode = settings.resolved_decision_mode(served)
         self.workers: DecisionWorkers | None = None
         if self.decision_mode == "process":
-            self.workers = DecisionWorkers(settings, settings.resolved_decision_processes(), settings.decision_nice)
+            self.workers = DecisionWorkers(settings, settings.resolved_decision_processes(), settings.decision_nice, self.reloads)
 
     async def _off_loop(self, fn: Callable[..., T], *args: Any) -> T:
         """Run ``fn(*args)`` in the decision pool (never on the event loop, unless ``inline``)."""
@@ -320,12 +327,22 @@ class DispatchService:
 
     def _sync(self, s: Session, row: ServiceWarehouse | repo.WarehouseHead) -> WarehouseEngine:
         """The engine of ``row``, reloaded from the database when its in-memory copy is missing or stale
-        (another replica created it anew or answered an epoch since)."""
+        (another replica created it anew, changed its fleet or answered an epoch since: then, the fleet
+        unchanged, only the rows changed since the copy's epoch are read, app.engine.sync)."""
         version = (row.created_at, row.last_epoch, int(row.fleet_version or 0))
         eng = self.engines.get(row.id)
         known = self._versions.get(row.id)
         if eng is not None and known == version:
             return eng
+        t0 = time.perf_counter()
+        if eng is not None and delta_applies(known, version, eng):  # only what changed since the copy's epoch
+            eng.state, delta = delta_state(s, eng, row, _record)
+            if self.workers is not None:
+                self._deltas[row.id] = delta
+            self._versions[row.id] = version
+            self.reloads.add(row.id, "delta", time.perf_counter() - t0)
+            return eng
+        kind = "load" if eng is None or known is None or known[0] != row.created_at else "full"
         if eng is None or known is None or known[0] != row.created_at or known[2] != version[2]:
             definition = row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
             if definition is None:  # deleted between the two reads
@@ -343,6 +360,7 @@ class DispatchService:
         eng.state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
         self.engines[row.id] = eng
         self._versions[row.id] = version
+        self.reloads.add(row.id, kind, time.perf_counter() - t0)
         return eng
 
     def _fresh_sync(self, warehouse_id: str) -> WarehouseEngine:
@@ -356,6 +374,12 @@ class DispatchService:
     def _forget(self, warehouse_id: str) -> None:
         self.engines.pop(warehouse_id, None)
         self._versions.pop(warehouse_id, None)
+        self._deltas.pop(warehouse_id, None)
+        self.reloads.forget(warehouse_id)
+
+    def copy_version(self, warehouse_id: str) -> repo.Version | None:
+        """The version of this process's copy of a warehouse, ``(created_at, last_epoch, fleet_version)`` (None: no copy)."""
+        return self._versions.get(warehouse_id)
 
     def _version_sync(self, warehouse_id: str) -> repo.Version | None:
         with self.sessions() as s:
@@ -495,8 +519,10 @@ class DispatchService:
             elapsed = time.perf_counter() - t0
             if result is None:
                 return answer, encoded, True
+            previous = eng.state.last_epoch  # the epoch this one follows (the stream keeps their order)
             eng.state = result.state
             known = self._versions.get(warehouse_id, (None, None, 0))
+            fleet_seq = known[2]  # the last fleet change before it
             self._versions[warehouse_id] = (known[0], inp.epoch, known[2])
         for hook in self.epoch_hooks:
             try:
@@ -504,7 +530,7 @@ class DispatchService:
             except Exception:  # an observer must never fail an answered epoch
                 log.exception("epoch hook failed")
         if self.publish is not None and message is not None:
-            self.publish(warehouse_id, message)
+            self.publish(warehouse_id, message, previous, fleet_seq)
         return answer, encoded, False
 
     def _epoch_transaction(
@@ -532,11 +558,13 @@ class DispatchService:
             if lt is not None and inp.time <= lt:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
             if self.workers is not None:  # decided in the warehouse's worker process, committed here
-                result, encoded = self.workers.step(eng, (row.created_at, last), inp, explain)
+                delta = self._deltas.pop(warehouse_id, None)
+                result, encoded = self.workers.step(eng, (row.created_at, last), inp, explain, delta if delta is not None and delta.epoch == last else None)
             else:
                 result = eng.step(inp, explain=explain)
                 encoded = encode(result.response)
             before = {w.id: w for w in eng.state.workers}  # as stored (the committed state)
+            stream = self.stream_summary(result)  # stored with the epoch: the stream's log on every replica
             repo.record_epoch(
                 s,
                 warehouse_id=warehouse_id,
@@ -549,36 +577,32 @@ class DispatchService:
                 new_orders=[order_row(r) for r in result.new_orders],
                 changed_orders=[order_row(r) for r in result.changed_orders],
                 workers=[worker_row(w) for w in result.state.workers if before.get(w.id) != w],
+                stream_summary=stream,
             )
         wanted = self.publish is not None and (self.listeners is None or self.listeners(warehouse_id) > 0)
-        message = self.stream_message(eng, result) if wanted else None
+        message = {"type": "epoch", **result.response, "summary": stream} if wanted else None
         return eng, result, result.response, encoded, message
 
     @staticmethod
-    def stream_message(eng: WarehouseEngine, result: StepResult) -> dict[str, Any]:
-        st = result.state
-        live = [r for r in st.orders.values() if r.live]
+    def stream_summary(result: StepResult) -> dict[str, Any]:
+        """The ``summary`` of an epoch's stream message: the epoch's figures, the open orders, every worker after it."""
         delayed = {d["worker_id"] for d in result.response["decisions"] if d.get("delayed")}
         return {
-            "type": "epoch",
-            **result.response,
-            "summary": {
-                **result.summary,
-                "open_orders": len(live),
-                "workers": [
-                    {
-                        "id": w.id,
-                        "kind": w.kind.value,
-                        "node": w.node,
-                        "battery": w.battery,
-                        "load": w.load,
-                        "charging": w.charging,
-                        "status": w.status.value,
-                        "delayed": w.id in delayed,
-                    }
-                    for w in st.workers
-                ],
-            },
+            **result.summary,
+            "open_orders": result.open_orders,
+            "workers": [
+                {
+                    "id": w.id,
+                    "kind": w.kind.value,
+                    "node": w.node,
+                    "battery": w.battery,
+                    "load": w.load,
+                    "charging": w.charging,
+                    "status": w.status.value,
+                    "delayed": w.id in delayed,
+                }
+                for w in result.state.workers
+            ],
         }
 
     # ------------------------------------------------------------------ fleet changes
