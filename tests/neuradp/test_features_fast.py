@@ -51,7 +51,8 @@ def warehouse(
 
 
 def reference_features(state: EpochState, c: Candidates) -> tuple[list[Worker], np.ndarray, np.ndarray]:
-    """Post-decision workers and features of every row by apply_action + advance on the row's action."""
+    """Post-decision workers and features of every row by apply_action + advance on the row's action (an assign on
+    its enumerated route: the plan then lists the same stops in pick order, app.domain.dynamics.pick_order)."""
     wh, dt = state.warehouse, state.warehouse.scenario.epoch_minutes
     posts: list[Worker] = []
     rest = np.empty(len(c))
@@ -62,7 +63,8 @@ def reference_features(state: EpochState, c: Candidates) -> tuple[list[Worker], 
             rest[r] = max(0.0, float(a.batch.route_minutes) - dt)  # type: ignore[union-attr]
         else:
             a = CHARGE if c.kind[r] == KIND_CHARGE else HOLD
-        pw = advance(wh, apply_action(wh, w, a), state.now, dt).worker
+        planned = w.with_(pending=a.batch.route, charging=False) if a.batch is not None else apply_action(wh, w, a)
+        pw = advance(wh, planned, state.now, dt).worker
         if c.kind[r] != KIND_ASSIGN:
             rest[r] = remaining_route_minutes(wh, pw)
         posts.append(pw)

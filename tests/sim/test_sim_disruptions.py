@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from app.domain.dynamics import InvalidDecision, advance
 from app.domain.feasibility import plan_route
 from app.domain.model import HOLD, Action, ActionKind, Order, Worker, WorkerKind, WorkerStatus
-from app.domain.params import BASELINE, PRESETS, Disruptions, Scenario, ScenarioError
+from app.domain.params import BASELINE, DEFAULT_BATTERY_RESERVE, PRESETS, Disruptions, Scenario, ScenarioError
 from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState
 from app.policies.registry import make_policy
@@ -321,7 +321,8 @@ def test_the_preset_is_listed_and_kept_out_of_the_service_and_the_model_key() ->
     from sim_client.transports import warehouse_definition
 
     sc = PRESETS["baseline-disrupted"]
-    assert sc.replace(disruptions=None, name="baseline", description="") == BASELINE
+    assert sc.battery_reserve == DEFAULT_BATTERY_RESERVE  # the service's default reserve (docs/results.md, "The real floor")
+    assert sc.replace(disruptions=None, name="baseline", description="", battery_reserve=0.0) == BASELINE
     assert sc.disruptions == Disruptions(0.25, 0.06, 0.05, 0.0, (1.0, 4.0), 1, 60.0, 1, 30.0, 0.01)
     res = CliRunner().invoke(app, ["scenarios"], env={"COLUMNS": "400"})
     assert res.exit_code == 0 and "baseline-disrupted" in res.output
