@@ -639,7 +639,8 @@ class WarehouseEngine:
                 raise NotFound(f"unknown worker {worker_id!r}")
             if old.onboard:
                 raise FleetConflict(
-                    f"worker {worker_id} carries order(s) {[o.id for o in old.onboard]}: report them delivered or cancel them first"
+                    f"worker {worker_id} carries order(s) {[o.id for o in old.onboard]}: report them delivered first "
+                    "(a cancelled one is handed back when the worker is reported on a drop-off)"
                 )
             if len(st.workers) == 1:
                 raise FleetConflict(f"worker {worker_id} is the warehouse's last worker")

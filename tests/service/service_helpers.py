@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -90,3 +92,15 @@ class Server:
                 self.proc.wait()
         if self.proc is not None and self.proc.stderr is not None:
             self.proc.stderr.close()
+
+
+@contextlib.contextmanager
+def thread_mode_client(db: Path) -> Iterator[httpx.Client]:
+    """A uvicorn server on ``db`` deciding in threads (files that check answers, not the decision processes: it
+    starts in a third of the time), and an httpx client with the key, for a module's tests."""
+    srv = Server(db, DISPATCH_DECISION_MODE="thread").start()
+    try:
+        with httpx.Client(base_url=srv.url, headers={"X-API-Key": API_KEY}, timeout=120) as c:
+            yield c
+    finally:
+        srv.stop()

@@ -15,20 +15,15 @@ from typing import Any
 import httpx
 import pytest
 from literal_wms import Floor, LiteralWMS, OrderStream, create_warehouse
-from service_helpers import API_KEY, Server
+from service_helpers import thread_mode_client
 
 ETA_TOL = 1e-6
 
 
 @pytest.fixture(scope="module")
 def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
-    # thread mode: this file checks answers, not the decision processes (and it starts in a third of the time)
-    srv = Server(Path(tmp_path_factory.mktemp("floor")) / "floor.db", DISPATCH_DECISION_MODE="thread").start()
-    try:
-        with httpx.Client(base_url=srv.url, headers={"X-API-Key": API_KEY}, timeout=120) as c:
-            yield c
-    finally:
-        srv.stop()
+    with thread_mode_client(Path(tmp_path_factory.mktemp("floor")) / "floor.db") as c:
+        yield c
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ import httpx
 import pytest
 from api_helpers import ROOT
 from literal_wms import Disruption, Floor, LiteralWMS, Order, OrderStream, Report, create_warehouse, random_fleet
-from service_helpers import API_KEY, Server
+from service_helpers import thread_mode_client
 
 SEED = 26
 #: a full day is 288 epochs of 5 minutes; one takes 6-25 s on this shared 2-core machine (the whole set of these
@@ -30,13 +30,8 @@ REFERENCE = ROOT.parent / "shared" / "data" / "authors-baseline" / "layout.json"
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
-    # thread mode: the days check the answers, not the decision processes (and it starts in a third of the time)
-    srv = Server(Path(tmp_path_factory.mktemp("literal")) / "literal.db", DISPATCH_DECISION_MODE="thread").start()
-    try:
-        with httpx.Client(base_url=srv.url, headers={"X-API-Key": API_KEY}, timeout=120) as c:
-            yield c
-    finally:
-        srv.stop()
+    with thread_mode_client(Path(tmp_path_factory.mktemp("literal")) / "literal.db") as c:
+        yield c
 
 
 @pytest.fixture(scope="module")
