@@ -162,6 +162,21 @@ def scenario_of(name: str, semantics: str = "project") -> Scenario:
     return sc if semantics == "project" else sc.replace(semantics=semantics)
 
 
+def portable_command(args: Sequence[str]) -> str:
+    """The ``sim_client paper`` command line as the docs show it: an absolute path (or ``sqlite:///`` URL) inside the
+    repository becomes relative to it, one outside it its file name alone (a reader's machine has neither)."""
+
+    def portable(arg: str) -> str:
+        prefix, _, path = arg.partition(":///") if arg.startswith("sqlite:///") else ("", "", arg)
+        if not path.startswith("/"):
+            return arg
+        p = Path(path)
+        shown = str(p.relative_to(REPO_ROOT)) if p.is_relative_to(REPO_ROOT) else p.name
+        return f"{prefix}:///{shown}" if prefix else shown
+
+    return " ".join(["sim_client paper", *(portable(a) for a in args)])
+
+
 def parse_list(spec: str, allowed: Sequence[str], what: str, extra: Sequence[str] = ()) -> list[str]:
     """A comma list of names from ``allowed`` ('all' for every one) or ``extra`` (by name only); a bad name raises PaperError."""
     names = [s.strip() for s in spec.split(",") if s.strip()]
@@ -851,7 +866,7 @@ def paper(
         err.print(f"interrupted: {len(res.simulated)} day(s) finished and kept; run the same command again to go on")
         raise typer.Exit(130)
     made = draw_figures(res, cfg.figures) if cfg.figures is not None else []
-    command = "sim_client paper " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "sim_client paper"
+    command = portable_command(sys.argv[2:])
     write_section(cfg.out, render(res, made, command, code))
     n_sim = len(res.simulated)
     err.print(

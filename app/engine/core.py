@@ -398,11 +398,11 @@ class WarehouseEngine:
         battery = (t.battery if t.battery is not None else predicted.battery) if w.kind is WorkerKind.AGV else 100.0
         charging = t.charging if t.charging is not None else predicted.charging
         nxt, rem = pos
-        can_charge = w.kind is WorkerKind.AGV and not pending and not onboard and t.status is WorkerStatus.AVAILABLE
         nw = w.with_(
             node=int(t.node), next_node=nxt, to_next=rem, battery=float(battery), pending=pending, onboard=onboard,
-            charging=bool(charging) and can_charge, status=t.status,
+            status=t.status,
         )
+        nw = nw.with_(charging=bool(charging) and nw.can_charge)
         picked = [(oid, picked_t.get(oid, now)) for oid, (dlv, _) in mine.items() if not dlv]
         delivered = [(oid, at if at is not None else now) for oid, (dlv, at) in mine.items() if dlv]
         return nw, picked, delivered

@@ -13,7 +13,9 @@ from typing import Any
 import httpx
 from api_helpers import ROOT, fleet, free_port
 
+from app.domain.params import BASELINE
 from app.settings import Settings
+from sim_client.arrivals import OrderGenerator
 
 API_KEY = "ops-test-key"
 
@@ -94,3 +96,16 @@ class Replica:
                 self.proc.wait()
         if self._out not in (None, subprocess.DEVNULL):
             self._out.close()
+
+
+def epoch_bodies(n: int, seed: int) -> list[dict[str, Any]]:
+    """The first ``n`` epochs of a simulated baseline day (orders only: workers follow their plans)."""
+    day = OrderGenerator(BASELINE, seed).day(0)[:n]
+    return [
+        {
+            "epoch": e,
+            "time": e * BASELINE.epoch_minutes,
+            "orders": [{"id": o.id, "node": o.node, "arrival": o.arrival, "deadline": o.deadline, "human_only": o.human_only} for o in batch],
+        }
+        for e, batch in enumerate(day)
+    ]

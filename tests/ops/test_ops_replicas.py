@@ -10,28 +10,12 @@ from typing import Any
 import httpx
 import psycopg
 import pytest
-from ops_helpers import Replica, warehouse_body
+from ops_helpers import Replica, epoch_bodies, warehouse_body
 from pg_helpers import PgServer
 from prometheus_client.parser import text_string_to_metric_families
 from sqlalchemy.engine import make_url
 
-from app.domain.params import BASELINE
-from sim_client.arrivals import OrderGenerator
-
 EPOCHS = 14
-
-
-def _bodies(n: int = EPOCHS, seed: int = 5) -> list[dict[str, Any]]:
-    """The first ``n`` epochs of a simulated day (orders only: workers follow their plans)."""
-    day = OrderGenerator(BASELINE, seed).day(0)[:n]
-    return [
-        {
-            "epoch": e,
-            "time": e * BASELINE.epoch_minutes,
-            "orders": [{"id": o.id, "node": o.node, "arrival": o.arrival, "deadline": o.deadline, "human_only": o.human_only} for o in batch],
-        }
-        for e, batch in enumerate(day)
-    ]
 
 
 def _same(answer: dict[str, Any]) -> dict[str, Any]:
@@ -77,7 +61,7 @@ def replicas(pg_server: PgServer, tmp_path_factory: pytest.TempPathFactory) -> I
 def test_two_replicas_alternately_answer_as_one_process(replicas: tuple[Replica, Replica, Replica, str]) -> None:
     """Epochs alternated between two replicas give one process's answers; retries, races and deletes agree across them."""
     a, b, r, _ = replicas
-    bodies = _bodies()
+    bodies = epoch_bodies(EPOCHS, 5)
     with a.client() as ca, b.client() as cb, r.client() as cr:
         body = warehouse_body("dc", "myopic-ilp", humans=5, agvs=5)
         assert ca.post("/v1/warehouses", json=body).status_code == 201
@@ -122,7 +106,7 @@ def test_two_replicas_alternately_answer_as_one_process(replicas: tuple[Replica,
 def test_a_replica_killed_mid_epoch_leaves_nothing_and_the_other_answers(replicas: tuple[Replica, Replica, Replica, str]) -> None:
     """SIGKILL of a replica inside its epoch's transaction writes nothing; the other replica answers it as one process would."""
     a, b, r, shared = replicas
-    bodies = _bodies(8)
+    bodies = epoch_bodies(8, 5)
     k = 5
     with a.client() as ca, b.client() as cb, r.client() as cr:
         body = warehouse_body("k", "myopic-ilp", humans=5, agvs=5)

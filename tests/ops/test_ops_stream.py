@@ -10,27 +10,12 @@ from typing import Any
 
 import httpx
 import pytest
-from ops_helpers import API_KEY, Replica, warehouse_body
+from ops_helpers import API_KEY, Replica, epoch_bodies, warehouse_body
 from pg_helpers import PgServer
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
-from app.domain.params import BASELINE
 from app.engine import limits as L
-from sim_client.arrivals import OrderGenerator
-
-
-def _bodies(n: int, seed: int = 7) -> list[dict[str, Any]]:
-    """The first ``n`` epochs of a simulated day (orders only: workers follow their plans)."""
-    day = OrderGenerator(BASELINE, seed).day(0)[:n]
-    return [
-        {
-            "epoch": e,
-            "time": e * BASELINE.epoch_minutes,
-            "orders": [{"id": o.id, "node": o.node, "arrival": o.arrival, "deadline": o.deadline, "human_only": o.human_only} for o in batch],
-        }
-        for e, batch in enumerate(day)
-    ]
 
 
 def _open(stack: ExitStack, replica: Replica, wid: str, from_epoch: int | str | None = None) -> tuple[ClientConnection, dict[str, Any]]:
@@ -91,7 +76,7 @@ def sqlite_replica(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Replica
 def test_a_subscriber_on_one_replica_gets_the_other_replicas_epochs_and_resumes_without_gaps(pg_replicas: tuple[Replica, Replica]) -> None:
     """Epochs alternated between replicas A and B reach subscribers on both, in order, once; a reconnect with from_epoch gets the rest, no gap, no repeat."""
     a, b = pg_replicas
-    bodies = _bodies(18)
+    bodies = epoch_bodies(18, 7)
     with a.client() as ca, b.client() as cb, ExitStack() as stack:
         assert ca.post("/v1/warehouses", json=warehouse_body("alt", "myopic-ilp", humans=3, agvs=3)).status_code == 201
         on_a, hello_a = _open(stack, a, "alt")
@@ -138,7 +123,7 @@ def test_a_subscriber_on_one_replica_gets_the_other_replicas_epochs_and_resumes_
 
 def test_resume_from_an_epoch_index_on_sqlite(sqlite_replica: Replica) -> None:
     """One process on SQLite: a subscriber that reconnects with from_epoch gets the stored epochs it missed, then the live ones, each once."""
-    bodies = _bodies(9, seed=8)
+    bodies = epoch_bodies(9, 8)
     with sqlite_replica.client() as c, ExitStack() as stack:
         assert c.post("/v1/warehouses", json=warehouse_body("one", "myopic-ilp")).status_code == 201
         ws, _ = _open(stack, sqlite_replica, "one")
@@ -181,7 +166,7 @@ def test_the_stream_log_survives_a_restart(sqlite_replica: Replica, tmp_path: Pa
         with r.client() as c, ExitStack() as stack:
             assert c.post("/v1/warehouses", json=warehouse_body("rs", "greedy")).status_code == 201
             ws, _ = _open(stack, r, "rs")
-            for body in _bodies(3, seed=9):
+            for body in epoch_bodies(3, 9):
                 assert c.post("/v1/warehouses/rs/epoch", json=body).status_code == 200
             live = _epochs(ws, 3)
             ws.close()
@@ -198,7 +183,7 @@ def test_the_stream_log_survives_a_restart(sqlite_replica: Replica, tmp_path: Pa
 def test_a_fleet_change_on_one_replica_reaches_the_other_replicas_stream_and_epochs(pg_replicas: tuple[Replica, Replica]) -> None:
     """A worker added on replica A reaches a subscriber on B as the same fleet message as on A, in order with the epochs, and B decides with it."""
     a, b = pg_replicas
-    bodies = _bodies(4, seed=12)
+    bodies = epoch_bodies(4, 12)
     with a.client() as ca, b.client() as cb, ExitStack() as stack:
         assert ca.post("/v1/warehouses", json=warehouse_body("fl", "myopic-ilp")).status_code == 201
         on_b, _ = _open(stack, b, "fl")

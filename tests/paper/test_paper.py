@@ -198,3 +198,12 @@ def test_training_curve_points_come_from_the_log_or_from_the_means() -> None:
     assert _points_over_myopic({"eval_filled_mean": 1950.0}, meta) == pytest.approx(2.0)
     assert _points_over_myopic({"eval_filled_mean": 1950.0, "myopic_mean": 1925.0}, meta) == pytest.approx(1.0)
     assert _points_over_myopic({"eval_filled_mean": 1950.0}, {}) is None
+
+
+def test_the_command_written_into_the_docs_names_no_machine_path() -> None:
+    """Absolute paths in the paper command line are written relative to the repository, or as their file name outside it."""
+    from sim_client.paper import REPO_ROOT, portable_command
+
+    args = ["--db", "sqlite:////work/paperdb/paper-r12.db", "--out", str(REPO_ROOT / "docs" / "results.md"), "--jobs", "2"]
+    assert portable_command(args) == "sim_client paper --db sqlite:///paper-r12.db --out docs/results.md --jobs 2"
+    assert portable_command([]) == "sim_client paper"
