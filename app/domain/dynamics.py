@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.domain.model import EPS, Action, ActionKind, Order, Worker, WorkerKind
+from app.domain.params import Scenario
 from app.domain.warehouse import Warehouse
 
 
@@ -133,120 +134,164 @@ def walk(
     ``carrying``: whether the worker has orders on board at the start.
     """
     sc = wh.scenario
-    em = wh.edge_minutes[kind]
-    nh = wh.next_hop_list
-    lengths = wh.edge_length
-    is_drop = wh.is_dropoff
-    drop_of = wh.dropoff_of
-    is_agv = kind is WorkerKind.AGV
-    pos = list(range(len(route_nodes)))  # positions still to pick, in route order
-    pnodes = list(route_nodes)  # their nodes
-    onboard = carrying
-    nxt, rem = next_node, to_next
-    picked: list[tuple[int, float]] = []
-    visited: list[int] = []
-    delivered_at: float | None = None
-    travel = 0.0
-    t = 0.0
-    sem = sc.semantics
-    pick_all = sem.pick_all_at_node
-    arrived_at = -1.0  # when the worker last reached a node by travelling (rule 2)
-
-    def arrive(at: int, time: float) -> None:
-        nonlocal onboard, delivered_at
-        visited.append(at)
-        if pick_all and at in pnodes:
-            keep = [i for i, n in enumerate(pnodes) if n != at]
-            picked.extend((pos[i], time) for i, n in enumerate(pnodes) if n == at)
-            pos[:] = [pos[i] for i in keep]
-            pnodes[:] = [pnodes[i] for i in keep]
-            onboard = True
-        while pnodes and pnodes[0] == at:
-            pnodes.pop(0)
-            picked.append((pos.pop(0), time))
-            onboard = True
-        if is_drop[at] and not pnodes and onboard:
-            delivered_at = time
-            onboard = False
-
-    if rem > EPS:
-        if rem > dt + EPS:
-            rem -= dt
-            t = dt
-            travel = dt
-        else:
-            t = rem
-            travel = rem
-            node, rem, nxt = nxt, 0.0, -1
-            arrived_at = t
-            arrive(node, t)
-    else:
-        rem, nxt = 0.0, -1
-        arrive(node, 0.0)
-
-    charge_minutes = 0.0
-    while t < dt - EPS:
-        if pnodes:
-            target = pnodes[0]
-        elif onboard:
-            target = drop_of[node]  # the nearest drop-off (the one the route was planned to)
-        elif is_agv:
-            if not charging:
-                break
-            target = wh.charger_for(node)
-            if node == target:
-                charge_minutes = dt - t
-                t = dt
-                break
-        else:
-            break
-        if node == target:  # an order picked at the node the worker stands on
-            arrive(node, t)
-            continue
-        step = nh[node][target]
-        e = lengths[(node, step)] * em
-        if edge_factor is not None:
-            e *= edge_factor(node, step)
-        if t + e > dt + EPS:
-            travel += dt - t
-            nxt, rem = step, t + e - dt
-            t = dt
-            break
-        t += e
-        travel += e
-        node = step
-        arrived_at = t
-        if node == target or is_drop[node] or (pick_all and node in pnodes):
-            arrive(node, t)
-        else:  # a node on the way where nothing happens (what arrive would do there)
-            visited.append(node)
-
-    if sem.next_edge_at_boundary and rem <= EPS and arrived_at >= dt - EPS:
-        # rule 2: reaching a node exactly at the epoch's end, the worker is already on the next
-        # edge of its path (it cannot turn round at the next decision)
-        goal = pnodes[0] if pnodes else drop_of[node] if onboard else wh.charger_for(node) if (is_agv and charging) else node
-        if goal != node:
-            nxt = nh[node][goal]
-            rem = lengths[(node, nxt)] * em
-
-    if is_agv:
-        battery = battery - sc.battery_drain * (dt - charge_minutes)
-        if charge_minutes > 0:
-            battery = min(100.0, battery + sc.charge_rate * charge_minutes)
-        battery = max(0.0, battery) if battery > -1e-6 else battery
+    trip = _Trip(wh, kind, node, next_node, to_next, route_nodes, carrying)
+    trip.start(dt)
+    trip.move(dt, charging, edge_factor)
+    if sc.semantics.next_edge_at_boundary:
+        trip.boundary_edge(dt, charging)
+    if trip.is_agv:
+        battery = _battery_after(sc, battery, dt, trip.charge_minutes)
+    rem = trip.rem
     return Walk(
-        node=node,
-        next_node=nxt if rem > EPS else -1,
+        node=trip.node,
+        next_node=trip.nxt if rem > EPS else -1,
         to_next=rem if rem > EPS else 0.0,
         battery=battery,
-        charging=charging and not pnodes and not onboard,
-        picked=picked,
-        left=pos,
-        delivered_at=delivered_at,
-        charge_minutes=charge_minutes,
-        travel_minutes=travel,
-        visited=visited,
+        charging=charging and not trip.pnodes and not trip.onboard,
+        picked=trip.picked,
+        left=trip.pos,
+        delivered_at=trip.delivered_at,
+        charge_minutes=trip.charge_minutes,
+        travel_minutes=trip.travel,
+        visited=trip.visited,
     )
+
+
+class _Trip:
+    """One worker's step in progress (:func:`walk`): where it is, the minute ``t``, what is left to pick.
+
+    ``pos``/``pnodes``: the route positions still to pick and their nodes, in route order;
+    ``arrived_at``: when the worker last reached a node by travelling (rule 2, -1: not in this step).
+    """
+
+    __slots__ = (
+        "wh", "em", "is_agv", "pick_all", "is_drop", "node", "nxt", "rem", "t", "travel", "arrived_at",
+        "charge_minutes", "pos", "pnodes", "onboard", "picked", "visited", "delivered_at",
+    )
+
+    def __init__(
+        self, wh: Warehouse, kind: WorkerKind, node: int, next_node: int, to_next: float, route_nodes: list[int],
+        carrying: bool,
+    ) -> None:
+        self.wh = wh
+        self.em = wh.edge_minutes[kind]
+        self.is_agv = kind is WorkerKind.AGV
+        self.pick_all = wh.scenario.semantics.pick_all_at_node
+        self.is_drop = wh.is_dropoff
+        self.node, self.nxt, self.rem = node, next_node, to_next
+        self.t = 0.0
+        self.travel = 0.0
+        self.arrived_at = -1.0
+        self.charge_minutes = 0.0
+        self.pos = list(range(len(route_nodes)))
+        self.pnodes = list(route_nodes)
+        self.onboard = carrying
+        self.picked: list[tuple[int, float]] = []
+        self.visited: list[int] = []
+        self.delivered_at: float | None = None
+
+    def arrive(self, at: int, time: float) -> None:
+        """The worker reaches ``at`` at minute ``time``: its pick-ups there, then the drop-off."""
+        pos, pnodes = self.pos, self.pnodes
+        self.visited.append(at)
+        if self.pick_all and at in pnodes:
+            keep = [i for i, n in enumerate(pnodes) if n != at]
+            self.picked.extend((pos[i], time) for i, n in enumerate(pnodes) if n == at)
+            pos[:] = [pos[i] for i in keep]
+            pnodes[:] = [pnodes[i] for i in keep]
+            self.onboard = True
+        while pnodes and pnodes[0] == at:
+            pnodes.pop(0)
+            self.picked.append((pos.pop(0), time))
+            self.onboard = True
+        if self.is_drop[at] and not pnodes and self.onboard:
+            self.delivered_at = time
+            self.onboard = False
+
+    def start(self, dt: float) -> None:
+        """The edge the worker is on at the start: it stays on it the whole step, or reaches its end."""
+        rem = self.rem
+        if rem > EPS:
+            if rem > dt + EPS:
+                self.rem = rem - dt
+                self.t = dt
+                self.travel = dt
+            else:
+                self.t = rem
+                self.travel = rem
+                self.node, self.rem, self.nxt = self.nxt, 0.0, -1
+                self.arrived_at = rem
+                self.arrive(self.node, rem)
+        else:
+            self.rem, self.nxt = 0.0, -1
+            self.arrive(self.node, 0.0)
+
+    def move(self, dt: float, charging: bool, edge_factor: Callable[[int, int], float] | None) -> None:
+        """Follow the plan node by node until the step ends or nothing is left to do."""
+        wh = self.wh
+        em, nh, lengths, is_drop, drop_of = self.em, wh.next_hop_list, wh.edge_length, self.is_drop, wh.dropoff_of
+        is_agv, pick_all, pnodes, visited, arrive = self.is_agv, self.pick_all, self.pnodes, self.visited, self.arrive
+        node, t, travel, arrived_at = self.node, self.t, self.travel, self.arrived_at
+        while t < dt - EPS:
+            if pnodes:
+                target = pnodes[0]
+            elif self.onboard:
+                target = drop_of[node]  # the nearest drop-off (the one the route was planned to)
+            elif is_agv:
+                if not charging:
+                    break
+                target = wh.charger_for(node)
+                if node == target:
+                    self.charge_minutes = dt - t
+                    t = dt
+                    break
+            else:
+                break
+            if node == target:  # an order picked at the node the worker stands on
+                arrive(node, t)
+                continue
+            step = nh[node][target]
+            e = lengths[(node, step)] * em
+            if edge_factor is not None:
+                e *= edge_factor(node, step)
+            if t + e > dt + EPS:
+                travel += dt - t
+                self.nxt, self.rem = step, t + e - dt
+                t = dt
+                break
+            t += e
+            travel += e
+            node = step
+            arrived_at = t
+            if node == target or is_drop[node] or (pick_all and node in pnodes):
+                arrive(node, t)
+            else:  # a node on the way where nothing happens (what arrive would do there)
+                visited.append(node)
+        self.node, self.t, self.travel, self.arrived_at = node, t, travel, arrived_at
+
+    def boundary_edge(self, dt: float, charging: bool) -> None:
+        """Rule 2 (``next_edge_at_boundary``): reaching a node exactly at the epoch's end, the worker is
+        already on the next edge of its path (it cannot turn round at the next decision)."""
+        if self.rem > EPS or self.arrived_at < dt - EPS:
+            return
+        wh, node, pnodes = self.wh, self.node, self.pnodes
+        if pnodes:
+            goal = pnodes[0]
+        elif self.onboard:
+            goal = wh.dropoff_of[node]
+        else:
+            goal = wh.charger_for(node) if (self.is_agv and charging) else node
+        if goal != node:
+            self.nxt = wh.next_hop_list[node][goal]
+            self.rem = wh.edge_length[(node, self.nxt)] * self.em
+
+
+def _battery_after(sc: Scenario, battery: float, dt: float, charge_minutes: float) -> float:
+    """An AGV's battery after a step of ``dt`` minutes with ``charge_minutes`` of them at a charger."""
+    battery = battery - sc.battery_drain * (dt - charge_minutes)
+    if charge_minutes > 0:
+        battery = min(100.0, battery + sc.charge_rate * charge_minutes)
+    return max(0.0, battery) if battery > -1e-6 else battery
 
 
 @dataclass(slots=True)
@@ -298,125 +343,156 @@ def walk_routes(
     ``next_edge_at_boundary``, the AGVs' drain. Tested against :func:`walk` row by row
     (tests/domain/test_walk_routes.py).
     """
-    sc = wh.scenario
-    sem = sc.semantics
-    m = routes.shape[0]
-    is_agv = np.asarray(is_agv, dtype=bool)
-    em = np.where(is_agv, float(wh.edge_minutes[WorkerKind.AGV]), float(wh.edge_minutes[WorkerKind.HUMAN]))
-    nh = wh.layout.next_hop
-    hop = wh.layout.hop_length
-    is_drop = wh.dropoff_mask
-    drop_of = wh.layout.nearest_dropoff
-    charger_of = wh.layout.nearest_charger
-    pick_all = sem.pick_all_at_node
-    rows = np.arange(m)
-    rnode = np.where(routes >= 0, routes, -1)
-    left = routes >= 0  # slots still to pick
-    pick_minute = np.full(routes.shape, np.nan)
-    onboard = np.array(carrying, dtype=bool)
-    charging = np.array(charging, dtype=bool)
-    to_charger = charging & is_agv  # rows that head for a charger once nothing is left to do
-    delivered_at = np.full(m, np.nan)
-    charge_minutes = np.zeros(m)
-    node = np.array(node, dtype=np.int64)
-    nxt = np.array(next_node, dtype=np.int64)
-    rem = np.array(to_next, dtype=np.float64)
-    arrived_at = np.full(m, -1.0)  # when the row last reached a node by travelling (rule 2)
+    trips = _Trips(wh, is_agv, node, next_node, to_next, routes, carrying, charging)
+    trips.start(dt)
+    trips.move(dt)
+    if wh.scenario.semantics.next_edge_at_boundary:
+        trips.boundary_edge(dt)
+    bat = np.array(battery, dtype=np.float64)
+    if trips.is_agv.any():
+        bat = np.where(trips.is_agv, _batteries_after(wh.scenario, bat, dt, trips.charge_minutes), bat)
+    standing = trips.rem <= EPS
+    return Walks(
+        node=trips.node,
+        next_node=np.where(standing, -1, trips.nxt),
+        to_next=np.where(standing, 0.0, trips.rem),
+        battery=bat,
+        charging=trips.charging & ~trips.left.any(axis=1) & ~trips.onboard,
+        picked=(routes >= 0) & ~trips.left,
+        pick_minute=trips.pick_minute,
+        delivered_at=trips.delivered_at,
+        charge_minutes=trips.charge_minutes,
+        travel_minutes=trips.travel,
+    )
 
-    has = left.any(axis=1)  # whether the row has orders left to pick
 
-    def arrive(on: np.ndarray) -> None:
+class _Trips:
+    """Many rows' steps in progress (:func:`walk_routes`), one row per worker, as :class:`_Trip` row by row.
+
+    ``left[r, s]``: route slot s of row r is still to pick; ``has[r]``: row r has a slot left;
+    ``to_charger[r]``: row r heads for a charger once nothing is left to do.
+    """
+
+    def __init__(
+        self, wh: Warehouse, is_agv: np.ndarray, node: np.ndarray, next_node: np.ndarray, to_next: np.ndarray,
+        routes: np.ndarray, carrying: np.ndarray, charging: np.ndarray,
+    ) -> None:
+        self.wh = wh
+        self.is_agv = is_agv = np.asarray(is_agv, dtype=bool)
+        self.em = np.where(is_agv, float(wh.edge_minutes[WorkerKind.AGV]), float(wh.edge_minutes[WorkerKind.HUMAN]))
+        self.is_drop = wh.dropoff_mask
+        self.pick_all = wh.scenario.semantics.pick_all_at_node
+        self.rows = np.arange(routes.shape[0])
+        self.rnode = np.where(routes >= 0, routes, -1)
+        self.left = routes >= 0
+        self.pick_minute = np.full(routes.shape, np.nan)
+        self.onboard = np.array(carrying, dtype=bool)
+        self.charging = np.array(charging, dtype=bool)
+        self.to_charger = self.charging & is_agv
+        self.delivered_at = np.full(routes.shape[0], np.nan)
+        self.charge_minutes = np.zeros(routes.shape[0])
+        self.node = np.array(node, dtype=np.int64)
+        self.nxt = np.array(next_node, dtype=np.int64)
+        self.rem = np.array(to_next, dtype=np.float64)
+        self.arrived_at = np.full(routes.shape[0], -1.0)
+        self.has = self.left.any(axis=1)
+        self.t = np.zeros(routes.shape[0])
+        self.travel = np.zeros(routes.shape[0])
+
+    def arrive(self, on: np.ndarray, node: np.ndarray, t: np.ndarray) -> None:
         """Rows where ``on`` stand on ``node`` at minute ``t``: pick-ups, then the drop-off."""
-        nonlocal left, onboard, has
-        at = (rnode == np.where(on, node, -2)[:, None]) & left
+        left = self.left
+        at = (self.rnode == np.where(on, node, -2)[:, None]) & left
         # pick-all: every slot waiting at the node; else the head of the route and the slots right after it there
-        pick = at if pick_all else np.logical_and.accumulate(at | ~left, axis=1) & left
+        pick = at if self.pick_all else np.logical_and.accumulate(at | ~left, axis=1) & left
         got = pick.any(axis=1)
         if got.any():
-            np.copyto(pick_minute, t[:, None], where=pick)
-            left = left & ~pick
-            onboard = onboard | got
-            has = left.any(axis=1)
-        drop = on & onboard & ~has & is_drop[node]
+            np.copyto(self.pick_minute, t[:, None], where=pick)
+            self.left = left & ~pick
+            self.onboard = self.onboard | got
+            self.has = self.left.any(axis=1)
+        drop = on & self.onboard & ~self.has & self.is_drop[node]
         if drop.any():
-            np.copyto(delivered_at, t, where=drop)
-            onboard = onboard & ~drop
+            np.copyto(self.delivered_at, t, where=drop)
+            self.onboard = self.onboard & ~drop
 
-    moving = rem > EPS
-    stay = moving & (rem > dt + EPS)  # on the same edge the whole step
-    reach = moving & ~stay  # reaches the end of its edge within the step
-    t = np.where(stay, dt, np.where(reach, rem, 0.0))
-    travel = t.copy()
-    rem = np.where(stay, rem - dt, 0.0)
-    node = np.where(reach, nxt, node)
-    arrived_at = np.where(reach, t, arrived_at)
-    nxt = np.where(stay, nxt, -1)
-    arrive(~stay)
+    def start(self, dt: float) -> None:
+        """The edge each row is on at the start: it stays on it the whole step, or reaches its end."""
+        rem = self.rem
+        moving = rem > EPS
+        stay = moving & (rem > dt + EPS)  # on the same edge the whole step
+        reach = moving & ~stay  # reaches the end of its edge within the step
+        self.t = t = np.where(stay, dt, np.where(reach, rem, 0.0))
+        self.travel = t.copy()
+        self.rem = np.where(stay, rem - dt, 0.0)
+        self.node = np.where(reach, self.nxt, self.node)
+        self.arrived_at = np.where(reach, t, self.arrived_at)
+        self.nxt = np.where(stay, self.nxt, -1)
+        self.arrive(~stay, self.node, t)
 
-    lim = dt + EPS
-    n_nodes = wh.layout.n
-    nh_flat, hop_flat = nh.ravel(), hop.ravel()  # indexed by node * n + target
-    act = (t < dt - EPS) & (has | onboard | to_charger)
-    while act.any():
-        head = rnode[rows, left.argmax(axis=1)]
-        target = np.where(has, head, np.where(onboard, drop_of[node], charger_of[node]))
-        same = act & (node == target)
-        if same.any():
-            charge = same & ~has & ~onboard  # only rows on a charge mission: at the charger, it charges
-            if charge.any():
-                np.copyto(charge_minutes, dt - t, where=charge)
-                t = np.where(charge, dt, t)
-            arrive(same & ~charge)  # an order picked at the node the worker stands on
-        mv = act & ~same
-        at_target = node * n_nodes + target
-        step = nh_flat.take(at_target)
-        e = hop_flat.take(at_target) * em
-        te = t + e
-        over = mv & (te > lim)
-        if over.any():  # the step ends on this edge
-            travel = np.where(over, travel + (dt - t), travel)
-            nxt = np.where(over, step, nxt)
-            rem = np.where(over, te - dt, rem)
-            t = np.where(over, dt, t)
-            mv = mv & ~over
-        t = np.where(mv, te, t)
-        travel = np.where(mv, travel + e, travel)
-        node = np.where(mv, step, node)
-        arrived_at = np.where(mv, te, arrived_at)
-        arrive(mv)
-        act = act & (t < dt - EPS) & (has | onboard | to_charger)
+    def move(self, dt: float) -> None:
+        """Follow the plans in lock-step, one edge per iteration, until every row's step ends."""
+        layout = self.wh.layout
+        drop_of, charger_of, n_nodes = layout.nearest_dropoff, layout.nearest_charger, layout.n
+        nh_flat, hop_flat = layout.next_hop.ravel(), layout.hop_length.ravel()  # indexed by node * n + target
+        rows, em, to_charger, charge_minutes = self.rows, self.em, self.to_charger, self.charge_minutes
+        node, nxt, rem, t, travel, arrived_at = self.node, self.nxt, self.rem, self.t, self.travel, self.arrived_at
+        lim = dt + EPS
+        act = (t < dt - EPS) & (self.has | self.onboard | to_charger)
+        while act.any():
+            head = self.rnode[rows, self.left.argmax(axis=1)]
+            target = np.where(self.has, head, np.where(self.onboard, drop_of[node], charger_of[node]))
+            same = act & (node == target)
+            if same.any():
+                charge = same & ~self.has & ~self.onboard  # only rows on a charge mission: at the charger, it charges
+                if charge.any():
+                    np.copyto(charge_minutes, dt - t, where=charge)
+                    t = np.where(charge, dt, t)
+                self.arrive(same & ~charge, node, t)  # an order picked at the node the worker stands on
+            mv = act & ~same
+            at_target = node * n_nodes + target
+            step = nh_flat.take(at_target)
+            e = hop_flat.take(at_target) * em
+            te = t + e
+            over = mv & (te > lim)
+            if over.any():  # the step ends on this edge
+                travel = np.where(over, travel + (dt - t), travel)
+                nxt = np.where(over, step, nxt)
+                rem = np.where(over, te - dt, rem)
+                t = np.where(over, dt, t)
+                mv = mv & ~over
+            t = np.where(mv, te, t)
+            travel = np.where(mv, travel + e, travel)
+            node = np.where(mv, step, node)
+            arrived_at = np.where(mv, te, arrived_at)
+            self.arrive(mv, node, t)
+            act = act & (t < dt - EPS) & (self.has | self.onboard | to_charger)
+        self.node, self.nxt, self.rem, self.t, self.travel, self.arrived_at = node, nxt, rem, t, travel, arrived_at
 
-    if sem.next_edge_at_boundary:
-        # rule 2: reaching a node exactly at the step's end, the worker is already on the next edge of its path
-        b = (rem <= EPS) & (arrived_at >= dt - EPS)
-        if b.any():
-            goal = np.where(
-                has, rnode[rows, left.argmax(axis=1)],
-                np.where(onboard, drop_of[node], np.where(to_charger, charger_of[node], node)),
-            )
-            b = b & (goal != node)
-            nxt = np.where(b, nh[node, goal], nxt)
-            rem = np.where(b, hop[node, goal] * em, rem)
+    def boundary_edge(self, dt: float) -> None:
+        """Rule 2 (``next_edge_at_boundary``): reaching a node exactly at the step's end, the worker is
+        already on the next edge of its path."""
+        b = (self.rem <= EPS) & (self.arrived_at >= dt - EPS)
+        if not b.any():
+            return
+        layout, node = self.wh.layout, self.node
+        goal = np.where(
+            self.has,
+            self.rnode[self.rows, self.left.argmax(axis=1)],
+            np.where(
+                self.onboard, layout.nearest_dropoff[node], np.where(self.to_charger, layout.nearest_charger[node], node)
+            ),
+        )
+        b = b & (goal != node)
+        self.nxt = np.where(b, layout.next_hop[node, goal], self.nxt)
+        self.rem = np.where(b, layout.hop_length[node, goal] * self.em, self.rem)
 
-    bat = np.array(battery, dtype=np.float64)
-    if is_agv.any():
-        drained = bat - sc.battery_drain * (dt - charge_minutes)
-        drained = np.where(charge_minutes > 0, np.minimum(100.0, drained + sc.charge_rate * charge_minutes), drained)
-        drained = np.where(drained > -1e-6, np.maximum(0.0, drained), drained)
-        bat = np.where(is_agv, drained, bat)
-    standing = rem <= EPS
-    return Walks(
-        node=node,
-        next_node=np.where(standing, -1, nxt),
-        to_next=np.where(standing, 0.0, rem),
-        battery=bat,
-        charging=charging & ~left.any(axis=1) & ~onboard,
-        picked=(routes >= 0) & ~left,
-        pick_minute=pick_minute,
-        delivered_at=delivered_at,
-        charge_minutes=charge_minutes,
-        travel_minutes=travel,
-    )
+
+def _batteries_after(sc: Scenario, battery: np.ndarray, dt: float, charge_minutes: np.ndarray) -> np.ndarray:
+    """:func:`_battery_after` for many AGVs at once."""
+    drained = battery - sc.battery_drain * (dt - charge_minutes)
+    drained = np.where(charge_minutes > 0, np.minimum(100.0, drained + sc.charge_rate * charge_minutes), drained)
+    return np.where(drained > -1e-6, np.maximum(0.0, drained), drained)
 
 
 def advance(
