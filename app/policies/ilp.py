@@ -30,6 +30,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from ortools.sat.python import cp_model
@@ -207,18 +208,47 @@ def solve_assignment(
     """
     t0 = time.perf_counter()
     model = cp_model.CpModel()
-    proto = model.proto
-    var_worker: list[np.ndarray] = []
-    var_j: list[np.ndarray] = []
-    var_gain: list[np.ndarray] = []
-    order_members: list[np.ndarray] = []
-    order_vars: list[np.ndarray] = []
-    n = 0
-    kept: list[tuple[np.ndarray, np.ndarray]] = []
-    for wc in workers:
-        scores = np.asarray(wc.batch_scores, dtype=np.float64)
-        gains = np.rint((scores - wc.default[1]) * scale).astype(np.int64)
-        kept.append((gains, np.flatnonzero(gains > 0)))  # never better than the default: never strictly improves an answer
+    kept = [_gains(wc, scale) for wc in workers]
+    cap = _column_cap(kept, max_batches_per_worker, max_columns)
+    cols = _add_columns(model.proto, workers, kept, cap, scale)
+    if cols.n == 0:
+        choices: list[tuple[str, int]] = _defaults(workers)
+        obj = objective_of(workers, choices)
+        return Assignment(choices, obj, True, False, (time.perf_counter() - t0) * 1e3, "TRIVIAL", obj)
+    _add_orders_and_objective(model.proto, cols)
+    greedy, greedy_obj = greedy_assignment(workers)
+    _add_hint(model.proto, cols, greedy)
+    solver = _solver(time_limit_s, deadline, reproducible)
+    status = solver.solve(model)
+    name = solver.status_name(status)
+    if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        values = np.asarray(solver.response_proto.solution, dtype=np.int64)
+        choices = _defaults(workers)
+        for v in np.flatnonzero(values[: cols.n]):
+            wi, j = int(cols.worker_of[v]), int(cols.j_of[v])
+            choices[wi] = ("charge", -1) if j == -2 else ("assign", j)
+        obj = objective_of(workers, choices)
+        base_total = sum(wc.default[1] for wc in workers)
+        bound = solver.best_objective_bound / scale + base_total
+        ms = (time.perf_counter() - t0) * 1e3
+        if obj < greedy_obj - 1e-9:  # stopped early on a worse solution than its greedy hint: answer with that
+            return Assignment(greedy, greedy_obj, False, False, ms, GREEDY_BETTER, bound)
+        return Assignment(choices, obj, status == cp_model.OPTIMAL, False, ms, name, bound)
+    obj = objective_of(workers, greedy)
+    return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name, None)
+
+
+def _gains(wc: WorkerChoices, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """A worker's scaled gains over its default per batch, and the batches with a gain > 0."""
+    scores = np.asarray(wc.batch_scores, dtype=np.float64)
+    gains = np.rint((scores - wc.default[1]) * scale).astype(np.int64)
+    return gains, np.flatnonzero(gains > 0)  # never better than the default: never strictly improves an answer
+
+
+def _column_cap(
+    kept: list[tuple[np.ndarray, np.ndarray]], max_batches_per_worker: int | None, max_columns: int | None
+) -> int | None:
+    """The most batch columns one worker keeps (None: all); see :func:`solve_assignment`."""
     cap = max_batches_per_worker
     if max_columns is not None:
         total = sum(k.size for _, k in kept)
@@ -226,6 +256,37 @@ def solve_assignment(
             busy = sum(1 for _, k in kept if k.size)
             scale_cap = max(MIN_COLUMNS_PER_WORKER, max_columns // max(1, busy))
             cap = scale_cap if cap is None else min(cap, scale_cap)
+    return cap
+
+
+@dataclass
+class _Columns:
+    """The model's variables: per variable its worker, batch index (-2: charge) and scaled gain;
+    ``order_members``/``order_vars``: the order index and variable of every batch slot (-1: padding)."""
+
+    n: int
+    worker_of: np.ndarray
+    j_of: np.ndarray
+    gain_of: np.ndarray
+    order_members: list[np.ndarray]
+    order_vars: list[np.ndarray]
+
+
+def _add_columns(
+    proto: Any,
+    workers: Sequence[WorkerChoices],
+    kept: list[tuple[np.ndarray, np.ndarray]],
+    cap: int | None,
+    scale: float,
+) -> _Columns:
+    """One variable per kept batch (and charge) of each worker, worker by worker, with the worker's
+    at-most-one constraint (the variables themselves are added by :func:`_add_orders_and_objective`)."""
+    var_worker: list[np.ndarray] = []
+    var_j: list[np.ndarray] = []
+    var_gain: list[np.ndarray] = []
+    order_members: list[np.ndarray] = []
+    order_vars: list[np.ndarray] = []
+    n = 0
     for wi, wc in enumerate(workers):
         first = n
         base_kind, base = wc.default
@@ -253,14 +314,20 @@ def solve_assignment(
         if n - first > 1:
             proto.constraints.add().at_most_one.literals.extend(range(first, n))
     if n == 0:
-        choices: list[tuple[str, int]] = _defaults(workers)
-        obj = objective_of(workers, choices)
-        return Assignment(choices, obj, True, False, (time.perf_counter() - t0) * 1e3, "TRIVIAL", obj)
+        empty = np.zeros(0, dtype=np.int64)
+        return _Columns(0, empty, empty, empty, order_members, order_vars)
+    worker_of, j_of, gain_of = np.concatenate(var_worker), np.concatenate(var_j), np.concatenate(var_gain)
+    return _Columns(n, worker_of, j_of, gain_of, order_members, order_vars)
+
+
+def _add_orders_and_objective(proto: Any, cols: _Columns) -> None:
+    """The 0/1 variables, every order in at most one chosen batch, and the objective (the gains)."""
+    n = cols.n
     for _ in range(n):
         proto.variables.add().domain.extend((0, 1))
-    if order_members:
-        om = np.concatenate(order_members)
-        ov = np.concatenate(order_vars)
+    if cols.order_members:
+        om = np.concatenate(cols.order_members)
+        ov = np.concatenate(cols.order_vars)
         valid = om >= 0
         om, ov = om[valid], ov[valid]
         order = np.argsort(om, kind="stable")
@@ -269,19 +336,23 @@ def solve_assignment(
         for group in np.split(ov, cuts):
             if group.size > 1:
                 proto.constraints.add().at_most_one.literals.extend(group.tolist())
-    worker_of = np.concatenate(var_worker)
-    j_of = np.concatenate(var_j)
-    gain_of = np.concatenate(var_gain)
     # CP-SAT minimises: maximise sum(gain * x) as minimise sum(-gain * x), reported scaled by -1
     proto.objective.vars.extend(range(n))
-    proto.objective.coeffs.extend((-gain_of).tolist())
+    proto.objective.coeffs.extend((-cols.gain_of).tolist())
     proto.objective.scaling_factor = -1.0
-    greedy, greedy_obj = greedy_assignment(workers)
-    lookup = {(int(w), int(j)): v for v, (w, j) in enumerate(zip(worker_of, j_of, strict=True))}
+
+
+def _add_hint(proto: Any, cols: _Columns, greedy: list[tuple[str, int]]) -> None:
+    """The greedy answer as the search's starting hint."""
+    lookup = {(int(w), int(j)): v for v, (w, j) in enumerate(zip(cols.worker_of, cols.j_of, strict=True))}
     hinted = (lookup.get((wi, j if k == "assign" else -2)) for wi, (k, j) in enumerate(greedy) if k != "hold")
     hint = [h for h in hinted if h is not None]
     proto.solution_hint.vars.extend(hint)
     proto.solution_hint.values.extend([1] * len(hint))
+
+
+def _solver(time_limit_s: float, deadline: float | None, reproducible: bool) -> cp_model.CpSolver:
+    """CP-SAT single-threaded with a fixed seed, its search bounded by work or by the clock."""
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = 1
     solver.parameters.random_seed = 0
@@ -297,19 +368,4 @@ def solve_assignment(
     else:
         limit = float(time_limit_s) if deadline is None else min(float(time_limit_s), deadline - time.perf_counter())
         solver.parameters.max_time_in_seconds = max(0.001, limit)
-    status = solver.solve(model)
-    name = solver.status_name(status)
-    if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-        values = np.asarray(solver.response_proto.solution, dtype=np.int64)
-        choices = _defaults(workers)
-        for v in np.flatnonzero(values[:n]):
-            wi, j = int(worker_of[v]), int(j_of[v])
-            choices[wi] = ("charge", -1) if j == -2 else ("assign", j)
-        obj = objective_of(workers, choices)
-        base_total = sum(wc.default[1] for wc in workers)
-        bound = solver.best_objective_bound / scale + base_total
-        if obj < greedy_obj - 1e-9:  # stopped early on a worse solution than its greedy hint: answer with that
-            return Assignment(greedy, greedy_obj, False, False, (time.perf_counter() - t0) * 1e3, GREEDY_BETTER, bound)
-        return Assignment(choices, obj, status == cp_model.OPTIMAL, False, (time.perf_counter() - t0) * 1e3, name, bound)
-    obj = objective_of(workers, greedy)
-    return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name, None)
+    return solver
