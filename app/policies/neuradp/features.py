@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from app.domain.dynamics import walk_routes
+from app.domain.dynamics import Walks, walk_routes
 from app.domain.feasibility import BatchOptions
 from app.domain.model import EPS, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
@@ -364,14 +364,59 @@ def build_candidates(
     """
     all_options = state.options if options is None else options
     wh = state.warehouse
-    if uses_demand(features) and (demand is None or demand.shape != (wh.scenario.epochs, wh.layout.n)):
-        got = "none" if demand is None else f"shape {demand.shape}"
-        raise ValueError(f"features {features} need a demand map of shape ({wh.scenario.epochs}, {wh.layout.n}), got {got}")
+    if uses_demand(features):
+        _check_demand(wh, features, demand)
     dt = wh.scenario.epoch_minutes
     t_end = state.now + dt
     context = fleet_context(state)
+    rows = _action_rows(state, all_options, beta, max_batches)
+    worker, kind, rest = rows.worker, rows.kind, rows.rest
+    cap = max_capacity(wh)
+    n = len(worker)
+    nodes = np.empty((n, 1 + cap), dtype=np.int64)
+    floats = np.empty((n, n_float(wh, features)), dtype=np.float32)
+    c, rest_after, posts = _post_rows(wh, state.workers, all_options, rows.sels, worker, kind, dt, keep_post)
+    idle_rows = kind != KIND_ASSIGN
+    rest[idle_rows] = rest_after[idle_rows]  # hold and charge: what is left of the plan after the epoch
+    is_agv = np.array([w.kind is WorkerKind.AGV for w in state.workers], dtype=bool)[worker]
+    capacity = np.array([w.capacity for w in state.workers], dtype=np.float64)[worker]
+    local = local_context(state, c["pos"], is_agv, worker) if features != "pds-v1" else None
+    if local is not None and uses_demand(features):
+        assert demand is not None
+        local = np.concatenate([local, demand_context(state, demand, c["pos"], c["free_node"], rest, is_agv)], axis=1)
+    _fill_rows(wh, is_agv, capacity, c, rest, t_end, context, nodes, floats, local)
+    return Candidates(worker, kind, rows.batch, rows.immediate, nodes, floats, rows.order_sets, posts, state.hold_ok)
+
+
+def _check_demand(wh: Warehouse, features: str, demand: np.ndarray | None) -> None:
+    """ValueError unless ``demand`` is a demand map of ``wh``'s shape (epochs, nodes)."""
+    if demand is None or demand.shape != (wh.scenario.epochs, wh.layout.n):
+        got = "none" if demand is None else f"shape {demand.shape}"
+        raise ValueError(f"features {features} need a demand map of shape ({wh.scenario.epochs}, {wh.layout.n}), got {got}")
+
+
+@dataclass
+class _ActionRows:
+    """The epoch's candidate rows before their post-decision states (see :class:`Candidates`):
+    ``rest[r]`` = minutes of route left after the epoch (assign rows; 0 elsewhere so far),
+    ``sels[w]`` = the indices of worker w's kept batches in its options."""
+
+    worker: np.ndarray
+    kind: np.ndarray
+    batch: np.ndarray
+    immediate: np.ndarray
+    rest: np.ndarray
+    order_sets: list[np.ndarray]
+    sels: list[np.ndarray]
+
+
+def _action_rows(
+    state: EpochState, all_options: tuple[BatchOptions, ...], beta: float, max_batches: int | None
+) -> _ActionRows:
+    """One row per (worker, action): the worker's kept batches, then hold, then charge where it may charge."""
+    dt = state.warehouse.scenario.epoch_minutes
+    doubled = state.warehouse.scenario.semantics.doubled_delay
     keep: list[np.ndarray | None] = []
-    doubled = wh.scenario.semantics.doubled_delay
     for opts in all_options:
         if max_batches is not None and len(opts) > max_batches:
             imm = immediate_scores(opts, beta, doubled)
@@ -383,13 +428,10 @@ def build_candidates(
         for w, o, kp in zip(state.workers, all_options, keep, strict=True)
     ]
     n = sum(counts)
-    cap = max_capacity(wh)
     worker = np.empty(n, dtype=np.int64)
     kind = np.empty(n, dtype=np.int64)
     batch = np.full(n, -1, dtype=np.int64)
     immediate = np.zeros(n, dtype=np.float64)
-    nodes = np.empty((n, 1 + cap), dtype=np.int64)
-    floats = np.empty((n, n_float(wh, features)), dtype=np.float32)
     order_sets: list[np.ndarray] = []
     sels: list[np.ndarray] = []
     rest = np.zeros(n, dtype=np.float64)
@@ -410,17 +452,7 @@ def build_candidates(
         if w.can_charge:
             worker[r], kind[r], immediate[r] = wi, KIND_CHARGE, OPPORTUNITY_CHARGE
             r += 1
-    c, rest_after, posts = _post_rows(wh, state.workers, all_options, sels, worker, kind, dt, keep_post)
-    idle_rows = kind != KIND_ASSIGN
-    rest[idle_rows] = rest_after[idle_rows]  # hold and charge: what is left of the plan after the epoch
-    is_agv = np.array([w.kind is WorkerKind.AGV for w in state.workers], dtype=bool)[worker]
-    capacity = np.array([w.capacity for w in state.workers], dtype=np.float64)[worker]
-    local = local_context(state, c["pos"], is_agv, worker) if features != "pds-v1" else None
-    if local is not None and uses_demand(features):
-        assert demand is not None
-        local = np.concatenate([local, demand_context(state, demand, c["pos"], c["free_node"], rest, is_agv)], axis=1)
-    _fill_rows(wh, is_agv, capacity, c, rest, t_end, context, nodes, floats, local)
-    return Candidates(worker, kind, batch, immediate, nodes, floats, order_sets, posts, state.hold_ok)
+    return _ActionRows(worker, kind, batch, immediate, rest, order_sets, sels)
 
 
 def _post_rows(
@@ -442,6 +474,64 @@ def _post_rows(
     each row's plan after the step (:func:`remaining_route_minutes` of the post-decision
     worker) and, with ``keep_post``, the post-decision ``Worker`` of each row.
     """
+    rnodes, rdls, valid = _row_routes(wh, workers, all_options, sels, worker, kind)
+    w_agv = np.array([w.kind is WorkerKind.AGV for w in workers], dtype=bool)
+    n_on = np.array([len(w.onboard) for w in workers], dtype=np.int64)
+    on_dl = np.array([min((o.deadline for o in w.onboard), default=np.inf) for w in workers], dtype=np.float64)
+    is_agv = w_agv[worker]
+    wk = walk_routes(
+        wh,
+        is_agv,
+        np.array([w.node for w in workers], dtype=np.int64)[worker],
+        np.array([w.next_node for w in workers], dtype=np.int64)[worker],
+        np.array([w.to_next for w in workers], dtype=np.float64)[worker],
+        rnodes,
+        (n_on > 0)[worker],
+        kind == KIND_CHARGE,
+        np.array([w.battery for w in workers], dtype=np.float64)[worker],
+        dt,
+    )
+    delivered = ~np.isnan(wk.delivered_at)
+    picked = wk.picked
+    left = valid & ~picked
+    n_onboard = np.where(delivered, 0, n_on[worker] + picked.sum(axis=1))
+    n_pending = left.sum(axis=1)
+    onboard_dl = np.where(delivered, np.inf, np.minimum(on_dl[worker], np.where(picked, rdls, np.inf).min(axis=1)))
+    lr, ls = np.nonzero(left)
+    slot = (np.cumsum(left, axis=1) - 1)[lr, ls]
+    pend_nodes = np.full(rnodes.shape, -1, dtype=np.int64)  # the orders still pending, in route order
+    pend_nodes[lr, slot] = rnodes[lr, ls]
+    cols = {
+        "pos": np.where(wk.to_next > 0, wk.next_node, wk.node),
+        "to_next": wk.to_next,
+        "battery": wk.battery,
+        "charging": wk.charging.astype(np.float64),
+        "n_onboard": n_onboard.astype(np.float64),
+        "n_pending": n_pending.astype(np.float64),
+        "min_dl": np.minimum(np.where(left, rdls, np.inf).min(axis=1), onboard_dl),
+        "row": lr,
+        "slot": slot,
+        "node": rnodes[lr, ls],
+        "dl": rdls[lr, ls],
+    }
+    rest, prev = _rest_minutes(wh, wk, pend_nodes, n_pending, is_agv)
+    free = (n_pending == 0) & (n_onboard == 0)
+    rest = np.where(free, 0.0, rest)
+    cols["free_node"] = np.where(free, cols["pos"], wh.layout.nearest_dropoff[prev])
+    posts = _post_workers(workers, all_options, sels, wk, delivered, left) if keep_post else None
+    return cols, rest, posts
+
+
+def _row_routes(
+    wh: Warehouse,
+    workers: tuple[Worker, ...],
+    all_options: tuple[BatchOptions, ...],
+    sels: list[np.ndarray],
+    worker: np.ndarray,
+    kind: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each row's route after its action: the pick-up nodes (-1 padded), the deadlines of its slots, and
+    which slots hold an order."""
     cap = max_capacity(wh)
     n = len(kind)
     nw = len(workers)
@@ -477,77 +567,52 @@ def _post_rows(
     valid = routes >= 0
     at = np.where(valid, routes, 0)
     rnodes = np.where(valid, np.take_along_axis(pool_nodes, at, axis=1), -1)
-    rdls = np.take_along_axis(pool_dls, at, axis=1)
-    w_agv = np.array([w.kind is WorkerKind.AGV for w in workers], dtype=bool)
-    n_on = np.array([len(w.onboard) for w in workers], dtype=np.int64)
-    on_dl = np.array([min((o.deadline for o in w.onboard), default=np.inf) for w in workers], dtype=np.float64)
-    is_agv = w_agv[worker]
-    wk = walk_routes(
-        wh,
-        is_agv,
-        np.array([w.node for w in workers], dtype=np.int64)[worker],
-        np.array([w.next_node for w in workers], dtype=np.int64)[worker],
-        np.array([w.to_next for w in workers], dtype=np.float64)[worker],
-        rnodes,
-        (n_on > 0)[worker],
-        kind == KIND_CHARGE,
-        np.array([w.battery for w in workers], dtype=np.float64)[worker],
-        dt,
-    )
-    delivered = ~np.isnan(wk.delivered_at)
-    picked = wk.picked
-    left = valid & ~picked
-    n_onboard = np.where(delivered, 0, n_on[worker] + picked.sum(axis=1))
-    n_pending = left.sum(axis=1)
-    onboard_dl = np.where(delivered, np.inf, np.minimum(on_dl[worker], np.where(picked, rdls, np.inf).min(axis=1)))
-    lr, ls = np.nonzero(left)
-    slot = (np.cumsum(left, axis=1) - 1)[lr, ls]
-    pend_nodes = np.full((n, cap), -1, dtype=np.int64)  # the orders still pending, in route order
-    pend_nodes[lr, slot] = rnodes[lr, ls]
-    cols = {
-        "pos": np.where(wk.to_next > 0, wk.next_node, wk.node),
-        "to_next": wk.to_next,
-        "battery": wk.battery,
-        "charging": wk.charging.astype(np.float64),
-        "n_onboard": n_onboard.astype(np.float64),
-        "n_pending": n_pending.astype(np.float64),
-        "min_dl": np.minimum(np.where(left, rdls, np.inf).min(axis=1), onboard_dl),
-        "row": lr,
-        "slot": slot,
-        "node": rnodes[lr, ls],
-        "dl": rdls[lr, ls],
-    }
-    # remaining_route_minutes of each post-decision worker: from where it starts, via its pending orders, to the drop-off
+    return rnodes, np.take_along_axis(pool_dls, at, axis=1), valid
+
+
+def _rest_minutes(
+    wh: Warehouse, wk: Walks, pend_nodes: np.ndarray, n_pending: np.ndarray, is_agv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`remaining_route_minutes` of each post-decision row: from where it starts, via its pending
+    orders, to the drop-off (for a row with something to do); and the node of its last pending order."""
     moving = wk.to_next > EPS
     prev = np.where(moving, wk.next_node, wk.node)
     minutes = np.where(moving, wk.to_next, 0.0)
     t_h, t_a = wh.minutes[WorkerKind.HUMAN], wh.minutes[WorkerKind.AGV]
-    for j in range(cap):
+    for j in range(pend_nodes.shape[1]):
         has = j < n_pending
         nj = np.where(has, pend_nodes[:, j], prev)
         minutes = np.where(has, minutes + np.where(is_agv, t_a[prev, nj], t_h[prev, nj]), minutes)
         prev = nj
     to_drop = np.where(is_agv, wh.to_dropoff_minutes[WorkerKind.AGV][prev], wh.to_dropoff_minutes[WorkerKind.HUMAN][prev])
-    free = (n_pending == 0) & (n_onboard == 0)
-    rest = np.where(free, 0.0, minutes + to_drop)
-    cols["free_node"] = np.where(free, cols["pos"], wh.layout.nearest_dropoff[prev])
-    posts: list[Worker] | None = None
-    if keep_post:
-        posts = []
-        r = 0
-        for w, opts, sel in zip(workers, all_options, sels, strict=True):
-            plans = [opts.batch(j).route for j in sel.tolist()] + [w.pending]
-            if w.can_charge:
-                plans.append(())
-            for route in plans:
-                got = sorted((float(wk.pick_minute[r, i]), i) for i in range(len(route)) if picked[r, i])
-                carried = () if delivered[r] else w.onboard + tuple(route[i] for _, i in got)
-                posts.append(
-                    w.with_(
-                        node=int(wk.node[r]), next_node=int(wk.next_node[r]), to_next=float(wk.to_next[r]),
-                        pending=tuple(route[i] for i in range(len(route)) if left[r, i]), onboard=carried,
-                        battery=float(wk.battery[r]), charging=bool(wk.charging[r]),
-                    )
+    return minutes + to_drop, prev
+
+
+def _post_workers(
+    workers: tuple[Worker, ...],
+    all_options: tuple[BatchOptions, ...],
+    sels: list[np.ndarray],
+    wk: Walks,
+    delivered: np.ndarray,
+    left: np.ndarray,
+) -> list[Worker]:
+    """The post-decision ``Worker`` of each row (rows in :func:`build_candidates`' order)."""
+    picked = wk.picked
+    posts: list[Worker] = []
+    r = 0
+    for w, opts, sel in zip(workers, all_options, sels, strict=True):
+        plans = [opts.batch(j).route for j in sel.tolist()] + [w.pending]
+        if w.can_charge:
+            plans.append(())
+        for route in plans:
+            got = sorted((float(wk.pick_minute[r, i]), i) for i in range(len(route)) if picked[r, i])
+            carried = () if delivered[r] else w.onboard + tuple(route[i] for _, i in got)
+            posts.append(
+                w.with_(
+                    node=int(wk.node[r]), next_node=int(wk.next_node[r]), to_next=float(wk.to_next[r]),
+                    pending=tuple(route[i] for i in range(len(route)) if left[r, i]), onboard=carried,
+                    battery=float(wk.battery[r]), charging=bool(wk.charging[r]),
                 )
-                r += 1
-    return cols, rest, posts
+            )
+            r += 1
+    return posts
