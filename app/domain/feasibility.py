@@ -79,10 +79,8 @@ from itertools import combinations, permutations
 
 import numpy as np
 
-from app.domain.model import Batch, Order, Worker, WorkerKind
+from app.domain.model import EPS, Batch, Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
-
-EPS = 1e-9
 
 
 def _wait(minutes: np.ndarray | float, dt: float) -> np.ndarray | float:
@@ -258,28 +256,11 @@ def enumerate_batches(
     free = worker.free if max_size is None else min(worker.free, max_size)
     if free <= 0 or len(eo) == 0 or not worker.available:
         return _empty(worker, eo, free)
-    T = wh.minutes[worker.kind]
-    D = wh.to_dropoff_minutes[worker.kind]
-    start, offset = worker.start
-    sc = wh.scenario
     old = worker.pending
     k = len(old)
     old_nodes = np.array([o.node for o in old], dtype=np.int64)
     dl0 = min((o.deadline for o in old + worker.onboard), default=np.inf)
-    is_agv = worker.kind is WorkerKind.AGV
-    if is_agv:
-        # battery minutes left once the trip from the route's drop-off to a charger is reserved, per last node
-        usable = worker.battery - sc.battery_reserve
-        budget_at = usable / sc.battery_drain - wh.drop_to_charger_minutes if sc.battery_drain > 0 else None
-        cand = np.flatnonzero(~eo.human_only)
-    else:
-        budget_at = None
-        cand = np.arange(len(eo))
-    if only is not None:
-        cand = np.intersect1d(cand, only)
-    dt = sc.epoch_minutes
-    sem = sc.semantics
-    wait_rule = sem.battery_rule
+    cand, budget_at = _candidate_orders(wh, worker, eo, only)
     day_end = day_end_limit(wh) - now  # minutes left before the day's end (rule 3; inf when off)
     limit_base = dl0 - now  # minutes available, before the new orders' own deadlines
 
@@ -292,40 +273,14 @@ def enumerate_batches(
         if cand.size < s:
             break
         combos = cand[_combos(int(cand.size), s)]  # (m, s) order indices
-        length = k + s
-        if k:
-            nodes = np.concatenate([np.broadcast_to(old_nodes, (combos.shape[0], k)), eo.nodes[combos]], axis=1)
-        else:
-            nodes = eo.nodes[combos]
-        perms = _perms(length)
-        mp = nodes[:, perms]  # (m, P, L)
-        cost = T[start, mp[:, :, 0]] + D[mp[:, :, -1]]
-        if length > 1:
-            cost = cost + T[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2)
-        best = np.argmin(cost, axis=1)
-        minutes = offset + cost[np.arange(cost.shape[0]), best]
-        route_rows = perms[best]
-        if sem.node_set_route_tie and length > 1:
-            ties = np.flatnonzero((cost <= (minutes - offset)[:, None] + EPS).sum(axis=1) > 1)
-            if ties.size:
-                route_rows = route_rows.copy()
-                for r in ties:
-                    order, _ = node_set_route(T, start, [int(x) for x in nodes[r]], D)
-                    route_rows[r] = order
-        limit = np.minimum(limit_base, eo.deadlines[combos].min(axis=1) - now)
-        ok = minutes <= limit + EPS
-        if day_end < np.inf:
-            ok &= minutes < day_end - EPS
-        if budget_at is not None:
-            last_node = nodes[np.arange(nodes.shape[0]), route_rows[:, length - 1]]
-            ok &= minutes + (_wait(minutes, dt) if wait_rule else 0.0) <= budget_at[last_node] + EPS
+        minutes, route_rows, ok = _best_routes(wh, worker, eo, now, combos, old_nodes, limit_base, day_end, budget_at)
         if not ok.any():
             break  # monotone: no larger batch can be feasible
         idx = np.flatnonzero(ok)
         pad = np.full((idx.size, width), -1, dtype=np.int64)
         pad[:, :s] = combos[idx]
         rpad = np.full((idx.size, width + k), -1, dtype=np.int64)
-        rpad[:, :length] = route_rows[idx]
+        rpad[:, : k + s] = route_rows[idx]
         members_out.append(pad)
         sizes_out.append(np.full(idx.size, s, dtype=np.int64))
         minutes_out.append(minutes[idx])
@@ -342,6 +297,74 @@ def enumerate_batches(
         np.concatenate(minutes_out),
         np.concatenate(routes_out),
     )
+
+
+def _candidate_orders(
+    wh: Warehouse, worker: Worker, eo: EpochOrders, only: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The orders ``worker`` may take (AGVs: no human-only ones; within ``only``) and, for an AGV, its
+    battery budget in minutes per last pick-up node (None: no battery limit)."""
+    sc = wh.scenario
+    if worker.kind is WorkerKind.AGV:
+        # battery minutes left once the trip from the route's drop-off to a charger is reserved, per last node
+        usable = worker.battery - sc.battery_reserve
+        budget_at = usable / sc.battery_drain - wh.drop_to_charger_minutes if sc.battery_drain > 0 else None
+        cand = np.flatnonzero(~eo.human_only)
+    else:
+        budget_at = None
+        cand = np.arange(len(eo))
+    if only is not None:
+        cand = np.intersect1d(cand, only)
+    return cand, budget_at
+
+
+def _best_routes(
+    wh: Warehouse,
+    worker: Worker,
+    eo: EpochOrders,
+    now: float,
+    combos: np.ndarray,
+    old_nodes: np.ndarray,
+    limit_base: float,
+    day_end: float,
+    budget_at: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For the batches ``combos`` (rows of order indices) added to the worker's pending orders: the
+    minutes to the drop-off of each one's best route, that route (positions in ``old pending + new``),
+    and whether it is feasible (deadlines, the day's end, the battery rule)."""
+    T = wh.minutes[worker.kind]
+    D = wh.to_dropoff_minutes[worker.kind]
+    start, offset = worker.start
+    sem = wh.scenario.semantics
+    k = old_nodes.size
+    length = k + combos.shape[1]
+    if k:
+        nodes = np.concatenate([np.broadcast_to(old_nodes, (combos.shape[0], k)), eo.nodes[combos]], axis=1)
+    else:
+        nodes = eo.nodes[combos]
+    perms = _perms(length)
+    mp = nodes[:, perms]  # (m, P, L)
+    cost = T[start, mp[:, :, 0]] + D[mp[:, :, -1]]
+    if length > 1:
+        cost = cost + T[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2)
+    best = np.argmin(cost, axis=1)
+    minutes = offset + cost[np.arange(cost.shape[0]), best]
+    route_rows = perms[best]
+    if sem.node_set_route_tie and length > 1:
+        ties = np.flatnonzero((cost <= (minutes - offset)[:, None] + EPS).sum(axis=1) > 1)
+        if ties.size:
+            route_rows = route_rows.copy()
+            for r in ties:
+                order, _ = node_set_route(T, start, [int(x) for x in nodes[r]], D)
+                route_rows[r] = order
+    limit = np.minimum(limit_base, eo.deadlines[combos].min(axis=1) - now)
+    ok = minutes <= limit + EPS
+    if day_end < np.inf:
+        ok &= minutes < day_end - EPS
+    if budget_at is not None:
+        last_node = nodes[np.arange(nodes.shape[0]), route_rows[:, length - 1]]
+        ok &= minutes + (_wait(minutes, wh.scenario.epoch_minutes) if sem.battery_rule else 0.0) <= budget_at[last_node] + EPS
+    return minutes, route_rows, ok
 
 
 def allot_orders(singles: Sequence[BatchOptions], n_orders: int, per_worker: int) -> list[np.ndarray]:
