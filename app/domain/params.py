@@ -139,6 +139,10 @@ MAX_OUTAGE_MINUTES = 10080.0
 DEFAULT_BATTERY_RESERVE = 2.0
 
 
+def _is_num(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything that defines a simulated warehouse day (defaults: the paper's baseline)."""
@@ -185,9 +189,16 @@ class Scenario:
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
-        def bad(field_name: str, why: str) -> ScenarioError:
-            return ScenarioError(f"scenario {self.name!r}: {field_name} {why}")
+        self._coerce_tables()
+        self._check_fleet()
+        self._check_numbers()
+        self._check_choices()
 
+    def _bad(self, field_name: str, why: str) -> ScenarioError:
+        return ScenarioError(f"scenario {self.name!r}: {field_name} {why}")
+
+    def _coerce_tables(self) -> None:
+        """``semantics`` (a name or mapping) as Semantics, ``disruptions`` (a mapping) as Disruptions."""
         try:
             object.__setattr__(self, "semantics", Semantics.of(self.semantics))
         except SemanticsError as exc:
@@ -198,11 +209,11 @@ class Scenario:
             except ScenarioError as exc:
                 raise ScenarioError(f"scenario {self.name!r}: {exc}") from None
         elif self.disruptions is not None and not isinstance(self.disruptions, Disruptions):
-            raise bad("disruptions", f"must be a table of disruption parameters, got {self.disruptions!r}")
+            raise self._bad("disruptions", f"must be a table of disruption parameters, got {self.disruptions!r}")
 
-        def is_num(v: object) -> bool:
-            return isinstance(v, (int, float)) and not isinstance(v, bool)
-
+    def _check_fleet(self) -> None:
+        """The fleet's sizes and capacities."""
+        bad = self._bad
         for f in ("humans", "agvs", "human_capacity", "agv_capacity", "profile_seed"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
@@ -215,6 +226,10 @@ class Scenario:
             raise bad("agv_capacity", f"must be at least 1, got {self.agv_capacity}")
         if max(self.human_capacity, self.agv_capacity) > 5:
             raise bad("capacity", "above 5 is not supported (feasibility checks every pick-up order)")
+
+    def _check_numbers(self) -> None:
+        """The minutes, rates and shares."""
+        bad = self._bad
         for f in (
             "human_edge_minutes",
             "agv_edge_minutes",
@@ -225,23 +240,27 @@ class Scenario:
             "arrival_multiplier",
         ):
             v = getattr(self, f)
-            if not is_num(v) or not math.isfinite(v) or v <= 0:
+            if not _is_num(v) or not math.isfinite(v) or v <= 0:
                 raise bad(f, f"must be a positive number, got {v!r}")
-        if not is_num(self.battery_drain) or not math.isfinite(self.battery_drain) or self.battery_drain < 0:
+        if not _is_num(self.battery_drain) or not math.isfinite(self.battery_drain) or self.battery_drain < 0:
             raise bad("battery_drain", f"must be a non-negative number, got {self.battery_drain!r}")
-        if not is_num(self.battery_reserve) or not 0.0 <= self.battery_reserve <= 100.0:
+        if not _is_num(self.battery_reserve) or not 0.0 <= self.battery_reserve <= 100.0:
             raise bad("battery_reserve", f"must be a % in 0..100, got {self.battery_reserve!r}")
-        if not is_num(self.human_only_share) or not 0.0 <= self.human_only_share <= 1.0:
+        if not _is_num(self.human_only_share) or not 0.0 <= self.human_only_share <= 1.0:
             raise bad("human_only_share", f"must lie in [0, 1], got {self.human_only_share!r}")
         if self.horizon_minutes < self.epoch_minutes:
             raise bad("horizon_minutes", "must be at least one epoch long")
         ratio = self.horizon_minutes / self.epoch_minutes
         if abs(ratio - round(ratio)) > 1e-9:
             raise bad("horizon_minutes", f"must be a whole number of epochs ({self.epoch_minutes} min)")
+
+    def _check_choices(self) -> None:
+        """The arrival profile, reward beta, layout and disruptions' pauses."""
+        bad = self._bad
         if self.arrival_profile not in ("sampled", "exact"):
             raise bad("arrival_profile", f"must be 'sampled' or 'exact', got {self.arrival_profile!r}")
         if self.reward_beta is not None and not (
-            is_num(self.reward_beta) and math.isfinite(self.reward_beta) and self.reward_beta > 0
+            _is_num(self.reward_beta) and math.isfinite(self.reward_beta) and self.reward_beta > 0
         ):
             raise bad("reward_beta", f"must be a positive number, got {self.reward_beta!r}")
         if not isinstance(self.layout, str) or not self.layout:
