@@ -86,6 +86,19 @@ class Layout:
     )
 
     def __post_init__(self) -> None:
+        self._check_nodes()
+        adj = self._adjacency_lists()
+        self._check_sites()
+        for i, lst in enumerate(adj):
+
+            def rank(nb: tuple[int, float], u: int = i) -> tuple[int, int]:
+                return self._neighbour_rank(u, nb[0])
+
+            lst.sort(key=rank)
+        object.__setattr__(self, "_adjacency", tuple(tuple(lst) for lst in adj))
+        self._check_connected()
+
+    def _check_nodes(self) -> None:
         n = len(self.nodes)
         if n == 0:
             raise LayoutError(f"layout {self.name!r}: it has no nodes")
@@ -95,6 +108,10 @@ class Layout:
                     f"layout {self.name!r}: node ids must be 0..{n - 1} in order; "
                     f"position {i} holds node {node.id}"
                 )
+
+    def _adjacency_lists(self) -> list[list[tuple[int, float]]]:
+        """Each node's (neighbour, length) list from the checked edges, in the order the edges are listed."""
+        n = len(self.nodes)
         adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
         seen: set[tuple[int, int]] = set()
         for a, b, length in self.edges:
@@ -113,6 +130,11 @@ class Layout:
             seen.add(key)
             adj[a].append((b, float(length)))
             adj[b].append((a, float(length)))
+        return adj
+
+    def _check_sites(self) -> None:
+        """The drop-offs (``dropoffs`` is set, the first being ``dropoff``), chargers and shelves."""
+        n = len(self.nodes)
         drops = tuple(self.dropoffs) or (self.dropoff,)
         if drops[0] != self.dropoff:
             raise LayoutError(f"layout {self.name!r}: drop-off {self.dropoff} must be the first of the drop-offs {list(drops)}")
@@ -129,14 +151,9 @@ class Layout:
                 raise LayoutError(f"layout {self.name!r}: charger references unknown node {c}")
         if not self.shelf_nodes:
             raise LayoutError(f"layout {self.name!r}: it has no shelf (pick-up) nodes")
-        for i, lst in enumerate(adj):
 
-            def rank(nb: tuple[int, float], u: int = i) -> tuple[int, int]:
-                return self._neighbour_rank(u, nb[0])
-
-            lst.sort(key=rank)
-        object.__setattr__(self, "_adjacency", tuple(tuple(lst) for lst in adj))
-        # connectivity
+    def _check_connected(self) -> None:
+        n = len(self.nodes)
         reached = {0}
         stack = [0]
         while stack:
@@ -274,47 +291,8 @@ class Layout:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, name: str | None = None) -> Layout:
         """Build a layout from the documented JSON format (also reads the authors' layout.json)."""
-        try:
-            raw_nodes = data["nodes"]
-            raw_edges = data["edges"]
-        except (KeyError, TypeError) as exc:
-            raise LayoutError(f"layout: missing field {exc}") from None
-        nodes: list[Node] = []
-        try:
-            for rn in sorted(raw_nodes, key=lambda r: int(r["id"])):
-                kind_raw = rn.get("kind", rn.get("type"))
-                if kind_raw not in _KIND_ALIASES:
-                    raise LayoutError(f"layout: node {rn.get('id')} has unknown kind {kind_raw!r}")
-                nodes.append(
-                    Node(
-                        id=int(rn["id"]),
-                        kind=_KIND_ALIASES[kind_raw],
-                        row=None if rn.get("row") is None else int(rn["row"]),
-                        col=None if rn.get("col") is None else int(rn["col"]),
-                    )
-                )
-            edges = tuple(
-                (int(e[0]), int(e[1]), float(e[2]) if len(e) > 2 else 1.0) for e in raw_edges
-            )
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            if isinstance(exc, LayoutError):
-                raise
-            raise LayoutError(f"layout: malformed node or edge ({exc})") from None
-        dropoff = data.get("dropoff", data.get("dropoff_node"))
-        dropoffs = data.get("dropoffs")
-        if dropoffs is None and isinstance(dropoff, list):
-            dropoffs = dropoff
-        if dropoffs is not None:
-            if not isinstance(dropoffs, list) or not dropoffs:
-                raise LayoutError("layout: dropoffs must be a non-empty list of node ids")
-            if dropoff is not None and not isinstance(dropoff, list) and dropoffs[0] != dropoff:
-                raise LayoutError(f"layout: dropoff {dropoff} must be the first of dropoffs {dropoffs}")
-            dropoff = dropoffs[0]
-        drops = [nd.id for nd in nodes if nd.kind is NodeKind.DROPOFF]
-        if dropoff is None:
-            if not drops:
-                raise LayoutError("layout: it has no drop-off node")
-            dropoff, dropoffs = drops[0], drops  # default: every node of kind dropoff
+        nodes, edges = _read_graph(data)
+        dropoff, dropoffs = _read_dropoffs(data, nodes)
         chargers = data.get("chargers", data.get("charging_nodes"))
         if chargers is None:
             chargers = [nd.id for nd in nodes if nd.kind is NodeKind.CHARGER]
@@ -352,6 +330,58 @@ class Layout:
 
 
 # ---------------------------------------------------------------------- presets
+def _read_graph(data: Mapping[str, Any]) -> tuple[list[Node], tuple[tuple[int, int, float], ...]]:
+    """The nodes (sorted by id) and edges of a layout's JSON form (:meth:`Layout.from_dict`)."""
+    try:
+        raw_nodes = data["nodes"]
+        raw_edges = data["edges"]
+    except (KeyError, TypeError) as exc:
+        raise LayoutError(f"layout: missing field {exc}") from None
+    nodes: list[Node] = []
+    try:
+        for rn in sorted(raw_nodes, key=lambda r: int(r["id"])):
+            kind_raw = rn.get("kind", rn.get("type"))
+            if kind_raw not in _KIND_ALIASES:
+                raise LayoutError(f"layout: node {rn.get('id')} has unknown kind {kind_raw!r}")
+            nodes.append(
+                Node(
+                    id=int(rn["id"]),
+                    kind=_KIND_ALIASES[kind_raw],
+                    row=None if rn.get("row") is None else int(rn["row"]),
+                    col=None if rn.get("col") is None else int(rn["col"]),
+                )
+            )
+        edges = tuple(
+            (int(e[0]), int(e[1]), float(e[2]) if len(e) > 2 else 1.0) for e in raw_edges
+        )
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        if isinstance(exc, LayoutError):
+            raise
+        raise LayoutError(f"layout: malformed node or edge ({exc})") from None
+    return nodes, edges
+
+
+def _read_dropoffs(data: Mapping[str, Any], nodes: list[Node]) -> tuple[Any, Any]:
+    """The ``dropoff`` and ``dropoffs`` fields of a layout's JSON form as given (ids not yet checked);
+    without either, every node of kind dropoff."""
+    dropoff = data.get("dropoff", data.get("dropoff_node"))
+    dropoffs = data.get("dropoffs")
+    if dropoffs is None and isinstance(dropoff, list):
+        dropoffs = dropoff
+    if dropoffs is not None:
+        if not isinstance(dropoffs, list) or not dropoffs:
+            raise LayoutError("layout: dropoffs must be a non-empty list of node ids")
+        if dropoff is not None and not isinstance(dropoff, list) and dropoffs[0] != dropoff:
+            raise LayoutError(f"layout: dropoff {dropoff} must be the first of dropoffs {dropoffs}")
+        dropoff = dropoffs[0]
+    drops = [nd.id for nd in nodes if nd.kind is NodeKind.DROPOFF]
+    if dropoff is None:
+        if not drops:
+            raise LayoutError("layout: it has no drop-off node")
+        dropoff, dropoffs = drops[0], drops  # default: every node of kind dropoff
+    return dropoff, dropoffs
+
+
 def _aisle_grid(rows: int, cols: int, name: str, description: str) -> Layout:
     """Shelf columns between two cross-aisles: rows 0 and ``rows-1`` are aisles, the rows
     between are shelf nodes joined only vertically; id = ``cols*row + col``. Drop-off at node 0
