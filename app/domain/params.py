@@ -367,7 +367,7 @@ PRESETS: dict[str, Scenario] = {
     "corridors": BASELINE.replace(
         name="corridors", layout="corridors-9x20", description="the baseline fleet on the paper's 9x20 corridor layout"
     ),
-    # 10x the paper's warehouse (issue 13): 5x / 10x the fleet, 10x / 20x the orders
+    # 10x the paper's warehouse: 5x / 10x the fleet, 10x / 20x the orders
     "scale-50x100": BASELINE.replace(
         name="scale-50x100",
         layout="grid-20x20",
@@ -385,7 +385,7 @@ PRESETS: dict[str, Scenario] = {
         description="50 humans + 50 AGVs, about 200 orders per epoch (20x), 30x30 grid with 5 drop-offs and 6 chargers",
     ),
 }
-#: the baseline on a floor that departs from the plan (issue 26): noisy edges, pauses, an AGV fault,
+#: the baseline on a floor that departs from the plan: noisy edges, pauses, an AGV fault,
 #: breaks, cancellations
 PRESETS["baseline-disrupted"] = BASELINE.replace(
     name="baseline-disrupted",

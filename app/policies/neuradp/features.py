@@ -29,8 +29,8 @@ Feature version ``FEATURE_VERSION`` (bump it whenever the layout below changes):
   route ends; its position in the next epoch when it has no route), / 5; and the orders expected
   on the whole floor in the next epoch / 20. Epochs past the end of the day expect nothing.
 
-A model records its feature version (``ModelConfig.features``); models saved before there was a
-choice are ``pds-v1``. ``DEFAULT_FEATURES`` is what a new training run uses.
+A model records its feature version (``ModelConfig.features``); a model that records none is
+``pds-v1``. ``DEFAULT_FEATURES`` is what a new training run uses.
 
 The post-decision state is the simulator's own movement code (:mod:`app.domain.dynamics`):
 ``walk_routes`` (the rules of ``walk``, which ``advance`` runs, for every candidate row of
@@ -54,7 +54,7 @@ from app.policies.base import EpochState
 from app.policies.myopic import OPPORTUNITY_CHARGE, immediate_scores
 
 FEATURE_VERSIONS = ("pds-v1", "pds-v2", "pds-v3")
-#: the feature version of models saved before the choice existed
+#: the feature version of a model that records none
 FEATURE_VERSION = "pds-v1"
 #: the feature version a new training run uses
 DEFAULT_FEATURES = "pds-v2"
