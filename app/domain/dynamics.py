@@ -5,9 +5,9 @@
   (an idle worker stays where it is; a charge mission ends).
 * ``advance``: moves a worker ``dt`` minutes node by node along the next-hop table,
   picking up the head of its route on arrival, dropping everything on board at the
-  drop-off nearest to it once nothing is left to pick (any drop-off it reaches then), and for AGVs draining ``battery_drain`` %/min
-  except while charging at ``charge_rate`` %/min (capped at 100) after reaching the
-  nearest charger on a charge mission.
+  drop-off nearest to it once nothing is left to pick (any drop-off it reaches then), and
+  for AGVs draining ``battery_drain`` %/min except while charging at ``charge_rate`` %/min
+  (capped at 100) after reaching the nearest charger on a charge mission.
 * Semantics switches (:mod:`app.domain.semantics`) read here: ``pick_all_at_node`` (a
   worker reaching a node picks every order of its route waiting there, not only the head
   of its route) and ``next_edge_at_boundary`` (a worker reaching a node of its path exactly
@@ -50,8 +50,18 @@ def pick_order(wh: Warehouse, worker: Worker) -> tuple[Order, ...]:
     if len(route) < 2 or not wh.scenario.semantics.pick_all_at_node:
         return route
     for _ in range(len(route)):
-        w = walk(wh, worker.kind, worker.node, worker.next_node, worker.to_next, [o.node for o in route],
-                 bool(worker.onboard), False, worker.battery, float("inf"))
+        w = walk(
+            wh,
+            worker.kind,
+            worker.node,
+            worker.next_node,
+            worker.to_next,
+            [o.node for o in route],
+            bool(worker.onboard),
+            False,
+            worker.battery,
+            float("inf"),
+        )
         picked = tuple(route[i] for i, _ in w.picked) + tuple(route[i] for i in w.left)
         if picked == route:
             break
@@ -165,12 +175,34 @@ class _Trip:
     """
 
     __slots__ = (
-        "wh", "em", "is_agv", "pick_all", "is_drop", "node", "nxt", "rem", "t", "travel", "arrived_at",
-        "charge_minutes", "pos", "pnodes", "onboard", "picked", "visited", "delivered_at",
+        "wh",
+        "em",
+        "is_agv",
+        "pick_all",
+        "is_drop",
+        "node",
+        "nxt",
+        "rem",
+        "t",
+        "travel",
+        "arrived_at",
+        "charge_minutes",
+        "pos",
+        "pnodes",
+        "onboard",
+        "picked",
+        "visited",
+        "delivered_at",
     )
 
     def __init__(
-        self, wh: Warehouse, kind: WorkerKind, node: int, next_node: int, to_next: float, route_nodes: list[int],
+        self,
+        wh: Warehouse,
+        kind: WorkerKind,
+        node: int,
+        next_node: int,
+        to_next: float,
+        route_nodes: list[int],
         carrying: bool,
     ) -> None:
         self.wh = wh
@@ -374,8 +406,15 @@ class _Trips:
     """
 
     def __init__(
-        self, wh: Warehouse, is_agv: np.ndarray, node: np.ndarray, next_node: np.ndarray, to_next: np.ndarray,
-        routes: np.ndarray, carrying: np.ndarray, charging: np.ndarray,
+        self,
+        wh: Warehouse,
+        is_agv: np.ndarray,
+        node: np.ndarray,
+        next_node: np.ndarray,
+        to_next: np.ndarray,
+        routes: np.ndarray,
+        carrying: np.ndarray,
+        charging: np.ndarray,
     ) -> None:
         self.wh = wh
         self.is_agv = is_agv = np.asarray(is_agv, dtype=bool)
@@ -480,7 +519,9 @@ class _Trips:
             self.has,
             self.rnode[self.rows, self.left.argmax(axis=1)],
             np.where(
-                self.onboard, layout.nearest_dropoff[node], np.where(self.to_charger, layout.nearest_charger[node], node)
+                self.onboard,
+                layout.nearest_dropoff[node],
+                np.where(self.to_charger, layout.nearest_charger[node], node),
             ),
         )
         b = b & (goal != node)
@@ -505,8 +546,17 @@ def advance(
         return StepResult(worker.with_(charging=False) if worker.charging else worker)
     pend = worker.pending
     w = walk(
-        wh, worker.kind, worker.node, worker.next_node, worker.to_next, [o.node for o in pend],
-        bool(worker.onboard), worker.charging, worker.battery, dt, edge_factor,
+        wh,
+        worker.kind,
+        worker.node,
+        worker.next_node,
+        worker.to_next,
+        [o.node for o in pend],
+        bool(worker.onboard),
+        worker.charging,
+        worker.battery,
+        dt,
+        edge_factor,
     )
     picked = [(pend[i], now + t) for i, t in w.picked]
     carried = worker.onboard + tuple(o for o, _ in picked)

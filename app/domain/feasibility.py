@@ -246,7 +246,13 @@ def _empty(worker: Worker, eo: EpochOrders, width: int) -> BatchOptions:
 
 
 def enumerate_batches(
-    wh: Warehouse, worker: Worker, eo: EpochOrders, now: float, *, only: np.ndarray | None = None, max_size: int | None = None
+    wh: Warehouse,
+    worker: Worker,
+    eo: EpochOrders,
+    now: float,
+    *,
+    only: np.ndarray | None = None,
+    max_size: int | None = None,
 ) -> BatchOptions:
     """Every feasible batch of the epoch's orders for ``worker`` at minute ``now``.
 
@@ -363,7 +369,10 @@ def _best_routes(
         ok &= minutes < day_end - EPS
     if budget_at is not None:
         last_node = nodes[np.arange(nodes.shape[0]), route_rows[:, length - 1]]
-        ok &= minutes + (_wait(minutes, wh.scenario.epoch_minutes) if sem.battery_rule else 0.0) <= budget_at[last_node] + EPS
+        ok &= (
+            minutes + (_wait(minutes, wh.scenario.epoch_minutes) if sem.battery_rule else 0.0)
+            <= budget_at[last_node] + EPS
+        )
     return minutes, route_rows, ok
 
 

@@ -81,9 +81,7 @@ class Layout:
     chargers: tuple[int, ...]
     description: str = ""
     dropoffs: tuple[int, ...] = ()
-    _adjacency: tuple[tuple[tuple[int, float], ...], ...] = field(
-        init=False, repr=False, compare=False
-    )
+    _adjacency: tuple[tuple[tuple[int, float], ...], ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self._check_nodes()
@@ -105,8 +103,7 @@ class Layout:
         for i, node in enumerate(self.nodes):
             if node.id != i:
                 raise LayoutError(
-                    f"layout {self.name!r}: node ids must be 0..{n - 1} in order; "
-                    f"position {i} holds node {node.id}"
+                    f"layout {self.name!r}: node ids must be 0..{n - 1} in order; position {i} holds node {node.id}"
                 )
 
     def _adjacency_lists(self) -> list[list[tuple[int, float]]]:
@@ -121,9 +118,7 @@ class Layout:
             if a == b:
                 raise LayoutError(f"layout {self.name!r}: edge ({a}, {b}) is a self-loop")
             if not (length > 0 and np.isfinite(length)):
-                raise LayoutError(
-                    f"layout {self.name!r}: edge ({a}, {b}) has non-positive travel time {length}"
-                )
+                raise LayoutError(f"layout {self.name!r}: edge ({a}, {b}) has non-positive travel time {length}")
             key = (min(a, b), max(a, b))
             if key in seen:
                 raise LayoutError(f"layout {self.name!r}: edge ({a}, {b}) is listed twice")
@@ -137,7 +132,9 @@ class Layout:
         n = len(self.nodes)
         drops = tuple(self.dropoffs) or (self.dropoff,)
         if drops[0] != self.dropoff:
-            raise LayoutError(f"layout {self.name!r}: drop-off {self.dropoff} must be the first of the drop-offs {list(drops)}")
+            raise LayoutError(
+                f"layout {self.name!r}: drop-off {self.dropoff} must be the first of the drop-offs {list(drops)}"
+            )
         if len(set(drops)) != len(drops):
             raise LayoutError(f"layout {self.name!r}: drop-offs {list(drops)} list a node twice")
         for d in drops:
@@ -278,7 +275,11 @@ class Layout:
             "name": self.name,
             "description": self.description,
             "nodes": [
-                {k: v for k, v in (("id", nd.id), ("kind", nd.kind.value), ("row", nd.row), ("col", nd.col)) if v is not None}
+                {
+                    k: v
+                    for k, v in (("id", nd.id), ("kind", nd.kind.value), ("row", nd.row), ("col", nd.col))
+                    if v is not None
+                }
                 for nd in self.nodes
             ],
             "edges": [[a, b] if length == 1.0 else [a, b, length] for a, b, length in self.edges],
@@ -303,7 +304,9 @@ class Layout:
         try:
             drop_ids = tuple(int(d) for d in (dropoffs if dropoffs is not None else [dropoff]))
         except (TypeError, ValueError):
-            raise LayoutError(f"layout: drop-off ids must be integers, got {dropoffs if dropoffs is not None else dropoff!r}") from None
+            raise LayoutError(
+                f"layout: drop-off ids must be integers, got {dropoffs if dropoffs is not None else dropoff!r}"
+            ) from None
         for d in drop_ids:
             if d not in known:
                 raise LayoutError(f"layout: drop-off references unknown node {d}")
@@ -351,9 +354,7 @@ def _read_graph(data: Mapping[str, Any]) -> tuple[list[Node], tuple[tuple[int, i
                     col=None if rn.get("col") is None else int(rn["col"]),
                 )
             )
-        edges = tuple(
-            (int(e[0]), int(e[1]), float(e[2]) if len(e) > 2 else 1.0) for e in raw_edges
-        )
+        edges = tuple((int(e[0]), int(e[1]), float(e[2]) if len(e) > 2 else 1.0) for e in raw_edges)
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         if isinstance(exc, LayoutError):
             raise
@@ -407,7 +408,14 @@ def _aisle_grid(rows: int, cols: int, name: str, description: str) -> Layout:
                 edges.append((nid, nid + 1, 1.0))
             if r + 1 < rows:
                 edges.append((nid, nid + cols, 1.0))
-    return Layout(name=name, nodes=tuple(nodes), edges=tuple(edges), dropoff=0, chargers=tuple(sorted(chargers)), description=description)
+    return Layout(
+        name=name,
+        nodes=tuple(nodes),
+        edges=tuple(edges),
+        dropoff=0,
+        chargers=tuple(sorted(chargers)),
+        description=description,
+    )
 
 
 def grid_layout(rows: int = 10, cols: int = 10) -> Layout:
@@ -518,7 +526,12 @@ def grid_30x30() -> Layout:
     )
 
 
-_PRESETS = {"grid-10x10": grid_layout, "corridors-9x20": corridor_layout, "grid-20x20": grid_20x20, "grid-30x30": grid_30x30}
+_PRESETS = {
+    "grid-10x10": grid_layout,
+    "corridors-9x20": corridor_layout,
+    "grid-20x20": grid_20x20,
+    "grid-30x30": grid_30x30,
+}
 _CACHE: dict[str, Layout] = {}
 
 PRESET_NAMES: tuple[str, ...] = tuple(_PRESETS)

@@ -67,7 +67,12 @@ class Worker:
     @property
     def can_charge(self) -> bool:
         """Whether a charge mission is an action for this worker now (an available, idle AGV)."""
-        return self.kind is WorkerKind.AGV and not self.pending and not self.onboard and self.status is WorkerStatus.AVAILABLE
+        return (
+            self.kind is WorkerKind.AGV
+            and not self.pending
+            and not self.onboard
+            and self.status is WorkerStatus.AVAILABLE
+        )
 
     @property
     def is_agv(self) -> bool:

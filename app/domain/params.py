@@ -102,8 +102,13 @@ class Disruptions:
     def active(self) -> bool:
         """Whether the floor departs from the plan at all."""
         return bool(
-            self.human_edge_sigma or self.agv_edge_sigma or self.human_pause_probability or self.agv_pause_probability
-            or self.agv_faults_per_day or self.breaks_per_human or self.cancel_share
+            self.human_edge_sigma
+            or self.agv_edge_sigma
+            or self.human_pause_probability
+            or self.agv_pause_probability
+            or self.agv_faults_per_day
+            or self.breaks_per_human
+            or self.cancel_share
         )
 
     def replace(self, **changes: Any) -> Disruptions:
@@ -339,7 +344,9 @@ class Scenario:
         return cls.from_dict(data)
 
 
-BASELINE = Scenario(description="The paper's baseline: 5 humans + 5 AGVs, capacity 2, max delay 15 min, 0.5 min per edge.")
+BASELINE = Scenario(
+    description="The paper's baseline: 5 humans + 5 AGVs, capacity 2, max delay 15 min, 0.5 min per edge."
+)
 
 #: Every row of the paper's sensitivity tables, by name.
 PRESETS: dict[str, Scenario] = {
@@ -355,12 +362,8 @@ PRESETS: dict[str, Scenario] = {
     "delay-10": BASELINE.replace(name="delay-10", max_delay=10.0, description="max delay 10 min"),
     "delay-15": BASELINE.replace(name="delay-15", description="max delay 15 min (the baseline)"),
     "delay-20": BASELINE.replace(name="delay-20", max_delay=20.0, description="max delay 20 min"),
-    "capacity-a2-h3": BASELINE.replace(
-        name="capacity-a2-h3", human_capacity=3, description="capacity AGV 2, human 3"
-    ),
-    "capacity-a3-h2": BASELINE.replace(
-        name="capacity-a3-h2", agv_capacity=3, description="capacity AGV 3, human 2"
-    ),
+    "capacity-a2-h3": BASELINE.replace(name="capacity-a2-h3", human_capacity=3, description="capacity AGV 2, human 3"),
+    "capacity-a3-h2": BASELINE.replace(name="capacity-a3-h2", agv_capacity=3, description="capacity AGV 3, human 2"),
     "human-only-0": BASELINE.replace(name="human-only-0", description="0 % human-only orders (the baseline)"),
     "human-only-20": BASELINE.replace(name="human-only-20", human_only_share=0.2, description="20 % human-only orders"),
     "human-only-40": BASELINE.replace(name="human-only-40", human_only_share=0.4, description="40 % human-only orders"),

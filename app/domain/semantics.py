@@ -103,7 +103,9 @@ class Semantics:
             known = {f.name for f in dataclasses.fields(cls)}
             unknown = sorted(set(data) - known)
             if unknown:
-                raise SemanticsError(f"semantics: unknown switch(es) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+                raise SemanticsError(
+                    f"semantics: unknown switch(es) {', '.join(unknown)} (known: {', '.join(sorted(known))})"
+                )
             out = dataclasses.replace(base, **data)
             if "name" not in data and out != base:
                 out = dataclasses.replace(out, name="custom")

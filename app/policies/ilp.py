@@ -18,8 +18,9 @@ model then gets the same answer however busy the machine is. ``reproducible=Fals
 search by the wall clock instead (the time limit, or what a decision's ``deadline`` leaves): a
 decision never overruns its limit, but a search the clock cuts short may stop at another
 solution when the machine is busier (measured: benchmarks/reproducibility.py). When the
-limit stops the search before optimality, the best solution found is returned and flagged; if that is worse than the greedy answer (:func:`greedy_assignment`,
-also the search's hint), the greedy answer is returned instead (not optimal, status
+limit stops the search before optimality, the best solution found is returned and flagged; if
+that is worse than the greedy answer (:func:`greedy_assignment`, also the search's hint), the
+greedy answer is returned instead (not optimal, status
 ``GREEDY_BETTER``, with the solver's bound); if it found none, the greedy answer is returned
 and flagged as a fallback. Each worker's default (hold, or charge where hold is not allowed)
 is always feasible, so an answer always exists.

@@ -83,7 +83,14 @@ def check_features(features: str) -> str:
 def n_float(wh: Warehouse, features: str = FEATURE_VERSION) -> int:
     """The number of float features per row for ``wh`` under feature version ``features``."""
     f = check_features(features)
-    return N_BASE + TOD_BUCKETS + max_capacity(wh) + N_CONTEXT + (N_LOCAL if f != "pds-v1" else 0) + (N_DEMAND if f == "pds-v3" else 0)
+    return (
+        N_BASE
+        + TOD_BUCKETS
+        + max_capacity(wh)
+        + N_CONTEXT
+        + (N_LOCAL if f != "pds-v1" else 0)
+        + (N_DEMAND if f == "pds-v3" else 0)
+    )
 
 
 def uses_demand(features: str) -> bool:
@@ -120,7 +127,9 @@ def demand_context(
         return out
     share = np.where(is_agv, 1.0 - sc.human_only_share, 1.0)
     nxt = state.epoch + 1
-    free_epoch = nxt + np.ceil(np.maximum(rest / dt - EPS, 0.0)).astype(np.int64)  # the first epoch at or after it is free
+    free_epoch = nxt + np.ceil(np.maximum(rest / dt - EPS, 0.0)).astype(
+        np.int64
+    )  # the first epoch at or after it is free
     for kind, rows in ((WorkerKind.HUMAN, ~is_agv), (WorkerKind.AGV, is_agv)):
         if not rows.any():
             continue
@@ -231,14 +240,25 @@ class _Rows:
         #: per row: (pos, to_next, battery, charging, n_onboard, onboard_dl, pending nodes, pending deadlines)
         self.items: list[tuple[int, float, float, bool, int, float, list[int], list[float]]] = []
 
-    def add(self, pos: int, to_next: float, battery: float, charging: bool, n_onboard: int, onboard_dl: float,
-            nodes: list[int], dls: list[float]) -> None:
+    def add(
+        self,
+        pos: int,
+        to_next: float,
+        battery: float,
+        charging: bool,
+        n_onboard: int,
+        onboard_dl: float,
+        nodes: list[int],
+        dls: list[float],
+    ) -> None:
         self.items.append((pos, to_next, battery, charging, n_onboard, onboard_dl, nodes, dls))
 
     def columns(self) -> dict[str, np.ndarray]:
         """The rows as arrays: per row, and flat over the pending slots (``row``, ``slot``, ``node``, ``dl``)."""
         n = len(self.items)
-        pos, to_next, battery, charging, n_onboard, onboard_dl, nodes, dls = zip(*self.items, strict=True) if n else ([],) * 8
+        pos, to_next, battery, charging, n_onboard, onboard_dl, nodes, dls = (
+            zip(*self.items, strict=True) if n else ([],) * 8
+        )
         counts = np.fromiter(map(len, nodes), dtype=np.int64, count=n)
         total = int(counts.sum())
         row = np.repeat(np.arange(n, dtype=np.int64), counts)
@@ -262,13 +282,25 @@ class _Rows:
 
     def add_worker(self, p: Worker) -> None:
         self.add(
-            p.next_node if p.to_next > 0 else p.node, p.to_next, p.battery, p.charging, len(p.onboard),
-            min((o.deadline for o in p.onboard), default=np.inf), [o.node for o in p.pending], [o.deadline for o in p.pending],
+            p.next_node if p.to_next > 0 else p.node,
+            p.to_next,
+            p.battery,
+            p.charging,
+            len(p.onboard),
+            min((o.deadline for o in p.onboard), default=np.inf),
+            [o.node for o in p.pending],
+            [o.deadline for o in p.pending],
         )
 
 
 def features_of_workers(
-    wh: Warehouse, kinds: np.ndarray, capacity: np.ndarray, posts: list[Worker], rest: np.ndarray, t_end: float, context: np.ndarray,
+    wh: Warehouse,
+    kinds: np.ndarray,
+    capacity: np.ndarray,
+    posts: list[Worker],
+    rest: np.ndarray,
+    t_end: float,
+    context: np.ndarray,
     local: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Features of post-decision workers given as ``Worker`` objects (the reference form of the rows).
@@ -392,7 +424,9 @@ def _check_demand(wh: Warehouse, features: str, demand: np.ndarray | None) -> No
     """ValueError unless ``demand`` is a demand map of ``wh``'s shape (epochs, nodes)."""
     if demand is None or demand.shape != (wh.scenario.epochs, wh.layout.n):
         got = "none" if demand is None else f"shape {demand.shape}"
-        raise ValueError(f"features {features} need a demand map of shape ({wh.scenario.epochs}, {wh.layout.n}), got {got}")
+        raise ValueError(
+            f"features {features} need a demand map of shape ({wh.scenario.epochs}, {wh.layout.n}), got {got}"
+        )
 
 
 @dataclass
@@ -584,7 +618,9 @@ def _rest_minutes(
         nj = np.where(has, pend_nodes[:, j], prev)
         minutes = np.where(has, minutes + np.where(is_agv, t_a[prev, nj], t_h[prev, nj]), minutes)
         prev = nj
-    to_drop = np.where(is_agv, wh.to_dropoff_minutes[WorkerKind.AGV][prev], wh.to_dropoff_minutes[WorkerKind.HUMAN][prev])
+    to_drop = np.where(
+        is_agv, wh.to_dropoff_minutes[WorkerKind.AGV][prev], wh.to_dropoff_minutes[WorkerKind.HUMAN][prev]
+    )
     return minutes + to_drop, prev
 
 
@@ -609,9 +645,13 @@ def _post_workers(
             carried = () if delivered[r] else w.onboard + tuple(route[i] for _, i in got)
             posts.append(
                 w.with_(
-                    node=int(wk.node[r]), next_node=int(wk.next_node[r]), to_next=float(wk.to_next[r]),
-                    pending=tuple(route[i] for i in range(len(route)) if left[r, i]), onboard=carried,
-                    battery=float(wk.battery[r]), charging=bool(wk.charging[r]),
+                    node=int(wk.node[r]),
+                    next_node=int(wk.next_node[r]),
+                    to_next=float(wk.to_next[r]),
+                    pending=tuple(route[i] for i in range(len(route)) if left[r, i]),
+                    onboard=carried,
+                    battery=float(wk.battery[r]),
+                    charging=bool(wk.charging[r]),
                 )
             )
             r += 1
