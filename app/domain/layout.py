@@ -81,20 +81,34 @@ class Layout:
     chargers: tuple[int, ...]
     description: str = ""
     dropoffs: tuple[int, ...] = ()
-    _adjacency: tuple[tuple[tuple[int, float], ...], ...] = field(
-        init=False, repr=False, compare=False
-    )
+    _adjacency: tuple[tuple[tuple[int, float], ...], ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        self._check_nodes()
+        adj = self._adjacency_lists()
+        self._check_sites()
+        for i, lst in enumerate(adj):
+
+            def rank(nb: tuple[int, float], u: int = i) -> tuple[int, int]:
+                return self._neighbour_rank(u, nb[0])
+
+            lst.sort(key=rank)
+        object.__setattr__(self, "_adjacency", tuple(tuple(lst) for lst in adj))
+        self._check_connected()
+
+    def _check_nodes(self) -> None:
         n = len(self.nodes)
         if n == 0:
             raise LayoutError(f"layout {self.name!r}: it has no nodes")
         for i, node in enumerate(self.nodes):
             if node.id != i:
                 raise LayoutError(
-                    f"layout {self.name!r}: node ids must be 0..{n - 1} in order; "
-                    f"position {i} holds node {node.id}"
+                    f"layout {self.name!r}: node ids must be 0..{n - 1} in order; position {i} holds node {node.id}"
                 )
+
+    def _adjacency_lists(self) -> list[list[tuple[int, float]]]:
+        """Each node's (neighbour, length) list from the checked edges, in the order the edges are listed."""
+        n = len(self.nodes)
         adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
         seen: set[tuple[int, int]] = set()
         for a, b, length in self.edges:
@@ -104,18 +118,23 @@ class Layout:
             if a == b:
                 raise LayoutError(f"layout {self.name!r}: edge ({a}, {b}) is a self-loop")
             if not (length > 0 and np.isfinite(length)):
-                raise LayoutError(
-                    f"layout {self.name!r}: edge ({a}, {b}) has non-positive travel time {length}"
-                )
+                raise LayoutError(f"layout {self.name!r}: edge ({a}, {b}) has non-positive travel time {length}")
             key = (min(a, b), max(a, b))
             if key in seen:
                 raise LayoutError(f"layout {self.name!r}: edge ({a}, {b}) is listed twice")
             seen.add(key)
             adj[a].append((b, float(length)))
             adj[b].append((a, float(length)))
+        return adj
+
+    def _check_sites(self) -> None:
+        """The drop-offs (``dropoffs`` is set, the first being ``dropoff``), chargers and shelves."""
+        n = len(self.nodes)
         drops = tuple(self.dropoffs) or (self.dropoff,)
         if drops[0] != self.dropoff:
-            raise LayoutError(f"layout {self.name!r}: drop-off {self.dropoff} must be the first of the drop-offs {list(drops)}")
+            raise LayoutError(
+                f"layout {self.name!r}: drop-off {self.dropoff} must be the first of the drop-offs {list(drops)}"
+            )
         if len(set(drops)) != len(drops):
             raise LayoutError(f"layout {self.name!r}: drop-offs {list(drops)} list a node twice")
         for d in drops:
@@ -129,14 +148,9 @@ class Layout:
                 raise LayoutError(f"layout {self.name!r}: charger references unknown node {c}")
         if not self.shelf_nodes:
             raise LayoutError(f"layout {self.name!r}: it has no shelf (pick-up) nodes")
-        for i, lst in enumerate(adj):
 
-            def rank(nb: tuple[int, float], u: int = i) -> tuple[int, int]:
-                return self._neighbour_rank(u, nb[0])
-
-            lst.sort(key=rank)
-        object.__setattr__(self, "_adjacency", tuple(tuple(lst) for lst in adj))
-        # connectivity
+    def _check_connected(self) -> None:
+        n = len(self.nodes)
         reached = {0}
         stack = [0]
         while stack:
@@ -261,7 +275,11 @@ class Layout:
             "name": self.name,
             "description": self.description,
             "nodes": [
-                {k: v for k, v in (("id", nd.id), ("kind", nd.kind.value), ("row", nd.row), ("col", nd.col)) if v is not None}
+                {
+                    k: v
+                    for k, v in (("id", nd.id), ("kind", nd.kind.value), ("row", nd.row), ("col", nd.col))
+                    if v is not None
+                }
                 for nd in self.nodes
             ],
             "edges": [[a, b] if length == 1.0 else [a, b, length] for a, b, length in self.edges],
@@ -274,47 +292,8 @@ class Layout:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, name: str | None = None) -> Layout:
         """Build a layout from the documented JSON format (also reads the authors' layout.json)."""
-        try:
-            raw_nodes = data["nodes"]
-            raw_edges = data["edges"]
-        except (KeyError, TypeError) as exc:
-            raise LayoutError(f"layout: missing field {exc}") from None
-        nodes: list[Node] = []
-        try:
-            for rn in sorted(raw_nodes, key=lambda r: int(r["id"])):
-                kind_raw = rn.get("kind", rn.get("type"))
-                if kind_raw not in _KIND_ALIASES:
-                    raise LayoutError(f"layout: node {rn.get('id')} has unknown kind {kind_raw!r}")
-                nodes.append(
-                    Node(
-                        id=int(rn["id"]),
-                        kind=_KIND_ALIASES[kind_raw],
-                        row=None if rn.get("row") is None else int(rn["row"]),
-                        col=None if rn.get("col") is None else int(rn["col"]),
-                    )
-                )
-            edges = tuple(
-                (int(e[0]), int(e[1]), float(e[2]) if len(e) > 2 else 1.0) for e in raw_edges
-            )
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            if isinstance(exc, LayoutError):
-                raise
-            raise LayoutError(f"layout: malformed node or edge ({exc})") from None
-        dropoff = data.get("dropoff", data.get("dropoff_node"))
-        dropoffs = data.get("dropoffs")
-        if dropoffs is None and isinstance(dropoff, list):
-            dropoffs = dropoff
-        if dropoffs is not None:
-            if not isinstance(dropoffs, list) or not dropoffs:
-                raise LayoutError("layout: dropoffs must be a non-empty list of node ids")
-            if dropoff is not None and not isinstance(dropoff, list) and dropoffs[0] != dropoff:
-                raise LayoutError(f"layout: dropoff {dropoff} must be the first of dropoffs {dropoffs}")
-            dropoff = dropoffs[0]
-        drops = [nd.id for nd in nodes if nd.kind is NodeKind.DROPOFF]
-        if dropoff is None:
-            if not drops:
-                raise LayoutError("layout: it has no drop-off node")
-            dropoff, dropoffs = drops[0], drops  # default: every node of kind dropoff
+        nodes, edges = _read_graph(data)
+        dropoff, dropoffs = _read_dropoffs(data, nodes)
         chargers = data.get("chargers", data.get("charging_nodes"))
         if chargers is None:
             chargers = [nd.id for nd in nodes if nd.kind is NodeKind.CHARGER]
@@ -325,7 +304,9 @@ class Layout:
         try:
             drop_ids = tuple(int(d) for d in (dropoffs if dropoffs is not None else [dropoff]))
         except (TypeError, ValueError):
-            raise LayoutError(f"layout: drop-off ids must be integers, got {dropoffs if dropoffs is not None else dropoff!r}") from None
+            raise LayoutError(
+                f"layout: drop-off ids must be integers, got {dropoffs if dropoffs is not None else dropoff!r}"
+            ) from None
         for d in drop_ids:
             if d not in known:
                 raise LayoutError(f"layout: drop-off references unknown node {d}")
@@ -352,6 +333,56 @@ class Layout:
 
 
 # ---------------------------------------------------------------------- presets
+def _read_graph(data: Mapping[str, Any]) -> tuple[list[Node], tuple[tuple[int, int, float], ...]]:
+    """The nodes (sorted by id) and edges of a layout's JSON form (:meth:`Layout.from_dict`)."""
+    try:
+        raw_nodes = data["nodes"]
+        raw_edges = data["edges"]
+    except (KeyError, TypeError) as exc:
+        raise LayoutError(f"layout: missing field {exc}") from None
+    nodes: list[Node] = []
+    try:
+        for rn in sorted(raw_nodes, key=lambda r: int(r["id"])):
+            kind_raw = rn.get("kind", rn.get("type"))
+            if kind_raw not in _KIND_ALIASES:
+                raise LayoutError(f"layout: node {rn.get('id')} has unknown kind {kind_raw!r}")
+            nodes.append(
+                Node(
+                    id=int(rn["id"]),
+                    kind=_KIND_ALIASES[kind_raw],
+                    row=None if rn.get("row") is None else int(rn["row"]),
+                    col=None if rn.get("col") is None else int(rn["col"]),
+                )
+            )
+        edges = tuple((int(e[0]), int(e[1]), float(e[2]) if len(e) > 2 else 1.0) for e in raw_edges)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        if isinstance(exc, LayoutError):
+            raise
+        raise LayoutError(f"layout: malformed node or edge ({exc})") from None
+    return nodes, edges
+
+
+def _read_dropoffs(data: Mapping[str, Any], nodes: list[Node]) -> tuple[Any, Any]:
+    """The ``dropoff`` and ``dropoffs`` fields of a layout's JSON form as given (ids not yet checked);
+    without either, every node of kind dropoff."""
+    dropoff = data.get("dropoff", data.get("dropoff_node"))
+    dropoffs = data.get("dropoffs")
+    if dropoffs is None and isinstance(dropoff, list):
+        dropoffs = dropoff
+    if dropoffs is not None:
+        if not isinstance(dropoffs, list) or not dropoffs:
+            raise LayoutError("layout: dropoffs must be a non-empty list of node ids")
+        if dropoff is not None and not isinstance(dropoff, list) and dropoffs[0] != dropoff:
+            raise LayoutError(f"layout: dropoff {dropoff} must be the first of dropoffs {dropoffs}")
+        dropoff = dropoffs[0]
+    drops = [nd.id for nd in nodes if nd.kind is NodeKind.DROPOFF]
+    if dropoff is None:
+        if not drops:
+            raise LayoutError("layout: it has no drop-off node")
+        dropoff, dropoffs = drops[0], drops  # default: every node of kind dropoff
+    return dropoff, dropoffs
+
+
 def _aisle_grid(rows: int, cols: int, name: str, description: str) -> Layout:
     """Shelf columns between two cross-aisles: rows 0 and ``rows-1`` are aisles, the rows
     between are shelf nodes joined only vertically; id = ``cols*row + col``. Drop-off at node 0
@@ -377,7 +408,14 @@ def _aisle_grid(rows: int, cols: int, name: str, description: str) -> Layout:
                 edges.append((nid, nid + 1, 1.0))
             if r + 1 < rows:
                 edges.append((nid, nid + cols, 1.0))
-    return Layout(name=name, nodes=tuple(nodes), edges=tuple(edges), dropoff=0, chargers=tuple(sorted(chargers)), description=description)
+    return Layout(
+        name=name,
+        nodes=tuple(nodes),
+        edges=tuple(edges),
+        dropoff=0,
+        chargers=tuple(sorted(chargers)),
+        description=description,
+    )
 
 
 def grid_layout(rows: int = 10, cols: int = 10) -> Layout:
@@ -488,7 +526,12 @@ def grid_30x30() -> Layout:
     )
 
 
-_PRESETS = {"grid-10x10": grid_layout, "corridors-9x20": corridor_layout, "grid-20x20": grid_20x20, "grid-30x30": grid_30x30}
+_PRESETS = {
+    "grid-10x10": grid_layout,
+    "corridors-9x20": corridor_layout,
+    "grid-20x20": grid_20x20,
+    "grid-30x30": grid_30x30,
+}
 _CACHE: dict[str, Layout] = {}
 
 PRESET_NAMES: tuple[str, ...] = tuple(_PRESETS)

@@ -102,8 +102,13 @@ class Disruptions:
     def active(self) -> bool:
         """Whether the floor departs from the plan at all."""
         return bool(
-            self.human_edge_sigma or self.agv_edge_sigma or self.human_pause_probability or self.agv_pause_probability
-            or self.agv_faults_per_day or self.breaks_per_human or self.cancel_share
+            self.human_edge_sigma
+            or self.agv_edge_sigma
+            or self.human_pause_probability
+            or self.agv_pause_probability
+            or self.agv_faults_per_day
+            or self.breaks_per_human
+            or self.cancel_share
         )
 
     def replace(self, **changes: Any) -> Disruptions:
@@ -137,6 +142,10 @@ MAX_OUTAGE_MINUTES = 10080.0
 #: preset for every policy (docs/results.md, "The real floor"; with 1 % one AGV reached -0.01 % under NeurADP on one
 #: day, with 0.5 % AGVs ran flat under Myopic-ILP on 4 of the 50 days). The paper's nominal presets keep 0.
 DEFAULT_BATTERY_RESERVE = 2.0
+
+
+def _is_num(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 @dataclass(frozen=True)
@@ -185,9 +194,16 @@ class Scenario:
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
-        def bad(field_name: str, why: str) -> ScenarioError:
-            return ScenarioError(f"scenario {self.name!r}: {field_name} {why}")
+        self._coerce_tables()
+        self._check_fleet()
+        self._check_numbers()
+        self._check_choices()
 
+    def _bad(self, field_name: str, why: str) -> ScenarioError:
+        return ScenarioError(f"scenario {self.name!r}: {field_name} {why}")
+
+    def _coerce_tables(self) -> None:
+        """``semantics`` (a name or mapping) as Semantics, ``disruptions`` (a mapping) as Disruptions."""
         try:
             object.__setattr__(self, "semantics", Semantics.of(self.semantics))
         except SemanticsError as exc:
@@ -198,11 +214,11 @@ class Scenario:
             except ScenarioError as exc:
                 raise ScenarioError(f"scenario {self.name!r}: {exc}") from None
         elif self.disruptions is not None and not isinstance(self.disruptions, Disruptions):
-            raise bad("disruptions", f"must be a table of disruption parameters, got {self.disruptions!r}")
+            raise self._bad("disruptions", f"must be a table of disruption parameters, got {self.disruptions!r}")
 
-        def is_num(v: object) -> bool:
-            return isinstance(v, (int, float)) and not isinstance(v, bool)
-
+    def _check_fleet(self) -> None:
+        """The fleet's sizes and capacities."""
+        bad = self._bad
         for f in ("humans", "agvs", "human_capacity", "agv_capacity", "profile_seed"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
@@ -215,6 +231,10 @@ class Scenario:
             raise bad("agv_capacity", f"must be at least 1, got {self.agv_capacity}")
         if max(self.human_capacity, self.agv_capacity) > 5:
             raise bad("capacity", "above 5 is not supported (feasibility checks every pick-up order)")
+
+    def _check_numbers(self) -> None:
+        """The minutes, rates and shares."""
+        bad = self._bad
         for f in (
             "human_edge_minutes",
             "agv_edge_minutes",
@@ -225,23 +245,27 @@ class Scenario:
             "arrival_multiplier",
         ):
             v = getattr(self, f)
-            if not is_num(v) or not math.isfinite(v) or v <= 0:
+            if not _is_num(v) or not math.isfinite(v) or v <= 0:
                 raise bad(f, f"must be a positive number, got {v!r}")
-        if not is_num(self.battery_drain) or not math.isfinite(self.battery_drain) or self.battery_drain < 0:
+        if not _is_num(self.battery_drain) or not math.isfinite(self.battery_drain) or self.battery_drain < 0:
             raise bad("battery_drain", f"must be a non-negative number, got {self.battery_drain!r}")
-        if not is_num(self.battery_reserve) or not 0.0 <= self.battery_reserve <= 100.0:
+        if not _is_num(self.battery_reserve) or not 0.0 <= self.battery_reserve <= 100.0:
             raise bad("battery_reserve", f"must be a % in 0..100, got {self.battery_reserve!r}")
-        if not is_num(self.human_only_share) or not 0.0 <= self.human_only_share <= 1.0:
+        if not _is_num(self.human_only_share) or not 0.0 <= self.human_only_share <= 1.0:
             raise bad("human_only_share", f"must lie in [0, 1], got {self.human_only_share!r}")
         if self.horizon_minutes < self.epoch_minutes:
             raise bad("horizon_minutes", "must be at least one epoch long")
         ratio = self.horizon_minutes / self.epoch_minutes
         if abs(ratio - round(ratio)) > 1e-9:
             raise bad("horizon_minutes", f"must be a whole number of epochs ({self.epoch_minutes} min)")
+
+    def _check_choices(self) -> None:
+        """The arrival profile, reward beta, layout and disruptions' pauses."""
+        bad = self._bad
         if self.arrival_profile not in ("sampled", "exact"):
             raise bad("arrival_profile", f"must be 'sampled' or 'exact', got {self.arrival_profile!r}")
         if self.reward_beta is not None and not (
-            is_num(self.reward_beta) and math.isfinite(self.reward_beta) and self.reward_beta > 0
+            _is_num(self.reward_beta) and math.isfinite(self.reward_beta) and self.reward_beta > 0
         ):
             raise bad("reward_beta", f"must be a positive number, got {self.reward_beta!r}")
         if not isinstance(self.layout, str) or not self.layout:
@@ -320,7 +344,9 @@ class Scenario:
         return cls.from_dict(data)
 
 
-BASELINE = Scenario(description="The paper's baseline: 5 humans + 5 AGVs, capacity 2, max delay 15 min, 0.5 min per edge.")
+BASELINE = Scenario(
+    description="The paper's baseline: 5 humans + 5 AGVs, capacity 2, max delay 15 min, 0.5 min per edge."
+)
 
 #: Every row of the paper's sensitivity tables, by name.
 PRESETS: dict[str, Scenario] = {
@@ -336,19 +362,15 @@ PRESETS: dict[str, Scenario] = {
     "delay-10": BASELINE.replace(name="delay-10", max_delay=10.0, description="max delay 10 min"),
     "delay-15": BASELINE.replace(name="delay-15", description="max delay 15 min (the baseline)"),
     "delay-20": BASELINE.replace(name="delay-20", max_delay=20.0, description="max delay 20 min"),
-    "capacity-a2-h3": BASELINE.replace(
-        name="capacity-a2-h3", human_capacity=3, description="capacity AGV 2, human 3"
-    ),
-    "capacity-a3-h2": BASELINE.replace(
-        name="capacity-a3-h2", agv_capacity=3, description="capacity AGV 3, human 2"
-    ),
+    "capacity-a2-h3": BASELINE.replace(name="capacity-a2-h3", human_capacity=3, description="capacity AGV 2, human 3"),
+    "capacity-a3-h2": BASELINE.replace(name="capacity-a3-h2", agv_capacity=3, description="capacity AGV 3, human 2"),
     "human-only-0": BASELINE.replace(name="human-only-0", description="0 % human-only orders (the baseline)"),
     "human-only-20": BASELINE.replace(name="human-only-20", human_only_share=0.2, description="20 % human-only orders"),
     "human-only-40": BASELINE.replace(name="human-only-40", human_only_share=0.4, description="40 % human-only orders"),
     "corridors": BASELINE.replace(
         name="corridors", layout="corridors-9x20", description="the baseline fleet on the paper's 9x20 corridor layout"
     ),
-    # 10x the paper's warehouse (issue 13): 5x / 10x the fleet, 10x / 20x the orders
+    # 10x the paper's warehouse: 5x / 10x the fleet, 10x / 20x the orders
     "scale-50x100": BASELINE.replace(
         name="scale-50x100",
         layout="grid-20x20",
@@ -366,7 +388,7 @@ PRESETS: dict[str, Scenario] = {
         description="50 humans + 50 AGVs, about 200 orders per epoch (20x), 30x30 grid with 5 drop-offs and 6 chargers",
     ),
 }
-#: the baseline on a floor that departs from the plan (issue 26): noisy edges, pauses, an AGV fault,
+#: the baseline on a floor that departs from the plan: noisy edges, pauses, an AGV fault,
 #: breaks, cancellations
 PRESETS["baseline-disrupted"] = BASELINE.replace(
     name="baseline-disrupted",
