@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
 from app.domain.model import Order
+from app.domain.params import Scenario
 from app.domain.warehouse import Warehouse
 
 COLUMNS = ("day", "epoch", "minute", "order_id", "pickup_node", "human_only", "deadline")
@@ -81,7 +82,6 @@ def read_orders(
 ) -> dict[int, list[list[Order]]]:
     """Read an orders CSV into ``{day: [orders of epoch 0, epoch 1, ...]}``."""
     p = Path(path)
-    sc = wh.scenario
     try:
         fh = open(p, newline="")  # noqa: SIM115 - closed by the with-block below, after the error mapping
     except OSError as exc:
@@ -94,93 +94,131 @@ def read_orders(
             raise OrdersFileError(f"orders file {p}: it is empty") from None
         except (csv.Error, UnicodeDecodeError) as exc:
             raise OrdersFileError(f"orders file {p}: not a CSV file ({exc})") from None
-        lower = {h.lower(): i for i, h in enumerate(header)}
-        idx: dict[str, int] = {}
-        for field in COLUMNS:
-            if columns and field in columns:
-                name = columns[field]
-                if name.lower() not in lower:
-                    raise OrdersFileError(f"orders file {p}: mapped column {name!r} (for {field}) is missing")
-                idx[field] = lower[name.lower()]
-                continue
-            for alias in ALIASES[field]:
-                if alias in lower:
-                    idx[field] = lower[alias]
-                    break
-        missing = [f for f in REQUIRED if f not in idx]
-        if "epoch" not in idx and "minute" not in idx:
-            missing.append("epoch or minute")
-        if missing:
-            raise OrdersFileError(
-                f"orders file {p}: missing column(s) {', '.join(missing)} (header: {', '.join(header)})"
-            )
-        days: dict[int, list[list[Order]]] = {}
-        seen: dict[int, set[str]] = {}
-        n_nodes = wh.layout.n
-        line = 1
-        try:
-            for line, row in enumerate(reader, start=2):
-                if not row or all(not c.strip() for c in row):
-                    continue
-                if len(row) < len(header):
-                    raise OrdersFileError(f"orders file {p}, line {line}: {len(row)} fields, header has {len(header)}")
-                col = "day"
-                try:
-                    day = int(row[idx["day"]])
-                    if day < 0:
-                        raise ValueError("negative")
-                    col = "minute"
-                    if "minute" in idx:
-                        minute = float(row[idx["minute"]])
-                        if not math.isfinite(minute) or minute < 0:
-                            raise ValueError("negative or not finite")
-                    col = "epoch"
-                    if "epoch" in idx:
-                        epoch = int(row[idx["epoch"]])
-                        if epoch < 0:
-                            raise ValueError("negative")
-                        if "minute" not in idx:
-                            minute = epoch * sc.epoch_minutes
-                        elif not epoch * sc.epoch_minutes <= minute < (epoch + 1) * sc.epoch_minutes:
-                            raise ValueError(
-                                f"epoch {epoch} covers minutes {epoch * sc.epoch_minutes:g}-"
-                                f"{(epoch + 1) * sc.epoch_minutes:g}, the minute column says {minute:g}"
-                            )
-                    else:
-                        epoch = int(minute // sc.epoch_minutes)
-                    if not 0 <= epoch < sc.epochs:
-                        raise ValueError(f"outside the day's {sc.epochs} epochs")
-                    col = "pickup_node"
-                    node = int(row[idx["pickup_node"]])
-                    if not 0 <= node < n_nodes:
-                        raise ValueError(f"unknown node (the layout has nodes 0..{n_nodes - 1})")
-                    col = "human_only"
-                    human = _bool(row[idx["human_only"]]) if "human_only" in idx else False
-                    col = "deadline"
-                    if "deadline" in idx and row[idx["deadline"]].strip():
-                        deadline = float(row[idx["deadline"]])
-                        if not math.isfinite(deadline) or deadline < minute:
-                            raise ValueError("before the arrival minute")
-                    else:
-                        deadline = minute + sc.max_delay
-                    col = "order_id"
-                    oid = row[idx["order_id"]].strip()
-                    if not oid:
-                        raise ValueError("empty")
-                except ValueError as exc:
-                    raise OrdersFileError(f"orders file {p}, line {line}, column {col}: bad value ({exc})") from None
-                ids = seen.setdefault(day, set())
-                if oid in ids:
-                    raise OrdersFileError(f"orders file {p}, line {line}: order id {oid!r} repeats on day {day}")
-                ids.add(oid)
-                epochs = days.get(day)
-                if epochs is None:
-                    epochs = days[day] = [[] for _ in range(sc.epochs)]
-                epochs[epoch].append(Order(oid, node, minute, deadline, human))
-        except csv.Error as exc:
-            raise OrdersFileError(f"orders file {p}, line {line}: {exc}") from None
-        except UnicodeDecodeError:
-            raise OrdersFileError(f"orders file {p}, line {line}: not UTF-8 text") from None
+        idx = _column_index(p, header, columns)
+        days = _read_rows(p, reader, header, idx, wh)
     if not days:
         raise OrdersFileError(f"orders file {p}: no orders")
     return days
+
+
+def _column_index(p: Path, header: list[str], columns: Mapping[str, str] | None) -> dict[str, int]:
+    """Field -> column index: the mapped name where ``columns`` gives one, else the first alias in the header."""
+    lower = {h.lower(): i for i, h in enumerate(header)}
+    idx: dict[str, int] = {}
+    for field in COLUMNS:
+        if columns and field in columns:
+            name = columns[field]
+            if name.lower() not in lower:
+                raise OrdersFileError(f"orders file {p}: mapped column {name!r} (for {field}) is missing")
+            idx[field] = lower[name.lower()]
+            continue
+        alias = next((a for a in ALIASES[field] if a in lower), None)
+        if alias is not None:
+            idx[field] = lower[alias]
+    missing = [f for f in REQUIRED if f not in idx]
+    if "epoch" not in idx and "minute" not in idx:
+        missing.append("epoch or minute")
+    if missing:
+        raise OrdersFileError(f"orders file {p}: missing column(s) {', '.join(missing)} (header: {', '.join(header)})")
+    return idx
+
+
+def _read_rows(
+    p: Path, reader: Iterator[list[str]], header: list[str], idx: dict[str, int], wh: Warehouse
+) -> dict[int, list[list[Order]]]:
+    """The orders of every data row, by day and epoch; an order id repeated within a day is refused."""
+    sc = wh.scenario
+    days: dict[int, list[list[Order]]] = {}
+    seen: dict[int, set[str]] = {}
+    line = 1
+    try:
+        for line, row in enumerate(reader, start=2):
+            if not row or all(not c.strip() for c in row):
+                continue
+            if len(row) < len(header):
+                raise OrdersFileError(f"orders file {p}, line {line}: {len(row)} fields, header has {len(header)}")
+            day, epoch, order = _row_order(row, idx, wh, f"orders file {p}, line {line}")
+            ids = seen.setdefault(day, set())
+            if order.id in ids:
+                raise OrdersFileError(f"orders file {p}, line {line}: order id {order.id!r} repeats on day {day}")
+            ids.add(order.id)
+            epochs = days.get(day)
+            if epochs is None:
+                epochs = days[day] = [[] for _ in range(sc.epochs)]
+            epochs[epoch].append(order)
+    except csv.Error as exc:
+        raise OrdersFileError(f"orders file {p}, line {line}: {exc}") from None
+    except UnicodeDecodeError:
+        raise OrdersFileError(f"orders file {p}, line {line}: not UTF-8 text") from None
+    return days
+
+
+def _row_order(row: list[str], idx: dict[str, int], wh: Warehouse, where: str) -> tuple[int, int, Order]:
+    """One data row as (day, epoch, order); a bad value raises naming ``where`` and the column."""
+    sc = wh.scenario
+    col = "day"
+    try:
+        day = _count(row[idx["day"]])
+        col = "minute"
+        minute = _minute(row[idx["minute"]]) if "minute" in idx else None
+        col = "epoch"
+        epoch, minute = _epoch(row[idx["epoch"]] if "epoch" in idx else None, minute, sc)
+        col = "pickup_node"
+        node = int(row[idx["pickup_node"]])
+        if not 0 <= node < wh.layout.n:
+            raise ValueError(f"unknown node (the layout has nodes 0..{wh.layout.n - 1})")
+        col = "human_only"
+        human = _bool(row[idx["human_only"]]) if "human_only" in idx else False
+        col = "deadline"
+        deadline = _deadline(row[idx["deadline"]] if "deadline" in idx else "", minute, sc)
+        col = "order_id"
+        oid = row[idx["order_id"]].strip()
+        if not oid:
+            raise ValueError("empty")
+    except ValueError as exc:
+        raise OrdersFileError(f"{where}, column {col}: bad value ({exc})") from None
+    return day, epoch, Order(oid, node, minute, deadline, human)
+
+
+def _count(raw: str) -> int:
+    """A day or epoch index: an integer >= 0."""
+    n = int(raw)
+    if n < 0:
+        raise ValueError("negative")
+    return n
+
+
+def _minute(raw: str) -> float:
+    minute = float(raw)
+    if not math.isfinite(minute) or minute < 0:
+        raise ValueError("negative or not finite")
+    return minute
+
+
+def _epoch(raw: str | None, minute: float | None, sc: Scenario) -> tuple[int, float]:
+    """(epoch, arrival minute) from the epoch column, the minute column or both (which must agree)."""
+    if raw is not None:
+        epoch = _count(raw)
+        if minute is None:
+            minute = epoch * sc.epoch_minutes
+        elif not epoch * sc.epoch_minutes <= minute < (epoch + 1) * sc.epoch_minutes:
+            raise ValueError(
+                f"epoch {epoch} covers minutes {epoch * sc.epoch_minutes:g}-"
+                f"{(epoch + 1) * sc.epoch_minutes:g}, the minute column says {minute:g}"
+            )
+    else:
+        assert minute is not None  # the header has an epoch or a minute column
+        epoch = int(minute // sc.epoch_minutes)
+    if not 0 <= epoch < sc.epochs:
+        raise ValueError(f"outside the day's {sc.epochs} epochs")
+    return epoch, minute
+
+
+def _deadline(raw: str, minute: float, sc: Scenario) -> float:
+    """The deadline column's value, or arrival + the scenario's largest delay where it is absent or empty."""
+    if not raw.strip():
+        return minute + sc.max_delay
+    deadline = float(raw)
+    if not math.isfinite(deadline) or deadline < minute:
+        raise ValueError("before the arrival minute")
+    return deadline

@@ -31,9 +31,9 @@ from dataclasses import asdict, dataclass
 from app.domain.dynamics import InvalidDecision, StepResult, advance, apply_action
 from app.domain.feasibility import day_end_limit
 from app.domain.floor import cancel_orders, release_unavailable
-from app.domain.model import ActionKind, Order, Worker, WorkerKind, WorkerStatus
+from app.domain.model import Action, ActionKind, Order, Worker, WorkerKind, WorkerStatus
 from app.domain.warehouse import Warehouse
-from app.policies.base import Policy, validate_decision
+from app.policies.base import Decision, Policy, validate_decision
 from sim_client.floor import Floor, FloorState
 
 __all__ = ["DayResult", "InvalidDecision", "simulate_day", "validate_decision"]
@@ -103,6 +103,191 @@ def _literal(planned: Worker, route: Sequence[Order] | None, epoch: int) -> Work
     return planned.with_(pending=route)
 
 
+class _Day:
+    """One day being played: the floor, the workers and the tallies :class:`DayResult` reports."""
+
+    def __init__(self, wh: Warehouse, epochs: Sequence[Sequence[Order]], fleet: Sequence[Worker], floor: Floor | None):
+        self.wh = wh
+        self.dt = wh.scenario.epoch_minutes
+        self.epochs = epochs
+        self.floor = floor
+        self.workers = list(fleet)
+        self.n_epochs = min(len(epochs), wh.scenario.epochs)
+        self.seen = self.filled = self.filled_h = self.filled_a = self.late = 0
+        self.accepted: set[str] = set()
+        self.delivery: list[float] = []
+        self.battery_sum = 0.0
+        self.battery_n = 0
+        self.min_battery = 100.0
+        self.charging_sum = 0
+        self.charges = 0
+        self.fallbacks = 0
+        self.decide_ms: list[float] = []
+        self.cancelled: set[str] = set()  # every cancellation applied
+        self.cancelled_on_board: set[str] = set()
+        self.below_zero: set[str] = set()
+        self.released_n = self.pauses = 0
+        self.on_board = 0
+        self.picked_rep: dict[str, tuple[str, ...]] = {}
+        self.delivered_rep: dict[str, tuple[tuple[str, float], ...]] = {}
+
+    # ------------------------------------------------------------------ one worker
+    def count_delivery(self, w: Worker, o: Order, at: float, limit: float) -> None:
+        """Count one drop-off: filled (by the deadline and before ``limit``), late, or taken back if cancelled."""
+        if o.id in self.cancelled_on_board:
+            return  # taken back at the drop-off: neither filled nor late
+        if at <= o.deadline + 1e-9 and at < limit:
+            self.filled += 1
+            if w.kind is WorkerKind.HUMAN:
+                self.filled_h += 1
+            else:
+                self.filled_a += 1
+            self.delivery.append(at - o.arrival)
+        else:
+            self.late += 1
+
+    def cancel_now(self, ws: list[Worker], k: int) -> tuple[list[Worker], tuple[str, ...]]:
+        """Apply the cancellations the WMS reports at epoch ``k`` to the orders a worker has to pick or has on
+        board (an order lost or delivered before is not cancelled); returns the workers and the ids applied."""
+        assert self.floor is not None
+        ids = self.floor.cancellations(k)
+        if not ids:
+            return ws, ()
+        have = {o.id for w in ws for o in w.pending + w.onboard}
+        hit = tuple(i for i in ids if i in have)
+        if not hit:
+            return ws, ()
+        c = cancel_orders(ws, hit)
+        self.cancelled.update(hit)
+        self.cancelled_on_board.update(c.on_board)
+        return list(c.workers), hit
+
+    def move(self, w: Worker, k: int, now: float) -> StepResult:
+        """One epoch of ``w``'s plan on the floor (nominal, or with the day's disruptions)."""
+        if self.floor is None:
+            step = advance(self.wh, w, now, self.dt)
+        else:
+            step, paused = self.floor.step(w, k, now, self.dt)
+            self.pauses += paused
+        if step.worker.kind is WorkerKind.AGV and step.worker.battery < 0:
+            self.below_zero.add(w.id)
+        return step
+
+    # ------------------------------------------------------------------ one epoch
+    def offer(self, e: int) -> FloorState:
+        """What the policy sees at epoch ``e``: the floor's cancellations and releases applied, the orders offered."""
+        now = e * self.dt
+        new = tuple(self.epochs[e])
+        self.seen += len(new)
+        offered = new
+        cancelled_now: tuple[str, ...] = ()
+        if self.floor is not None:
+            workers, cancelled_now = self.cancel_now(self.floor.with_status(self.workers, now), e)
+            released_ws, released = release_unavailable(workers)
+            self.workers = list(released_ws)
+            self.released_n += len(released)
+            offered = new + released
+        state = FloorState(
+            self.wh, e, now, tuple(self.workers), offered,
+            new_orders=new, cancelled=cancelled_now, picked=self.picked_rep, delivered=self.delivered_rep,
+        )
+        agvs = [w for w in self.workers if w.kind is WorkerKind.AGV]
+        if agvs:
+            self.battery_sum += sum(w.battery for w in agvs)
+            self.battery_n += len(agvs)
+        return state
+
+    def decide(self, policy: Policy, state: FloorState) -> tuple[Mapping[str, Action], Decision]:
+        """The policy's answer (timed) and its validated actions per worker id."""
+        t = time.perf_counter()
+        decision = policy.decide(state)
+        self.decide_ms.append((time.perf_counter() - t) * 1000.0)
+        self.fallbacks += int(decision.fallback)
+        return validate_decision(self.wh, state, decision), decision
+
+    def play(self, e: int, actions: Mapping[str, Action], routes: Mapping[str, Sequence[Order]] | None) -> None:
+        """Apply the actions of epoch ``e`` (each plan set to the answer's route) and move every worker one epoch."""
+        now = e * self.dt
+        self.picked_rep, self.delivered_rep = {}, {}
+        nxt: list[Worker] = []
+        for w in self.workers:
+            a = actions[w.id]
+            self.accepted.update(o.id for o in a.orders)
+            self.charges += a.kind is ActionKind.CHARGE
+            planned = apply_action(self.wh, w, a)
+            if routes is not None:
+                planned = _literal(planned, routes.get(w.id), e)
+            if planned.charging:
+                self.charging_sum += 1
+            step = self.move(planned, e, now)
+            for o, at in step.delivered:
+                self.count_delivery(w, o, at, float("inf"))
+            if step.picked or step.delivered:
+                gone = {o.id for o, _ in step.delivered}
+                self.picked_rep[w.id] = tuple(o.id for o, _ in step.picked if o.id not in gone)
+                self.delivered_rep[w.id] = tuple((o.id, at) for o, at in step.delivered)
+            if w.kind is WorkerKind.AGV:
+                self.min_battery = min(self.min_battery, step.worker.battery)
+            nxt.append(step.worker)
+        self.workers = nxt
+
+    # ------------------------------------------------------------------ after the horizon
+    def finish_routes(self) -> None:
+        """No order is offered after the horizon; the workers finish the routes they were given.
+
+        Semantics rule 3: only what is dropped off before the day's end counts.
+        """
+        self.on_board = sum(w.load for w in self.workers)
+        day_end = day_end_limit(self.wh) - 1e-9
+        t_end = self.n_epochs * self.dt
+        k = self.n_epochs
+        while any(not w.idle for w in self.workers):
+            if self.floor is not None:
+                self.workers, _ = self.cancel_now(self.floor.with_status(self.workers, t_end), k)
+            nxt = []
+            for w in self.workers:
+                if w.idle:
+                    nxt.append(w)
+                    continue
+                step = self.move(w.with_(charging=False), k, t_end)
+                for o, at in step.delivered:
+                    self.count_delivery(w, o, at, day_end)
+                nxt.append(step.worker)
+            self.workers = nxt
+            t_end += self.dt
+            k += 1
+
+    def result(self, day: int, wall_s: float) -> DayResult:
+        """The day's metrics from the tallies."""
+        floor, n_epochs, battery_n = self.floor, self.n_epochs, self.battery_n
+        return DayResult(
+            day=day,
+            seen=self.seen,
+            accepted=len(self.accepted),
+            filled=self.filled,
+            filled_humans=self.filled_h,
+            filled_agvs=self.filled_a,
+            late=self.late,
+            on_board_at_end=self.on_board,
+            mean_delivery_minutes=statistics.fmean(self.delivery) if self.delivery else 0.0,
+            mean_agv_battery=self.battery_sum / battery_n if battery_n else 0.0,
+            min_agv_battery=self.min_battery if battery_n else 0.0,
+            mean_agvs_charging=self.charging_sum / n_epochs if n_epochs else 0.0,
+            charge_decisions=self.charges,
+            decide_ms_median=statistics.median(self.decide_ms) if self.decide_ms else 0.0,
+            decide_ms_p99=_p99(self.decide_ms),
+            fallbacks=self.fallbacks,
+            wall_s=wall_s,
+            cancelled=len(self.cancelled),
+            cancelled_on_board=len(self.cancelled_on_board),
+            agvs_below_zero=len(self.below_zero),
+            released=self.released_n,
+            pauses=self.pauses,
+            agv_faults=sum(o.status is WorkerStatus.OFFLINE for o in floor.outages) if floor is not None else 0,
+            human_breaks=sum(o.status is WorkerStatus.BREAK for o in floor.outages) if floor is not None else 0,
+        )
+
+
 def simulate_day(
     wh: Warehouse,
     policy: Policy,
@@ -123,166 +308,17 @@ def simulate_day(
     from the day itself (its orders, starting fleet and index: :func:`sim_client.floor.day_seed`).
     """
     sc = wh.scenario
-    dt = sc.epoch_minutes
-    workers = list(fleet)
     floor = Floor(wh, sc.disruptions, epochs, fleet, day, floor_seed) if sc.disruptions is not None else None
-    seen = filled = filled_h = filled_a = late = 0
-    accepted: set[str] = set()
-    delivery: list[float] = []
-    battery_sum = 0.0
-    battery_n = 0
-    min_battery = 100.0
-    charging_sum = 0
-    charges = 0
-    fallbacks = 0
-    decide_ms: list[float] = []
-    cancelled: set[str] = set()  # every cancellation applied
-    cancelled_on_board: set[str] = set()
-    below_zero: set[str] = set()
-    released_n = pauses = 0
-    picked_rep: dict[str, tuple[str, ...]] = {}
-    delivered_rep: dict[str, tuple[tuple[str, float], ...]] = {}
+    run = _Day(wh, epochs, fleet, floor)
     t0 = time.perf_counter()
-    n_epochs = min(len(epochs), sc.epochs)
-
-    def count_delivery(w: Worker, o: Order, at: float, limit: float) -> None:
-        nonlocal filled, filled_h, filled_a, late
-        if o.id in cancelled_on_board:
-            return  # taken back at the drop-off: neither filled nor late
-        if at <= o.deadline + 1e-9 and at < limit:
-            filled += 1
-            if w.kind is WorkerKind.HUMAN:
-                filled_h += 1
-            else:
-                filled_a += 1
-            delivery.append(at - o.arrival)
-        else:
-            late += 1
-
-    def cancel_now(ws: list[Worker], k: int) -> tuple[list[Worker], tuple[str, ...]]:
-        """Apply the cancellations the WMS reports at epoch ``k`` to the orders a worker has to pick or has on
-        board (an order lost or delivered before is not cancelled); returns the workers and the ids applied."""
-        assert floor is not None
-        ids = floor.cancellations(k)
-        if not ids:
-            return ws, ()
-        have = {o.id for w in ws for o in w.pending + w.onboard}
-        hit = tuple(i for i in ids if i in have)
-        if not hit:
-            return ws, ()
-        c = cancel_orders(ws, hit)
-        cancelled.update(hit)
-        cancelled_on_board.update(c.on_board)
-        return list(c.workers), hit
-
-    def move(w: Worker, k: int, now: float) -> StepResult:
-        nonlocal pauses
-        if floor is None:
-            step = advance(wh, w, now, dt)
-        else:
-            step, paused = floor.step(w, k, now, dt)
-            pauses += paused
-        if step.worker.kind is WorkerKind.AGV and step.worker.battery < 0:
-            below_zero.add(w.id)
-        return step
-
-    for e in range(n_epochs):
-        now = e * dt
-        new = tuple(epochs[e])
-        seen += len(new)
-        offered = new
-        cancelled_now: tuple[str, ...] = ()
-        if floor is not None:
-            workers, cancelled_now = cancel_now(floor.with_status(workers, now), e)
-            released_ws, released = release_unavailable(workers)
-            workers = list(released_ws)
-            released_n += len(released)
-            offered = new + released
-        state = FloorState(
-            wh, e, now, tuple(workers), offered,
-            new_orders=new, cancelled=cancelled_now, picked=picked_rep, delivered=delivered_rep,
-        )
-        agvs = [w for w in workers if w.kind is WorkerKind.AGV]
-        if agvs:
-            battery_sum += sum(w.battery for w in agvs)
-            battery_n += len(agvs)
-        t = time.perf_counter()
-        decision = policy.decide(state)
-        decide_ms.append((time.perf_counter() - t) * 1000.0)
-        fallbacks += int(decision.fallback)
-        actions = validate_decision(wh, state, decision)
-        routes: Mapping[str, Sequence[Order]] | None = decision.routes
-        filled_before = filled
-        picked_rep, delivered_rep = {}, {}
-        nxt: list[Worker] = []
-        for w in workers:
-            a = actions[w.id]
-            accepted.update(o.id for o in a.orders)
-            charges += a.kind is ActionKind.CHARGE
-            planned = apply_action(wh, w, a)
-            if routes is not None:
-                planned = _literal(planned, routes.get(w.id), e)
-            if planned.charging:
-                charging_sum += 1
-            step = move(planned, e, now)
-            for o, at in step.delivered:
-                count_delivery(w, o, at, float("inf"))
-            if step.picked or step.delivered:
-                gone = {o.id for o, _ in step.delivered}
-                picked_rep[w.id] = tuple(o.id for o, _ in step.picked if o.id not in gone)
-                delivered_rep[w.id] = tuple((o.id, at) for o, at in step.delivered)
-            if w.kind is WorkerKind.AGV:
-                min_battery = min(min_battery, step.worker.battery)
-            nxt.append(step.worker)
+    for e in range(run.n_epochs):
+        state = run.offer(e)
+        actions, decision = run.decide(policy, state)
+        filled_before = run.filled
+        run.play(e, actions, decision.routes)
         if recorder is not None:
-            recorder(e, len(new), filled - filled_before, state.workers)
-        workers = nxt
+            recorder(e, len(state.new_orders), run.filled - filled_before, state.workers)
         if on_epoch is not None:
             on_epoch(e)
-    on_board = sum(w.load for w in workers)
-    # After the horizon no order is offered, but workers finish the routes they were given
-    # (semantics rule 3: only what is dropped off before the day's end counts).
-    day_end = day_end_limit(wh) - 1e-9
-    t_end = n_epochs * dt
-    k = n_epochs
-    while any(not w.idle for w in workers):
-        if floor is not None:
-            workers, _ = cancel_now(floor.with_status(workers, t_end), k)
-        nxt = []
-        for w in workers:
-            if w.idle:
-                nxt.append(w)
-                continue
-            step = move(w.with_(charging=False), k, t_end)
-            for o, at in step.delivered:
-                count_delivery(w, o, at, day_end)
-            nxt.append(step.worker)
-        workers = nxt
-        t_end += dt
-        k += 1
-    return DayResult(
-        day=day,
-        seen=seen,
-        accepted=len(accepted),
-        filled=filled,
-        filled_humans=filled_h,
-        filled_agvs=filled_a,
-        late=late,
-        on_board_at_end=on_board,
-        mean_delivery_minutes=statistics.fmean(delivery) if delivery else 0.0,
-        mean_agv_battery=battery_sum / battery_n if battery_n else 0.0,
-        min_agv_battery=min_battery if battery_n else 0.0,
-        mean_agvs_charging=charging_sum / n_epochs if n_epochs else 0.0,
-        charge_decisions=charges,
-        decide_ms_median=statistics.median(decide_ms) if decide_ms else 0.0,
-        decide_ms_p99=_p99(decide_ms),
-        fallbacks=fallbacks,
-        wall_s=time.perf_counter() - t0,
-        cancelled=len(cancelled),
-        cancelled_on_board=len(cancelled_on_board),
-        agvs_below_zero=len(below_zero),
-        released=released_n,
-        pauses=pauses,
-        agv_faults=sum(o.status is WorkerStatus.OFFLINE for o in floor.outages) if floor is not None else 0,
-        human_breaks=sum(o.status is WorkerStatus.BREAK for o in floor.outages) if floor is not None else 0,
-    )
+    run.finish_routes()
+    return run.result(day, time.perf_counter() - t0)
