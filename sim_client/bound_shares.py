@@ -93,13 +93,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from ortools.linear_solver import pywraplp
 
 from app.domain.model import Order, Worker, WorkerKind
 from app.domain.warehouse import Warehouse
-from sim_client.bound import KINDS, DayBound, day_inputs
+from sim_client.bound import KINDS, DayBound, DayInputs, day_inputs
 
 
 def idle_nodes(wh: Warehouse, kind: WorkerKind) -> list[int]:
@@ -156,6 +157,152 @@ def trip_shares(T: np.ndarray, start: np.ndarray, home: np.ndarray, nodes: Seque
     return {u: scale * v for u, v in _SHARES[key].items()}
 
 
+@dataclass
+class _ShareLP:
+    """The share LP being built: the solver and the variables each group of rows reads, per worker kind."""
+
+    solver: pywraplp.Solver
+    n_slots: int
+    slot_load: dict[WorkerKind, list[list]]
+    first: dict[WorkerKind, list] = field(default_factory=lambda: {k: [] for k in KINDS})
+    openers: dict[tuple[WorkerKind, int], list] = field(default_factory=dict)
+    joiners: dict[tuple[WorkerKind, int], list] = field(default_factory=dict)
+    #: (kind, epoch boundary) -> orders still assigned and not delivered there
+    held: dict[tuple[WorkerKind, int], list] = field(default_factory=dict)
+    #: (kind, node) -> [(arrival, later-trip order served, follower)] for the same-node rule
+    at_node: dict[tuple[WorkerKind, int], list] = field(default_factory=dict)
+    served_terms: list = field(default_factory=list)
+    unreachable: int = 0
+
+
+@dataclass(frozen=True)
+class _Minutes:
+    """Per kind the minutes the share LP reads: ``h`` (node to drop-off), ``r`` (idle start to node to drop-off,
+    F4) and the trip shares ``pi`` (kinds with workers only)."""
+
+    h: dict[WorkerKind, np.ndarray]
+    r: dict[WorkerKind, np.ndarray]
+    pi: dict[WorkerKind, dict[int, float]]
+
+
+def _minutes(wh: Warehouse, d: DayInputs, anywhere: bool) -> _Minutes:
+    """``h``, ``r`` and ``pi`` of every kind (``anywhere``: every trip may start anywhere, ``r = h``)."""
+    h: dict[WorkerKind, np.ndarray] = {}
+    r: dict[WorkerKind, np.ndarray] = {}
+    pi: dict[WorkerKind, dict[int, float]] = {}
+    order_nodes = sorted({o.node for _, o in d.orders} | set(wh.layout.shelf_nodes))  # one share LP per layout
+    for k in KINDS:
+        T = wh.minutes[k]
+        h[k] = wh.to_dropoff_minutes[k]  # every route ends at the drop-off nearest to its last pick-up
+        start = np.zeros(T.shape[0]) if anywhere else T[idle_nodes(wh, k), :].min(axis=0)
+        r[k] = start + h[k]
+        if d.count[k]:
+            pi[k] = trip_shares(T, start, h[k], order_nodes, d.cap[k])
+    return _Minutes(h, r, pi)
+
+
+def _order_rows(lp: _ShareLP, d: DayInputs, mins: _Minutes, G: float) -> None:
+    """Per order and kind its variables (first trip, opener, joiner, follower), where it is held, the minutes
+    it carries into the slots of its window; per order: served at most once."""
+    solver, L = lp.solver, d.L
+    for e, o in d.orders:
+        window = o.deadline - e * L
+        lo, hi = max(0.0, o.arrival - G), o.deadline
+        slots = [t for t in range(lp.n_slots) if t * L < hi - 1e-9 and (t + 1) * L > lo + 1e-9]
+        terms = []
+        for k in KINDS:
+            hk, rk = float(mins.h[k][o.node]), float(mins.r[k][o.node])
+            if d.count[k] == 0 or (o.human_only and k is WorkerKind.AGV) or hk > window + 1e-9:
+                continue
+            f = solver.NumVar(0.0, 1.0, "")  # in a worker's first trip
+            z = solver.NumVar(0.0, 1.0, "")  # joins a later trip opened at an earlier epoch
+            x = solver.NumVar(0.0, 1.0 if rk <= window + 1e-9 else 0.0, "")  # opens a later trip
+            phi = solver.NumVar(0.0, 1.0, "")  # of x + z: a later trip already visits its node for another order
+            solver.Add(phi <= x + z)
+            terms += [x, f, z]
+            lp.first[k].append(f)
+            lp.openers.setdefault((k, e), []).append(x)
+            lp.joiners.setdefault((k, e), []).append(z)
+            lp.at_node.setdefault((k, o.node), []).append((o.arrival, x + z, phi))
+            for j in range(d.n_epochs - e):
+                still = [v for v, res in ((x, rk), (f, hk), (z, hk)) if j == 0 or res > j * L + 1e-9]
+                if not still:
+                    break
+                lp.held.setdefault((k, e + j), []).extend(still)
+            need = mins.pi[k][o.node] * (x + z - phi) + hk * f / d.cap[k]
+            ys = [solver.NumVar(0.0, solver.infinity(), "") for _ in slots]
+            for t, y in zip(slots, ys, strict=True):
+                lp.slot_load[k][t].append(y)
+            if ys:
+                solver.Add(solver.Sum(ys) == need)
+            else:  # no slot meets the window (cannot happen for a positive window): serve nothing
+                solver.Add(x + f + z == 0)
+        if not terms:
+            lp.unreachable += 1
+            continue
+        solver.Add(solver.Sum(terms) <= 1.0)
+        lp.served_terms.extend(terms)
+
+
+def _capacity_rows(lp: _ShareLP, d: DayInputs) -> None:
+    """First trips and the orders held at each boundary fit the kind's capacity (F2, F3)."""
+    solver = lp.solver
+    for k in KINDS:
+        if lp.first[k]:
+            solver.Add(solver.Sum(lp.first[k]) <= d.count[k] * d.cap[k])
+    for (k, _e), vs in lp.held.items():
+        solver.Add(solver.Sum(vs) <= d.count[k] * d.cap[k])
+
+
+def _joiner_rows(lp: _ShareLP, d: DayInputs, lookback: int) -> None:
+    """Every joiner joins a trip opened <= ``lookback`` epochs before; a trip takes <= c - 1 joiners."""
+    solver = lp.solver
+    for k in KINDS:
+        budget: dict[int, list] = {}
+        for e in range(d.n_epochs):
+            zs = lp.joiners.get((k, e))
+            if not zs:
+                continue
+            links = []
+            for e2 in range(max(0, e - lookback), e):
+                if lp.openers.get((k, e2)):
+                    u = solver.NumVar(0.0, solver.infinity(), "")
+                    links.append(u)
+                    budget.setdefault(e2, []).append(u)
+            solver.Add(solver.Sum(zs) <= solver.Sum(links) if links else solver.Sum(zs) == 0)
+        for e2, us in budget.items():
+            solver.Add(solver.Sum(us) <= (d.cap[k] - 1) * solver.Sum(lp.openers[(k, e2)]))
+
+
+def _follower_rows(lp: _ShareLP, G: float) -> None:
+    """A follower's node is visited for a leader of its own trip (an order at the same node within ``G``)."""
+    solver = lp.solver
+    for entries in lp.at_node.values():
+        for i, (a, _served, phi) in enumerate(entries):
+            leaders = [sv - ph for j, (a2, sv, ph) in enumerate(entries) if j != i and abs(a2 - a) <= G + 1e-9]
+            solver.Add(phi <= solver.Sum(leaders) if leaders else phi == 0)
+
+
+def _slot_rows(lp: _ShareLP, wh: Warehouse, d: DayInputs, fleet: Sequence[Worker]) -> None:
+    """Per slot, carried minutes plus AGV charging fit the kind's worker minutes; the AGVs' summed battery (F6)."""
+    solver, sc, L, count = lp.solver, wh.scenario, d.L, d.count
+    agvs = [w for w in fleet if w.kind is WorkerKind.AGV]
+    b_prev: float | pywraplp.Variable = float(sum(min(100.0, w.battery) for w in agvs))
+    for k in KINDS:
+        if count[k] == 0:
+            continue
+        for t in range(lp.n_slots):
+            load = solver.Sum(lp.slot_load[k][t]) if lp.slot_load[k][t] else 0.0
+            if k is WorkerKind.AGV:
+                c = solver.NumVar(0.0, count[k] * L, f"c{t}")
+                b = solver.NumVar(0.0, 100.0 * count[k], f"b{t}")
+                solver.Add(b <= b_prev - sc.battery_drain * L * count[k] + (sc.battery_drain + sc.charge_rate) * c)
+                b_prev = b
+                solver.Add(load + c <= count[k] * L)
+            elif lp.slot_load[k][t]:
+                solver.Add(load <= count[k] * L)
+
+
 def share_bound(
     wh: Warehouse,
     epochs: Sequence[Sequence[Order]],
@@ -166,122 +313,28 @@ def share_bound(
 ) -> DayBound:
     """Upper bound on the orders any policy fills on this day (see the module docstring)."""
     t0 = time.perf_counter()
-    sc = wh.scenario
     d = day_inputs(wh, epochs, fleet)
-    L, n_epochs, orders, count, cap = d.L, d.n_epochs, d.orders, d.count, d.cap
-    seen = len(orders)
+    seen = len(d.orders)
     if seen == 0:
         return DayBound(day, 0, 0, 0.0, 0, time.perf_counter() - t0)
-    G = max(o.deadline - o.arrival for _, o in orders)
-    h: dict[WorkerKind, np.ndarray] = {}
-    r: dict[WorkerKind, np.ndarray] = {}
-    pi: dict[WorkerKind, dict[int, float]] = {}
-    order_nodes = sorted({o.node for _, o in orders} | set(wh.layout.shelf_nodes))  # one share LP per layout
-    for k in KINDS:
-        T = wh.minutes[k]
-        h[k] = wh.to_dropoff_minutes[k]  # every route ends at the drop-off nearest to its last pick-up
-        start = np.zeros(T.shape[0]) if anywhere else T[idle_nodes(wh, k), :].min(axis=0)
-        r[k] = start + h[k]
-        if count[k]:
-            pi[k] = trip_shares(T, start, h[k], order_nodes, cap[k])
-    last = max(o.deadline for _, o in orders)
-    n_slots = max(1, math.ceil(last / L - 1e-9))
-
-    solver = pywraplp.Solver.CreateSolver("GLOP")
-    inf = solver.infinity()
-    slot_load: dict[WorkerKind, list[list]] = {k: [[] for _ in range(n_slots)] for k in KINDS}
-    first: dict[WorkerKind, list] = {k: [] for k in KINDS}
-    openers: dict[tuple[WorkerKind, int], list] = {}
-    joiners: dict[tuple[WorkerKind, int], list] = {}
-    # (kind, epoch boundary) -> orders still assigned and not delivered there
-    held: dict[tuple[WorkerKind, int], list] = {}
-    # (kind, node) -> [(arrival, later-trip order served, follower)] for the same-node rule
-    at_node: dict[tuple[WorkerKind, int], list] = {}
+    G = max(o.deadline - o.arrival for _, o in d.orders)
+    mins = _minutes(wh, d, anywhere)
+    last = max(o.deadline for _, o in d.orders)
+    n_slots = max(1, math.ceil(last / d.L - 1e-9))
+    lp = _ShareLP(pywraplp.Solver.CreateSolver("GLOP"), n_slots, {k: [[] for _ in range(n_slots)] for k in KINDS})
     # earlier epochs a joined trip can have opened in (F5: s_j > a_o - G; >= when an order sits on the drop-off)
     drops = set(wh.layout.dropoffs)
-    at_drop = any(o.node in drops for _, o in orders)
-    lookback = math.floor(G / L + 1e-9) if at_drop else max(0, math.ceil(G / L - 1e-9) - 1)
-    served_terms = []
-    unreachable = 0
-    for e, o in orders:
-        window = o.deadline - e * L
-        lo, hi = max(0.0, o.arrival - G), o.deadline
-        slots = [t for t in range(n_slots) if t * L < hi - 1e-9 and (t + 1) * L > lo + 1e-9]
-        terms = []
-        for k in KINDS:
-            hk, rk = float(h[k][o.node]), float(r[k][o.node])
-            if count[k] == 0 or (o.human_only and k is WorkerKind.AGV) or hk > window + 1e-9:
-                continue
-            f = solver.NumVar(0.0, 1.0, "")  # in a worker's first trip
-            z = solver.NumVar(0.0, 1.0, "")  # joins a later trip opened at an earlier epoch
-            x = solver.NumVar(0.0, 1.0 if rk <= window + 1e-9 else 0.0, "")  # opens a later trip
-            phi = solver.NumVar(0.0, 1.0, "")  # of x + z: a later trip already visits its node for another order
-            solver.Add(phi <= x + z)
-            terms += [x, f, z]
-            first[k].append(f)
-            openers.setdefault((k, e), []).append(x)
-            joiners.setdefault((k, e), []).append(z)
-            at_node.setdefault((k, o.node), []).append((o.arrival, x + z, phi))
-            for j in range(n_epochs - e):
-                still = [v for v, res in ((x, rk), (f, hk), (z, hk)) if j == 0 or res > j * L + 1e-9]
-                if not still:
-                    break
-                held.setdefault((k, e + j), []).extend(still)
-            need = pi[k][o.node] * (x + z - phi) + hk * f / cap[k]
-            ys = [solver.NumVar(0.0, inf, "") for _ in slots]
-            for t, y in zip(slots, ys, strict=True):
-                slot_load[k][t].append(y)
-            if ys:
-                solver.Add(solver.Sum(ys) == need)
-            else:  # no slot meets the window (cannot happen for a positive window): serve nothing
-                solver.Add(x + f + z == 0)
-        if not terms:
-            unreachable += 1
-            continue
-        solver.Add(solver.Sum(terms) <= 1.0)
-        served_terms.extend(terms)
-    for k in KINDS:
-        if first[k]:
-            solver.Add(solver.Sum(first[k]) <= count[k] * cap[k])
-    for (k, _e), vs in held.items():
-        solver.Add(solver.Sum(vs) <= count[k] * cap[k])
-    for k in KINDS:  # every joiner joins a trip opened <= lookback epochs before; a trip takes <= c - 1 joiners
-        budget: dict[int, list] = {}
-        for e in range(n_epochs):
-            zs = joiners.get((k, e))
-            if not zs:
-                continue
-            links = []
-            for e2 in range(max(0, e - lookback), e):
-                if openers.get((k, e2)):
-                    u = solver.NumVar(0.0, inf, "")
-                    links.append(u)
-                    budget.setdefault(e2, []).append(u)
-            solver.Add(solver.Sum(zs) <= solver.Sum(links) if links else solver.Sum(zs) == 0)
-        for e2, us in budget.items():
-            solver.Add(solver.Sum(us) <= (cap[k] - 1) * solver.Sum(openers[(k, e2)]))
-    for entries in at_node.values():  # a follower's node is visited for a leader of its own trip
-        for i, (a, _served, phi) in enumerate(entries):
-            leaders = [sv - ph for j, (a2, sv, ph) in enumerate(entries) if j != i and abs(a2 - a) <= G + 1e-9]
-            solver.Add(phi <= solver.Sum(leaders) if leaders else phi == 0)
-    agvs = [w for w in fleet if w.kind is WorkerKind.AGV]
-    b_prev: float | pywraplp.Variable = float(sum(min(100.0, w.battery) for w in agvs))
-    for k in KINDS:
-        if count[k] == 0:
-            continue
-        for t in range(n_slots):
-            load = solver.Sum(slot_load[k][t]) if slot_load[k][t] else 0.0
-            if k is WorkerKind.AGV:
-                c = solver.NumVar(0.0, count[k] * L, f"c{t}")
-                b = solver.NumVar(0.0, 100.0 * count[k], f"b{t}")
-                solver.Add(b <= b_prev - sc.battery_drain * L * count[k] + (sc.battery_drain + sc.charge_rate) * c)
-                b_prev = b
-                solver.Add(load + c <= count[k] * L)
-            elif slot_load[k][t]:
-                solver.Add(load <= count[k] * L)
-    solver.Maximize(solver.Sum(served_terms) if served_terms else 0.0)
+    at_drop = any(o.node in drops for _, o in d.orders)
+    lookback = math.floor(G / d.L + 1e-9) if at_drop else max(0, math.ceil(G / d.L - 1e-9) - 1)
+    _order_rows(lp, d, mins, G)
+    _capacity_rows(lp, d)
+    _joiner_rows(lp, d, lookback)
+    _follower_rows(lp, G)
+    _slot_rows(lp, wh, d, fleet)
+    solver = lp.solver
+    solver.Maximize(solver.Sum(lp.served_terms) if lp.served_terms else 0.0)
     status = solver.Solve()
     if status != pywraplp.Solver.OPTIMAL:
         raise RuntimeError(f"day {day}: the bound LP did not solve to optimality (status {status})")
-    lp = float(solver.Objective().Value()) if served_terms else 0.0
-    return DayBound(day, seen, int(math.floor(lp + 1e-6)), lp, unreachable, time.perf_counter() - t0)
+    value = float(solver.Objective().Value()) if lp.served_terms else 0.0
+    return DayBound(day, seen, int(math.floor(value + 1e-6)), value, lp.unreachable, time.perf_counter() - t0)
