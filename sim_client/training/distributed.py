@@ -243,44 +243,9 @@ class RayTrainer(Trainer):
 
         started = connect(self.address, num_cpus=self.num_cpus)
         try:
-            cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
-            self.collectors = max(1, self.jobs or cpus)
-            actor = ray.remote(num_cpus=1)(Collector)
-            days_ref = ray.put(self.days)
-            self._actors = [actor.remote(self.wh, self.cfg, days_ref) for _ in range(self.collectors)]
-            self._busy = {a: 0 for a in self._actors}
-            self._owner = {}
-            self._inflight = {d: w for d, w in self._inflight.items() if d >= self.state.days_done}
-            pending: dict[int, Any] = {}
-            last = min(self.cfg.days, self.state.days_done + self.collectors)
-            for d in range(self.state.days_done, last):
-                pending[d] = self._launch(d)
-            epochs = self.wh.scenario.epochs
+            pending = self._start_collectors(ray)
             while self.state.days_done < self.cfg.days:
-                d = self.state.days_done
-                t0 = time.perf_counter()
-                _, info, exps, terminal, _sim_s = self._get(pending.pop(d))
-                self._inflight.pop(d, None)
-                t1 = time.perf_counter()
-                for g in self.opt.param_groups:
-                    g["lr"] = self.lr_at(d)
-                losses = self.learn_day(exps, terminal)
-                self.learn_s += time.perf_counter() - t1
-                if d + self.collectors < self.cfg.days:
-                    pending[d + self.collectors] = self._launch(d + self.collectors)
-                if on_epoch is not None:
-                    on_epoch(epochs - 1)
-                self.state.days_done += 1
-                self.state.wall_s += time.perf_counter() - t0
-                info.update(
-                    loss=float(np.mean(losses)) if losses else None,
-                    explore_share=self.cfg.explore_share(d),
-                    lr=self.lr_at(d),
-                    wall_s=self.state.wall_s,
-                )
-                if on_day is not None:
-                    on_day(info)
-                self.end_day(on_eval)
+                self._learn_next_day(pending, on_day, on_epoch, on_eval)
         finally:
             for a in self._actors:
                 with contextlib.suppress(Exception):
@@ -290,6 +255,55 @@ class RayTrainer(Trainer):
                 ray.shutdown()
         self.finish()
         return self.state
+
+    def _start_collectors(self, ray: Any) -> dict[int, Any]:
+        """Start one collector per CPU (or ``jobs``) and launch the first days on them; returns day -> result ref."""
+        cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
+        self.collectors = max(1, self.jobs or cpus)
+        actor = ray.remote(num_cpus=1)(Collector)
+        days_ref = ray.put(self.days)
+        self._actors = [actor.remote(self.wh, self.cfg, days_ref) for _ in range(self.collectors)]
+        self._busy = {a: 0 for a in self._actors}
+        self._owner = {}
+        self._inflight = {d: w for d, w in self._inflight.items() if d >= self.state.days_done}
+        pending: dict[int, Any] = {}
+        last = min(self.cfg.days, self.state.days_done + self.collectors)
+        for d in range(self.state.days_done, last):
+            pending[d] = self._launch(d)
+        return pending
+
+    def _learn_next_day(
+        self,
+        pending: dict[int, Any],
+        on_day: Callable[[dict[str, Any]], None] | None,
+        on_epoch: Callable[[int], None] | None,
+        on_eval: Callable[[dict[str, Any]], None] | None,
+    ) -> None:
+        """Learn from the next day in order as its collector returns it, and launch the day ``collectors`` on."""
+        d = self.state.days_done
+        t0 = time.perf_counter()
+        _, info, exps, terminal, _sim_s = self._get(pending.pop(d))
+        self._inflight.pop(d, None)
+        t1 = time.perf_counter()
+        for g in self.opt.param_groups:
+            g["lr"] = self.lr_at(d)
+        losses = self.learn_day(exps, terminal)
+        self.learn_s += time.perf_counter() - t1
+        if d + self.collectors < self.cfg.days:
+            pending[d + self.collectors] = self._launch(d + self.collectors)
+        if on_epoch is not None:
+            on_epoch(self.wh.scenario.epochs - 1)
+        self.state.days_done += 1
+        self.state.wall_s += time.perf_counter() - t0
+        info.update(
+            loss=float(np.mean(losses)) if losses else None,
+            explore_share=self.cfg.explore_share(d),
+            lr=self.lr_at(d),
+            wall_s=self.state.wall_s,
+        )
+        if on_day is not None:
+            on_day(info)
+        self.end_day(on_eval)
 
     def metadata(self, name: str) -> dict[str, Any]:
         meta = super().metadata(name)

@@ -182,11 +182,26 @@ class Trainer:
         and each call scores those rows with the online network too: ``y = r(a*) + gamma *
         min(V_eval, V_online)`` (:meth:`_clipped`).
         """
-        cfg = self.cfg
         exps = [self.buffer.items[int(i)] for i in idx]
         out: list[np.ndarray | None] = [None] * len(exps)
         #: k -> (rows of a*, V_eval on those rows), for the clipped targets
         picks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        todo = self._cached_targets(idx, exps, out, picks)
+        if todo:
+            self._solved_targets(idx, exps, todo, out, picks)
+        if self.cfg.clipped_target:
+            self._clipped(exps, out, picks)
+        return [y for y in out if y is not None]
+
+    def _cached_targets(
+        self,
+        idx: list[int] | np.ndarray,
+        exps: list[Experience],
+        out: list[np.ndarray | None],
+        picks: dict[int, tuple[np.ndarray, np.ndarray]],
+    ) -> list[int]:
+        """Fill ``out`` (and ``picks``) with the targets of terminal experiences and of valid cache entries;
+        returns the positions left to solve."""
         todo: list[int] = []
         for k, (i, e) in enumerate(zip(idx, exps, strict=True)):
             self.state.targets += 1
@@ -201,40 +216,49 @@ class Trainer:
                 self.state.targets_cached += 1
             else:
                 todo.append(k)
-        if todo:
-            live = [exps[k].cands for k in todo]
-            nodes = np.concatenate([c.nodes for c in live if c is not None])
-            floats = np.concatenate([c.floats for c in live if c is not None])
-            v_t = value_of(self.target, nodes, floats)
-            v_c = value_of(self.net.eval(), nodes, floats) if cfg.double_q else v_t
-            off = 0
-            items: list[tuple[Candidates, np.ndarray]] = []
-            evals: list[np.ndarray] = []
-            sd = cfg.target_noise * self.wh.scenario.beta
-            for k in todo:
-                c = exps[k].cands
-                assert c is not None
-                sl = slice(off, off + len(c))
-                off += len(c)
-                items.append((c, v_c[sl]))
-                evals.append(v_t[sl])
-            noises: list[np.ndarray | None] | None = (
-                [np.abs(self.rng.normal(0.0, sd, size=len(c))) for c, _ in items] if sd > 0 else None
-            )
-            chosen = joint_best_rows_many(items, cfg.gamma, time_limit_s=cfg.ilp_time_limit_s, noises=noises)
-            for k, (c, _), v_e, (rows, solved) in zip(todo, items, evals, chosen, strict=True):
-                y = (c.immediate[rows] + cfg.gamma * v_e[rows]).astype(np.float32)
-                self.state.targets_solved += int(solved)
-                out[k] = y
-                pick = (rows, v_e[rows]) if cfg.clipped_target else None
-                if pick is not None:
-                    picks[k] = pick
-                if self.caches_targets:
-                    i = int(idx[k])
-                    self._tcache[i] = (int(self.buffer.version[i]), self._sync_gen, y, pick)
-        if cfg.clipped_target:
-            self._clipped(exps, out, picks)
-        return [y for y in out if y is not None]
+        return todo
+
+    def _solved_targets(
+        self,
+        idx: list[int] | np.ndarray,
+        exps: list[Experience],
+        todo: list[int],
+        out: list[np.ndarray | None],
+        picks: dict[int, tuple[np.ndarray, np.ndarray]],
+    ) -> None:
+        """Targets of the positions ``todo``, in place: the target network's values (and the online network's
+        with double Q), the best joint action per experience, cached where that is exact."""
+        cfg = self.cfg
+        live = [exps[k].cands for k in todo]
+        nodes = np.concatenate([c.nodes for c in live if c is not None])
+        floats = np.concatenate([c.floats for c in live if c is not None])
+        v_t = value_of(self.target, nodes, floats)
+        v_c = value_of(self.net.eval(), nodes, floats) if cfg.double_q else v_t
+        off = 0
+        items: list[tuple[Candidates, np.ndarray]] = []
+        evals: list[np.ndarray] = []
+        sd = cfg.target_noise * self.wh.scenario.beta
+        for k in todo:
+            c = exps[k].cands
+            assert c is not None
+            sl = slice(off, off + len(c))
+            off += len(c)
+            items.append((c, v_c[sl]))
+            evals.append(v_t[sl])
+        noises: list[np.ndarray | None] | None = (
+            [np.abs(self.rng.normal(0.0, sd, size=len(c))) for c, _ in items] if sd > 0 else None
+        )
+        chosen = joint_best_rows_many(items, cfg.gamma, time_limit_s=cfg.ilp_time_limit_s, noises=noises)
+        for k, (c, _), v_e, (rows, solved) in zip(todo, items, evals, chosen, strict=True):
+            y = (c.immediate[rows] + cfg.gamma * v_e[rows]).astype(np.float32)
+            self.state.targets_solved += int(solved)
+            out[k] = y
+            pick = (rows, v_e[rows]) if cfg.clipped_target else None
+            if pick is not None:
+                picks[k] = pick
+            if self.caches_targets:
+                i = int(idx[k])
+                self._tcache[i] = (int(self.buffer.version[i]), self._sync_gen, y, pick)
 
     def _clipped(self, exps: list[Experience], out: list[np.ndarray | None], picks: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
         """Clipped targets, in place: ``out[k] = r(a*) + gamma * min(V_eval, V_online)`` on the rows ``a*`` of ``picks[k]``.
