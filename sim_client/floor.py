@@ -147,22 +147,26 @@ class Floor:
             self._by_worker.setdefault(o.worker, []).append((o.start, o.end, o.status))
         for spans in self._by_worker.values():
             spans.sort()
-        # cancellations: report epoch -> order ids (in day order)
+        # cancellations: order id -> report epoch, and report epoch -> order ids (in day order)
         self.cancel_epoch: dict[str, int] = {}
         self._cancels: dict[int, list[str]] = {}
         if d.cancel_share > 0:
-            g = self._rng(_CANCEL)
-            for e, orders in enumerate(epochs[: self.n_epochs]):
-                if not orders:
+            self._draw_cancellations(epochs)
+
+    def _draw_cancellations(self, epochs: Sequence[Sequence[Order]]) -> None:
+        """Which orders the WMS cancels, and the epoch it reports each (after its own, within its window)."""
+        g = self._rng(_CANCEL)
+        for e, orders in enumerate(epochs[: self.n_epochs]):
+            if not orders:
+                continue
+            u = g.random((len(orders), 2))
+            for order, (u_cancel, u_minute) in zip(orders, u, strict=True):
+                if u_cancel >= self.d.cancel_share:
                     continue
-                u = g.random((len(orders), 2))
-                for order, (u_cancel, u_minute) in zip(orders, u, strict=True):
-                    if u_cancel >= d.cancel_share:
-                        continue
-                    minute = order.arrival + float(u_minute) * max(0.0, order.deadline - order.arrival)
-                    k = max(e + 1, math.ceil(minute / self.dt - 1e-9))
-                    self.cancel_epoch[order.id] = k
-                    self._cancels.setdefault(k, []).append(order.id)
+                minute = order.arrival + float(u_minute) * max(0.0, order.deadline - order.arrival)
+                k = max(e + 1, math.ceil(minute / self.dt - 1e-9))
+                self.cancel_epoch[order.id] = k
+                self._cancels.setdefault(k, []).append(order.id)
 
     # ------------------------------------------------------------------ draws
     def _rng(self, stream: int, *more: int) -> np.random.Generator:
