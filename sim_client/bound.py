@@ -4,8 +4,8 @@
 :data:`BOUND_MAX_CAPACITY` orders as columns, packed by a flow of workers over the decision epochs,
 with the AGVs' charging and battery) by column generation (GLOP) and rounds its optimum down.
 What the bound is, why no policy fills more, what it assumes and leaves out, and how to run it:
-docs/bound.md (its facts F1-F6 are the ones the comments here cite). The looser bound it
-replaces (per-order trip shares, ``lp-v2``) is :mod:`sim_client.bound_shares`.
+docs/bound.md (its facts F1-F6 are the ones the comments here cite). A looser bound (per-order
+trip shares, ``lp-v2``), kept for comparison, is :mod:`sim_client.bound_shares`.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The previous, loose day bound (``lp-v2``), kept to compare the trip bound of :mod:`sim_client.bound` with.
+"""The share bound (``lp-v2``): a looser day bound, to compare the trip bound of :mod:`sim_client.bound` with.
 
 An upper bound on the orders any policy can fill on a day whose arrivals are all known.
 :func:`share_bound` solves a linear relaxation of the whole day with OR-Tools' LP solver

@@ -31,7 +31,7 @@ class TrainConfig:
     #: seed of random/numpy/torch (initial weights, exploration, replay sampling)
     train_seed: int = 0
     #: discount of the post-decision value in the ILP coefficients and the TD targets (the paper: 0.9;
-    #: 0.8 since round 6, docs/training.md); the model file records it and is played with it
+    #: this project: 0.8, docs/training.md); the model file records it and is played with it
     gamma: float = 0.8
     #: Adam learning rate at the start, and its final value (cosine decay over the run)
     lr: float = 1e-3
@@ -52,7 +52,7 @@ class TrainConfig:
     #: double-Q targets: the online network chooses the target action, the target network scores it
     double_q: bool = False
     #: clipped targets: the chosen action's post-decision values are the smaller of the target and the online
-    #: network's (a pessimistic target against the max's upward bias; docs/training.md, Round 10)
+    #: network's (a pessimistic target against the max's upward bias; docs/training.md)
     clipped_target: bool = False
     #: loss: "huber" (delta in value_scale units) or "mse"
     loss: str = "huber"
@@ -67,7 +67,7 @@ class TrainConfig:
     explore_end: float = 0.02
     explore_frac: float = 0.6
     #: target-policy smoothing: the TD target's joint action is chosen with |N(0, share * beta)| noise on
-    #: every coefficient (0: off, the exact greedy maximum) and scored without it (0.1 since round 7, docs/training.md)
+    #: every coefficient (0: off, the exact greedy maximum) and scored without it (docs/training.md)
     target_noise: float = 0.1
     #: steps of the TD target: 1 = the one-step target of Algorithm 3; n > 1 adds the immediate scores of the
     #: actions the learning policy took at the next n - 1 epochs before bootstrapping (docs/training.md)
