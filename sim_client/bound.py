@@ -294,7 +294,9 @@ def _pool(cols: list[_Columns], rows: np.ndarray, width: int) -> _Pool:
     if not mem:
         z = np.zeros(0, dtype=np.int64)
         return _Pool(np.zeros((0, width), dtype=np.int64), z, z, z, names, z)
-    return _Pool(np.concatenate(mem), np.concatenate(size), np.concatenate(epoch), np.concatenate(occ), names, np.concatenate(st))
+    return _Pool(
+        np.concatenate(mem), np.concatenate(size), np.concatenate(epoch), np.concatenate(occ), names, np.concatenate(st)
+    )
 
 
 @dataclass
@@ -450,7 +452,12 @@ def _priced(k: _KindLP, take: np.ndarray, pi: np.ndarray, batch: int) -> np.ndar
 
 
 def _solve(
-    solver: pywraplp.Solver, cover: list[pywraplp.Constraint], kinds: list[_KindLP], generate: bool, batch: int, day: int
+    solver: pywraplp.Solver,
+    cover: list[pywraplp.Constraint],
+    kinds: list[_KindLP],
+    generate: bool,
+    batch: int,
+    day: int,
 ) -> int:
     """Solve the LP, by column generation (singles first, then every trip whose reduced cost is positive, until
     none is) or with every trip from the start; returns the columns it holds."""

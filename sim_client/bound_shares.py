@@ -11,7 +11,8 @@ Notation: order ``o`` arrives at minute ``a_o`` (the start of its epoch) at pick
 ``n_o`` with deadline ``D_o``; ``G`` = the longest window ``max_o (D_o - a_o)``. Kind ``k``
 (humans, AGVs) has ``N_k`` workers of capacity ``c_k`` and travel times ``T_k``; ``d`` is
 the drop-off (on a layout with several, ``d`` stands for the one nearest to the node at hand:
-every route ends there, and every argument below holds with it); ``h_k(o) = T_k[n_o, d]``. Time is cut into slots of one epoch length ``L``.
+every route ends there, and every argument below holds with it); ``h_k(o) = T_k[n_o, d]``.
+Time is cut into slots of one epoch length ``L``.
 
 Facts of the dynamics the bound rests on (each is how the simulator works):
 

@@ -45,7 +45,9 @@ def _worker_from(raw: Any, wh: Warehouse, where: str) -> Worker:
     try:
         kind = _KINDS[str(raw.get("kind", raw.get("type"))).lower()]
     except KeyError:
-        raise FleetError(f"{where}: kind must be human or agv/robot, got {raw.get('kind', raw.get('type'))!r}") from None
+        raise FleetError(
+            f"{where}: kind must be human or agv/robot, got {raw.get('kind', raw.get('type'))!r}"
+        ) from None
     try:
         node = int(raw.get("node", raw.get("start_node")))  # type: ignore[arg-type]
         cap = int(raw.get("capacity", wh.capacity(kind)))

@@ -4,8 +4,9 @@ Each epoch: the policy sees the workers and the epoch's new orders and answers o
 per worker; the simulator checks every decision against the domain's feasibility rules
 (an infeasible or double assignment is a policy bug and raises), applies them, drops the
 orders left unassigned (lost), and moves every worker one epoch with the domain's
-dynamics (workers move only as the decisions say: no hidden moves). After the last epoch no order is offered, and the workers finish the routes
-they hold (``on_board_at_end`` counts the orders still on board at the horizon).
+dynamics (workers move only as the decisions say: no hidden moves). After the last epoch no
+order is offered, and the workers finish the routes they hold (``on_board_at_end`` counts the
+orders still on board at the horizon).
 
 The floor follows every answer literally: a worker's plan after a decision is the answer's
 route in the listed order (``Decision.routes``, which the service's answers carry, for ``hold``
@@ -188,8 +189,15 @@ class _Day:
             self.released_n += len(released)
             offered = new + released
         state = FloorState(
-            self.wh, e, now, tuple(self.workers), offered,
-            new_orders=new, cancelled=cancelled_now, picked=self.picked_rep, delivered=self.delivered_rep,
+            self.wh,
+            e,
+            now,
+            tuple(self.workers),
+            offered,
+            new_orders=new,
+            cancelled=cancelled_now,
+            picked=self.picked_rep,
+            delivered=self.delivered_rep,
         )
         agvs = [w for w in self.workers if w.kind is WorkerKind.AGV]
         if agvs:

@@ -93,8 +93,19 @@ class TrainConfig:
     grad_clip: float = 1.0
 
     def __post_init__(self) -> None:
-        for f in ("days", "batch_experiences", "update_every", "steps_per_update", "buffer_size", "eval_every",
-                  "eval_days", "target_sync", "emb_dim", "hidden", "n_step"):
+        for f in (
+            "days",
+            "batch_experiences",
+            "update_every",
+            "steps_per_update",
+            "buffer_size",
+            "eval_every",
+            "eval_days",
+            "target_sync",
+            "emb_dim",
+            "hidden",
+            "n_step",
+        ):
             if getattr(self, f) < 1:
                 raise TrainConfigError(f"training config: {f} must be at least 1, got {getattr(self, f)}")
         if self.learn_start < 0:
@@ -104,7 +115,9 @@ class TrainConfig:
         if not 0 <= self.gamma <= 1:
             raise TrainConfigError(f"training config: gamma must lie in [0, 1], got {self.gamma}")
         if self.target_update not in ("hard", "soft"):
-            raise TrainConfigError(f"training config: target_update must be 'hard' or 'soft', got {self.target_update!r}")
+            raise TrainConfigError(
+                f"training config: target_update must be 'hard' or 'soft', got {self.target_update!r}"
+            )
         if self.loss not in ("huber", "mse"):
             raise TrainConfigError(f"training config: loss must be 'huber' or 'mse', got {self.loss!r}")
         for f in ("lr", "lr_final", "huber_delta", "value_scale", "grad_clip", "ilp_time_limit_s", "per_eps"):
@@ -114,7 +127,9 @@ class TrainConfig:
             if getattr(self, f) < 0:
                 raise TrainConfigError(f"training config: {f} must be >= 0, got {getattr(self, f)}")
         if self.features not in FEATURE_VERSIONS:
-            raise TrainConfigError(f"training config: features must be one of {', '.join(FEATURE_VERSIONS)}, got {self.features!r}")
+            raise TrainConfigError(
+                f"training config: features must be one of {', '.join(FEATURE_VERSIONS)}, got {self.features!r}"
+            )
         if not 0 <= self.ema < 1:
             raise TrainConfigError(f"training config: ema must lie in [0, 1), got {self.ema}")
         if not 0 < self.explore_frac <= 1:
@@ -156,7 +171,9 @@ def config_fields() -> dict[str, Any]:
     return {f.name: hints[f.name] for f in dataclasses.fields(TrainConfig)}
 
 
-def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None, *, where: str = "training config") -> TrainConfig:
+def config_from_dict(
+    data: dict[str, Any], base: TrainConfig | None = None, *, where: str = "training config"
+) -> TrainConfig:
     """A config from a flat mapping of field values (unknown keys and wrong types refused)."""
     fields = config_fields()
     unknown = sorted(set(data) - set(fields))
@@ -179,5 +196,7 @@ def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfi
         raise TrainConfigError(f"training config {p}: cannot be parsed ({exc})") from None
     nested = [k for k, v in data.items() if isinstance(v, dict)]
     if nested:
-        raise TrainConfigError(f"training config {p}: expected a flat table of fields, found the table(s) {', '.join(nested)}")
+        raise TrainConfigError(
+            f"training config {p}: expected a flat table of fields, found the table(s) {', '.join(nested)}"
+        )
     return config_from_dict(data, base, where=f"training config {p}")

@@ -68,8 +68,8 @@ class TrainingDays:
             within = "" if day_range is None else f" within days {day_range[0]}-{day_range[1]}"
             if len(ids) < eval_days + 1:
                 raise ValueError(
-                    f"orders file {orders_file}: {len(ids)} day(s){within}, but {eval_days} are held out for evaluation "
-                    "and at least one more is needed for training (lower eval_days)"
+                    f"orders file {orders_file}: {len(ids)} day(s){within}, but {eval_days} are held out for "
+                    "evaluation and at least one more is needed for training (lower eval_days)"
                 )
             self._train_ids = ids[: len(ids) - eval_days]
             self._eval_ids = ids[len(ids) - eval_days :]

@@ -80,7 +80,9 @@ class ExploringPolicy:
 
     def decide(self, state: EpochState) -> Decision:
         cfg = self.cfg
-        cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features, demand=self.net.demand_map())
+        cands = build_candidates(
+            state, state.warehouse.scenario.beta, features=cfg.features, demand=self.net.demand_map()
+        )
         values = value_of(self.net, cands.nodes, cands.floats)
         sd = self.share * state.warehouse.scenario.beta
         noise = np.abs(self.rng.normal(0.0, sd, size=len(cands))) if sd > 0 else None
@@ -88,7 +90,8 @@ class ExploringPolicy:
         rows = chosen_rows(cands, result)
         self.experiences.append(
             Experience(self.prev[0], self.prev[1], _slim(cands), cands.immediate[rows].astype(np.float32))
-            if self.prev is not None else None
+            if self.prev is not None
+            else None
         )
         self.prev = (cands.nodes[rows].astype(np.int32), cands.floats[rows].copy())
         return decision_from_assignment(state, result, {"policy": self.name})
@@ -113,8 +116,13 @@ class Collector:
         self.net.load_state_dict(weights)
         return self.net.eval()
 
-    def collect(self, d: int, weights: Weights) -> tuple[int, dict[str, Any], list[Experience | None], Experience | None, float]:
-        """Training day ``d`` with ``weights``: (d, day figures, experiences per epoch, terminal experience, seconds)."""
+    def collect(
+        self, d: int, weights: Weights
+    ) -> tuple[int, dict[str, Any], list[Experience | None], Experience | None, float]:
+        """Training day ``d`` with ``weights``.
+
+        Returns (d, day figures, experiences per epoch, terminal experience, seconds).
+        """
         t0 = time.perf_counter()
         day, epochs, fleet = self.days.get(self.days.train_id(d))
         pol = ExploringPolicy(self._load(weights), self.cfg, self.cfg.explore_share(d), day_rng(self.cfg.train_seed, d))
@@ -236,7 +244,10 @@ class RayTrainer(Trainer):
         on_epoch: Callable[[int], None] | None = None,
         on_eval: Callable[[dict[str, Any]], None] | None = None,
     ) -> TrainState:
-        """Train until ``cfg.days`` days are done on Ray (connects, starts the collectors, shuts down what it started)."""
+        """Train until ``cfg.days`` days are done on Ray.
+
+        Connects, starts the collectors, and shuts down what it started.
+        """
         import ray
 
         from sim_client.ray_runner import connect

@@ -41,10 +41,14 @@ def per_worker_best(cands: Candidates, coef: np.ndarray) -> np.ndarray:
     bounds = np.searchsorted(cands.worker, np.arange(n_w + 1))
     if cands.hold_ok is not None and not all(cands.hold_ok):
         coef = np.where((cands.kind == KIND_HOLD) & ~np.asarray(cands.hold_ok, dtype=bool)[cands.worker], -np.inf, coef)
-    return np.array([int(bounds[w]) + int(np.argmax(coef[bounds[w] : bounds[w + 1]])) for w in range(n_w)], dtype=np.int64)
+    return np.array(
+        [int(bounds[w]) + int(np.argmax(coef[bounds[w] : bounds[w + 1]])) for w in range(n_w)], dtype=np.int64
+    )
 
 
-def separable_rows(cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None) -> np.ndarray | None:
+def separable_rows(
+    cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None
+) -> np.ndarray | None:
     """The per-worker best rows when no two of them share an order (then they are the ILP optimum), else None."""
     coef = cands.immediate + gamma * values
     rows = per_worker_best(cands, coef if noise is None else coef + noise)
@@ -87,7 +91,9 @@ def joint_best_rows_many(
     time limit (module docstring). ``noises``: per epoch, noise added to its coefficients (or None).
     """
     ns = noises if noises is not None else [None] * len(items)
-    return [joint_best_rows(c, v, gamma, time_limit_s=time_limit_s, noise=n) for (c, v), n in zip(items, ns, strict=True)]
+    return [
+        joint_best_rows(c, v, gamma, time_limit_s=time_limit_s, noise=n) for (c, v), n in zip(items, ns, strict=True)
+    ]
 
 
 def td_target(

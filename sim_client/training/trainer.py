@@ -89,7 +89,9 @@ class Trainer:
         self.wh = wh
         self.cfg = cfg
         out = Path(out)
-        self.out = out if out.suffix == ".pt" else out.with_name(out.name + ".pt")  # "neuradp-speed-h1-a0.5" keeps its ".5"
+        self.out = (
+            out if out.suffix == ".pt" else out.with_name(out.name + ".pt")
+        )  # "neuradp-speed-h1-a0.5" keeps its ".5"
         self.ckpt = self.out.with_name(self.out.stem + ".ckpt.pt")
         torch.set_num_threads(1)
         random.seed(cfg.train_seed)
@@ -98,7 +100,9 @@ class Trainer:
         self.rng = np.random.default_rng(cfg.train_seed)
         self.net = ValueNet(model_config(wh, cfg))
         self.days = days if days is not None else TrainingDays(wh, seed=cfg.seed, eval_days=cfg.eval_days)
-        if uses_demand(cfg.features):  # the demand map the features read: the training days' orders, never the held-out ones
+        if uses_demand(
+            cfg.features
+        ):  # the demand map the features read: the training days' orders, never the held-out ones
             self.net.set_demand_map(demand_map([self.days.get(i)[1] for i in self.days.train_ids(cfg.days)], wh))
         self.target = copy.deepcopy(self.net)
         #: the moving average of the online weights (cfg.ema > 0): what is evaluated and saved
@@ -109,7 +113,8 @@ class Trainer:
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._epoch_in_day = 0
         self._sync_gen = 0
-        #: slot -> (slot version, target generation, targets, clipped_target's (rows, V_eval) or None): valid while both match
+        #: slot -> (slot version, target generation, targets, clipped_target's (rows, V_eval) or None):
+        #: valid while both match
         self._tcache: dict[int, tuple[int, int, np.ndarray, tuple[np.ndarray, np.ndarray] | None]] = {}
 
     # ------------------------------------------------------------------ learning policy
@@ -124,7 +129,9 @@ class Trainer:
     def decide(self, state: EpochState) -> Decision:
         """The learning policy's decision (this object is handed to simulate_day as the policy)."""
         cfg = self.cfg
-        cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features, demand=self.net.demand_map())
+        cands = build_candidates(
+            state, state.warehouse.scenario.beta, features=cfg.features, demand=self.net.demand_map()
+        )
         self.net.eval()
         values = value_of(self.net, cands.nodes, cands.floats)
         sd = cfg.explore_share(self.state.days_done) * state.warehouse.scenario.beta
@@ -132,7 +139,9 @@ class Trainer:
         result = solve_assignment(worker_choices(cands, values, cfg.gamma, noise), time_limit_s=cfg.ilp_time_limit_s)
         rows = chosen_rows(cands, result)
         if self._prev is not None:
-            self.buffer.add(Experience(self._prev[0], self._prev[1], _slim(cands), cands.immediate[rows].astype(np.float32)))
+            self.buffer.add(
+                Experience(self._prev[0], self._prev[1], _slim(cands), cands.immediate[rows].astype(np.float32))
+            )
         self._prev = (cands.nodes[rows].astype(np.int32), cands.floats[rows].copy())
         self._epoch_in_day += 1
         if len(self.buffer) >= max(cfg.learn_start, 1) and self._epoch_in_day % cfg.update_every == 0:
@@ -260,8 +269,11 @@ class Trainer:
                 i = int(idx[k])
                 self._tcache[i] = (int(self.buffer.version[i]), self._sync_gen, y, pick)
 
-    def _clipped(self, exps: list[Experience], out: list[np.ndarray | None], picks: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
-        """Clipped targets, in place: ``out[k] = r(a*) + gamma * min(V_eval, V_online)`` on the rows ``a*`` of ``picks[k]``.
+    def _clipped(
+        self, exps: list[Experience], out: list[np.ndarray | None], picks: dict[int, tuple[np.ndarray, np.ndarray]]
+    ) -> None:
+        """Clipped targets, in place: ``out[k] = r(a*) + gamma * min(V_eval, V_online)`` on the rows ``a*`` of
+        ``picks[k]``.
 
         The online network changes every step, so its part is computed at every call (one
         forward pass over the chosen rows of the batch), never cached.
@@ -281,12 +293,16 @@ class Trainer:
             off += len(rows)
             out[k] = (c.immediate[rows] + self.cfg.gamma * v).astype(np.float32)
 
-    def loss_terms(self, exps: list[Experience], targets: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
+    def loss_terms(
+        self, exps: list[Experience], targets: list[np.ndarray]
+    ) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
         """Per-row errors (in value_scale units) with gradients, the per-row loss, and the rows per experience."""
         pred = self.net(_cat([e.prev_nodes for e in exps]), _cat([e.prev_floats for e in exps]))
         err = (pred - _cat(targets)) / self.net.cfg.value_scale
         if self.cfg.loss == "huber":
-            per_row = torch.nn.functional.huber_loss(err, torch.zeros_like(err), reduction="none", delta=self.cfg.huber_delta)
+            per_row = torch.nn.functional.huber_loss(
+                err, torch.zeros_like(err), reduction="none", delta=self.cfg.huber_delta
+            )
         else:
             per_row = err.pow(2)
         return err, per_row, [len(e.prev_nodes) for e in exps]
@@ -370,9 +386,15 @@ class Trainer:
         if self._prev is not None:  # end of the day: no further reward for the last post-decision states
             self.buffer.add(Experience(self._prev[0], self._prev[1], None))
         losses = self.state.losses[n_loss:]
-        return {"day": d, "day_id": day, "filled": res.filled, "seen": res.seen,
-                "loss": statistics.fmean(losses) if losses else None,
-                "explore_share": self.cfg.explore_share(d), "lr": self.lr_at(d)}
+        return {
+            "day": d,
+            "day_id": day,
+            "filled": res.filled,
+            "seen": res.seen,
+            "loss": statistics.fmean(losses) if losses else None,
+            "explore_share": self.cfg.explore_share(d),
+            "lr": self.lr_at(d),
+        }
 
     def eval_days(self) -> list[int]:
         return self.days.eval_ids()
@@ -383,7 +405,10 @@ class Trainer:
 
     @property
     def played_net(self) -> ValueNet:
-        """The network evaluated, selected and saved: the weights' moving average when ``ema`` is on, else the online one."""
+        """The network evaluated, selected and saved.
+
+        The weights' moving average when ``ema`` is on, else the online network.
+        """
         return self.ema_net if self.ema_net is not None else self.net
 
     def greedy_policy(self) -> NeurADPPolicy:
@@ -444,8 +469,15 @@ class Trainer:
             s.best_eval, s.best_day = mean, s.days_done
         if mean > my and s.first_beat_wall_s is None:
             s.first_beat_wall_s, s.first_beat_day = s.wall_s, s.days_done
-        rec = {"training_day": s.days_done, "eval_filled_mean": mean, "eval_filled": filled, "myopic_mean": my,
-               "points_over_myopic": self.points(mean), "wall_s": s.wall_s, "best": improved}
+        rec = {
+            "training_day": s.days_done,
+            "eval_filled_mean": mean,
+            "eval_filled": filled,
+            "myopic_mean": my,
+            "points_over_myopic": self.points(mean),
+            "wall_s": s.wall_s,
+            "best": improved,
+        }
         s.history.append(rec)
         if improved:
             save_model(self.played_net, self.out, self.wh, self.metadata(self.out.stem))
@@ -485,10 +517,16 @@ class Trainer:
         except TypeError:
             raise ValueError(f"checkpoint {self.ckpt} was written by another trainer version: start afresh") from None
         if ck.get("feature_version") != old.features:
-            raise ValueError(f"checkpoint {self.ckpt} has feature version {ck.get('feature_version')!r}, not {old.features!r}")
+            raise ValueError(
+                f"checkpoint {self.ckpt} has feature version {ck.get('feature_version')!r}, not {old.features!r}"
+            )
         self.cfg = old.replace(days=self.cfg.days)
-        if model_config(self.wh, self.cfg) != self.net.cfg:  # the run's own network, not the one the new config asks for
-            self.net = ValueNet(model_config(self.wh, self.cfg))  # its buffers (demand map, input norm) come with the weights
+        if (
+            model_config(self.wh, self.cfg) != self.net.cfg
+        ):  # the run's own network, not the one the new config asks for
+            self.net = ValueNet(
+                model_config(self.wh, self.cfg)
+            )  # its buffers (demand map, input norm) come with the weights
             self.target = copy.deepcopy(self.net)
             self.opt = torch.optim.Adam(self.net.parameters(), lr=self.cfg.lr)
         self.net.load_state_dict(ck["net"])
@@ -526,7 +564,10 @@ class Trainer:
         return self.state
 
     def end_day(self, on_eval: Callable[[dict[str, Any]], None] | None = None) -> None:
-        """After a training day: evaluate when one is due (every ``eval_every`` days and after the last), then checkpoint."""
+        """After a training day: evaluate when one is due, then checkpoint.
+
+        An evaluation is due every ``eval_every`` days and after the last.
+        """
         if self.state.days_done % self.cfg.eval_every == 0 or self.state.days_done == self.cfg.days:
             t1 = time.perf_counter()
             rec = self.run_eval()
@@ -537,7 +578,10 @@ class Trainer:
         self.save_checkpoint()
 
     def finish(self) -> None:
-        """Write the model file: the best evaluation's weights with the full run's metadata (the last weights if none)."""
+        """Write the model file: the best evaluation's weights with the full run's metadata.
+
+        Without an evaluation, the last weights.
+        """
         if self.state.best_eval is None or not self.out.exists():
             save_model(self.played_net, self.out, self.wh, self.metadata(self.out.stem))
         else:  # refresh the metadata of the best model with the full run's figures
@@ -547,10 +591,18 @@ class Trainer:
 
 def model_config(wh: Warehouse, cfg: TrainConfig) -> ModelConfig:
     """The value network a training config builds for ``wh``."""
-    return ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale,
-                                     features=cfg.features, input_norm=cfg.input_norm)
+    return ModelConfig.for_warehouse(
+        wh,
+        emb_dim=cfg.emb_dim,
+        hidden=cfg.hidden,
+        value_scale=cfg.value_scale,
+        features=cfg.features,
+        input_norm=cfg.input_norm,
+    )
 
 
 def _slim(c: Candidates) -> Candidates:
     """A candidates record for the replay buffer (compact dtypes, no worker objects)."""
-    return Candidates(c.worker, c.kind, c.batch, c.immediate, c.nodes.astype(np.int32), c.floats, c.order_sets, None, c.hold_ok)
+    return Candidates(
+        c.worker, c.kind, c.batch, c.immediate, c.nodes.astype(np.int32), c.floats, c.order_sets, None, c.hold_ok
+    )
