@@ -80,7 +80,9 @@ class ExploringPolicy:
 
     def decide(self, state: EpochState) -> Decision:
         cfg = self.cfg
-        cands = build_candidates(state, state.warehouse.scenario.beta, features=cfg.features, demand=self.net.demand_map())
+        cands = build_candidates(
+            state, state.warehouse.scenario.beta, features=cfg.features, demand=self.net.demand_map()
+        )
         values = value_of(self.net, cands.nodes, cands.floats)
         sd = self.share * state.warehouse.scenario.beta
         noise = np.abs(self.rng.normal(0.0, sd, size=len(cands))) if sd > 0 else None
@@ -88,7 +90,8 @@ class ExploringPolicy:
         rows = chosen_rows(cands, result)
         self.experiences.append(
             Experience(self.prev[0], self.prev[1], _slim(cands), cands.immediate[rows].astype(np.float32))
-            if self.prev is not None else None
+            if self.prev is not None
+            else None
         )
         self.prev = (cands.nodes[rows].astype(np.int32), cands.floats[rows].copy())
         return decision_from_assignment(state, result, {"policy": self.name})
@@ -113,8 +116,13 @@ class Collector:
         self.net.load_state_dict(weights)
         return self.net.eval()
 
-    def collect(self, d: int, weights: Weights) -> tuple[int, dict[str, Any], list[Experience | None], Experience | None, float]:
-        """Training day ``d`` with ``weights``: (d, day figures, experiences per epoch, terminal experience, seconds)."""
+    def collect(
+        self, d: int, weights: Weights
+    ) -> tuple[int, dict[str, Any], list[Experience | None], Experience | None, float]:
+        """Training day ``d`` with ``weights``.
+
+        Returns (d, day figures, experiences per epoch, terminal experience, seconds).
+        """
         t0 = time.perf_counter()
         day, epochs, fleet = self.days.get(self.days.train_id(d))
         pol = ExploringPolicy(self._load(weights), self.cfg, self.cfg.explore_share(d), day_rng(self.cfg.train_seed, d))
@@ -236,51 +244,19 @@ class RayTrainer(Trainer):
         on_epoch: Callable[[int], None] | None = None,
         on_eval: Callable[[dict[str, Any]], None] | None = None,
     ) -> TrainState:
-        """Train until ``cfg.days`` days are done on Ray (connects, starts the collectors, shuts down what it started)."""
+        """Train until ``cfg.days`` days are done on Ray.
+
+        Connects, starts the collectors, and shuts down what it started.
+        """
         import ray
 
         from sim_client.ray_runner import connect
 
         started = connect(self.address, num_cpus=self.num_cpus)
         try:
-            cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
-            self.collectors = max(1, self.jobs or cpus)
-            actor = ray.remote(num_cpus=1)(Collector)
-            days_ref = ray.put(self.days)
-            self._actors = [actor.remote(self.wh, self.cfg, days_ref) for _ in range(self.collectors)]
-            self._busy = {a: 0 for a in self._actors}
-            self._owner = {}
-            self._inflight = {d: w for d, w in self._inflight.items() if d >= self.state.days_done}
-            pending: dict[int, Any] = {}
-            last = min(self.cfg.days, self.state.days_done + self.collectors)
-            for d in range(self.state.days_done, last):
-                pending[d] = self._launch(d)
-            epochs = self.wh.scenario.epochs
+            pending = self._start_collectors(ray)
             while self.state.days_done < self.cfg.days:
-                d = self.state.days_done
-                t0 = time.perf_counter()
-                _, info, exps, terminal, _sim_s = self._get(pending.pop(d))
-                self._inflight.pop(d, None)
-                t1 = time.perf_counter()
-                for g in self.opt.param_groups:
-                    g["lr"] = self.lr_at(d)
-                losses = self.learn_day(exps, terminal)
-                self.learn_s += time.perf_counter() - t1
-                if d + self.collectors < self.cfg.days:
-                    pending[d + self.collectors] = self._launch(d + self.collectors)
-                if on_epoch is not None:
-                    on_epoch(epochs - 1)
-                self.state.days_done += 1
-                self.state.wall_s += time.perf_counter() - t0
-                info.update(
-                    loss=float(np.mean(losses)) if losses else None,
-                    explore_share=self.cfg.explore_share(d),
-                    lr=self.lr_at(d),
-                    wall_s=self.state.wall_s,
-                )
-                if on_day is not None:
-                    on_day(info)
-                self.end_day(on_eval)
+                self._learn_next_day(pending, on_day, on_epoch, on_eval)
         finally:
             for a in self._actors:
                 with contextlib.suppress(Exception):
@@ -290,6 +266,55 @@ class RayTrainer(Trainer):
                 ray.shutdown()
         self.finish()
         return self.state
+
+    def _start_collectors(self, ray: Any) -> dict[int, Any]:
+        """Start one collector per CPU (or ``jobs``) and launch the first days on them; returns day -> result ref."""
+        cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
+        self.collectors = max(1, self.jobs or cpus)
+        actor = ray.remote(num_cpus=1)(Collector)
+        days_ref = ray.put(self.days)
+        self._actors = [actor.remote(self.wh, self.cfg, days_ref) for _ in range(self.collectors)]
+        self._busy = {a: 0 for a in self._actors}
+        self._owner = {}
+        self._inflight = {d: w for d, w in self._inflight.items() if d >= self.state.days_done}
+        pending: dict[int, Any] = {}
+        last = min(self.cfg.days, self.state.days_done + self.collectors)
+        for d in range(self.state.days_done, last):
+            pending[d] = self._launch(d)
+        return pending
+
+    def _learn_next_day(
+        self,
+        pending: dict[int, Any],
+        on_day: Callable[[dict[str, Any]], None] | None,
+        on_epoch: Callable[[int], None] | None,
+        on_eval: Callable[[dict[str, Any]], None] | None,
+    ) -> None:
+        """Learn from the next day in order as its collector returns it, and launch the day ``collectors`` on."""
+        d = self.state.days_done
+        t0 = time.perf_counter()
+        _, info, exps, terminal, _sim_s = self._get(pending.pop(d))
+        self._inflight.pop(d, None)
+        t1 = time.perf_counter()
+        for g in self.opt.param_groups:
+            g["lr"] = self.lr_at(d)
+        losses = self.learn_day(exps, terminal)
+        self.learn_s += time.perf_counter() - t1
+        if d + self.collectors < self.cfg.days:
+            pending[d + self.collectors] = self._launch(d + self.collectors)
+        if on_epoch is not None:
+            on_epoch(self.wh.scenario.epochs - 1)
+        self.state.days_done += 1
+        self.state.wall_s += time.perf_counter() - t0
+        info.update(
+            loss=float(np.mean(losses)) if losses else None,
+            explore_share=self.cfg.explore_share(d),
+            lr=self.lr_at(d),
+            wall_s=self.state.wall_s,
+        )
+        if on_day is not None:
+            on_day(info)
+        self.end_day(on_eval)
 
     def metadata(self, name: str) -> dict[str, Any]:
         meta = super().metadata(name)
