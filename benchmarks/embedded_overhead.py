@@ -26,7 +26,7 @@ import app.engine.core as core
 import app.engine.service as svc
 import sim_client.transports as tr
 from app.domain.params import scenario
-from sim_client.replay import ReplaySpec, _dispatcher, close_dispatchers, run_replay
+from sim_client.replay import ReplaySpec, close_dispatchers, dispatcher, run_replay
 
 spent: dict[str, float] = collections.defaultdict(float)
 spent_cpu: dict[str, float] = collections.defaultdict(float)
@@ -64,7 +64,7 @@ def main() -> None:
         transport=args.transport,
         policy_kwargs={"myopic-ilp": {"time_limit_s": 1.0}, "neuradp": {"time_limit_s": 1.0}},
     )
-    _dispatcher(spec, args.policy)  # start-up outside the timing
+    dispatcher(spec, args.policy)  # start-up outside the timing
     c, t = time.process_time(), time.perf_counter()
     epochs = 0
     try:

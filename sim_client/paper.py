@@ -32,13 +32,13 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 
 from app.domain.model import Worker, WorkerKind
 from app.domain.params import PRESETS, Scenario
 from app.domain.semantics import SEMANTICS
 from app.policies.base import Policy
 from app.policies.registry import BENCHMARK_POLICIES, make_policy
+from sim_client.console import err, fail
 from sim_client.progress import day_progress, default_sigterm, sigterm_interrupts
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -95,9 +95,6 @@ PAPER_ROWS = {
 #: published mean delivery minutes and mean AGV battery (baseline only)
 PAPER_DELIVERY = {"neuradp": 8.43, "myopic-ilp": 9.51, "hf-20": 9.57}
 PAPER_BATTERY = {"hf-20": 37.97, "rf-20": 30.83}
-
-err = Console(stderr=True)
-
 
 class PaperError(ValueError):
     """Arguments of ``sim_client paper`` that cannot be used."""
@@ -815,8 +812,6 @@ def paper(
     semantics: Annotated[str, typer.Option(help="floor rules: project (default) or authors (the authors' simulator)")] = "project",
 ) -> None:
     """Replay every paper scenario x policy, compute the bound, write the tables and draw the figures (resumable)."""
-    from sim_client.cli import fail
-
     try:
         cfg = PaperConfig(
             days=days,

@@ -20,7 +20,8 @@ import socket
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from sim_client.replay import DaySource, ReplaySpec, close_dispatchers, day_source, prime_source, run_one
+from sim_client.policies import PolicyContext
+from sim_client.replay import DaySource, ReplaySpec, day_source, run_one
 from sim_client.simulator import DayResult
 
 
@@ -37,17 +38,18 @@ def _ray() -> Any:
 
 
 class DayWorker:
-    """One Ray actor: a worker process that keeps its decision makers between days."""
+    """One Ray actor: a worker process that keeps its decision makers between days (in a context of its own)."""
 
     def __init__(self, spec: ReplaySpec, source: DaySource) -> None:
         self.spec = spec
-        prime_source(spec, source)
+        self.context = PolicyContext()
+        self.context.use_source(spec, source)
 
     def run(self, policy: str, i: int) -> tuple[str, int, DayResult]:
-        return policy, i, run_one(self.spec, policy, i)
+        return policy, i, run_one(self.spec, policy, i, context=self.context)
 
     def close(self) -> None:
-        close_dispatchers()
+        self.context.close()
 
 
 def _check_reachable(address: str, timeout_s: float = 5.0) -> None:

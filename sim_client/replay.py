@@ -22,12 +22,13 @@ from app.domain.model import Order, Worker
 from app.domain.params import Scenario
 from app.domain.warehouse import Warehouse
 from app.policies.base import Policy
-from app.policies.registry import make_policy
 from sim_client.arrivals import OrderGenerator
 from sim_client.fleet import generate_fleet, load_fleets
 from sim_client.orders_io import read_orders
+from sim_client.policies import PolicyContext, process_context
 from sim_client.progress import default_sigterm
 from sim_client.simulator import DayResult, simulate_day
+from sim_client.transports import Transport
 
 TRAIN_DAY_BASE = 1_000_000
 EVAL_DAY_BASE = 500_000
@@ -51,9 +52,12 @@ class ReplaySpec:
     fleet_file: str | None = None
     columns: dict[str, str] = field(default_factory=dict)
     policy_kwargs: dict[str, dict[str, Any]] = field(default_factory=dict)
-    #: "direct" (policy objects in this process), "embedded" (the service app in-process) or "http"
-    transport: str = "direct"
+    #: direct (policy objects in this process), embedded (the service app in-process) or http; a name is taken too
+    transport: Transport = Transport.direct
     url: str | None = None
+
+    def __post_init__(self) -> None:
+        self.transport = Transport(self.transport)
 
 
 class DaySource:
@@ -90,100 +94,34 @@ class DaySource:
         return day, epochs, fleet
 
 
-# one DaySource per worker process (inputs are parsed once per process, not per day)
-_SOURCE: DaySource | None = None
-_SOURCE_KEY: str | None = None
-
-
-def _source_key(spec: ReplaySpec) -> str:
-    return repr((spec.scenario, spec.days, spec.seed, spec.first_day, spec.orders_file, spec.fleet_file, spec.columns))
-
-
 def day_source(spec: ReplaySpec) -> DaySource:
     """The inputs of ``spec``, parsed once per process (forked workers inherit the parent's)."""
-    global _SOURCE, _SOURCE_KEY
-    key = _source_key(spec)
-    if _SOURCE is None or key != _SOURCE_KEY:
-        _SOURCE = DaySource(spec)
-        _SOURCE_KEY = key
-    return _SOURCE
+    return process_context().source(spec)
 
 
-def prime_source(spec: ReplaySpec, source: DaySource) -> None:
-    """Use ``source`` (parsed elsewhere, e.g. by a Ray driver) as this process's inputs of ``spec``."""
-    global _SOURCE, _SOURCE_KEY
-    _SOURCE = source
-    _SOURCE_KEY = _source_key(spec)
-
-
-# one decision maker per (policy, transport, options) per process: models and the embedded
-# service start once, each day then gets a fresh policy state / a fresh warehouse on the service
-_DISPATCHERS: dict[tuple[str, str, str | None, str], Policy] = {}
-# one embedded service per process, shared by every policy's dispatcher
-_EMBEDDED: Any = None
-
-
-def _dispatcher_key(spec: ReplaySpec, policy: str) -> tuple[tuple[str, str, str | None, str], dict[str, Any]]:
-    """The cache key of a replay's dispatcher for ``policy`` and the options it is built with."""
-    kwargs = dict(spec.policy_kwargs.get(policy, {}))
-    if policy == "neuradp" and "model_path" not in kwargs and spec.transport == "direct":
-        kwargs["scenario"] = spec.scenario  # no model named: the scenario's own shipped model, else the baseline's
-    return (policy, spec.transport, spec.url, repr(sorted(kwargs.items()))), kwargs
-
-
-def _dispatcher(spec: ReplaySpec, policy: str) -> Policy:
-    global _EMBEDDED
-    # the options (e.g. the model file) are part of the key: two replays in one process with
-    # different models must not share a dispatcher
-    key, kwargs = _dispatcher_key(spec, policy)
-    if key not in _DISPATCHERS:
-        if spec.transport == "direct":
-            _DISPATCHERS[key] = make_policy(policy, **kwargs)
-        else:
-            from sim_client.transports import EmbeddedService, make_dispatcher
-
-            opts = {k: v for k, v in spec.policy_kwargs.get(policy, {}).items() if k in ("time_limit_s", "model_path")}
-            settings: dict[str, Any] | None = None
-            if "model_path" in opts:
-                path = Path(opts.pop("model_path"))
-                if spec.transport == "embedded":  # the in-process service serves exactly this model file
-                    settings = {"model_path": str(path.resolve())}
-                else:  # a remote service looks the file's name up in its own model folder (DISPATCH_MODEL_PATH)
-                    opts["model"] = path.name
-            if spec.transport == "embedded" and settings is None:
-                if _EMBEDDED is None:
-                    _EMBEDDED = EmbeddedService()
-                _DISPATCHERS[key] = _EMBEDDED.dispatcher(policy, policy_options=opts or None)
-            else:  # http, or an embedded service of its own serving a model file given by path
-                _DISPATCHERS[key] = make_dispatcher(policy, spec.transport, spec.url, policy_options=opts or None, settings=settings)
-    return _DISPATCHERS[key]
-
-
-def use_policies(spec: ReplaySpec, policies: dict[str, Policy]) -> None:
-    """Reuse already built policy objects for the direct transport in this process."""
-    if spec.transport == "direct":
-        for name, pol in policies.items():
-            _DISPATCHERS[_dispatcher_key(spec, name)[0]] = pol
+def dispatcher(spec: ReplaySpec, policy: str) -> Policy:
+    """This process's decision maker of ``policy`` in ``spec``'s replay (built on first use)."""
+    return process_context().dispatcher(spec, policy)
 
 
 def close_dispatchers() -> None:
     """Stop the embedded service and HTTP clients of this process."""
-    global _EMBEDDED
-    for d in _DISPATCHERS.values():
-        close = getattr(d, "close", None)
-        if close is not None:
-            close()
-    _DISPATCHERS.clear()
-    if _EMBEDDED is not None:
-        _EMBEDDED.close()
-        _EMBEDDED = None
+    process_context().close()
 
 
-def run_one(spec: ReplaySpec, policy: str, i: int, factory: DispatcherFactory | None = None) -> DayResult:
-    """Simulate replayed day ``i`` under ``policy``."""
-    src = day_source(spec)
+def run_one(
+    spec: ReplaySpec,
+    policy: str,
+    i: int,
+    factory: DispatcherFactory | None = None,
+    context: PolicyContext | None = None,
+) -> DayResult:
+    """Simulate replayed day ``i`` under ``policy`` (with ``context``'s inputs and decision makers, default this
+    process's)."""
+    ctx = context if context is not None else process_context()
+    src = ctx.source(spec)
     day, epochs, fleet = src.day(i)
-    pol = factory(policy, src.wh, day) if factory is not None else _dispatcher(spec, policy)
+    pol = factory(policy, src.wh, day) if factory is not None else ctx.dispatcher(spec, policy)
     return simulate_day(src.wh, pol, epochs, fleet, day=day)
 
 

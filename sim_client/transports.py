@@ -29,7 +29,8 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Coroutine, Mapping
+from collections.abc import Callable, Coroutine, Mapping
+from enum import StrEnum
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -45,7 +46,20 @@ from sim_client.floor import FloorState
 
 T = TypeVar("T")
 
-MODES = ("embedded", "http")
+
+class Transport(StrEnum):
+    """How a replay reaches its decision maker."""
+
+    #: the policy objects called in this process (no service)
+    direct = "direct"
+    #: the service app in this process
+    embedded = "embedded"
+    #: a running service over HTTP (``--url``)
+    http = "http"
+
+
+#: the transports that go through the service
+MODES = (Transport.embedded.value, Transport.http.value)
 
 
 class TransportError(RuntimeError):
@@ -495,3 +509,34 @@ def make_dispatcher(
         return ServiceDispatcher(http, policy_name, mode="http", policy_options=policy_options)
     client, tmp = embedded_client(database_url=database_url, api_key=api_key, settings=settings)
     return ServiceDispatcher(client, policy_name, mode="embedded", policy_options=policy_options, cleanup_dir=tmp)
+
+
+def service_options(transport: Transport, options: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """A replay's options of one policy as (the warehouse's policy options, the embedded service's settings or None).
+
+    A model file given by path is served as it is by an embedded service of its own; a remote service
+    looks the file's name up in its own model folder (``DISPATCH_MODEL_PATH``)."""
+    opts = {k: v for k, v in options.items() if k in ("time_limit_s", "model_path")}
+    settings: dict[str, Any] | None = None
+    if "model_path" in opts:
+        path = Path(opts.pop("model_path"))
+        if transport is Transport.embedded:
+            settings = {"model_path": str(path.resolve())}
+        else:
+            opts["model"] = path.name
+    return opts, settings
+
+
+def replay_dispatcher(
+    transport: Transport,
+    policy: str,
+    url: str | None,
+    options: Mapping[str, Any],
+    shared: Callable[[], EmbeddedService],
+) -> ServiceDispatcher:
+    """The service dispatcher of a replay's ``policy``: on the ``shared`` embedded service, or (http, or an embedded
+    service serving a model file given by path) one of its own."""
+    opts, settings = service_options(transport, options)
+    if transport is Transport.embedded and settings is None:
+        return shared().dispatcher(policy, policy_options=opts or None)
+    return make_dispatcher(policy, transport.value, url, policy_options=opts or None, settings=settings)

@@ -35,7 +35,7 @@ def _figures(spec: ReplaySpec, **kw: object) -> dict[tuple[str, int], dict]:
 
 def test_one_embedded_service_serves_every_policy_with_the_direct_figures() -> None:
     """Two policies over two days on one shared embedded service give the direct transport's figures, one warehouse live at a time per policy."""
-    import sim_client.replay as replay
+    from sim_client.policies import process_context
 
     spec = ReplaySpec(scenario=SHORT, policies=["hf-20", "myopic-ilp"], days=2, seed=4, transport="embedded")
     direct = _figures(ReplaySpec(scenario=SHORT, policies=["hf-20", "myopic-ilp"], days=2, seed=4, transport="direct"))
@@ -44,7 +44,7 @@ def test_one_embedded_service_serves_every_policy_with_the_direct_figures() -> N
     results = {}
     try:
         for p, i, r in run_replay(spec):
-            svc = replay._EMBEDDED
+            svc = process_context().embedded
             seen_services.append(svc)
             engines = svc.client.app.state.service.engines  # the embedded app's served warehouses
             live_counts.append(len(engines))
@@ -56,7 +56,7 @@ def test_one_embedded_service_serves_every_policy_with_the_direct_figures() -> N
     assert len({id(s) for s in seen_services}) == 1  # one service for both policies and both days
     # each policy's previous day is deleted when its next day starts: never more than one day per policy
     assert max(live_counts) <= 2
-    assert replay._EMBEDDED is None  # closed with the dispatchers
+    assert process_context().embedded is None  # closed with the dispatchers
 
 
 def _short_file(tmp_path: Path) -> Path:

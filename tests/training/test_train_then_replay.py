@@ -89,7 +89,7 @@ def test_two_replays_in_one_process_use_their_own_model_files(trained: tuple[Pat
     import shutil
 
     from app.domain.params import Scenario
-    from sim_client.replay import ReplaySpec, _dispatcher, run_replay
+    from sim_client.replay import ReplaySpec, dispatcher, run_replay
 
     sc_file, model = trained
     other = tmp_path / "other-model.pt"
@@ -100,5 +100,5 @@ def test_two_replays_in_one_process_use_their_own_model_files(trained: tuple[Pat
     for m in (model, other):
         spec = ReplaySpec(scenario=sc, policies=["neuradp"], days=1, policy_kwargs={"neuradp": {"model_path": str(m)}})
         assert len(list(run_replay(spec, jobs=1))) == 1
-        paths.append(Path(_dispatcher(spec, "neuradp").meta["path"]).resolve())  # type: ignore[attr-defined]
+        paths.append(Path(dispatcher(spec, "neuradp").meta["path"]).resolve())  # type: ignore[attr-defined]
     assert paths == [model.resolve(), other.resolve()]
