@@ -50,7 +50,7 @@ class PolicyContext:
 
     def __init__(self) -> None:
         self._dispatchers: dict[DispatcherKey, Policy] = {}
-        self._policies: dict[tuple[str, str], Policy] = {}
+        self._policies: dict[tuple[str, str, str], Policy] = {}
         self._source: DaySource | None = None
         self._source_key: str | None = None
         self._scenario_sources: dict[tuple[str, int], DaySource] = {}
@@ -83,9 +83,9 @@ class PolicyContext:
         return self._scenario_sources[key]
 
     # ------------------------------------------------------------------ decision makers
-    def policy(self, name: str, **kwargs: Any) -> Policy:
-        """The policy object ``name`` built with ``kwargs``, once per context."""
-        key = (name, repr(sorted(kwargs.items())))
+    def policy(self, name: str, *, scope: object = None, **kwargs: Any) -> Policy:
+        """The policy object ``name`` built with ``kwargs``, once per context and ``scope`` (e.g. the scenario it plays)."""
+        key = (name, repr(scope), repr(sorted(kwargs.items())))
         if key not in self._policies:
             self._policies[key] = make_policy(name, **kwargs)
         return self._policies[key]

@@ -8,17 +8,19 @@ from __future__ import annotations
 
 import json
 from enum import StrEnum
-from typing import TYPE_CHECKING, Annotated, Any, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
+from sim_client.console import EXIT_USAGE, fail
+
 if TYPE_CHECKING:  # the database layer (SQLAlchemy, Alembic) loads only when a command runs
     from app.db.results import ResultsStore
 
 EXIT_NOT_FOUND = 1
-EXIT_DATABASE = 2
+EXIT_DATABASE = EXIT_USAGE
 
 results_app = typer.Typer(
     help="Read stored replay and training runs back: list, show, compare.",
@@ -43,11 +45,6 @@ DbOption = Annotated[
 FormatOption = Annotated[OutputFormat, typer.Option("--format", help="table (Rich) or json (on stdout).")]
 
 
-def _fail(message: str, code: int) -> NoReturn:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code)
-
-
 def _open(db: str | None) -> ResultsStore:
     """The store at ``db``; a SQLite file must already exist (reading never creates a database)."""
     from app.db.results import ResultsStore
@@ -57,19 +54,19 @@ def _open(db: str | None) -> ResultsStore:
     try:
         path = sqlite_file_path(url)
     except Exception as exc:
-        _fail(f"invalid database URL {url!r}: {exc}", EXIT_DATABASE)
+        fail(f"invalid database URL {url!r}: {exc}", EXIT_DATABASE)
     if path is not None and not path.is_file():
-        _fail(f"no results database at {path} (run `sim_client replay` first, or pass --db)", EXIT_DATABASE)
+        fail(f"no results database at {path} (run `sim_client replay` first, or pass --db)", EXIT_DATABASE)
     try:
         return ResultsStore(url)
     except DatabaseUnavailable as exc:
-        _fail(str(exc), EXIT_DATABASE)
+        fail(str(exc), EXIT_DATABASE)
 
 
 def _load(store: ResultsStore, run_id: int) -> dict[str, Any]:
     run = store.get_run(run_id)
     if run is None:
-        _fail(f"no run with id {run_id} in {store.url}", EXIT_NOT_FOUND)
+        fail(f"no run with id {run_id} in {store.url}", EXIT_NOT_FOUND)
     return run
 
 
@@ -111,7 +108,7 @@ def list_runs(
 ) -> None:
     """List the latest runs with their headline figures."""
     if kind is not None and kind not in ("replay", "train"):
-        _fail(f"--kind must be replay or train, got {kind!r}", EXIT_DATABASE)
+        fail(f"--kind must be replay or train, got {kind!r}", EXIT_DATABASE)
     store = _open(db)
     runs = store.list_runs(limit=limit, kind=kind)
     if fmt is OutputFormat.json:
@@ -241,7 +238,7 @@ def compare_runs(
     from app.db.results import percent_increase
 
     if len(run_ids) < 2:
-        _fail("compare needs at least two run ids", EXIT_DATABASE)
+        fail("compare needs at least two run ids", EXIT_DATABASE)
     store = _open(db)
     runs = [_load(store, run_id) for run_id in run_ids]
     baseline = runs[0]

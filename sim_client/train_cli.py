@@ -17,12 +17,11 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from sim_client.console import EXIT_INTERRUPTED, fail
+from sim_client.console import err as console
 from sim_client.progress import sigterm_interrupts
-
-console = Console(stderr=True)
 
 
 def train(
@@ -47,14 +46,42 @@ def train(
     jobs: Annotated[int | None, typer.Option(min=1, help="with --ray: the number of day workers (default one per CPU of the runtime); the run is deterministic for a fixed seed and --jobs")] = None,
 ) -> None:
     """Train a NeurADP model (Algorithm 3, docs/training.md); resumable after an interruption."""
+    from app.policies.neuradp.model import scenario_model_name
+
+    flags = {"days": days, "seed": seed, "train_seed": train_seed, "eval_every": eval_every, "eval_days": eval_days}
+    sc, cfg, source = _training_inputs(scenario_name, semantics, config, flags, orders, orders_days, columns, fleet)
+    if not ray and (ray_address is not None or jobs is not None):
+        fail(f"{'--ray-address' if ray_address is not None else '--jobs'} needs --ray")
+    path = out if out is not None else Path("models") / scenario_model_name(sc.name, sc.semantics.name)
+    ray_started = _connect_ray(ray_address) if ray else False
+    trainer = _make_trainer(source, cfg, path, ray, ray_address, jobs)
+    try:
+        _run(trainer, sc, cfg, orders, fleet, resume, db, no_db, ray, ray_address)
+    finally:
+        if ray_started:
+            from sim_client.ray_runner import shutdown
+
+            shutdown()
+
+
+def _training_inputs(
+    scenario_name: str,
+    semantics: str | None,
+    config: Path | None,
+    flags: dict[str, int | None],
+    orders: Path | None,
+    orders_days: str | None,
+    columns: str | None,
+    fleet: Path | None,
+) -> tuple[Any, Any, Any]:
+    """(scenario, training config, training days) of the flags; a bad input is a one-line error (exit code 2)."""
     from app.domain.layout import LayoutError
     from app.domain.params import ScenarioError
     from app.domain.params import scenario as load_scenario
     from app.domain.warehouse import Warehouse
-    from app.policies.neuradp.model import scenario_model_name
     from sim_client.fleet import FleetError
     from sim_client.orders_io import OrdersFileError, parse_column_map
-    from sim_client.training import TrainConfig, Trainer, TrainingDays, load_config
+    from sim_client.training import TrainConfig, TrainingDays, load_config
 
     try:
         sc = load_scenario(scenario_name)
@@ -62,7 +89,6 @@ def train(
             sc = sc.replace(semantics=semantics)
         wh = Warehouse.from_scenario(sc)
         cfg = load_config(config) if config is not None else TrainConfig()
-        flags = {"days": days, "seed": seed, "train_seed": train_seed, "eval_every": eval_every, "eval_days": eval_days}
         cfg = cfg.replace(**{k: v for k, v in flags.items() if v is not None})
         if orders_days is not None and orders is None:
             raise ValueError("--orders-days needs --orders")
@@ -76,34 +102,30 @@ def train(
             day_range=parse_day_range(orders_days) if orders_days is not None else None,
         )
     except (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, OSError) as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
-        raise typer.Exit(2) from None
-    if not ray and (ray_address is not None or jobs is not None):
-        console.print(f"[red]error:[/red] {'--ray-address' if ray_address is not None else '--jobs'} needs --ray", highlight=False)
-        raise typer.Exit(2)
-    path = out if out is not None else Path("models") / scenario_model_name(sc.name, sc.semantics.name)
-    ray_started = False
-    trainer: Trainer
-    if ray:
-        try:  # before anything is recorded or written: an unreachable cluster leaves nothing behind
-            from sim_client.ray_runner import RayUnavailable, connect
+        fail(str(exc))
+    return sc, cfg, source
 
-            ray_started = connect(ray_address)
-        except (ImportError, RayUnavailable) as exc:
-            console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
-            raise typer.Exit(2) from None
+
+def _connect_ray(ray_address: str | None) -> bool:
+    """Connect to Ray before anything is recorded or written (an unreachable cluster leaves nothing behind);
+    True when this call started the connection."""
+    try:
+        from sim_client.ray_runner import RayUnavailable, connect
+
+        return connect(ray_address)
+    except (ImportError, RayUnavailable) as exc:
+        fail(str(exc))
+
+
+def _make_trainer(source: Any, cfg: Any, path: Path, ray: bool, ray_address: str | None, jobs: int | None) -> Any:
+    """The trainer: days simulated on Ray workers (``--ray``) or here."""
+    if ray:
         from sim_client.training.distributed import RayTrainer
 
-        trainer = RayTrainer(wh, cfg, path, days=source, address=ray_address, jobs=jobs)
-    else:
-        trainer = Trainer(wh, cfg, path, days=source)
-    try:
-        _run(trainer, sc, cfg, orders, fleet, resume, db, no_db, ray, ray_address)
-    finally:
-        if ray_started:
-            from sim_client.ray_runner import shutdown
+        return RayTrainer(source.wh, cfg, path, days=source, address=ray_address, jobs=jobs)
+    from sim_client.training import Trainer
 
-            shutdown()
+    return Trainer(source.wh, cfg, path, days=source)
 
 
 def parse_day_range(spec: str) -> tuple[int, int]:
@@ -118,15 +140,25 @@ def parse_day_range(spec: str) -> tuple[int, int]:
     return lo, hi
 
 
-def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | None, resume: bool, db: str | None, no_db: bool,
-         ray: bool, ray_address: str | None) -> None:
-    wh = trainer.wh
+def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | None, resume: bool, db: str | None,
+         no_db: bool, ray: bool, ray_address: str | None) -> None:
+    """Resume or start afresh, record the run, train with a progress bar, print the outcome."""
+    _resume_or_restart(trainer, resume)
+    recorded = None if no_db else _start_run(trainer, sc, cfg, orders, fleet, resume, db, ray, ray_address)
+    store, run_id = recorded if recorded is not None else (None, None)
+    state = _train_with_progress(trainer, store, run_id)
+    if store is not None and run_id is not None:
+        store.finish_run(run_id, "finished")
+    _report(trainer, state)
+
+
+def _resume_or_restart(trainer: Any, resume: bool) -> None:
+    """Load the checkpoint with ``--resume`` (a bad one is a one-line error), else say one is overwritten."""
     if resume:
         try:
             resumed = trainer.load_checkpoint()
         except ValueError as exc:
-            console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
-            raise typer.Exit(2) from None
+            fail(str(exc))
         if resumed:
             console.print(f"resuming from {trainer.ckpt} after {trainer.state.days_done} days")
         else:
@@ -134,33 +166,39 @@ def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | Non
     elif trainer.ckpt.exists():
         console.print(f"[yellow]note:[/yellow] overwriting the checkpoint {trainer.ckpt} (use --resume to continue it)")
 
-    store = run_id = None
-    if not no_db:
-        try:
-            from app.db.results import ResultsStore
-            from app.version import code_version
 
-            store = ResultsStore(db)
-            run_id = store.start_run(
-                kind="train",
-                policy="neuradp",
-                scenario_name=sc.name,
-                scenario={k: v for k, v in sc.to_dict().items() if k != "description"},
-                seed=cfg.seed,
-                days=[],
-                model_version=trainer.out.stem,
-                code_version=code_version(),
-                orders_source=str(orders.resolve()) if orders else None,  # None: generated days
-                fleet_source=str(fleet.resolve()) if fleet else None,
-                params={"train_config": _plain(cfg), "out": str(trainer.out), "resumed": resume,
-                        "ray": (ray_address or "local") if ray else None, "jobs": getattr(trainer, "jobs", None)},
-            )
-        except Exception as exc:  # noqa: BLE001 - recording is best effort; say why it is off
-            console.print(f"[yellow]not recording the run:[/yellow] {str(exc).splitlines()[0]}")
-            store = run_id = None
+def _start_run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | None, resume: bool, db: str | None,
+               ray: bool, ray_address: str | None) -> tuple[Any, int] | None:
+    """Start the recorded training run: (store, run id), or None with a note when it cannot be recorded."""
+    try:
+        from app.db.results import ResultsStore
+        from app.version import code_version
 
-    status = {"loss": float("nan"), "eval": "-", "day": trainer.state.days_done}
-    epochs = wh.scenario.epochs
+        store = ResultsStore(db)
+        run_id = store.start_run(
+            kind="train",
+            policy="neuradp",
+            scenario_name=sc.name,
+            scenario={k: v for k, v in sc.to_dict().items() if k != "description"},
+            seed=cfg.seed,
+            days=[],
+            model_version=trainer.out.stem,
+            code_version=code_version(),
+            orders_source=str(orders.resolve()) if orders else None,  # None: generated days
+            fleet_source=str(fleet.resolve()) if fleet else None,
+            params={"train_config": _plain(cfg), "out": str(trainer.out), "resumed": resume,
+                    "ray": (ray_address or "local") if ray else None, "jobs": getattr(trainer, "jobs", None)},
+        )
+    except Exception as exc:  # noqa: BLE001 - recording is best effort; say why it is off
+        console.print(f"[yellow]not recording the run:[/yellow] {str(exc).splitlines()[0]}")
+        return None
+    return store, run_id
+
+
+def _train_with_progress(trainer: Any, store: Any, run_id: int | None) -> Any:
+    """Train with a progress bar, logging each day and evaluation and recording each evaluation; Ctrl-C or
+    SIGTERM marks the run interrupted and exits 130 (resume with --resume)."""
+    epochs = trainer.wh.scenario.epochs
     with Progress(
         TextColumn("day {task.fields[day]}/{task.total}"),
         BarColumn(),
@@ -171,8 +209,8 @@ def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | Non
         TimeElapsedColumn(),
         console=console,
     ) as progress:
-        task = progress.add_task("train", total=trainer.cfg.days, completed=trainer.state.days_done, day=status["day"],
-                                 epoch=0, loss="-", eval="-")
+        task = progress.add_task("train", total=trainer.cfg.days, completed=trainer.state.days_done,
+                                 day=trainer.state.days_done, epoch=0, loss="-", eval="-")
 
         def on_epoch(e: int) -> None:
             progress.update(task, epoch=e + 1)
@@ -189,29 +227,37 @@ def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | Non
             progress.update(task, eval=f"{rec['eval_filled_mean']:.1f} (myopic {rec['myopic_mean']:.1f})")
             progress.console.log(
                 f"eval after {rec['training_day']} days: {rec['eval_filled_mean']:.1f} filled vs Myopic-ILP "
-                f"{rec['myopic_mean']:.1f} ({rec['points_over_myopic']:+.2f} points){' (best, saved)' if rec['best'] else ''}"
+                f"{rec['myopic_mean']:.1f} ({rec['points_over_myopic']:+.2f} points)"
+                f"{' (best, saved)' if rec['best'] else ''}"
             )
             if store is not None and run_id is not None:
-                losses = trainer.state.losses[-200:]
-                store.add_training_eval(
-                    run_id,
-                    training_day=rec["training_day"],
-                    eval_filled_mean=rec["eval_filled_mean"],
-                    loss=statistics.fmean(losses) if losses else None,
-                    extra={"myopic_mean": rec["myopic_mean"], "eval_filled": rec["eval_filled"], "wall_s": rec["wall_s"],
-                           "points_over_myopic": rec["points_over_myopic"]},
-                )
+                _record_eval(store, run_id, trainer, rec)
 
         try:
             with sigterm_interrupts():  # a kill stops cleanly like Ctrl-C
-                state = trainer.train(on_day=on_day, on_epoch=on_epoch, on_eval=on_eval)
+                return trainer.train(on_day=on_day, on_epoch=on_epoch, on_eval=on_eval)
         except KeyboardInterrupt:
             if store is not None and run_id is not None:
                 store.finish_run(run_id, "interrupted")
             console.print(f"interrupted: resume with --resume (checkpoint {trainer.ckpt}, {trainer.state.days_done} days)")
-            raise typer.Exit(130) from None
-    if store is not None and run_id is not None:
-        store.finish_run(run_id, "finished")
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
+def _record_eval(store: Any, run_id: int, trainer: Any, rec: dict[str, Any]) -> None:
+    """Store one held-out evaluation with the mean of the last 200 losses."""
+    losses = trainer.state.losses[-200:]
+    store.add_training_eval(
+        run_id,
+        training_day=rec["training_day"],
+        eval_filled_mean=rec["eval_filled_mean"],
+        loss=statistics.fmean(losses) if losses else None,
+        extra={"myopic_mean": rec["myopic_mean"], "eval_filled": rec["eval_filled"], "wall_s": rec["wall_s"],
+               "points_over_myopic": rec["points_over_myopic"]},
+    )
+
+
+def _report(trainer: Any, state: Any) -> None:
+    """The one-line outcome: days, best and last evaluation, when Myopic-ILP was first beaten, the model."""
     last = state.history[-1] if state.history else None
     best_pts = trainer.points(state.best_eval) if state.best_eval is not None and state.myopic_eval else None
     best_txt = "" if best_pts is None else f", {best_pts:+.2f} points over Myopic-ILP"

@@ -9,6 +9,7 @@ from urllib.parse import urlsplit, urlunsplit
 import typer
 
 from app.settings import environment, export_api_key
+from sim_client.console import fail
 
 
 def stream_url(url: str, warehouse: str | None) -> str:
@@ -65,8 +66,7 @@ def watch(
         target += ("&" if "?" in target else "?") + f"from_epoch={from_epoch}"
     key = (api_key or environment().api_key or "").strip()
     if not key:
-        typer.echo("error: no API key: pass --api-key or set DISPATCH_API_KEY", err=True)
-        raise typer.Exit(2)
+        fail("no API key: pass --api-key or set DISPATCH_API_KEY")
     seen = 0
     try:
         with connect(target, additional_headers={"X-API-Key": key}, open_timeout=10) as ws:
@@ -78,17 +78,14 @@ def watch(
                     if count is not None and seen >= count:
                         break
     except InvalidStatus as exc:
-        typer.echo(f"error: the service refused the stream ({exc.response.status_code})", err=True)
-        raise typer.Exit(2) from None
+        fail(f"the service refused the stream ({exc.response.status_code})")
     except ConnectionClosed as exc:
         reason = exc.rcvd.reason if exc.rcvd else "connection closed"
         if exc.rcvd and exc.rcvd.code in (1008, 4404, 4422):
-            typer.echo(f"error: the service refused the stream ({reason})", err=True)
-            raise typer.Exit(2) from None
+            fail(f"the service refused the stream ({reason})")
         typer.echo(f"stream ended: {reason}")
     except OSError as exc:
-        typer.echo(f"error: cannot reach {target}: {exc}", err=True)
-        raise typer.Exit(2) from None
+        fail(f"cannot reach {target}: {exc}")
     except KeyboardInterrupt:
         pass
 
@@ -108,8 +105,7 @@ def serve(
 
     if not (environment().api_key or "").strip():
         if not dev:
-            typer.echo("error: DISPATCH_API_KEY is not set: export a secret key (or pass --dev for a throw-away one)", err=True)
-            raise typer.Exit(2)
+            fail("DISPATCH_API_KEY is not set: export a secret key (or pass --dev for a throw-away one)")
         key = secrets.token_urlsafe(24)
         export_api_key(key)
         typer.echo(f"development key (this run only): {key}")

@@ -191,7 +191,7 @@ def test_bound_days_bound_only_the_first_days_and_gaps_use_those_days(tmp_path: 
 
 def test_training_curve_points_come_from_the_log_or_from_the_means() -> None:
     """An evaluation's points over Myopic-ILP are the trainer's logged figure, else (filled − Myopic-ILP) / mean seen × 100, else unknown."""
-    from sim_client.paper import _points_over_myopic
+    from sim_client.paper.figures import _points_over_myopic
 
     meta = {"eval_seen": [2000, 3000], "myopic_eval_filled_mean": 1900.0}
     assert _points_over_myopic({"points_over_myopic": 1.25, "eval_filled_mean": 0.0}, meta) == 1.25
