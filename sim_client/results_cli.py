@@ -168,6 +168,21 @@ def show_run(
         _print_json(run)
         return
     console = _console()
+    console.print(_meta_table(run))
+    if run["day_results"]:
+        console.print(_days_table(run))
+    if run["training_evals"]:
+        console.print(_evals_table(run))
+    summary = Table(title="Summary", show_header=False)
+    summary.add_column("figure", style="bold")
+    summary.add_column("value", justify="right")
+    for figure, value in _summary_rows(run["summary"]):
+        summary.add_row(figure, value)
+    console.print(summary)
+
+
+def _meta_table(run: dict[str, Any]) -> Table:
+    """A run's parameters: what it replayed or trained, with which versions, when, how it ended."""
     meta = Table(title=f"Run {run['id']}", show_header=False)
     meta.add_column("field", style="bold")
     meta.add_column("value")
@@ -192,38 +207,36 @@ def show_run(
         ("params", json.dumps(run["params"], sort_keys=True)),
     ):
         meta.add_row(field, value)
-    console.print(meta)
+    return meta
 
-    if run["day_results"]:
-        per_day = Table(title="Days")
-        for name in ("day", "seen", "accepted", "filled", "% of seen", "mean delivery (min)", "mean AGV battery"):
-            per_day.add_column(name, justify="right")
-        for d in run["day_results"]:
-            pct = 100.0 * d["filled"] / d["seen"] if d["seen"] else None
-            per_day.add_row(
-                str(d["day"]),
-                str(d["seen"]),
-                str(d["accepted"]),
-                str(d["filled"]),
-                _num(pct),
-                _num(d["mean_delivery_minutes"]),
-                _num(d["mean_agv_battery"]),
-            )
-        console.print(per_day)
-    if run["training_evals"]:
-        evals = Table(title="Training evaluations")
-        for name in ("training day", "eval filled (mean)", "loss"):
-            evals.add_column(name, justify="right")
-        for e in run["training_evals"]:
-            evals.add_row(str(e["training_day"]), _num(e["eval_filled_mean"]), _num(e["loss"], digits=4))
-        console.print(evals)
 
-    summary = Table(title="Summary", show_header=False)
-    summary.add_column("figure", style="bold")
-    summary.add_column("value", justify="right")
-    for figure, value in _summary_rows(run["summary"]):
-        summary.add_row(figure, value)
-    console.print(summary)
+def _days_table(run: dict[str, Any]) -> Table:
+    """One row per stored day of a run."""
+    per_day = Table(title="Days")
+    for name in ("day", "seen", "accepted", "filled", "% of seen", "mean delivery (min)", "mean AGV battery"):
+        per_day.add_column(name, justify="right")
+    for d in run["day_results"]:
+        pct = 100.0 * d["filled"] / d["seen"] if d["seen"] else None
+        per_day.add_row(
+            str(d["day"]),
+            str(d["seen"]),
+            str(d["accepted"]),
+            str(d["filled"]),
+            _num(pct),
+            _num(d["mean_delivery_minutes"]),
+            _num(d["mean_agv_battery"]),
+        )
+    return per_day
+
+
+def _evals_table(run: dict[str, Any]) -> Table:
+    """One row per held-out evaluation of a training run."""
+    evals = Table(title="Training evaluations")
+    for name in ("training day", "eval filled (mean)", "loss"):
+        evals.add_column(name, justify="right")
+    for e in run["training_evals"]:
+        evals.add_row(str(e["training_day"]), _num(e["eval_filled_mean"]), _num(e["loss"], digits=4))
+    return evals
 
 
 @results_app.command("compare")
@@ -246,25 +259,7 @@ def compare_runs(
     same_days = all(sorted(d["day"] for d in r["day_results"]) == base_days for r in runs[1:])
     increases = [percent_increase(r["summary"], baseline["summary"]) for r in runs]
     if fmt is OutputFormat.json:
-        _print_json(
-            {
-                "baseline_run": baseline["id"],
-                "same_days": same_days,
-                "runs": [
-                    {
-                        "id": r["id"],
-                        "kind": r["kind"],
-                        "policy": r["policy"],
-                        "scenario_name": r["scenario_name"],
-                        "status": r["status"],
-                        "days_done": r["days_done"],
-                        "summary": r["summary"],
-                        "percent_increase": inc,
-                    }
-                    for r, inc in zip(runs, increases, strict=True)
-                ],
-            }
-        )
+        _print_json(_comparison(runs, increases, same_days))
         return
     console = _console()
     table = Table(title=f"Runs compared (baseline: run {baseline['id']})")
@@ -285,3 +280,24 @@ def compare_runs(
     console.print(f'"% increase" over run {baseline["id"]} = (mean filled − its mean filled) / mean orders seen × 100.')
     if not same_days:
         console.print("[bold yellow]Warning:[/] the runs cover different days; the comparison is not like for like.")
+
+
+def _comparison(runs: list[dict[str, Any]], increases: list[float | None], same_days: bool) -> dict[str, Any]:
+    """The JSON of ``results compare``: each run's summary and its "% increase" over the first."""
+    return {
+        "baseline_run": runs[0]["id"],
+        "same_days": same_days,
+        "runs": [
+            {
+                "id": r["id"],
+                "kind": r["kind"],
+                "policy": r["policy"],
+                "scenario_name": r["scenario_name"],
+                "status": r["status"],
+                "days_done": r["days_done"],
+                "summary": r["summary"],
+                "percent_increase": inc,
+            }
+            for r, inc in zip(runs, increases, strict=True)
+        ],
+    }
