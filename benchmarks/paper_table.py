@@ -1,6 +1,6 @@
 """Quick paper-style tables on stdout: our replays next to the published figures (no database).
 
-The full, resumable set of tables and figures is ``sim_client paper`` (sim_client/paper.py, which
+The full, resumable set of tables and figures is ``sim_client paper`` (sim_client/paper/config.py, which
 holds the published figures this script prints beside ours); this script stays for quick looks.
 
 Runs ``sim_client replay`` logic for each scenario (generated test days 0..N-1, seed 0) and

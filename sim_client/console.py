@@ -14,6 +14,12 @@ out = Console(width=None if sys.stdout.isatty() else 160)
 #: notes, progress bars and errors on stderr
 err = Console(stderr=True)
 
+
+def report_console() -> Console:
+    """A stdout console at the terminal's width (80 columns when piped), no highlighting: ``sim_client results``."""
+    return Console(highlight=False, soft_wrap=False)
+
+
 #: a command's arguments or inputs cannot be used
 EXIT_USAGE = 2
 #: a run was stopped by Ctrl-C or SIGTERM

@@ -11,10 +11,9 @@ from enum import StrEnum
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from sim_client.console import EXIT_USAGE, fail
+from sim_client.console import EXIT_USAGE, fail, report_console
 
 if TYPE_CHECKING:  # the database layer (SQLAlchemy, Alembic) loads only when a command runs
     from app.db.results import ResultsStore
@@ -84,10 +83,6 @@ def _started(iso: str | None) -> str:
     return "–" if iso is None else iso[:19].replace("T", " ")
 
 
-def _console() -> Console:
-    return Console(highlight=False, soft_wrap=False)
-
-
 def _print_json(data: Any) -> None:
     typer.echo(json.dumps(data, indent=2, ensure_ascii=False))
 
@@ -114,7 +109,7 @@ def list_runs(
     if fmt is OutputFormat.json:
         _print_json(runs)
         return
-    console = _console()
+    console = report_console()
     if not runs:
         console.print(f"No runs in {store.url}.")
         return
@@ -167,7 +162,7 @@ def show_run(
     if fmt is OutputFormat.json:
         _print_json(run)
         return
-    console = _console()
+    console = report_console()
     console.print(_meta_table(run))
     if run["day_results"]:
         console.print(_days_table(run))
@@ -261,7 +256,7 @@ def compare_runs(
     if fmt is OutputFormat.json:
         _print_json(_comparison(runs, increases, same_days))
         return
-    console = _console()
+    console = report_console()
     table = Table(title=f"Runs compared (baseline: run {baseline['id']})")
     table.add_column("", style="bold")
     for r in runs:
