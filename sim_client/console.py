@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from enum import StrEnum
 from typing import NoReturn
 
 import typer
@@ -18,6 +19,13 @@ err = Console(stderr=True)
 def report_console() -> Console:
     """A stdout console at the terminal's width (80 columns when piped), no highlighting: ``sim_client results``."""
     return Console(highlight=False, soft_wrap=False)
+
+
+class OutputFormat(StrEnum):
+    """What a command prints on stdout: a Rich table or JSON."""
+
+    table = "table"
+    json = "json"
 
 
 #: a command's arguments or inputs cannot be used

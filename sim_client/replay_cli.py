@@ -20,7 +20,7 @@ from rich.table import Table
 
 from app.domain.layout import LayoutError
 from app.domain.params import Scenario, ScenarioError, scenario
-from sim_client.console import EXIT_INTERRUPTED, err, fail, out
+from sim_client.console import EXIT_INTERRUPTED, OutputFormat, err, fail, out
 from sim_client.fleet import FleetError
 from sim_client.orders_io import OrdersFileError, parse_column_map
 from sim_client.progress import day_progress, sigterm_interrupts
@@ -34,11 +34,6 @@ if TYPE_CHECKING:
 
 #: what a bad input raises while the replay is set up: a one-line error, exit code 2
 USER_ERRORS = (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, KeyError, OSError)
-
-
-class Fmt(StrEnum):
-    table = "table"
-    json = "json"
 
 
 class HoldReward(StrEnum):
@@ -71,7 +66,7 @@ class ReplayOptions:
     columns: str | None
     fleet: Path | None
     jobs: int
-    fmt: Fmt
+    fmt: OutputFormat
     db: str | None
     no_db: bool
     time_limit: float
@@ -297,7 +292,7 @@ def replay_days(opts: ReplayOptions, spec: ReplaySpec, recording: Recording, ray
     status = "finished"
     batch_gc()  # a throughput job: fewer garbage-collector passes (the pool's processes inherit it)
     t0 = time.perf_counter()
-    progress = day_progress(err, disable=not err.is_terminal and opts.fmt is Fmt.json)
+    progress = day_progress(err, disable=not err.is_terminal and opts.fmt is OutputFormat.json)
     try:
         with sigterm_interrupts(), progress:
             task = progress.add_task("replay", total=opts.days * len(opts.policies), info="")
@@ -430,7 +425,7 @@ Jobs = Annotated[
         help="days simulated in parallel processes (with --ray: the most Ray workers, default one per CPU of the runtime)",
     ),
 ]
-Format = Annotated[Fmt, typer.Option("--format", help="table or json (on stdout)")]
+Format = Annotated[OutputFormat, typer.Option("--format", help="table or json (on stdout)")]
 Db = Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")]
 NoDb = Annotated[bool, typer.Option("--no-db", help="do not record the run")]
 TimeLimit = Annotated[
@@ -480,7 +475,7 @@ def replay_cmd(
     columns: Columns = None,
     fleet: FleetFlag = None,
     jobs: Jobs = 1,
-    fmt: Format = Fmt.table,
+    fmt: Format = OutputFormat.table,
     db: Db = None,
     no_db: NoDb = False,
     time_limit: TimeLimit = 1.0,
@@ -497,7 +492,7 @@ def replay_cmd(
     ray_started = connect_ray(opts)
     recording = start_runs(opts, spec, source, made)
     run = replay_days(opts, spec, recording, ray_started)
-    if opts.fmt is Fmt.json:
+    if opts.fmt is OutputFormat.json:
         render_json(opts, spec, run, recording)
     else:
         render_table(opts, run, recording)

@@ -7,13 +7,12 @@ cannot be opened (bad URL, missing file or driver) or bad arguments.
 from __future__ import annotations
 
 import json
-from enum import StrEnum
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.table import Table
 
-from sim_client.console import EXIT_USAGE, fail, report_console
+from sim_client.console import EXIT_USAGE, OutputFormat, fail, report_console
 
 if TYPE_CHECKING:  # the database layer (SQLAlchemy, Alembic) loads only when a command runs
     from app.db.results import ResultsStore
@@ -26,11 +25,6 @@ results_app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
 )
-
-
-class OutputFormat(StrEnum):
-    table = "table"
-    json = "json"
 
 
 DbOption = Annotated[
