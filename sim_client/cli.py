@@ -16,7 +16,7 @@ from sim_client.paper import paper
 from sim_client.replay_cli import load_scenario, replay_cmd
 from sim_client.results_cli import results_app
 from sim_client.train_cli import train
-from sim_client.watch_cli import serve, watch
+from sim_client.watch_cli import SERVE_HELP, serve, watch
 
 app = typer.Typer(
     help="Simulator client: generates order days, replays them against dispatch policies, stores results in SQLite.",
@@ -27,7 +27,7 @@ app = typer.Typer(
 app.command("train")(train)
 app.add_typer(results_app, name="results", help="Read stored runs back: list, show RUN, compare RUN RUN [RUN...].")
 app.command("watch")(watch)
-app.command("serve")(serve)
+app.command("serve", help=SERVE_HELP)(serve)
 app.command("paper")(paper)
 
 

@@ -84,7 +84,8 @@ class PolicyContext:
 
     # ------------------------------------------------------------------ decision makers
     def policy(self, name: str, *, scope: object = None, **kwargs: Any) -> Policy:
-        """The policy object ``name`` built with ``kwargs``, once per context and ``scope`` (e.g. the scenario it plays)."""
+        """The policy object ``name`` built with ``kwargs``, once per context and ``scope`` (e.g. the scenario it
+        plays)."""
         key = (name, repr(scope), repr(sorted(kwargs.items())))
         if key not in self._policies:
             self._policies[key] = make_policy(name, **kwargs)

@@ -85,7 +85,9 @@ def connect(address: str | None = None, *, num_cpus: int | None = None) -> bool:
         ray.init(**kwargs)
     except Exception as exc:  # an unreachable address, a refused connection
         where = address or "a local runtime"
-        raise RayUnavailable(f"cannot start or reach Ray at {where}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        raise RayUnavailable(
+            f"cannot start or reach Ray at {where}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+        ) from None
     return True
 
 

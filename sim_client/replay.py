@@ -72,9 +72,7 @@ class DaySource:
             self._recorded = read_orders(spec.orders_file, self.wh, spec.columns)
             self._day_keys = sorted(self._recorded)
             if spec.days > len(self._day_keys):
-                raise ValueError(
-                    f"--days {spec.days}: the orders file holds only {len(self._day_keys)} day(s)"
-                )
+                raise ValueError(f"--days {spec.days}: the orders file holds only {len(self._day_keys)} day(s)")
         self._fleets = load_fleets(spec.fleet_file, self.wh) if spec.fleet_file else None
         self._gen = OrderGenerator(spec.scenario, spec.seed)
 

@@ -116,7 +116,9 @@ class ReplayOptions:
                 f"--first-day {first_day} --days {days}: test days are day indices below {TEST_DAY_LIMIT:,} "
                 "(from there on they are training's evaluation days)"
             )
-        return cls(scenario=sc, policies=names, hold_reward=HoldReward(hold_reward), transport=Transport(transport), **flags)
+        return cls(
+            scenario=sc, policies=names, hold_reward=HoldReward(hold_reward), transport=Transport(transport), **flags
+        )
 
     @property
     def recorded_seed(self) -> int | None:
@@ -125,8 +127,14 @@ class ReplayOptions:
 
     def policy_kwargs(self) -> dict[str, dict[str, Any]]:
         """The options each policy is built with."""
-        neuradp: dict[str, Any] = {"time_limit_s": self.time_limit, **({"model_path": self.model} if self.model else {})}
-        return {"myopic-ilp": {"time_limit_s": self.time_limit, "hold_reward": self.hold_reward.value}, "neuradp": neuradp}
+        neuradp: dict[str, Any] = {
+            "time_limit_s": self.time_limit,
+            **({"model_path": self.model} if self.model else {}),
+        }
+        return {
+            "myopic-ilp": {"time_limit_s": self.time_limit, "hold_reward": self.hold_reward.value},
+            "neuradp": neuradp,
+        }
 
     def spec(self) -> ReplaySpec:
         """The replay these options define."""
@@ -422,7 +430,8 @@ Jobs = Annotated[
     int,
     typer.Option(
         min=1,
-        help="days simulated in parallel processes (with --ray: the most Ray workers, default one per CPU of the runtime)",
+        help="days simulated in parallel processes (with --ray: the most Ray workers, default one per CPU of the "
+        "runtime)",
     ),
 ]
 Format = Annotated[OutputFormat, typer.Option("--format", help="table or json (on stdout)")]
@@ -432,7 +441,8 @@ TimeLimit = Annotated[
     float,
     typer.Option(
         min=0.001,
-        help="decision time limit per epoch, seconds (ILP policies: the search gets what enumeration and scoring leave)",
+        help="decision time limit per epoch, seconds (ILP policies: the search gets what enumeration and scoring "
+        "leave)",
     ),
 ]
 Model = Annotated[

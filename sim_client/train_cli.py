@@ -26,24 +26,76 @@ from sim_client.progress import sigterm_interrupts
 
 def train(
     scenario_name: Annotated[str, typer.Option("--scenario", help="preset name or .toml/.json file")] = "baseline",
-    semantics: Annotated[str | None, typer.Option(help="how the floor is played: project (default) or authors (the authors' simulator); overrides the scenario's")] = None,
-    config: Annotated[Path | None, typer.Option(help="TOML file setting any training-config field (docs/training.md)")] = None,
-    days: Annotated[int | None, typer.Option(min=1, help="training days to simulate (config: days, default 30)")] = None,
+    semantics: Annotated[
+        str | None,
+        typer.Option(
+            help="how the floor is played: project (default) or authors (the authors' simulator); overrides the "
+            "scenario's"
+        ),
+    ] = None,
+    config: Annotated[
+        Path | None, typer.Option(help="TOML file setting any training-config field (docs/training.md)")
+    ] = None,
+    days: Annotated[
+        int | None, typer.Option(min=1, help="training days to simulate (config: days, default 30)")
+    ] = None,
     seed: Annotated[int | None, typer.Option(help="order-generator seed (demand pattern) (config: seed)")] = None,
-    train_seed: Annotated[int | None, typer.Option(help="seed of weights, exploration and replay sampling (config: train_seed)")] = None,
-    out: Annotated[Path | None, typer.Option(help="model path (.pt + .json written); default models/neuradp-SCENARIO (models/neuradp-SCENARIO-SEMANTICS outside the project semantics)")] = None,
+    train_seed: Annotated[
+        int | None, typer.Option(help="seed of weights, exploration and replay sampling (config: train_seed)")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="model path (.pt + .json written); default models/neuradp-SCENARIO "
+            "(models/neuradp-SCENARIO-SEMANTICS outside the project semantics)"
+        ),
+    ] = None,
     resume: Annotated[bool, typer.Option("--resume", help="continue from the last checkpoint of --out")] = False,
-    eval_every: Annotated[int | None, typer.Option(min=1, help="evaluate every N training days (config: eval_every)")] = None,
-    eval_days: Annotated[int | None, typer.Option(min=1, help="held-out evaluation days per evaluation (config: eval_days, default 20)")] = None,
-    orders: Annotated[Path | None, typer.Option(help="train on recorded days from this orders CSV (the replay's formats); the last eval_days are held out")] = None,
-    orders_days: Annotated[str | None, typer.Option(help="with --orders: use only the file's days numbered A to B, e.g. 50-99 (the others are neither trained nor evaluated on)")] = None,
-    columns: Annotated[str | None, typer.Option(help="map CSV columns, e.g. 'epoch=slot,minute=t,pickup_node=loc'")] = None,
+    eval_every: Annotated[
+        int | None, typer.Option(min=1, help="evaluate every N training days (config: eval_every)")
+    ] = None,
+    eval_days: Annotated[
+        int | None, typer.Option(min=1, help="held-out evaluation days per evaluation (config: eval_days, default 20)")
+    ] = None,
+    orders: Annotated[
+        Path | None,
+        typer.Option(
+            help="train on recorded days from this orders CSV (the replay's formats); the last eval_days are held out"
+        ),
+    ] = None,
+    orders_days: Annotated[
+        str | None,
+        typer.Option(
+            help="with --orders: use only the file's days numbered A to B, e.g. 50-99 (the others are neither "
+            "trained nor evaluated on)"
+        ),
+    ] = None,
+    columns: Annotated[
+        str | None, typer.Option(help="map CSV columns, e.g. 'epoch=slot,minute=t,pickup_node=loc'")
+    ] = None,
     fleet: Annotated[Path | None, typer.Option(help="starting fleet per recorded day (JSON, as for replay)")] = None,
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
     no_db: Annotated[bool, typer.Option("--no-db", help="do not record the run")] = False,
-    ray: Annotated[bool, typer.Option("--ray", help="simulate the days on Ray workers (experience collection), learn here: a local Ray runtime, or the cluster of --ray-address")] = False,
-    ray_address: Annotated[str | None, typer.Option(help="with --ray: the cluster, e.g. ray://HEAD:10001 or auto (default: start a local runtime)")] = None,
-    jobs: Annotated[int | None, typer.Option(min=1, help="with --ray: the number of day workers (default one per CPU of the runtime); the run is deterministic for a fixed seed and --jobs")] = None,
+    ray: Annotated[
+        bool,
+        typer.Option(
+            "--ray",
+            help="simulate the days on Ray workers (experience collection), learn here: a local Ray runtime, or the "
+            "cluster of --ray-address",
+        ),
+    ] = False,
+    ray_address: Annotated[
+        str | None,
+        typer.Option(help="with --ray: the cluster, e.g. ray://HEAD:10001 or auto (default: start a local runtime)"),
+    ] = None,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="with --ray: the number of day workers (default one per CPU of the runtime); the run is "
+            "deterministic for a fixed seed and --jobs",
+        ),
+    ] = None,
 ) -> None:
     """Train a NeurADP model (Algorithm 3, docs/training.md); resumable after an interruption."""
     from app.policies.neuradp.model import scenario_model_name
@@ -140,8 +192,18 @@ def parse_day_range(spec: str) -> tuple[int, int]:
     return lo, hi
 
 
-def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | None, resume: bool, db: str | None,
-         no_db: bool, ray: bool, ray_address: str | None) -> None:
+def _run(
+    trainer: Any,
+    sc: Any,
+    cfg: Any,
+    orders: Path | None,
+    fleet: Path | None,
+    resume: bool,
+    db: str | None,
+    no_db: bool,
+    ray: bool,
+    ray_address: str | None,
+) -> None:
     """Resume or start afresh, record the run, train with a progress bar, print the outcome."""
     _resume_or_restart(trainer, resume)
     recorded = None if no_db else _start_run(trainer, sc, cfg, orders, fleet, resume, db, ray, ray_address)
@@ -167,8 +229,17 @@ def _resume_or_restart(trainer: Any, resume: bool) -> None:
         console.print(f"[yellow]note:[/yellow] overwriting the checkpoint {trainer.ckpt} (use --resume to continue it)")
 
 
-def _start_run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | None, resume: bool, db: str | None,
-               ray: bool, ray_address: str | None) -> tuple[Any, int] | None:
+def _start_run(
+    trainer: Any,
+    sc: Any,
+    cfg: Any,
+    orders: Path | None,
+    fleet: Path | None,
+    resume: bool,
+    db: str | None,
+    ray: bool,
+    ray_address: str | None,
+) -> tuple[Any, int] | None:
     """Start the recorded training run: (store, run id), or None with a note when it cannot be recorded."""
     try:
         from app.db.results import ResultsStore
@@ -186,8 +257,13 @@ def _start_run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path
             code_version=code_version(),
             orders_source=str(orders.resolve()) if orders else None,  # None: generated days
             fleet_source=str(fleet.resolve()) if fleet else None,
-            params={"train_config": _plain(cfg), "out": str(trainer.out), "resumed": resume,
-                    "ray": (ray_address or "local") if ray else None, "jobs": getattr(trainer, "jobs", None)},
+            params={
+                "train_config": _plain(cfg),
+                "out": str(trainer.out),
+                "resumed": resume,
+                "ray": (ray_address or "local") if ray else None,
+                "jobs": getattr(trainer, "jobs", None),
+            },
         )
     except Exception as exc:  # noqa: BLE001 - recording is best effort; say why it is off
         console.print(f"[yellow]not recording the run:[/yellow] {str(exc).splitlines()[0]}")
@@ -209,8 +285,15 @@ def _train_with_progress(trainer: Any, store: Any, run_id: int | None) -> Any:
         TimeElapsedColumn(),
         console=console,
     ) as progress:
-        task = progress.add_task("train", total=trainer.cfg.days, completed=trainer.state.days_done,
-                                 day=trainer.state.days_done, epoch=0, loss="-", eval="-")
+        task = progress.add_task(
+            "train",
+            total=trainer.cfg.days,
+            completed=trainer.state.days_done,
+            day=trainer.state.days_done,
+            epoch=0,
+            loss="-",
+            eval="-",
+        )
 
         def on_epoch(e: int) -> None:
             progress.update(task, epoch=e + 1)
@@ -239,7 +322,9 @@ def _train_with_progress(trainer: Any, store: Any, run_id: int | None) -> Any:
         except KeyboardInterrupt:
             if store is not None and run_id is not None:
                 store.finish_run(run_id, "interrupted")
-            console.print(f"interrupted: resume with --resume (checkpoint {trainer.ckpt}, {trainer.state.days_done} days)")
+            console.print(
+                f"interrupted: resume with --resume (checkpoint {trainer.ckpt}, {trainer.state.days_done} days)"
+            )
             raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
@@ -251,8 +336,12 @@ def _record_eval(store: Any, run_id: int, trainer: Any, rec: dict[str, Any]) -> 
         training_day=rec["training_day"],
         eval_filled_mean=rec["eval_filled_mean"],
         loss=statistics.fmean(losses) if losses else None,
-        extra={"myopic_mean": rec["myopic_mean"], "eval_filled": rec["eval_filled"], "wall_s": rec["wall_s"],
-               "points_over_myopic": rec["points_over_myopic"]},
+        extra={
+            "myopic_mean": rec["myopic_mean"],
+            "eval_filled": rec["eval_filled"],
+            "wall_s": rec["wall_s"],
+            "points_over_myopic": rec["points_over_myopic"],
+        },
     )
 
 

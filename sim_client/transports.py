@@ -124,7 +124,15 @@ class EmbeddedClient:
                 raise httpx.TransportError("the embedded service is closed")
             return self._loop.run_until_complete(coro)
 
-    def request(self, method: str, path: str, *, json: Any = None, content: bytes | None = None, headers: Mapping[str, str] | None = None) -> EmbeddedResponse:
+    def request(
+        self,
+        method: str,
+        path: str,
+        *,
+        json: Any = None,
+        content: bytes | None = None,
+        headers: Mapping[str, str] | None = None,
+    ) -> EmbeddedResponse:
         """Send one request to the app; ``json`` is encoded as a client would send it."""
         raw = list(self._raw_headers)
         if json is not None:
@@ -221,7 +229,9 @@ class EmbeddedClient:
 Client = httpx.Client | EmbeddedClient
 
 
-def embedded_client(*, database_url: str | None = None, api_key: str | None = None, settings: Mapping[str, Any] | None = None) -> tuple[EmbeddedClient, str | None]:
+def embedded_client(
+    *, database_url: str | None = None, api_key: str | None = None, settings: Mapping[str, Any] | None = None
+) -> tuple[EmbeddedClient, str | None]:
     """A client of an in-process service; returns (client, temp folder to remove or None).
 
     The in-process service gets its own random key unless ``api_key`` is given (no environment
@@ -245,15 +255,22 @@ def embedded_client(*, database_url: str | None = None, api_key: str | None = No
     return client, tmp
 
 
-def warehouse_definition(wh: Warehouse, state: EpochState, policy: str, policy_options: Mapping[str, Any] | None, warehouse_id: str) -> dict[str, Any]:
+def warehouse_definition(
+    wh: Warehouse, state: EpochState, policy: str, policy_options: Mapping[str, Any] | None, warehouse_id: str
+) -> dict[str, Any]:
     """The service's warehouse definition of the simulated floor: layout, parameters, fleet, policy."""
     sc = wh.scenario
-    layout: Any = sc.layout if sc.layout in PRESET_NAMES and load_layout(sc.layout) == wh.layout else wh.layout.to_dict()
+    layout: Any = (
+        sc.layout if sc.layout in PRESET_NAMES and load_layout(sc.layout) == wh.layout else wh.layout.to_dict()
+    )
     params: dict[str, Any] = {k: getattr(sc, k) for k in PARAMETER_FIELDS if k != "reward_beta"}
     if sc.reward_beta is not None:
         params["reward_beta"] = sc.reward_beta
     params["semantics"] = sc.semantics.to_dict()
-    fleet = [{"id": w.id, "kind": w.kind.value, "node": w.node, "capacity": w.capacity, "battery": w.battery} for w in state.workers]
+    fleet = [
+        {"id": w.id, "kind": w.kind.value, "node": w.node, "capacity": w.capacity, "battery": w.battery}
+        for w in state.workers
+    ]
     return {
         "id": warehouse_id,
         "name": sc.name,
@@ -323,7 +340,9 @@ class ServiceDispatcher:
             self._delete(self.warehouse_id)
             self.warehouse_id = None
         wid = f"{self.prefix}-{self.policy}-{uuid.uuid4().hex[:10]}"
-        self._post("/v1/warehouses", warehouse_definition(state.warehouse, state, self.policy, self.policy_options, wid))
+        self._post(
+            "/v1/warehouses", warehouse_definition(state.warehouse, state, self.policy, self.policy_options, wid)
+        )
         self.warehouse_id = wid
         self.warehouse_ids.append(wid)
         self._carried = {w.id: [] for w in state.workers}
@@ -414,7 +433,11 @@ class ServiceDispatcher:
             solve_ms=float(solve.get("solve_ms", 0.0)),
             fallback=bool(solve.get("fallback", False)),
             optimal=bool(solve.get("optimal", True)),
-            info={"transport": self.mode, "latency_ms": self.latencies_ms[-1], "model_version": solve.get("model_version")},
+            info={
+                "transport": self.mode,
+                "latency_ms": self.latencies_ms[-1],
+                "model_version": solve.get("model_version"),
+            },
             routes=routes,
         )
 

@@ -30,15 +30,20 @@ def format_message(msg: dict) -> str:
     """One line per stream message."""
     if msg.get("type") == "hello":
         resume = f", from epoch {msg['from_epoch']}" if msg.get("from_epoch") is not None else ""
-        return f"connected to {msg['warehouse_id']}: last epoch {msg['last_epoch']}, {msg['open_orders']} open orders{resume}"
+        return (
+            f"connected to {msg['warehouse_id']}: last epoch {msg['last_epoch']}, "
+            f"{msg['open_orders']} open orders{resume}"
+        )
     s = msg.get("summary", {})
     solve = msg.get("solve", {})
     acts = {"assign": 0, "charge": 0, "hold": 0}
     for d in msg.get("decisions", []):
         acts[d["action"]] = acts.get(d["action"], 0) + 1
     line = (
-        f"epoch {msg['epoch']:>4} t={msg['time']:7.1f}  new {s.get('new_orders', 0):>3}  assigned {s.get('assigned_orders', 0):>3}"
-        f"  unassigned {len(msg.get('unassigned_order_ids', [])):>3}  at risk {len(msg.get('at_risk_order_ids', [])):>2}"
+        f"epoch {msg['epoch']:>4} t={msg['time']:7.1f}  new {s.get('new_orders', 0):>3}  assigned "
+        f"{s.get('assigned_orders', 0):>3}"
+        f"  unassigned {len(msg.get('unassigned_order_ids', [])):>3}  at risk "
+        f"{len(msg.get('at_risk_order_ids', [])):>2}"
         f"  open {s.get('open_orders', 0):>3}  assign/charge/hold {acts['assign']}/{acts['charge']}/{acts['hold']}"
         f"  solve {solve.get('solve_ms', 0.0):6.1f} ms{'  FALLBACK' if solve.get('fallback') else ''}"
     )
@@ -48,13 +53,21 @@ def format_message(msg: dict) -> str:
 
 
 def watch(
-    url: Annotated[str, typer.Argument(help="stream URL (ws://HOST:PORT/v1/warehouses/ID/stream) or the service URL with --warehouse")],
+    url: Annotated[
+        str,
+        typer.Argument(help="stream URL (ws://HOST:PORT/v1/warehouses/ID/stream) or the service URL with --warehouse"),
+    ],
     warehouse: Annotated[str | None, typer.Option(help="warehouse id, when URL is the service's base URL")] = None,
     api_key: Annotated[str | None, typer.Option(help="API key (default $DISPATCH_API_KEY)")] = None,
     count: Annotated[int | None, typer.Option(help="stop after this many epoch messages")] = None,
     raw: Annotated[bool, typer.Option("--json", help="print each message as JSON")] = False,
     from_epoch: Annotated[
-        int | None, typer.Option("--from-epoch", min=0, help="first the stored epochs from this index on (resume after a reconnect), then the live ones")
+        int | None,
+        typer.Option(
+            "--from-epoch",
+            min=0,
+            help="first the stored epochs from this index on (resume after a reconnect), then the live ones",
+        ),
     ] = None,
 ) -> None:
     """Print a warehouse's live stream of decisions, one line per epoch."""
@@ -90,15 +103,25 @@ def watch(
         pass
 
 
+#: the help of ``sim_client serve``
+SERVE_HELP = (
+    "Run the dispatch service (settings from DISPATCH_* variables) with uvicorn; "
+    "DISPATCH_API_KEY is required (or --dev)."
+)
+
+
 def serve(
     host: Annotated[str, typer.Option(help="interface to listen on")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="port")] = 8000,
     workers: Annotated[int, typer.Option(help="uvicorn worker processes (keep 1 with SQLite)")] = 1,
     dev: Annotated[
-        bool, typer.Option("--dev", help="development only: without DISPATCH_API_KEY, generate a random key and print it once")
+        bool,
+        typer.Option(
+            "--dev", help="development only: without DISPATCH_API_KEY, generate a random key and print it once"
+        ),
     ] = False,
 ) -> None:
-    """Run the dispatch service (settings from DISPATCH_* variables) with uvicorn; DISPATCH_API_KEY is required (or --dev)."""
+    """Run the dispatch service with uvicorn (the command's help: ``SERVE_HELP``)."""
     import secrets
 
     import uvicorn

@@ -40,21 +40,45 @@ def portable_command(args: Sequence[str]) -> str:
     return " ".join(["sim_client paper", *(portable(a) for a in args)])
 
 
-
 # ---------------------------------------------------------------------- the command
 def paper(
     days: Annotated[int, typer.Option(min=1, help="test days per scenario (days 0..N-1)")] = 50,
-    scenarios: Annotated[str, typer.Option(help="comma list of the paper's scenarios, or all; also baseline-disrupted (the real floor, by name only)")] = "all",
-    policies: Annotated[str, typer.Option(help="comma list of neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, or all")] = "all",
+    scenarios: Annotated[
+        str,
+        typer.Option(
+            help="comma list of the paper's scenarios, or all; also baseline-disrupted (the real floor, by name only)"
+        ),
+    ] = "all",
+    policies: Annotated[
+        str, typer.Option(help="comma list of neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, or all")
+    ] = "all",
     jobs: Annotated[int, typer.Option(min=1, help="scenario-days simulated in parallel processes")] = 1,
     db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
-    out: Annotated[Path, typer.Option(help="Markdown file whose marked section gets the tables")] = Path("docs/results.md"),
+    out: Annotated[Path, typer.Option(help="Markdown file whose marked section gets the tables")] = Path(
+        "docs/results.md"
+    ),
     figures: Annotated[Path, typer.Option(help="folder for the PNG figures")] = Path("docs/figures"),
     seed: Annotated[int, typer.Option(help="order generator seed")] = 0,
-    time_limit: Annotated[float, typer.Option(min=0.001, help="decision time limit per epoch, seconds (ILP policies: the search gets what enumeration and scoring leave)")] = 1.0,
+    time_limit: Annotated[
+        float,
+        typer.Option(
+            min=0.001,
+            help="decision time limit per epoch, seconds (ILP policies: the search gets what enumeration and "
+            "scoring leave)",
+        ),
+    ] = 1.0,
     no_bound: Annotated[bool, typer.Option("--no-bound", help="skip the upper bound")] = False,
-    bound_days: Annotated[int | None, typer.Option(min=1, help="compute the upper bound on test days 0..K-1 only (default: every day; a day's bound costs several seconds); gaps to it are over those days")] = None,
-    semantics: Annotated[str, typer.Option(help="floor rules: project (default) or authors (the authors' simulator)")] = "project",
+    bound_days: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="compute the upper bound on test days 0..K-1 only (default: every day; a day's bound costs several "
+            "seconds); gaps to it are over those days",
+        ),
+    ] = None,
+    semantics: Annotated[
+        str, typer.Option(help="floor rules: project (default) or authors (the authors' simulator)")
+    ] = "project",
 ) -> None:
     """Replay every paper scenario x policy, compute the bound, write the tables and draw the figures (resumable)."""
     cfg = paper_config(
@@ -93,7 +117,9 @@ def paper(
     )
 
 
-def paper_config(*, scenarios: str, policies: str, out: Path, figures: Path, semantics: str, **fields: Any) -> PaperConfig:
+def paper_config(
+    *, scenarios: str, policies: str, out: Path, figures: Path, semantics: str, **fields: Any
+) -> PaperConfig:
     """The run's configuration of the command's flags; a flag that cannot be used is a one-line error."""
     try:
         cfg = PaperConfig(
@@ -132,7 +158,8 @@ def _note_missing_models(cfg: PaperConfig) -> None:
     missing = [s for s in cfg.scenarios if "neuradp" in cfg.policies and cfg.model(s) is None]
     if missing:
         err.print(
-            f"note: no NeurADP model (models/neuradp-<scenario>.pt) for {', '.join(missing)}: their NeurADP cells read 'no model'",
+            f"note: no NeurADP model (models/neuradp-<scenario>.pt) for {', '.join(missing)}: their NeurADP cells "
+            "read 'no model'",
             soft_wrap=True,
             highlight=False,
         )

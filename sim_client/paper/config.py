@@ -1,4 +1,5 @@
-"""What ``sim_client paper`` runs: the paper's scenarios, policies and published figures, and the run's configuration."""
+"""What ``sim_client paper`` runs: the paper's scenarios, policies and published figures, and the run's
+configuration."""
 
 from __future__ import annotations
 
@@ -64,6 +65,7 @@ PAPER_ROWS = {
 PAPER_DELIVERY = {"neuradp": 8.43, "myopic-ilp": 9.51, "hf-20": 9.57}
 PAPER_BATTERY = {"hf-20": 37.97, "rf-20": 30.83}
 
+
 class PaperError(ValueError):
     """Arguments of ``sim_client paper`` that cannot be used."""
 
@@ -127,9 +129,9 @@ def scenario_of(name: str, semantics: str = "project") -> Scenario:
     return sc if semantics == "project" else sc.replace(semantics=semantics)
 
 
-
 def parse_list(spec: str, allowed: Sequence[str], what: str, extra: Sequence[str] = ()) -> list[str]:
-    """A comma list of names from ``allowed`` ('all' for every one) or ``extra`` (by name only); a bad name raises PaperError."""
+    """A comma list of names from ``allowed`` ('all' for every one) or ``extra`` (by name only); a bad name raises
+    PaperError."""
     names = [s.strip() for s in spec.split(",") if s.strip()]
     if not names:
         raise PaperError(f"--{what}: give a comma-separated list or 'all'")
@@ -142,4 +144,3 @@ def parse_list(spec: str, allowed: Sequence[str], what: str, extra: Sequence[str
         else:
             raise PaperError(f"--{what}: unknown name {n!r}; use {', '.join((*allowed, *extra))} or 'all'")
     return list(dict.fromkeys(out))
-

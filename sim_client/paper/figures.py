@@ -59,7 +59,14 @@ def orders_filled_figure(res: PaperResult, out_dir: Path) -> Path:
         b = cell(res.days.get((s, BOUND), {}), cfg.n_bound)
         if b is not None:
             label = "upper bound" + bound_days_note(cfg)
-            ax.hlines(b.filled, i - 0.42, i + 0.42, colors="grey", linestyles="dashed", label=label if i == 0 else "_nolegend_")
+            ax.hlines(
+                b.filled,
+                i - 0.42,
+                i + 0.42,
+                colors="grey",
+                linestyles="dashed",
+                label=label if i == 0 else "_nolegend_",
+            )
     ax.set_xticks(range(len(cfg.scenarios)), cfg.scenarios, rotation=25, ha="right")
     ax.set_ylabel(f"orders filled per day (mean of {n} test day(s))")
     lows = [c.filled for (s, p), d in res.days.items() if p != BOUND and (c := cell(d, n)) is not None]
@@ -147,7 +154,10 @@ def training_curve_figure(res: PaperResult, out_dir: Path) -> Path | None:
     ax.axhline(0.0, color="black", lw=0.8)
     ax.set_xlabel("training days")
     ax.set_ylabel("points of orders seen over Myopic-ILP")
-    ax.set_title("NeurADP training: each model's held-out evaluations against Myopic-ILP on the same days (circled: the weights kept)")
+    ax.set_title(
+        "NeurADP training: each model's held-out evaluations against Myopic-ILP on the same days (circled: the "
+        "weights kept)"
+    )
     ax.title.set_fontsize(10)
     ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
@@ -157,11 +167,15 @@ def training_curve_figure(res: PaperResult, out_dir: Path) -> Path | None:
 def _hourly(xs: list[float], win: int) -> list[float]:
     """A centred moving sum over ``win`` epochs (one hour), scaled up where the window runs off the day."""
     half = win // 2
-    return [sum(xs[max(0, e - half) : e - half + win]) * win / len(xs[max(0, e - half) : e - half + win]) for e in range(len(xs))]
+    return [
+        sum(xs[max(0, e - half) : e - half + win]) * win / len(xs[max(0, e - half) : e - half + win])
+        for e in range(len(xs))
+    ]
 
 
 def _points_over_myopic(h: dict[str, Any], meta: dict[str, Any]) -> float | None:
-    """One evaluation's points of orders seen over Myopic-ILP on the same days (as the trainer logged it, or from its means)."""
+    """One evaluation's points of orders seen over Myopic-ILP on the same days (as the trainer logged it, or from its
+    means)."""
     if h.get("points_over_myopic") is not None:
         return float(h["points_over_myopic"])
     my, seen = h.get("myopic_mean", meta.get("myopic_eval_filled_mean")), meta.get("eval_seen")
@@ -183,4 +197,3 @@ def _save(fig: Any, path: Path) -> Path:
     fig.savefig(path, dpi=110, metadata={"Software": None})
     plt.close(fig)
     return path
-

@@ -209,7 +209,9 @@ def run_paper(
                 simulated.append(t)
                 if on_result is not None:
                     on_result(t, res)
-                bar.update(task_id, advance=1, info=f"{t.scenario} {t.policy} day {t.day}: {res['filled']}/{res['seen']}")
+                bar.update(
+                    task_id, advance=1, info=f"{t.scenario} {t.policy} day {t.day}: {res['filled']}/{res['seen']}"
+                )
     except KeyboardInterrupt:
         status = "interrupted"
     except BaseException:

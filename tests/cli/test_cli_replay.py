@@ -43,7 +43,17 @@ def test_orders_command_writes_days_and_prints_the_summary(tmp_path: Path) -> No
 def test_replay_json_is_stored_and_jobs_do_not_change_figures(tmp_path: Path, short_scenario: Path) -> None:
     """A replay prints JSON per policy and per day, stores every day, and --jobs 2 gives the serial figures."""
     url = _db(tmp_path)
-    args = ["replay", "--days", "2", "--policy", "hf-20,myopic-ilp", "--scenario", str(short_scenario), "--format", "json"]
+    args = [
+        "replay",
+        "--days",
+        "2",
+        "--policy",
+        "hf-20,myopic-ilp",
+        "--scenario",
+        str(short_scenario),
+        "--format",
+        "json",
+    ]
     serial = runner.invoke(app, [*args, "--db", url])
     assert serial.exit_code == 0, serial.output
     data = json.loads(serial.stdout)
@@ -67,14 +77,44 @@ def test_replay_json_is_stored_and_jobs_do_not_change_figures(tmp_path: Path, sh
 def test_replay_reads_recorded_orders_with_wms_column_names(tmp_path: Path, short_scenario: Path) -> None:
     """Recorded orders in the authors' WMS-style columns replay, with the fleet from a JSON file."""
     csv = tmp_path / "wms.csv"
-    csv.write_text("day,order_id,epoch_index,arrival_minute,pickup_node,human_only\n0,0,0,0,10,0\n0,1,1,5,38,0\n0,2,2,10,55,0\n")
+    csv.write_text(
+        "day,order_id,epoch_index,arrival_minute,pickup_node,human_only\n0,0,0,0,10,0\n0,1,1,5,38,0\n0,2,2,10,55,0\n"
+    )
     fleet = tmp_path / "fleet.json"
-    fleet.write_text(json.dumps({"days": [{"day": 0, "workers": [
-        {"id": 0, "type": "human", "start_node": 53, "capacity": 2, "battery": 100},
-        {"id": 5, "type": "robot", "start_node": 26, "capacity": 2, "battery": 88.0},
-    ]}]}))
-    res = runner.invoke(app, ["replay", "--days", "1", "--policy", "hf-20", "--scenario", str(short_scenario),
-                              "--orders", str(csv), "--fleet", str(fleet), "--format", "json", "--no-db"])
+    fleet.write_text(
+        json.dumps(
+            {
+                "days": [
+                    {
+                        "day": 0,
+                        "workers": [
+                            {"id": 0, "type": "human", "start_node": 53, "capacity": 2, "battery": 100},
+                            {"id": 5, "type": "robot", "start_node": 26, "capacity": 2, "battery": 88.0},
+                        ],
+                    }
+                ]
+            }
+        )
+    )
+    res = runner.invoke(
+        app,
+        [
+            "replay",
+            "--days",
+            "1",
+            "--policy",
+            "hf-20",
+            "--scenario",
+            str(short_scenario),
+            "--orders",
+            str(csv),
+            "--fleet",
+            str(fleet),
+            "--format",
+            "json",
+            "--no-db",
+        ],
+    )
     assert res.exit_code == 0, res.output
     day = json.loads(res.stdout)["policies"]["hf-20"]["per_day"][0]
     assert day["seen"] == 3
@@ -94,7 +134,8 @@ def test_replay_reads_recorded_orders_with_wms_column_names(tmp_path: Path, shor
     ],
 )
 def test_bad_replay_input_is_one_line_error_and_writes_nothing(tmp_path: Path, extra: list[str], message: str) -> None:
-    """Bad policy, scenario, orders CSV or test days reaching training's evaluation days: exit 2, a one-line message naming it, no run stored."""
+    """Bad policy, scenario, orders CSV or test days reaching training's evaluation days: exit 2, a one-line message
+    naming it, no run stored."""
     files = {
         "MISSING_COL": "day,order_id,minute\n0,a,0\n",
         "UNKNOWN_NODE": "day,order_id,minute,pickup_node\n0,a,0,500\n",
@@ -107,8 +148,12 @@ def test_bad_replay_input_is_one_line_error_and_writes_nothing(tmp_path: Path, e
         args[1] = str(p)
     url = _db(tmp_path)
     ResultsStore(url)  # the database exists and is empty before the call
-    res = runner.invoke(app, ["replay", "--days", "1", "--policy", "hf-20", *args, "--db", url] if "--policy" not in args
-                        else ["replay", "--days", "1", *args, "--db", url])
+    res = runner.invoke(
+        app,
+        ["replay", "--days", "1", "--policy", "hf-20", *args, "--db", url]
+        if "--policy" not in args
+        else ["replay", "--days", "1", *args, "--db", url],
+    )
     assert res.exit_code == 2
     lines = [ln for ln in res.output.strip().splitlines() if ln.strip()]
     assert len(lines) == 1, res.output

@@ -20,14 +20,18 @@ runner = CliRunner()
         (["--transport", "carrier-pigeon"], "--transport must be embedded, http or direct, got 'carrier-pigeon'"),
         (["--transport", "http"], "--transport http needs --url http://HOST:PORT"),
         (["--hold-reward", "maybe"], "--hold-reward must be 'zero' or 'route', got 'maybe'"),
-        (["--hold-reward", "route"], "--hold-reward is an experiment option of the direct transport (add --transport direct)"),
+        (
+            ["--hold-reward", "route"],
+            "--hold-reward is an experiment option of the direct transport (add --transport direct)",
+        ),
         (["--ray-address", "auto"], "--ray-address needs --ray"),
         (["--semantics", "nope"], "--semantics: "),
         (["--policy", " , "], "--policy: give a policy name, a comma-separated list, or 'all'"),
     ],
 )
 def test_unusable_replay_flag_is_one_error_line_with_exit_code_2(extra: list[str], message: str) -> None:
-    """A transport, hold reward, Ray address, semantics or policy list that cannot be used exits 2 with one line naming it."""
+    """A transport, hold reward, Ray address, semantics or policy list that cannot be used exits 2 with one line
+    naming it."""
     args = ["replay", "--days", "1", "--no-db", *(["--policy", "hf-20"] if "--policy" not in extra else []), *extra]
     res = runner.invoke(app, args)
     assert res.exit_code == 2, res.output

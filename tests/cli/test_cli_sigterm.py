@@ -1,4 +1,5 @@
-"""SIGTERM (``kill``, ``docker stop``) stops the long jobs as Ctrl-C does: real processes, a real SQLite results file."""
+"""SIGTERM (``kill``, ``docker stop``) stops the long jobs as Ctrl-C does: real processes, a real SQLite results
+file."""
 
 from __future__ import annotations
 
@@ -19,7 +20,12 @@ def _cli(*args: str) -> list[str]:
     script = Path(sys.executable).with_name("sim_client")
     if script.exists():
         return [str(script), *args]
-    return [sys.executable, "-c", "import sys; from sim_client.cli import app; sys.argv[0] = 'sim_client'; app()", *args]
+    return [
+        sys.executable,
+        "-c",
+        "import sys; from sim_client.cli import app; sys.argv[0] = 'sim_client'; app()",
+        *args,
+    ]
 
 
 def _count(db: Path, sql: str) -> int:
@@ -61,7 +67,8 @@ def _runs(db: Path) -> list[tuple[str, str]]:
 
 
 def test_sigterm_stops_paper_cleanly_and_the_same_command_goes_on(tmp_path: Path) -> None:
-    """A SIGTERM to `sim_client paper --jobs 2` exits 130 without a traceback, marks its runs interrupted, keeps its days, and the rerun simulates only the rest."""
+    """A SIGTERM to `sim_client paper --jobs 2` exits 130 without a traceback, marks its runs interrupted, keeps its
+    days, and the rerun simulates only the rest."""
     db = tmp_path / "paper.db"
     days = 30
     cmd = _cli(
@@ -77,12 +84,17 @@ def test_sigterm_stops_paper_cleanly_and_the_same_command_goes_on(tmp_path: Path
     again = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     assert _runs(db) == [("hf-20", "interrupted"), ("hf-20", "finished")]
-    assert _count(db, "select count(distinct day) from day_results") == _count(db, "select count(*) from day_results") == days
+    assert (
+        _count(db, "select count(distinct day) from day_results")
+        == _count(db, "select count(*) from day_results")
+        == days
+    )
     assert "hf-20" in (tmp_path / "results.md").read_text()
 
 
 def test_sigterm_stops_replay_cleanly(tmp_path: Path) -> None:
-    """A SIGTERM to `sim_client replay --jobs 2` exits 130 without a traceback, keeps the finished days and marks the run interrupted."""
+    """A SIGTERM to `sim_client replay --jobs 2` exits 130 without a traceback, keeps the finished days and marks the
+    run interrupted."""
     db = tmp_path / "replay.db"
     cmd = _cli("replay", "--days", "30", "--policy", "hf-20", "--jobs", "2", "--db", f"sqlite:///{db}")
     code, err = _term_after_first_day(cmd, db, tmp_path)
@@ -93,7 +105,8 @@ def test_sigterm_stops_replay_cleanly(tmp_path: Path) -> None:
 
 
 def test_sigterm_stops_training_at_a_checkpoint_and_resume_goes_on(tmp_path: Path) -> None:
-    """A SIGTERM to `sim_client train` exits 130 naming --resume, marks the training run interrupted, and `--resume` continues from the checkpoint to the end."""
+    """A SIGTERM to `sim_client train` exits 130 naming --resume, marks the training run interrupted, and `--resume`
+    continues from the checkpoint to the end."""
     db = tmp_path / "train.db"
     cfg = tmp_path / "train.toml"
     cfg.write_text("days = 4\neval_days = 1\neval_every = 100\nlearn_start = 100000\nhidden = 16\nemb_dim = 8\n")

@@ -53,7 +53,8 @@ def _tables(res: object, cfg: PaperConfig) -> list[list[str]]:
 
 
 def test_an_interrupted_run_goes_on_without_simulating_a_day_twice(tmp_path: Path) -> None:
-    """2 scenarios x 2 policies x 2 days cut off after 3 days: the rerun simulates the other 5 only, and its tables equal an uninterrupted run's."""
+    """2 scenarios x 2 policies x 2 days cut off after 3 days: the rerun simulates the other 5 only, and its tables
+    equal an uninterrupted run's."""
     cfg = _cfg(tmp_path, "resumed.db")
     stop = Stop(after=3)
     first = run_paper(cfg, on_result=stop, progress=False)
@@ -75,14 +76,19 @@ def test_an_interrupted_run_goes_on_without_simulating_a_day_twice(tmp_path: Pat
 
 
 def test_stored_days_match_a_direct_replay_and_a_longer_run_reuses_them(tmp_path: Path) -> None:
-    """The stored day equals simulate_day's result for that day, and asking for more days simulates only the new ones."""
+    """The stored day equals simulate_day's result for that day, and asking for more days simulates only the new
+    ones."""
     cfg = _cfg(tmp_path, "r.db", days=1, scenarios=["baseline"], policies=["hf-20"])
     res = run_paper(cfg, progress=False)
     sc = PRESETS["baseline"]
     wh = Warehouse.from_scenario(sc)
     direct = simulate_day(wh, make_policy("hf-20"), OrderGenerator(sc, 0).day(0), generate_fleet(wh, 0, 0))
     stored = res.days[("baseline", "hf-20")][0]
-    assert (stored["filled"], stored["seen"], stored["mean_agv_battery"]) == (direct.filled, direct.seen, direct.mean_agv_battery)
+    assert (stored["filled"], stored["seen"], stored["mean_agv_battery"]) == (
+        direct.filled,
+        direct.seen,
+        direct.mean_agv_battery,
+    )
     assert sum(stored["series"]["seen"]) == direct.seen
     assert direct.filled - direct.on_board_at_end <= sum(stored["series"]["filled"]) <= direct.filled
     more = run_paper(_cfg(tmp_path, "r.db", days=2, scenarios=["baseline"], policies=["hf-20"]), progress=False)
@@ -127,8 +133,21 @@ def test_paper_command_writes_tables_bound_and_figures(tmp_path: Path) -> None:
     figs = tmp_path / "figs"
     res = runner.invoke(
         app,
-        ["paper", "--days", "1", "--scenarios", "delay-10", "--policies", "hf-20,rf-20",
-         "--db", f"sqlite:///{tmp_path / 'c.db'}", "--out", str(out), "--figures", str(figs)],
+        [
+            "paper",
+            "--days",
+            "1",
+            "--scenarios",
+            "delay-10",
+            "--policies",
+            "hf-20,rf-20",
+            "--db",
+            f"sqlite:///{tmp_path / 'c.db'}",
+            "--out",
+            str(out),
+            "--figures",
+            str(figs),
+        ],
     )
     assert res.exit_code == 0, res.output
     text = out.read_text()
@@ -152,7 +171,8 @@ def test_paper_command_writes_tables_bound_and_figures(tmp_path: Path) -> None:
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], needle: str) -> None:
-    """Unknown scenario or policy, a missing output folder or an unusable database: one error line, exit 2, nothing written."""
+    """Unknown scenario or policy, a missing output folder or an unusable database: one error line, exit 2, nothing
+    written."""
     out = tmp_path / "results.md"
     base = ["paper", "--days", "1", "--out", str(out), "--figures", str(tmp_path / "f")]
     if "--db" not in args:
@@ -173,7 +193,8 @@ def test_render_states_the_days_and_the_code(tmp_path: Path) -> None:
 
 
 def test_bound_days_bound_only_the_first_days_and_gaps_use_those_days(tmp_path: Path) -> None:
-    """With --bound-days 1 of 2 days the bound is computed for day 0 only, and the gap compares it with the policy's day 0, not its 2-day mean."""
+    """With --bound-days 1 of 2 days the bound is computed for day 0 only, and the gap compares it with the policy's
+    day 0, not its 2-day mean."""
     cfg = _cfg(tmp_path, "bd.db", days=2, scenarios=["delay-10"], policies=["hf-20"], bound=True, bound_days=1)
     res = run_paper(cfg, progress=False)
     assert sorted(res.days[("delay-10", "bound")]) == [0]
@@ -190,7 +211,8 @@ def test_bound_days_bound_only_the_first_days_and_gaps_use_those_days(tmp_path: 
 
 
 def test_training_curve_points_come_from_the_log_or_from_the_means() -> None:
-    """An evaluation's points over Myopic-ILP are the trainer's logged figure, else (filled − Myopic-ILP) / mean seen × 100, else unknown."""
+    """An evaluation's points over Myopic-ILP are the trainer's logged figure, else (filled − Myopic-ILP) / mean seen
+    × 100, else unknown."""
     from sim_client.paper.figures import _points_over_myopic
 
     meta = {"eval_seen": [2000, 3000], "myopic_eval_filled_mean": 1900.0}
@@ -201,9 +223,17 @@ def test_training_curve_points_come_from_the_log_or_from_the_means() -> None:
 
 
 def test_the_command_written_into_the_docs_names_no_machine_path() -> None:
-    """Absolute paths in the paper command line are written relative to the repository, or as their file name outside it."""
+    """Absolute paths in the paper command line are written relative to the repository, or as their file name outside
+    it."""
     from sim_client.paper import REPO_ROOT, portable_command
 
-    args = ["--db", "sqlite:////work/paperdb/paper-r12.db", "--out", str(REPO_ROOT / "docs" / "results.md"), "--jobs", "2"]
+    args = [
+        "--db",
+        "sqlite:////work/paperdb/paper-r12.db",
+        "--out",
+        str(REPO_ROOT / "docs" / "results.md"),
+        "--jobs",
+        "2",
+    ]
     assert portable_command(args) == "sim_client paper --db sqlite:///paper-r12.db --out docs/results.md --jobs 2"
     assert portable_command([]) == "sim_client paper"
