@@ -23,79 +23,92 @@ from sim_client.console import EXIT_INTERRUPTED, fail
 from sim_client.console import err as console
 from sim_client.progress import sigterm_interrupts
 
+_ScenarioNameFlag = Annotated[str, typer.Option("--scenario", help="preset name or .toml/.json file")]
+_SemanticsFlag = Annotated[
+    str | None,
+    typer.Option(
+        help="how the floor is played: project (default) or authors (the authors' simulator); overrides the scenario's"
+    ),
+]
+_ConfigFlag = Annotated[
+    Path | None, typer.Option(help="TOML file setting any training-config field (docs/training.md)")
+]
+_DaysFlag = Annotated[int | None, typer.Option(min=1, help="training days to simulate (config: days, default 30)")]
+_SeedFlag = Annotated[int | None, typer.Option(help="order-generator seed (demand pattern) (config: seed)")]
+_TrainSeedFlag = Annotated[
+    int | None, typer.Option(help="seed of weights, exploration and replay sampling (config: train_seed)")
+]
+_OutFlag = Annotated[
+    Path | None,
+    typer.Option(
+        help="model path (.pt + .json written); default models/neuradp-SCENARIO "
+        "(models/neuradp-SCENARIO-SEMANTICS outside the project semantics)"
+    ),
+]
+_ResumeFlag = Annotated[bool, typer.Option("--resume", help="continue from the last checkpoint of --out")]
+_EvalEveryFlag = Annotated[int | None, typer.Option(min=1, help="evaluate every N training days (config: eval_every)")]
+_EvalDaysFlag = Annotated[
+    int | None, typer.Option(min=1, help="held-out evaluation days per evaluation (config: eval_days, default 20)")
+]
+_OrdersFlag = Annotated[
+    Path | None,
+    typer.Option(
+        help="train on recorded days from this orders CSV (the replay's formats); the last eval_days are held out"
+    ),
+]
+_OrdersDaysFlag = Annotated[
+    str | None,
+    typer.Option(
+        help="with --orders: use only the file's days numbered A to B, e.g. 50-99 (the others are neither "
+        "trained nor evaluated on)"
+    ),
+]
+_ColumnsFlag = Annotated[str | None, typer.Option(help="map CSV columns, e.g. 'epoch=slot,minute=t,pickup_node=loc'")]
+_FleetFlag = Annotated[Path | None, typer.Option(help="starting fleet per recorded day (JSON, as for replay)")]
+_DbFlag = Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")]
+_NoDbFlag = Annotated[bool, typer.Option("--no-db", help="do not record the run")]
+_RayFlag = Annotated[
+    bool,
+    typer.Option(
+        "--ray",
+        help="simulate the days on Ray workers (experience collection), learn here: a local Ray runtime, or the "
+        "cluster of --ray-address",
+    ),
+]
+_RayAddressFlag = Annotated[
+    str | None,
+    typer.Option(help="with --ray: the cluster, e.g. ray://HEAD:10001 or auto (default: start a local runtime)"),
+]
+_JobsFlag = Annotated[
+    int | None,
+    typer.Option(
+        min=1,
+        help="with --ray: the number of day workers (default one per CPU of the runtime); the run is "
+        "deterministic for a fixed seed and --jobs",
+    ),
+]
+
 
 def train(
-    scenario_name: Annotated[str, typer.Option("--scenario", help="preset name or .toml/.json file")] = "baseline",
-    semantics: Annotated[
-        str | None,
-        typer.Option(
-            help="how the floor is played: project (default) or authors (the authors' simulator); overrides the "
-            "scenario's"
-        ),
-    ] = None,
-    config: Annotated[
-        Path | None, typer.Option(help="TOML file setting any training-config field (docs/training.md)")
-    ] = None,
-    days: Annotated[
-        int | None, typer.Option(min=1, help="training days to simulate (config: days, default 30)")
-    ] = None,
-    seed: Annotated[int | None, typer.Option(help="order-generator seed (demand pattern) (config: seed)")] = None,
-    train_seed: Annotated[
-        int | None, typer.Option(help="seed of weights, exploration and replay sampling (config: train_seed)")
-    ] = None,
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            help="model path (.pt + .json written); default models/neuradp-SCENARIO "
-            "(models/neuradp-SCENARIO-SEMANTICS outside the project semantics)"
-        ),
-    ] = None,
-    resume: Annotated[bool, typer.Option("--resume", help="continue from the last checkpoint of --out")] = False,
-    eval_every: Annotated[
-        int | None, typer.Option(min=1, help="evaluate every N training days (config: eval_every)")
-    ] = None,
-    eval_days: Annotated[
-        int | None, typer.Option(min=1, help="held-out evaluation days per evaluation (config: eval_days, default 20)")
-    ] = None,
-    orders: Annotated[
-        Path | None,
-        typer.Option(
-            help="train on recorded days from this orders CSV (the replay's formats); the last eval_days are held out"
-        ),
-    ] = None,
-    orders_days: Annotated[
-        str | None,
-        typer.Option(
-            help="with --orders: use only the file's days numbered A to B, e.g. 50-99 (the others are neither "
-            "trained nor evaluated on)"
-        ),
-    ] = None,
-    columns: Annotated[
-        str | None, typer.Option(help="map CSV columns, e.g. 'epoch=slot,minute=t,pickup_node=loc'")
-    ] = None,
-    fleet: Annotated[Path | None, typer.Option(help="starting fleet per recorded day (JSON, as for replay)")] = None,
-    db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
-    no_db: Annotated[bool, typer.Option("--no-db", help="do not record the run")] = False,
-    ray: Annotated[
-        bool,
-        typer.Option(
-            "--ray",
-            help="simulate the days on Ray workers (experience collection), learn here: a local Ray runtime, or the "
-            "cluster of --ray-address",
-        ),
-    ] = False,
-    ray_address: Annotated[
-        str | None,
-        typer.Option(help="with --ray: the cluster, e.g. ray://HEAD:10001 or auto (default: start a local runtime)"),
-    ] = None,
-    jobs: Annotated[
-        int | None,
-        typer.Option(
-            min=1,
-            help="with --ray: the number of day workers (default one per CPU of the runtime); the run is "
-            "deterministic for a fixed seed and --jobs",
-        ),
-    ] = None,
+    scenario_name: _ScenarioNameFlag = "baseline",
+    semantics: _SemanticsFlag = None,
+    config: _ConfigFlag = None,
+    days: _DaysFlag = None,
+    seed: _SeedFlag = None,
+    train_seed: _TrainSeedFlag = None,
+    out: _OutFlag = None,
+    resume: _ResumeFlag = False,
+    eval_every: _EvalEveryFlag = None,
+    eval_days: _EvalDaysFlag = None,
+    orders: _OrdersFlag = None,
+    orders_days: _OrdersDaysFlag = None,
+    columns: _ColumnsFlag = None,
+    fleet: _FleetFlag = None,
+    db: _DbFlag = None,
+    no_db: _NoDbFlag = False,
+    ray: _RayFlag = False,
+    ray_address: _RayAddressFlag = None,
+    jobs: _JobsFlag = None,
 ) -> None:
     """Train a NeurADP model (Algorithm 3, docs/training.md); resumable after an interruption."""
     from app.policies.neuradp.model import scenario_model_name

@@ -41,44 +41,52 @@ def portable_command(args: Sequence[str]) -> str:
 
 
 # ---------------------------------------------------------------------- the command
-def paper(
-    days: Annotated[int, typer.Option(min=1, help="test days per scenario (days 0..N-1)")] = 50,
-    scenarios: Annotated[
-        str,
-        typer.Option(
-            help="comma list of the paper's scenarios, or all; also baseline-disrupted (the real floor, by name only)"
-        ),
-    ] = "all",
-    policies: Annotated[
-        str, typer.Option(help="comma list of neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, or all")
-    ] = "all",
-    jobs: Annotated[int, typer.Option(min=1, help="scenario-days simulated in parallel processes")] = 1,
-    db: Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")] = None,
-    out: Annotated[Path, typer.Option(help="Markdown file whose marked section gets the tables")] = Path(
-        "docs/results.md"
+_DaysFlag = Annotated[int, typer.Option(min=1, help="test days per scenario (days 0..N-1)")]
+_ScenariosFlag = Annotated[
+    str,
+    typer.Option(
+        help="comma list of the paper's scenarios, or all; also baseline-disrupted (the real floor, by name only)"
     ),
-    figures: Annotated[Path, typer.Option(help="folder for the PNG figures")] = Path("docs/figures"),
-    seed: Annotated[int, typer.Option(help="order generator seed")] = 0,
-    time_limit: Annotated[
-        float,
-        typer.Option(
-            min=0.001,
-            help="decision time limit per epoch, seconds (ILP policies: the search gets what enumeration and "
-            "scoring leave)",
-        ),
-    ] = 1.0,
-    no_bound: Annotated[bool, typer.Option("--no-bound", help="skip the upper bound")] = False,
-    bound_days: Annotated[
-        int | None,
-        typer.Option(
-            min=1,
-            help="compute the upper bound on test days 0..K-1 only (default: every day; a day's bound costs several "
-            "seconds); gaps to it are over those days",
-        ),
-    ] = None,
-    semantics: Annotated[
-        str, typer.Option(help="floor rules: project (default) or authors (the authors' simulator)")
-    ] = "project",
+]
+_PoliciesFlag = Annotated[str, typer.Option(help="comma list of neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, or all")]
+_JobsFlag = Annotated[int, typer.Option(min=1, help="scenario-days simulated in parallel processes")]
+_DbFlag = Annotated[str | None, typer.Option(help="results database (SQLAlchemy URL); default var/dispatch.db")]
+_OutFlag = Annotated[Path, typer.Option(help="Markdown file whose marked section gets the tables")]
+_FiguresFlag = Annotated[Path, typer.Option(help="folder for the PNG figures")]
+_SeedFlag = Annotated[int, typer.Option(help="order generator seed")]
+_TimeLimitFlag = Annotated[
+    float,
+    typer.Option(
+        min=0.001,
+        help="decision time limit per epoch, seconds (ILP policies: the search gets what enumeration and "
+        "scoring leave)",
+    ),
+]
+_NoBoundFlag = Annotated[bool, typer.Option("--no-bound", help="skip the upper bound")]
+_BoundDaysFlag = Annotated[
+    int | None,
+    typer.Option(
+        min=1,
+        help="compute the upper bound on test days 0..K-1 only (default: every day; a day's bound costs several "
+        "seconds); gaps to it are over those days",
+    ),
+]
+_SemanticsFlag = Annotated[str, typer.Option(help="floor rules: project (default) or authors (the authors' simulator)")]
+
+
+def paper(
+    days: _DaysFlag = 50,
+    scenarios: _ScenariosFlag = "all",
+    policies: _PoliciesFlag = "all",
+    jobs: _JobsFlag = 1,
+    db: _DbFlag = None,
+    out: _OutFlag = Path("docs/results.md"),
+    figures: _FiguresFlag = Path("docs/figures"),
+    seed: _SeedFlag = 0,
+    time_limit: _TimeLimitFlag = 1.0,
+    no_bound: _NoBoundFlag = False,
+    bound_days: _BoundDaysFlag = None,
+    semantics: _SemanticsFlag = "project",
 ) -> None:
     """Replay every paper scenario x policy, compute the bound, write the tables and draw the figures (resumable)."""
     cfg = paper_config(
