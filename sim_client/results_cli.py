@@ -7,29 +7,24 @@ cannot be opened (bad URL, missing file or driver) or bad arguments.
 from __future__ import annotations
 
 import json
-from enum import StrEnum
-from typing import TYPE_CHECKING, Annotated, Any, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.table import Table
+
+from sim_client.console import EXIT_USAGE, OutputFormat, fail, report_console
 
 if TYPE_CHECKING:  # the database layer (SQLAlchemy, Alembic) loads only when a command runs
     from app.db.results import ResultsStore
 
 EXIT_NOT_FOUND = 1
-EXIT_DATABASE = 2
+EXIT_DATABASE = EXIT_USAGE
 
 results_app = typer.Typer(
     help="Read stored replay and training runs back: list, show, compare.",
     no_args_is_help=True,
     add_completion=False,
 )
-
-
-class OutputFormat(StrEnum):
-    table = "table"
-    json = "json"
 
 
 DbOption = Annotated[
@@ -43,11 +38,6 @@ DbOption = Annotated[
 FormatOption = Annotated[OutputFormat, typer.Option("--format", help="table (Rich) or json (on stdout).")]
 
 
-def _fail(message: str, code: int) -> NoReturn:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code)
-
-
 def _open(db: str | None) -> ResultsStore:
     """The store at ``db``; a SQLite file must already exist (reading never creates a database)."""
     from app.db.results import ResultsStore
@@ -57,19 +47,19 @@ def _open(db: str | None) -> ResultsStore:
     try:
         path = sqlite_file_path(url)
     except Exception as exc:
-        _fail(f"invalid database URL {url!r}: {exc}", EXIT_DATABASE)
+        fail(f"invalid database URL {url!r}: {exc}", EXIT_DATABASE)
     if path is not None and not path.is_file():
-        _fail(f"no results database at {path} (run `sim_client replay` first, or pass --db)", EXIT_DATABASE)
+        fail(f"no results database at {path} (run `sim_client replay` first, or pass --db)", EXIT_DATABASE)
     try:
         return ResultsStore(url)
     except DatabaseUnavailable as exc:
-        _fail(str(exc), EXIT_DATABASE)
+        fail(str(exc), EXIT_DATABASE)
 
 
 def _load(store: ResultsStore, run_id: int) -> dict[str, Any]:
     run = store.get_run(run_id)
     if run is None:
-        _fail(f"no run with id {run_id} in {store.url}", EXIT_NOT_FOUND)
+        fail(f"no run with id {run_id} in {store.url}", EXIT_NOT_FOUND)
     return run
 
 
@@ -85,10 +75,6 @@ def _filled(summary: dict[str, Any]) -> str:
 
 def _started(iso: str | None) -> str:
     return "–" if iso is None else iso[:19].replace("T", " ")
-
-
-def _console() -> Console:
-    return Console(highlight=False, soft_wrap=False)
 
 
 def _print_json(data: Any) -> None:
@@ -111,13 +97,13 @@ def list_runs(
 ) -> None:
     """List the latest runs with their headline figures."""
     if kind is not None and kind not in ("replay", "train"):
-        _fail(f"--kind must be replay or train, got {kind!r}", EXIT_DATABASE)
+        fail(f"--kind must be replay or train, got {kind!r}", EXIT_DATABASE)
     store = _open(db)
     runs = store.list_runs(limit=limit, kind=kind)
     if fmt is OutputFormat.json:
         _print_json(runs)
         return
-    console = _console()
+    console = report_console()
     if not runs:
         console.print(f"No runs in {store.url}.")
         return
@@ -170,7 +156,22 @@ def show_run(
     if fmt is OutputFormat.json:
         _print_json(run)
         return
-    console = _console()
+    console = report_console()
+    console.print(_meta_table(run))
+    if run["day_results"]:
+        console.print(_days_table(run))
+    if run["training_evals"]:
+        console.print(_evals_table(run))
+    summary = Table(title="Summary", show_header=False)
+    summary.add_column("figure", style="bold")
+    summary.add_column("value", justify="right")
+    for figure, value in _summary_rows(run["summary"]):
+        summary.add_row(figure, value)
+    console.print(summary)
+
+
+def _meta_table(run: dict[str, Any]) -> Table:
+    """A run's parameters: what it replayed or trained, with which versions, when, how it ended."""
     meta = Table(title=f"Run {run['id']}", show_header=False)
     meta.add_column("field", style="bold")
     meta.add_column("value")
@@ -195,38 +196,36 @@ def show_run(
         ("params", json.dumps(run["params"], sort_keys=True)),
     ):
         meta.add_row(field, value)
-    console.print(meta)
+    return meta
 
-    if run["day_results"]:
-        per_day = Table(title="Days")
-        for name in ("day", "seen", "accepted", "filled", "% of seen", "mean delivery (min)", "mean AGV battery"):
-            per_day.add_column(name, justify="right")
-        for d in run["day_results"]:
-            pct = 100.0 * d["filled"] / d["seen"] if d["seen"] else None
-            per_day.add_row(
-                str(d["day"]),
-                str(d["seen"]),
-                str(d["accepted"]),
-                str(d["filled"]),
-                _num(pct),
-                _num(d["mean_delivery_minutes"]),
-                _num(d["mean_agv_battery"]),
-            )
-        console.print(per_day)
-    if run["training_evals"]:
-        evals = Table(title="Training evaluations")
-        for name in ("training day", "eval filled (mean)", "loss"):
-            evals.add_column(name, justify="right")
-        for e in run["training_evals"]:
-            evals.add_row(str(e["training_day"]), _num(e["eval_filled_mean"]), _num(e["loss"], digits=4))
-        console.print(evals)
 
-    summary = Table(title="Summary", show_header=False)
-    summary.add_column("figure", style="bold")
-    summary.add_column("value", justify="right")
-    for figure, value in _summary_rows(run["summary"]):
-        summary.add_row(figure, value)
-    console.print(summary)
+def _days_table(run: dict[str, Any]) -> Table:
+    """One row per stored day of a run."""
+    per_day = Table(title="Days")
+    for name in ("day", "seen", "accepted", "filled", "% of seen", "mean delivery (min)", "mean AGV battery"):
+        per_day.add_column(name, justify="right")
+    for d in run["day_results"]:
+        pct = 100.0 * d["filled"] / d["seen"] if d["seen"] else None
+        per_day.add_row(
+            str(d["day"]),
+            str(d["seen"]),
+            str(d["accepted"]),
+            str(d["filled"]),
+            _num(pct),
+            _num(d["mean_delivery_minutes"]),
+            _num(d["mean_agv_battery"]),
+        )
+    return per_day
+
+
+def _evals_table(run: dict[str, Any]) -> Table:
+    """One row per held-out evaluation of a training run."""
+    evals = Table(title="Training evaluations")
+    for name in ("training day", "eval filled (mean)", "loss"):
+        evals.add_column(name, justify="right")
+    for e in run["training_evals"]:
+        evals.add_row(str(e["training_day"]), _num(e["eval_filled_mean"]), _num(e["loss"], digits=4))
+    return evals
 
 
 @results_app.command("compare")
@@ -241,7 +240,7 @@ def compare_runs(
     from app.db.results import percent_increase
 
     if len(run_ids) < 2:
-        _fail("compare needs at least two run ids", EXIT_DATABASE)
+        fail("compare needs at least two run ids", EXIT_DATABASE)
     store = _open(db)
     runs = [_load(store, run_id) for run_id in run_ids]
     baseline = runs[0]
@@ -249,27 +248,9 @@ def compare_runs(
     same_days = all(sorted(d["day"] for d in r["day_results"]) == base_days for r in runs[1:])
     increases = [percent_increase(r["summary"], baseline["summary"]) for r in runs]
     if fmt is OutputFormat.json:
-        _print_json(
-            {
-                "baseline_run": baseline["id"],
-                "same_days": same_days,
-                "runs": [
-                    {
-                        "id": r["id"],
-                        "kind": r["kind"],
-                        "policy": r["policy"],
-                        "scenario_name": r["scenario_name"],
-                        "status": r["status"],
-                        "days_done": r["days_done"],
-                        "summary": r["summary"],
-                        "percent_increase": inc,
-                    }
-                    for r, inc in zip(runs, increases, strict=True)
-                ],
-            }
-        )
+        _print_json(_comparison(runs, increases, same_days))
         return
-    console = _console()
+    console = report_console()
     table = Table(title=f"Runs compared (baseline: run {baseline['id']})")
     table.add_column("", style="bold")
     for r in runs:
@@ -288,3 +269,24 @@ def compare_runs(
     console.print(f'"% increase" over run {baseline["id"]} = (mean filled − its mean filled) / mean orders seen × 100.')
     if not same_days:
         console.print("[bold yellow]Warning:[/] the runs cover different days; the comparison is not like for like.")
+
+
+def _comparison(runs: list[dict[str, Any]], increases: list[float | None], same_days: bool) -> dict[str, Any]:
+    """The JSON of ``results compare``: each run's summary and its "% increase" over the first."""
+    return {
+        "baseline_run": runs[0]["id"],
+        "same_days": same_days,
+        "runs": [
+            {
+                "id": r["id"],
+                "kind": r["kind"],
+                "policy": r["policy"],
+                "scenario_name": r["scenario_name"],
+                "status": r["status"],
+                "days_done": r["days_done"],
+                "summary": r["summary"],
+                "percent_increase": inc,
+            }
+            for r, inc in zip(runs, increases, strict=True)
+        ],
+    }

@@ -29,7 +29,8 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Coroutine, Mapping
+from collections.abc import Callable, Coroutine, Mapping
+from enum import StrEnum
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -45,7 +46,20 @@ from sim_client.floor import FloorState
 
 T = TypeVar("T")
 
-MODES = ("embedded", "http")
+
+class Transport(StrEnum):
+    """How a replay reaches its decision maker."""
+
+    #: the policy objects called in this process (no service)
+    direct = "direct"
+    #: the service app in this process
+    embedded = "embedded"
+    #: a running service over HTTP (``--url``)
+    http = "http"
+
+
+#: the transports that go through the service
+MODES = (Transport.embedded.value, Transport.http.value)
 
 
 class TransportError(RuntimeError):
@@ -110,7 +124,15 @@ class EmbeddedClient:
                 raise httpx.TransportError("the embedded service is closed")
             return self._loop.run_until_complete(coro)
 
-    def request(self, method: str, path: str, *, json: Any = None, content: bytes | None = None, headers: Mapping[str, str] | None = None) -> EmbeddedResponse:
+    def request(
+        self,
+        method: str,
+        path: str,
+        *,
+        json: Any = None,
+        content: bytes | None = None,
+        headers: Mapping[str, str] | None = None,
+    ) -> EmbeddedResponse:
         """Send one request to the app; ``json`` is encoded as a client would send it."""
         raw = list(self._raw_headers)
         if json is not None:
@@ -207,7 +229,9 @@ class EmbeddedClient:
 Client = httpx.Client | EmbeddedClient
 
 
-def embedded_client(*, database_url: str | None = None, api_key: str | None = None, settings: Mapping[str, Any] | None = None) -> tuple[EmbeddedClient, str | None]:
+def embedded_client(
+    *, database_url: str | None = None, api_key: str | None = None, settings: Mapping[str, Any] | None = None
+) -> tuple[EmbeddedClient, str | None]:
     """A client of an in-process service; returns (client, temp folder to remove or None).
 
     The in-process service gets its own random key unless ``api_key`` is given (no environment
@@ -231,15 +255,22 @@ def embedded_client(*, database_url: str | None = None, api_key: str | None = No
     return client, tmp
 
 
-def warehouse_definition(wh: Warehouse, state: EpochState, policy: str, policy_options: Mapping[str, Any] | None, warehouse_id: str) -> dict[str, Any]:
+def warehouse_definition(
+    wh: Warehouse, state: EpochState, policy: str, policy_options: Mapping[str, Any] | None, warehouse_id: str
+) -> dict[str, Any]:
     """The service's warehouse definition of the simulated floor: layout, parameters, fleet, policy."""
     sc = wh.scenario
-    layout: Any = sc.layout if sc.layout in PRESET_NAMES and load_layout(sc.layout) == wh.layout else wh.layout.to_dict()
+    layout: Any = (
+        sc.layout if sc.layout in PRESET_NAMES and load_layout(sc.layout) == wh.layout else wh.layout.to_dict()
+    )
     params: dict[str, Any] = {k: getattr(sc, k) for k in PARAMETER_FIELDS if k != "reward_beta"}
     if sc.reward_beta is not None:
         params["reward_beta"] = sc.reward_beta
     params["semantics"] = sc.semantics.to_dict()
-    fleet = [{"id": w.id, "kind": w.kind.value, "node": w.node, "capacity": w.capacity, "battery": w.battery} for w in state.workers]
+    fleet = [
+        {"id": w.id, "kind": w.kind.value, "node": w.node, "capacity": w.capacity, "battery": w.battery}
+        for w in state.workers
+    ]
     return {
         "id": warehouse_id,
         "name": sc.name,
@@ -309,7 +340,9 @@ class ServiceDispatcher:
             self._delete(self.warehouse_id)
             self.warehouse_id = None
         wid = f"{self.prefix}-{self.policy}-{uuid.uuid4().hex[:10]}"
-        self._post("/v1/warehouses", warehouse_definition(state.warehouse, state, self.policy, self.policy_options, wid))
+        self._post(
+            "/v1/warehouses", warehouse_definition(state.warehouse, state, self.policy, self.policy_options, wid)
+        )
         self.warehouse_id = wid
         self.warehouse_ids.append(wid)
         self._carried = {w.id: [] for w in state.workers}
@@ -400,7 +433,11 @@ class ServiceDispatcher:
             solve_ms=float(solve.get("solve_ms", 0.0)),
             fallback=bool(solve.get("fallback", False)),
             optimal=bool(solve.get("optimal", True)),
-            info={"transport": self.mode, "latency_ms": self.latencies_ms[-1], "model_version": solve.get("model_version")},
+            info={
+                "transport": self.mode,
+                "latency_ms": self.latencies_ms[-1],
+                "model_version": solve.get("model_version"),
+            },
             routes=routes,
         )
 
@@ -495,3 +532,34 @@ def make_dispatcher(
         return ServiceDispatcher(http, policy_name, mode="http", policy_options=policy_options)
     client, tmp = embedded_client(database_url=database_url, api_key=api_key, settings=settings)
     return ServiceDispatcher(client, policy_name, mode="embedded", policy_options=policy_options, cleanup_dir=tmp)
+
+
+def service_options(transport: Transport, options: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """A replay's options of one policy as (the warehouse's policy options, the embedded service's settings or None).
+
+    A model file given by path is served as it is by an embedded service of its own; a remote service
+    looks the file's name up in its own model folder (``DISPATCH_MODEL_PATH``)."""
+    opts = {k: v for k, v in options.items() if k in ("time_limit_s", "model_path")}
+    settings: dict[str, Any] | None = None
+    if "model_path" in opts:
+        path = Path(opts.pop("model_path"))
+        if transport is Transport.embedded:
+            settings = {"model_path": str(path.resolve())}
+        else:
+            opts["model"] = path.name
+    return opts, settings
+
+
+def replay_dispatcher(
+    transport: Transport,
+    policy: str,
+    url: str | None,
+    options: Mapping[str, Any],
+    shared: Callable[[], EmbeddedService],
+) -> ServiceDispatcher:
+    """The service dispatcher of a replay's ``policy``: on the ``shared`` embedded service, or (http, or an embedded
+    service serving a model file given by path) one of its own."""
+    opts, settings = service_options(transport, options)
+    if transport is Transport.embedded and settings is None:
+        return shared().dispatcher(policy, policy_options=opts or None)
+    return make_dispatcher(policy, transport.value, url, policy_options=opts or None, settings=settings)
