@@ -195,37 +195,7 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        cfg = settings or load_settings()
-        configure_logging(cfg.log_level, cfg.log_format)
-        install_redaction()
-        # the deciding threads run Python (enumeration, model building) holding the GIL; a shorter switch
-        # interval lets the event loop take it back sooner (benchmarks/load.py: /healthz p99 and throughput)
-        sys.setswitchinterval(cfg.switch_interval_ms / 1000.0)
-        url = cfg.resolved_database_url()
-        engine = make_engine(url)  # applies the Alembic migrations to head
-        tune_sqlite(engine)
-        sessions = session_factory(engine)
-        # one stream across replicas on PostgreSQL (LISTEN/NOTIFY, the stored epochs as the log); one process on SQLite
-        hub = PgStreamHub(url, sessions, cfg.stream_queue) if engine.dialect.name == "postgresql" else StreamHub(cfg.stream_queue)
-        service = DispatchService(cfg, sessions, publish=hub.publish, listeners=hub.subscribers, served=served, inline=decide_inline)
-        n = service.load_all()
-        await hub.start()
-        service.ensure_default()
-        service.start_workers()  # process mode: the decision workers start in the background
-        observer = EpochObserver()
-        observer.registry.register(ReloadCollector(service.reloads))
-        service.epoch_hooks.append(epoch_hook(observer))
-        service.fleet_hooks.append(fleet_hook(observer))
-        app.state.observer = observer
-        app.state.settings = cfg
-        app.state.hub = hub
-        app.state.service = service
-        app.state.body_limit = cfg.max_body_bytes
-        # what start-up built (models, layouts, engines) lives as long as the process: keep it out of
-        # the cyclic collector's scans, so its pauses in the deciding path stay short
-        gc.collect()
-        gc.freeze()
-        log.info("dispatch service ready: database %s, %d warehouse(s) restored", safe_url(url), n)
+        service, hub = await _start(app, settings or load_settings(), served, decide_inline)
         try:
             yield
         finally:
@@ -242,15 +212,55 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
         openapi_url=None,
     )
     app.add_middleware(BodyLimit)  # type: ignore[arg-type]  # limit: app.state.body_limit, set at start-up
-    app.include_router(health)
-    app.include_router(api)
-    app.include_router(default_epoch)
-    app.include_router(stream)
-    app.include_router(metrics_router)
-    app.include_router(dashboard)
+    for router in (health, api, default_epoch, stream, metrics_router, dashboard):
+        app.include_router(router)
+    _add_docs(app)
+    for exc_class, handler in ERROR_HANDLERS:
+        app.add_exception_handler(exc_class, handler)
+    return app
 
-    # The schema and the docs page are public (they hold no data); the page never takes or shows a
-    # key: Swagger's "Authorize" button sends it in the X-API-Key header (or as a bearer token).
+
+async def _start(app: FastAPI, cfg: Settings, served: bool, inline: bool) -> tuple[DispatchService, StreamHub | PgStreamHub]:
+    """The start-up: logging, the database (migrated to head), the stream hub, the service with every stored
+    warehouse and the default one, the metrics; what it built is put on ``app.state`` and frozen out of the
+    cyclic garbage collector."""
+    configure_logging(cfg.log_level, cfg.log_format)
+    install_redaction()
+    # the deciding threads run Python (enumeration, model building) holding the GIL; a shorter switch
+    # interval lets the event loop take it back sooner (benchmarks/load.py: /healthz p99 and throughput)
+    sys.setswitchinterval(cfg.switch_interval_ms / 1000.0)
+    url = cfg.resolved_database_url()
+    engine = make_engine(url)  # applies the Alembic migrations to head
+    tune_sqlite(engine)
+    sessions = session_factory(engine)
+    # one stream across replicas on PostgreSQL (LISTEN/NOTIFY, the stored epochs as the log); one process on SQLite
+    hub = PgStreamHub(url, sessions, cfg.stream_queue) if engine.dialect.name == "postgresql" else StreamHub(cfg.stream_queue)
+    service = DispatchService(cfg, sessions, publish=hub.publish, listeners=hub.subscribers, served=served, inline=inline)
+    n = service.load_all()
+    await hub.start()
+    service.ensure_default()
+    service.start_workers()  # process mode: the decision workers start in the background
+    observer = EpochObserver()
+    observer.registry.register(ReloadCollector(service.reloads))
+    service.epoch_hooks.append(epoch_hook(observer))
+    service.fleet_hooks.append(fleet_hook(observer))
+    app.state.observer = observer
+    app.state.settings = cfg
+    app.state.hub = hub
+    app.state.service = service
+    app.state.body_limit = cfg.max_body_bytes
+    # what start-up built (models, layouts, engines) lives as long as the process: keep it out of
+    # the cyclic collector's scans, so its pauses in the deciding path stay short
+    gc.collect()
+    gc.freeze()
+    log.info("dispatch service ready: database %s, %d warehouse(s) restored", safe_url(url), n)
+    return service, hub
+
+
+def _add_docs(app: FastAPI) -> None:
+    """The schema and the docs page. They are public (they hold no data); the page never takes or shows a
+    key: Swagger's "Authorize" button sends it in the X-API-Key header (or as a bearer token)."""
+
     @app.get("/openapi.json", include_in_schema=False)
     async def openapi() -> JSONResponse:
         return JSONResponse(app.openapi())
@@ -259,41 +269,49 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
     async def docs() -> HTMLResponse:
         return get_swagger_ui_html(openapi_url="/openapi.json", title="dispatch API")
 
-    @app.exception_handler(RequestValidationError)
-    async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
-        detail = [{k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in exc.errors()]
-        return JSONResponse(status_code=422, content={"detail": jsonable_encoder(detail)})
 
-    @app.exception_handler(InputError)
-    async def _input(_: Request, exc: InputError) -> JSONResponse:
-        return JSONResponse(status_code=422, content={"detail": _errors(exc.errors)})
+# ---------------------------------------------------------------------- errors as HTTP answers
+async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+    detail = [{k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in exc.errors()]
+    return JSONResponse(status_code=422, content={"detail": jsonable_encoder(detail)})
 
-    @app.exception_handler(NotFound)
-    async def _not_found(_: Request, exc: NotFound) -> JSONResponse:
-        return JSONResponse(status_code=404, content={"detail": str(exc).strip("'\"")})
 
-    @app.exception_handler(EpochConflict)
-    async def _conflict(_: Request, exc: EpochConflict) -> JSONResponse:
-        return JSONResponse(status_code=409, content={"detail": exc.reason})
+async def _input(_: Request, exc: InputError) -> JSONResponse:
+    return JSONResponse(status_code=422, content={"detail": _errors(exc.errors)})
 
-    @app.exception_handler(FleetConflict)
-    async def _fleet_conflict(_: Request, exc: FleetConflict) -> JSONResponse:
-        return JSONResponse(status_code=409, content={"detail": exc.reason})
 
-    @app.exception_handler(WarehouseExists)
-    async def _exists(_: Request, exc: WarehouseExists) -> JSONResponse:
-        return JSONResponse(status_code=409, content={"detail": str(exc)})
+async def _not_found(_: Request, exc: NotFound) -> JSONResponse:
+    return JSONResponse(status_code=404, content={"detail": str(exc).strip("'\"")})
 
-    @app.exception_handler(SQLAlchemyError)
-    async def _db(_: Request, exc: SQLAlchemyError) -> JSONResponse:
-        log.error("database error: %s", type(exc).__name__)
-        return JSONResponse(status_code=503, content={"detail": "database unavailable"})
 
-    @app.exception_handler(DatabaseUnavailable)
-    async def _db2(_: Request, exc: DatabaseUnavailable) -> JSONResponse:
-        return JSONResponse(status_code=503, content={"detail": "database unavailable"})
+async def _conflict(_: Request, exc: EpochConflict | FleetConflict) -> JSONResponse:
+    return JSONResponse(status_code=409, content={"detail": exc.reason})
 
-    return app
+
+async def _exists(_: Request, exc: WarehouseExists) -> JSONResponse:
+    return JSONResponse(status_code=409, content={"detail": str(exc)})
+
+
+async def _db(_: Request, exc: SQLAlchemyError) -> JSONResponse:
+    log.error("database error: %s", type(exc).__name__)
+    return JSONResponse(status_code=503, content={"detail": "database unavailable"})
+
+
+async def _db_unavailable(_: Request, exc: DatabaseUnavailable) -> JSONResponse:
+    return JSONResponse(status_code=503, content={"detail": "database unavailable"})
+
+
+#: each error the routes may raise and the handler that answers it
+ERROR_HANDLERS: tuple[tuple[type[Exception], Callable[..., Awaitable[JSONResponse]]], ...] = (
+    (RequestValidationError, _validation),
+    (InputError, _input),
+    (NotFound, _not_found),
+    (EpochConflict, _conflict),
+    (FleetConflict, _conflict),
+    (WarehouseExists, _exists),
+    (SQLAlchemyError, _db),
+    (DatabaseUnavailable, _db_unavailable),
+)
 
 
 def check_default_warehouse(cfg: Settings) -> None:

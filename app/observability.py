@@ -36,10 +36,11 @@ from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
 from prometheus_client.core import CounterMetricFamily, Metric
 from prometheus_client.registry import Collector
 
+from app.domain.model import EPS
+
 log = logging.getLogger("dispatch.epoch")
 
 EPOCH_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
-EPS = 1e-9
 FLOOR_EVENTS = (
     "rerouted", "delayed", "picked_by_other", "cancelled", "cancelled_on_board", "replanned_unavailable", "released_unavailable",
 )

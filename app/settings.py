@@ -6,11 +6,23 @@ defaults and meanings, is in docs/api.md ("Start it")."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+import app
+
+DATABASE_URL_ENV = "DISPATCH_DATABASE_URL"
+#: the default database file, under the working directory the program starts in
+DEFAULT_DB_RELATIVE_PATH = Path("var") / "dispatch.db"
+
+
+def shipped_models_dir() -> Path:
+    """The project's ``models/`` folder, found from the installed package (wherever the program starts)."""
+    return Path(app.__file__).resolve().parent.parent / "models"
 
 
 class SettingsError(ValueError):
@@ -26,7 +38,8 @@ class Settings(BaseSettings):
     api_key: str = Field(repr=False)  # no default: an unset or blank key refuses the start
     default_warehouse: str | None = None
     default_warehouse_id: str = "default"
-    model_path: str = "models"  # a folder (its neuradp-baseline.pt is the default) or one model file
+    #: NeurADP's models: a folder (its neuradp-baseline.pt is the default) or one model file
+    model_path: str = Field(default_factory=lambda: str(shipped_models_dir()))
     solver_time_limit_s: float = Field(1.0, gt=0)
     reproducible: bool = True  # the ILP's search bounded by work (same request, same answer), else by the clock
     log_level: str = "info"
@@ -67,17 +80,16 @@ class Settings(BaseSettings):
     def resolved_decision_processes(self) -> int:
         """How many decision worker processes: ``decision_processes``, or when 0 one per CPU core, at most
         ``decision_threads`` (each epoch in a worker holds one of those threads: more workers would idle)."""
-        import os
-
         return self.decision_processes or max(1, min(os.cpu_count() or 1, self.decision_threads))
 
     def resolved_database_url(self) -> str:
-        """The configured URL, or the project default (``var/dispatch.db`` under the working directory)."""
-        if self.database_url.strip():
-            return self.database_url.strip()
-        from app.db.session import default_database_url
+        """The configured URL, or the project default (``var/dispatch.db`` under the working directory, its
+        folder created)."""
+        return database_url_or_default(self.database_url)
 
-        return default_database_url()
+    def resolved_model_path(self) -> Path:
+        """``DISPATCH_MODEL_PATH`` (a folder or one model file), or the shipped models when it is blank."""
+        return Path(self.model_path) if self.model_path.strip() else shipped_models_dir()
 
     def default_warehouse_config(self) -> dict[str, Any] | None:
         """The default warehouse definition (parsed JSON), or None when none is configured.
@@ -117,11 +129,28 @@ def environment() -> Environment:
     return Environment()
 
 
+def default_database_url() -> str:
+    """``$DISPATCH_DATABASE_URL`` if set, else the SQLite file ``var/dispatch.db`` under the working directory
+    (the folder is not created here: :func:`database_url_or_default` does, when it uses this file)."""
+    env = environment().database_url.strip()
+    if env:
+        return env
+    return f"sqlite:///{Path.cwd() / DEFAULT_DB_RELATIVE_PATH}"
+
+
+def database_url_or_default(url: str | None) -> str:
+    """``url`` when given (not blank), else :func:`default_database_url`; the folder of the default
+    ``var/dispatch.db`` is created when that file is the one used."""
+    if url and url.strip():
+        return url.strip()
+    if not environment().database_url.strip():
+        (Path.cwd() / DEFAULT_DB_RELATIVE_PATH).parent.mkdir(parents=True, exist_ok=True)
+    return default_database_url()
+
+
 def export_api_key(key: str) -> None:
     """Put ``DISPATCH_API_KEY`` into this process's environment, for the service ``sim_client serve --dev``
     starts (uvicorn builds the app from the environment)."""
-    import os
-
     os.environ["DISPATCH_API_KEY"] = key
 
 

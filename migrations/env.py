@@ -2,7 +2,7 @@
 
 ``make_engine`` passes its own connection in ``config.attributes["connection"]``; from the command
 line (``alembic upgrade head``) an engine is made here from ``sqlalchemy.url``, or from
-``default_database_url()`` (``$DISPATCH_DATABASE_URL`` or ``./var/dispatch.db``) when that is empty.
+``app.settings.database_url_or_default`` (``$DISPATCH_DATABASE_URL`` or ``./var/dispatch.db``) when that is empty.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from sqlalchemy.engine import Connection, make_url
 
 import app.db.models  # noqa: F401  (registers the results tables on Base.metadata)
 from app.db.base import Base
-from app.db.session import default_database_url
+from app.settings import database_url_or_default
 
 if importlib.util.find_spec("app.db.service_models") is not None:
     importlib.import_module("app.db.service_models")  # the service tables, once they exist
@@ -32,7 +32,7 @@ target_metadata = Base.metadata
 
 def _url() -> str:
     url = (config.get_main_option("sqlalchemy.url") or "").strip()
-    return url or default_database_url()
+    return database_url_or_default(url)
 
 
 def _is_sqlite(url: str) -> bool:

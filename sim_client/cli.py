@@ -260,9 +260,10 @@ def replay_cmd(
     if not no_db:
         try:
             from app.db.results import ResultsStore
+            from app.settings import database_url_or_default
             from app.version import code_version
 
-            store = ResultsStore(db)
+            store = ResultsStore(database_url_or_default(db))
             for n in names:
                 run_ids[n] = store.start_run(
                     kind="replay",

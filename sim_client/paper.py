@@ -375,9 +375,10 @@ def run_paper(
     has ``status == 'interrupted'``.
     """
     from app.db.results import ResultsStore
+    from app.settings import database_url_or_default
     from app.version import code_version
 
-    store = ResultsStore(cfg.db)
+    store = ResultsStore(database_url_or_default(cfg.db))
     wanted = range(cfg.days)
     no_model = {s for s in cfg.scenarios if "neuradp" in cfg.policies and cfg.model(s) is None}
     days: dict[tuple[str, str], dict[int, dict[str, Any]]] = {}
@@ -844,8 +845,9 @@ def paper(
         fail(str(exc))
     try:
         from app.db.results import ResultsStore
+        from app.settings import database_url_or_default
 
-        ResultsStore(db).list_runs(limit=1)
+        ResultsStore(database_url_or_default(db)).list_runs(limit=1)
     except Exception as exc:  # an unusable --db URL is a user error
         fail(f"results database {db or 'default'}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
     missing = [s for s in cfg.scenarios if "neuradp" in cfg.policies and cfg.model(s) is None]

@@ -51,7 +51,8 @@ def _fail(message: str, code: int) -> NoReturn:
 def _open(db: str | None) -> ResultsStore:
     """The store at ``db``; a SQLite file must already exist (reading never creates a database)."""
     from app.db.results import ResultsStore
-    from app.db.session import DatabaseUnavailable, default_database_url, sqlite_file_path
+    from app.db.session import DatabaseUnavailable, sqlite_file_path
+    from app.settings import default_database_url
 
     url = db or default_database_url()
     try:

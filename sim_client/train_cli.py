@@ -138,9 +138,10 @@ def _run(trainer: Any, sc: Any, cfg: Any, orders: Path | None, fleet: Path | Non
     if not no_db:
         try:
             from app.db.results import ResultsStore
+            from app.settings import database_url_or_default
             from app.version import code_version
 
-            store = ResultsStore(db)
+            store = ResultsStore(database_url_or_default(db))
             run_id = store.start_run(
                 kind="train",
                 policy="neuradp",

@@ -22,7 +22,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from app.db.models import FINAL_STATUSES, RUN_KINDS, DayResult, Run, TrainingEval, utcnow
-from app.db.session import default_database_url, make_engine, session_factory
+from app.db.session import make_engine, session_factory
 
 REQUIRED_DAY_KEYS = ("day", "seen", "filled", "accepted", "mean_delivery_minutes", "mean_agv_battery")
 
@@ -226,10 +226,11 @@ def _run_dict(run: Run, days: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 class ResultsStore:
-    """Runs and day results in the database at ``url`` (default: :func:`default_database_url`)."""
+    """Runs and day results in the database at ``url`` (callers without one pass
+    ``app.settings.database_url_or_default(None)``)."""
 
-    def __init__(self, url: str | None = None) -> None:
-        self.url = url or default_database_url()
+    def __init__(self, url: str) -> None:
+        self.url = url
         self._engine = make_engine(self.url)
         self._sessions = session_factory(self._engine)
 

@@ -1,7 +1,7 @@
 """Engines and sessions: one cached engine per database URL, migrated to the Alembic head on first use.
 
-The default database is ``var/dispatch.db`` under the current working directory, unless the
-environment variable ``DISPATCH_DATABASE_URL`` names another (any SQLAlchemy URL).
+This layer only receives URLs; the default one (``DISPATCH_DATABASE_URL`` or ``var/dispatch.db``) is
+``app.settings.default_database_url``.
 """
 
 from __future__ import annotations
@@ -22,8 +22,6 @@ from sqlalchemy.pool import NullPool, StaticPool
 
 import app
 
-DATABASE_URL_ENV = "DISPATCH_DATABASE_URL"
-DEFAULT_DB_RELATIVE_PATH = Path("var") / "dispatch.db"
 MIGRATIONS_DIR = Path(app.__file__).resolve().parent.parent / "migrations"
 
 _engines: dict[str, Engine] = {}
@@ -32,18 +30,6 @@ _engines_lock = threading.Lock()
 
 class DatabaseUnavailable(RuntimeError):
     """The database URL cannot be parsed, reached, opened or migrated."""
-
-
-def default_database_url() -> str:
-    """``$DISPATCH_DATABASE_URL`` if set, else a SQLite file ``var/dispatch.db`` under the working directory."""
-    from app.settings import environment
-
-    env = environment().database_url.strip()
-    if env:
-        return env
-    path = Path.cwd() / DEFAULT_DB_RELATIVE_PATH
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return f"sqlite:///{path}"
 
 
 def is_sqlite_memory(url: URL) -> bool:

@@ -35,13 +35,12 @@ from typing import Any, TypeVar
 from app.domain.dynamics import advance, apply_action, pick_order
 from app.domain.feasibility import plan_route, remaining_route_minutes
 from app.domain.floor import cancel_orders, release_unavailable
-from app.domain.model import Order, Worker, WorkerKind, WorkerStatus
+from app.domain.model import EPS, Order, Worker, WorkerKind, WorkerStatus
 from app.domain.warehouse import Warehouse
 from app.engine.config import WarehouseConfig, fleet_worker, with_fleet
 from app.engine.errors import FleetConflict, InputError, NotFound
-from app.policies.base import Decision, EpochState, GreedyNearestPolicy, Policy, validate_decision
+from app.policies.base import Decision, EpochState, GreedyNearestPolicy, PolicyBase, validate_decision
 
-EPS = 1e-9
 T = TypeVar("T")
 
 
@@ -119,7 +118,9 @@ class EngineState:
 
 
 @dataclass
-class StepResult:
+class EpochOutcome:
+    """What one epoch's ``step`` gives: the new state, the answer, the orders it added and changed, the figures."""
+
     state: EngineState
     response: dict[str, Any]
     new_orders: list[OrderRecord] = field(default_factory=list)
@@ -186,7 +187,7 @@ def _explain_released(explanation: dict[str, Any], lost: Sequence[Order], worker
                         best_worker=None, best_score=None, worker_chosen_score=None)
 
 
-FleetFit = Callable[[int, int], dict[str, Any]]
+FleetFit = Callable[[int, int], dict[str, Any] | None]
 
 
 class PolicyBox:
@@ -195,7 +196,7 @@ class PolicyBox:
     ``fleet_fit(humans, agvs)``: for a learned policy, how the fleet it decides for compares
     with the one it was trained on (the answer's ``solve.model_fleet``); None otherwise."""
 
-    def __init__(self, policy: Policy, model_version: str | None = None, fleet_fit: FleetFit | None = None) -> None:
+    def __init__(self, policy: PolicyBase, model_version: str | None = None, fleet_fit: FleetFit | None = None) -> None:
         self.policy = policy
         self.model_version = model_version
         self.fleet_fit = fleet_fit
@@ -212,7 +213,7 @@ class PolicyBox:
         with self.lock:
             return self.policy.decide(state)
 
-    def with_policy(self, fn: Callable[[Policy], T]) -> T:
+    def with_policy(self, fn: Callable[[PolicyBase], T]) -> T:
         """``fn(policy)`` with exclusive use of a policy instance (the explanation re-scores an epoch)."""
         with self.lock:
             return fn(self.policy)
@@ -478,7 +479,7 @@ class WarehouseEngine:
         rec.cancelled_on_board.extend(oid for oid in want if oid in done.on_board)
         return list(done.workers), [o for o in new if o.id not in set(want)]
 
-    def step(self, inp: EpochInput, explain: bool = False) -> StepResult:
+    def step(self, inp: EpochInput, explain: bool = False) -> EpochOutcome:
         """Answer one epoch; returns the answer and the new state (``self`` is not changed).
 
         ``explain``: add ``explanation`` to the answer (``app.engine.explain``), computed after
@@ -602,7 +603,7 @@ class WarehouseEngine:
         new_recs = [changed[i] for i in changed if i in arrived_ids and i not in st.orders]
         changed_recs = [changed[i] for i in changed if not (i in arrived_ids and i not in st.orders)]
         next_state = EngineState(tuple(planned), orders, int(inp.epoch), now)
-        return StepResult(next_state, response, new_recs, changed_recs, summary)
+        return EpochOutcome(next_state, response, new_recs, changed_recs, summary)
 
     @staticmethod
     def _at_risk(planned: Sequence[Worker], decisions: Sequence[dict[str, Any]], orders: dict[str, OrderRecord],

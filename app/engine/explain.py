@@ -19,21 +19,25 @@ explained with the immediate terms only (``basis`` says which).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from app.domain.feasibility import BatchOptions, enumerate_batches
 from app.domain.model import Action, ActionKind
-from app.policies.base import Decision, EpochState
+from app.policies.base import Decision, EpochState, PolicyBase
 from app.policies.myopic import OPPORTUNITY_CHARGE, MyopicILP, immediate_scores
+from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, build_candidates
+
+if TYPE_CHECKING:
+    from app.policies.neuradp.policy import NeurADPPolicy
 
 ALTERNATIVES = 3
 
 
-def _options(policy: Any, state: EpochState) -> tuple[BatchOptions, ...]:
+def _options(policy: PolicyBase, state: EpochState) -> tuple[BatchOptions, ...]:
     """The batches the policy chose from (its scale pruning, ``nearest``; all of them without)."""
-    return state.options_for(getattr(policy, "nearest", None))
+    return state.options_for(policy.nearest)
 
 
 def _rows_immediate(state: EpochState, beta: float, options: tuple[BatchOptions, ...]) -> list[list[dict[str, Any]]]:
@@ -60,9 +64,7 @@ def _rows_myopic(policy: MyopicILP, state: EpochState) -> list[list[dict[str, An
     return out
 
 
-def _rows_neuradp(policy: Any, state: EpochState, beta: float) -> list[list[dict[str, Any]]]:
-    from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, build_candidates
-
+def _rows_neuradp(policy: NeurADPPolicy, state: EpochState, beta: float) -> list[list[dict[str, Any]]]:
     cands = build_candidates(state, beta, max_batches=policy.max_batches, options=_options(policy, state),
                              features=policy.net.cfg.features, demand=policy.net.demand_map())
     values = policy.gamma * np.asarray(policy.values(cands), dtype=np.float64)
@@ -76,16 +78,15 @@ def _rows_neuradp(policy: Any, state: EpochState, beta: float) -> list[list[dict
     return out
 
 
-def score_rows(policy: Any, state: EpochState, fallback: bool) -> tuple[str, list[list[dict[str, Any]]]]:
+def score_rows(policy: PolicyBase, state: EpochState, fallback: bool) -> tuple[str, list[list[dict[str, Any]]]]:
     """(basis, per worker its candidate actions with immediate and value terms)."""
-    beta = getattr(policy, "beta", None)
-    beta = float(beta) if beta is not None else state.warehouse.scenario.beta
+    beta = float(policy.beta) if policy.beta is not None else state.warehouse.scenario.beta
     if not fallback:
         if isinstance(policy, MyopicILP):
             return "immediate (myopic-ilp)", _rows_myopic(policy, state)
-        if getattr(policy, "name", None) == "neuradp" and hasattr(policy, "values"):
-            return "immediate + gamma * value (neuradp)", _rows_neuradp(policy, state, beta)
-    basis = "immediate reward (fallback answer)" if fallback else f"immediate reward ({getattr(policy, 'name', 'policy')} ranks by its own rule)"
+        if policy.has_value_model:
+            return "immediate + gamma * value (neuradp)", _rows_neuradp(cast("NeurADPPolicy", policy), state, beta)
+    basis = "immediate reward (fallback answer)" if fallback else f"immediate reward ({policy.name} ranks by its own rule)"
     return basis, _rows_immediate(state, beta, _options(policy, state))
 
 
@@ -93,7 +94,7 @@ def _f(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.2f}"
 
 
-def explain_epoch(policy: Any, state: EpochState, actions: Mapping[str, Action], decision: Decision) -> dict[str, Any]:
+def explain_epoch(policy: PolicyBase, state: EpochState, actions: Mapping[str, Action], decision: Decision) -> dict[str, Any]:
     """The explanation of one decided epoch (see the module's docstring)."""
     basis, rows = score_rows(policy, state, bool(decision.fallback))
     options = _options(policy, state)

@@ -27,24 +27,17 @@ thread (the policy's Python then holds the GIL the event loop needs). ``/healthz
 other warehouses' epochs are answered while one epoch is solved. Each warehouse has its own
 lock: one epoch per warehouse at a time, in order.
 
-Policies are built once per (name, model, time limit) and pooled: a policy instance decides
-one epoch at a time, and a pool grows up to the thread count, so warehouses sharing a
-policy do not wait for each other.
+The policies are built and pooled by app.engine.provider; answers are encoded by app.engine.wire.
 """
 
 from __future__ import annotations
 
 import asyncio
 import functools
-import hashlib
-import json
 import logging
-import re
-import threading
 import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 from typing import Any, TypeVar
 
 from sqlalchemy.exc import IntegrityError
@@ -54,12 +47,12 @@ from app.db import service_repo as repo
 from app.db.service_models import ServiceOrder, ServiceWarehouse
 from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config, with_fleet
-from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
+from app.engine.core import EngineState, EpochInput, EpochOutcome, OrderRecord, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
+from app.engine.provider import PolicyProvider
 from app.engine.sync import Delta, ReloadStats, delta_applies, delta_state
+from app.engine.wire import encode, request_hash
 from app.engine.workers import DecisionWorkers
-from app.policies.base import Decision, EpochState, Policy
-from app.policies.registry import make_policy
 from app.settings import Settings
 
 T = TypeVar("T")
@@ -67,17 +60,7 @@ T = TypeVar("T")
 log = logging.getLogger("dispatch.service")
 
 Publish = Callable[..., None]  # (warehouse, message[, previous epoch, fleet change: what an epoch's message follows])
-EpochHook = Callable[["WarehouseEngine", StepResult, float], None]  # (engine, result, seconds) after the commit
-
-
-def request_hash(body: Mapping[str, Any]) -> str:
-    """A stable hash of a request body (canonical JSON)."""
-    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
-
-
-def encode(answer: Mapping[str, Any]) -> bytes:
-    """The answer as the JSON the API sends."""
-    return json.dumps(answer, separators=(",", ":"), allow_nan=False).encode()
+EpochHook = Callable[["WarehouseEngine", EpochOutcome, float], None]  # (engine, result, seconds) after the commit
 
 
 def worker_row(w: Worker) -> dict[str, Any]:
@@ -121,144 +104,6 @@ def _record(row: ServiceOrder) -> OrderRecord:
         delivered_at=row.delivered_at,
         at_risk=row.at_risk,
     )
-
-
-class PolicyPool(PolicyBox):
-    """A :class:`PolicyBox` holding up to ``size`` instances of one policy: each instance decides one
-    epoch at a time; a decision takes a free instance, builds one more while under ``size``, else waits."""
-
-    def __init__(self, factory: Callable[[], Policy], size: int) -> None:
-        first = factory()
-        version = getattr(first, "model_version", None) or getattr(first, "version", None)
-        meta = getattr(first, "meta", None)  # a learned policy's model metadata (NeurADP): the fleet it was trained on
-        fit = None
-        if isinstance(meta, dict) and getattr(first, "name", None) == "neuradp":
-            from app.policies.neuradp.model import fleet_fit
-
-            fit = functools.partial(fleet_fit, meta)
-        super().__init__(first, None if version is None else str(version), fit)
-        self._factory = factory
-        self._size = max(1, size)
-        self._free: list[Policy] = [first]
-        self._built = 1
-        self._cond = threading.Condition()
-
-    def _take(self) -> Policy:
-        with self._cond:
-            while not self._free and self._built >= self._size:
-                self._cond.wait()
-            if self._free:
-                return self._free.pop()
-            self._built += 1
-        try:
-            return self._factory()
-        except BaseException:
-            with self._cond:
-                self._built -= 1
-                self._cond.notify()
-            raise
-
-    def decide(self, state: EpochState) -> Decision:
-        policy = self._take()
-        try:
-            return policy.decide(state)
-        finally:
-            with self._cond:
-                self._free.append(policy)
-                self._cond.notify()
-
-    def with_policy(self, fn: Callable[[Policy], T]) -> T:
-        policy = self._take()
-        try:
-            return fn(policy)
-        finally:
-            with self._cond:
-                self._free.append(policy)
-                self._cond.notify()
-
-
-class PolicyProvider:
-    """Policies built once (value models loaded once per instance) and pooled for the warehouses that name them."""
-
-    def __init__(self, settings: Settings) -> None:
-        self.settings = settings
-        self._boxes: dict[tuple[str, str | None, float], PolicyBox] = {}
-        self._lock = threading.Lock()
-
-    def model_path(self, model: str | None) -> str | None:
-        """The model file for a warehouse's ``model`` name: inside the model folder (``DISPATCH_MODEL_PATH``,
-        a folder or one file); None = the policy's shipped default."""
-        base = Path(self.settings.model_path) if self.settings.model_path else None
-        folder = base if base is not None and base.is_dir() else (base.parent if base is not None else None)
-        if model is None:
-            if base is None:
-                return None
-            if base.is_dir():
-                from app.policies.neuradp.model import DEFAULT_MODEL
-
-                return str(base / DEFAULT_MODEL.name)
-            return str(base)
-        if not re.fullmatch(r"[A-Za-z0-9_.-]+", model) or model.startswith("."):
-            raise InputError.at(("body", "policy", "model"), "must be a model file name inside the model folder")
-        if folder is None:
-            from app.policies.neuradp.model import DEFAULT_MODEL
-
-            folder = DEFAULT_MODEL.parent
-        return str(folder / model)
-
-    def model_for(self, cfg: WarehouseConfig) -> str | None:
-        """The ``model`` name a warehouse's NeurADP decides with: the one it named, else its scenario's own
-        model (``neuradp-<name>.pt`` for the warehouse's ``name``, then for its ``parameters.preset``;
-        ``sim_client train --scenario X`` writes ``models/neuradp-X.pt``) when the model folder holds one,
-        else None (the folder's baseline model). A ``DISPATCH_MODEL_PATH`` naming one file serves
-        that file to every warehouse that names none."""
-        if cfg.model is not None or cfg.policy != "neuradp":
-            return cfg.model
-        base = Path(self.settings.model_path) if self.settings.model_path else None
-        if base is not None and not base.is_dir():
-            return None
-        from app.policies.neuradp.model import DEFAULT_MODEL, scenario_model_name
-
-        sc = cfg.warehouse.scenario
-        preset = (cfg.definition.get("parameters") or {}).get("preset")
-        for name in dict.fromkeys(n for n in (sc.name, preset) if n):  # the warehouse's name, then its preset's
-            own = scenario_model_name(str(name), sc.semantics.name)
-            if ((base or DEFAULT_MODEL.parent) / own).exists():
-                return own
-        return None
-
-    def _factory(self, name: str, model: str | None, limit: float) -> Callable[[], Policy]:
-        reproducible = self.settings.reproducible
-        if name == "myopic-ilp":
-            return lambda: make_policy(name, time_limit_s=limit, reproducible=reproducible)
-        if name == "neuradp":
-            path = self.model_path(model)
-
-            def neuradp() -> Policy:
-                policy = make_policy(name, model_path=path)
-                if hasattr(policy, "time_limit_s"):
-                    policy.time_limit_s = limit  # type: ignore[attr-defined]
-                    policy.reproducible = reproducible  # type: ignore[attr-defined]
-                return policy
-
-            return neuradp
-        return lambda: make_policy(name)
-
-    def get(self, name: str, model: str | None, time_limit_s: float | None) -> PolicyBox:
-        limit = float(time_limit_s or self.settings.solver_time_limit_s)
-        key = (name, model if name == "neuradp" else None, limit)
-        with self._lock:
-            box = self._boxes.get(key)
-            if box is not None:
-                return box
-            try:
-                box = PolicyPool(self._factory(name, model, limit), self.settings.decision_threads)
-            except InputError:
-                raise
-            except (ImportError, OSError, ValueError, KeyError, RuntimeError) as exc:
-                raise InputError.at(("body", "policy"), f"policy {name!r} cannot be loaded: {exc}") from None
-            self._boxes[key] = box
-            return box
 
 
 class DispatchService:
@@ -447,13 +292,11 @@ class DispatchService:
 
     def _create_sync(self, cfg: WarehouseConfig) -> WarehouseEngine:
         box = self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s)
-        check = getattr(box.policy, "check", None)
-        if callable(check):  # a value model trained for another warehouse is refused now, not at the first epoch
-            try:
-                with box.lock:
-                    check(cfg.warehouse)
-            except ValueError as exc:
-                raise InputError.at(("body", "policy", "model"), str(exc)) from None
+        try:  # a value model trained for another warehouse is refused now, not at the first epoch
+            with box.lock:
+                box.policy.check(cfg.warehouse)
+        except ValueError as exc:
+            raise InputError.at(("body", "policy", "model"), str(exc)) from None
         try:
             with self.sessions() as s, s.begin():
                 if repo.get_warehouse(s, warehouse_id=cfg.id) is not None:
@@ -535,7 +378,7 @@ class DispatchService:
 
     def _epoch_transaction(
         self, warehouse_id: str, body: Mapping[str, Any], h: str, inp: EpochInput, explain: bool
-    ) -> tuple[WarehouseEngine, StepResult | None, dict[str, Any], bytes, dict[str, Any] | None]:
+    ) -> tuple[WarehouseEngine, EpochOutcome | None, dict[str, Any], bytes, dict[str, Any] | None]:
         """In the decision pool, one transaction: lock the warehouse row, catch up with the committed
         state, the idempotency rules, the engine's step, the writes; then the encoded answer and the
         stream message. ``result`` is None for a retry answered from the stored epoch."""
@@ -584,7 +427,7 @@ class DispatchService:
         return eng, result, result.response, encoded, message
 
     @staticmethod
-    def stream_summary(result: StepResult) -> dict[str, Any]:
+    def stream_summary(result: EpochOutcome) -> dict[str, Any]:
         """The ``summary`` of an epoch's stream message: the epoch's figures, the open orders, every worker after it."""
         delayed = {d["worker_id"] for d in result.response["decisions"] if d.get("delayed")}
         return {

@@ -44,8 +44,11 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
-from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine
+from app.engine.config import build_config
+from app.engine.core import EngineState, EpochInput, EpochOutcome, OrderRecord, PolicyBox, WarehouseEngine
+from app.engine.provider import PolicyProvider
 from app.engine.sync import Delta
+from app.engine.wire import encode
 from app.policies.base import Decision, EpochState
 
 log = logging.getLogger("dispatch.workers")
@@ -53,7 +56,7 @@ log = logging.getLogger("dispatch.workers")
 Version = tuple[Any, int | None]  # (created_at, last_epoch) of the committed state a step starts from
 
 # imported once by the forkserver, so a worker (forked from it) starts in milliseconds; torch for NeurADP
-_PRELOAD = ["app.engine.core", "app.engine.config", "app.engine.service", "app.policies.registry", "app.policies.myopic", "app.policies.neuradp.policy"]
+_PRELOAD = ["app.engine.core", "app.engine.config", "app.engine.workers", "app.policies.registry", "app.policies.myopic", "app.policies.neuradp.policy"]
 
 
 # ---------------------------------------------------------------------- messages
@@ -78,15 +81,15 @@ class StepDelta:
     #: seconds the worker spent applying a :class:`~app.engine.sync.Delta` before the step (None: none was applied)
     caught_up_s: float | None = None
 
-    def result(self, before: EngineState, inp: EpochInput) -> StepResult:
-        """The full :class:`StepResult`: ``before``'s orders updated with the new and changed ones."""
+    def result(self, before: EngineState, inp: EpochInput) -> EpochOutcome:
+        """The full :class:`EpochOutcome`: ``before``'s orders updated with the new and changed ones."""
         orders = dict(before.orders)
         for r in self.new_orders:
             orders[r.order.id] = r
         for r in self.changed_orders:
             orders[r.order.id] = r
         state = EngineState(self.workers, orders, int(inp.epoch), float(inp.time))
-        return StepResult(state, self.response, self.new_orders, self.changed_orders, self.summary)
+        return EpochOutcome(state, self.response, self.new_orders, self.changed_orders, self.summary)
 
 
 # ---------------------------------------------------------------------- the worker process
@@ -100,7 +103,7 @@ class _Held:
 
 
 _HELD: dict[str, _Held] = {}
-_PROVIDER: Any = None
+_PROVIDER: PolicyProvider | None = None
 
 
 def _started(pid: int) -> str | None:
@@ -136,22 +139,25 @@ def _init(settings: Any, nice: int, service: int) -> None:
     if nice:
         with contextlib.suppress(OSError):  # lowering one's own priority is always allowed on Linux
             os.nice(nice)
-    from app.engine.service import PolicyProvider
-
     _PROVIDER = PolicyProvider(settings)
+
+
+def _provider() -> PolicyProvider:
+    if _PROVIDER is None:  # pragma: no cover - _init runs first in every worker
+        raise RuntimeError("decision worker: not initialised")
+    return _PROVIDER
 
 
 def _install(warehouse_id: str, version: Version, definition: Mapping[str, Any] | None, state: EngineState) -> None:
     """In the worker: take the warehouse's configuration (when sent) and the committed state of ``version``."""
-    from app.engine.config import build_config
-
     created_at, last_epoch = version
     held = _HELD.get(warehouse_id)
     if held is None or held.created_at != created_at:
         if definition is None:  # pragma: no cover - the parent sends it whenever the worker said it lacks it
             raise RuntimeError(f"decision worker: no configuration for warehouse {warehouse_id}")
         cfg = build_config(definition)
-        box = _PROVIDER.get(cfg.policy, _PROVIDER.model_for(cfg), cfg.time_limit_s)  # the model the service picks
+        provider = _provider()
+        box = provider.get(cfg.policy, provider.model_for(cfg), cfg.time_limit_s)  # the model the service picks
         held = _HELD[warehouse_id] = _Held(created_at, WarehouseEngine(cfg, box))
     held.states = {last_epoch: state}
 
@@ -159,8 +165,6 @@ def _install(warehouse_id: str, version: Version, definition: Mapping[str, Any] 
 def _step(warehouse_id: str, version: Version, inp: EpochInput, explain: bool, delta: Delta | None = None) -> Need | StepDelta:
     """In the worker: step the warehouse from the state of ``version`` (the parent's committed state); ``delta``
     brings the state the worker holds from its last step to that version (another replica answered since)."""
-    from app.engine.service import encode
-
     created_at, last_epoch = version
     held = _HELD.get(warehouse_id)
     if held is None or held.created_at != created_at:
@@ -290,7 +294,7 @@ class DecisionWorkers:
             self._replace(i, pool)
             raise
 
-    def step(self, eng: WarehouseEngine, version: Version, inp: EpochInput, explain: bool, delta: Delta | None = None) -> tuple[StepResult, bytes]:
+    def step(self, eng: WarehouseEngine, version: Version, inp: EpochInput, explain: bool, delta: Delta | None = None) -> tuple[EpochOutcome, bytes]:
         """``eng.step(inp)`` decided in the warehouse's worker; returns the result and the encoded answer.
 
         ``delta``: how the parent's copy caught up to ``version`` since its last epoch (sent along, so a
@@ -318,9 +322,7 @@ class DecisionWorkers:
             except BrokenProcessPool as exc:
                 crashes.append(str(exc) or type(exc).__name__)
                 log.error("decision worker %d died while stepping warehouse %s epoch %d; %s", i, wid, inp.epoch, "redoing it" if len(crashes) == 1 else "answering greedily")
-        from app.engine.service import encode
-
-        reason = f"the decision worker process died twice while deciding this epoch ({crashes[-1]})"
+            reason = f"the decision worker process died twice while deciding this epoch ({crashes[-1]})"
         result = WarehouseEngine(eng.config, _Crashed(eng.policy, reason), eng.state).step(inp, explain=explain)
         return result, encode(result.response)
 

@@ -97,7 +97,8 @@ class Decision:
 
 @runtime_checkable
 class Policy(Protocol):
-    """Anything with a name and ``decide(state) -> Decision``."""
+    """Anything with a name and ``decide(state) -> Decision`` (what the simulator needs); the service's
+    policies derive from :class:`PolicyBase`, which adds what a policy may offer."""
 
     @property
     def name(self) -> str: ...
@@ -105,7 +106,36 @@ class Policy(Protocol):
     def decide(self, state: EpochState) -> Decision: ...
 
 
-class HoldPolicy:
+class PolicyBase:
+    """A :class:`Policy` with the abilities the service reads, each with a neutral default: a policy
+    offering one overrides it (NeurADP: its model's version, fleet fit, check and value model)."""
+
+    name: str = "policy"
+    #: the reward's ``beta`` (None: the scenario's)
+    beta: float | None = None
+    #: scale pruning: an epoch offering more orders builds each worker's batches from this many
+    #: (:meth:`EpochState.options_for`; None: from every order)
+    nearest: int | None = None
+    #: whether actions are scored ``immediate + gamma * V`` by a value model (the explanation recomputes V)
+    has_value_model: bool = False
+
+    @property
+    def model_version(self) -> str | None:
+        """The learned model decided with (None: the policy learned nothing)."""
+        return None
+
+    def check(self, wh: Warehouse) -> None:
+        """Refuse a warehouse the policy cannot decide for (ValueError); by default every one is accepted."""
+
+    def fleet_fit(self, humans: int, agvs: int) -> dict[str, object] | None:
+        """How a fleet compares with the one a learned model was trained on (None: nothing learned)."""
+        return None
+
+    def decide(self, state: EpochState) -> Decision:
+        raise NotImplementedError
+
+
+class HoldPolicy(PolicyBase):
     """Test policy: no order is ever served; every worker holds (an AGV that may not hold charges)."""
 
     name = "hold"
@@ -114,7 +144,7 @@ class HoldPolicy:
         return Decision({w.id: state.idle_action(i) for i, w in enumerate(state.workers)})
 
 
-class GreedyNearestPolicy:
+class GreedyNearestPolicy(PolicyBase):
     """Test policy: each order in arrival order goes to the feasible worker that drops it soonest.
 
     Singles only (one new order per worker per epoch); idle AGVs at or below 30 % charge.

@@ -8,7 +8,7 @@ import numpy as np
 
 from app.domain.feasibility import BatchOptions, remaining_route_minutes
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, WorkerKind
-from app.policies.base import Decision, EpochState
+from app.policies.base import Decision, EpochState, PolicyBase
 from app.policies.ilp import Assignment, WorkerChoices, decision_deadline, solve_assignment
 
 #: score of the charge action of an idle AGV under opportunity charging: above hold (0),
@@ -58,7 +58,7 @@ def decision_from_assignment(
     )
 
 
-class MyopicILP:
+class MyopicILP(PolicyBase):
     """Immediate rewards only, solved by the assignment ILP; idle AGVs charge (opportunity charging).
 
     An idle AGV's charge scores ``OPPORTUNITY_CHARGE`` above its hold under the semantics'
@@ -123,7 +123,7 @@ class MyopicILP:
         return decision_from_assignment(state, result, {"policy": self.name}, state.options_for(self.nearest))
 
 
-class MyopicHeuristic:
+class MyopicHeuristic(PolicyBase):
     """Myopic-HF-x (humans first) / Myopic-RF-x (robots first).
 
     Workers in turn (the first kind, then the other, each by fleet order) take their best

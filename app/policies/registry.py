@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from app.policies.base import GreedyNearestPolicy, HoldPolicy, Policy
+from app.policies.base import GreedyNearestPolicy, HoldPolicy, PolicyBase
 from app.policies.myopic import MyopicHeuristic, MyopicILP
 
 BENCHMARK_POLICIES = ("myopic-ilp", "hf-20", "hf-40", "hf-60", "rf-20", "rf-40", "rf-60")
@@ -19,7 +19,7 @@ def policy_names() -> tuple[str, ...]:
     return ("neuradp", *BENCHMARK_POLICIES, *TEST_POLICIES)
 
 
-def make_policy(name: str, **kwargs: Any) -> Policy:
+def make_policy(name: str, **kwargs: Any) -> PolicyBase:
     """Build a policy by name: neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, greedy, hold."""
     key = name.lower()
     if key == "myopic-ilp":

@@ -14,14 +14,13 @@ from sqlalchemy.exc import IntegrityError
 
 from app.db.base import Base
 from app.db.session import (
-    DATABASE_URL_ENV,
     DatabaseUnavailable,
     alembic_config,
-    default_database_url,
     dispose_engines,
     make_engine,
     session_factory,
 )
+from app.settings import DATABASE_URL_ENV, database_url_or_default, default_database_url
 
 RESULT_TABLES = {"runs", "day_results", "training_evals"}
 
@@ -141,13 +140,18 @@ def test_in_memory_sqlite_is_migrated(tmp_path: Path) -> None:
 
 
 def test_default_url_uses_env_or_var_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The default URL is $DISPATCH_DATABASE_URL when set, else var/dispatch.db under the cwd (folder created)."""
+    """The default URL is $DISPATCH_DATABASE_URL when set, else var/dispatch.db under the cwd, whose folder
+    only the URL's user (database_url_or_default) creates; an explicit URL wins."""
     monkeypatch.setenv(DATABASE_URL_ENV, "sqlite:///elsewhere.db")
     assert default_database_url() == "sqlite:///elsewhere.db"
+    assert database_url_or_default(None) == "sqlite:///elsewhere.db"
     monkeypatch.delenv(DATABASE_URL_ENV)
     monkeypatch.chdir(tmp_path)
     assert default_database_url() == f"sqlite:///{tmp_path / 'var' / 'dispatch.db'}"
+    assert not (tmp_path / "var").exists()
+    assert database_url_or_default(" ") == f"sqlite:///{tmp_path / 'var' / 'dispatch.db'}"
     assert (tmp_path / "var").is_dir()
+    assert database_url_or_default("sqlite:///x.db") == "sqlite:///x.db"
 
 
 @pytest.mark.parametrize(

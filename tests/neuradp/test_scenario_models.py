@@ -7,7 +7,7 @@ from pathlib import Path
 from app.domain.params import PRESETS
 from app.domain.warehouse import Warehouse
 from app.engine.config import build_config
-from app.engine.service import PolicyProvider
+from app.engine.provider import PolicyProvider
 from app.policies.neuradp.model import ModelConfig, ValueNet, default_model_for, save_model, scenario_model_name
 from app.policies.neuradp.policy import NeurADPPolicy
 from app.settings import Settings

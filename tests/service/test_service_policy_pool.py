@@ -5,11 +5,11 @@ from __future__ import annotations
 import threading
 
 from app.engine.core import PolicyBox
-from app.engine.service import PolicyPool
-from app.policies.base import Decision, EpochState, Policy
+from app.engine.provider import PolicyPool
+from app.policies.base import Decision, EpochState, Policy, PolicyBase
 
 
-class _Tracked:
+class _Tracked(PolicyBase):
     """A policy that records whether it was ever used by two threads at once."""
 
     def __init__(self) -> None:

@@ -46,9 +46,10 @@ from app.policies.neuradp.features import (
     n_float,
     uses_demand,
 )
+from app.settings import shipped_models_dir
 
 ARCH_VERSION = "mlp-emb-v1"
-DEFAULT_MODEL = Path(__file__).resolve().parents[3] / "models" / "neuradp-baseline.pt"
+DEFAULT_MODEL = shipped_models_dir() / "neuradp-baseline.pt"
 
 
 def scenario_model_name(scenario_name: str, semantics: str = "project") -> str:
@@ -225,7 +226,7 @@ def read_model(path: str | Path | None) -> tuple[ValueNet, dict[str, Any]]:
     if p.suffix != ".pt":
         p = p.with_name(p.name + ".pt")  # "models/neuradp-speed-h1-a0.5" is neuradp-speed-h1-a0.5.pt
     if not p.exists():
-        raise ValueError(f"NeurADP model {p} not found (train one with `sim_client train`)")
+        raise ValueError(f"NeurADP model {p.resolve()} not found (train one with `sim_client train`)")
     ck = torch.load(p, map_location="cpu", weights_only=False)
     meta: dict[str, Any] = dict(ck.get("meta", {}))
     meta.setdefault("path", str(p))

@@ -18,11 +18,19 @@ import torch
 
 from app.domain.params import Scenario
 from app.domain.warehouse import Warehouse
-from app.policies.base import Decision, EpochState
+from app.policies.base import Decision, EpochState, PolicyBase
 from app.policies.ilp import MIN_COLUMNS_PER_WORKER, Assignment, WorkerChoices, decision_deadline, solve_assignment
 from app.policies.myopic import MAX_COLUMNS, NEAREST_ORDERS, decision_from_assignment
 from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, KIND_HOLD, Candidates, build_candidates
-from app.policies.neuradp.model import DEFAULT_MODEL, ValueNet, check_model, default_model_for, read_model, value_of
+from app.policies.neuradp.model import (
+    DEFAULT_MODEL,
+    ValueNet,
+    check_model,
+    default_model_for,
+    fleet_fit,
+    read_model,
+    value_of,
+)
 
 GAMMA = 0.9
 #: scale pruning before V (see :class:`NeurADPPolicy`)
@@ -86,7 +94,7 @@ def to_option_indices(cands: Candidates, result: Assignment) -> Assignment:
     return dataclasses.replace(result, choices=choices)
 
 
-class NeurADPPolicy:
+class NeurADPPolicy(PolicyBase):
     """NeurADP with a trained value network (see :mod:`app.policies.neuradp.model`).
 
     ``max_batches`` (default None: every feasible batch, as in training) keeps only each
@@ -109,6 +117,8 @@ class NeurADPPolicy:
     resolution, which can turn a near-tie), set again before each forward pass should anything in
     the process have changed it.
     """
+
+    has_value_model = True
 
     def __init__(
         self,
@@ -173,9 +183,14 @@ class NeurADPPolicy:
 
     @property
     def model_version(self) -> str | None:
+        """``name@code_version`` of the model (its name alone when the metadata names no code version)."""
         name = self.meta.get("name")
         cv = self.meta.get("code_version")
         return f"{name}@{cv}" if name and cv else name
+
+    def fleet_fit(self, humans: int, agvs: int) -> dict[str, Any]:
+        """How a fleet fits the one the model was trained on (:func:`app.policies.neuradp.model.fleet_fit`)."""
+        return fleet_fit(self.meta, humans, agvs)
 
     def check(self, wh: Warehouse) -> None:
         """Refuse a warehouse the model was not trained for (once per warehouse object)."""
