@@ -238,10 +238,11 @@ def replay_cmd(
             url=url,
         )
         source = day_source(spec)  # parses and validates every input before anything is written
+        from app.policies.base import Policy
         from app.policies.registry import make_policy
 
         # refuses a mismatched model early; without --model NeurADP takes the scenario's own shipped model
-        made = {n: make_policy(n, **kwargs.get(n, {}), **({"scenario": sc} if n == "neuradp" else {})) for n in names}
+        made: dict[str, Policy] = {n: make_policy(n, **kwargs.get(n, {}), **({"scenario": sc} if n == "neuradp" else {})) for n in names}
         use_policies(spec, made)
     except USER_ERRORS as exc:
         fail(str(exc).strip("'\""))

@@ -35,10 +35,11 @@ from typing import Any, TypeVar
 from app.domain.dynamics import advance, apply_action, pick_order
 from app.domain.feasibility import plan_route, remaining_route_minutes
 from app.domain.floor import cancel_orders, release_unavailable
-from app.domain.model import EPS, Order, Worker, WorkerKind, WorkerStatus
+from app.domain.model import EPS, Action, Order, Worker, WorkerKind, WorkerStatus
 from app.domain.warehouse import Warehouse
 from app.engine.config import WarehouseConfig, fleet_worker, with_fleet
 from app.engine.errors import FleetConflict, InputError, NotFound
+from app.engine.explain import explain_epoch
 from app.policies.base import Decision, EpochState, GreedyNearestPolicy, PolicyBase, validate_decision
 
 T = TypeVar("T")
@@ -173,6 +174,23 @@ class Reconciled:
     picked_by_other: int = 0
     cancelled: list[str] = field(default_factory=list)
     cancelled_on_board: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _Offer:
+    """An epoch before its decision: the floor reconciled, the workers as reported (``reported``) and as
+    offered (``workers``: those that left the floor hold nothing), the new orders kept and the orders offered again."""
+
+    rec: Reconciled
+    arrived: list[Order]
+    reported: list[Worker]
+    workers: tuple[Worker, ...]
+    new: list[Order]
+    again: list[Order]
+
+    @property
+    def offered(self) -> tuple[Order, ...]:
+        return (*self.new, *self.again)
 
 
 def _explain_released(explanation: dict[str, Any], lost: Sequence[Order], workers: Sequence[Worker]) -> None:
@@ -484,22 +502,46 @@ class WarehouseEngine:
 
         ``explain``: add ``explanation`` to the answer (``app.engine.explain``), computed after
         the decision (not counted in ``solve_ms``)."""
-        wh, st = self.wh, self.state
+        st = self.state
         now = float(inp.time)
         orders = dict(st.orders)
         changed: dict[str, OrderRecord] = {}
+        offer = self._offer(inp, orders, changed)
+        state = EpochState(self.wh, int(inp.epoch), now, offer.workers, offer.offered)
+        decision, actions, solve_ms, fallback_reason = self._decide(state)
+        explanation = self._explain(state, actions, decision, fallback_reason) if explain else None
+        planned, decisions, assigned = self._plan(state, actions, offer.rec, orders, changed)
+        unassigned = self._reject(inp, offer, assigned, orders, changed)
+        released_lost = [o for o in offer.again if o.id not in assigned]
+        if explanation is not None and released_lost:
+            _explain_released(explanation, released_lost, offer.reported)
+        at_risk = self._at_risk(planned, decisions, orders, changed)
+        response = self._response(inp, decisions, unassigned, at_risk, offer.rec, decision, planned, solve_ms, fallback_reason)
+        response["explanation"] = explanation  # None unless asked for
+        summary = self._summary(offer, planned, orders, assigned, released_lost, decision, solve_ms)
+        arrived_ids = {o.id for o in offer.arrived}
+        new_recs = [changed[i] for i in changed if i in arrived_ids and i not in st.orders]
+        changed_recs = [changed[i] for i in changed if not (i in arrived_ids and i not in st.orders)]
+        next_state = EngineState(tuple(planned), orders, int(inp.epoch), now)
+        return EpochOutcome(next_state, response, new_recs, changed_recs, summary)
+
+    def _offer(self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]) -> _Offer:
+        """The floor before the decision (telemetry, new orders, cancellations, workers that left) and the orders offered."""
         rec = self._reconcile(inp, orders, changed)
         arrived = self._new_orders(inp, orders)
-        arrived_ids = {o.id for o in arrived}
-        workers, new = self._cancel(inp, orders, changed, rec.workers, arrived, rec)
-        workers_t, released = release_unavailable(workers)
-        rec.rerouted.update(w.id for w, before in zip(workers_t, workers, strict=True) if w.pending != before.pending)
+        reported, new = self._cancel(inp, orders, changed, rec.workers, arrived, rec)
+        workers, released = release_unavailable(reported)
+        rec.rerouted.update(w.id for w, before in zip(workers, reported, strict=True) if w.pending != before.pending)
         new_ids = {o.id for o in new}
-        again = [o for o in (*released, *st.reoffer) if orders[o.id].status in ("assigned", "released") and o.id not in new_ids]
-        unavailable_ids = {o.id for o in again}
-        offered = (*new, *again)
+        again = [
+            o for o in (*released, *self.state.reoffer)
+            if orders[o.id].status in ("assigned", "released") and o.id not in new_ids
+        ]
+        return _Offer(rec, arrived, reported, workers, new, again)
 
-        state = EpochState(wh, int(inp.epoch), now, workers_t, offered)
+    def _decide(self, state: EpochState) -> tuple[Decision, dict[str, Action], float, str | None]:
+        """The policy's decision, checked: (decision, actions, solve ms, fallback reason); a policy that
+        fails is replaced by the greedy answer, flagged, so the epoch is never lost."""
         t0 = _time.perf_counter()
         fallback_reason = None
         try:
@@ -510,27 +552,31 @@ class WarehouseEngine:
             decision = self._fallback.decide(state)
             decision.fallback = True
             actions = validate_decision(self.wh, state, decision)
-        solve_ms = (_time.perf_counter() - t0) * 1000.0
-        explanation = None
-        if explain:
-            from app.engine.explain import explain_epoch
+        return decision, actions, (_time.perf_counter() - t0) * 1000.0, fallback_reason
 
-            if fallback_reason:
-                explanation = explain_epoch(self._fallback, state, actions, decision)
-            else:
-                explanation = self.policy.with_policy(lambda p: explain_epoch(p, state, actions, decision))
+    def _explain(self, state: EpochState, actions: dict[str, Action], decision: Decision, fallback_reason: str | None) -> dict[str, Any]:
+        """The explanation of the decided epoch, by the policy that answered it."""
+        if fallback_reason:
+            return explain_epoch(self._fallback, state, actions, decision)
+        return self.policy.with_policy(lambda p: explain_epoch(p, state, actions, decision))
 
+    def _plan(
+        self, state: EpochState, actions: Mapping[str, Action], rec: Reconciled, orders: dict[str, OrderRecord],
+        changed: dict[str, OrderRecord],
+    ) -> tuple[list[Worker], list[dict[str, Any]], set[str]]:
+        """Apply each worker's action: (the planned workers, the answer's decisions, the orders assigned)."""
+        wh, now, epoch = self.wh, state.now, state.epoch
         planned: list[Worker] = []
         decisions = []
         assigned: set[str] = set()
-        for i, w in enumerate(workers_t):
+        for i, w in enumerate(state.workers):
             a = actions[w.id]
             pw = apply_action(wh, w, a)
             planned.append(pw)
             stops, drop = route_etas(wh, pw, now)
             for order in a.orders:
                 assigned.add(order.id)
-                orders[order.id] = changed[order.id] = OrderRecord(order, "assigned", int(inp.epoch), worker_id=w.id)
+                orders[order.id] = changed[order.id] = OrderRecord(order, "assigned", epoch, worker_id=w.id)
             decisions.append(
                 {
                     "worker_id": w.id,
@@ -545,22 +591,32 @@ class WarehouseEngine:
                     "battery_short": state.battery_short[i],
                 }
             )
-        unassigned = [o.id for o in offered if o.id not in assigned]
-        released_lost = [o for o in again if o.id not in assigned]
-        for order in offered:
+        return planned, decisions, assigned
+
+    @staticmethod
+    def _reject(
+        inp: EpochInput, offer: _Offer, assigned: set[str], orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]
+    ) -> list[str]:
+        """Reject every offered order left unassigned (a re-offered one keeps its first epoch); returns their ids."""
+        unavailable_ids = {o.id for o in offer.again}
+        unassigned = [o.id for o in offer.offered if o.id not in assigned]
+        for order in offer.offered:
             if order.id not in assigned:
                 prev = orders.get(order.id)
                 epoch = prev.epoch if prev is not None and order.id in unavailable_ids else int(inp.epoch)
                 orders[order.id] = changed[order.id] = OrderRecord(order, "rejected", epoch)
-        if explanation is not None and released_lost:
-            _explain_released(explanation, released_lost, workers)
+        return unassigned
 
-        at_risk = self._at_risk(planned, decisions, orders, changed)
+    def _response(
+        self, inp: EpochInput, decisions: list[dict[str, Any]], unassigned: list[str], at_risk: list[str], rec: Reconciled,
+        decision: Decision, planned: Sequence[Worker], solve_ms: float, fallback_reason: str | None,
+    ) -> dict[str, Any]:
+        """The epoch's answer (without its ``explanation``)."""
         model_version = self.policy.model_version or decision.info.get("model_version")
-        response = {
+        return {
             "warehouse_id": self.config.id,
             "epoch": int(inp.epoch),
-            "time": now,
+            "time": float(inp.time),
             "decisions": decisions,
             "unassigned_order_ids": unassigned,
             "at_risk_order_ids": at_risk,
@@ -576,12 +632,19 @@ class WarehouseEngine:
                 "fallback_reason": fallback_reason,
             },
         }
-        response["explanation"] = explanation  # None unless asked for
+
+    @staticmethod
+    def _summary(
+        offer: _Offer, planned: Sequence[Worker], orders: Mapping[str, OrderRecord], assigned: set[str],
+        released_lost: Sequence[Order], decision: Decision, solve_ms: float,
+    ) -> dict[str, Any]:
+        """The epoch's figures (metrics, the epoch log, the stream)."""
+        rec = offer.rec
         agvs = [w for w in planned if w.kind is WorkerKind.AGV]
         cancelled_now = sum(1 for w in planned for o in w.onboard if orders[o.id].status == "cancelled")
-        summary = {
-            "new_orders": len(arrived),
-            "assigned_orders": len(assigned & new_ids),
+        return {
+            "new_orders": len(offer.arrived),
+            "assigned_orders": len(assigned & {o.id for o in offer.new}),
             "agvs_charging": sum(1 for w in agvs if w.charging),
             "agv_battery_mean": (sum(w.battery for w in agvs) / len(agvs)) if agvs else None,
             "solve_ms": solve_ms,
@@ -595,15 +658,11 @@ class WarehouseEngine:
                 "picked_by_other": rec.picked_by_other,
                 "cancelled": len(rec.cancelled),
                 "cancelled_on_board": len(rec.cancelled_on_board),
-                "replanned_unavailable": len(again) - len(released_lost),
+                "replanned_unavailable": len(offer.again) - len(released_lost),
                 "released_unavailable": len(released_lost),
                 "unavailable": sum(1 for w in planned if not w.available),
             },
         }
-        new_recs = [changed[i] for i in changed if i in arrived_ids and i not in st.orders]
-        changed_recs = [changed[i] for i in changed if not (i in arrived_ids and i not in st.orders)]
-        next_state = EngineState(tuple(planned), orders, int(inp.epoch), now)
-        return EpochOutcome(next_state, response, new_recs, changed_recs, summary)
 
     @staticmethod
     def _at_risk(planned: Sequence[Worker], decisions: Sequence[dict[str, Any]], orders: dict[str, OrderRecord],
