@@ -112,21 +112,7 @@ class EpochObserver:
             actions[d["action"]] = actions.get(d["action"], 0) + 1
         for action, n in actions.items():
             self.decisions.labels(warehouse_id, action).inc(n)
-        on_time = late = 0
-        for rec in changed_orders:
-            if rec.status == "delivered" and rec.delivered_at is not None:
-                if rec.delivered_at <= rec.order.deadline + EPS:
-                    on_time += 1
-                else:
-                    late += 1
-        rejected = len(response.get("unassigned_order_ids", ()))
-        counts = {
-            "received": int(summary.get("new_orders", 0)),
-            "assigned": int(summary.get("assigned_orders", 0)),
-            "rejected": rejected,
-            "delivered_on_time": on_time,
-            "delivered_late": late,
-        }
+        counts = order_counts(response, summary, changed_orders)
         for outcome, n in counts.items():
             self.orders.labels(warehouse_id, outcome).inc(n)
         floor = summary.get("floor") or {}
@@ -136,11 +122,38 @@ class EpochObserver:
         self.open_orders.labels(warehouse_id).set(open_orders)
         self.at_risk.labels(warehouse_id).set(at_risk)
         self.last_epoch.labels(warehouse_id).set(int(response["epoch"]))
-        log.info(
-            "epoch %s of %s: %s in %.1f ms, %d new, %d assigned, %d rejected, %d delivered%s",
-            response["epoch"], warehouse_id, policy, seconds * 1000.0, counts["received"], counts["assigned"], rejected,
-            on_time + late, " (fallback)" if fallback else "",
-            extra={
+        _log_epoch(warehouse_id, response, counts, actions, open_orders, at_risk, seconds)
+
+
+def order_counts(response: dict[str, Any], summary: dict[str, Any], changed_orders: list[Any]) -> dict[str, int]:
+    """An epoch's orders by outcome: received, assigned, rejected, delivered on time and late."""
+    on_time = late = 0
+    for rec in changed_orders:
+        if rec.status == "delivered" and rec.delivered_at is not None:
+            if rec.delivered_at <= rec.order.deadline + EPS:
+                on_time += 1
+            else:
+                late += 1
+    return {
+        "received": int(summary.get("new_orders", 0)),
+        "assigned": int(summary.get("assigned_orders", 0)),
+        "rejected": len(response.get("unassigned_order_ids", ())),
+        "delivered_on_time": on_time,
+        "delivered_late": late,
+    }
+
+
+def _log_epoch(warehouse_id: str, response: dict[str, Any], counts: dict[str, int], actions: dict[str, int],
+               open_orders: int, at_risk: int, seconds: float) -> None:
+    """The epoch's log line (its fields as ``extra`` for the JSON log)."""
+    solve = response.get("solve", {})
+    policy = str(solve.get("policy"))
+    fallback = bool(solve.get("fallback"))
+    log.info(
+        "epoch %s of %s: %s in %.1f ms, %d new, %d assigned, %d rejected, %d delivered%s",
+        response["epoch"], warehouse_id, policy, seconds * 1000.0, counts["received"], counts["assigned"], counts["rejected"],
+        counts["delivered_on_time"] + counts["delivered_late"], " (fallback)" if fallback else "",
+        extra={
                 "event": "epoch",
                 "warehouse": warehouse_id,
                 "epoch": int(response["epoch"]),

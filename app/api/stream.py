@@ -92,6 +92,51 @@ class _Sender:
             if len(rows) < PAGE:
                 return
 
+    async def relay(self, reader: asyncio.Task[None]) -> None:
+        """Send the live messages until the client leaves (``reader`` ends) or the warehouse is deleted: an epoch
+        already sent, or a fleet change the subscriber's read already included, is skipped; epochs a full queue
+        lost are sent from the store first."""
+        sub = self.sub
+        seen_dropped = sub.dropped
+        while True:
+            getter = asyncio.create_task(sub.queue.get())
+            done, _ = await asyncio.wait({getter, reader}, return_when=asyncio.FIRST_COMPLETED)
+            if getter not in done:
+                getter.cancel()
+                return
+            msg = getter.result()
+            if msg is None:
+                await self.ws.close(code=1001, reason="warehouse deleted")
+                return
+            if msg.get("type") == "epoch":
+                if sub.dropped != seen_dropped:  # the queue lost messages: the epochs among them come from the store
+                    seen_dropped = sub.dropped
+                    await self.catch_up()
+                if int(msg["epoch"]) <= self.last_sent:
+                    continue
+                self.last_sent = int(msg["epoch"])
+            elif msg.get("type") == "fleet" and isinstance(msg.get("seq"), int):
+                if msg["seq"] <= self.last_fleet:  # one this subscriber's read of the warehouse already included
+                    continue
+                self.last_fleet = msg["seq"]
+            await self.send(msg)
+
+
+async def _admitted(websocket: WebSocket) -> tuple[bool, int | None]:
+    """(whether the socket may subscribe, its ``from_epoch``): a missing or wrong key refuses the handshake,
+    a bad ``from_epoch`` closes the socket with 4422."""
+    supplied = websocket_key(websocket)
+    if not key_ok(websocket.app.state.settings, supplied):
+        await websocket.close(code=1008, reason="missing API key" if supplied is None else "invalid API key")
+        return False, None
+    try:
+        return True, parse_from_epoch(websocket.query_params.get("from_epoch"))
+    except ValueError as exc:
+        # a close code needs an open socket: accept, then close with 4422 (the WebSocket's 422)
+        await websocket.accept()
+        await websocket.close(code=CLOSE_BAD_INPUT, reason=str(exc)[:120])
+        return False, None
+
 
 @stream.websocket("/v1/warehouses/{warehouse_id}/stream")
 async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
@@ -101,20 +146,11 @@ async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
     headers on a WebSocket); a missing or wrong key refuses the handshake (403), an unknown
     warehouse closes the socket with code 4404, a bad ``from_epoch`` with code 4422 (the reason
     says what is wrong). ``from_epoch=N``: first the stored epochs with index >= N."""
-    app = websocket.app
-    supplied = websocket_key(websocket)
-    if not key_ok(app.state.settings, supplied):
-        await websocket.close(code=1008, reason="missing API key" if supplied is None else "invalid API key")
+    admitted, from_epoch = await _admitted(websocket)
+    if not admitted:
         return
-    try:
-        from_epoch = parse_from_epoch(websocket.query_params.get("from_epoch"))
-    except ValueError as exc:
-        # a close code needs an open socket: accept, then close with 4422 (the WebSocket's 422)
-        await websocket.accept()
-        await websocket.close(code=CLOSE_BAD_INPUT, reason=str(exc)[:120])
-        return
-    service = app.state.service
-    hub: StreamHub = app.state.hub
+    service = websocket.app.state.service
+    hub: StreamHub = websocket.app.state.hub
     sub = hub.subscribe(warehouse_id)  # before the warehouse is read: no epoch committed after the read is missed
     reader: asyncio.Task[None] | None = None
     try:
@@ -130,13 +166,7 @@ async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
         fleet_seq = int(version[2] or 0) if version is not None and len(version) > 2 else 0
         await hub.attach(warehouse_id, last, fleet_seq)
         await websocket.accept()
-
-        async def drain_client() -> None:
-            with contextlib.suppress(WebSocketDisconnect, RuntimeError):
-                while True:
-                    await websocket.receive_text()
-
-        reader = asyncio.create_task(drain_client())
+        reader = asyncio.create_task(_drain_client(websocket))
         hello: dict[str, Any] = {"type": "hello", "warehouse_id": warehouse_id, "last_epoch": last, "open_orders": len(snap["open_orders"])}
         if from_epoch is not None:
             hello["from_epoch"] = from_epoch
@@ -145,32 +175,17 @@ async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
         out = _Sender(websocket, service, sub, base if from_epoch is None else from_epoch - 1, fleet_seq)
         if from_epoch is not None and from_epoch <= base:
             await out.catch_up(upto=base)  # the stored epochs; the queue holds every later one, fleet changes in order
-        seen_dropped = sub.dropped
-        while True:
-            getter = asyncio.create_task(sub.queue.get())
-            done, _ = await asyncio.wait({getter, reader}, return_when=asyncio.FIRST_COMPLETED)
-            if getter not in done:
-                getter.cancel()
-                break
-            msg = getter.result()
-            if msg is None:
-                await websocket.close(code=1001, reason="warehouse deleted")
-                break
-            if msg.get("type") == "epoch":
-                if sub.dropped != seen_dropped:  # the queue lost messages: the epochs among them come from the store
-                    seen_dropped = sub.dropped
-                    await out.catch_up()
-                if int(msg["epoch"]) <= out.last_sent:
-                    continue
-                out.last_sent = int(msg["epoch"])
-            elif msg.get("type") == "fleet" and isinstance(msg.get("seq"), int):
-                if msg["seq"] <= out.last_fleet:  # one this subscriber's read of the warehouse already included
-                    continue
-                out.last_fleet = msg["seq"]
-            await out.send(msg)
+        await out.relay(reader)
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:
         hub.unsubscribe(sub)
         if reader is not None:
             reader.cancel()
+
+
+async def _drain_client(websocket: WebSocket) -> None:
+    """Read (and drop) what the client sends, until it leaves."""
+    with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+        while True:
+            await websocket.receive_text()

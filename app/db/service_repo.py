@@ -337,27 +337,41 @@ def record_epoch(
     now = utcnow()
     conn = session.connection()
     epochs = cast(Table, ServiceEpoch.__table__)
-    _execute(
-        conn,
-        ("insert", epochs.name),
-        _insert(epochs),
-        [{
-            "warehouse_id": warehouse_id,
-            "epoch": epoch,
-            "time": time,
-            "request_hash": request_hash,
-            "request": dict(request),
-            "response": dict(response),
-            "new_orders": int(summary["new_orders"]),
-            "assigned_orders": int(summary["assigned_orders"]),
-            "agvs_charging": int(summary["agvs_charging"]),
-            "agv_battery_mean": summary["agv_battery_mean"],
-            "solve_ms": float(summary["solve_ms"]),
-            "fallback": bool(summary["fallback"]),
-            "created_at": now,
-            "stream_summary": None if stream_summary is None else dict(stream_summary),
-        }],
-    )
+    row = {
+        "warehouse_id": warehouse_id,
+        "epoch": epoch,
+        "time": time,
+        "request_hash": request_hash,
+        "request": dict(request),
+        "response": dict(response),
+        **_epoch_figures(summary),
+        "created_at": now,
+        "stream_summary": None if stream_summary is None else dict(stream_summary),
+    }
+    _execute(conn, ("insert", epochs.name), _insert(epochs), [row])
+    _write_rows(conn, warehouse_id, epoch, new_orders, changed_orders, workers)
+    _execute(conn, ("advance",), _advance_warehouse(), [{"k_id": warehouse_id, "v_epoch": epoch, "v_time": time, "v_now": now}])
+    if conn.dialect.name == "postgresql":
+        notify(session, {"w": warehouse_id, "e": epoch})
+
+
+def _epoch_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """The columns of an epoch row taken from its summary."""
+    return {
+        "new_orders": int(summary["new_orders"]),
+        "assigned_orders": int(summary["assigned_orders"]),
+        "agvs_charging": int(summary["agvs_charging"]),
+        "agv_battery_mean": summary["agv_battery_mean"],
+        "solve_ms": float(summary["solve_ms"]),
+        "fallback": bool(summary["fallback"]),
+    }
+
+
+def _write_rows(
+    conn: Connection, warehouse_id: str, epoch: int, new_orders: Sequence[Mapping[str, Any]],
+    changed_orders: Sequence[Mapping[str, Any]], workers: Sequence[Mapping[str, Any]],
+) -> None:
+    """An epoch's new and changed orders (each marked ``updated_epoch = epoch``) and its changed workers."""
     orders = cast(Table, ServiceOrder.__table__)
     if new_orders:
         rows = [{"warehouse_id": warehouse_id, **o, "updated_epoch": epoch} for o in new_orders]
@@ -370,9 +384,6 @@ def record_epoch(
         wt = cast(Table, ServiceWorker.__table__)
         stmt, params = _update_by_key(wt, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers])
         _execute(conn, ("update", wt.name), stmt, params)
-    _execute(conn, ("advance",), _advance_warehouse(), [{"k_id": warehouse_id, "v_epoch": epoch, "v_time": time, "v_now": now}])
-    if conn.dialect.name == "postgresql":
-        notify(session, {"w": warehouse_id, "e": epoch})
 
 
 # ---------------------------------------------------------------------- the stream's log

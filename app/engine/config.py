@@ -86,6 +86,29 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
     if not re.fullmatch(L.WAREHOUSE_ID_PATTERN, wid):
         raise InputError.at(("body", "id"), "letters, digits, '_', '-', '.', ':' (1-64, starting with a letter or digit)")
     layout = _layout(d.get("layout", "grid-10x10"))
+    base, overrides = _parameters(d)
+    fleet_raw = list(d.get("fleet") or [])
+    overrides.update(_fleet_parameters(fleet_raw, layout, overrides))
+    wh = _warehouse(d, wid, layout, base, fleet_raw, overrides)
+    fleet = _fleet(fleet_raw, wh)
+    pol = d.get("policy") or {}
+    name = str(pol.get("name", "")).lower()
+    if name not in policy_names():
+        raise InputError.at(("body", "policy", "name"), f"unknown policy {pol.get('name')!r}: use one of {', '.join(policy_names())}")
+    return WarehouseConfig(
+        id=wid,
+        name=str(d.get("name") or wid),
+        warehouse=wh,
+        fleet=fleet,
+        policy=name,
+        model=pol.get("model"),
+        time_limit_s=pol.get("time_limit_s"),
+        definition=d,
+    )
+
+
+def _parameters(d: Mapping[str, Any]) -> tuple[Scenario, dict[str, Any]]:
+    """The scenario a definition starts from (its ``parameters.preset``, else the default) and the fields it sets."""
     params = dict(d.get("parameters") or {})
     preset = params.pop("preset", None)
     if preset is not None and preset not in PRESETS:
@@ -104,8 +127,12 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
             overrides["semantics"] = Semantics.of(semantics)
         except SemanticsError as exc:
             raise InputError.at(("body", "parameters", "semantics"), str(exc)) from None
+    return base, overrides
 
-    fleet_raw = list(d.get("fleet") or [])
+
+def _fleet_parameters(fleet_raw: list[Mapping[str, Any]], layout: Layout, overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """The fleet entries checked against each other and the layout; the scenario fields they set (each kind's
+    shared edge time, and its largest capacity unless ``parameters`` names one)."""
     if not fleet_raw:
         raise InputError.at(("body", "fleet"), "the fleet needs at least one worker")
     errors: list[tuple[tuple[str | int, ...], str]] = []
@@ -128,12 +155,20 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
             caps[kind].append(int(w["capacity"]))
     if errors:
         raise InputError(errors)
+    out: dict[str, Any] = {}
     for kind, key in ((WorkerKind.HUMAN, "human_edge_minutes"), (WorkerKind.AGV, "agv_edge_minutes")):
         if kind in edge:
-            overrides[key] = edge[kind]
+            out[key] = edge[kind]
     for kind, key in ((WorkerKind.HUMAN, "human_capacity"), (WorkerKind.AGV, "agv_capacity")):
         if caps[kind] and key not in overrides:
-            overrides[key] = max(caps[kind])
+            out[key] = max(caps[kind])
+    return out
+
+
+def _warehouse(
+    d: Mapping[str, Any], wid: str, layout: Layout, base: Scenario, fleet_raw: list[Mapping[str, Any]], overrides: Mapping[str, Any]
+) -> Warehouse:
+    """The warehouse of the definition: its scenario (``base`` with the overrides and the fleet's size) on ``layout``."""
     humans = sum(1 for w in fleet_raw if w["kind"] == "human")
     agvs = len(fleet_raw) - humans
     layout_name = layout.name if isinstance(d.get("layout"), str) else f"inline:{layout.name}"
@@ -146,10 +181,14 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
             loc = ("body", "fleet")
         raise InputError.at(loc, str(exc)) from None
     try:
-        wh = Warehouse(layout, sc)
+        return Warehouse(layout, sc)
     except LayoutError as exc:
         raise InputError.at(("body", "fleet"), str(exc)) from None
 
+
+def _fleet(fleet_raw: list[Mapping[str, Any]], wh: Warehouse) -> tuple[Worker, ...]:
+    """The starting fleet: each entry's capacity (1..5) and battery (enough to reach a charger) checked."""
+    errors: list[tuple[tuple[str | int, ...], str]] = []
     fleet: list[Worker] = []
     for i, w in enumerate(fleet_raw):
         kind = WorkerKind(w["kind"])
@@ -165,21 +204,7 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
         fleet.append(Worker(str(w["id"]), kind, cap, node, battery=battery))
     if errors:
         raise InputError(errors)
-
-    pol = d.get("policy") or {}
-    name = str(pol.get("name", "")).lower()
-    if name not in policy_names():
-        raise InputError.at(("body", "policy", "name"), f"unknown policy {pol.get('name')!r}: use one of {', '.join(policy_names())}")
-    return WarehouseConfig(
-        id=wid,
-        name=str(d.get("name") or wid),
-        warehouse=wh,
-        fleet=tuple(fleet),
-        policy=name,
-        model=pol.get("model"),
-        time_limit_s=pol.get("time_limit_s"),
-        definition=d,
-    )
+    return tuple(fleet)
 
 
 def fleet_worker(cfg: WarehouseConfig, worker_id: str, spec: Mapping[str, Any]) -> tuple[dict[str, Any], Worker]:

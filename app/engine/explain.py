@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from app.policies.neuradp.policy import NeurADPPolicy
 
 ALTERNATIVES = 3
+PRUNED = "some worker could take it, but the scale pruning left it out of every worker's candidates"
 
 
 def _options(policy: PolicyBase, state: EpochState) -> tuple[BatchOptions, ...]:
@@ -99,27 +100,42 @@ def explain_epoch(policy: PolicyBase, state: EpochState, actions: Mapping[str, A
     basis, rows = score_rows(policy, state, bool(decision.fallback))
     options = _options(policy, state)
     owner: dict[str, str] = {o.id: wid for wid, a in actions.items() for o in a.orders}
-    workers: list[dict[str, Any]] = []
-    for w, opts, wrows in zip(state.workers, options, rows, strict=True):
-        ids_of = {j: [opts.epoch_orders.orders[i].id for i in opts.members[j, : opts.sizes[j]]] for j in {r["batch"] for r in wrows if r["batch"] >= 0}}
-        a = actions[w.id]
-        chosen_ids = sorted(o.id for o in a.orders)
+    workers = [
+        _worker_view(w.id, actions[w.id], opts, wrows, owner)
+        for w, opts, wrows in zip(state.workers, options, rows, strict=True)
+    ]
+    chosen_score = {x["worker_id"]: x["chosen"]["score"] for x in workers}
+    return {"basis": basis, "workers": workers, "unassigned": _unassigned(state, options, rows, owner, chosen_score)}
 
-        def view(r: dict[str, Any], wid: str = w.id, ids_of: dict[int, list[str]] = ids_of) -> dict[str, Any]:
-            ids = ids_of.get(r["batch"], [])
-            out = {"action": r["action"], "order_ids": ids, "immediate": r["immediate"], "value": r["value"], "score": r["immediate"] + r["value"]}
-            out["taken_by"] = {oid: owner[oid] for oid in ids if owner.get(oid) not in (None, wid)}
-            return out
 
-        chosen_row = None
-        for r in wrows:
-            if r["action"] == a.kind.value and (a.kind is not ActionKind.ASSIGN or sorted(ids_of.get(r["batch"], [])) == chosen_ids):
-                chosen_row = r
-                break
-        chosen = view(chosen_row) if chosen_row is not None else {"action": a.kind.value, "order_ids": chosen_ids, "immediate": None, "value": None, "score": None, "taken_by": {}}
-        others = sorted((r for r in wrows if r is not chosen_row), key=lambda r: (-(r["immediate"] + r["value"]), r["batch"]))
-        workers.append({"worker_id": w.id, "chosen": chosen, "alternatives": [view(r) for r in others[:ALTERNATIVES]], "candidates": len(wrows)})
-    # orders left unassigned
+def _worker_view(
+    wid: str, a: Action, opts: BatchOptions, wrows: list[dict[str, Any]], owner: Mapping[str, str]
+) -> dict[str, Any]:
+    """One worker's chosen action and the best alternatives it was weighed against."""
+    ids_of = {j: [opts.epoch_orders.orders[i].id for i in opts.members[j, : opts.sizes[j]]] for j in {r["batch"] for r in wrows if r["batch"] >= 0}}
+    chosen_ids = sorted(o.id for o in a.orders)
+
+    def view(r: dict[str, Any]) -> dict[str, Any]:
+        ids = ids_of.get(r["batch"], [])
+        out = {"action": r["action"], "order_ids": ids, "immediate": r["immediate"], "value": r["value"], "score": r["immediate"] + r["value"]}
+        out["taken_by"] = {oid: owner[oid] for oid in ids if owner.get(oid) not in (None, wid)}
+        return out
+
+    chosen_row = None
+    for r in wrows:
+        if r["action"] == a.kind.value and (a.kind is not ActionKind.ASSIGN or sorted(ids_of.get(r["batch"], [])) == chosen_ids):
+            chosen_row = r
+            break
+    chosen = view(chosen_row) if chosen_row is not None else {"action": a.kind.value, "order_ids": chosen_ids, "immediate": None, "value": None, "score": None, "taken_by": {}}
+    others = sorted((r for r in wrows if r is not chosen_row), key=lambda r: (-(r["immediate"] + r["value"]), r["batch"]))
+    return {"worker_id": wid, "chosen": chosen, "alternatives": [view(r) for r in others[:ALTERNATIVES]], "candidates": len(wrows)}
+
+
+def _unassigned(
+    state: EpochState, options: tuple[BatchOptions, ...], rows: list[list[dict[str, Any]]], owner: Mapping[str, str],
+    chosen_score: Mapping[str, float | None],
+) -> list[dict[str, Any]]:
+    """Why each order left unassigned was left: pruned, no feasible worker, or lost to a better assignment."""
     best_for: dict[str, tuple[float, str]] = {}
     for w, opts, wrows in zip(state.workers, options, rows, strict=True):
         for r in wrows:
@@ -130,34 +146,22 @@ def explain_epoch(policy: PolicyBase, state: EpochState, actions: Mapping[str, A
                 oid = opts.epoch_orders.orders[int(i)].id
                 if oid not in best_for or s > best_for[oid][0]:
                     best_for[oid] = (s, w.id)
-    chosen_score = {x["worker_id"]: x["chosen"]["score"] for x in workers}
     feasible_alone: set[str] = set()
     if options is not state.options:  # scale pruning left some feasible (worker, order) pairs out
         for w in state.workers:
             singles = enumerate_batches(state.warehouse, w, state.epoch_orders, state.now, max_size=1)
             feasible_alone.update(state.orders[int(i)].id for i in singles.members[: len(singles), 0])
-    unassigned: list[dict[str, Any]] = []
+    out: list[dict[str, Any]] = []
     for o in state.orders:
         if o.id in owner:
             continue
-        if o.id not in best_for and o.id in feasible_alone:
-            unassigned.append(
-                {
-                    "order_id": o.id,
-                    "reason": "pruned",
-                    "detail": "some worker could take it, but the scale pruning left it out of every worker's candidates",
-                    "best_worker": None,
-                    "best_score": None,
-                    "worker_chosen_score": None,
-                }
-            )
-            continue
         if o.id not in best_for:
-            unassigned.append(
+            pruned = o.id in feasible_alone
+            out.append(
                 {
                     "order_id": o.id,
-                    "reason": "no_feasible_worker",
-                    "detail": "no worker can drop it off by its deadline",
+                    "reason": "pruned" if pruned else "no_feasible_worker",
+                    "detail": PRUNED if pruned else "no worker can drop it off by its deadline",
                     "best_worker": None,
                     "best_score": None,
                     "worker_chosen_score": None,
@@ -165,7 +169,7 @@ def explain_epoch(policy: PolicyBase, state: EpochState, actions: Mapping[str, A
             )
             continue
         s, wid = best_for[o.id]
-        unassigned.append(
+        out.append(
             {
                 "order_id": o.id,
                 "reason": "lost_to_better_assignment",
@@ -175,4 +179,4 @@ def explain_epoch(policy: PolicyBase, state: EpochState, actions: Mapping[str, A
                 "worker_chosen_score": chosen_score.get(wid),
             }
         )
-    return {"basis": basis, "workers": workers, "unassigned": unassigned}
+    return out
