@@ -20,6 +20,11 @@ NAMING_CONVENTION = {
 }
 
 
+def utcnow() -> datetime:
+    """The current time, timezone-aware UTC."""
+    return datetime.now(UTC)
+
+
 class UTCDateTime(TypeDecorator[datetime]):
     """``TIMESTAMP WITH TIME ZONE``, stored as UTC, read back timezone-aware UTC on every backend.
 

@@ -1,23 +1,18 @@
-"""Tables of replay and training runs: one ``Run`` per invocation, one ``DayResult`` per simulated day."""
+"""Tables of replay and training runs: one ``Run`` per invocation, one ``RunDay`` per simulated day."""
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Any
 
 from sqlalchemy import JSON, CheckConstraint, Float, ForeignKey, Integer, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from app.db.base import Base, UTCDateTime
+from app.db.base import Base, UTCDateTime, utcnow
 
 RUN_KINDS = ("replay", "train")
 RUN_STATUSES = ("running", "finished", "interrupted", "failed")
 FINAL_STATUSES = ("finished", "interrupted", "failed")
-
-
-def utcnow() -> datetime:
-    """The current time, timezone-aware UTC."""
-    return datetime.now(UTC)
 
 
 def _in(column: str, values: tuple[str, ...]) -> str:
@@ -49,16 +44,16 @@ class Run(Base):
     started_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
 
-    day_results: Mapped[list[DayResult]] = relationship(
-        back_populates="run", cascade="all, delete-orphan", passive_deletes=True, order_by="DayResult.day"
+    day_results: Mapped[list[RunDay]] = relationship(
+        back_populates="run", cascade="all, delete-orphan", passive_deletes=True, order_by="RunDay.day"
     )
     training_evals: Mapped[list[TrainingEval]] = relationship(
         back_populates="run", cascade="all, delete-orphan", passive_deletes=True, order_by="TrainingEval.id"
     )
 
 
-class DayResult(Base):
-    """The metrics of one simulated day of a run (all of them in ``metrics``, the headline ones as columns)."""
+class RunDay(Base):
+    """One table row of a run's day: the metrics of one simulated day of a run (all of them in ``metrics``, the headline ones as columns)."""
 
     __tablename__ = "day_results"
     __table_args__ = (UniqueConstraint("run_id", "day"),)

@@ -21,7 +21,8 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
-from app.db.models import FINAL_STATUSES, RUN_KINDS, DayResult, Run, TrainingEval, utcnow
+from app.db.base import utcnow
+from app.db.models import FINAL_STATUSES, RUN_KINDS, Run, RunDay, TrainingEval
 from app.db.session import make_engine, session_factory
 
 REQUIRED_DAY_KEYS = ("day", "seen", "filled", "accepted", "mean_delivery_minutes", "mean_agv_battery")
@@ -180,7 +181,7 @@ def percent_increase(summary: Mapping[str, Any], baseline: Mapping[str, Any]) ->
 # --- the store ----------------------------------------------------------------------------
 
 
-def _day_dict(row: DayResult) -> dict[str, Any]:
+def _day_dict(row: RunDay) -> dict[str, Any]:
     return {
         "day": row.day,
         "seen": row.seen,
@@ -294,7 +295,7 @@ class ResultsStore:
             raise ValueError(f"day {day}: filled ({filled}) exceeds seen ({seen})")
         if accepted > seen:
             raise ValueError(f"day {day}: accepted ({accepted}) exceeds seen ({seen})")
-        row = DayResult(
+        row = RunDay(
             day=day,
             seen=seen,
             filled=filled,
@@ -309,7 +310,7 @@ class ResultsStore:
                 run = self._running(session, run_id, "add a day to")
                 if run.kind == "replay" and day not in run.days:
                     raise ValueError(f"day {day} is not one of run {run_id}'s days")
-                exists = session.scalar(select(DayResult.id).where(DayResult.run_id == run.id, DayResult.day == day))
+                exists = session.scalar(select(RunDay.id).where(RunDay.run_id == run.id, RunDay.day == day))
                 if exists is not None:
                     raise ValueError(f"run {run_id} already has a result for day {day}")
                 row.run_id = run.id
@@ -369,7 +370,7 @@ class ResultsStore:
             by_run: dict[int, list[dict[str, Any]]] = {run.id: [] for run in runs}
             if runs:
                 rows = session.scalars(
-                    select(DayResult).where(DayResult.run_id.in_(by_run)).order_by(DayResult.run_id, DayResult.day)
+                    select(RunDay).where(RunDay.run_id.in_(by_run)).order_by(RunDay.run_id, RunDay.day)
                 )
                 for row in rows:
                     by_run[row.run_id].append(_day_dict(row))

@@ -9,21 +9,16 @@ last committed epoch.
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Any
 
 from sqlalchemy import JSON, BigInteger, Boolean, Float, ForeignKey, Index, Integer, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column
 
-from app.db.base import Base, UTCDateTime
+from app.db.base import Base, UTCDateTime, utcnow
 
 ORDER_STATUSES = ("assigned", "picked", "delivered", "rejected", "cancelled", "released")
 WORKER_STATUSES = ("available", "break", "offline")
-
-
-def utcnow() -> datetime:
-    """The current time, timezone-aware UTC."""
-    return datetime.now(UTC)
 
 
 class ServiceWarehouse(Base):

@@ -11,7 +11,8 @@ from sqlalchemy import Connection, Table, bindparam, func, insert, or_, select, 
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
-from app.db.service_models import ServiceEpoch, ServiceFleetEvent, ServiceOrder, ServiceWarehouse, ServiceWorker, utcnow
+from app.db.base import utcnow
+from app.db.service_models import ServiceEpoch, ServiceFleetEvent, ServiceOrder, ServiceWarehouse, ServiceWorker
 
 
 def _p99(xs: Sequence[float]) -> float | None:
