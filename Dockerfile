@@ -3,6 +3,8 @@
 #   docker run -p 8000:8000 -v dispatch-data:/data -e DISPATCH_API_KEY=change-me agv-dispatch
 FROM python:3.11-slim
 
+# DISPATCH_MODEL_PATH names the copied models/ folder whichever copy of the package is imported (/app/app, or the
+# one pip installs into site-packages, which has no models/ beside it).
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
