@@ -47,7 +47,10 @@ from app.settings import Settings, SettingsError, load_settings
 
 log = logging.getLogger("dispatch")
 
-ASGIApp = Callable[[dict[str, Any], Callable[[], Awaitable[dict[str, Any]]], Callable[[dict[str, Any]], Awaitable[None]]], Awaitable[None]]
+ASGIApp = Callable[
+    [dict[str, Any], Callable[[], Awaitable[dict[str, Any]]], Callable[[dict[str, Any]], Awaitable[None]]],
+    Awaitable[None],
+]
 
 
 class BodyLimit:
@@ -110,7 +113,13 @@ class BodyLimit:
     @staticmethod
     async def _refuse(send, limit):  # type: ignore[no-untyped-def]
         body = b'{"detail":"request body too large (limit %d bytes)"}' % limit
-        await send({"type": "http.response.start", "status": 413, "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+            }
+        )
         await send({"type": "http.response.body", "body": body})
 
 
@@ -205,7 +214,8 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
     app = FastAPI(
         title="Mixed human/AGV dispatch service",
         version="0.1.0",
-        description="Answers each decision epoch of a warehouse with one decision per worker (NeurADP or benchmark policies).",
+        description="Answers each decision epoch of a warehouse with one decision per worker (NeurADP or benchmark "
+        "policies).",
         lifespan=lifespan,
         docs_url=None,
         redoc_url=None,
@@ -220,7 +230,9 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
     return app
 
 
-async def _start(app: FastAPI, cfg: Settings, served: bool, inline: bool) -> tuple[DispatchService, StreamHub | PgStreamHub]:
+async def _start(
+    app: FastAPI, cfg: Settings, served: bool, inline: bool
+) -> tuple[DispatchService, StreamHub | PgStreamHub]:
     """The start-up: logging, the database (migrated to head), the stream hub, the service with every stored
     warehouse and the default one, the metrics; what it built is put on ``app.state`` and frozen out of the
     cyclic garbage collector."""
@@ -234,8 +246,14 @@ async def _start(app: FastAPI, cfg: Settings, served: bool, inline: bool) -> tup
     tune_sqlite(engine)
     sessions = session_factory(engine)
     # one stream across replicas on PostgreSQL (LISTEN/NOTIFY, the stored epochs as the log); one process on SQLite
-    hub = PgStreamHub(url, sessions, cfg.stream_queue) if engine.dialect.name == "postgresql" else StreamHub(cfg.stream_queue)
-    service = DispatchService(cfg, sessions, publish=hub.publish, listeners=hub.subscribers, served=served, inline=inline)
+    hub = (
+        PgStreamHub(url, sessions, cfg.stream_queue)
+        if engine.dialect.name == "postgresql"
+        else StreamHub(cfg.stream_queue)
+    )
+    service = DispatchService(
+        cfg, sessions, publish=hub.publish, listeners=hub.subscribers, served=served, inline=inline
+    )
     n = service.load_all()
     await hub.start()
     service.ensure_default()

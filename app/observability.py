@@ -42,7 +42,13 @@ log = logging.getLogger("dispatch.epoch")
 
 EPOCH_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
 FLOOR_EVENTS = (
-    "rerouted", "delayed", "picked_by_other", "cancelled", "cancelled_on_board", "replanned_unavailable", "released_unavailable",
+    "rerouted",
+    "delayed",
+    "picked_by_other",
+    "cancelled",
+    "cancelled_on_board",
+    "replanned_unavailable",
+    "released_unavailable",
 )
 
 
@@ -53,20 +59,49 @@ class EpochObserver:
         self.registry = registry or CollectorRegistry()
         r = self.registry
         self.epoch_seconds = Histogram(
-            "dispatch_epoch_seconds", "Epoch latency: decision and database commit", ["warehouse", "policy"], buckets=EPOCH_BUCKETS, registry=r
+            "dispatch_epoch_seconds",
+            "Epoch latency: decision and database commit",
+            ["warehouse", "policy"],
+            buckets=EPOCH_BUCKETS,
+            registry=r,
         )
         self.solve_seconds = Histogram(
-            "dispatch_solve_seconds", "The policy's decision (solver) time per epoch", ["warehouse", "policy"], buckets=EPOCH_BUCKETS, registry=r
+            "dispatch_solve_seconds",
+            "The policy's decision (solver) time per epoch",
+            ["warehouse", "policy"],
+            buckets=EPOCH_BUCKETS,
+            registry=r,
         )
         self.epochs = Counter("dispatch_epochs", "Answered epochs", ["warehouse", "policy"], registry=r)
-        self.fallbacks = Counter("dispatch_fallbacks", "Epochs answered by the greedy fallback", ["warehouse", "policy"], registry=r)
-        self.decisions = Counter("dispatch_decisions", "Worker decisions by action", ["warehouse", "action"], registry=r)
+        self.fallbacks = Counter(
+            "dispatch_fallbacks", "Epochs answered by the greedy fallback", ["warehouse", "policy"], registry=r
+        )
+        self.decisions = Counter(
+            "dispatch_decisions", "Worker decisions by action", ["warehouse", "action"], registry=r
+        )
         self.orders = Counter("dispatch_orders", "Orders by outcome", ["warehouse", "outcome"], registry=r)
-        self.open_orders = Gauge("dispatch_orders_open", "Orders assigned or picked, not delivered", ["warehouse"], registry=r)
-        self.at_risk = Gauge("dispatch_orders_at_risk", "Live orders whose planned drop-off is past their deadline", ["warehouse"], registry=r)
+        self.open_orders = Gauge(
+            "dispatch_orders_open", "Orders assigned or picked, not delivered", ["warehouse"], registry=r
+        )
+        self.at_risk = Gauge(
+            "dispatch_orders_at_risk",
+            "Live orders whose planned drop-off is past their deadline",
+            ["warehouse"],
+            registry=r,
+        )
         self.last_epoch = Gauge("dispatch_last_epoch", "Index of the last answered epoch", ["warehouse"], registry=r)
-        self.model_info = Gauge("dispatch_model_info", "The policy and value model answering a warehouse", ["warehouse", "policy", "model_version"], registry=r)
-        self.floor = Counter("dispatch_floor_events", "Where the floor differed from the plan, and fleet changes", ["warehouse", "event"], registry=r)
+        self.model_info = Gauge(
+            "dispatch_model_info",
+            "The policy and value model answering a warehouse",
+            ["warehouse", "policy", "model_version"],
+            registry=r,
+        )
+        self.floor = Counter(
+            "dispatch_floor_events",
+            "Where the floor differed from the plan, and fleet changes",
+            ["warehouse", "event"],
+            registry=r,
+        )
         self._models: dict[str, tuple[str, str]] = {}
 
     # ------------------------------------------------------------------ warehouses
@@ -85,16 +120,32 @@ class EpochObserver:
         """Drop every series of a deleted warehouse (a service that creates and deletes warehouses
         all day, like the embedded replay, would otherwise keep their series for ever)."""
         for metric in (
-            self.epoch_seconds, self.solve_seconds, self.epochs, self.fallbacks, self.decisions,
-            self.orders, self.open_orders, self.at_risk, self.last_epoch, self.model_info, self.floor,
+            self.epoch_seconds,
+            self.solve_seconds,
+            self.epochs,
+            self.fallbacks,
+            self.decisions,
+            self.orders,
+            self.open_orders,
+            self.at_risk,
+            self.last_epoch,
+            self.model_info,
+            self.floor,
         ):
             for labels in [k for k in list(metric._metrics) if k and k[0] == warehouse_id]:  # noqa: SLF001 (no public listing)
                 metric.remove(*labels)
         self._models.pop(warehouse_id, None)
 
     # ------------------------------------------------------------------ epochs
-    def epoch(self, warehouse_id: str, response: dict[str, Any], summary: dict[str, Any], changed_orders: list[Any],
-              open_orders: int, seconds: float) -> None:
+    def epoch(
+        self,
+        warehouse_id: str,
+        response: dict[str, Any],
+        summary: dict[str, Any],
+        changed_orders: list[Any],
+        open_orders: int,
+        seconds: float,
+    ) -> None:
         """Record one committed epoch and log its line."""
         solve = response.get("solve", {})
         policy = str(solve.get("policy"))
@@ -143,32 +194,46 @@ def order_counts(response: dict[str, Any], summary: dict[str, Any], changed_orde
     }
 
 
-def _log_epoch(warehouse_id: str, response: dict[str, Any], counts: dict[str, int], actions: dict[str, int],
-               open_orders: int, at_risk: int, seconds: float) -> None:
+def _log_epoch(
+    warehouse_id: str,
+    response: dict[str, Any],
+    counts: dict[str, int],
+    actions: dict[str, int],
+    open_orders: int,
+    at_risk: int,
+    seconds: float,
+) -> None:
     """The epoch's log line (its fields as ``extra`` for the JSON log)."""
     solve = response.get("solve", {})
     policy = str(solve.get("policy"))
     fallback = bool(solve.get("fallback"))
     log.info(
         "epoch %s of %s: %s in %.1f ms, %d new, %d assigned, %d rejected, %d delivered%s",
-        response["epoch"], warehouse_id, policy, seconds * 1000.0, counts["received"], counts["assigned"], counts["rejected"],
-        counts["delivered_on_time"] + counts["delivered_late"], " (fallback)" if fallback else "",
+        response["epoch"],
+        warehouse_id,
+        policy,
+        seconds * 1000.0,
+        counts["received"],
+        counts["assigned"],
+        counts["rejected"],
+        counts["delivered_on_time"] + counts["delivered_late"],
+        " (fallback)" if fallback else "",
         extra={
-                "event": "epoch",
-                "warehouse": warehouse_id,
-                "epoch": int(response["epoch"]),
-                "time": response.get("time"),
-                "policy": policy,
-                "model_version": solve.get("model_version"),
-                "ms": round(seconds * 1000.0, 3),
-                "solve_ms": round(float(solve.get("solve_ms", 0.0)), 3),
-                "fallback": fallback,
-                "orders": counts,
-                "decisions": actions,
-                "open_orders": open_orders,
-                "at_risk": at_risk,
-            },
-        )
+            "event": "epoch",
+            "warehouse": warehouse_id,
+            "epoch": int(response["epoch"]),
+            "time": response.get("time"),
+            "policy": policy,
+            "model_version": solve.get("model_version"),
+            "ms": round(seconds * 1000.0, 3),
+            "solve_ms": round(float(solve.get("solve_ms", 0.0)), 3),
+            "fallback": fallback,
+            "orders": counts,
+            "decisions": actions,
+            "open_orders": open_orders,
+            "at_risk": at_risk,
+        },
+    )
 
 
 def fleet_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]
@@ -176,8 +241,18 @@ def fleet_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]
 
     def hook(warehouse_id: str, event: dict[str, Any]) -> None:
         observer.floor.labels(warehouse_id, f"fleet_{event['action']}").inc()
-        log.info("fleet change %s of %s: %s %s", event.get("seq"), warehouse_id, event["action"], event["worker_id"],
-                 extra={"event": "fleet", "warehouse": warehouse_id, **{k: event.get(k) for k in ("seq", "action", "worker_id", "after_epoch")}})
+        log.info(
+            "fleet change %s of %s: %s %s",
+            event.get("seq"),
+            warehouse_id,
+            event["action"],
+            event["worker_id"],
+            extra={
+                "event": "fleet",
+                "warehouse": warehouse_id,
+                **{k: event.get(k) for k in ("seq", "action", "worker_id", "after_epoch")},
+            },
+        )
 
     return hook
 
@@ -190,8 +265,12 @@ class ReloadCollector(Collector):
         self.stats = stats
 
     def collect(self) -> Iterator[Metric]:
-        count = CounterMetricFamily("dispatch_state_reloads", "Catch-ups with state other replicas committed", labels=["warehouse", "kind"])
-        seconds = CounterMetricFamily("dispatch_state_reload_seconds", "Seconds spent catching up", labels=["warehouse", "kind"])
+        count = CounterMetricFamily(
+            "dispatch_state_reloads", "Catch-ups with state other replicas committed", labels=["warehouse", "kind"]
+        )
+        seconds = CounterMetricFamily(
+            "dispatch_state_reload_seconds", "Seconds spent catching up", labels=["warehouse", "kind"]
+        )
         for warehouse, kind, n, s in self.stats.snapshot():
             count.add_metric([warehouse, kind], n)
             seconds.add_metric([warehouse, kind], s)
@@ -203,6 +282,8 @@ def epoch_hook(observer: EpochObserver):  # type: ignore[no-untyped-def]
     """The service's epoch hook feeding ``observer`` (engine, step result, seconds)."""
 
     def hook(eng: Any, result: Any, seconds: float) -> None:
-        observer.epoch(eng.config.id, result.response, result.summary, result.changed_orders, result.open_orders, seconds)
+        observer.epoch(
+            eng.config.id, result.response, result.summary, result.changed_orders, result.open_orders, seconds
+        )
 
     return hook

@@ -107,7 +107,9 @@ class Settings(BaseSettings):
         except ValueError as exc:
             raise SettingsError(f"DISPATCH_DEFAULT_WAREHOUSE: not valid JSON ({exc})") from None
         if not isinstance(data, dict):
-            raise SettingsError("DISPATCH_DEFAULT_WAREHOUSE must hold a JSON object (inline, or the path of a file holding one)")
+            raise SettingsError(
+                "DISPATCH_DEFAULT_WAREHOUSE must hold a JSON object (inline, or the path of a file holding one)"
+            )
         return data
 
 
@@ -164,7 +166,10 @@ def load_settings(**overrides: Any) -> Settings:
             field = ".".join(str(p) for p in e["loc"]) or "settings"
             if field == "api_key":
                 if e["type"] == "missing":
-                    reasons.append("DISPATCH_API_KEY is not set: export a secret key (or run `sim_client serve --dev` for a throw-away one)")
+                    reasons.append(
+                        "DISPATCH_API_KEY is not set: export a secret key (or run `sim_client serve --dev` for a "
+                        "throw-away one)"
+                    )
                 else:
                     reasons.append(f"DISPATCH_API_KEY is refused: {e['msg'].removeprefix('Value error, ')}")
             else:

@@ -19,7 +19,9 @@ from app.engine.service import DispatchService
 from app.settings import Settings
 
 #: the two ways a REST client may send the key; both appear in the OpenAPI document (Swagger's Authorize)
-api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="the service's API key (DISPATCH_API_KEY)")
+api_key_header = APIKeyHeader(
+    name="X-API-Key", auto_error=False, description="the service's API key (DISPATCH_API_KEY)"
+)
 bearer = HTTPBearer(auto_error=False, description="the service's API key as a bearer token")
 
 
@@ -51,12 +53,19 @@ async def require_api_key(
     authorization: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
 ) -> None:
     """401 without a key (a key in the query string does not count), 403 with a wrong one."""
-    supplied = x_api_key if x_api_key is not None else (authorization.credentials if authorization is not None else None)
+    supplied = (
+        x_api_key if x_api_key is not None else (authorization.credentials if authorization is not None else None)
+    )
     if supplied is None:
         detail = "missing API key"
         if "api_key" in request.query_params:
-            detail = "missing API key (send it in the X-API-Key header or as Authorization: Bearer; a key in the URL is not accepted)"
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, detail, headers={"WWW-Authenticate": 'Bearer, ApiKey header="X-API-Key"'})
+            detail = (
+                "missing API key (send it in the X-API-Key header or as Authorization: Bearer; a key in the URL "
+                "is not accepted)"
+            )
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED, detail, headers={"WWW-Authenticate": 'Bearer, ApiKey header="X-API-Key"'}
+        )
     if not key_ok(request.app.state.settings, supplied):
         raise HTTPException(status.HTTP_403_FORBIDDEN, "invalid API key")
 

@@ -59,7 +59,9 @@ class StreamHub:
     def subscribers(self, warehouse_id: str) -> int:
         return len(self._subs.get(warehouse_id, ()))
 
-    def publish(self, warehouse_id: str, message: dict[str, Any], previous: int | None = None, fleet_seq: int | None = None) -> None:
+    def publish(
+        self, warehouse_id: str, message: dict[str, Any], previous: int | None = None, fleet_seq: int | None = None
+    ) -> None:
         """Queue ``message`` for every subscriber of the warehouse, dropping the oldest on overflow.
 
         ``previous`` and ``fleet_seq``: for an epoch's message, the index of the epoch it follows (None: the

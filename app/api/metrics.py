@@ -23,7 +23,9 @@ async def prometheus_metrics(request: Request) -> Response:
         if supplied is None:  # like every REST route: X-API-Key, else Authorization: Bearer
             supplied = _bearer_token(request.headers.get("authorization"))
         if supplied is None:
-            raise HTTPException(status.HTTP_401_UNAUTHORIZED, "missing API key", headers={"WWW-Authenticate": "X-API-Key"})
+            raise HTTPException(
+                status.HTTP_401_UNAUTHORIZED, "missing API key", headers={"WWW-Authenticate": "X-API-Key"}
+            )
         if not key_ok(state.settings, supplied):
             raise HTTPException(status.HTTP_403_FORBIDDEN, "invalid API key")
     for eng in list(state.service.engines.values()):

@@ -65,7 +65,9 @@ class PgStreamHub(StreamHub):
         self._conninfo = conninfo(url)
         self._sessions = sessions
         self._origin = uuid.uuid4().hex  # this replica, in the notifications it sends
-        self._cursor: dict[str, int | None] = {}  # per warehouse with subscribers: the last epoch queued (None: none yet)
+        self._cursor: dict[
+            str, int | None
+        ] = {}  # per warehouse with subscribers: the last epoch queued (None: none yet)
         self._fleet: dict[str, int] = {}  # ... and the last fleet change queued
         self._reading: dict[str, asyncio.Task[None]] = {}
         self._again: set[str] = set()
@@ -132,7 +134,9 @@ class PgStreamHub(StreamHub):
             self._fleet.pop(sub.warehouse_id, None)
 
     # ------------------------------------------------------------------ publishing
-    def publish(self, warehouse_id: str, message: dict[str, Any], previous: int | None = None, fleet_seq: int | None = None) -> None:
+    def publish(
+        self, warehouse_id: str, message: dict[str, Any], previous: int | None = None, fleet_seq: int | None = None
+    ) -> None:
         """An epoch or fleet change this replica committed: queued now when it directly follows what was queued,
         else read back from the store in order. Any other message: queued here and sent to the other replicas."""
         kind = message.get("type")
@@ -192,7 +196,9 @@ class PgStreamHub(StreamHub):
     def _notify(self, payload: dict[str, Any]) -> None:
         text = json.dumps(payload, separators=(",", ":"))
         if len(text.encode()) > MAX_PAYLOAD:
-            log.warning("stream event for %s too large to send to the other replicas (%d bytes)", payload.get("w"), len(text))
+            log.warning(
+                "stream event for %s too large to send to the other replicas (%d bytes)", payload.get("w"), len(text)
+            )
             return
 
         def send() -> None:
@@ -239,7 +245,9 @@ class PgStreamHub(StreamHub):
         except asyncio.CancelledError:
             raise
         except Exception as exc:  # the next notification (or reconnect) reads again from the same cursors
-            log.warning("stream: reading the stored epochs of %s failed (%s: %s)", warehouse_id, type(exc).__name__, exc)
+            log.warning(
+                "stream: reading the stored epochs of %s failed (%s: %s)", warehouse_id, type(exc).__name__, exc
+            )
         finally:
             self._reading.pop(warehouse_id, None)
 
@@ -255,7 +263,9 @@ class PgStreamHub(StreamHub):
         ]
         for ev in events:
             at = -1 if ev["after_epoch"] is None else int(ev["after_epoch"])
-            items.append(((at, 1, int(ev["seq"])), "fleet", int(ev["seq"]), stored_fleet_message(warehouse_id, ev, fleet)))
+            items.append(
+                ((at, 1, int(ev["seq"])), "fleet", int(ev["seq"]), stored_fleet_message(warehouse_id, ev, fleet))
+            )
         items.sort(key=lambda x: x[0])
         bound: tuple[int, int, int] | None = None
         if len(epochs) == PAGE:  # a fleet change after the last epoch read may come after epochs not read yet

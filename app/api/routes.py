@@ -38,7 +38,9 @@ default_epoch = APIRouter(dependencies=[ApiKey], tags=["epochs"])
 
 Offset = Query(0, ge=0, le=L.MAX_OFFSET)
 Limit = Query(50, ge=1, le=L.MAX_PAGE)
-WarehouseId = Annotated[str, Path(min_length=1, max_length=64, pattern=L.WAREHOUSE_ID_PATTERN, description="the warehouse id")]
+WarehouseId = Annotated[
+    str, Path(min_length=1, max_length=64, pattern=L.WAREHOUSE_ID_PATTERN, description="the warehouse id")
+]
 EpochIndex = Annotated[int, Path(ge=0, le=L.MAX_EPOCH, description="the epoch index")]
 WorkerId = Annotated[str, Path(min_length=1, max_length=64, pattern=L.ID_PATTERN, description="the worker id")]
 
@@ -59,7 +61,10 @@ def warehouse_out(eng: WarehouseEngine) -> WarehouseOut:
         dropoffs=list(lay.dropoffs),
         chargers=list(lay.chargers),
         parameters=params,
-        fleet=[{"id": w.id, "kind": w.kind.value, "capacity": w.capacity, "node": w.node, "battery": w.battery} for w in cfg.fleet],
+        fleet=[
+            {"id": w.id, "kind": w.kind.value, "capacity": w.capacity, "node": w.node, "battery": w.battery}
+            for w in cfg.fleet
+        ],
         last_epoch=eng.state.last_epoch,
         last_time=eng.state.last_time,
     )
@@ -74,7 +79,8 @@ async def healthz() -> dict[str, str]:
 
 @health.get("/readyz")
 async def readyz(service: ServiceDep, response: Response) -> dict[str, Any]:
-    """Readiness: the database answers, the stored warehouses are loaded and (process mode) the decision workers have started."""
+    """Readiness: the database answers, the stored warehouses are loaded and (process mode) the decision workers have
+    started."""
     try:
         await service.read(lambda s: s.execute(text("SELECT 1")).scalar())
     except Exception:
@@ -107,7 +113,14 @@ async def get_layout(warehouse_id: WarehouseId, service: ServiceDep) -> LayoutOu
     lay, sc = eng.wh.layout, eng.wh.scenario
     return LayoutOut(
         warehouse_id=warehouse_id,
-        nodes=[{k: v for k, v in (("id", nd.id), ("kind", nd.kind.value), ("row", nd.row), ("col", nd.col)) if v is not None} for nd in lay.nodes],
+        nodes=[
+            {
+                k: v
+                for k, v in (("id", nd.id), ("kind", nd.kind.value), ("row", nd.row), ("col", nd.col))
+                if v is not None
+            }
+            for nd in lay.nodes
+        ],
         edges=[[a, b, length] for a, b, length in lay.edges],
         dropoff=lay.dropoff,
         dropoffs=list(lay.dropoffs),
@@ -123,7 +136,12 @@ async def get_layout(warehouse_id: WarehouseId, service: ServiceDep) -> LayoutOu
 async def list_warehouses(service: ServiceDep, offset: int = Offset, limit: int = Limit) -> WarehouseList:
     """Every served warehouse (paged)."""
     engines = list((await service.refresh_all()).values())
-    return WarehouseList(items=[warehouse_out(e) for e in engines[offset : offset + limit]], total=len(engines), offset=offset, limit=limit)
+    return WarehouseList(
+        items=[warehouse_out(e) for e in engines[offset : offset + limit]],
+        total=len(engines),
+        offset=offset,
+        limit=limit,
+    )
 
 
 @api.get("/warehouses/{warehouse_id}", response_model=WarehouseOut, tags=["warehouses"])
@@ -152,18 +170,32 @@ async def list_workers(warehouse_id: WarehouseId, service: ServiceDep) -> FleetL
     return FleetList(warehouse_id=warehouse_id, workers=[WorkerOut(**w) for w in service.fleet_view(eng)])
 
 
-@api.put("/warehouses/{warehouse_id}/workers/{worker_id}", response_model=WorkerOut, tags=["fleet"],
-         responses={201: {"description": "added", "model": WorkerOut}, 409: {"description": "a kind change while it carries orders"}})
-async def put_worker(warehouse_id: WarehouseId, worker_id: WorkerId, body: WorkerPut, service: ServiceDep, response: Response) -> WorkerOut:
-    """Add a worker (201) or replace one (200): it keeps what it carries; its unpicked orders are offered again at the next epoch."""
+@api.put(
+    "/warehouses/{warehouse_id}/workers/{worker_id}",
+    response_model=WorkerOut,
+    tags=["fleet"],
+    responses={
+        201: {"description": "added", "model": WorkerOut},
+        409: {"description": "a kind change while it carries orders"},
+    },
+)
+async def put_worker(
+    warehouse_id: WarehouseId, worker_id: WorkerId, body: WorkerPut, service: ServiceDep, response: Response
+) -> WorkerOut:
+    """Add a worker (201) or replace one (200): it keeps what it carries; its unpicked orders are offered again at the
+    next epoch."""
     event = await service.change_fleet(warehouse_id, worker_id, body.model_dump(mode="json", exclude_none=True))
     if event["action"] == "added":
         response.status_code = status.HTTP_201_CREATED
     return WorkerOut(**event["worker"])
 
 
-@api.delete("/warehouses/{warehouse_id}/workers/{worker_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["fleet"],
-            responses={409: {"description": "the worker carries orders, or is the last one"}})
+@api.delete(
+    "/warehouses/{warehouse_id}/workers/{worker_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    tags=["fleet"],
+    responses={409: {"description": "the worker carries orders, or is the last one"}},
+)
 async def delete_worker(warehouse_id: WarehouseId, worker_id: WorkerId, service: ServiceDep) -> Response:
     """The worker leaves the fleet; its unpicked orders are offered again at the next epoch."""
     await service.change_fleet(warehouse_id, worker_id, None)
@@ -171,32 +203,48 @@ async def delete_worker(warehouse_id: WarehouseId, worker_id: WorkerId, service:
 
 
 @api.get("/warehouses/{warehouse_id}/fleet-events", response_model=FleetEventPage, tags=["fleet"])
-async def list_fleet_events(warehouse_id: WarehouseId, service: ServiceDep, offset: int = Offset, limit: int = Limit) -> FleetEventPage:
+async def list_fleet_events(
+    warehouse_id: WarehouseId, service: ServiceDep, offset: int = Offset, limit: int = Limit
+) -> FleetEventPage:
     """Every fleet change of the warehouse, oldest first (paged)."""
     await service.fresh(warehouse_id)
-    items, total = await service.read(lambda s: repo.list_fleet_events(s, warehouse_id=warehouse_id, offset=offset, limit=limit))
+    items, total = await service.read(
+        lambda s: repo.list_fleet_events(s, warehouse_id=warehouse_id, offset=offset, limit=limit)
+    )
     return FleetEventPage(items=items, total=total, offset=offset, limit=limit)
 
 
 # ---------------------------------------------------------------------- epochs
-Explain = Query(False, description="add `explanation`: per worker the chosen action's immediate and value terms and its best alternatives; why each unassigned order was left")
+Explain = Query(
+    False,
+    description="add `explanation`: per worker the chosen action's immediate and value terms and its best "
+    "alternatives; why each unassigned order was left",
+)
 
 
 async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, explain: bool = False) -> Response:
     # the answer is encoded in the decision pool (the engine's dict, checked by the engine and by the
     # schema tests), so the event loop does no per-epoch validation or encoding work
-    encoded, replayed = await service.post_epoch_json(warehouse_id, body.model_dump(mode="json"), body.to_input(), explain=explain)
-    return Response(encoded, media_type="application/json", headers={"Idempotent-Replayed": "true" if replayed else "false"})
+    encoded, replayed = await service.post_epoch_json(
+        warehouse_id, body.model_dump(mode="json"), body.to_input(), explain=explain
+    )
+    return Response(
+        encoded, media_type="application/json", headers={"Idempotent-Replayed": "true" if replayed else "false"}
+    )
 
 
 @api.post("/warehouses/{warehouse_id}/epoch", response_model=EpochResponse, tags=["epochs"])
-async def post_epoch(warehouse_id: WarehouseId, body: EpochRequest, service: ServiceDep, explain: bool = Explain) -> Response:
+async def post_epoch(
+    warehouse_id: WarehouseId, body: EpochRequest, service: ServiceDep, explain: bool = Explain
+) -> Response:
     """Answer one decision epoch: new orders + worker telemetry in, one decision per worker out."""
     return await _epoch(warehouse_id, body, service, explain)
 
 
 @default_epoch.post("/epoch", response_model=EpochResponse)
-async def post_default_epoch(body: EpochRequest, service: ServiceDep, settings: SettingsDep, explain: bool = Explain) -> Response:
+async def post_default_epoch(
+    body: EpochRequest, service: ServiceDep, settings: SettingsDep, explain: bool = Explain
+) -> Response:
     """``POST /v1/warehouses/{DISPATCH_DEFAULT_WAREHOUSE_ID}/epoch``."""
     return await _epoch(settings.default_warehouse_id, body, service, explain)
 
@@ -208,10 +256,14 @@ async def get_state(warehouse_id: WarehouseId, service: ServiceDep) -> dict[str,
 
 
 @api.get("/warehouses/{warehouse_id}/epochs", response_model=EpochPage, tags=["reads"])
-async def list_epochs(warehouse_id: WarehouseId, service: ServiceDep, offset: int = Offset, limit: int = Limit) -> EpochPage:
+async def list_epochs(
+    warehouse_id: WarehouseId, service: ServiceDep, offset: int = Offset, limit: int = Limit
+) -> EpochPage:
     """The warehouse's answered epochs, oldest first (paged)."""
     service.get(warehouse_id)
-    rows, total = await service.read(lambda s: repo.list_epochs(s, warehouse_id=warehouse_id, offset=offset, limit=limit))
+    rows, total = await service.read(
+        lambda s: repo.list_epochs(s, warehouse_id=warehouse_id, offset=offset, limit=limit)
+    )
     items = [EpochSummary.model_validate(r, from_attributes=True) for r in rows]
     return EpochPage(items=items, total=total, offset=offset, limit=limit)
 

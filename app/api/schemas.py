@@ -22,7 +22,8 @@ from app.policies.registry import policy_names
 
 
 def _integral(v: Any) -> Any:
-    """JSON Schema counts ``3.0`` as an integer: take integral floats as ints (``3.5``, ``true``, ``"3"`` stay refused)."""
+    """JSON Schema counts ``3.0`` as an integer: take integral floats as ints (``3.5``, ``true``, ``"3"`` stay
+    refused)."""
     return int(v) if isinstance(v, float) and v.is_integer() else v
 
 
@@ -64,7 +65,8 @@ def _edges_as_tuples(v: Any) -> Any:
 
 
 class LayoutSpec(Strict):
-    """An inline warehouse graph (docs/layouts.md), at most ``MAX_LAYOUT_NODES`` nodes and ``MAX_LAYOUT_EDGES`` edges."""
+    """An inline warehouse graph (docs/layouts.md), at most ``MAX_LAYOUT_NODES`` nodes and ``MAX_LAYOUT_EDGES``
+    edges."""
 
     name: str | None = Field(None, max_length=128)
     description: str | None = Field(None, max_length=1000)
@@ -72,7 +74,10 @@ class LayoutSpec(Strict):
     edges: Annotated[list[Edge], BeforeValidator(_edges_as_tuples)] = Field(max_length=L.MAX_LAYOUT_EDGES)
     dropoff: NodeId | None = Field(None, description="the drop-off (default: every node of kind dropoff)")
     dropoffs: list[NodeId] | None = Field(
-        None, min_length=1, max_length=L.MAX_LAYOUT_NODES, description="several drop-offs (the first = dropoff); a route ends at the one nearest its last pick-up"
+        None,
+        min_length=1,
+        max_length=L.MAX_LAYOUT_NODES,
+        description="several drop-offs (the first = dropoff); a route ends at the one nearest its last pick-up",
     )
     chargers: list[NodeId] | None = Field(None, max_length=L.MAX_LAYOUT_NODES)
 
@@ -84,7 +89,9 @@ class WorkerSpec(Strict):
     node: NodeId
     capacity: Capacity | None = None
     battery: float = Field(100.0, ge=0, le=100, allow_inf_nan=False)
-    edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False, description="minutes per edge unit for this kind")
+    edge_minutes: float | None = Field(
+        None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False, description="minutes per edge unit for this kind"
+    )
 
 
 class SemanticsSpec(Strict):
@@ -92,34 +99,66 @@ class SemanticsSpec(Strict):
 
     preset: Literal["project", "authors"] | None = None
     name: str | None = Field(None, min_length=1, max_length=64)
-    charge_at_charger: bool | None = Field(None, description="an idle AGV standing at a charger charges (no hold there)")
-    next_edge_at_boundary: bool | None = Field(None, description="a worker reaching a node exactly at the epoch's end is already on its next edge")
-    dropoff_before_day_end: bool | None = Field(None, description="batches must be dropped off before the horizon + 1 minute")
-    battery_rule: bool | None = Field(None, description="a batch's battery covers the wait at the drop-off until the next epoch")
-    doubled_delay: bool | None = Field(None, description="the ILP delay term counts the minutes to the next node twice (the authors' artefact)")
-    pick_all_at_node: bool | None = Field(None, description="a worker picks every order of its route waiting at a node it reaches")
-    node_set_route_tie: bool | None = Field(None, description="equal-time routes: the authors' first permutation of the set of nodes")
-    idle_tie: Literal["stay-first", "charge-first"] | None = Field(None, description="Myopic-ILP: an idle AGV's stay/charge tie")
+    charge_at_charger: bool | None = Field(
+        None, description="an idle AGV standing at a charger charges (no hold there)"
+    )
+    next_edge_at_boundary: bool | None = Field(
+        None, description="a worker reaching a node exactly at the epoch's end is already on its next edge"
+    )
+    dropoff_before_day_end: bool | None = Field(
+        None, description="batches must be dropped off before the horizon + 1 minute"
+    )
+    battery_rule: bool | None = Field(
+        None, description="a batch's battery covers the wait at the drop-off until the next epoch"
+    )
+    doubled_delay: bool | None = Field(
+        None, description="the ILP delay term counts the minutes to the next node twice (the authors' artefact)"
+    )
+    pick_all_at_node: bool | None = Field(
+        None, description="a worker picks every order of its route waiting at a node it reaches"
+    )
+    node_set_route_tie: bool | None = Field(
+        None, description="equal-time routes: the authors' first permutation of the set of nodes"
+    )
+    idle_tie: Literal["stay-first", "charge-first"] | None = Field(
+        None, description="Myopic-ILP: an idle AGV's stay/charge tie"
+    )
 
 
 class ParametersSpec(Strict):
-    preset: ScenarioPreset | None = Field(None, description="a scenario preset the other parameters override (default: the paper's baseline)")  # type: ignore[valid-type]
+    preset: ScenarioPreset | None = Field(
+        None, description="a scenario preset the other parameters override (default: the paper's baseline)"
+    )  # type: ignore[valid-type]
     epoch_minutes: float | None = Field(None, gt=0, le=L.MAX_EPOCH_MINUTES, allow_inf_nan=False)
     horizon_minutes: float | None = Field(None, gt=0, le=L.MAX_HORIZON_MINUTES, allow_inf_nan=False)
     max_delay: float | None = Field(None, gt=0, le=L.MAX_HORIZON_MINUTES, allow_inf_nan=False)
-    battery_drain: float | None = Field(None, ge=0, le=100, allow_inf_nan=False, description="% per minute while not charging")
+    battery_drain: float | None = Field(
+        None, ge=0, le=100, allow_inf_nan=False, description="% per minute while not charging"
+    )
     charge_rate: float | None = Field(None, gt=0, le=100, allow_inf_nan=False, description="% per minute at a charger")
     human_edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False)
     agv_edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False)
     human_capacity: Capacity | None = None
     agv_capacity: Capacity | None = None
     reward_beta: float | None = Field(None, gt=0, le=1e6, allow_inf_nan=False)
-    human_only_share: float | None = Field(None, ge=0, le=1, allow_inf_nan=False, description="expected share of human-only orders")
-    arrival_multiplier: float | None = Field(None, gt=0, le=1000, allow_inf_nan=False, description="expected demand scale (mean orders per epoch at density 1)")
+    human_only_share: float | None = Field(
+        None, ge=0, le=1, allow_inf_nan=False, description="expected share of human-only orders"
+    )
+    arrival_multiplier: float | None = Field(
+        None,
+        gt=0,
+        le=1000,
+        allow_inf_nan=False,
+        description="expected demand scale (mean orders per epoch at density 1)",
+    )
     arrival_profile: Literal["sampled", "exact"] | None = None
     battery_reserve: float | None = Field(
-        None, ge=0, le=100, allow_inf_nan=False,
-        description="AGV battery % kept on top of the battery rule (room for AGVs slower than nominal); default: the scenario's",
+        None,
+        ge=0,
+        le=100,
+        allow_inf_nan=False,
+        description="AGV battery % kept on top of the battery rule (room for AGVs slower than nominal); default: the "
+        "scenario's",
     )
     semantics: Literal["project", "authors"] | SemanticsSpec | None = Field(
         None,
@@ -130,14 +169,26 @@ class ParametersSpec(Strict):
 
 class PolicySpec(Strict):
     name: PolicyName = Field("myopic-ilp", description="neuradp, myopic-ilp, hf-20/40/60, rf-20/40/60, greedy or hold")  # type: ignore[valid-type]
-    model: str | None = Field(None, max_length=128, description="NeurADP: a model file name in the model folder (default: the configured model)")
+    model: str | None = Field(
+        None,
+        max_length=128,
+        description="NeurADP: a model file name in the model folder (default: the configured model)",
+    )
     time_limit_s: float | None = Field(None, gt=0, le=60, allow_inf_nan=False)
 
 
 class WarehouseCreate(Strict):
-    id: str | None = Field(None, min_length=1, max_length=64, pattern=L.WAREHOUSE_ID_PATTERN, description="letters, digits, '_', '-', '.', ':' (starting with a letter or digit); default: generated")
+    id: str | None = Field(
+        None,
+        min_length=1,
+        max_length=64,
+        pattern=L.WAREHOUSE_ID_PATTERN,
+        description="letters, digits, '_', '-', '.', ':' (starting with a letter or digit); default: generated",
+    )
     name: str | None = Field(None, max_length=128)
-    layout: PresetName | LayoutSpec = Field("grid-10x10", description="a preset (grid-10x10, corridors-9x20, grid-20x20, grid-30x30) or an inline graph")
+    layout: PresetName | LayoutSpec = Field(
+        "grid-10x10", description="a preset (grid-10x10, corridors-9x20, grid-20x20, grid-30x30) or an inline graph"
+    )
     parameters: ParametersSpec = Field(default_factory=ParametersSpec)
     fleet: list[WorkerSpec] = Field(min_length=1, max_length=L.MAX_FLEET)
     policy: PolicySpec = Field(default_factory=PolicySpec)
@@ -164,7 +215,9 @@ class LayoutOut(BaseModel):
     nodes: list[dict[str, Any]] = Field(description="id, kind (shelf, aisle, dropoff, charger), row/col when known")
     edges: list[list[float]] = Field(description="[a, b, length]: undirected, length in edge units")
     dropoff: int
-    dropoffs: list[int] = Field(description="every drop-off (the first = dropoff); a route ends at the one nearest its last pick-up")
+    dropoffs: list[int] = Field(
+        description="every drop-off (the first = dropoff); a route ends at the one nearest its last pick-up"
+    )
     chargers: list[int]
     edge_minutes: dict[str, float] = Field(description="minutes per edge unit, per worker kind")
     battery_drain: float = Field(description="AGV battery % per minute while not charging")
@@ -198,20 +251,29 @@ class TelemetrySpec(Strict):
     node: NodeId = Field(description="the node the worker stands on, or the node it left")
     next_node: NodeId | None = Field(None, description="the node it is heading to, when between nodes")
     to_next: float = Field(
-        0.0, ge=0, le=L.MAX_EDGE_MINUTES * L.MAX_EDGE_LENGTH, allow_inf_nan=False,
-        description="minutes until it reaches next_node (any value: a slow worker may need longer than the nominal edge)",
+        0.0,
+        ge=0,
+        le=L.MAX_EDGE_MINUTES * L.MAX_EDGE_LENGTH,
+        allow_inf_nan=False,
+        description="minutes until it reaches next_node (any value: a slow worker may need longer than the nominal "
+        "edge)",
     )
     battery: float | None = Field(None, ge=0, le=100, allow_inf_nan=False, description="AGVs: battery %")
     charging: bool | None = Field(None, description="AGVs: on a charge mission (heading to or at a charger)")
     picked: list[str] = Field(
-        default_factory=list, max_length=5,
-        description="orders picked since the last epoch, in pick order (its own, or one given to another worker: it moves to this one)",
+        default_factory=list,
+        max_length=5,
+        description="orders picked since the last epoch, in pick order (its own, or one given to another worker: it "
+        "moves to this one)",
     )
     delivered: list[str | DeliverySpec] = Field(
-        default_factory=list, max_length=10, description="orders dropped since the last epoch (a delivery implies its pick)"
+        default_factory=list,
+        max_length=10,
+        description="orders dropped since the last epoch (a delivery implies its pick)",
     )
     status: Literal["available", "break", "offline"] = Field(
-        "available", description="available (default), on a break, or offline (down): only an available worker moves or gets orders"
+        "available",
+        description="available (default), on a break, or offline (down): only an available worker moves or gets orders",
     )
 
 
@@ -260,9 +322,17 @@ class WorkerDecision(BaseModel):
     route: list[Stop] = Field(description="every pending pick-up (old and new) in visiting order, with ETAs")
     dropoff_eta: float | None
     charger: int | None = Field(None, description="charge: the charger the AGV heads to")
-    status: Literal["available", "break", "offline"] = Field("available", description="the worker's status (as last reported)")
-    rerouted: bool = Field(False, description="the worker's route was re-planned: reported off its plan, an order taken by another worker or cancelled")
-    delayed: bool = Field(False, description="the worker is behind its plan: its drop-off is later than the last answer planned")
+    status: Literal["available", "break", "offline"] = Field(
+        "available", description="the worker's status (as last reported)"
+    )
+    rerouted: bool = Field(
+        False,
+        description="the worker's route was re-planned: reported off its plan, an order taken by another worker or "
+        "cancelled",
+    )
+    delayed: bool = Field(
+        False, description="the worker is behind its plan: its drop-off is later than the last answer planned"
+    )
     battery_short: bool = Field(
         False,
         description="an AGV reported with less battery than the battery rule guarantees (idle: sent to charge; "
@@ -274,7 +344,9 @@ class SolveInfo(BaseModel):
     policy: str
     model_version: str | None
     model_fleet: dict[str, Any] | None = Field(
-        None, description="learned policies: the fleet the model was trained on, the warehouse's now, the range it serves, within_range"
+        None,
+        description="learned policies: the fleet the model was trained on, the warehouse's now, the range it serves, "
+        "within_range",
     )
     objective: float | None
     solve_ms: float
@@ -287,9 +359,13 @@ class ScoredAction(BaseModel):
     action: Literal["assign", "charge", "hold"]
     order_ids: list[str]
     immediate: float | None = Field(description="the immediate reward term (beta * new orders - minutes to drop-off)")
-    value: float | None = Field(description="the value term (NeurADP: gamma * V(post-decision state); 0 for myopic policies)")
+    value: float | None = Field(
+        description="the value term (NeurADP: gamma * V(post-decision state); 0 for myopic policies)"
+    )
     score: float | None = Field(description="immediate + value: the assignment ILP's coefficient")
-    taken_by: dict[str, str] = Field(default_factory=dict, description="orders of this alternative that another worker got, and who")
+    taken_by: dict[str, str] = Field(
+        default_factory=dict, description="orders of this alternative that another worker got, and who"
+    )
 
 
 class WorkerExplanation(BaseModel):
@@ -321,7 +397,9 @@ class EpochResponse(BaseModel):
     decisions: list[WorkerDecision]
     unassigned_order_ids: list[str]
     at_risk_order_ids: list[str]
-    cancelled_on_board: list[str] = Field(default_factory=list, description="cancelled orders already picked: the WMS takes them back")
+    cancelled_on_board: list[str] = Field(
+        default_factory=list, description="cancelled orders already picked: the WMS takes them back"
+    )
     solve: SolveInfo
     explanation: Explanation | None = Field(None, description="only with ?explain=true")
 
@@ -380,7 +458,9 @@ class WorkerPut(Strict):
     node: NodeId
     capacity: Capacity | None = None
     battery: float = Field(100.0, ge=0, le=100, allow_inf_nan=False)
-    edge_minutes: float | None = Field(None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False, description="must match the warehouse's for this kind")
+    edge_minutes: float | None = Field(
+        None, gt=0, le=L.MAX_EDGE_MINUTES, allow_inf_nan=False, description="must match the warehouse's for this kind"
+    )
     status: Literal["available", "break", "offline"] = "available"
 
 

@@ -61,7 +61,13 @@ def stored_fleet_message(warehouse_id: str, event: dict[str, Any], fleet: list[d
     """A stored fleet change as its stream message, with the workers as read now (``fleet``, ``GET .../workers``):
     the replica that made the change sends the same message, with the fleet just after it."""
     worker = next((w for w in fleet if w["id"] == event["worker_id"]), None)
-    return {"type": "fleet", "warehouse_id": warehouse_id, **event, "worker": worker if worker is not None else event["worker"], "fleet": fleet}
+    return {
+        "type": "fleet",
+        "warehouse_id": warehouse_id,
+        **event,
+        "worker": worker if worker is not None else event["worker"],
+        "fleet": fleet,
+    }
 
 
 class _Sender:
@@ -81,11 +87,14 @@ class _Sender:
         self.sub.delivered += 1
 
     async def catch_up(self, upto: int | None = None) -> None:
-        """Send every stored epoch after the last one sent (up to ``upto``: the live queue has the later ones), oldest first."""
+        """Send every stored epoch after the last one sent (up to ``upto``: the live queue has the later ones), oldest
+        first."""
         wid = self.sub.warehouse_id
         while True:
             after = self.last_sent
-            rows = await self.service.read(lambda s, after=after: repo.stream_epochs(s, warehouse_id=wid, after=after, limit=PAGE, upto=upto))
+            rows = await self.service.read(
+                lambda s, after=after: repo.stream_epochs(s, warehouse_id=wid, after=after, limit=PAGE, upto=upto)
+            )
             for row in rows:
                 await self.send(stored_message(row))
                 self.last_sent = row.epoch
@@ -167,7 +176,12 @@ async def warehouse_stream(websocket: WebSocket, warehouse_id: str) -> None:
         await hub.attach(warehouse_id, last, fleet_seq)
         await websocket.accept()
         reader = asyncio.create_task(_drain_client(websocket))
-        hello: dict[str, Any] = {"type": "hello", "warehouse_id": warehouse_id, "last_epoch": last, "open_orders": len(snap["open_orders"])}
+        hello: dict[str, Any] = {
+            "type": "hello",
+            "warehouse_id": warehouse_id,
+            "last_epoch": last,
+            "open_orders": len(snap["open_orders"]),
+        }
         if from_epoch is not None:
             hello["from_epoch"] = from_epoch
         await websocket.send_json(hello)

@@ -53,7 +53,8 @@ class Run(Base):
 
 
 class RunDay(Base):
-    """One table row of a run's day: the metrics of one simulated day of a run (all of them in ``metrics``, the headline ones as columns)."""
+    """One table row of a run's day: the metrics of one simulated day of a run (all of them in ``metrics``, the
+    headline ones as columns)."""
 
     __tablename__ = "day_results"
     __table_args__ = (UniqueConstraint("run_id", "day"),)

@@ -24,7 +24,13 @@ def _p99(xs: Sequence[float]) -> float | None:
 
 # ---------------------------------------------------------------------- warehouses
 def add_warehouse(
-    session: Session, *, warehouse_id: str, name: str, definition: Mapping[str, Any], policy: str, workers: Iterable[Mapping[str, Any]]
+    session: Session,
+    *,
+    warehouse_id: str,
+    name: str,
+    definition: Mapping[str, Any],
+    policy: str,
+    workers: Iterable[Mapping[str, Any]],
 ) -> None:
     """Insert a warehouse and its starting worker states."""
     session.add(ServiceWarehouse(id=warehouse_id, name=name, config=dict(definition), policy=policy))
@@ -49,9 +55,11 @@ class WarehouseHead(NamedTuple):
 
 
 _W = cast(Table, ServiceWarehouse.__table__)
-_LOCK_WAREHOUSE = select(_W.c.id, _W.c.created_at, _W.c.last_epoch, _W.c.last_time, _W.c.fleet_version).where(
-    _W.c.id == bindparam("warehouse_id")
-).with_for_update(key_share=True)
+_LOCK_WAREHOUSE = (
+    select(_W.c.id, _W.c.created_at, _W.c.last_epoch, _W.c.last_time, _W.c.fleet_version)
+    .where(_W.c.id == bindparam("warehouse_id"))
+    .with_for_update(key_share=True)
+)
 
 
 def lock_warehouse(session: Session, *, warehouse_id: str) -> WarehouseHead | None:
@@ -85,7 +93,12 @@ def warehouse_version(session: Session, *, warehouse_id: str) -> Version | None:
 def warehouse_versions(session: Session) -> dict[str, Version]:
     """Every warehouse's (created_at, last_epoch, fleet_version): what a replica compares with its in-memory copy."""
     rows = session.execute(
-        select(ServiceWarehouse.id, ServiceWarehouse.created_at, ServiceWarehouse.last_epoch, ServiceWarehouse.fleet_version)
+        select(
+            ServiceWarehouse.id,
+            ServiceWarehouse.created_at,
+            ServiceWarehouse.last_epoch,
+            ServiceWarehouse.fleet_version,
+        )
     ).all()
     return {wid: (created, last, int(fv or 0)) for wid, created, last, fv in rows}
 
@@ -113,7 +126,9 @@ def delete_warehouse(session: Session, *, warehouse_id: str) -> bool:
 
 
 def load_workers(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]:
-    rows = session.scalars(select(ServiceWorker).where(ServiceWorker.warehouse_id == warehouse_id).order_by(ServiceWorker.position))
+    rows = session.scalars(
+        select(ServiceWorker).where(ServiceWorker.warehouse_id == warehouse_id).order_by(ServiceWorker.position)
+    )
     return [_worker_dict(r) for r in rows]
 
 
@@ -160,9 +175,17 @@ def change_fleet(
         session.flush()
     if worker_row is not None:
         if position is None:
-            position = old.position if old is not None else int(
-                session.scalar(select(func.max(ServiceWorker.position)).where(ServiceWorker.warehouse_id == warehouse_id)) or 0
-            ) + 1
+            position = (
+                old.position
+                if old is not None
+                else int(
+                    session.scalar(
+                        select(func.max(ServiceWorker.position)).where(ServiceWorker.warehouse_id == warehouse_id)
+                    )
+                    or 0
+                )
+                + 1
+            )
         session.add(ServiceWorker(warehouse_id=warehouse_id, position=position, **dict(worker_row)))
     for o in released:
         rec = session.get(ServiceOrder, (warehouse_id, o["order_id"]))
@@ -171,8 +194,13 @@ def change_fleet(
             rec.worker_id = None
             rec.at_risk = False
     event = ServiceFleetEvent(
-        warehouse_id=warehouse_id, seq=fleet_version, after_epoch=after_epoch, action=action, worker_id=worker_id,
-        worker=dict(worker) if worker is not None else None, released=[o["order_id"] for o in released],
+        warehouse_id=warehouse_id,
+        seq=fleet_version,
+        after_epoch=after_epoch,
+        action=action,
+        worker_id=worker_id,
+        worker=dict(worker) if worker is not None else None,
+        released=[o["order_id"] for o in released],
     )
     session.add(event)
     session.flush()
@@ -193,12 +221,19 @@ def fleet_event_dict(e: ServiceFleetEvent) -> dict[str, Any]:
     }
 
 
-def list_fleet_events(session: Session, *, warehouse_id: str, offset: int, limit: int) -> tuple[list[dict[str, Any]], int]:
+def list_fleet_events(
+    session: Session, *, warehouse_id: str, offset: int, limit: int
+) -> tuple[list[dict[str, Any]], int]:
     """One page of a warehouse's fleet changes (oldest first) and the total count."""
-    total = session.scalar(select(func.count()).select_from(ServiceFleetEvent).where(ServiceFleetEvent.warehouse_id == warehouse_id))
+    total = session.scalar(
+        select(func.count()).select_from(ServiceFleetEvent).where(ServiceFleetEvent.warehouse_id == warehouse_id)
+    )
     rows = session.scalars(
-        select(ServiceFleetEvent).where(ServiceFleetEvent.warehouse_id == warehouse_id).order_by(ServiceFleetEvent.seq)
-        .offset(offset).limit(limit)
+        select(ServiceFleetEvent)
+        .where(ServiceFleetEvent.warehouse_id == warehouse_id)
+        .order_by(ServiceFleetEvent.seq)
+        .offset(offset)
+        .limit(limit)
     )
     return [fleet_event_dict(e) for e in rows], int(total or 0)
 
@@ -210,7 +245,8 @@ def load_orders(session: Session, *, warehouse_id: str) -> list[ServiceOrder]:
 _O = cast(Table, ServiceOrder.__table__)
 _WK = cast(Table, ServiceWorker.__table__)
 _CHANGED_ORDERS = select(_O).where(
-    _O.c.warehouse_id == bindparam("warehouse_id"), or_(_O.c.updated_epoch > bindparam("since"), _O.c.updated_epoch.is_(None))
+    _O.c.warehouse_id == bindparam("warehouse_id"),
+    or_(_O.c.updated_epoch > bindparam("since"), _O.c.updated_epoch.is_(None)),
 )
 _WORKER_ROWS = select(_WK).where(_WK.c.warehouse_id == bindparam("warehouse_id")).order_by(_WK.c.position)
 
@@ -233,14 +269,18 @@ def worker_rows(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]:
 _STATEMENTS: dict[tuple[Any, ...], Any] = {}
 
 
-def _update_by_key(table: Any, keys: tuple[str, ...], rows: Sequence[Mapping[str, Any]]) -> tuple[Any, list[dict[str, Any]]]:
+def _update_by_key(
+    table: Any, keys: tuple[str, ...], rows: Sequence[Mapping[str, Any]]
+) -> tuple[Any, list[dict[str, Any]]]:
     """A Core UPDATE of ``rows`` (executemany) matched on the primary-key columns ``keys``."""
     cols = tuple(c for c in rows[0] if c not in keys)
     key = ("update", table.name, keys, cols)
     stmt = _STATEMENTS.get(key)
     if stmt is None:
         stmt = _STATEMENTS[key] = (
-            update(table).where(*(table.c[k] == bindparam(f"k_{k}") for k in keys)).values({c: bindparam(f"v_{c}") for c in cols})
+            update(table)
+            .where(*(table.c[k] == bindparam(f"k_{k}") for k in keys))
+            .values({c: bindparam(f"v_{c}") for c in cols})
         )
     params = [{**{f"k_{k}": r[k] for k in keys}, **{f"v_{c}": r[c] for c in cols}} for r in rows]
     return stmt, params
@@ -306,7 +346,9 @@ def _advance_warehouse() -> Any:
     if stmt is None:
         t = cast(Table, ServiceWarehouse.__table__)
         stmt = _STATEMENTS[("advance",)] = (
-            update(t).where(t.c.id == bindparam("k_id")).values(last_epoch=bindparam("v_epoch"), last_time=bindparam("v_time"), updated_at=bindparam("v_now"))
+            update(t)
+            .where(t.c.id == bindparam("k_id"))
+            .values(last_epoch=bindparam("v_epoch"), last_time=bindparam("v_time"), updated_at=bindparam("v_now"))
         )
     return stmt
 
@@ -351,7 +393,12 @@ def record_epoch(
     }
     _execute(conn, ("insert", epochs.name), _insert(epochs), [row])
     _write_rows(conn, warehouse_id, epoch, new_orders, changed_orders, workers)
-    _execute(conn, ("advance",), _advance_warehouse(), [{"k_id": warehouse_id, "v_epoch": epoch, "v_time": time, "v_now": now}])
+    _execute(
+        conn,
+        ("advance",),
+        _advance_warehouse(),
+        [{"k_id": warehouse_id, "v_epoch": epoch, "v_time": time, "v_now": now}],
+    )
     if conn.dialect.name == "postgresql":
         notify(session, {"w": warehouse_id, "e": epoch})
 
@@ -369,8 +416,12 @@ def _epoch_figures(summary: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _write_rows(
-    conn: Connection, warehouse_id: str, epoch: int, new_orders: Sequence[Mapping[str, Any]],
-    changed_orders: Sequence[Mapping[str, Any]], workers: Sequence[Mapping[str, Any]],
+    conn: Connection,
+    warehouse_id: str,
+    epoch: int,
+    new_orders: Sequence[Mapping[str, Any]],
+    changed_orders: Sequence[Mapping[str, Any]],
+    workers: Sequence[Mapping[str, Any]],
 ) -> None:
     """An epoch's new and changed orders (each marked ``updated_epoch = epoch``) and its changed workers."""
     orders = cast(Table, ServiceOrder.__table__)
@@ -383,7 +434,9 @@ def _write_rows(
         _execute(conn, ("update", orders.name), stmt, params)
     if workers:
         wt = cast(Table, ServiceWorker.__table__)
-        stmt, params = _update_by_key(wt, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers])
+        stmt, params = _update_by_key(
+            wt, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers]
+        )
         _execute(conn, ("update", wt.name), stmt, params)
 
 
@@ -397,11 +450,14 @@ _NOTIFY = text("SELECT pg_notify(:channel, :payload)")
 def notify(session: Session, payload: Mapping[str, Any]) -> None:
     """Notify ``STREAM_CHANNEL`` with ``payload`` (JSON, at most ~8,000 bytes) when the session's transaction
     commits (PostgreSQL only)."""
-    session.connection().execute(_NOTIFY, {"channel": STREAM_CHANNEL, "payload": json.dumps(payload, separators=(",", ":"))})
+    session.connection().execute(
+        _NOTIFY, {"channel": STREAM_CHANNEL, "payload": json.dumps(payload, separators=(",", ":"))}
+    )
 
 
 def stream_fleet_events(session: Session, *, warehouse_id: str, after_seq: int, limit: int) -> list[dict[str, Any]]:
-    """The warehouse's fleet changes after ``after_seq``, oldest first, at most ``limit`` (as ``GET .../fleet-events``)."""
+    """The warehouse's fleet changes after ``after_seq``, oldest first, at most ``limit`` (as ``GET
+    .../fleet-events``)."""
     rows = session.scalars(
         select(ServiceFleetEvent)
         .where(ServiceFleetEvent.warehouse_id == warehouse_id, ServiceFleetEvent.seq > after_seq)
@@ -413,13 +469,21 @@ def stream_fleet_events(session: Session, *, warehouse_id: str, after_seq: int, 
 
 def fleet_rows(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]:
     """The warehouse's workers now, in fleet order, as ``GET .../workers`` lists them."""
-    rows = session.scalars(select(ServiceWorker).where(ServiceWorker.warehouse_id == warehouse_id).order_by(ServiceWorker.position))
+    rows = session.scalars(
+        select(ServiceWorker).where(ServiceWorker.warehouse_id == warehouse_id).order_by(ServiceWorker.position)
+    )
     return [
         {
-            "id": r.worker_id, "kind": r.kind, "capacity": r.capacity, "node": r.node,
-            "next_node": None if r.next_node < 0 else r.next_node, "to_next": r.to_next,
-            "battery": r.battery if r.kind == "agv" else None, "status": r.status,
-            "onboard": list(r.onboard), "pending": list(r.pending),
+            "id": r.worker_id,
+            "kind": r.kind,
+            "capacity": r.capacity,
+            "node": r.node,
+            "next_node": None if r.next_node < 0 else r.next_node,
+            "to_next": r.to_next,
+            "battery": r.battery if r.kind == "agv" else None,
+            "status": r.status,
+            "onboard": list(r.onboard),
+            "pending": list(r.pending),
         }
         for r in rows
     ]
@@ -437,31 +501,45 @@ _E = cast(Table, ServiceEpoch.__table__)
 _LEGACY_SUMMARY = ("new_orders", "assigned_orders", "agvs_charging", "agv_battery_mean", "solve_ms", "fallback")
 
 
-def stream_epochs(session: Session, *, warehouse_id: str, after: int | None, limit: int, upto: int | None = None) -> list[StoredEpoch]:
+def stream_epochs(
+    session: Session, *, warehouse_id: str, after: int | None, limit: int, upto: int | None = None
+) -> list[StoredEpoch]:
     """The warehouse's answered epochs with an index above ``after`` (None: from the first) and at most ``upto``
     (None: any), oldest first, at most ``limit``. An epoch stored before the stream summary was kept gets the
     figures of its row."""
-    q = select(_E.c.epoch, _E.c.response, _E.c.stream_summary, *(_E.c[c] for c in _LEGACY_SUMMARY)).where(_E.c.warehouse_id == warehouse_id)
+    q = select(_E.c.epoch, _E.c.response, _E.c.stream_summary, *(_E.c[c] for c in _LEGACY_SUMMARY)).where(
+        _E.c.warehouse_id == warehouse_id
+    )
     if after is not None:
         q = q.where(_E.c.epoch > after)
     if upto is not None:
         q = q.where(_E.c.epoch <= upto)
     out = []
     for row in session.execute(q.order_by(_E.c.epoch).limit(limit)):
-        summary = row.stream_summary if row.stream_summary is not None else {c: getattr(row, c) for c in _LEGACY_SUMMARY}
+        summary = (
+            row.stream_summary if row.stream_summary is not None else {c: getattr(row, c) for c in _LEGACY_SUMMARY}
+        )
         out.append(StoredEpoch(int(row.epoch), row.response, summary))
     return out
 
 
 def get_epoch(session: Session, *, warehouse_id: str, epoch: int) -> ServiceEpoch | None:
-    return session.scalar(select(ServiceEpoch).where(ServiceEpoch.warehouse_id == warehouse_id, ServiceEpoch.epoch == epoch))
+    return session.scalar(
+        select(ServiceEpoch).where(ServiceEpoch.warehouse_id == warehouse_id, ServiceEpoch.epoch == epoch)
+    )
 
 
 def list_epochs(session: Session, *, warehouse_id: str, offset: int, limit: int) -> tuple[list[ServiceEpoch], int]:
     """One page of a warehouse's epochs (oldest first) and the total count."""
-    total = session.scalar(select(func.count()).select_from(ServiceEpoch).where(ServiceEpoch.warehouse_id == warehouse_id))
+    total = session.scalar(
+        select(func.count()).select_from(ServiceEpoch).where(ServiceEpoch.warehouse_id == warehouse_id)
+    )
     rows = session.scalars(
-        select(ServiceEpoch).where(ServiceEpoch.warehouse_id == warehouse_id).order_by(ServiceEpoch.epoch).offset(offset).limit(limit)
+        select(ServiceEpoch)
+        .where(ServiceEpoch.warehouse_id == warehouse_id)
+        .order_by(ServiceEpoch.epoch)
+        .offset(offset)
+        .limit(limit)
     )
     return list(rows), int(total or 0)
 
@@ -470,7 +548,9 @@ def metrics(session: Session, *, warehouse_id: str) -> dict[str, Any]:
     """Order and epoch figures of a warehouse: seen, assigned, delivered, on time, delivery times, battery, charging."""
     status_counts = dict(
         session.execute(
-            select(ServiceOrder.status, func.count()).where(ServiceOrder.warehouse_id == warehouse_id).group_by(ServiceOrder.status)
+            select(ServiceOrder.status, func.count())
+            .where(ServiceOrder.warehouse_id == warehouse_id)
+            .group_by(ServiceOrder.status)
         ).all()
     )
     delivered = session.execute(
@@ -479,15 +559,17 @@ def metrics(session: Session, *, warehouse_id: str) -> dict[str, Any]:
         )
     ).all()
     at_risk = session.scalar(
-        select(func.count()).select_from(ServiceOrder).where(ServiceOrder.warehouse_id == warehouse_id, ServiceOrder.at_risk.is_(True))
+        select(func.count())
+        .select_from(ServiceOrder)
+        .where(ServiceOrder.warehouse_id == warehouse_id, ServiceOrder.at_risk.is_(True))
     )
     done = [(a, dl, d) for a, dl, d in delivered if a is not None and dl is not None and d is not None]
     times = [d - a for a, _, d in done]
     on_time = sum(1 for _, dl, d in done if d <= dl + 1e-9)
     ep = session.execute(
-        select(ServiceEpoch.agv_battery_mean, ServiceEpoch.agvs_charging, ServiceEpoch.solve_ms, ServiceEpoch.fallback).where(
-            ServiceEpoch.warehouse_id == warehouse_id
-        )
+        select(
+            ServiceEpoch.agv_battery_mean, ServiceEpoch.agvs_charging, ServiceEpoch.solve_ms, ServiceEpoch.fallback
+        ).where(ServiceEpoch.warehouse_id == warehouse_id)
     ).all()
     batteries = [b for b, _, _, _ in ep if b is not None]
     solve = [s for _, _, s, _ in ep]

@@ -59,14 +59,21 @@ class WarehouseConfig:
 def _layout(spec: Any) -> Layout:
     if isinstance(spec, str):
         if spec not in PRESET_NAMES:
-            raise InputError.at(("body", "layout"), f"unknown layout preset {spec!r}: use one of {', '.join(PRESET_NAMES)} or an inline graph")
+            raise InputError.at(
+                ("body", "layout"),
+                f"unknown layout preset {spec!r}: use one of {', '.join(PRESET_NAMES)} or an inline graph",
+            )
         return load_layout(spec)
     if isinstance(spec, Mapping):
         nodes, edges = spec.get("nodes"), spec.get("edges")
         if isinstance(nodes, list) and len(nodes) > L.MAX_LAYOUT_NODES:
-            raise InputError.at(("body", "layout", "nodes"), f"{len(nodes)} nodes: at most {L.MAX_LAYOUT_NODES} are served")
+            raise InputError.at(
+                ("body", "layout", "nodes"), f"{len(nodes)} nodes: at most {L.MAX_LAYOUT_NODES} are served"
+            )
         if isinstance(edges, list) and len(edges) > L.MAX_LAYOUT_EDGES:
-            raise InputError.at(("body", "layout", "edges"), f"{len(edges)} edges: at most {L.MAX_LAYOUT_EDGES} are served")
+            raise InputError.at(
+                ("body", "layout", "edges"), f"{len(edges)} edges: at most {L.MAX_LAYOUT_EDGES} are served"
+            )
         try:
             return Layout.from_dict(spec)
         except LayoutError as exc:
@@ -84,7 +91,9 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
     d = dict(definition)
     wid = str(d["id"])
     if not re.fullmatch(L.WAREHOUSE_ID_PATTERN, wid):
-        raise InputError.at(("body", "id"), "letters, digits, '_', '-', '.', ':' (1-64, starting with a letter or digit)")
+        raise InputError.at(
+            ("body", "id"), "letters, digits, '_', '-', '.', ':' (1-64, starting with a letter or digit)"
+        )
     layout = _layout(d.get("layout", "grid-10x10"))
     base, overrides = _parameters(d)
     fleet_raw = list(d.get("fleet") or [])
@@ -94,7 +103,9 @@ def build_config(definition: Mapping[str, Any]) -> WarehouseConfig:
     pol = d.get("policy") or {}
     name = str(pol.get("name", "")).lower()
     if name not in policy_names():
-        raise InputError.at(("body", "policy", "name"), f"unknown policy {pol.get('name')!r}: use one of {', '.join(policy_names())}")
+        raise InputError.at(
+            ("body", "policy", "name"), f"unknown policy {pol.get('name')!r}: use one of {', '.join(policy_names())}"
+        )
     return WarehouseConfig(
         id=wid,
         name=str(d.get("name") or wid),
@@ -130,7 +141,9 @@ def _parameters(d: Mapping[str, Any]) -> tuple[Scenario, dict[str, Any]]:
     return base, overrides
 
 
-def _fleet_parameters(fleet_raw: list[Mapping[str, Any]], layout: Layout, overrides: Mapping[str, Any]) -> dict[str, Any]:
+def _fleet_parameters(
+    fleet_raw: list[Mapping[str, Any]], layout: Layout, overrides: Mapping[str, Any]
+) -> dict[str, Any]:
     """The fleet entries checked against each other and the layout; the scenario fields they set (each kind's
     shared edge time, and its largest capacity unless ``parameters`` names one)."""
     if not fleet_raw:
@@ -145,11 +158,18 @@ def _fleet_parameters(fleet_raw: list[Mapping[str, Any]], layout: Layout, overri
         seen.add(w["id"])
         kind = WorkerKind(w["kind"])
         if not 0 <= int(w["node"]) < layout.n:
-            errors.append((("body", "fleet", i, "node"), f"unknown node {w['node']} (the layout has nodes 0..{layout.n - 1})"))
+            errors.append(
+                (("body", "fleet", i, "node"), f"unknown node {w['node']} (the layout has nodes 0..{layout.n - 1})")
+            )
         em = w.get("edge_minutes")
         if em is not None:
             if kind in edge and not math.isclose(edge[kind], float(em)):
-                errors.append((("body", "fleet", i, "edge_minutes"), f"every {kind.value} must share one edge time ({edge[kind]} vs {em})"))
+                errors.append(
+                    (
+                        ("body", "fleet", i, "edge_minutes"),
+                        f"every {kind.value} must share one edge time ({edge[kind]} vs {em})",
+                    )
+                )
             edge[kind] = float(em)
         if w.get("capacity") is not None:
             caps[kind].append(int(w["capacity"]))
@@ -166,9 +186,15 @@ def _fleet_parameters(fleet_raw: list[Mapping[str, Any]], layout: Layout, overri
 
 
 def _warehouse(
-    d: Mapping[str, Any], wid: str, layout: Layout, base: Scenario, fleet_raw: list[Mapping[str, Any]], overrides: Mapping[str, Any]
+    d: Mapping[str, Any],
+    wid: str,
+    layout: Layout,
+    base: Scenario,
+    fleet_raw: list[Mapping[str, Any]],
+    overrides: Mapping[str, Any],
 ) -> Warehouse:
-    """The warehouse of the definition: its scenario (``base`` with the overrides and the fleet's size) on ``layout``."""
+    """The warehouse of the definition: its scenario (``base`` with the overrides and the fleet's size) on
+    ``layout``."""
     humans = sum(1 for w in fleet_raw if w["kind"] == "human")
     agvs = len(fleet_raw) - humans
     layout_name = layout.name if isinstance(d.get("layout"), str) else f"inline:{layout.name}"
@@ -176,7 +202,9 @@ def _warehouse(
         sc = base.replace(name=d.get("name") or wid, layout=layout_name, humans=humans, agvs=agvs, **overrides)
     except ScenarioError as exc:
         field = _scenario_field(str(exc))
-        loc: tuple[str | int, ...] = ("body", "parameters", field) if field in PARAMETER_FIELDS else ("body", "parameters")
+        loc: tuple[str | int, ...] = (
+            ("body", "parameters", field) if field in PARAMETER_FIELDS else ("body", "parameters")
+        )
         if field in ("humans/agvs", "capacity"):
             loc = ("body", "fleet")
         raise InputError.at(loc, str(exc)) from None
@@ -199,7 +227,10 @@ def _fleet(fleet_raw: list[Mapping[str, Any]], wh: Warehouse) -> tuple[Worker, .
         battery = float(w.get("battery", 100.0)) if kind is WorkerKind.AGV else 100.0
         if kind is WorkerKind.AGV and battery + 1e-9 < wh.battery_to_charger(node):
             errors.append(
-                (("body", "fleet", i, "battery"), f"{battery}% cannot reach a charger from node {node} (needs {wh.battery_to_charger(node):.3g}%)")
+                (
+                    ("body", "fleet", i, "battery"),
+                    f"{battery}% cannot reach a charger from node {node} (needs {wh.battery_to_charger(node):.3g}%)",
+                )
             )
         fleet.append(Worker(str(w["id"]), kind, cap, node, battery=battery))
     if errors:
@@ -222,13 +253,23 @@ def fleet_worker(cfg: WarehouseConfig, worker_id: str, spec: Mapping[str, Any]) 
         errors.append((("body", "node"), f"unknown node {node} (the layout has nodes 0..{wh.layout.n - 1})"))
     em = spec.get("edge_minutes")
     if em is not None and not math.isclose(float(em), float(wh.edge_minutes[kind])):
-        errors.append((("body", "edge_minutes"), f"every {kind.value} of this warehouse takes {wh.edge_minutes[kind]} minutes per edge unit, got {em}"))
+        errors.append(
+            (
+                ("body", "edge_minutes"),
+                f"every {kind.value} of this warehouse takes {wh.edge_minutes[kind]} minutes per edge unit, got {em}",
+            )
+        )
     cap = int(spec["capacity"]) if spec.get("capacity") is not None else wh.capacity(kind)
     if not 1 <= cap <= 5:
         errors.append((("body", "capacity"), f"must lie in 1..5, got {cap}"))
     battery = float(spec.get("battery", 100.0)) if kind is WorkerKind.AGV else 100.0
     if not errors and kind is WorkerKind.AGV and battery + 1e-9 < wh.battery_to_charger(node):
-        errors.append((("body", "battery"), f"{battery}% cannot reach a charger from node {node} (needs {wh.battery_to_charger(node):.3g}%)"))
+        errors.append(
+            (
+                ("body", "battery"),
+                f"{battery}% cannot reach a charger from node {node} (needs {wh.battery_to_charger(node):.3g}%)",
+            )
+        )
     if errors:
         raise InputError(errors)
     status = WorkerStatus(spec.get("status") or WorkerStatus.AVAILABLE.value)

@@ -154,7 +154,8 @@ def route_etas(wh: Warehouse, w: Worker, now: float) -> tuple[list[dict[str, Any
 
 @dataclass(frozen=True)
 class FleetChange:
-    """A fleet change's outcome: the new configuration and state, the worker as put (None when removed), the orders released."""
+    """A fleet change's outcome: the new configuration and state, the worker as put (None when removed), the orders
+    released."""
 
     action: str
     config: WarehouseConfig
@@ -201,8 +202,13 @@ def _explain_released(explanation: dict[str, Any], lost: Sequence[Order], worker
         if item.get("order_id") in ids:
             w = holder.get(item["order_id"])
             why = f"its worker {w.id} is {w.status.value}" if w is not None else "its worker left the fleet"
-            item.update(reason="worker_unavailable", detail=f"{why} and no other worker could take it",
-                        best_worker=None, best_score=None, worker_chosen_score=None)
+            item.update(
+                reason="worker_unavailable",
+                detail=f"{why} and no other worker could take it",
+                best_worker=None,
+                best_score=None,
+                worker_chosen_score=None,
+            )
 
 
 FleetFit = Callable[[int, int], dict[str, Any] | None]
@@ -264,7 +270,9 @@ class WarehouseEngine:
             raise InputError(errors)
         return reports
 
-    def _position(self, w: Worker, i: int, t: Telemetry, errors: list[tuple[tuple[str | int, ...], str]]) -> tuple[int, float] | None:
+    def _position(
+        self, w: Worker, i: int, t: Telemetry, errors: list[tuple[tuple[str | int, ...], str]]
+    ) -> tuple[int, float] | None:
         """The reported (next node, minutes to it) of a worker, or None (an error is recorded).
 
         Any finite ``to_next`` is accepted (a slow worker may need longer than the nominal edge);
@@ -327,8 +335,11 @@ class WarehouseEngine:
             raise InputError(errors)
         return claims, others
 
-    def _reconcile(self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]) -> Reconciled:
-        """The workers as the floor reports them (the prediction for those not reported), and the order records moved on."""
+    def _reconcile(
+        self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]
+    ) -> Reconciled:
+        """The workers as the floor reports them (the prediction for those not reported), and the order records moved
+        on."""
         wh, st = self.wh, self.state
         now = inp.time
         reports = self._reports(inp)
@@ -375,7 +386,9 @@ class WarehouseEngine:
                 r = orders[oid]
                 picked_at = r.picked_at if r.picked_at is not None else picked_t.get(oid, at)
                 status = "cancelled" if r.status == "cancelled" else "delivered"
-                orders[oid] = changed[oid] = replace(r, status=status, worker_id=w.id, delivered_at=float(at), picked_at=picked_at, at_risk=False)
+                orders[oid] = changed[oid] = replace(
+                    r, status=status, worker_id=w.id, delivered_at=float(at), picked_at=picked_at, at_risk=False
+                )
             out.append(nw)
         if errors:
             raise InputError(errors)
@@ -384,10 +397,15 @@ class WarehouseEngine:
         return rec
 
     def _predicted(
-        self, w: Worker, predicted: Worker, picked_t: Mapping[str, float], delivered_t: Mapping[str, float],
+        self,
+        w: Worker,
+        predicted: Worker,
+        picked_t: Mapping[str, float],
+        delivered_t: Mapping[str, float],
         claims: Mapping[str, tuple[str, bool, float | None]],
     ) -> tuple[Worker, list[tuple[str, float]], list[tuple[str, float]]]:
-        """A worker left out of the telemetry: the literal execution of its last answer, less what another worker took."""
+        """A worker left out of the telemetry: the literal execution of its last answer, less what another worker
+        took."""
         lost = {oid for oid, (wid, _, _) in claims.items() if wid != w.id}
         nw = predicted
         if lost & ({o.id for o in predicted.pending} | {o.id for o in predicted.onboard} | set(delivered_t)):
@@ -400,8 +418,15 @@ class WarehouseEngine:
         return nw, picked, delivered
 
     def _reported(
-        self, w: Worker, predicted: Worker, t: Telemetry, pos: tuple[int, float], now: float,
-        claims: Mapping[str, tuple[str, bool, float | None]], orders: Mapping[str, OrderRecord], picked_t: Mapping[str, float],
+        self,
+        w: Worker,
+        predicted: Worker,
+        t: Telemetry,
+        pos: tuple[int, float],
+        now: float,
+        claims: Mapping[str, tuple[str, bool, float | None]],
+        orders: Mapping[str, OrderRecord],
+        picked_t: Mapping[str, float],
     ) -> tuple[Worker, list[tuple[str, float]], list[tuple[str, float]]]:
         """A reported worker: where it is, its status, what it carries now (its own picks and those it took)."""
         mine = {oid: (dlv, at) for oid, (wid, dlv, at) in claims.items() if wid == w.id}
@@ -418,7 +443,12 @@ class WarehouseEngine:
         charging = t.charging if t.charging is not None else predicted.charging
         nxt, rem = pos
         nw = w.with_(
-            node=int(t.node), next_node=nxt, to_next=rem, battery=float(battery), pending=pending, onboard=onboard,
+            node=int(t.node),
+            next_node=nxt,
+            to_next=rem,
+            battery=float(battery),
+            pending=pending,
+            onboard=onboard,
             status=t.status,
         )
         nw = nw.with_(charging=bool(charging) and nw.can_charge)
@@ -462,10 +492,16 @@ class WarehouseEngine:
         return new
 
     def _cancel(
-        self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord], workers: list[Worker],
-        new: list[Order], rec: Reconciled,
+        self,
+        inp: EpochInput,
+        orders: dict[str, OrderRecord],
+        changed: dict[str, OrderRecord],
+        workers: list[Worker],
+        new: list[Order],
+        rec: Reconciled,
     ) -> tuple[list[Worker], list[Order]]:
-        """Apply the epoch's cancellations: off every route, on-board ones named; returns the workers and the new orders kept."""
+        """Apply the epoch's cancellations: off every route, on-board ones named; returns the workers and the new
+        orders kept."""
         if not inp.cancelled:
             return workers, new
         errors: list[tuple[tuple[str | int, ...], str]] = []
@@ -476,7 +512,9 @@ class WarehouseEngine:
             if r is None and oid not in new_ids:
                 errors.append((("body", "cancelled", i), f"unknown order {oid!r}"))
             elif r is not None and r.status == "delivered" and oid not in new_ids:
-                errors.append((("body", "cancelled", i), f"order {oid!r} was already delivered at minute {r.delivered_at}"))
+                errors.append(
+                    (("body", "cancelled", i), f"order {oid!r} was already delivered at minute {r.delivered_at}")
+                )
             elif oid not in want:
                 want.append(oid)
         if errors:
@@ -516,7 +554,9 @@ class WarehouseEngine:
         if explanation is not None and released_lost:
             _explain_released(explanation, released_lost, offer.reported)
         at_risk = self._at_risk(planned, decisions, orders, changed)
-        response = self._response(inp, decisions, unassigned, at_risk, offer.rec, decision, planned, solve_ms, fallback_reason)
+        response = self._response(
+            inp, decisions, unassigned, at_risk, offer.rec, decision, planned, solve_ms, fallback_reason
+        )
         response["explanation"] = explanation  # None unless asked for
         summary = self._summary(offer, planned, orders, assigned, released_lost, decision, solve_ms)
         arrived_ids = {o.id for o in offer.arrived}
@@ -526,7 +566,8 @@ class WarehouseEngine:
         return EpochOutcome(next_state, response, new_recs, changed_recs, summary)
 
     def _offer(self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]) -> _Offer:
-        """The floor before the decision (telemetry, new orders, cancellations, workers that left) and the orders offered."""
+        """The floor before the decision (telemetry, new orders, cancellations, workers that left) and the orders
+        offered."""
         rec = self._reconcile(inp, orders, changed)
         arrived = self._new_orders(inp, orders)
         reported, new = self._cancel(inp, orders, changed, rec.workers, arrived, rec)
@@ -534,7 +575,8 @@ class WarehouseEngine:
         rec.rerouted.update(w.id for w, before in zip(workers, reported, strict=True) if w.pending != before.pending)
         new_ids = {o.id for o in new}
         again = [
-            o for o in (*released, *self.state.reoffer)
+            o
+            for o in (*released, *self.state.reoffer)
             if orders[o.id].status in ("assigned", "released") and o.id not in new_ids
         ]
         return _Offer(rec, arrived, reported, workers, new, again)
@@ -554,14 +596,20 @@ class WarehouseEngine:
             actions = validate_decision(self.wh, state, decision)
         return decision, actions, (_time.perf_counter() - t0) * 1000.0, fallback_reason
 
-    def _explain(self, state: EpochState, actions: dict[str, Action], decision: Decision, fallback_reason: str | None) -> dict[str, Any]:
+    def _explain(
+        self, state: EpochState, actions: dict[str, Action], decision: Decision, fallback_reason: str | None
+    ) -> dict[str, Any]:
         """The explanation of the decided epoch, by the policy that answered it."""
         if fallback_reason:
             return explain_epoch(self._fallback, state, actions, decision)
         return self.policy.with_policy(lambda p: explain_epoch(p, state, actions, decision))
 
     def _plan(
-        self, state: EpochState, actions: Mapping[str, Action], rec: Reconciled, orders: dict[str, OrderRecord],
+        self,
+        state: EpochState,
+        actions: Mapping[str, Action],
+        rec: Reconciled,
+        orders: dict[str, OrderRecord],
         changed: dict[str, OrderRecord],
     ) -> tuple[list[Worker], list[dict[str, Any]], set[str]]:
         """Apply each worker's action: (the planned workers, the answer's decisions, the orders assigned)."""
@@ -595,7 +643,11 @@ class WarehouseEngine:
 
     @staticmethod
     def _reject(
-        inp: EpochInput, offer: _Offer, assigned: set[str], orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]
+        inp: EpochInput,
+        offer: _Offer,
+        assigned: set[str],
+        orders: dict[str, OrderRecord],
+        changed: dict[str, OrderRecord],
     ) -> list[str]:
         """Reject every offered order left unassigned (a re-offered one keeps its first epoch); returns their ids."""
         unavailable_ids = {o.id for o in offer.again}
@@ -608,8 +660,16 @@ class WarehouseEngine:
         return unassigned
 
     def _response(
-        self, inp: EpochInput, decisions: list[dict[str, Any]], unassigned: list[str], at_risk: list[str], rec: Reconciled,
-        decision: Decision, planned: Sequence[Worker], solve_ms: float, fallback_reason: str | None,
+        self,
+        inp: EpochInput,
+        decisions: list[dict[str, Any]],
+        unassigned: list[str],
+        at_risk: list[str],
+        rec: Reconciled,
+        decision: Decision,
+        planned: Sequence[Worker],
+        solve_ms: float,
+        fallback_reason: str | None,
     ) -> dict[str, Any]:
         """The epoch's answer (without its ``explanation``)."""
         model_version = self.policy.model_version or decision.info.get("model_version")
@@ -635,8 +695,13 @@ class WarehouseEngine:
 
     @staticmethod
     def _summary(
-        offer: _Offer, planned: Sequence[Worker], orders: Mapping[str, OrderRecord], assigned: set[str],
-        released_lost: Sequence[Order], decision: Decision, solve_ms: float,
+        offer: _Offer,
+        planned: Sequence[Worker],
+        orders: Mapping[str, OrderRecord],
+        assigned: set[str],
+        released_lost: Sequence[Order],
+        decision: Decision,
+        solve_ms: float,
     ) -> dict[str, Any]:
         """The epoch's figures (metrics, the epoch log, the stream)."""
         rec = offer.rec
@@ -665,8 +730,12 @@ class WarehouseEngine:
         }
 
     @staticmethod
-    def _at_risk(planned: Sequence[Worker], decisions: Sequence[dict[str, Any]], orders: dict[str, OrderRecord],
-                 changed: dict[str, OrderRecord]) -> list[str]:
+    def _at_risk(
+        planned: Sequence[Worker],
+        decisions: Sequence[dict[str, Any]],
+        orders: dict[str, OrderRecord],
+        changed: dict[str, OrderRecord],
+    ) -> list[str]:
         """Every live order whose planned drop-off is past its deadline, or on board a worker that cannot move."""
         at_risk: list[str] = []
         for pw, dec in zip(planned, decisions, strict=True):
@@ -681,7 +750,6 @@ class WarehouseEngine:
                 if rec.at_risk != risky or held.id in changed:
                     orders[held.id] = changed[held.id] = replace(rec, at_risk=risky)
         return at_risk
-
 
     # ------------------------------------------------------------------ fleet changes
     def change_fleet(self, worker_id: str, spec: Mapping[str, Any] | None) -> FleetChange:
@@ -711,7 +779,9 @@ class WarehouseEngine:
             entry, worker = fleet_worker(cfg, worker_id, spec)
             if old is not None and old.onboard:
                 if old.kind is not worker.kind:
-                    raise FleetConflict(f"worker {worker_id} carries order(s) {[o.id for o in old.onboard]}: its kind cannot change now")
+                    raise FleetConflict(
+                        f"worker {worker_id} carries order(s) {[o.id for o in old.onboard]}: its kind cannot change now"
+                    )
                 worker = worker.with_(onboard=old.onboard)
             action = "added" if old is None else "replaced"
             if old is None:

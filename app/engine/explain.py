@@ -57,7 +57,9 @@ def _rows_immediate(state: EpochState, beta: float, options: tuple[BatchOptions,
 def _rows_myopic(policy: MyopicILP, state: EpochState) -> list[list[dict[str, Any]]]:
     out = []
     for wc in policy.choices(state):
-        rows = [{"action": "assign", "batch": j, "immediate": float(s), "value": 0.0} for j, s in enumerate(wc.batch_scores)]
+        rows = [
+            {"action": "assign", "batch": j, "immediate": float(s), "value": 0.0} for j, s in enumerate(wc.batch_scores)
+        ]
         rows.append({"action": "hold", "batch": -1, "immediate": float(wc.hold_score), "value": 0.0})
         if wc.charge_score is not None:
             rows.append({"action": "charge", "batch": -1, "immediate": float(wc.charge_score), "value": 0.0})
@@ -66,15 +68,26 @@ def _rows_myopic(policy: MyopicILP, state: EpochState) -> list[list[dict[str, An
 
 
 def _rows_neuradp(policy: NeurADPPolicy, state: EpochState, beta: float) -> list[list[dict[str, Any]]]:
-    cands = build_candidates(state, beta, max_batches=policy.max_batches, options=_options(policy, state),
-                             features=policy.net.cfg.features, demand=policy.net.demand_map())
+    cands = build_candidates(
+        state,
+        beta,
+        max_batches=policy.max_batches,
+        options=_options(policy, state),
+        features=policy.net.cfg.features,
+        demand=policy.net.demand_map(),
+    )
     values = policy.gamma * np.asarray(policy.values(cands), dtype=np.float64)
     out: list[list[dict[str, Any]]] = [[] for _ in state.workers]
     for r in range(len(cands)):
         k = int(cands.kind[r])
         action = "assign" if k == KIND_ASSIGN else "charge" if k == KIND_CHARGE else "hold"
         out[int(cands.worker[r])].append(
-            {"action": action, "batch": int(cands.batch[r]), "immediate": float(cands.immediate[r]), "value": float(values[r])}
+            {
+                "action": action,
+                "batch": int(cands.batch[r]),
+                "immediate": float(cands.immediate[r]),
+                "value": float(values[r]),
+            }
         )
     return out
 
@@ -87,7 +100,9 @@ def score_rows(policy: PolicyBase, state: EpochState, fallback: bool) -> tuple[s
             return "immediate (myopic-ilp)", _rows_myopic(policy, state)
         if policy.has_value_model:
             return "immediate + gamma * value (neuradp)", _rows_neuradp(cast("NeurADPPolicy", policy), state, beta)
-    basis = "immediate reward (fallback answer)" if fallback else f"immediate reward ({policy.name} ranks by its own rule)"
+    basis = (
+        "immediate reward (fallback answer)" if fallback else f"immediate reward ({policy.name} ranks by its own rule)"
+    )
     return basis, _rows_immediate(state, beta, _options(policy, state))
 
 
@@ -95,7 +110,9 @@ def _f(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.2f}"
 
 
-def explain_epoch(policy: PolicyBase, state: EpochState, actions: Mapping[str, Action], decision: Decision) -> dict[str, Any]:
+def explain_epoch(
+    policy: PolicyBase, state: EpochState, actions: Mapping[str, Action], decision: Decision
+) -> dict[str, Any]:
     """The explanation of one decided epoch (see the module's docstring)."""
     basis, rows = score_rows(policy, state, bool(decision.fallback))
     options = _options(policy, state)
@@ -112,27 +129,59 @@ def _worker_view(
     wid: str, a: Action, opts: BatchOptions, wrows: list[dict[str, Any]], owner: Mapping[str, str]
 ) -> dict[str, Any]:
     """One worker's chosen action and the best alternatives it was weighed against."""
-    ids_of = {j: [opts.epoch_orders.orders[i].id for i in opts.members[j, : opts.sizes[j]]] for j in {r["batch"] for r in wrows if r["batch"] >= 0}}
+    ids_of = {
+        j: [opts.epoch_orders.orders[i].id for i in opts.members[j, : opts.sizes[j]]]
+        for j in {r["batch"] for r in wrows if r["batch"] >= 0}
+    }
     chosen_ids = sorted(o.id for o in a.orders)
 
     def view(r: dict[str, Any]) -> dict[str, Any]:
         ids = ids_of.get(r["batch"], [])
-        out = {"action": r["action"], "order_ids": ids, "immediate": r["immediate"], "value": r["value"], "score": r["immediate"] + r["value"]}
+        out = {
+            "action": r["action"],
+            "order_ids": ids,
+            "immediate": r["immediate"],
+            "value": r["value"],
+            "score": r["immediate"] + r["value"],
+        }
         out["taken_by"] = {oid: owner[oid] for oid in ids if owner.get(oid) not in (None, wid)}
         return out
 
     chosen_row = None
     for r in wrows:
-        if r["action"] == a.kind.value and (a.kind is not ActionKind.ASSIGN or sorted(ids_of.get(r["batch"], [])) == chosen_ids):
+        if r["action"] == a.kind.value and (
+            a.kind is not ActionKind.ASSIGN or sorted(ids_of.get(r["batch"], [])) == chosen_ids
+        ):
             chosen_row = r
             break
-    chosen = view(chosen_row) if chosen_row is not None else {"action": a.kind.value, "order_ids": chosen_ids, "immediate": None, "value": None, "score": None, "taken_by": {}}
-    others = sorted((r for r in wrows if r is not chosen_row), key=lambda r: (-(r["immediate"] + r["value"]), r["batch"]))
-    return {"worker_id": wid, "chosen": chosen, "alternatives": [view(r) for r in others[:ALTERNATIVES]], "candidates": len(wrows)}
+    chosen = (
+        view(chosen_row)
+        if chosen_row is not None
+        else {
+            "action": a.kind.value,
+            "order_ids": chosen_ids,
+            "immediate": None,
+            "value": None,
+            "score": None,
+            "taken_by": {},
+        }
+    )
+    others = sorted(
+        (r for r in wrows if r is not chosen_row), key=lambda r: (-(r["immediate"] + r["value"]), r["batch"])
+    )
+    return {
+        "worker_id": wid,
+        "chosen": chosen,
+        "alternatives": [view(r) for r in others[:ALTERNATIVES]],
+        "candidates": len(wrows),
+    }
 
 
 def _unassigned(
-    state: EpochState, options: tuple[BatchOptions, ...], rows: list[list[dict[str, Any]]], owner: Mapping[str, str],
+    state: EpochState,
+    options: tuple[BatchOptions, ...],
+    rows: list[list[dict[str, Any]]],
+    owner: Mapping[str, str],
     chosen_score: Mapping[str, float | None],
 ) -> list[dict[str, Any]]:
     """Why each order left unassigned was left: pruned, no feasible worker, or lost to a better assignment."""
@@ -173,7 +222,8 @@ def _unassigned(
             {
                 "order_id": o.id,
                 "reason": "lost_to_better_assignment",
-                "detail": f"its best option was {wid} (score {s:.2f}); {wid} was given another action (score {_f(chosen_score.get(wid))})",
+                "detail": f"its best option was {wid} (score {s:.2f}); {wid} was given another action (score "
+                f"{_f(chosen_score.get(wid))})",
                 "best_worker": wid,
                 "best_score": s,
                 "worker_chosen_score": chosen_score.get(wid),

@@ -142,7 +142,9 @@ class DispatchService:
         self.decision_mode = settings.resolved_decision_mode(served)
         self.workers: DecisionWorkers | None = None
         if self.decision_mode == "process":
-            self.workers = DecisionWorkers(settings, settings.resolved_decision_processes(), settings.decision_nice, self.reloads)
+            self.workers = DecisionWorkers(
+                settings, settings.resolved_decision_processes(), settings.decision_nice, self.reloads
+            )
 
     async def _off_loop(self, fn: Callable[..., T], *args: Any) -> T:
         """Run ``fn(*args)`` in the decision pool (never on the event loop, unless ``inline``)."""
@@ -189,20 +191,28 @@ class DispatchService:
             return eng
         kind = "load" if eng is None or known is None or known[0] != row.created_at else "full"
         if eng is None or known is None or known[0] != row.created_at or known[2] != version[2]:
-            definition = row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
+            definition = (
+                row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
+            )
             if definition is None:  # deleted between the two reads
                 self._forget(row.id)
                 raise UnknownWarehouse(row.id)
-            if eng is not None and known is not None and known[0] == row.created_at:  # a fleet change: same floor, new fleet
+            if (
+                eng is not None and known is not None and known[0] == row.created_at
+            ):  # a fleet change: same floor, new fleet
                 cfg = with_fleet(eng.config, list(definition.get("fleet") or []))
                 eng = WarehouseEngine(cfg, eng.policy)
                 if self.workers is not None:
                     self.workers.forget(row.id)
             else:
                 cfg = build_config(definition)
-                eng = WarehouseEngine(cfg, self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s))
+                eng = WarehouseEngine(
+                    cfg, self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s)
+                )
         records = [_record(o) for o in repo.load_orders(s, warehouse_id=row.id)]
-        eng.state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
+        eng.state = restore_state(
+            eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time
+        )
         self.engines[row.id] = eng
         self._versions[row.id] = version
         self.reloads.add(row.id, kind, time.perf_counter() - t0)
@@ -223,7 +233,8 @@ class DispatchService:
         self.reloads.forget(warehouse_id)
 
     def copy_version(self, warehouse_id: str) -> repo.Version | None:
-        """The version of this process's copy of a warehouse, ``(created_at, last_epoch, fleet_version)`` (None: no copy)."""
+        """The version of this process's copy of a warehouse, ``(created_at, last_epoch, fleet_version)`` (None: no
+        copy)."""
         return self._versions.get(warehouse_id)
 
     def _version_sync(self, warehouse_id: str) -> repo.Version | None:
@@ -302,9 +313,12 @@ class DispatchService:
                 if repo.get_warehouse(s, warehouse_id=cfg.id) is not None:
                     raise WarehouseExists(cfg.id)
                 rows = [
-                    {"position": i, "kind": w.kind.value, "capacity": w.capacity, **worker_row(w)} for i, w in enumerate(cfg.fleet)
+                    {"position": i, "kind": w.kind.value, "capacity": w.capacity, **worker_row(w)}
+                    for i, w in enumerate(cfg.fleet)
                 ]
-                repo.add_warehouse(s, warehouse_id=cfg.id, name=cfg.name, definition=cfg.definition, policy=cfg.policy, workers=rows)
+                repo.add_warehouse(
+                    s, warehouse_id=cfg.id, name=cfg.name, definition=cfg.definition, policy=cfg.policy, workers=rows
+                )
         except IntegrityError:  # another replica inserted the same id between our check and our insert
             raise WarehouseExists(cfg.id) from None
         with self.sessions() as s:
@@ -340,25 +354,34 @@ class DispatchService:
             self._locks.pop(warehouse_id, None)
 
     # ------------------------------------------------------------------ epochs
-    async def post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False) -> tuple[dict[str, Any], bool]:
+    async def post_epoch(
+        self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False
+    ) -> tuple[dict[str, Any], bool]:
         """Answer an epoch; returns (answer, replayed) where replayed marks a stored answer to a retry.
 
         ``explain`` adds the explanation to the answer (stored with it: a retry gets the stored answer)."""
         answer, _, replayed = await self._post_epoch(warehouse_id, body, inp, explain)
         return answer, replayed
 
-    async def post_epoch_json(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False) -> tuple[bytes, bool]:
-        """:meth:`post_epoch` with the answer already encoded as JSON (encoded in the decision pool, not on the loop)."""
+    async def post_epoch_json(
+        self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False
+    ) -> tuple[bytes, bool]:
+        """:meth:`post_epoch` with the answer already encoded as JSON (encoded in the decision pool, not on the
+        loop)."""
         _, encoded, replayed = await self._post_epoch(warehouse_id, body, inp, explain)
         return encoded, replayed
 
-    async def _post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool) -> tuple[dict[str, Any], bytes, bool]:
+    async def _post_epoch(
+        self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool
+    ) -> tuple[dict[str, Any], bytes, bool]:
         if warehouse_id not in self.engines:
             await self.fresh(warehouse_id)  # created by another replica, or unknown (404)
         async with self._lock(warehouse_id):
             h = request_hash(body)
             t0 = time.perf_counter()
-            eng, result, answer, encoded, message = await self._off_loop(self._epoch_transaction, warehouse_id, body, h, inp, explain)
+            eng, result, answer, encoded, message = await self._off_loop(
+                self._epoch_transaction, warehouse_id, body, h, inp, explain
+            )
             elapsed = time.perf_counter() - t0
             if result is None:
                 return answer, encoded, True
@@ -402,7 +425,13 @@ class DispatchService:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
             if self.workers is not None:  # decided in the warehouse's worker process, committed here
                 delta = self._deltas.pop(warehouse_id, None)
-                result, encoded = self.workers.step(eng, (row.created_at, last), inp, explain, delta if delta is not None and delta.epoch == last else None)
+                result, encoded = self.workers.step(
+                    eng,
+                    (row.created_at, last),
+                    inp,
+                    explain,
+                    delta if delta is not None and delta.epoch == last else None,
+                )
             else:
                 result = eng.step(inp, explain=explain)
                 encoded = encode(result.response)
@@ -465,10 +494,14 @@ class DispatchService:
             except Exception:  # an observer must never fail a committed change
                 log.exception("fleet hook failed")
         if self.publish is not None:
-            self.publish(warehouse_id, {"type": "fleet", "warehouse_id": warehouse_id, **event, "fleet": self.fleet_view(eng)})
+            self.publish(
+                warehouse_id, {"type": "fleet", "warehouse_id": warehouse_id, **event, "fleet": self.fleet_view(eng)}
+            )
         return event
 
-    def _fleet_transaction(self, warehouse_id: str, worker_id: str, spec: Mapping[str, Any] | None) -> tuple[WarehouseEngine, dict[str, Any]]:
+    def _fleet_transaction(
+        self, warehouse_id: str, worker_id: str, spec: Mapping[str, Any] | None
+    ) -> tuple[WarehouseEngine, dict[str, Any]]:
         with self.sessions() as s, s.begin():
             row = repo.lock_warehouse(s, warehouse_id=warehouse_id)
             if row is None:
@@ -502,17 +535,21 @@ class DispatchService:
         """One worker as ``GET .../workers`` lists it."""
         w = next(x for x in eng.state.workers if x.id == worker_id)
         return {
-            "id": w.id, "kind": w.kind.value, "capacity": w.capacity, "node": w.node,
-            "next_node": None if w.next_node < 0 else w.next_node, "to_next": w.to_next,
-            "battery": w.battery if w.kind.value == "agv" else None, "status": w.status.value,
-            "onboard": [o.id for o in w.onboard], "pending": [o.id for o in w.pending],
+            "id": w.id,
+            "kind": w.kind.value,
+            "capacity": w.capacity,
+            "node": w.node,
+            "next_node": None if w.next_node < 0 else w.next_node,
+            "to_next": w.to_next,
+            "battery": w.battery if w.kind.value == "agv" else None,
+            "status": w.status.value,
+            "onboard": [o.id for o in w.onboard],
+            "pending": [o.id for o in w.pending],
         }
 
     def fleet_view(self, eng: WarehouseEngine) -> list[dict[str, Any]]:
         """The fleet now (``GET .../workers``)."""
         return [self.worker_view(eng, w.id) for w in eng.state.workers]
-
-
 
     # ------------------------------------------------------------------ reads
     def _read(self, fn: Callable[[Session], Any]) -> Any:

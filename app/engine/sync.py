@@ -81,7 +81,9 @@ def delta_state(
     for r in changed:
         orders[r.order.id] = r
     rows = repo.worker_rows(s, warehouse_id=head.id)
-    planned = [orders[i] for r in rows for i in (*r["pending"], *r["onboard"])]  # the plans' orders: all restore_state reads
+    planned = [
+        orders[i] for r in rows for i in (*r["pending"], *r["onboard"])
+    ]  # the plans' orders: all restore_state reads
     workers = restore_state(eng.config.fleet, rows, planned, head.last_epoch, head.last_time).workers
     state = EngineState(workers, orders, head.last_epoch, head.last_time)
     return state, Delta(since, int(head.last_epoch), head.last_time, changed, workers)

@@ -56,7 +56,14 @@ log = logging.getLogger("dispatch.workers")
 Version = tuple[Any, int | None]  # (created_at, last_epoch) of the committed state a step starts from
 
 # imported once by the forkserver, so a worker (forked from it) starts in milliseconds; torch for NeurADP
-_PRELOAD = ["app.engine.core", "app.engine.config", "app.engine.workers", "app.policies.registry", "app.policies.myopic", "app.policies.neuradp.policy"]
+_PRELOAD = [
+    "app.engine.core",
+    "app.engine.config",
+    "app.engine.workers",
+    "app.policies.registry",
+    "app.policies.myopic",
+    "app.policies.neuradp.policy",
+]
 
 
 # ---------------------------------------------------------------------- messages
@@ -107,7 +114,8 @@ _PROVIDER: PolicyProvider | None = None
 
 
 def _started(pid: int) -> str | None:
-    """The start time of process ``pid`` (None when it is gone or a zombie): a pid and its start time name one process."""
+    """The start time of process ``pid`` (None when it is gone or a zombie): a pid and its start time name one
+    process."""
     try:
         with open(f"/proc/{pid}/stat") as f:
             fields = f.read().rsplit(")", 1)[1].split()
@@ -134,7 +142,9 @@ def _init(settings: Any, nice: int, service: int) -> None:
     started = _started(service)
     if started is None and os.path.exists(f"/proc/{os.getpid()}/stat"):
         os._exit(0)  # the service died while this worker was starting (before it could be watched): nobody to serve
-    if started is not None:  # Linux (/proc): watched; elsewhere the pool's own pipes end the worker with a clean shutdown
+    if (
+        started is not None
+    ):  # Linux (/proc): watched; elsewhere the pool's own pipes end the worker with a clean shutdown
         threading.Thread(target=_orphan_watch, args=(service, started), name="orphan-watch", daemon=True).start()
     if nice:
         with contextlib.suppress(OSError):  # lowering one's own priority is always allowed on Linux
@@ -162,7 +172,9 @@ def _install(warehouse_id: str, version: Version, definition: Mapping[str, Any] 
     held.states = {last_epoch: state}
 
 
-def _step(warehouse_id: str, version: Version, inp: EpochInput, explain: bool, delta: Delta | None = None) -> Need | StepDelta:
+def _step(
+    warehouse_id: str, version: Version, inp: EpochInput, explain: bool, delta: Delta | None = None
+) -> Need | StepDelta:
     """In the worker: step the warehouse from the state of ``version`` (the parent's committed state); ``delta``
     brings the state the worker holds from its last step to that version (another replica answered since)."""
     created_at, last_epoch = version
@@ -243,7 +255,9 @@ class DecisionWorkers:
                 raise RuntimeError("the decision workers are shut down")
             pool = self._pools[i]
             if pool is None:
-                pool = self._pools[i] = ProcessPoolExecutor(1, mp_context=self._ctx, initializer=_init, initargs=(self.settings, self.nice, os.getpid()))
+                pool = self._pools[i] = ProcessPoolExecutor(
+                    1, mp_context=self._ctx, initializer=_init, initargs=(self.settings, self.nice, os.getpid())
+                )
             return pool
 
     def _replace(self, i: int, broken: ProcessPoolExecutor) -> None:
@@ -294,7 +308,9 @@ class DecisionWorkers:
             self._replace(i, pool)
             raise
 
-    def step(self, eng: WarehouseEngine, version: Version, inp: EpochInput, explain: bool, delta: Delta | None = None) -> tuple[EpochOutcome, bytes]:
+    def step(
+        self, eng: WarehouseEngine, version: Version, inp: EpochInput, explain: bool, delta: Delta | None = None
+    ) -> tuple[EpochOutcome, bytes]:
         """``eng.step(inp)`` decided in the warehouse's worker; returns the result and the encoded answer.
 
         ``delta``: how the parent's copy caught up to ``version`` since its last epoch (sent along, so a
@@ -321,7 +337,13 @@ class DecisionWorkers:
                 return out.result(eng.state, inp), out.encoded
             except BrokenProcessPool as exc:
                 crashes.append(str(exc) or type(exc).__name__)
-                log.error("decision worker %d died while stepping warehouse %s epoch %d; %s", i, wid, inp.epoch, "redoing it" if len(crashes) == 1 else "answering greedily")
+                log.error(
+                    "decision worker %d died while stepping warehouse %s epoch %d; %s",
+                    i,
+                    wid,
+                    inp.epoch,
+                    "redoing it" if len(crashes) == 1 else "answering greedily",
+                )
             reason = f"the decision worker process died twice while deciding this epoch ({crashes[-1]})"
         result = WarehouseEngine(eng.config, _Crashed(eng.policy, reason), eng.state).step(inp, explain=explain)
         return result, encode(result.response)
@@ -343,4 +365,3 @@ class DecisionWorkers:
         for pool in pools:
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)
-

@@ -207,7 +207,11 @@ def validate_decision(wh: Warehouse, state: EpochState, decision: Decision) -> d
         a = decision.actions.get(w.id) or state.idle_action(i)
         if a.kind is ActionKind.HOLD and not state.hold_ok[i]:
             at_charger = w.start[1] <= 1e-9 and wh.layout.to_charger[w.start[0]] == 0
-            why = "it stands idle at a charger" if at_charger else f"battery {w.battery:.2f} % would not reach a charger after one more epoch"
+            why = (
+                "it stands idle at a charger"
+                if at_charger
+                else f"battery {w.battery:.2f} % would not reach a charger after one more epoch"
+            )
             raise InvalidDecision(f"epoch {state.epoch}: worker {w.id} may not hold ({why}): charge")
         if a.kind is ActionKind.ASSIGN:
             if a.batch is None or not a.batch.orders:

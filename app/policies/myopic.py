@@ -36,11 +36,16 @@ MAX_COLUMNS = 4000
 
 
 def decision_from_assignment(
-    state: EpochState, result: Assignment, policy_info: dict[str, object], options: tuple[BatchOptions, ...] | None = None
+    state: EpochState,
+    result: Assignment,
+    policy_info: dict[str, object],
+    options: tuple[BatchOptions, ...] | None = None,
 ) -> Decision:
     """The decision of an ILP answer; ``options`` = the batches the answer indexes (default: ``state.options``)."""
     actions: dict[str, Action] = {}
-    for w, opts, (kind, j) in zip(state.workers, state.options if options is None else options, result.choices, strict=True):
+    for w, opts, (kind, j) in zip(
+        state.workers, state.options if options is None else options, result.choices, strict=True
+    ):
         if kind == "assign":
             actions[w.id] = Action(ActionKind.ASSIGN, opts.batch(j))
         elif kind == "charge":

@@ -33,7 +33,9 @@ async def test_a_service_started_in_another_folder_decides_with_the_shipped_mode
     ):
         r = await client.post("/v1/warehouses", json=body)
         assert r.status_code == 201, r.text
-        r = await client.post("/v1/warehouses/w1/epoch", json={"epoch": 0, "time": 0.0, "orders": [{"id": "o1", "node": 33}]})
+        r = await client.post(
+            "/v1/warehouses/w1/epoch", json={"epoch": 0, "time": 0.0, "orders": [{"id": "o1", "node": 33}]}
+        )
         assert r.status_code == 200, r.text
     solve = r.json()["solve"]
     assert solve["policy"] == "neuradp" and solve["fallback"] is False and solve["model_version"]

@@ -91,8 +91,14 @@ class ModelConfig:
     @classmethod
     def for_warehouse(cls, wh: Warehouse, **kw: Any) -> ModelConfig:
         features = check_features(kw.pop("features", FEATURE_VERSION))
-        return cls(n_nodes=wh.layout.n, slots=1 + max_capacity(wh), n_float=n_float(wh, features), features=features,
-                   demand_epochs=wh.scenario.epochs if uses_demand(features) else 0, **kw)
+        return cls(
+            n_nodes=wh.layout.n,
+            slots=1 + max_capacity(wh),
+            n_float=n_float(wh, features),
+            features=features,
+            demand_epochs=wh.scenario.epochs if uses_demand(features) else 0,
+            **kw,
+        )
 
 
 class ValueNet(nn.Module):
@@ -147,7 +153,9 @@ class ValueNet(nn.Module):
             raise ValueError("this network was built without input_norm: it carries no input standardisation")
         x = torch.as_tensor(floats, dtype=torch.float64)
         if x.ndim != 2 or x.shape[1] != self.cfg.n_float or x.shape[0] < 2:
-            raise ValueError(f"input standardisation needs at least 2 rows of {self.cfg.n_float} floats, got shape {tuple(x.shape)}")
+            raise ValueError(
+                f"input standardisation needs at least 2 rows of {self.cfg.n_float} floats, got shape {tuple(x.shape)}"
+            )
         sd = x.std(dim=0)
         with torch.no_grad():
             self.float_mean.copy_(x.mean(dim=0).float())
@@ -293,8 +301,10 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
     where = meta.get("path", "model")
     problems = []
     if meta.get("feature_version") not in FEATURE_VERSIONS or meta.get("feature_version") != net.cfg.features:
-        problems.append(f"feature version {meta.get('feature_version')!r} is not the network's {net.cfg.features!r} "
-                        f"(known: {', '.join(FEATURE_VERSIONS)})")
+        problems.append(
+            f"feature version {meta.get('feature_version')!r} is not the network's {net.cfg.features!r} "
+            f"(known: {', '.join(FEATURE_VERSIONS)})"
+        )
     if meta.get("arch_version") != ARCH_VERSION:
         problems.append(f"architecture {meta.get('arch_version')!r} != {ARCH_VERSION!r}")
     mine = scenario_key(wh)
@@ -313,13 +323,22 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
     diff = sorted(k for k in set(mine) | set(theirs) if k not in skip and mine.get(k) != theirs.get(k))
     if diff:
         problems.append(
-            "scenario differs in " + ", ".join(f"{k} (model {theirs.get(k)!r}, warehouse {mine.get(k)!r})" for k in diff)
+            "scenario differs in "
+            + ", ".join(f"{k} (model {theirs.get(k)!r}, warehouse {mine.get(k)!r})" for k in diff)
         )
     cfg = net.cfg
     if cfg.features not in FEATURE_VERSIONS:
-        raise ValueError(f"NeurADP model {where} reads unknown features {cfg.features!r} (known: {', '.join(FEATURE_VERSIONS)})")
-    want = ModelConfig.for_warehouse(wh, emb_dim=cfg.emb_dim, hidden=cfg.hidden, value_scale=cfg.value_scale, features=cfg.features,
-                                     input_norm=cfg.input_norm)
+        raise ValueError(
+            f"NeurADP model {where} reads unknown features {cfg.features!r} (known: {', '.join(FEATURE_VERSIONS)})"
+        )
+    want = ModelConfig.for_warehouse(
+        wh,
+        emb_dim=cfg.emb_dim,
+        hidden=cfg.hidden,
+        value_scale=cfg.value_scale,
+        features=cfg.features,
+        input_norm=cfg.input_norm,
+    )
     if cfg != want:
         raise ValueError(f"NeurADP model {where} does not fit this warehouse: network shape {cfg} != {want}")
     if problems and not allow_mismatch:
@@ -329,7 +348,9 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
         )
 
 
-def load_model(path: str | Path | None, wh: Warehouse, *, allow_mismatch: bool = False) -> tuple[ValueNet, dict[str, Any]]:
+def load_model(
+    path: str | Path | None, wh: Warehouse, *, allow_mismatch: bool = False
+) -> tuple[ValueNet, dict[str, Any]]:
     """Load a model for ``wh``; refuse (ValueError) a scenario/feature/architecture mismatch."""
     net, meta = read_model(path)
     check_model(net, meta, wh, allow_mismatch=allow_mismatch)

@@ -52,7 +52,9 @@ def model_gamma(meta: dict[str, Any]) -> float:
     return float(g) if isinstance(g, int | float) and not isinstance(g, bool) else GAMMA
 
 
-def worker_choices(cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None) -> list[WorkerChoices]:
+def worker_choices(
+    cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None
+) -> list[WorkerChoices]:
     """ILP inputs: per worker, batch/hold/charge coefficients = immediate + gamma * V (+ noise)."""
     coef = cands.immediate + gamma * values
     if noise is not None:
@@ -217,8 +219,9 @@ class NeurADPPolicy(PolicyBase):
                 busy = sum(1 for o in options if len(o))
                 rows_cap = max(MIN_COLUMNS_PER_WORKER, self.max_rows // max(1, busy))
                 cap = rows_cap if cap is None else min(cap, rows_cap)
-        cands = build_candidates(state, beta, max_batches=cap, options=options, features=self.net.cfg.features,
-                                 demand=self.net.demand_map())
+        cands = build_candidates(
+            state, beta, max_batches=cap, options=options, features=self.net.cfg.features, demand=self.net.demand_map()
+        )
         t1 = time.perf_counter()
         values = self.values(cands)
         t2 = time.perf_counter()
@@ -244,6 +247,3 @@ class NeurADPPolicy(PolicyBase):
             options,
         )
         return d
-
-
-
