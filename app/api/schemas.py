@@ -126,9 +126,9 @@ class SemanticsSpec(Strict):
 
 
 class ParametersSpec(Strict):
-    preset: ScenarioPreset | None = Field(
+    preset: ScenarioPreset | None = Field(  # type: ignore[valid-type]
         None, description="a scenario preset the other parameters override (default: the paper's baseline)"
-    )  # type: ignore[valid-type]
+    )
     epoch_minutes: float | None = Field(None, gt=0, le=L.MAX_EPOCH_MINUTES, allow_inf_nan=False)
     horizon_minutes: float | None = Field(None, gt=0, le=L.MAX_HORIZON_MINUTES, allow_inf_nan=False)
     max_delay: float | None = Field(None, gt=0, le=L.MAX_HORIZON_MINUTES, allow_inf_nan=False)
