@@ -20,6 +20,7 @@ from rich.table import Table
 
 from app.domain.layout import LayoutError
 from app.domain.params import Scenario, ScenarioError, scenario
+from app.settings import database_url_or_default
 from sim_client.console import EXIT_INTERRUPTED, OutputFormat, err, fail, out
 from sim_client.fleet import FleetError
 from sim_client.orders_io import OrdersFileError, parse_column_map
@@ -261,7 +262,7 @@ def start_runs(opts: ReplayOptions, spec: ReplaySpec, source: DaySource, made: d
         from app.db.results import ResultsStore
         from app.version import code_version
 
-        store = ResultsStore(opts.db)
+        store = ResultsStore(database_url_or_default(opts.db))
         run_ids: dict[str, int] = {}
         for n in opts.policies:
             run_ids[n] = store.start_run(

@@ -19,6 +19,7 @@ from typing import Annotated, Any
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from app.settings import database_url_or_default
 from sim_client.console import EXIT_INTERRUPTED, fail
 from sim_client.console import err as console
 from sim_client.progress import sigterm_interrupts
@@ -258,7 +259,7 @@ def _start_run(
         from app.db.results import ResultsStore
         from app.version import code_version
 
-        store = ResultsStore(db)
+        store = ResultsStore(database_url_or_default(db))
         run_id = store.start_run(
             kind="train",
             policy="neuradp",

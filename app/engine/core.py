@@ -35,13 +35,13 @@ from typing import Any, TypeVar
 from app.domain.dynamics import advance, apply_action, pick_order
 from app.domain.feasibility import plan_route, remaining_route_minutes
 from app.domain.floor import cancel_orders, release_unavailable
-from app.domain.model import Order, Worker, WorkerKind, WorkerStatus
+from app.domain.model import EPS, Action, Order, Worker, WorkerKind, WorkerStatus
 from app.domain.warehouse import Warehouse
 from app.engine.config import WarehouseConfig, fleet_worker, with_fleet
 from app.engine.errors import FleetConflict, InputError, NotFound
-from app.policies.base import Decision, EpochState, GreedyNearestPolicy, Policy, validate_decision
+from app.engine.explain import explain_epoch
+from app.policies.base import Decision, EpochState, GreedyNearestPolicy, PolicyBase, validate_decision
 
-EPS = 1e-9
 T = TypeVar("T")
 
 
@@ -119,7 +119,9 @@ class EngineState:
 
 
 @dataclass
-class StepResult:
+class EpochOutcome:
+    """What one epoch's ``step`` gives: the new state, the answer, the orders it added and changed, the figures."""
+
     state: EngineState
     response: dict[str, Any]
     new_orders: list[OrderRecord] = field(default_factory=list)
@@ -152,7 +154,8 @@ def route_etas(wh: Warehouse, w: Worker, now: float) -> tuple[list[dict[str, Any
 
 @dataclass(frozen=True)
 class FleetChange:
-    """A fleet change's outcome: the new configuration and state, the worker as put (None when removed), the orders released."""
+    """A fleet change's outcome: the new configuration and state, the worker as put (None when removed), the orders
+    released."""
 
     action: str
     config: WarehouseConfig
@@ -174,6 +177,23 @@ class Reconciled:
     cancelled_on_board: list[str] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class _Offer:
+    """An epoch before its decision: the floor reconciled, the workers as reported (``reported``) and as
+    offered (``workers``: those that left the floor hold nothing), the new orders kept and the orders offered again."""
+
+    rec: Reconciled
+    arrived: list[Order]
+    reported: list[Worker]
+    workers: tuple[Worker, ...]
+    new: list[Order]
+    again: list[Order]
+
+    @property
+    def offered(self) -> tuple[Order, ...]:
+        return (*self.new, *self.again)
+
+
 def _explain_released(explanation: dict[str, Any], lost: Sequence[Order], workers: Sequence[Worker]) -> None:
     """Name ``worker_unavailable`` as the reason of every released order no other worker took."""
     holder = {o.id: w for w in workers for o in w.pending}
@@ -182,11 +202,16 @@ def _explain_released(explanation: dict[str, Any], lost: Sequence[Order], worker
         if item.get("order_id") in ids:
             w = holder.get(item["order_id"])
             why = f"its worker {w.id} is {w.status.value}" if w is not None else "its worker left the fleet"
-            item.update(reason="worker_unavailable", detail=f"{why} and no other worker could take it",
-                        best_worker=None, best_score=None, worker_chosen_score=None)
+            item.update(
+                reason="worker_unavailable",
+                detail=f"{why} and no other worker could take it",
+                best_worker=None,
+                best_score=None,
+                worker_chosen_score=None,
+            )
 
 
-FleetFit = Callable[[int, int], dict[str, Any]]
+FleetFit = Callable[[int, int], dict[str, Any] | None]
 
 
 class PolicyBox:
@@ -195,7 +220,7 @@ class PolicyBox:
     ``fleet_fit(humans, agvs)``: for a learned policy, how the fleet it decides for compares
     with the one it was trained on (the answer's ``solve.model_fleet``); None otherwise."""
 
-    def __init__(self, policy: Policy, model_version: str | None = None, fleet_fit: FleetFit | None = None) -> None:
+    def __init__(self, policy: PolicyBase, model_version: str | None = None, fleet_fit: FleetFit | None = None) -> None:
         self.policy = policy
         self.model_version = model_version
         self.fleet_fit = fleet_fit
@@ -212,7 +237,7 @@ class PolicyBox:
         with self.lock:
             return self.policy.decide(state)
 
-    def with_policy(self, fn: Callable[[Policy], T]) -> T:
+    def with_policy(self, fn: Callable[[PolicyBase], T]) -> T:
         """``fn(policy)`` with exclusive use of a policy instance (the explanation re-scores an epoch)."""
         with self.lock:
             return fn(self.policy)
@@ -245,7 +270,9 @@ class WarehouseEngine:
             raise InputError(errors)
         return reports
 
-    def _position(self, w: Worker, i: int, t: Telemetry, errors: list[tuple[tuple[str | int, ...], str]]) -> tuple[int, float] | None:
+    def _position(
+        self, w: Worker, i: int, t: Telemetry, errors: list[tuple[tuple[str | int, ...], str]]
+    ) -> tuple[int, float] | None:
         """The reported (next node, minutes to it) of a worker, or None (an error is recorded).
 
         Any finite ``to_next`` is accepted (a slow worker may need longer than the nominal edge);
@@ -308,8 +335,11 @@ class WarehouseEngine:
             raise InputError(errors)
         return claims, others
 
-    def _reconcile(self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]) -> Reconciled:
-        """The workers as the floor reports them (the prediction for those not reported), and the order records moved on."""
+    def _reconcile(
+        self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]
+    ) -> Reconciled:
+        """The workers as the floor reports them (the prediction for those not reported), and the order records moved
+        on."""
         wh, st = self.wh, self.state
         now = inp.time
         reports = self._reports(inp)
@@ -356,7 +386,9 @@ class WarehouseEngine:
                 r = orders[oid]
                 picked_at = r.picked_at if r.picked_at is not None else picked_t.get(oid, at)
                 status = "cancelled" if r.status == "cancelled" else "delivered"
-                orders[oid] = changed[oid] = replace(r, status=status, worker_id=w.id, delivered_at=float(at), picked_at=picked_at, at_risk=False)
+                orders[oid] = changed[oid] = replace(
+                    r, status=status, worker_id=w.id, delivered_at=float(at), picked_at=picked_at, at_risk=False
+                )
             out.append(nw)
         if errors:
             raise InputError(errors)
@@ -365,10 +397,15 @@ class WarehouseEngine:
         return rec
 
     def _predicted(
-        self, w: Worker, predicted: Worker, picked_t: Mapping[str, float], delivered_t: Mapping[str, float],
+        self,
+        w: Worker,
+        predicted: Worker,
+        picked_t: Mapping[str, float],
+        delivered_t: Mapping[str, float],
         claims: Mapping[str, tuple[str, bool, float | None]],
     ) -> tuple[Worker, list[tuple[str, float]], list[tuple[str, float]]]:
-        """A worker left out of the telemetry: the literal execution of its last answer, less what another worker took."""
+        """A worker left out of the telemetry: the literal execution of its last answer, less what another worker
+        took."""
         lost = {oid for oid, (wid, _, _) in claims.items() if wid != w.id}
         nw = predicted
         if lost & ({o.id for o in predicted.pending} | {o.id for o in predicted.onboard} | set(delivered_t)):
@@ -381,8 +418,15 @@ class WarehouseEngine:
         return nw, picked, delivered
 
     def _reported(
-        self, w: Worker, predicted: Worker, t: Telemetry, pos: tuple[int, float], now: float,
-        claims: Mapping[str, tuple[str, bool, float | None]], orders: Mapping[str, OrderRecord], picked_t: Mapping[str, float],
+        self,
+        w: Worker,
+        predicted: Worker,
+        t: Telemetry,
+        pos: tuple[int, float],
+        now: float,
+        claims: Mapping[str, tuple[str, bool, float | None]],
+        orders: Mapping[str, OrderRecord],
+        picked_t: Mapping[str, float],
     ) -> tuple[Worker, list[tuple[str, float]], list[tuple[str, float]]]:
         """A reported worker: where it is, its status, what it carries now (its own picks and those it took)."""
         mine = {oid: (dlv, at) for oid, (wid, dlv, at) in claims.items() if wid == w.id}
@@ -399,7 +443,12 @@ class WarehouseEngine:
         charging = t.charging if t.charging is not None else predicted.charging
         nxt, rem = pos
         nw = w.with_(
-            node=int(t.node), next_node=nxt, to_next=rem, battery=float(battery), pending=pending, onboard=onboard,
+            node=int(t.node),
+            next_node=nxt,
+            to_next=rem,
+            battery=float(battery),
+            pending=pending,
+            onboard=onboard,
             status=t.status,
         )
         nw = nw.with_(charging=bool(charging) and nw.can_charge)
@@ -443,10 +492,16 @@ class WarehouseEngine:
         return new
 
     def _cancel(
-        self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord], workers: list[Worker],
-        new: list[Order], rec: Reconciled,
+        self,
+        inp: EpochInput,
+        orders: dict[str, OrderRecord],
+        changed: dict[str, OrderRecord],
+        workers: list[Worker],
+        new: list[Order],
+        rec: Reconciled,
     ) -> tuple[list[Worker], list[Order]]:
-        """Apply the epoch's cancellations: off every route, on-board ones named; returns the workers and the new orders kept."""
+        """Apply the epoch's cancellations: off every route, on-board ones named; returns the workers and the new
+        orders kept."""
         if not inp.cancelled:
             return workers, new
         errors: list[tuple[tuple[str | int, ...], str]] = []
@@ -457,7 +512,9 @@ class WarehouseEngine:
             if r is None and oid not in new_ids:
                 errors.append((("body", "cancelled", i), f"unknown order {oid!r}"))
             elif r is not None and r.status == "delivered" and oid not in new_ids:
-                errors.append((("body", "cancelled", i), f"order {oid!r} was already delivered at minute {r.delivered_at}"))
+                errors.append(
+                    (("body", "cancelled", i), f"order {oid!r} was already delivered at minute {r.delivered_at}")
+                )
             elif oid not in want:
                 want.append(oid)
         if errors:
@@ -478,27 +535,55 @@ class WarehouseEngine:
         rec.cancelled_on_board.extend(oid for oid in want if oid in done.on_board)
         return list(done.workers), [o for o in new if o.id not in set(want)]
 
-    def step(self, inp: EpochInput, explain: bool = False) -> StepResult:
+    def step(self, inp: EpochInput, explain: bool = False) -> EpochOutcome:
         """Answer one epoch; returns the answer and the new state (``self`` is not changed).
 
         ``explain``: add ``explanation`` to the answer (``app.engine.explain``), computed after
         the decision (not counted in ``solve_ms``)."""
-        wh, st = self.wh, self.state
+        st = self.state
         now = float(inp.time)
         orders = dict(st.orders)
         changed: dict[str, OrderRecord] = {}
+        offer = self._offer(inp, orders, changed)
+        state = EpochState(self.wh, int(inp.epoch), now, offer.workers, offer.offered)
+        decision, actions, solve_ms, fallback_reason = self._decide(state)
+        explanation = self._explain(state, actions, decision, fallback_reason) if explain else None
+        planned, decisions, assigned = self._plan(state, actions, offer.rec, orders, changed)
+        unassigned = self._reject(inp, offer, assigned, orders, changed)
+        released_lost = [o for o in offer.again if o.id not in assigned]
+        if explanation is not None and released_lost:
+            _explain_released(explanation, released_lost, offer.reported)
+        at_risk = self._at_risk(planned, decisions, orders, changed)
+        response = self._response(
+            inp, decisions, unassigned, at_risk, offer.rec, decision, planned, solve_ms, fallback_reason
+        )
+        response["explanation"] = explanation  # None unless asked for
+        summary = self._summary(offer, planned, orders, assigned, released_lost, decision, solve_ms)
+        arrived_ids = {o.id for o in offer.arrived}
+        new_recs = [changed[i] for i in changed if i in arrived_ids and i not in st.orders]
+        changed_recs = [changed[i] for i in changed if not (i in arrived_ids and i not in st.orders)]
+        next_state = EngineState(tuple(planned), orders, int(inp.epoch), now)
+        return EpochOutcome(next_state, response, new_recs, changed_recs, summary)
+
+    def _offer(self, inp: EpochInput, orders: dict[str, OrderRecord], changed: dict[str, OrderRecord]) -> _Offer:
+        """The floor before the decision (telemetry, new orders, cancellations, workers that left) and the orders
+        offered."""
         rec = self._reconcile(inp, orders, changed)
         arrived = self._new_orders(inp, orders)
-        arrived_ids = {o.id for o in arrived}
-        workers, new = self._cancel(inp, orders, changed, rec.workers, arrived, rec)
-        workers_t, released = release_unavailable(workers)
-        rec.rerouted.update(w.id for w, before in zip(workers_t, workers, strict=True) if w.pending != before.pending)
+        reported, new = self._cancel(inp, orders, changed, rec.workers, arrived, rec)
+        workers, released = release_unavailable(reported)
+        rec.rerouted.update(w.id for w, before in zip(workers, reported, strict=True) if w.pending != before.pending)
         new_ids = {o.id for o in new}
-        again = [o for o in (*released, *st.reoffer) if orders[o.id].status in ("assigned", "released") and o.id not in new_ids]
-        unavailable_ids = {o.id for o in again}
-        offered = (*new, *again)
+        again = [
+            o
+            for o in (*released, *self.state.reoffer)
+            if orders[o.id].status in ("assigned", "released") and o.id not in new_ids
+        ]
+        return _Offer(rec, arrived, reported, workers, new, again)
 
-        state = EpochState(wh, int(inp.epoch), now, workers_t, offered)
+    def _decide(self, state: EpochState) -> tuple[Decision, dict[str, Action], float, str | None]:
+        """The policy's decision, checked: (decision, actions, solve ms, fallback reason); a policy that
+        fails is replaced by the greedy answer, flagged, so the epoch is never lost."""
         t0 = _time.perf_counter()
         fallback_reason = None
         try:
@@ -509,27 +594,37 @@ class WarehouseEngine:
             decision = self._fallback.decide(state)
             decision.fallback = True
             actions = validate_decision(self.wh, state, decision)
-        solve_ms = (_time.perf_counter() - t0) * 1000.0
-        explanation = None
-        if explain:
-            from app.engine.explain import explain_epoch
+        return decision, actions, (_time.perf_counter() - t0) * 1000.0, fallback_reason
 
-            if fallback_reason:
-                explanation = explain_epoch(self._fallback, state, actions, decision)
-            else:
-                explanation = self.policy.with_policy(lambda p: explain_epoch(p, state, actions, decision))
+    def _explain(
+        self, state: EpochState, actions: dict[str, Action], decision: Decision, fallback_reason: str | None
+    ) -> dict[str, Any]:
+        """The explanation of the decided epoch, by the policy that answered it."""
+        if fallback_reason:
+            return explain_epoch(self._fallback, state, actions, decision)
+        return self.policy.with_policy(lambda p: explain_epoch(p, state, actions, decision))
 
+    def _plan(
+        self,
+        state: EpochState,
+        actions: Mapping[str, Action],
+        rec: Reconciled,
+        orders: dict[str, OrderRecord],
+        changed: dict[str, OrderRecord],
+    ) -> tuple[list[Worker], list[dict[str, Any]], set[str]]:
+        """Apply each worker's action: (the planned workers, the answer's decisions, the orders assigned)."""
+        wh, now, epoch = self.wh, state.now, state.epoch
         planned: list[Worker] = []
         decisions = []
         assigned: set[str] = set()
-        for i, w in enumerate(workers_t):
+        for i, w in enumerate(state.workers):
             a = actions[w.id]
             pw = apply_action(wh, w, a)
             planned.append(pw)
             stops, drop = route_etas(wh, pw, now)
             for order in a.orders:
                 assigned.add(order.id)
-                orders[order.id] = changed[order.id] = OrderRecord(order, "assigned", int(inp.epoch), worker_id=w.id)
+                orders[order.id] = changed[order.id] = OrderRecord(order, "assigned", epoch, worker_id=w.id)
             decisions.append(
                 {
                     "worker_id": w.id,
@@ -544,22 +639,44 @@ class WarehouseEngine:
                     "battery_short": state.battery_short[i],
                 }
             )
-        unassigned = [o.id for o in offered if o.id not in assigned]
-        released_lost = [o for o in again if o.id not in assigned]
-        for order in offered:
+        return planned, decisions, assigned
+
+    @staticmethod
+    def _reject(
+        inp: EpochInput,
+        offer: _Offer,
+        assigned: set[str],
+        orders: dict[str, OrderRecord],
+        changed: dict[str, OrderRecord],
+    ) -> list[str]:
+        """Reject every offered order left unassigned (a re-offered one keeps its first epoch); returns their ids."""
+        unavailable_ids = {o.id for o in offer.again}
+        unassigned = [o.id for o in offer.offered if o.id not in assigned]
+        for order in offer.offered:
             if order.id not in assigned:
                 prev = orders.get(order.id)
                 epoch = prev.epoch if prev is not None and order.id in unavailable_ids else int(inp.epoch)
                 orders[order.id] = changed[order.id] = OrderRecord(order, "rejected", epoch)
-        if explanation is not None and released_lost:
-            _explain_released(explanation, released_lost, workers)
+        return unassigned
 
-        at_risk = self._at_risk(planned, decisions, orders, changed)
+    def _response(
+        self,
+        inp: EpochInput,
+        decisions: list[dict[str, Any]],
+        unassigned: list[str],
+        at_risk: list[str],
+        rec: Reconciled,
+        decision: Decision,
+        planned: Sequence[Worker],
+        solve_ms: float,
+        fallback_reason: str | None,
+    ) -> dict[str, Any]:
+        """The epoch's answer (without its ``explanation``)."""
         model_version = self.policy.model_version or decision.info.get("model_version")
-        response = {
+        return {
             "warehouse_id": self.config.id,
             "epoch": int(inp.epoch),
-            "time": now,
+            "time": float(inp.time),
             "decisions": decisions,
             "unassigned_order_ids": unassigned,
             "at_risk_order_ids": at_risk,
@@ -575,12 +692,24 @@ class WarehouseEngine:
                 "fallback_reason": fallback_reason,
             },
         }
-        response["explanation"] = explanation  # None unless asked for
+
+    @staticmethod
+    def _summary(
+        offer: _Offer,
+        planned: Sequence[Worker],
+        orders: Mapping[str, OrderRecord],
+        assigned: set[str],
+        released_lost: Sequence[Order],
+        decision: Decision,
+        solve_ms: float,
+    ) -> dict[str, Any]:
+        """The epoch's figures (metrics, the epoch log, the stream)."""
+        rec = offer.rec
         agvs = [w for w in planned if w.kind is WorkerKind.AGV]
         cancelled_now = sum(1 for w in planned for o in w.onboard if orders[o.id].status == "cancelled")
-        summary = {
-            "new_orders": len(arrived),
-            "assigned_orders": len(assigned & new_ids),
+        return {
+            "new_orders": len(offer.arrived),
+            "assigned_orders": len(assigned & {o.id for o in offer.new}),
             "agvs_charging": sum(1 for w in agvs if w.charging),
             "agv_battery_mean": (sum(w.battery for w in agvs) / len(agvs)) if agvs else None,
             "solve_ms": solve_ms,
@@ -594,19 +723,19 @@ class WarehouseEngine:
                 "picked_by_other": rec.picked_by_other,
                 "cancelled": len(rec.cancelled),
                 "cancelled_on_board": len(rec.cancelled_on_board),
-                "replanned_unavailable": len(again) - len(released_lost),
+                "replanned_unavailable": len(offer.again) - len(released_lost),
                 "released_unavailable": len(released_lost),
                 "unavailable": sum(1 for w in planned if not w.available),
             },
         }
-        new_recs = [changed[i] for i in changed if i in arrived_ids and i not in st.orders]
-        changed_recs = [changed[i] for i in changed if not (i in arrived_ids and i not in st.orders)]
-        next_state = EngineState(tuple(planned), orders, int(inp.epoch), now)
-        return StepResult(next_state, response, new_recs, changed_recs, summary)
 
     @staticmethod
-    def _at_risk(planned: Sequence[Worker], decisions: Sequence[dict[str, Any]], orders: dict[str, OrderRecord],
-                 changed: dict[str, OrderRecord]) -> list[str]:
+    def _at_risk(
+        planned: Sequence[Worker],
+        decisions: Sequence[dict[str, Any]],
+        orders: dict[str, OrderRecord],
+        changed: dict[str, OrderRecord],
+    ) -> list[str]:
         """Every live order whose planned drop-off is past its deadline, or on board a worker that cannot move."""
         at_risk: list[str] = []
         for pw, dec in zip(planned, decisions, strict=True):
@@ -621,7 +750,6 @@ class WarehouseEngine:
                 if rec.at_risk != risky or held.id in changed:
                     orders[held.id] = changed[held.id] = replace(rec, at_risk=risky)
         return at_risk
-
 
     # ------------------------------------------------------------------ fleet changes
     def change_fleet(self, worker_id: str, spec: Mapping[str, Any] | None) -> FleetChange:
@@ -651,7 +779,9 @@ class WarehouseEngine:
             entry, worker = fleet_worker(cfg, worker_id, spec)
             if old is not None and old.onboard:
                 if old.kind is not worker.kind:
-                    raise FleetConflict(f"worker {worker_id} carries order(s) {[o.id for o in old.onboard]}: its kind cannot change now")
+                    raise FleetConflict(
+                        f"worker {worker_id} carries order(s) {[o.id for o in old.onboard]}: its kind cannot change now"
+                    )
                 worker = worker.with_(onboard=old.onboard)
             action = "added" if old is None else "replaced"
             if old is None:

@@ -27,24 +27,17 @@ thread (the policy's Python then holds the GIL the event loop needs). ``/healthz
 other warehouses' epochs are answered while one epoch is solved. Each warehouse has its own
 lock: one epoch per warehouse at a time, in order.
 
-Policies are built once per (name, model, time limit) and pooled: a policy instance decides
-one epoch at a time, and a pool grows up to the thread count, so warehouses sharing a
-policy do not wait for each other.
+The policies are built and pooled by app.engine.provider; answers are encoded by app.engine.wire.
 """
 
 from __future__ import annotations
 
 import asyncio
 import functools
-import hashlib
-import json
 import logging
-import re
-import threading
 import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 from typing import Any, TypeVar
 
 from sqlalchemy.exc import IntegrityError
@@ -54,12 +47,12 @@ from app.db import service_repo as repo
 from app.db.service_models import ServiceOrder, ServiceWarehouse
 from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config, with_fleet
-from app.engine.core import EngineState, EpochInput, OrderRecord, PolicyBox, StepResult, WarehouseEngine, restore_state
+from app.engine.core import EngineState, EpochInput, EpochOutcome, OrderRecord, WarehouseEngine, restore_state
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
+from app.engine.provider import PolicyProvider
 from app.engine.sync import Delta, ReloadStats, delta_applies, delta_state
+from app.engine.wire import encode, request_hash
 from app.engine.workers import DecisionWorkers
-from app.policies.base import Decision, EpochState, Policy
-from app.policies.registry import make_policy
 from app.settings import Settings
 
 T = TypeVar("T")
@@ -67,17 +60,7 @@ T = TypeVar("T")
 log = logging.getLogger("dispatch.service")
 
 Publish = Callable[..., None]  # (warehouse, message[, previous epoch, fleet change: what an epoch's message follows])
-EpochHook = Callable[["WarehouseEngine", StepResult, float], None]  # (engine, result, seconds) after the commit
-
-
-def request_hash(body: Mapping[str, Any]) -> str:
-    """A stable hash of a request body (canonical JSON)."""
-    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
-
-
-def encode(answer: Mapping[str, Any]) -> bytes:
-    """The answer as the JSON the API sends."""
-    return json.dumps(answer, separators=(",", ":"), allow_nan=False).encode()
+EpochHook = Callable[["WarehouseEngine", EpochOutcome, float], None]  # (engine, result, seconds) after the commit
 
 
 def worker_row(w: Worker) -> dict[str, Any]:
@@ -123,144 +106,6 @@ def _record(row: ServiceOrder) -> OrderRecord:
     )
 
 
-class PolicyPool(PolicyBox):
-    """A :class:`PolicyBox` holding up to ``size`` instances of one policy: each instance decides one
-    epoch at a time; a decision takes a free instance, builds one more while under ``size``, else waits."""
-
-    def __init__(self, factory: Callable[[], Policy], size: int) -> None:
-        first = factory()
-        version = getattr(first, "model_version", None) or getattr(first, "version", None)
-        meta = getattr(first, "meta", None)  # a learned policy's model metadata (NeurADP): the fleet it was trained on
-        fit = None
-        if isinstance(meta, dict) and getattr(first, "name", None) == "neuradp":
-            from app.policies.neuradp.model import fleet_fit
-
-            fit = functools.partial(fleet_fit, meta)
-        super().__init__(first, None if version is None else str(version), fit)
-        self._factory = factory
-        self._size = max(1, size)
-        self._free: list[Policy] = [first]
-        self._built = 1
-        self._cond = threading.Condition()
-
-    def _take(self) -> Policy:
-        with self._cond:
-            while not self._free and self._built >= self._size:
-                self._cond.wait()
-            if self._free:
-                return self._free.pop()
-            self._built += 1
-        try:
-            return self._factory()
-        except BaseException:
-            with self._cond:
-                self._built -= 1
-                self._cond.notify()
-            raise
-
-    def decide(self, state: EpochState) -> Decision:
-        policy = self._take()
-        try:
-            return policy.decide(state)
-        finally:
-            with self._cond:
-                self._free.append(policy)
-                self._cond.notify()
-
-    def with_policy(self, fn: Callable[[Policy], T]) -> T:
-        policy = self._take()
-        try:
-            return fn(policy)
-        finally:
-            with self._cond:
-                self._free.append(policy)
-                self._cond.notify()
-
-
-class PolicyProvider:
-    """Policies built once (value models loaded once per instance) and pooled for the warehouses that name them."""
-
-    def __init__(self, settings: Settings) -> None:
-        self.settings = settings
-        self._boxes: dict[tuple[str, str | None, float], PolicyBox] = {}
-        self._lock = threading.Lock()
-
-    def model_path(self, model: str | None) -> str | None:
-        """The model file for a warehouse's ``model`` name: inside the model folder (``DISPATCH_MODEL_PATH``,
-        a folder or one file); None = the policy's shipped default."""
-        base = Path(self.settings.model_path) if self.settings.model_path else None
-        folder = base if base is not None and base.is_dir() else (base.parent if base is not None else None)
-        if model is None:
-            if base is None:
-                return None
-            if base.is_dir():
-                from app.policies.neuradp.model import DEFAULT_MODEL
-
-                return str(base / DEFAULT_MODEL.name)
-            return str(base)
-        if not re.fullmatch(r"[A-Za-z0-9_.-]+", model) or model.startswith("."):
-            raise InputError.at(("body", "policy", "model"), "must be a model file name inside the model folder")
-        if folder is None:
-            from app.policies.neuradp.model import DEFAULT_MODEL
-
-            folder = DEFAULT_MODEL.parent
-        return str(folder / model)
-
-    def model_for(self, cfg: WarehouseConfig) -> str | None:
-        """The ``model`` name a warehouse's NeurADP decides with: the one it named, else its scenario's own
-        model (``neuradp-<name>.pt`` for the warehouse's ``name``, then for its ``parameters.preset``;
-        ``sim_client train --scenario X`` writes ``models/neuradp-X.pt``) when the model folder holds one,
-        else None (the folder's baseline model). A ``DISPATCH_MODEL_PATH`` naming one file serves
-        that file to every warehouse that names none."""
-        if cfg.model is not None or cfg.policy != "neuradp":
-            return cfg.model
-        base = Path(self.settings.model_path) if self.settings.model_path else None
-        if base is not None and not base.is_dir():
-            return None
-        from app.policies.neuradp.model import DEFAULT_MODEL, scenario_model_name
-
-        sc = cfg.warehouse.scenario
-        preset = (cfg.definition.get("parameters") or {}).get("preset")
-        for name in dict.fromkeys(n for n in (sc.name, preset) if n):  # the warehouse's name, then its preset's
-            own = scenario_model_name(str(name), sc.semantics.name)
-            if ((base or DEFAULT_MODEL.parent) / own).exists():
-                return own
-        return None
-
-    def _factory(self, name: str, model: str | None, limit: float) -> Callable[[], Policy]:
-        reproducible = self.settings.reproducible
-        if name == "myopic-ilp":
-            return lambda: make_policy(name, time_limit_s=limit, reproducible=reproducible)
-        if name == "neuradp":
-            path = self.model_path(model)
-
-            def neuradp() -> Policy:
-                policy = make_policy(name, model_path=path)
-                if hasattr(policy, "time_limit_s"):
-                    policy.time_limit_s = limit  # type: ignore[attr-defined]
-                    policy.reproducible = reproducible  # type: ignore[attr-defined]
-                return policy
-
-            return neuradp
-        return lambda: make_policy(name)
-
-    def get(self, name: str, model: str | None, time_limit_s: float | None) -> PolicyBox:
-        limit = float(time_limit_s or self.settings.solver_time_limit_s)
-        key = (name, model if name == "neuradp" else None, limit)
-        with self._lock:
-            box = self._boxes.get(key)
-            if box is not None:
-                return box
-            try:
-                box = PolicyPool(self._factory(name, model, limit), self.settings.decision_threads)
-            except InputError:
-                raise
-            except (ImportError, OSError, ValueError, KeyError, RuntimeError) as exc:
-                raise InputError.at(("body", "policy"), f"policy {name!r} cannot be loaded: {exc}") from None
-            self._boxes[key] = box
-            return box
-
-
 class DispatchService:
     """All served warehouses, backed by the database."""
 
@@ -297,7 +142,9 @@ class DispatchService:
         self.decision_mode = settings.resolved_decision_mode(served)
         self.workers: DecisionWorkers | None = None
         if self.decision_mode == "process":
-            self.workers = DecisionWorkers(settings, settings.resolved_decision_processes(), settings.decision_nice, self.reloads)
+            self.workers = DecisionWorkers(
+                settings, settings.resolved_decision_processes(), settings.decision_nice, self.reloads
+            )
 
     async def _off_loop(self, fn: Callable[..., T], *args: Any) -> T:
         """Run ``fn(*args)`` in the decision pool (never on the event loop, unless ``inline``)."""
@@ -344,20 +191,28 @@ class DispatchService:
             return eng
         kind = "load" if eng is None or known is None or known[0] != row.created_at else "full"
         if eng is None or known is None or known[0] != row.created_at or known[2] != version[2]:
-            definition = row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
+            definition = (
+                row.config if isinstance(row, ServiceWarehouse) else repo.warehouse_config(s, warehouse_id=row.id)
+            )
             if definition is None:  # deleted between the two reads
                 self._forget(row.id)
                 raise UnknownWarehouse(row.id)
-            if eng is not None and known is not None and known[0] == row.created_at:  # a fleet change: same floor, new fleet
+            if (
+                eng is not None and known is not None and known[0] == row.created_at
+            ):  # a fleet change: same floor, new fleet
                 cfg = with_fleet(eng.config, list(definition.get("fleet") or []))
                 eng = WarehouseEngine(cfg, eng.policy)
                 if self.workers is not None:
                     self.workers.forget(row.id)
             else:
                 cfg = build_config(definition)
-                eng = WarehouseEngine(cfg, self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s))
+                eng = WarehouseEngine(
+                    cfg, self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s)
+                )
         records = [_record(o) for o in repo.load_orders(s, warehouse_id=row.id)]
-        eng.state = restore_state(eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time)
+        eng.state = restore_state(
+            eng.config.fleet, repo.load_workers(s, warehouse_id=row.id), records, row.last_epoch, row.last_time
+        )
         self.engines[row.id] = eng
         self._versions[row.id] = version
         self.reloads.add(row.id, kind, time.perf_counter() - t0)
@@ -378,7 +233,8 @@ class DispatchService:
         self.reloads.forget(warehouse_id)
 
     def copy_version(self, warehouse_id: str) -> repo.Version | None:
-        """The version of this process's copy of a warehouse, ``(created_at, last_epoch, fleet_version)`` (None: no copy)."""
+        """The version of this process's copy of a warehouse, ``(created_at, last_epoch, fleet_version)`` (None: no
+        copy)."""
         return self._versions.get(warehouse_id)
 
     def _version_sync(self, warehouse_id: str) -> repo.Version | None:
@@ -447,21 +303,22 @@ class DispatchService:
 
     def _create_sync(self, cfg: WarehouseConfig) -> WarehouseEngine:
         box = self.policies.get(cfg.policy, self.policies.model_for(cfg), cfg.time_limit_s)
-        check = getattr(box.policy, "check", None)
-        if callable(check):  # a value model trained for another warehouse is refused now, not at the first epoch
-            try:
-                with box.lock:
-                    check(cfg.warehouse)
-            except ValueError as exc:
-                raise InputError.at(("body", "policy", "model"), str(exc)) from None
+        try:  # a value model trained for another warehouse is refused now, not at the first epoch
+            with box.lock:
+                box.policy.check(cfg.warehouse)
+        except ValueError as exc:
+            raise InputError.at(("body", "policy", "model"), str(exc)) from None
         try:
             with self.sessions() as s, s.begin():
                 if repo.get_warehouse(s, warehouse_id=cfg.id) is not None:
                     raise WarehouseExists(cfg.id)
                 rows = [
-                    {"position": i, "kind": w.kind.value, "capacity": w.capacity, **worker_row(w)} for i, w in enumerate(cfg.fleet)
+                    {"position": i, "kind": w.kind.value, "capacity": w.capacity, **worker_row(w)}
+                    for i, w in enumerate(cfg.fleet)
                 ]
-                repo.add_warehouse(s, warehouse_id=cfg.id, name=cfg.name, definition=cfg.definition, policy=cfg.policy, workers=rows)
+                repo.add_warehouse(
+                    s, warehouse_id=cfg.id, name=cfg.name, definition=cfg.definition, policy=cfg.policy, workers=rows
+                )
         except IntegrityError:  # another replica inserted the same id between our check and our insert
             raise WarehouseExists(cfg.id) from None
         with self.sessions() as s:
@@ -497,25 +354,34 @@ class DispatchService:
             self._locks.pop(warehouse_id, None)
 
     # ------------------------------------------------------------------ epochs
-    async def post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False) -> tuple[dict[str, Any], bool]:
+    async def post_epoch(
+        self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False
+    ) -> tuple[dict[str, Any], bool]:
         """Answer an epoch; returns (answer, replayed) where replayed marks a stored answer to a retry.
 
         ``explain`` adds the explanation to the answer (stored with it: a retry gets the stored answer)."""
         answer, _, replayed = await self._post_epoch(warehouse_id, body, inp, explain)
         return answer, replayed
 
-    async def post_epoch_json(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False) -> tuple[bytes, bool]:
-        """:meth:`post_epoch` with the answer already encoded as JSON (encoded in the decision pool, not on the loop)."""
+    async def post_epoch_json(
+        self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool = False
+    ) -> tuple[bytes, bool]:
+        """:meth:`post_epoch` with the answer already encoded as JSON (encoded in the decision pool, not on the
+        loop)."""
         _, encoded, replayed = await self._post_epoch(warehouse_id, body, inp, explain)
         return encoded, replayed
 
-    async def _post_epoch(self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool) -> tuple[dict[str, Any], bytes, bool]:
+    async def _post_epoch(
+        self, warehouse_id: str, body: Mapping[str, Any], inp: EpochInput, explain: bool
+    ) -> tuple[dict[str, Any], bytes, bool]:
         if warehouse_id not in self.engines:
             await self.fresh(warehouse_id)  # created by another replica, or unknown (404)
         async with self._lock(warehouse_id):
             h = request_hash(body)
             t0 = time.perf_counter()
-            eng, result, answer, encoded, message = await self._off_loop(self._epoch_transaction, warehouse_id, body, h, inp, explain)
+            eng, result, answer, encoded, message = await self._off_loop(
+                self._epoch_transaction, warehouse_id, body, h, inp, explain
+            )
             elapsed = time.perf_counter() - t0
             if result is None:
                 return answer, encoded, True
@@ -535,7 +401,7 @@ class DispatchService:
 
     def _epoch_transaction(
         self, warehouse_id: str, body: Mapping[str, Any], h: str, inp: EpochInput, explain: bool
-    ) -> tuple[WarehouseEngine, StepResult | None, dict[str, Any], bytes, dict[str, Any] | None]:
+    ) -> tuple[WarehouseEngine, EpochOutcome | None, dict[str, Any], bytes, dict[str, Any] | None]:
         """In the decision pool, one transaction: lock the warehouse row, catch up with the committed
         state, the idempotency rules, the engine's step, the writes; then the encoded answer and the
         stream message. ``result`` is None for a retry answered from the stored epoch."""
@@ -559,7 +425,13 @@ class DispatchService:
                 raise EpochConflict(f"epoch time {inp.time} does not come after the last answered epoch's time {lt}")
             if self.workers is not None:  # decided in the warehouse's worker process, committed here
                 delta = self._deltas.pop(warehouse_id, None)
-                result, encoded = self.workers.step(eng, (row.created_at, last), inp, explain, delta if delta is not None and delta.epoch == last else None)
+                result, encoded = self.workers.step(
+                    eng,
+                    (row.created_at, last),
+                    inp,
+                    explain,
+                    delta if delta is not None and delta.epoch == last else None,
+                )
             else:
                 result = eng.step(inp, explain=explain)
                 encoded = encode(result.response)
@@ -584,7 +456,7 @@ class DispatchService:
         return eng, result, result.response, encoded, message
 
     @staticmethod
-    def stream_summary(result: StepResult) -> dict[str, Any]:
+    def stream_summary(result: EpochOutcome) -> dict[str, Any]:
         """The ``summary`` of an epoch's stream message: the epoch's figures, the open orders, every worker after it."""
         delayed = {d["worker_id"] for d in result.response["decisions"] if d.get("delayed")}
         return {
@@ -622,10 +494,14 @@ class DispatchService:
             except Exception:  # an observer must never fail a committed change
                 log.exception("fleet hook failed")
         if self.publish is not None:
-            self.publish(warehouse_id, {"type": "fleet", "warehouse_id": warehouse_id, **event, "fleet": self.fleet_view(eng)})
+            self.publish(
+                warehouse_id, {"type": "fleet", "warehouse_id": warehouse_id, **event, "fleet": self.fleet_view(eng)}
+            )
         return event
 
-    def _fleet_transaction(self, warehouse_id: str, worker_id: str, spec: Mapping[str, Any] | None) -> tuple[WarehouseEngine, dict[str, Any]]:
+    def _fleet_transaction(
+        self, warehouse_id: str, worker_id: str, spec: Mapping[str, Any] | None
+    ) -> tuple[WarehouseEngine, dict[str, Any]]:
         with self.sessions() as s, s.begin():
             row = repo.lock_warehouse(s, warehouse_id=warehouse_id)
             if row is None:
@@ -659,17 +535,21 @@ class DispatchService:
         """One worker as ``GET .../workers`` lists it."""
         w = next(x for x in eng.state.workers if x.id == worker_id)
         return {
-            "id": w.id, "kind": w.kind.value, "capacity": w.capacity, "node": w.node,
-            "next_node": None if w.next_node < 0 else w.next_node, "to_next": w.to_next,
-            "battery": w.battery if w.kind.value == "agv" else None, "status": w.status.value,
-            "onboard": [o.id for o in w.onboard], "pending": [o.id for o in w.pending],
+            "id": w.id,
+            "kind": w.kind.value,
+            "capacity": w.capacity,
+            "node": w.node,
+            "next_node": None if w.next_node < 0 else w.next_node,
+            "to_next": w.to_next,
+            "battery": w.battery if w.kind.value == "agv" else None,
+            "status": w.status.value,
+            "onboard": [o.id for o in w.onboard],
+            "pending": [o.id for o in w.pending],
         }
 
     def fleet_view(self, eng: WarehouseEngine) -> list[dict[str, Any]]:
         """The fleet now (``GET .../workers``)."""
         return [self.worker_view(eng, w.id) for w in eng.state.workers]
-
-
 
     # ------------------------------------------------------------------ reads
     def _read(self, fn: Callable[[Session], Any]) -> Any:

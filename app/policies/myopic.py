@@ -8,7 +8,7 @@ import numpy as np
 
 from app.domain.feasibility import BatchOptions, remaining_route_minutes
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, WorkerKind
-from app.policies.base import Decision, EpochState
+from app.policies.base import Decision, EpochState, PolicyBase
 from app.policies.ilp import Assignment, WorkerChoices, decision_deadline, solve_assignment
 
 #: score of the charge action of an idle AGV under opportunity charging: above hold (0),
@@ -36,11 +36,16 @@ MAX_COLUMNS = 4000
 
 
 def decision_from_assignment(
-    state: EpochState, result: Assignment, policy_info: dict[str, object], options: tuple[BatchOptions, ...] | None = None
+    state: EpochState,
+    result: Assignment,
+    policy_info: dict[str, object],
+    options: tuple[BatchOptions, ...] | None = None,
 ) -> Decision:
     """The decision of an ILP answer; ``options`` = the batches the answer indexes (default: ``state.options``)."""
     actions: dict[str, Action] = {}
-    for w, opts, (kind, j) in zip(state.workers, state.options if options is None else options, result.choices, strict=True):
+    for w, opts, (kind, j) in zip(
+        state.workers, state.options if options is None else options, result.choices, strict=True
+    ):
         if kind == "assign":
             actions[w.id] = Action(ActionKind.ASSIGN, opts.batch(j))
         elif kind == "charge":
@@ -58,7 +63,7 @@ def decision_from_assignment(
     )
 
 
-class MyopicILP:
+class MyopicILP(PolicyBase):
     """Immediate rewards only, solved by the assignment ILP; idle AGVs charge (opportunity charging).
 
     An idle AGV's charge scores ``OPPORTUNITY_CHARGE`` above its hold under the semantics'
@@ -123,7 +128,7 @@ class MyopicILP:
         return decision_from_assignment(state, result, {"policy": self.name}, state.options_for(self.nearest))
 
 
-class MyopicHeuristic:
+class MyopicHeuristic(PolicyBase):
     """Myopic-HF-x (humans first) / Myopic-RF-x (robots first).
 
     Workers in turn (the first kind, then the other, each by fleet order) take their best

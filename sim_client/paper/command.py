@@ -10,6 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from app.domain.semantics import SEMANTICS
+from app.settings import database_url_or_default
 from sim_client.console import EXIT_INTERRUPTED, err, fail
 from sim_client.paper.config import (
     FLOOR_SCENARIOS,
@@ -156,7 +157,7 @@ def _check_database(db: str | None) -> None:
     try:
         from app.db.results import ResultsStore
 
-        ResultsStore(db).list_runs(limit=1)
+        ResultsStore(database_url_or_default(db)).list_runs(limit=1)
     except Exception as exc:  # an unusable --db URL is a user error
         fail(f"results database {db or 'default'}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
 

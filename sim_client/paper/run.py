@@ -15,6 +15,7 @@ from typing import Any
 from app.domain.model import Worker, WorkerKind
 from app.domain.params import Scenario
 from app.policies.base import Policy
+from app.settings import database_url_or_default
 from sim_client.console import err
 from sim_client.paper.config import BOUND, BOUND_VERSION, PaperConfig, scenario_of
 from sim_client.progress import day_progress, default_sigterm, sigterm_interrupts
@@ -193,7 +194,7 @@ def run_paper(
     """
     from app.db.results import ResultsStore
 
-    store = ResultsStore(cfg.db)
+    store = ResultsStore(database_url_or_default(cfg.db))
     plan = plan_tasks(cfg, store)
     run_ids = start_runs(cfg, store, plan)
     simulated: list[Task] = []

@@ -18,11 +18,19 @@ import torch
 
 from app.domain.params import Scenario
 from app.domain.warehouse import Warehouse
-from app.policies.base import Decision, EpochState
+from app.policies.base import Decision, EpochState, PolicyBase
 from app.policies.ilp import MIN_COLUMNS_PER_WORKER, Assignment, WorkerChoices, decision_deadline, solve_assignment
 from app.policies.myopic import MAX_COLUMNS, NEAREST_ORDERS, decision_from_assignment
 from app.policies.neuradp.features import KIND_ASSIGN, KIND_CHARGE, KIND_HOLD, Candidates, build_candidates
-from app.policies.neuradp.model import DEFAULT_MODEL, ValueNet, check_model, default_model_for, read_model, value_of
+from app.policies.neuradp.model import (
+    DEFAULT_MODEL,
+    ValueNet,
+    check_model,
+    default_model_for,
+    fleet_fit,
+    read_model,
+    value_of,
+)
 
 GAMMA = 0.9
 #: scale pruning before V (see :class:`NeurADPPolicy`)
@@ -44,7 +52,9 @@ def model_gamma(meta: dict[str, Any]) -> float:
     return float(g) if isinstance(g, int | float) and not isinstance(g, bool) else GAMMA
 
 
-def worker_choices(cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None) -> list[WorkerChoices]:
+def worker_choices(
+    cands: Candidates, values: np.ndarray, gamma: float, noise: np.ndarray | None = None
+) -> list[WorkerChoices]:
     """ILP inputs: per worker, batch/hold/charge coefficients = immediate + gamma * V (+ noise)."""
     coef = cands.immediate + gamma * values
     if noise is not None:
@@ -86,7 +96,7 @@ def to_option_indices(cands: Candidates, result: Assignment) -> Assignment:
     return dataclasses.replace(result, choices=choices)
 
 
-class NeurADPPolicy:
+class NeurADPPolicy(PolicyBase):
     """NeurADP with a trained value network (see :mod:`app.policies.neuradp.model`).
 
     ``max_batches`` (default None: every feasible batch, as in training) keeps only each
@@ -109,6 +119,8 @@ class NeurADPPolicy:
     resolution, which can turn a near-tie), set again before each forward pass should anything in
     the process have changed it.
     """
+
+    has_value_model = True
 
     def __init__(
         self,
@@ -173,9 +185,14 @@ class NeurADPPolicy:
 
     @property
     def model_version(self) -> str | None:
+        """``name@code_version`` of the model (its name alone when the metadata names no code version)."""
         name = self.meta.get("name")
         cv = self.meta.get("code_version")
         return f"{name}@{cv}" if name and cv else name
+
+    def fleet_fit(self, humans: int, agvs: int) -> dict[str, Any]:
+        """How a fleet fits the one the model was trained on (:func:`app.policies.neuradp.model.fleet_fit`)."""
+        return fleet_fit(self.meta, humans, agvs)
 
     def check(self, wh: Warehouse) -> None:
         """Refuse a warehouse the model was not trained for (once per warehouse object)."""
@@ -202,8 +219,9 @@ class NeurADPPolicy:
                 busy = sum(1 for o in options if len(o))
                 rows_cap = max(MIN_COLUMNS_PER_WORKER, self.max_rows // max(1, busy))
                 cap = rows_cap if cap is None else min(cap, rows_cap)
-        cands = build_candidates(state, beta, max_batches=cap, options=options, features=self.net.cfg.features,
-                                 demand=self.net.demand_map())
+        cands = build_candidates(
+            state, beta, max_batches=cap, options=options, features=self.net.cfg.features, demand=self.net.demand_map()
+        )
         t1 = time.perf_counter()
         values = self.values(cands)
         t2 = time.perf_counter()
@@ -229,6 +247,3 @@ class NeurADPPolicy:
             options,
         )
         return d
-
-
-
