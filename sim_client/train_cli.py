@@ -19,7 +19,7 @@ from typing import Annotated, Any
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from app.settings import database_url_or_default
+from app.settings import database_url_or_default, shipped_models_dir
 from sim_client.console import EXIT_INTERRUPTED, fail
 from sim_client.console import err as console
 from sim_client.progress import sigterm_interrupts
@@ -42,7 +42,7 @@ _TrainSeedFlag = Annotated[
 _OutFlag = Annotated[
     Path | None,
     typer.Option(
-        help="model path (.pt + .json written); default models/neuradp-SCENARIO "
+        help="model path (.pt + .json written); default the shipped models/neuradp-SCENARIO "
         "(models/neuradp-SCENARIO-SEMANTICS outside the project semantics)"
     ),
 ]
@@ -118,7 +118,7 @@ def train(
     sc, cfg, source = _training_inputs(scenario_name, semantics, config, flags, orders, orders_days, columns, fleet)
     if not ray and (ray_address is not None or jobs is not None):
         fail(f"{'--ray-address' if ray_address is not None else '--jobs'} needs --ray")
-    path = out if out is not None else Path("models") / scenario_model_name(sc.name, sc.semantics.name)
+    path = out if out is not None else shipped_models_dir() / scenario_model_name(sc.name, sc.semantics.name)
     ray_started = _connect_ray(ray_address) if ray else False
     trainer = _make_trainer(source, cfg, path, ray, ray_address, jobs)
     try:

@@ -9,9 +9,10 @@ from pathlib import Path
 
 from app.domain.params import PRESETS, Scenario
 from app.policies.registry import BENCHMARK_POLICIES
+from app.settings import shipped_models_dir
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-MODELS_DIR = REPO_ROOT / "models"
+MODELS_DIR = shipped_models_dir()
 BOUND = "bound"
 BOUND_VERSION = "trips-v1"
 BEGIN = "<!-- paper:begin -->"

@@ -202,7 +202,7 @@ def render(res: PaperResult, figures: Sequence[Path], command: str, code: str | 
         "(upper bound − filled) / upper bound × 100, with the upper bound of `sim_client/bound.py` "
         "(an LP relaxation of each day with every arrival known, whose columns are workers' trips "
         "rounded up to whole epochs: no policy can fill more; "
-        "see that module for why it is valid and what it leaves out)"
+        "see docs/bound.md for why it is valid and what it leaves out)"
         + (
             f"; the bound was computed on test days 0–{cfg.n_bound - 1} only (`--bound-days {cfg.n_bound}`), "
             'and every gap to it and every "upper bound" cell is over those days. '

@@ -308,8 +308,7 @@ def check_model(net: ValueNet, meta: dict[str, Any], wh: Warehouse, *, allow_mis
     if meta.get("arch_version") != ARCH_VERSION:
         problems.append(f"architecture {meta.get('arch_version')!r} != {ARCH_VERSION!r}")
     mine = scenario_key(wh)
-    # a model saved before scenarios carried semantics counts as trained for the default ones
-    # (the shipped model predates the battery rule: see docs/results.md)
+    # a model whose metadata records no semantics counts as trained for the default ones
     theirs = {"semantics": Semantics().to_dict(), **meta.get("scenario", {})}
     skip = {"name", *FLEET_FIELDS.values()}  # the fleet size: within FLEET_RANGE of the model's (fleet_fit)
     fleet = fleet_problem(fleet_fit(meta, wh.scenario.humans, wh.scenario.agvs))
