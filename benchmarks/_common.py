@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import importlib.util
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
 from app.domain.model import Order, Worker, WorkerKind
 from app.domain.params import Scenario
 from app.domain.warehouse import Warehouse
+from app.stats import percentile
 
 
 def peak_epoch(sc: Scenario, n_orders: int, seed: int = 0, busy_share: float = 0.5) -> tuple[Warehouse, list[Worker], list[Order]]:
@@ -43,8 +47,18 @@ def time_ms(fn: Callable[[], object], reps: int) -> list[float]:
 
 
 def p99(xs: list[float]) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(0.99 * (len(s) - 1))))]
+    """The 99th percentile of ``xs`` (``app.stats.percentile``: the nearest rank)."""
+    return percentile(xs, 0.99)
+
+
+def tests_helper(name: str) -> ModuleType:
+    """The module ``tests/<name>.py`` (a helper the tests and a benchmark share), loaded from its file."""
+    path = Path(__file__).resolve().parents[1] / "tests" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None, path
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def describe(xs: list[float]) -> str:

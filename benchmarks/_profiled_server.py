@@ -25,14 +25,14 @@ import argparse
 import asyncio
 import json
 import os
-import sys
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
+from app.stats import percentile
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 PERIOD_S = 0.005
 TICK = os.sysconf("SC_CLK_TCK")
@@ -118,13 +118,10 @@ class LagProbe:
 
         lags = sorted(r[0] * 1000.0 for r in self.rows)
 
-        def pct(q: float) -> float:
-            return lags[min(len(lags) - 1, int(round(q * (len(lags) - 1))))] if lags else float("nan")
-
         return {
             "period_ms": PERIOD_S * 1000.0,
-            "lag_p50_ms": pct(0.5),
-            "lag_p99_ms": pct(0.99),
+            "lag_p50_ms": percentile(lags, 0.5),
+            "lag_p99_ms": percentile(lags, 0.99),
             "lag_max_ms": lags[-1] if lags else float("nan"),
             "all": split(self.rows),
             "slow": split([r for r in self.rows if r[0] > self.slow_s]),

@@ -17,10 +17,9 @@ import copy
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from heldout_compare import add_day_args, heldout_days, play_and_report
 
-from app.policies.neuradp.policy import NeurADPPolicy  # noqa: E402
-from benchmarks.heldout_compare import add_day_args, heldout_days, play_and_report  # noqa: E402
+from app.policies.neuradp.policy import NeurADPPolicy
 
 
 def main() -> None:

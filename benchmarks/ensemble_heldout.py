@@ -19,16 +19,14 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from heldout_compare import play_and_report
 from torch import nn
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from app.domain.params import PRESETS  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from app.policies.neuradp.model import ValueNet, load_model  # noqa: E402
-from app.policies.neuradp.policy import NeurADPPolicy, model_gamma  # noqa: E402
-from benchmarks.heldout_compare import play_and_report  # noqa: E402
-from sim_client.training.days import TrainingDays  # noqa: E402
+from app.domain.params import PRESETS
+from app.domain.warehouse import Warehouse
+from app.policies.neuradp.model import ValueNet, load_model
+from app.policies.neuradp.policy import NeurADPPolicy, model_gamma
+from sim_client.training.days import TrainingDays
 
 
 class MeanValue(nn.Module):

@@ -6,15 +6,10 @@ Run: .venv/bin/python benchmarks/enumeration.py
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
+from _common import describe, peak_epoch, time_ms
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from _common import describe, peak_epoch, time_ms  # noqa: E402
-
-from app.domain.feasibility import EpochOrders, enumerate_batches  # noqa: E402
-from app.domain.params import BASELINE  # noqa: E402
+from app.domain.feasibility import EpochOrders, enumerate_batches
+from app.domain.params import BASELINE
 
 
 def main() -> None:

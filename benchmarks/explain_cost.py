@@ -13,23 +13,21 @@ from __future__ import annotations
 import argparse
 import asyncio
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import httpx
+from _common import p99
+
+from app.domain.params import BASELINE
+from app.domain.warehouse import Warehouse
+from app.main import create_app
+from app.settings import Settings
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from app.domain.params import BASELINE  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from app.main import create_app  # noqa: E402
-from app.settings import Settings  # noqa: E402
-from benchmarks._common import p99  # noqa: E402
-from sim_client.arrivals import OrderGenerator  # noqa: E402
-from sim_client.fleet import generate_fleet  # noqa: E402
 
 KEY = "bench-key"
 

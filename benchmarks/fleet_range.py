@@ -31,12 +31,10 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from app.domain.params import PRESETS, Scenario  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from app.policies.neuradp.model import check_model, read_model  # noqa: E402
-from sim_client.replay import ReplaySpec, run_replay  # noqa: E402
+from app.domain.params import PRESETS, Scenario
+from app.domain.warehouse import Warehouse
+from app.policies.neuradp.model import check_model, read_model
+from sim_client.replay import ReplaySpec, run_replay
 
 POLICIES = ("myopic-ilp", "neuradp")
 

@@ -13,11 +13,8 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from sim_client.paper import BOUND, PAPER_SCENARIOS, PaperConfig, run_paper  # noqa: E402
+from sim_client.paper import BOUND, PAPER_SCENARIOS, PaperConfig, run_paper
 
 
 def main() -> None:

@@ -23,17 +23,14 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import peak_epoch
 
-from _common import peak_epoch  # noqa: E402
-
-from app.domain.params import BASELINE  # noqa: E402
-from app.policies.base import EpochState, Policy  # noqa: E402
-from app.policies.registry import make_policy  # noqa: E402
+from app.domain.params import BASELINE
+from app.policies.base import EpochState, Policy
+from app.policies.registry import make_policy
 
 
 def _ints(text: str) -> list[int]:

@@ -20,13 +20,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from app.domain.params import PRESETS  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from app.policies.myopic import MyopicILP  # noqa: E402
-from app.policies.neuradp.policy import NeurADPPolicy  # noqa: E402
-from sim_client.training.days import TrainingDays  # noqa: E402
+from app.domain.params import PRESETS
+from app.domain.warehouse import Warehouse
+from app.policies.myopic import MyopicILP
+from app.policies.neuradp.policy import NeurADPPolicy
+from sim_client.training.days import TrainingDays
 
 
 def add_day_args(ap: argparse.ArgumentParser, first: int, last: int) -> None:

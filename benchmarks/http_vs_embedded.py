@@ -10,34 +10,25 @@ p99 (as the simulator measures it, request to answer), and checks the day figure
 from __future__ import annotations
 
 import argparse
-import os
-import socket
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-import httpx
+from _common import p99
+
+from app.domain.params import scenario
+from app.domain.warehouse import Warehouse
+from app.launch import ServerProcess
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
+from sim_client.transports import make_dispatcher
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from app.domain.params import scenario  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from sim_client.arrivals import OrderGenerator  # noqa: E402
-from sim_client.fleet import generate_fleet  # noqa: E402
-from sim_client.simulator import simulate_day  # noqa: E402
-from sim_client.transports import make_dispatcher  # noqa: E402
 
 KEY = "bench-key"
 TIMING = ("wall_s", "decide_ms_median", "decide_ms_p99")
-
-
-def p99(xs: list[float]) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(0.99 * (len(s) - 1))))]
 
 
 def run(disp, sc, days: int, seed: int) -> tuple[float, list[dict]]:
@@ -65,29 +56,10 @@ def main() -> None:
         lat_emb = list(emb.latencies_ms)
 
     tmp = tempfile.mkdtemp(prefix="bench-http-")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    env = {**os.environ, "DISPATCH_DATABASE_URL": f"sqlite:///{tmp}/served.db", "DISPATCH_API_KEY": KEY, "DISPATCH_LOG_LEVEL": "warning"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
-        cwd=ROOT,
-        env=env,
-    )
-    url = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(300):
-            try:
-                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
-        with make_dispatcher(args.policy, "http", url, api_key=KEY) as http:
-            wall_http, fig_http = run(http, sc, args.days, args.seed)
-            lat_http = list(http.latencies_ms)
-    finally:
-        proc.terminate()
-        proc.wait(10)
+    env = {"DISPATCH_DATABASE_URL": f"sqlite:///{tmp}/served.db", "DISPATCH_API_KEY": KEY, "DISPATCH_LOG_LEVEL": "warning"}
+    with ServerProcess(env, cwd=ROOT) as server, make_dispatcher(args.policy, "http", server.url, api_key=KEY) as http:
+        wall_http, fig_http = run(http, sc, args.days, args.seed)
+        lat_http = list(http.latencies_ms)
 
     print(f"policy {args.policy}, scenario {sc.name}, {args.days} day(s), seed {args.seed}, {len(lat_emb)} epochs per transport")
     print(f"{'transport':<10} {'wall s':>8} {'/epoch median ms':>17} {'/epoch p99 ms':>14}")

@@ -8,22 +8,18 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import describe, p99, peak_epoch
 
-from _common import describe, p99, peak_epoch  # noqa: E402
-
-from app.domain.params import BASELINE  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from app.policies.base import EpochState  # noqa: E402
-from app.policies.ilp import solve_assignment  # noqa: E402
-from app.policies.myopic import MyopicILP  # noqa: E402
-from sim_client.arrivals import OrderGenerator  # noqa: E402
-from sim_client.fleet import generate_fleet  # noqa: E402
-from sim_client.simulator import simulate_day  # noqa: E402
+from app.domain.params import BASELINE
+from app.domain.warehouse import Warehouse
+from app.policies.base import EpochState
+from app.policies.ilp import solve_assignment
+from app.policies.myopic import MyopicILP
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
 
 
 def main() -> None:

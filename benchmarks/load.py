@@ -22,8 +22,6 @@ import argparse
 import multiprocessing
 import os
 import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -34,34 +32,23 @@ from typing import Any
 
 import httpx
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from app.domain.params import scenario
+from app.domain.warehouse import Warehouse
+from app.launch import LaunchError, ServerProcess, free_port
+from app.stats import percentile
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
+from sim_client.transports import make_dispatcher
 
-from app.domain.params import scenario  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from sim_client.arrivals import OrderGenerator  # noqa: E402
-from sim_client.fleet import generate_fleet  # noqa: E402
-from sim_client.simulator import simulate_day  # noqa: E402
-from sim_client.transports import make_dispatcher  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 KEY = "load-bench-key"
 
 
-def pct(xs: list[float], q: float) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))] if s else float("nan")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def start_server(db: Path, threads: int, mode: str | None, profile: bool) -> tuple[subprocess.Popen[bytes], str]:
-    port = free_port()
+def start_server(db: Path, threads: int, mode: str | None, profile: bool) -> ServerProcess:
+    """The service on a fresh SQLite file (``profile``: with the event-loop lag probe), ready to answer."""
     env = {
-        **os.environ,
         "DISPATCH_API_KEY": KEY,
         "DISPATCH_DATABASE_URL": f"sqlite:///{db}",
         "DISPATCH_LOG_LEVEL": "warning",
@@ -69,27 +56,14 @@ def start_server(db: Path, threads: int, mode: str | None, profile: bool) -> tup
     }
     if mode is not None:
         env["DISPATCH_DECISION_MODE"] = mode
+    port = free_port()
+    argv = None
     if profile:  # the same app, with the event-loop lag probe (benchmarks/_profiled_server.py)
-        cmd = [sys.executable, str(ROOT / "benchmarks" / "_profiled_server.py"), "--port", str(port)]
-    else:
-        cmd = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]
-    proc = subprocess.Popen(
-        cmd,
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(600):
-        try:
-            if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                return proc, url
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.1)
-    proc.kill()
-    raise SystemExit("error: uvicorn did not become ready")
+        argv = [sys.executable, str(ROOT / "benchmarks" / "_profiled_server.py"), "--port", str(port)]
+    try:
+        return ServerProcess(env, port=port, cwd=ROOT, argv=argv).start()
+    except LaunchError as exc:
+        raise SystemExit(f"error: {exc}") from None
 
 
 def _probe(url: str, every_s: float, go: Any, stop: Any, out: Any) -> None:
@@ -243,11 +217,11 @@ def run_wave(
         "epochs": len(flat),
         "wall_s": wall,
         "epochs_per_s": len(flat) / wall,
-        "epoch_p50": pct(flat, 0.5),
-        "epoch_p99": pct(flat, 0.99),
+        "epoch_p50": percentile(flat, 0.5),
+        "epoch_p99": percentile(flat, 0.99),
         "health_n": len(prober.latencies_ms),
-        "health_p50": pct(prober.latencies_ms, 0.5),
-        "health_p99": pct(prober.latencies_ms, 0.99),
+        "health_p50": percentile(prober.latencies_ms, 0.5),
+        "health_p99": percentile(prober.latencies_ms, 0.99),
         "health_failures": prober.failures,
         "client_cores": client_cpu / wall,
         "server_cores": server_cpu / wall,
@@ -276,16 +250,17 @@ def main() -> None:
     start, count = (int(x) for x in args.window.split(":"))
 
     with tempfile.TemporaryDirectory(prefix="load-bench-") as tmp:
-        proc, url = start_server(Path(tmp) / "load.db", args.threads, args.mode, args.profile)
+        server = start_server(Path(tmp) / "load.db", args.threads, args.mode, args.profile)
+        url = server.url
+        assert server.proc is not None
         hogs = Hogs(args.hogs)
         try:
-            common = (args.seed, args.probe_ms / 1000.0, start, count, proc.pid, args.client_nice, args.profile)
+            common = (args.seed, args.probe_ms / 1000.0, start, count, server.proc.pid, args.client_nice, args.profile)
             waves = [] if args.only_crowd else [run_wave(url, args.policy, sc, 1, *common)]
             waves.append(run_wave(url, args.policy, sc, args.warehouses, *common))
         finally:
             hogs.close()
-            proc.terminate()
-            proc.wait(20)
+            server.stop()
 
     print(
         f"policy {args.policy}, scenario {sc.name}, epochs {start}-{start + count - 1} of each day, seed {args.seed}, "

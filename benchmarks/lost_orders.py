@@ -13,16 +13,14 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from heldout_compare import add_day_args, heldout_days
 
-from app.policies.base import Policy  # noqa: E402
-from app.policies.myopic import MyopicILP  # noqa: E402
-from app.policies.neuradp.policy import NeurADPPolicy  # noqa: E402
-from benchmarks.heldout_compare import add_day_args, heldout_days  # noqa: E402
-from sim_client.lost_orders import CLASSES, Classified  # noqa: E402
+from app.policies.base import Policy
+from app.policies.myopic import MyopicILP
+from app.policies.neuradp.policy import NeurADPPolicy
+from sim_client.lost_orders import CLASSES, Classified
 
 
 def main() -> None:

@@ -26,10 +26,8 @@ import statistics
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from app.domain.params import PRESETS  # noqa: E402
-from sim_client.replay import ReplaySpec, run_replay  # noqa: E402
+from app.domain.params import PRESETS
+from sim_client.replay import ReplaySpec, run_replay
 
 RECORDED = Path(__file__).resolve().parents[2] / "shared" / "data" / "authors-baseline"
 

@@ -24,14 +24,10 @@ from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState
 from app.policies.myopic import MyopicILP
 from app.policies.neuradp.policy import NeurADPPolicy
+from app.stats import percentile
 from sim_client.arrivals import OrderGenerator
 from sim_client.fleet import generate_fleet
 from sim_client.simulator import simulate_day
-
-
-def pct(xs: list[float], q: float) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))]
 
 
 class Timed:
@@ -87,9 +83,9 @@ def main() -> None:
     res: dict[str, object] = {"gc_freeze": not a.no_gc_freeze, "epochs": len(timed.rows), "max_candidates": max(timed.rows),
                               "mean_candidates": statistics.fmean(timed.rows)}
     for name, xs in timed.ms.items():
-        res[name] = {"median_ms": statistics.median(xs), "p99_ms": pct(xs, 0.99), "max_ms": max(xs)}
+        res[name] = {"median_ms": statistics.median(xs), "p99_ms": percentile(xs, 0.99), "max_ms": max(xs)}
     for k, xs in timed.parts.items():
-        res[f"neuradp_{k}"] = {"median": statistics.median(xs), "p99": pct(xs, 0.99)}
+        res[f"neuradp_{k}"] = {"median": statistics.median(xs), "p99": percentile(xs, 0.99)}
     n, m = res["neuradp"], res["myopic-ilp"]
     res["ratio_median"] = n["median_ms"] / m["median_ms"]  # type: ignore[index]
     res["ratio_p99"] = n["p99_ms"] / m["p99_ms"]  # type: ignore[index]

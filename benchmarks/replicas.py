@@ -33,7 +33,6 @@ import argparse
 import json
 import os
 import statistics
-import sys
 import threading
 import time
 import uuid
@@ -42,25 +41,21 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from _common import tests_helper
+from prometheus_client.parser import text_string_to_metric_families
+
+from app.domain.params import BASELINE
+from app.domain.warehouse import Warehouse
+from app.launch import ServerProcess
+from app.stats import percentile
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
+from sim_client.transports import ServiceDispatcher
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "ops")]
-
-from ops_helpers import API_KEY, Replica  # noqa: E402
-from pg_helpers import PgServer, find_bindir  # noqa: E402
-from prometheus_client.parser import text_string_to_metric_families  # noqa: E402
-
-from app.domain.params import BASELINE  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from sim_client.arrivals import OrderGenerator  # noqa: E402
-from sim_client.fleet import generate_fleet  # noqa: E402
-from sim_client.simulator import simulate_day  # noqa: E402
-from sim_client.transports import ServiceDispatcher  # noqa: E402
-
-
-def pct(xs: list[float], q: float) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))] if s else float("nan")
+API_KEY = "replicas-bench-key"
+pg_helpers = tests_helper("pg_helpers")  # the tests' throw-away PostgreSQL server
 
 
 class Routed:
@@ -95,7 +90,7 @@ class Routed:
 class Subscriber(threading.Thread):
     """A stream client on one replica: records the epoch index of every message it receives."""
 
-    def __init__(self, replica: Replica, warehouse_id: str) -> None:
+    def __init__(self, replica: ServerProcess, warehouse_id: str) -> None:
         super().__init__(daemon=True)
         self.uri = f"ws://127.0.0.1:{replica.port}/v1/warehouses/{warehouse_id}/stream?api_key={API_KEY}"
         self.epochs: list[int] = []
@@ -122,7 +117,7 @@ class Subscriber(threading.Thread):
             self.ready.set()
 
 
-def server_figures(replicas: list[Replica], warehouse_ids: set[str]) -> tuple[dict[str, float], dict[str, float]]:
+def server_figures(replicas: list[ServerProcess], warehouse_ids: set[str]) -> tuple[dict[str, float], dict[str, float]]:
     """From every replica's /metrics, summed over ``warehouse_ids``: seconds of catch-up per kind, and the
     epochs' server-side seconds (``epoch``: decision to commit; ``solve``: the policy) with their count."""
     reload: dict[str, float] = {}
@@ -157,7 +152,7 @@ def play(urls: list[str], alternate: bool, policy: str, epochs: list, fleet: lis
     return disp, list(disp.latencies_ms)
 
 
-def warm_up(replicas: list[Replica], policy: str) -> None:
+def warm_up(replicas: list[ServerProcess], policy: str) -> None:
     """Two throw-away warehouses per replica, a few epochs each: every decision worker loads the policy."""
     wh = Warehouse.from_scenario(BASELINE)
     days = window(OrderGenerator(BASELINE, 99).day(0), 140, 3, BASELINE.epoch_minutes)
@@ -169,7 +164,7 @@ def warm_up(replicas: list[Replica], policy: str) -> None:
             disp.close()
 
 
-def one_day(name: str, replicas: list[Replica], urls: list[str], alternate: bool, subscribe: bool, policy: str, epochs: int, seed: int) -> dict[str, Any]:
+def one_day(name: str, replicas: list[ServerProcess], urls: list[str], alternate: bool, subscribe: bool, policy: str, epochs: int, seed: int) -> dict[str, Any]:
     wh = Warehouse.from_scenario(BASELINE)
     day = OrderGenerator(BASELINE, seed).day(0)[:epochs]
     fleet = generate_fleet(wh, seed, 0)
@@ -208,7 +203,7 @@ def one_day(name: str, replicas: list[Replica], urls: list[str], alternate: bool
     return {"setup": name, "epochs": len(lat), "accepted": res.accepted, "lat": lat, "wall_s": wall, "reload": reload, "server": server, "stream": stream}
 
 
-def crowd(name: str, replicas: list[Replica], alternate: bool, policy: str, n: int, start: int, count: int, seed: int) -> dict[str, Any]:
+def crowd(name: str, replicas: list[ServerProcess], alternate: bool, policy: str, n: int, start: int, count: int, seed: int) -> dict[str, Any]:
     wh = Warehouse.from_scenario(BASELINE)
     gen = OrderGenerator(BASELINE, seed)
     days = [(window(gen.day(i), start, count, BASELINE.epoch_minutes), generate_fleet(wh, seed, i)) for i in range(n)]
@@ -254,7 +249,7 @@ def row(r: dict[str, Any]) -> str:
     sv = r["server"]
     server = " / ".join(f"{1000 * sv[f'{k}_sum'] / sv[f'{k}_count']:.1f}" if sv.get(f"{k}_count") else "-" for k in ("epoch", "solve"))
     return (
-        f"| {r['setup']} | {r['epochs']} | {statistics.median(lat):.1f} | {pct(lat, 0.99):.1f} | {statistics.fmean(lat):.1f} "
+        f"| {r['setup']} | {r['epochs']} | {statistics.median(lat):.1f} | {percentile(lat, 0.99):.1f} | {statistics.fmean(lat):.1f} "
         f"| {server} | {share:.1f}% ({kinds}) | {r['wall_s']:.1f} | {stream} |"
     )
 
@@ -272,13 +267,14 @@ def main() -> None:
     server = None
     url = args.db
     if url is None:
-        bindir, reason = find_bindir()
+        bindir, reason = pg_helpers.find_bindir()
         if bindir is None:
             raise SystemExit(f"error: {reason} (or pass --db)")
-        server = PgServer(bindir).start()
+        server = pg_helpers.PgServer(bindir).start()
         url = server.url("replicas_bench")
     tmp = Path(os.environ.get("TMPDIR", "/tmp"))
-    replicas = [Replica(url, log=tmp / f"replicas-bench-{n}.log") for n in ("a", "b")]
+    env = {"DISPATCH_DATABASE_URL": url, "DISPATCH_API_KEY": API_KEY, "DISPATCH_LOG_LEVEL": "warning"}
+    replicas = [ServerProcess(env, cwd=ROOT, log=tmp / f"replicas-bench-{n}.log") for n in ("a", "b")]
     out: list[dict[str, Any]] = []
     try:
         for r in replicas:

@@ -25,25 +25,19 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from app.domain.params import BASELINE
+from app.domain.warehouse import Warehouse
+from app.stats import percentile
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
+from sim_client.transports import ServiceDispatcher, make_dispatcher
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from app.domain.params import BASELINE  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from sim_client.arrivals import OrderGenerator  # noqa: E402
-from sim_client.fleet import generate_fleet  # noqa: E402
-from sim_client.simulator import simulate_day  # noqa: E402
-from sim_client.transports import ServiceDispatcher, make_dispatcher  # noqa: E402
-
-
-def pct(xs: list[float], q: float) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))] if s else float("nan")
 
 
 class Recording:
@@ -140,7 +134,7 @@ def main() -> None:
             "; ".join(diffs),
             f"{cut} of {sum(len(r[1]) for r in results)}",
             f"{statistics.median(ms):.1f}",
-            f"{pct(ms, 0.99):.1f}",
+            f"{percentile(ms, 0.99):.1f}",
             f"{statistics.fmean(ms):.1f}",
             f"{sum(r[2] for r in results):.1f}",
         ))
@@ -159,8 +153,8 @@ def main() -> None:
     print()
     print(f"Paired (the policy called directly; each epoch's state decided under both settings, in turn): the same actions at "
           f"{paired.same} of {len(paired.ms[True])} epochs; decision ms p50 / p99 / mean, true "
-          f"{statistics.median(paired.ms[True]):.1f} / {pct(paired.ms[True], 0.99):.1f} / {statistics.fmean(paired.ms[True]):.1f}, false "
-          f"{statistics.median(paired.ms[False]):.1f} / {pct(paired.ms[False], 0.99):.1f} / {statistics.fmean(paired.ms[False]):.1f}; "
+          f"{statistics.median(paired.ms[True]):.1f} / {percentile(paired.ms[True], 0.99):.1f} / {statistics.fmean(paired.ms[True]):.1f}, false "
+          f"{statistics.median(paired.ms[False]):.1f} / {percentile(paired.ms[False], 0.99):.1f} / {statistics.fmean(paired.ms[False]):.1f}; "
           f"median per-epoch ratio true/false {ratio:.3f}")
 
 

@@ -32,22 +32,18 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import p99
 
-from _common import p99  # noqa: E402
-
-from app.domain.params import scenario  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from app.policies.base import Decision, EpochState, Policy  # noqa: E402
-from app.policies.ilp import GREEDY_BETTER, solve_assignment  # noqa: E402
-from app.policies.myopic import MyopicILP  # noqa: E402
-from sim_client.arrivals import OrderGenerator  # noqa: E402
-from sim_client.fleet import generate_fleet  # noqa: E402
-from sim_client.simulator import simulate_day  # noqa: E402
+from app.domain.params import scenario
+from app.domain.warehouse import Warehouse
+from app.policies.base import Decision, EpochState, Policy
+from app.policies.ilp import GREEDY_BETTER, solve_assignment
+from app.policies.myopic import MyopicILP
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
 
 
 def neuradp_for(wh: Warehouse, model: str | None, limit: float, reproducible: bool = True) -> Policy:

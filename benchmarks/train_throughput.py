@@ -18,18 +18,16 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from app.domain.params import scenario
+from app.domain.warehouse import Warehouse
+from sim_client.training import TrainConfig, Trainer
+from sim_client.training.distributed import RayTrainer
 
-from app.domain.params import scenario  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from sim_client.training import TrainConfig, Trainer  # noqa: E402
-from sim_client.training.distributed import RayTrainer  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 class _Stop(Exception):

@@ -23,8 +23,6 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 
 def seen_mean(meta: dict) -> float:
     """Mean orders seen on the run's evaluation days (stored by the new trainer; regenerated for old metadata)."""

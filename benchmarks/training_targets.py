@@ -22,20 +22,17 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from app.domain.params import BASELINE  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from app.policies.ilp import solve_assignment  # noqa: E402
-from app.policies.neuradp.model import value_of  # noqa: E402
-from app.policies.neuradp.policy import chosen_rows, worker_choices  # noqa: E402
-from sim_client.training import TrainConfig, Trainer  # noqa: E402
+from app.domain.params import BASELINE
+from app.domain.warehouse import Warehouse
+from app.policies.ilp import solve_assignment
+from app.policies.neuradp.model import value_of
+from app.policies.neuradp.policy import chosen_rows, worker_choices
+from sim_client.training import TrainConfig, Trainer
 
 
 def main() -> None:

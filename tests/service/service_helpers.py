@@ -3,10 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import os
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -14,9 +10,12 @@ from typing import Any
 import httpx
 from api_helpers import ROOT, fleet, free_port
 
+from app.launch import ServerProcess, wait_ready
 from app.settings import Settings
 
 API_KEY = "test-key"
+
+__all__ = ["API_KEY", "ROOT", "Server", "free_port", "make_settings", "thread_mode_client", "wait_ready", "warehouse_body"]
 
 
 def warehouse_body(wid: str = "w1", policy: str = "myopic-ilp", **extra: Any) -> dict[str, Any]:
@@ -29,69 +28,14 @@ def make_settings(tmp_path: Path, database_url: str | None = None, **kw: Any) ->
     return Settings(database_url=url, api_key=API_KEY, log_level="warning", **kw)
 
 
-def wait_ready(url: str, proc: subprocess.Popen[bytes], timeout: float = 120.0) -> None:
-    """Wait until ``url/readyz`` answers 200; RuntimeError if ``proc`` exits first or ``timeout`` s pass
-    (generous: a loaded machine imports torch and migrates the database slowly)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            err = proc.stderr.read().decode() if proc.stderr else ""
-            raise RuntimeError(f"uvicorn exited with code {proc.returncode}: {err}")
-        try:
-            if httpx.get(f"{url}/readyz", timeout=1.0).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.1)
-    raise RuntimeError(f"uvicorn did not become ready at {url} in {timeout:.0f} s")
-
-
-class Server:
+class Server(ServerProcess):
     """``uvicorn app.main:app`` in a subprocess on 127.0.0.1 (settings through DISPATCH_* variables)."""
 
     def __init__(self, db: Path | str, port: int | None = None, **env: str) -> None:
         self.db = db  # a SQLite file, or a database URL (PostgreSQL)
-        self.port = port or free_port()
-        self.env = {
-            **os.environ,
-            "DISPATCH_DATABASE_URL": db if isinstance(db, str) else f"sqlite:///{db}",
-            "DISPATCH_API_KEY": API_KEY,
-            "DISPATCH_LOG_LEVEL": "warning",
-            **env,
-        }
-        self.proc: subprocess.Popen[bytes] | None = None
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def start(self, timeout: float = 120.0) -> Server:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"],
-            cwd=ROOT,
-            env=self.env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-        )
-        wait_ready(self.url, self.proc, timeout)
-        return self
-
-    def kill(self) -> None:
-        """SIGKILL: no shutdown handlers run."""
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.proc is not None and self.proc.stderr is not None:
-            self.proc.stderr.close()
+        url = db if isinstance(db, str) else f"sqlite:///{db}"
+        base = {"DISPATCH_DATABASE_URL": url, "DISPATCH_API_KEY": API_KEY, "DISPATCH_LOG_LEVEL": "warning"}
+        super().__init__({**base, **env}, port=port, cwd=ROOT)
 
 
 @contextlib.contextmanager

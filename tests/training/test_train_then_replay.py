@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
-import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
 
-import httpx
 import pytest
 from typer.testing import CliRunner
 
+from app.launch import ServerProcess
 from sim_client.cli import app
 
 runner = CliRunner()
@@ -51,36 +46,14 @@ def test_replay_embedded_and_direct_use_a_model_path_outside_models(trained: tup
     assert embedded["filled_mean"] == direct["filled_mean"]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Over HTTP `--model PATH` names the file in the server's model folder, and the day equals the direct one."""
     sc, model = trained
-    port = _free_port()
-    env = {**os.environ, "DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 's.db'}", "DISPATCH_API_KEY": "k",
+    env = {"DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 's.db'}", "DISPATCH_API_KEY": "k",
            "DISPATCH_LOG_LEVEL": "warning", "DISPATCH_MODEL_PATH": str(model.parent)}
-    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(port)],
-                            cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 120  # a loaded machine starts uvicorn (torch import, migrations) slowly
-        while True:
-            try:
-                if httpx.get(f"{url}/readyz", timeout=1.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert proc.poll() is None and time.monotonic() < deadline, "uvicorn did not start"
-            time.sleep(0.1)
+    with ServerProcess(env, cwd=ROOT) as srv:
         monkeypatch.setenv("DISPATCH_API_KEY", "k")  # restored afterwards, whatever it was
-        over_http = _replay(sc, model, "--url", url)
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+        over_http = _replay(sc, model, "--url", srv.url)
     assert over_http["filled_mean"] == _replay(sc, model, "--transport", "direct")["filled_mean"]
 
 
