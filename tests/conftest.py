@@ -1,13 +1,21 @@
-"""Fixtures shared by every test folder: a PostgreSQL server started by the tests themselves, and
-``db_url`` over both backends (tests/db overrides it with a results database of its own)."""
+"""Fixtures shared by every test folder: a PostgreSQL server started by the tests themselves, ``db_url`` over
+both backends (tests/db overrides it with a results database of its own), and the app with an AsyncClient
+(on the ``settings`` fixture of the folder that uses them)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 from pg_helpers import PgServer, find_bindir
+
+if TYPE_CHECKING:
+    import httpx
+    from fastapi import FastAPI
+
+    from app.settings import Settings
 
 
 @pytest.fixture(scope="session")
@@ -41,3 +49,24 @@ def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
     if request.param == "sqlite":
         return f"sqlite:///{tmp_path / 'dispatch.db'}"
     return request.getfixturevalue("pg_server").url(request.path.parent.name)
+
+
+@pytest.fixture
+async def app(settings: Settings) -> AsyncIterator[FastAPI]:
+    """The real app on the folder's ``settings``, its start-up and shutdown run around the test."""
+    from app.main import create_app
+
+    application = create_app(settings)
+    async with application.router.lifespan_context(application):
+        yield application
+
+
+@pytest.fixture
+async def client(app: FastAPI) -> AsyncIterator[httpx.AsyncClient]:
+    """An AsyncClient on ``app`` (in-process ASGI) that sends the app's API key."""
+    import httpx
+
+    transport = httpx.ASGITransport(app=app)
+    headers = {"X-API-Key": app.state.settings.api_key}
+    async with httpx.AsyncClient(transport=transport, base_url="http://test", headers=headers) as c:
+        yield c
