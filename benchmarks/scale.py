@@ -136,7 +136,7 @@ def summary(rows: list[dict[str, float]]) -> dict[str, float]:
     }
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", default="scale-50x100,scale-100x200", help="comma-separated presets")
     ap.add_argument("--seed", type=int, default=0)
@@ -150,96 +150,115 @@ def main() -> None:
     ap.add_argument("--model", default=None, help="a NeurADP model trained for the preset (default: untrained, see above)")
     ap.add_argument("--reference", type=int, default=2, help="busiest epochs solved without pruning for a reference bound")
     ap.add_argument("--json", action="store_true")
-    a = ap.parse_args()
+    return ap.parse_args()
 
+
+def reference_epochs(timed: Timed, n: int) -> list[dict[str, object]]:
+    """The ``n`` busiest measured epochs solved again without pruning: how far Myopic-ILP's answer is below that bound."""
+    myo = timed.rows["myopic-ilp"]
+    busiest = sorted(range(len(myo)), key=lambda i: (-myo[i]["orders"], i))[:n]
+    refs: list[dict[str, object]] = []
+    exact = MyopicILP(nearest=None, max_columns=None)
+    for i in busiest:
+        st = timed.states[i]
+        fresh = EpochState(st.warehouse, st.epoch, st.now, st.workers, st.orders)
+        choices = exact.choices(fresh)
+        cols = sum(len(c.batch_scores) for c in choices)
+        ref = solve_assignment(choices, time_limit_s=20.0, reproducible=False)  # 20 s of search on the clock
+        bound = ref.bound if ref.bound is not None else float("nan")
+        refs.append(
+            {
+                "epoch": st.epoch,
+                "orders": len(st.orders),
+                "columns_unpruned": cols,
+                "reference_status": ref.status,
+                "loss_vs_unpruned_bound": (bound - myo[i]["objective"]) / abs(bound),
+            }
+        )
+    return refs
+
+
+def run_scenario(name: str, a: argparse.Namespace) -> tuple[dict[str, object], Timed]:
+    """Plays the preset's window with every policy timed (the floor follows the first); its figures and timings."""
+    sc = scenario(name)
+    t = time.perf_counter()
+    wh = Warehouse.from_scenario(sc)
+    layout_s = time.perf_counter() - t
+    pols: dict[str, Policy] = {}
+    for p in [x.strip() for x in a.policies.split(",") if x.strip()]:
+        pols[p] = (
+            MyopicILP(time_limit_s=a.limit, reproducible=not a.clock) if p == "myopic-ilp" else neuradp_for(wh, a.model, a.limit, not a.clock)
+        )
+    timed = Timed(pols, a.first_epoch)
+    day = OrderGenerator(sc, a.seed).day(a.day)
+    start = max(0, a.first_epoch - a.warmup)
+    window = [[] for _ in range(start)] + [list(e) for e in day[start : a.first_epoch + a.epochs]]
+    t = time.perf_counter()
+    res = simulate_day(wh, timed, window, generate_fleet(wh, a.seed, a.day), day=a.day)
+    wall = time.perf_counter() - t
+    out: dict[str, object] = {
+        "workers": sc.workers,
+        "layout": sc.layout,
+        "layout_tables_s": layout_s,
+        "orders_per_epoch_median": statistics.median(r["orders"] for r in timed.rows[next(iter(pols))]),
+        "orders_per_epoch_max": max(r["orders"] for r in timed.rows[next(iter(pols))]),
+        "wall_s": wall,
+        "floor_seen": res.seen,
+        "floor_filled": res.filled,
+    }
+    for p, rows in timed.rows.items():
+        out[p] = summary(rows)
+        cands = [r["candidates"] for r in rows if r["candidates"] == r["candidates"]]
+        if cands:
+            out[p]["candidates_median"] = statistics.median(cands)  # type: ignore[index]
+    if a.reference and "myopic-ilp" in timed.rows:
+        out["reference"] = reference_epochs(timed, a.reference)
+    return out, timed
+
+
+def print_scenario(name: str, out: dict[str, object], timed: Timed, a: argparse.Namespace) -> None:
+    print(
+        f"{name}: {out['workers']} workers on {out['layout']}, orders per epoch median {out['orders_per_epoch_median']:.0f} "
+        f"max {out['orders_per_epoch_max']}, epochs {a.first_epoch}..{a.first_epoch + a.epochs - 1} "
+        f"(warm-up {a.warmup}), limit {a.limit} s ({'clock' if a.clock else 'work'}), layout tables {out['layout_tables_s']:.2f} s, "
+        f"run {out['wall_s']:.0f} s",
+        flush=True,
+    )
+    for p in timed.rows:
+        r = out[p]
+        print(
+            f"  {p:11s} decision median {r['median_ms']:6.0f} ms  p99 {r['p99_ms']:6.0f}  max {r['max_ms']:6.0f}  "  # type: ignore[index]
+            f"gap median {r['gap_median']:.2%}  p99 {r['gap_p99']:.2%} (solved epochs)  not optimal {r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
+            f"fallbacks {r['fallbacks']}  greedy better {r['greedy_better']}"  # type: ignore[index]
+            + (f"  scored rows median {r['candidates_median']:.0f}" if "candidates_median" in r else ""),  # type: ignore[operator,index]
+            flush=True,
+        )
+        wst = r["worst_epoch"]  # type: ignore[index]
+        rest = wst["ms"] - wst["ilp_ms"] - wst["features_ms"] - wst["forward_ms"]
+        print(
+            f"    slowest epoch {wst['epoch']:.0f} ({wst['orders']:.0f} orders): {wst['ms']:.0f} ms = ILP build+search {wst['ilp_ms']:.0f}"
+            + (f" + post-decision features {wst['features_ms']:.0f} + forward {wst['forward_ms']:.0f}" if wst["features_ms"] else "")
+            + f" + enumeration and the rest {rest:.0f}",
+            flush=True,
+        )
+    for ref in out.get("reference", []):  # type: ignore[attr-defined]
+        loss = ref["loss_vs_unpruned_bound"]
+        what = f"Myopic-ILP's answer {loss:.2%} below its bound" if loss == loss else "no bound found"
+        print(
+            f"  reference epoch {ref['epoch']} ({ref['orders']} orders, {ref['columns_unpruned']} unpruned columns, "
+            f"{ref['reference_status']} in 20 s): {what}",
+            flush=True,
+        )
+
+
+def main() -> None:
+    a = parse_args()
     report: dict[str, object] = {}
     for name in [s.strip() for s in a.scenario.split(",") if s.strip()]:
-        sc = scenario(name)
-        t = time.perf_counter()
-        wh = Warehouse.from_scenario(sc)
-        layout_s = time.perf_counter() - t
-        pols: dict[str, Policy] = {}
-        for p in [x.strip() for x in a.policies.split(",") if x.strip()]:
-            pols[p] = (
-                MyopicILP(time_limit_s=a.limit, reproducible=not a.clock) if p == "myopic-ilp" else neuradp_for(wh, a.model, a.limit, not a.clock)
-            )
-        timed = Timed(pols, a.first_epoch)
-        day = OrderGenerator(sc, a.seed).day(a.day)
-        start = max(0, a.first_epoch - a.warmup)
-        window = [[] for _ in range(start)] + [list(e) for e in day[start : a.first_epoch + a.epochs]]
-        t = time.perf_counter()
-        res = simulate_day(wh, timed, window, generate_fleet(wh, a.seed, a.day), day=a.day)
-        wall = time.perf_counter() - t
-        out: dict[str, object] = {
-            "workers": sc.workers,
-            "layout": sc.layout,
-            "layout_tables_s": layout_s,
-            "orders_per_epoch_median": statistics.median(r["orders"] for r in timed.rows[next(iter(pols))]),
-            "orders_per_epoch_max": max(r["orders"] for r in timed.rows[next(iter(pols))]),
-            "wall_s": wall,
-            "floor_seen": res.seen,
-            "floor_filled": res.filled,
-        }
-        for p, rows in timed.rows.items():
-            out[p] = summary(rows)
-            cands = [r["candidates"] for r in rows if r["candidates"] == r["candidates"]]
-            if cands:
-                out[p]["candidates_median"] = statistics.median(cands)  # type: ignore[index]
-        if a.reference and "myopic-ilp" in timed.rows:
-            myo = timed.rows["myopic-ilp"]
-            busiest = sorted(range(len(myo)), key=lambda i: (-myo[i]["orders"], i))[: a.reference]
-            refs = []
-            exact = MyopicILP(nearest=None, max_columns=None)
-            for i in busiest:
-                st = timed.states[i]
-                fresh = EpochState(st.warehouse, st.epoch, st.now, st.workers, st.orders)
-                choices = exact.choices(fresh)
-                cols = sum(len(c.batch_scores) for c in choices)
-                ref = solve_assignment(choices, time_limit_s=20.0, reproducible=False)  # 20 s of search on the clock
-                bound = ref.bound if ref.bound is not None else float("nan")
-                refs.append(
-                    {
-                        "epoch": st.epoch,
-                        "orders": len(st.orders),
-                        "columns_unpruned": cols,
-                        "reference_status": ref.status,
-                        "loss_vs_unpruned_bound": (bound - myo[i]["objective"]) / abs(bound),
-                    }
-                )
-            out["reference"] = refs
+        out, timed = run_scenario(name, a)
         report[name] = out
         if not a.json:
-            print(
-                f"{name}: {sc.workers} workers on {sc.layout}, orders per epoch median {out['orders_per_epoch_median']:.0f} "
-                f"max {out['orders_per_epoch_max']}, epochs {a.first_epoch}..{a.first_epoch + a.epochs - 1} "
-                f"(warm-up {a.warmup}), limit {a.limit} s ({'clock' if a.clock else 'work'}), layout tables {layout_s:.2f} s, run {wall:.0f} s",
-                flush=True,
-            )
-            for p in timed.rows:
-                r = out[p]
-                print(
-                    f"  {p:11s} decision median {r['median_ms']:6.0f} ms  p99 {r['p99_ms']:6.0f}  max {r['max_ms']:6.0f}  "  # type: ignore[index]
-                    f"gap median {r['gap_median']:.2%}  p99 {r['gap_p99']:.2%} (solved epochs)  not optimal {r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
-                    f"fallbacks {r['fallbacks']}  greedy better {r['greedy_better']}"  # type: ignore[index]
-                    + (f"  scored rows median {r['candidates_median']:.0f}" if "candidates_median" in r else ""),  # type: ignore[operator,index]
-                    flush=True,
-                )
-                wst = r["worst_epoch"]  # type: ignore[index]
-                rest = wst["ms"] - wst["ilp_ms"] - wst["features_ms"] - wst["forward_ms"]
-                print(
-                    f"    slowest epoch {wst['epoch']:.0f} ({wst['orders']:.0f} orders): {wst['ms']:.0f} ms = ILP build+search {wst['ilp_ms']:.0f}"
-                    + (f" + post-decision features {wst['features_ms']:.0f} + forward {wst['forward_ms']:.0f}" if wst["features_ms"] else "")
-                    + f" + enumeration and the rest {rest:.0f}",
-                    flush=True,
-                )
-            for ref in out.get("reference", []):  # type: ignore[attr-defined]
-                loss = ref["loss_vs_unpruned_bound"]
-                what = f"Myopic-ILP's answer {loss:.2%} below its bound" if loss == loss else "no bound found"
-                print(
-                    f"  reference epoch {ref['epoch']} ({ref['orders']} orders, {ref['columns_unpruned']} unpruned columns, "
-                    f"{ref['reference_status']} in 20 s): {what}",
-                    flush=True,
-                )
+            print_scenario(name, out, timed, a)
     if a.json:
         print(json.dumps(report, indent=2, default=float))
 

@@ -1,6 +1,6 @@
 """Fixtures shared by every test folder: a PostgreSQL server started by the tests themselves, ``db_url`` over
 both backends (tests/db overrides it with a results database of its own), and the app with an AsyncClient
-(on the ``settings`` fixture of the folder that uses them)."""
+(on the ``settings`` fixture of the folder that uses them), and ``tiny``, a one-hour warehouse built once."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ if TYPE_CHECKING:
     import httpx
     from fastapi import FastAPI
 
+    from app.domain.warehouse import Warehouse
     from app.settings import Settings
 
 
@@ -41,6 +42,15 @@ def pg_server() -> Iterator[PgServer]:
 
         dispose_engines()
         server.stop()
+
+
+@pytest.fixture(scope="session")
+def tiny() -> Warehouse:
+    """The baseline scenario cut to one hour with one human and one AGV (the NeurADP and training tests read it)."""
+    from app.domain.params import BASELINE
+    from app.domain.warehouse import Warehouse
+
+    return Warehouse.from_scenario(BASELINE.replace(name="tiny", humans=1, agvs=1, horizon_minutes=60.0))
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

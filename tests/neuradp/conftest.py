@@ -1,4 +1,5 @@
-"""Fixtures for the NeurADP tests: a tiny warehouse (one hour, one human and one AGV)."""
+"""Fixtures for the NeurADP tests: the baseline warehouse, random value networks, a short day's epoch states
+(``tiny``, the one-hour warehouse, comes from tests/conftest.py)."""
 
 from __future__ import annotations
 
@@ -18,12 +19,8 @@ from sim_client.simulator import simulate_day
 
 
 @pytest.fixture(scope="session")
-def tiny() -> Warehouse:
-    return Warehouse.from_scenario(BASELINE.replace(name="tiny", humans=1, agvs=1, horizon_minutes=60.0))
-
-
-@pytest.fixture(scope="session")
 def baseline() -> Warehouse:
+    """The baseline scenario's warehouse (the tests only read it)."""
     return Warehouse.from_scenario(BASELINE)
 
 

@@ -58,7 +58,8 @@ def browser() -> Iterator[Any]:
 
 @pytest.fixture
 def replica(tmp_path: Path) -> Iterator[Replica]:
-    srv = Replica(f"sqlite:///{tmp_path / 'map.db'}").start()
+    """A fresh service for the page (deciding in threads: the page is under test, not the decision processes)."""
+    srv = Replica(f"sqlite:///{tmp_path / 'map.db'}", DISPATCH_DECISION_MODE="thread").start()
     try:
         yield srv
     finally:

@@ -47,10 +47,11 @@ def _answer(msg: dict[str, Any]) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def pg_replicas(pg_server: PgServer, tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Replica, Replica]]:
-    """Replicas A and B (uvicorn) on one PostgreSQL database."""
+    """Replicas A and B (uvicorn) on one PostgreSQL database (deciding in threads: the stream is the serving
+    process's)."""
     tmp = tmp_path_factory.mktemp("stream")
     url = pg_server.url("stream")
-    started = [Replica(url, log=tmp / f"{name}.log") for name in ("a", "b")]
+    started = [Replica(url, log=tmp / f"{name}.log", DISPATCH_DECISION_MODE="thread") for name in ("a", "b")]
     try:
         for r in started:
             r.launch()
@@ -64,9 +65,9 @@ def pg_replicas(pg_server: PgServer, tmp_path_factory: pytest.TempPathFactory) -
 
 @pytest.fixture(scope="module")
 def sqlite_replica(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Replica]:
-    """One uvicorn process on a SQLite file."""
+    """One uvicorn process on a SQLite file (deciding in threads)."""
     tmp = tmp_path_factory.mktemp("stream-sqlite")
-    r = Replica(f"sqlite:///{tmp / 'dispatch.db'}", log=tmp / "server.log").start()
+    r = Replica(f"sqlite:///{tmp / 'dispatch.db'}", log=tmp / "server.log", DISPATCH_DECISION_MODE="thread").start()
     try:
         yield r
     finally:
@@ -161,7 +162,8 @@ def test_a_bad_from_epoch_closes_the_stream_with_4422(sqlite_replica: Replica, v
 
 def test_the_stream_log_survives_a_restart(sqlite_replica: Replica, tmp_path: Path) -> None:
     """A restarted process serves the epochs answered before the restart from the store, equal to what was sent live."""
-    r = Replica(sqlite_replica.env["DISPATCH_DATABASE_URL"].replace("dispatch.db", "restart.db"), log=tmp_path / "r.log").start()
+    url = sqlite_replica.env["DISPATCH_DATABASE_URL"].replace("dispatch.db", "restart.db")
+    r = Replica(url, log=tmp_path / "r.log", DISPATCH_DECISION_MODE="thread").start()
     try:
         with r.client() as c, ExitStack() as stack:
             assert c.post("/v1/warehouses", json=warehouse_body("rs", "greedy")).status_code == 201

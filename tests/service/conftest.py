@@ -19,10 +19,15 @@ def settings(tmp_path: Path, db_url: str) -> Settings:
     return make_settings(tmp_path, database_url=db_url)
 
 
-@pytest.fixture
-def server(db_url: str) -> Iterator[Server]:
-    """``uvicorn app.main:app`` in a subprocess on the test's database, stopped afterwards."""
-    srv = Server(Path(db_url.removeprefix("sqlite:///")) if db_url.startswith("sqlite") else db_url).start()
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def server(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """``uvicorn app.main:app`` in a subprocess on a SQLite file and on a PostgreSQL database, one server per
+    backend shared by a module's tests (each test uses warehouse ids of its own)."""
+    if request.param == "sqlite":
+        db: Path | str = tmp_path_factory.mktemp("server") / "dispatch.db"
+    else:
+        db = request.getfixturevalue("pg_server").url(request.path.parent.name)
+    srv = Server(db).start()
     try:
         yield srv
     finally:

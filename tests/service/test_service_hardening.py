@@ -152,7 +152,7 @@ async def test_every_number_in_the_request_schemas_is_bounded(client: httpx.Asyn
 
 def test_a_chunked_body_over_the_limit_is_413(tmp_path) -> None:
     """A 5 MB body sent chunked (no Content-Length) through uvicorn is refused with 413, as documented, not 400."""
-    srv = Server(tmp_path / "chunked.db").start()
+    srv = Server(tmp_path / "chunked.db", DISPATCH_DECISION_MODE="thread").start()  # the limit is the app's, not a worker's
     try:
         chunk = b" " * 65536
 
@@ -225,6 +225,7 @@ def test_sim_client_serve_needs_a_key_or_dev(tmp_path) -> None:
     env = {k: v for k, v in os.environ.items() if k != "DISPATCH_API_KEY"}
     env["DISPATCH_DATABASE_URL"] = f"sqlite:///{tmp_path / 'serve.db'}"
     env["DISPATCH_LOG_LEVEL"] = "warning"
+    env["DISPATCH_DECISION_MODE"] = "thread"  # the key is checked by the serving process (starts sooner without workers)
     exe = [sys.executable, "-m", "sim_client.cli"] if not (ROOT / ".venv/bin/sim_client").exists() else [str(ROOT / ".venv/bin/sim_client")]
     r = subprocess.run([*exe, "serve"], cwd=ROOT, env=env, capture_output=True, timeout=60)
     assert r.returncode == 2 and r.stderr.decode().strip().count("\n") == 0 and "DISPATCH_API_KEY" in r.stderr.decode()
@@ -249,6 +250,7 @@ def test_keys_never_reach_the_logs(tmp_path) -> None:
     """With info-level access logs, a WebSocket key in the query and a REST key in the query are masked in everything uvicorn prints."""
     port = free_port()
     env = {**os.environ, "DISPATCH_API_KEY": API_KEY, "DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 'logs.db'}", "DISPATCH_LOG_LEVEL": "info"}
+    env["DISPATCH_DECISION_MODE"] = "thread"  # requests are logged by the serving process (starts sooner without workers)
     proc = _start_uvicorn(env, port)
     try:
         url = f"http://127.0.0.1:{port}"

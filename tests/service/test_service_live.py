@@ -67,17 +67,17 @@ def test_watch_prints_the_stream(server: Server) -> None:
     cli = typer.Typer()
     cli.command()(watch)
     with httpx.Client(base_url=server.url, headers={"X-API-Key": API_KEY}) as c:
-        c.post("/v1/warehouses", json=warehouse_body(policy="greedy"))
+        c.post("/v1/warehouses", json=warehouse_body("watched", policy="greedy"))
         result = {}
-        url = f"{server.url}/v1/warehouses/w1/stream"
+        url = f"{server.url}/v1/warehouses/watched/stream"
         t = threading.Thread(target=lambda: result.update(r=CliRunner().invoke(cli, [url, "--api-key", API_KEY, "--count", "1"])))
         t.start()
         time.sleep(1.0)
-        c.post("/v1/warehouses/w1/epoch", json={"epoch": 0, "time": 0, "orders": [{"id": "o", "node": 33}]})
+        c.post("/v1/warehouses/watched/epoch", json={"epoch": 0, "time": 0, "orders": [{"id": "o", "node": 33}]})
         t.join(20)
     out = result["r"].output
     assert result["r"].exit_code == 0, out
-    assert "connected to w1" in out and "epoch    0" in out and "assigned   1" in out
+    assert "connected to watched" in out and "epoch    0" in out and "assigned   1" in out
 
 
 async def test_a_slow_subscriber_never_blocks_publishing() -> None:

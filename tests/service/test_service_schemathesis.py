@@ -63,11 +63,12 @@ def _st(server: Server, workdir: Path, *extra: str, phases: str = "examples,cove
     return r.returncode, r.stdout.decode() + r.stderr.decode()
 
 
-@pytest.fixture
-def live(tmp_path: Path):
-    """uvicorn with a default warehouse ``w1`` (so the epoch routes have something to answer)."""
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory):
+    """uvicorn with a default warehouse ``w1`` (so the epoch routes have something to answer), shared by the
+    module's runs (each run first deletes every other warehouse)."""
     definition = {"layout": "grid-10x10", "fleet": fleet(2, 2), "policy": {"name": "greedy"}}
-    srv = Server(tmp_path / "st.db", DISPATCH_DEFAULT_WAREHOUSE=json.dumps(definition), DISPATCH_DEFAULT_WAREHOUSE_ID="w1").start()
+    srv = Server(tmp_path_factory.mktemp("st") / "st.db", DISPATCH_DEFAULT_WAREHOUSE=json.dumps(definition), DISPATCH_DEFAULT_WAREHOUSE_ID="w1").start()
     try:
         yield srv
     finally:
