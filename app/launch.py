@@ -1,7 +1,7 @@
 """Start the service in a subprocess on a free loopback port and wait until it is ready (tests and benchmarks).
 
-``ServerProcess`` runs ``uvicorn app.main:app`` (or another command that serves the app) with the given
-``DISPATCH_*`` environment, writes the server's stdout and stderr to a log file, waits until ``/readyz``
+``ServerProcess`` runs ``uvicorn app.main:app`` (or another command that serves the app) in the environment
+the caller gives (its ``DISPATCH_*`` variables are the server's settings), writes the server's stdout and stderr to a log file, waits until ``/readyz``
 answers 200 and stops the process with SIGTERM (SIGKILL after a grace period). When the server exits or
 does not become ready in time, ``LaunchError`` says so with the tail of its log.
 """
@@ -68,9 +68,10 @@ def wait_ready(url: str, proc: subprocess.Popen[bytes], timeout: float = READY_T
 class ServerProcess:
     """One server process on ``127.0.0.1:port``: ``start()`` launches it and waits for ``/readyz``; ``stop()`` ends it.
 
-    ``env`` is added to this process's environment (``inherit_env=False``: it is the whole environment).
-    ``argv`` replaces the uvicorn command (it must serve on ``port``). ``log`` is where stdout and stderr go
-    (a temporary file, removed on ``stop()``, when none is named).
+    ``env`` is the server's whole environment (``None``: this process's). Callers add ``DISPATCH_*`` variables
+    to a copy of ``os.environ``: in the package only app/settings.py reads the environment. ``argv`` replaces
+    the uvicorn command (it must serve on ``port``). ``log`` is where stdout and stderr go (a temporary file,
+    removed on ``stop()``, when none is named).
     """
 
     def __init__(
@@ -81,10 +82,9 @@ class ServerProcess:
         cwd: Path | str | None = None,
         log: Path | None = None,
         argv: Sequence[str] | None = None,
-        inherit_env: bool = True,
     ) -> None:
         self.port = port or free_port()
-        self.env = {**(os.environ if inherit_env else {}), **(env or {})}
+        self.env: dict[str, str] | None = dict(env) if env is not None else None
         self.cwd = cwd
         self.argv = list(argv) if argv is not None else uvicorn_argv(self.port)
         self.log = log

@@ -10,6 +10,7 @@ p99 (as the simulator measures it, request to answer), and checks the day figure
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -56,7 +57,7 @@ def main() -> None:
         lat_emb = list(emb.latencies_ms)
 
     tmp = tempfile.mkdtemp(prefix="bench-http-")
-    env = {"DISPATCH_DATABASE_URL": f"sqlite:///{tmp}/served.db", "DISPATCH_API_KEY": KEY, "DISPATCH_LOG_LEVEL": "warning"}
+    env = {**os.environ, "DISPATCH_DATABASE_URL": f"sqlite:///{tmp}/served.db", "DISPATCH_API_KEY": KEY, "DISPATCH_LOG_LEVEL": "warning"}
     with ServerProcess(env, cwd=ROOT) as server, make_dispatcher(args.policy, "http", server.url, api_key=KEY) as http:
         wall_http, fig_http = run(http, sc, args.days, args.seed)
         lat_http = list(http.latencies_ms)

@@ -49,6 +49,7 @@ KEY = "load-bench-key"
 def start_server(db: Path, threads: int, mode: str | None, profile: bool) -> ServerProcess:
     """The service on a fresh SQLite file (``profile``: with the event-loop lag probe), ready to answer."""
     env = {
+        **os.environ,
         "DISPATCH_API_KEY": KEY,
         "DISPATCH_DATABASE_URL": f"sqlite:///{db}",
         "DISPATCH_LOG_LEVEL": "warning",

@@ -273,7 +273,7 @@ def main() -> None:
         server = pg_helpers.PgServer(bindir).start()
         url = server.url("replicas_bench")
     tmp = Path(os.environ.get("TMPDIR", "/tmp"))
-    env = {"DISPATCH_DATABASE_URL": url, "DISPATCH_API_KEY": API_KEY, "DISPATCH_LOG_LEVEL": "warning"}
+    env = {**os.environ, "DISPATCH_DATABASE_URL": url, "DISPATCH_API_KEY": API_KEY, "DISPATCH_LOG_LEVEL": "warning"}
     replicas = [ServerProcess(env, cwd=ROOT, log=tmp / f"replicas-bench-{n}.log") for n in ("a", "b")]
     out: list[dict[str, Any]] = []
     try:

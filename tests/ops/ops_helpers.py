@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,7 @@ class Replica(ServerProcess):
 
     def __init__(self, url: str, log: Path | None = None, **env: str) -> None:
         base = {"DISPATCH_DATABASE_URL": url, "DISPATCH_API_KEY": API_KEY, "DISPATCH_LOG_LEVEL": "warning"}
-        super().__init__({**base, **env}, cwd=ROOT, log=log)
+        super().__init__({**os.environ, **base, **env}, cwd=ROOT, log=log)
 
     def client(self) -> httpx.Client:
         return httpx.Client(base_url=self.url, headers={"X-API-Key": API_KEY}, timeout=60.0)

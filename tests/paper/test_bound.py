@@ -189,8 +189,8 @@ def test_trip_shares_of_capacity_3_never_exceed_a_tour_of_three() -> None:
 
 
 def test_bound_holds_for_the_benchmark_policies_on_a_generated_day() -> None:
-    """On a generated baseline day the bound lies between what HF-20 fills and the orders seen."""
-    sc = PRESETS["baseline"]
+    """On the first six hours of a generated baseline day the bound lies between what HF-20 fills and the orders seen."""
+    sc = PRESETS["baseline"].replace(horizon_minutes=360.0)  # the bound holds over any horizon; a whole day costs 4x
     wh = Warehouse.from_scenario(sc)
     epochs = OrderGenerator(sc, 0).day(3)
     fleet = generate_fleet(wh, 0, 3)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,7 @@ class Server(ServerProcess):
         self.db = db  # a SQLite file, or a database URL (PostgreSQL)
         url = db if isinstance(db, str) else f"sqlite:///{db}"
         base = {"DISPATCH_DATABASE_URL": url, "DISPATCH_API_KEY": API_KEY, "DISPATCH_LOG_LEVEL": "warning"}
-        super().__init__({**base, **env}, port=port, cwd=ROOT)
+        super().__init__({**os.environ, **base, **env}, port=port, cwd=ROOT)
 
 
 @contextlib.contextmanager

@@ -17,7 +17,7 @@ def test_a_server_that_exits_before_ready_raises_with_its_output(tmp_path: Path)
     """Without DISPATCH_API_KEY the server exits 2; start() raises LaunchError naming the exit code and quoting its stderr."""
     env = {k: v for k, v in os.environ.items() if k != "DISPATCH_API_KEY"}
     env["DISPATCH_DATABASE_URL"] = f"sqlite:///{tmp_path / 'nokey.db'}"
-    srv = ServerProcess(env, cwd=ROOT, inherit_env=False, log=tmp_path / "server.log")
+    srv = ServerProcess(env, cwd=ROOT, log=tmp_path / "server.log")
     with pytest.raises(LaunchError, match=r"exited with code 2: .*error: DISPATCH_API_KEY"):
         srv.start(timeout=60)
     assert srv.proc is not None and srv.proc.returncode == 2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -49,7 +50,7 @@ def test_replay_embedded_and_direct_use_a_model_path_outside_models(trained: tup
 def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Over HTTP `--model PATH` names the file in the server's model folder, and the day equals the direct one."""
     sc, model = trained
-    env = {"DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 's.db'}", "DISPATCH_API_KEY": "k",
+    env = {**os.environ, "DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 's.db'}", "DISPATCH_API_KEY": "k",
            "DISPATCH_LOG_LEVEL": "warning", "DISPATCH_MODEL_PATH": str(model.parent)}
     with ServerProcess(env, cwd=ROOT) as srv:
         monkeypatch.setenv("DISPATCH_API_KEY", "k")  # restored afterwards, whatever it was
