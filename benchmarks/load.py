@@ -231,7 +231,7 @@ def run_wave(
     }
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--warehouses", type=int, default=20)
     ap.add_argument("--policy", default="myopic-ilp")
@@ -245,7 +245,11 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true", help="serve through benchmarks/_profiled_server.py and print where the event loop waited")
     ap.add_argument("--only-crowd", action="store_true", help="skip the one-warehouse reference wave")
     ap.add_argument("--hogs", type=int, default=0, metavar="N", help="run N CPU-bound processes (nice 0) alongside: a saturated machine")
-    args = ap.parse_args()
+    return ap.parse_args()
+
+
+def main() -> None:
+    args = parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # a terminated run still stops its server and hogs
     sc = scenario(args.scenario)
     start, count = (int(x) for x in args.window.split(":"))

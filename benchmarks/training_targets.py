@@ -35,15 +35,18 @@ from app.policies.neuradp.policy import chosen_rows, worker_choices
 from sim_client.training import TrainConfig, Trainer
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--days", type=int, default=2)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--checkpoint", type=Path, help="a baseline training checkpoint (<out>.ckpt.pt) to take the buffer and networks from")
     ap.add_argument("--modes", default="ilp,batched,fast-each,fast,cached")
-    args = ap.parse_args()
-    wh = Warehouse.from_scenario(BASELINE)
+    return ap.parse_args()
+
+
+def trainer_with_buffer(wh: Warehouse, args: argparse.Namespace) -> Trainer:
+    """A trainer whose replay buffer holds experiences: from ``--checkpoint``, or from ``--days`` days played."""
     if args.checkpoint is not None:
         import shutil
         import tempfile
@@ -62,6 +65,13 @@ def main() -> None:
         for d in range(args.days):
             tr.train_day(d)
         print(f"buffer: {len(tr.buffer)} experiences from {args.days} day(s) in {time.perf_counter() - t0:.1f} s")
+    return tr
+
+
+def main() -> None:
+    args = parse_args()
+    wh = Warehouse.from_scenario(BASELINE)
+    tr = trainer_with_buffer(wh, args)
     torch_net = tr.target
     rng = np.random.default_rng(0)
     batches = [rng.integers(0, len(tr.buffer), size=args.batch) for _ in range(args.steps)]
