@@ -1,9 +1,10 @@
 """Start the service in a subprocess on a free loopback port and wait until it is ready (tests and benchmarks).
 
 ``ServerProcess`` runs ``uvicorn app.main:app`` (or another command that serves the app) in the environment
-the caller gives (its ``DISPATCH_*`` variables are the server's settings), writes the server's stdout and stderr to a log file, waits until ``/readyz``
-answers 200 and stops the process with SIGTERM (SIGKILL after a grace period). When the server exits or
-does not become ready in time, ``LaunchError`` says so with the tail of its log.
+the caller gives (its ``DISPATCH_*`` variables are the server's settings), writes the server's stdout and
+stderr to a log file, waits until ``/readyz`` answers 200 and stops the process with SIGTERM (SIGKILL after
+a grace period). When the server exits or does not become ready in time, ``LaunchError`` says so with the
+tail of its log.
 """
 
 from __future__ import annotations
@@ -40,7 +41,18 @@ def free_port(host: str = HOST) -> int:
 
 def uvicorn_argv(port: int, host: str = HOST, log_level: str = "warning") -> list[str]:
     """The command that serves ``app.main:app`` with uvicorn on ``host:port``."""
-    return [sys.executable, "-m", "uvicorn", "app.main:app", "--host", host, "--port", str(port), "--log-level", log_level]
+    return [
+        sys.executable,
+        "-m",
+        "uvicorn",
+        "app.main:app",
+        "--host",
+        host,
+        "--port",
+        str(port),
+        "--log-level",
+        log_level,
+    ]
 
 
 def _tail(log: Path | None) -> str:
@@ -49,7 +61,9 @@ def _tail(log: Path | None) -> str:
     return log.read_text(errors="replace")[-TAIL_CHARS:]
 
 
-def wait_ready(url: str, proc: subprocess.Popen[bytes], timeout: float = READY_TIMEOUT_S, log: Path | None = None) -> None:
+def wait_ready(
+    url: str, proc: subprocess.Popen[bytes], timeout: float = READY_TIMEOUT_S, log: Path | None = None
+) -> None:
     """Wait until ``url/readyz`` answers 200; ``LaunchError`` (with the tail of ``log``) when ``proc`` exits
     first or ``timeout`` seconds pass."""
     deadline = time.monotonic() + timeout

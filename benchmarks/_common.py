@@ -17,7 +17,9 @@ from app.domain.warehouse import Warehouse
 from app.stats import percentile
 
 
-def peak_epoch(sc: Scenario, n_orders: int, seed: int = 0, busy_share: float = 0.5) -> tuple[Warehouse, list[Worker], list[Order]]:
+def peak_epoch(
+    sc: Scenario, n_orders: int, seed: int = 0, busy_share: float = 0.5
+) -> tuple[Warehouse, list[Worker], list[Order]]:
     """A peak-hour epoch: the scenario's fleet, about half of it carrying one order, ``n_orders`` new orders."""
     wh = Warehouse.from_scenario(sc)
     rng = np.random.default_rng(seed)
@@ -31,7 +33,16 @@ def peak_epoch(sc: Scenario, n_orders: int, seed: int = 0, busy_share: float = 0
         pending: tuple[Order, ...] = ()
         if rng.random() < busy_share:
             pending = (Order(f"old{i}", int(rng.choice(shelves)), now - 5, now + 10),)
-        workers.append(Worker(f"w{i}", kind, cap, node, battery=float(rng.integers(30, 101)) if kind is WorkerKind.AGV else 100.0, pending=pending))
+        workers.append(
+            Worker(
+                f"w{i}",
+                kind,
+                cap,
+                node,
+                battery=float(rng.integers(30, 101)) if kind is WorkerKind.AGV else 100.0,
+                pending=pending,
+            )
+        )
     orders = [Order(str(k), int(rng.choice(shelves)), now, now + sc.max_delay) for k in range(n_orders)]
     return wh, workers, orders
 

@@ -114,7 +114,13 @@ class LagProbe:
             lag = sum(r[0] for r in rows)
             cpu = sum(min(r[1], r[0]) for r in rows)
             runq = sum(min(r[2], max(0.0, r[0] - min(r[1], r[0]))) for r in rows)
-            return {"intervals": len(rows), "lag_s": lag, "loop_cpu_s": cpu, "runqueue_s": runq, "blocked_s": max(0.0, lag - cpu - runq)}
+            return {
+                "intervals": len(rows),
+                "lag_s": lag,
+                "loop_cpu_s": cpu,
+                "runqueue_s": runq,
+                "blocked_s": max(0.0, lag - cpu - runq),
+            }
 
         lags = sorted(r[0] * 1000.0 for r in self.rows)
 
@@ -160,7 +166,9 @@ def main() -> None:
                 body = b"{}"
             else:
                 body = json.dumps(probe.summary()).encode()
-            await send({"type": "http.response.start", "status": 200, "headers": [(b"content-type", b"application/json")]})
+            await send(
+                {"type": "http.response.start", "status": 200, "headers": [(b"content-type", b"application/json")]}
+            )
             await send({"type": "http.response.body", "body": body})
             return
         await wrapped(scope, receive, send)

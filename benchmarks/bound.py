@@ -46,7 +46,10 @@ def main() -> None:
                 walls.append(time.perf_counter() - t)
                 cpus.append(time.process_time() - c)
                 news.append(b.bound)
-                line += f", trip bound {b.bound} (LP {b.lp:.2f}, {b.columns} columns, {walls[-1]:.1f} s, {cpus[-1]:.1f} s CPU)"
+                line += (
+                    f", trip bound {b.bound} (LP {b.lp:.2f}, {b.columns} columns, "
+                    f"{walls[-1]:.1f} s, {cpus[-1]:.1f} s CPU)"
+                )
             if args.old or args.only_old:
                 c = time.process_time()
                 o = share_bound(wh, epochs, fleet, day=day)

@@ -52,10 +52,14 @@ def main() -> None:
     args = ap.parse_args()
 
     tr.ServiceDispatcher._post = _timed(tr.ServiceDispatcher._post, "simulator -> service -> simulator (HTTP call)")  # type: ignore[method-assign]
-    svc.DispatchService._epoch_transaction = _timed(svc.DispatchService._epoch_transaction, "  decide + commit (the epoch transaction)")  # type: ignore[method-assign]
+    svc.DispatchService._epoch_transaction = _timed(
+        svc.DispatchService._epoch_transaction, "  decide + commit (the epoch transaction)"
+    )  # type: ignore[method-assign]
     core.WarehouseEngine.step = _timed(core.WarehouseEngine.step, "    engine step (policy included)")  # type: ignore[method-assign]
     repo.record_epoch = _timed(repo.record_epoch, "    epoch database writes (record_epoch)")
-    svc.DispatchService.stream_summary = staticmethod(_timed(svc.DispatchService.stream_summary, "    stream summary (stored with the epoch)"))  # type: ignore[method-assign]
+    svc.DispatchService.stream_summary = staticmethod(
+        _timed(svc.DispatchService.stream_summary, "    stream summary (stored with the epoch)")
+    )  # type: ignore[method-assign]
 
     spec = ReplaySpec(
         scenario=scenario("baseline"),
@@ -73,11 +77,17 @@ def main() -> None:
     finally:
         close_dispatchers()
     wall, cpu = time.perf_counter() - t, time.process_time() - c
-    print(f"{args.policy}, {args.days} baseline day(s), {args.transport}: wall {wall:.2f} s, CPU {cpu:.2f} s, {epochs} epochs")
+    print(
+        f"{args.policy}, {args.days} baseline day(s), {args.transport}: wall {wall:.2f} s, CPU {cpu:.2f} s, {epochs} "
+        "epochs"
+    )
     print(f"  CPU per epoch: {cpu / epochs * 1e3:.2f} ms")
     for label, s in spent.items():
         c = spent_cpu[label]
-        print(f"  {label:48s} {s:7.2f} s wall ({s / epochs * 1e3:.2f} ms/epoch), CPU of its thread {c:6.2f} s ({c / epochs * 1e3:.2f} ms/epoch)")
+        print(
+            f"  {label:48s} {s:7.2f} s wall ({s / epochs * 1e3:.2f} ms/epoch), CPU of its thread {c:6.2f} s "
+            f"({c / epochs * 1e3:.2f} ms/epoch)"
+        )
 
 
 if __name__ == "__main__":

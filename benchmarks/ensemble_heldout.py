@@ -8,7 +8,8 @@ held-out days (the trainer's own: order generator seed 0, generated fleets; ``--
 features. Prints one line per policy: orders filled, points of orders seen over Myopic-ILP (mean
 ± sd over the days), days ahead. Usage::
 
-    .venv/bin/python benchmarks/ensemble_heldout.py --scenario baseline --from 20 --to 40 runs/A-s0.pt runs/A-s1.pt runs/A-s2.pt
+    .venv/bin/python benchmarks/ensemble_heldout.py --scenario baseline --from 20 --to 40 \
+        runs/A-s0.pt runs/A-s1.pt runs/A-s2.pt
 """
 
 from __future__ import annotations
@@ -66,9 +67,14 @@ def main() -> None:
         sys.exit("error: the members read different feature versions")
     days = TrainingDays(wh, seed=0, eval_days=args.last)
     ids = days.eval_ids()[args.first : args.last]
-    policies: list[tuple[str, Any]] = [(str(m), NeurADPPolicy(n, gamma=model_gamma(meta))) for m, (n, meta) in zip(args.models, loaded, strict=True)]
-    policies.append(("ensemble", NeurADPPolicy(MeanValue([n for n, _ in loaded]).eval(), gamma=model_gamma(loaded[0][1]))))  # type: ignore[arg-type]
+    policies: list[tuple[str, Any]] = [
+        (str(m), NeurADPPolicy(n, gamma=model_gamma(meta))) for m, (n, meta) in zip(args.models, loaded, strict=True)
+    ]
+    policies.append(
+        ("ensemble", NeurADPPolicy(MeanValue([n for n, _ in loaded]).eval(), gamma=model_gamma(loaded[0][1])))
+    )  # type: ignore[arg-type]
     play_and_report(args.scenario, days, ids, policies)
+
 
 if __name__ == "__main__":
     main()

@@ -11,7 +11,8 @@ so each figure has its column in the authors' table (the sensitivity README):
 
     .venv/bin/python benchmarks/fidelity.py --jobs 2                              # everything
     .venv/bin/python benchmarks/fidelity.py --only sensitivity --scenarios delay-10 --policies hf-20
-    .venv/bin/python benchmarks/fidelity.py --only baseline --days 50 --semantics project --policies hf-20,rf-20,myopic-ilp
+    .venv/bin/python benchmarks/fidelity.py --only baseline --days 50 --semantics project \
+        --policies hf-20,rf-20,myopic-ilp
 
 The authors' per-day figures are not published, only 10-day (and the baseline's 100-day)
 means; so per-day agreement cannot be checked against them here. What is printed per day is
@@ -69,7 +70,9 @@ AUTHORS_10 = {
 TIES = ("stay-first", "charge-first")
 
 
-def replay(sc: Scenario, policies: list[str], days: int, orders: Path, fleet: Path, jobs: int) -> dict[str, list[DayResult]]:
+def replay(
+    sc: Scenario, policies: list[str], days: int, orders: Path, fleet: Path, jobs: int
+) -> dict[str, list[DayResult]]:
     # the shipped NeurADP model is tied to the default semantics; elsewhere it runs as a (flagged) mismatch
     kw = {"neuradp": {"allow_mismatch": True}} if sc.semantics != Semantics() else {}
     spec = ReplaySpec(
@@ -146,9 +149,15 @@ def run_scenario(
         if compare and pol == "hf-20" and s.name != "project":
             proj = replay(sc, [pol], days, orders, fleet, jobs)[pol]
             diffs = [(r.day, r.filled, q.filled) for r, q in zip(res, proj, strict=True) if r.filled != q.filled]
-            print(f"  {name} hf-20: {len(diffs)} of {days} days differ between {s.name} and project semantics: {diffs[:10]}")
+            print(
+                f"  {name} hf-20: {len(diffs)} of {days} days differ between {s.name} and project semantics: "
+                f"{diffs[:10]}"
+            )
     print(f"\n### {name}: days 0-{days - 1}, semantics {sem.to_dict()} ({time.perf_counter() - t0:.0f} s)\n")
-    print("| policy | filled | authors' simulator | diff | paper | accepted | charge decisions/day | mean AGV battery | min AGV battery |")
+    print(
+        "| policy | filled | authors' simulator | diff | paper | accepted | charge decisions/day | mean AGV battery | "
+        "min AGV battery |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         diff = "–" if r["diff"] is None else f"{r['diff']:+.2%}"
@@ -171,11 +180,20 @@ def main() -> None:
     ap.add_argument("--policies", default="hf-20,myopic-ilp")
     ap.add_argument("--semantics", default="authors", choices=tuple(SEMANTICS))
     ap.add_argument(
-        "--switch", action="append", default=[], metavar="NAME=VALUE",
+        "--switch",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
         help="override one semantics switch, e.g. --switch pick_all_at_node=false (repeatable)",
     )
-    ap.add_argument("--ties", default=None, help="Myopic-ILP idle tie rules to run (default: both in authors semantics, else the semantics' own)")
-    ap.add_argument("--compare-semantics", action="store_true", help="also list HF-20 days that differ from the project semantics")
+    ap.add_argument(
+        "--ties",
+        default=None,
+        help="Myopic-ILP idle tie rules to run (default: both in authors semantics, else the semantics' own)",
+    )
+    ap.add_argument(
+        "--compare-semantics", action="store_true", help="also list HF-20 days that differ from the project semantics"
+    )
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     base = Path(args.data) / "authors-baseline"
@@ -197,8 +215,16 @@ def main() -> None:
     t0 = time.perf_counter()
     if args.only in ("baseline", "both"):
         run_scenario(
-            "baseline", PRESETS["baseline"], args.days, base / "orders.csv", base / "initial_fleet.json",
-            sem, policies, ties, args.jobs, args.compare_semantics,
+            "baseline",
+            PRESETS["baseline"],
+            args.days,
+            base / "orders.csv",
+            base / "initial_fleet.json",
+            sem,
+            policies,
+            ties,
+            args.jobs,
+            args.compare_semantics,
         )
     if args.only in ("sensitivity", "both"):
         for name in args.scenarios.split(","):
@@ -206,7 +232,15 @@ def main() -> None:
                 sys.exit(f"error: unknown sensitivity scenario {name!r}: use {', '.join(AUTHORS_10)}")
             orders = sens / "human-only-40.orders.csv" if name == "human-only-40" else base / "orders.csv"
             run_scenario(
-                name, PRESETS[name], 10, orders, sens / f"{name}.fleet.json", sem, policies, ties, args.jobs,
+                name,
+                PRESETS[name],
+                10,
+                orders,
+                sens / f"{name}.fleet.json",
+                sem,
+                policies,
+                ties,
+                args.jobs,
                 args.compare_semantics,
             )
     print(f"\ntotal {time.perf_counter() - t0:.0f} s with {args.jobs} job(s)")

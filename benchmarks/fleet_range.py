@@ -49,8 +49,9 @@ def fleets(humans: int, agvs: int, span: int) -> list[tuple[int, int]]:
 def play(sc: Scenario, model: Path, days: int, first_day: int, jobs: int) -> dict[str, list[tuple[int, int]]]:
     """Per policy, (filled, seen) of each day, in day order."""
     kw = {"neuradp": {"model_path": str(model), "allow_mismatch": True}}
-    spec = ReplaySpec(scenario=sc, policies=list(POLICIES), days=days, first_day=first_day, policy_kwargs=kw,
-                      transport="direct")
+    spec = ReplaySpec(
+        scenario=sc, policies=list(POLICIES), days=days, first_day=first_day, policy_kwargs=kw, transport="direct"
+    )
     got: dict[str, dict[int, tuple[int, int]]] = {p: {} for p in POLICIES}
     for policy, i, res in run_replay(spec, jobs=jobs):
         got[policy][i] = (res.filled, res.seen)
@@ -67,11 +68,19 @@ def row(humans: int, agvs: int, trained: tuple[int, int], res: dict[str, list[tu
     f_my, f_neur = [f for f, _ in my], [f for f, _ in neur]
     sd = statistics.stdev if len(pts) > 1 else (lambda _xs: 0.0)
     return {
-        "humans": humans, "agvs": agvs, "d_humans": humans - trained[0], "d_agvs": agvs - trained[1],
-        "seen": mean_seen, "myopic": statistics.fmean(f_my), "myopic_sd": sd(f_my),
-        "neuradp": statistics.fmean(f_neur), "neuradp_sd": sd(f_neur),
+        "humans": humans,
+        "agvs": agvs,
+        "d_humans": humans - trained[0],
+        "d_agvs": agvs - trained[1],
+        "seen": mean_seen,
+        "myopic": statistics.fmean(f_my),
+        "myopic_sd": sd(f_my),
+        "neuradp": statistics.fmean(f_neur),
+        "neuradp_sd": sd(f_neur),
         "margin": 100.0 * (statistics.fmean(f_neur) - statistics.fmean(f_my)) / mean_seen,
-        "margin_sd": sd(pts), "ahead": sum(p > 0 for p in pts), "days": len(pts),
+        "margin_sd": sd(pts),
+        "ahead": sum(p > 0 for p in pts),
+        "days": len(pts),
     }
 
 
@@ -107,24 +116,31 @@ def main() -> None:
     t0, c0 = time.perf_counter(), cpu_s()
     rows = []
     for h, a in fleets(*trained, args.span):
-        rows.append(row(h, a, trained, play(sc.replace(humans=h, agvs=a), args.model, args.days, args.first_day,
-                                            args.jobs)))
+        rows.append(
+            row(h, a, trained, play(sc.replace(humans=h, agvs=a), args.model, args.days, args.first_day, args.jobs))
+        )
         r = rows[-1]
         print(f"{h} humans + {a} AGVs: {r['margin']:+.2f} points", file=sys.stderr, flush=True)
     wall, cpu = time.perf_counter() - t0, cpu_s() - c0
     last = args.first_day + args.days - 1
-    print(f"{args.scenario}, model {args.model} (trained on {trained[0]} humans + {trained[1]} AGVs), "
-          f"test days {args.first_day}–{last} ({args.days}), orders seen {rows[0]['seen']:,.1f} per day")
+    print(
+        f"{args.scenario}, model {args.model} (trained on {trained[0]} humans + {trained[1]} AGVs), "
+        f"test days {args.first_day}–{last} ({args.days}), orders seen {rows[0]['seen']:,.1f} per day"
+    )
     print()
     print("| humans | AGVs | Δ (h, a) | Myopic-ILP filled | NeurADP filled | NeurADP − Myopic-ILP (pts) | days ahead |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['humans']} | {r['agvs']} | {r['d_humans']:+d}, {r['d_agvs']:+d} | "
-              f"{r['myopic']:,.1f} ± {r['myopic_sd']:.1f} | {r['neuradp']:,.1f} ± {r['neuradp_sd']:.1f} | "
-              f"{r['margin']:+.2f} ± {r['margin_sd']:.2f} | {r['ahead']} of {r['days']} |")
+        print(
+            f"| {r['humans']} | {r['agvs']} | {r['d_humans']:+d}, {r['d_agvs']:+d} | "
+            f"{r['myopic']:,.1f} ± {r['myopic_sd']:.1f} | {r['neuradp']:,.1f} ± {r['neuradp_sd']:.1f} | "
+            f"{r['margin']:+.2f} ± {r['margin_sd']:.2f} | {r['ahead']} of {r['days']} |"
+        )
     print()
-    print(f"filled: mean ± sd over the days; margin: mean ± per-day sd. wall {wall:,.0f} s, CPU {cpu:,.0f} s "
-          f"(--jobs {args.jobs})")
+    print(
+        f"filled: mean ± sd over the days; margin: mean ± per-day sd. wall {wall:,.0f} s, CPU {cpu:,.0f} s "
+        f"(--jobs {args.jobs})"
+    )
 
 
 if __name__ == "__main__":

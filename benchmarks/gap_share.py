@@ -27,20 +27,33 @@ def main() -> None:
     unknown = [s for s in scenarios if s not in PAPER_SCENARIOS]
     if unknown or args.days < 1:
         sys.exit(f"error: unknown scenario(s) {', '.join(unknown)}" if unknown else "error: --days must be >= 1")
-    cfg = PaperConfig(days=args.days, bound_days=args.days, scenarios=scenarios, policies=["neuradp", "myopic-ilp", "hf-20"],
-                      db=args.db, figures=None)
+    cfg = PaperConfig(
+        days=args.days,
+        bound_days=args.days,
+        scenarios=scenarios,
+        policies=["neuradp", "myopic-ilp", "hf-20"],
+        db=args.db,
+        figures=None,
+    )
     res = run_paper(cfg, progress=True)
     if res.simulated:
         print(f"({len(res.simulated)} day(s) were not in {args.db} and were simulated)", file=sys.stderr)
 
     def mean(s: str, p: str) -> float | None:
         d = res.days.get((s, p), {})
-        return statistics.fmean(d[i]["filled"] for i in range(args.days)) if all(i in d for i in range(args.days)) else None
+        return (
+            statistics.fmean(d[i]["filled"] for i in range(args.days))
+            if all(i in d for i in range(args.days))
+            else None
+        )
 
     def f(x: float | None) -> str:
         return "-" if x is None else f"{x:,.1f}"
 
-    print(f"| scenario (test days 0–{args.days - 1}) | bound | NeurADP | Myopic-ILP | HF-20 | room: bound − Myopic-ILP | share NeurADP takes |")
+    print(
+        f"| scenario (test days 0–{args.days - 1}) | bound | NeurADP | Myopic-ILP | HF-20 | room: bound − Myopic-ILP "
+        "| share NeurADP takes |"
+    )
     print("|---|---|---|---|---|---|---|")
     for s in scenarios:
         b, n, y, h = mean(s, BOUND), mean(s, "neuradp"), mean(s, "myopic-ilp"), mean(s, "hf-20")

@@ -27,7 +27,10 @@ def main() -> None:
             t = time.perf_counter()
             r = simulate_day(wh, make_policy(name), epochs, fleet, day=day)
             walls.append(time.perf_counter() - t)
-        print(f"{name}: one baseline day median {statistics.median(walls):.2f} s over 5 days (last: filled {r.filled}/{r.seen})")
+        print(
+            f"{name}: one baseline day median {statistics.median(walls):.2f} s over 5 days (last: filled "
+            f"{r.filled}/{r.seen})"
+        )
 
 
 if __name__ == "__main__":

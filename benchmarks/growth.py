@@ -50,7 +50,9 @@ def build(name: str, limit: float) -> Policy:
 SCORED = ("neuradp", "myopic-ilp")  # the policies that score every candidate and solve an ILP over them
 
 
-def measure(policies: dict[str, Policy], workers: int, orders: int, reps: int, max_candidates: int = 10**9) -> dict[str, dict[str, float]]:
+def measure(
+    policies: dict[str, Policy], workers: int, orders: int, reps: int, max_candidates: int = 10**9
+) -> dict[str, dict[str, float]]:
     sc = BASELINE.replace(name=f"growth-{workers}x{orders}", humans=workers // 2, agvs=workers - workers // 2)
     out: dict[str, dict[str, float]] = {}
     enum_ms: list[float] = []
@@ -62,7 +64,13 @@ def measure(policies: dict[str, Policy], workers: int, orders: int, reps: int, m
         n_feasible.append(sum(len(o) for o in state.options))
         enum_ms.append((time.perf_counter() - t) * 1e3)
     feasible = statistics.median(n_feasible)
-    out["(enumeration)"] = {"median_ms": statistics.median(enum_ms), "max_ms": max(enum_ms), "candidates": feasible, "fallbacks": 0, "not_optimal": 0}
+    out["(enumeration)"] = {
+        "median_ms": statistics.median(enum_ms),
+        "max_ms": max(enum_ms),
+        "candidates": feasible,
+        "fallbacks": 0,
+        "not_optimal": 0,
+    }
     for name, pol in policies.items():
         if name in SCORED and feasible > max_candidates:
             out[name] = {"skipped": 1.0, "candidates": feasible}
@@ -102,7 +110,10 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=2, help="epochs (seeds) per cell")
     ap.add_argument("--limit", type=float, default=1.0, help="ILP time limit, seconds")
     ap.add_argument(
-        "--max-candidates", type=int, default=10**9, help="skip NeurADP and Myopic-ILP on cells with more feasible batches (default: never)"
+        "--max-candidates",
+        type=int,
+        default=10**9,
+        help="skip NeurADP and Myopic-ILP on cells with more feasible batches (default: never)",
     )
     ap.add_argument("--plot", type=Path, default=Path("docs/figures/growth.png"), help="PNG to write ('' for none)")
     args = ap.parse_args()
@@ -113,14 +124,23 @@ def main() -> None:
     measure(policies, 10, 10, 1)
 
     sweeps: dict[str, list[tuple[int, int, dict[str, dict[str, float]]]]] = {"workers": [], "orders": []}
-    cells = [("workers", w, max(1, round(args.ratio * w))) for w in args.workers] + [("orders", args.sweep_at, o) for o in args.orders]
-    print(f"{'sweep':8s} {'workers':>7s} {'orders':>6s}  {'policy':11s} {'median ms':>10s} {'max ms':>9s} {'candidates':>10s} {'fallback':>8s} {'not opt.':>8s}")
+    cells = [("workers", w, max(1, round(args.ratio * w))) for w in args.workers] + [
+        ("orders", args.sweep_at, o) for o in args.orders
+    ]
+    print(
+        f"{'sweep':8s} {'workers':>7s} {'orders':>6s}  {'policy':11s} {'median ms':>10s} {'max ms':>9s} "
+        f"{'candidates':>10s} {'fallback':>8s} {'not opt.':>8s}"
+    )
     for sweep, w, o in cells:
         res = measure(policies, w, o, args.reps, args.max_candidates)
         sweeps[sweep].append((w, o, res))
         for n, r in res.items():
             if "skipped" in r:
-                print(f"{sweep:8s} {w:7d} {o:6d}  {n:11s} {'skipped':>10s} ({r['candidates']:.0f} feasible batches > --max-candidates)", flush=True)
+                print(
+                    f"{sweep:8s} {w:7d} {o:6d}  {n:11s} {'skipped':>10s} ({r['candidates']:.0f} feasible batches > "
+                    "--max-candidates)",
+                    flush=True,
+                )
                 continue
             print(
                 f"{sweep:8s} {w:7d} {o:6d}  {n:11s} {r['median_ms']:10.1f} {r['max_ms']:9.1f} {r['candidates']:10.0f} "
@@ -136,7 +156,10 @@ def main() -> None:
 
         fig, axes = plt.subplots(2, 2, figsize=(11, 8))
         for col, (sweep, xkey, title) in enumerate(
-            (("workers", 0, f"workers W, {args.ratio:g}xW orders per epoch"), ("orders", 1, f"{args.sweep_at} workers, orders per epoch"))
+            (
+                ("workers", 0, f"workers W, {args.ratio:g}xW orders per epoch"),
+                ("orders", 1, f"{args.sweep_at} workers, orders per epoch"),
+            )
         ):
             rows = sweeps[sweep]
             xs = [r[xkey] for r in rows]
@@ -148,7 +171,9 @@ def main() -> None:
                 axes[0][col].plot([x for x, _ in pts], [v["median_ms"] for _, v in pts], marker="o", label=n, **style)
                 if n in ("(enumeration)", "neuradp"):
                     label = "feasible batches" if n == "(enumeration)" else "NeurADP post-decision states"
-                    axes[1][col].plot([x for x, _ in pts], [v["candidates"] for _, v in pts], marker="o", label=label, **style)
+                    axes[1][col].plot(
+                        [x for x, _ in pts], [v["candidates"] for _, v in pts], marker="o", label=label, **style
+                    )
             axes[0][col].set_title(f"decision time (median of {args.reps}): {title}", fontsize=9)
             axes[0][col].set_ylabel("ms per epoch")
             axes[1][col].set_ylabel("candidates")

@@ -33,8 +33,12 @@ def add_day_args(ap: argparse.ArgumentParser, first: int, last: int) -> None:
     ap.add_argument("--from", dest="first", type=int, default=first, help="first held-out day (0 = day 500,000)")
     ap.add_argument("--to", dest="last", type=int, default=last, help="held-out days up to this one, exclusive")
     ap.add_argument("--seed", type=int, default=0, help="order generator seed")
-    ap.add_argument("--semantics", choices=["project", "authors"], default=None,
-                    help="floor rules (default: the preset's own, project)")
+    ap.add_argument(
+        "--semantics",
+        choices=["project", "authors"],
+        default=None,
+        help="floor rules (default: the preset's own, project)",
+    )
 
 
 def heldout_days(args: argparse.Namespace, models: list[Path]) -> tuple[Warehouse, TrainingDays, list[int]]:
@@ -74,14 +78,18 @@ def play_and_report(scenario: str, days: TrainingDays, ids: list[int], policies:
         print(f"{name}: {len(ids)} days played", file=sys.stderr, flush=True)
     mean_seen = statistics.fmean(seen)
     my = filled["myopic-ilp"]
-    print(f"{scenario}, held-out days {ids[0]}–{ids[-1]} ({len(ids)}): {mean_seen:,.1f} seen, "
-          f"Myopic-ILP {statistics.fmean(my):,.2f}")
+    print(
+        f"{scenario}, held-out days {ids[0]}–{ids[-1]} ({len(ids)}): {mean_seen:,.1f} seen, "
+        f"Myopic-ILP {statistics.fmean(my):,.2f}"
+    )
     for name, _ in policies[1:]:
         pts = [100.0 * (a - b) / mean_seen for a, b in zip(filled[name], my, strict=True)]
         sd = statistics.stdev(pts) if len(pts) > 1 else 0.0
         ahead = sum(p > 0 for p in pts)
-        print(f"{name}: {statistics.fmean(filled[name]):,.2f} filled, {statistics.fmean(pts):+.2f} ± {sd:.2f} "
-              f"points over Myopic-ILP, ahead on {ahead} of {len(pts)} days")
+        print(
+            f"{name}: {statistics.fmean(filled[name]):,.2f} filled, {statistics.fmean(pts):+.2f} ± {sd:.2f} "
+            f"points over Myopic-ILP, ahead on {ahead} of {len(pts)} days"
+        )
 
 
 if __name__ == "__main__":

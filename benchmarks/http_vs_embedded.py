@@ -57,19 +57,30 @@ def main() -> None:
         lat_emb = list(emb.latencies_ms)
 
     tmp = tempfile.mkdtemp(prefix="bench-http-")
-    env = {**os.environ, "DISPATCH_DATABASE_URL": f"sqlite:///{tmp}/served.db", "DISPATCH_API_KEY": KEY, "DISPATCH_LOG_LEVEL": "warning"}
+    env = {
+        **os.environ,
+        "DISPATCH_DATABASE_URL": f"sqlite:///{tmp}/served.db",
+        "DISPATCH_API_KEY": KEY,
+        "DISPATCH_LOG_LEVEL": "warning",
+    }
     with ServerProcess(env, cwd=ROOT) as server, make_dispatcher(args.policy, "http", server.url, api_key=KEY) as http:
         wall_http, fig_http = run(http, sc, args.days, args.seed)
         lat_http = list(http.latencies_ms)
 
-    print(f"policy {args.policy}, scenario {sc.name}, {args.days} day(s), seed {args.seed}, {len(lat_emb)} epochs per transport")
+    print(
+        f"policy {args.policy}, scenario {sc.name}, {args.days} day(s), seed {args.seed}, {len(lat_emb)} epochs per "
+        "transport"
+    )
     print(f"{'transport':<10} {'wall s':>8} {'/epoch median ms':>17} {'/epoch p99 ms':>14}")
     for name, wall, lat in (("embedded", wall_emb, lat_emb), ("http", wall_http, lat_http)):
         print(f"{name:<10} {wall:8.2f} {statistics.median(lat):17.2f} {p99(lat):14.2f}")
     print(f"wall-time ratio http/embedded: {wall_http / wall_emb:.3f}")
     print(f"day figures identical: {fig_emb == fig_http}")
     for f in fig_emb:
-        print(f"  day {f['day']}: seen {f['seen']} filled {f['filled']} mean delivery {f['mean_delivery_minutes']:.2f} min")
+        print(
+            f"  day {f['day']}: seen {f['seen']} filled {f['filled']} mean delivery {f['mean_delivery_minutes']:.2f} "
+            "min"
+        )
 
 
 if __name__ == "__main__":

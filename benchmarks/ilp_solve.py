@@ -49,7 +49,10 @@ def main() -> None:
     print(f"baseline Myopic-ILP, {args.days} day(s), limit {args.limit} s:")
     print(f"  ILP build+solve per epoch: {describe(solve_ms)}")
     print(f"  whole decision per epoch (enumeration + scores + ILP): {describe(decide_ms)}")
-    print(f"  one simulated day: median {statistics.median(walls):.2f} s -> 50 days ~ {50 * statistics.median(walls) / 60:.1f} min serial")
+    print(
+        f"  one simulated day: median {statistics.median(walls):.2f} s -> 50 days ~ "
+        f"{50 * statistics.median(walls) / 60:.1f} min serial"
+    )
 
     big = BASELINE.replace(name="big", humans=25, agvs=25)
     epochs = []
@@ -71,7 +74,10 @@ def main() -> None:
         label = f"limit {limit} s" + (f", best {cap} batches per worker" if cap else ", all batches")
         print(f"50 workers x 100 orders, {label} (3 epochs; gap vs the bound of a 30 s solve):")
         for prep, ms, status, gap, n in rows:
-            print(f"  {n} batch variables: enumeration+scores {prep:.0f} ms, ILP build+solve {ms:.0f} ms, {status}, gap {gap:.3%}")
+            print(
+                f"  {n} batch variables: enumeration+scores {prep:.0f} ms, ILP build+solve {ms:.0f} ms, {status}, gap "
+                f"{gap:.3%}"
+            )
         print(f"  ILP median {statistics.median(r[1] for r in rows):.0f} ms, max {p99([r[1] for r in rows]):.0f} ms")
 
 

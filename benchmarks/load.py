@@ -139,7 +139,10 @@ class Hogs:
 def window(day: list, start: int, count: int, dt: float) -> list:
     """Epochs ``start .. start + count - 1`` of a day, shifted to begin at minute 0."""
     shift = start * dt
-    return [[replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch] for epoch in day[start : start + count]]
+    return [
+        [replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch]
+        for epoch in day[start : start + count]
+    ]
 
 
 def tree_cpu(pid: int) -> float:
@@ -167,7 +170,17 @@ def tree_cpu(pid: int) -> float:
 
 
 def run_wave(
-    url: str, policy: str, sc, n: int, seed: int, probe_s: float, start: int, count: int, server_pid: int, client_nice: int, profile: bool
+    url: str,
+    policy: str,
+    sc,
+    n: int,
+    seed: int,
+    probe_s: float,
+    start: int,
+    count: int,
+    server_pid: int,
+    client_nice: int,
+    profile: bool,
 ) -> dict:
     """``n`` warehouses each run the seeded day's window (day ``i`` for warehouse ``i``) at once.
 
@@ -236,15 +249,37 @@ def parse_args() -> argparse.Namespace:
     ap.add_argument("--warehouses", type=int, default=20)
     ap.add_argument("--policy", default="myopic-ilp")
     ap.add_argument("--scenario", default="baseline")
-    ap.add_argument("--window", default="150:48", help="START:N: the day's epochs played (default 150:48, the busy part)")
+    ap.add_argument(
+        "--window", default="150:48", help="START:N: the day's epochs played (default 150:48, the busy part)"
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=4, help="DISPATCH_DECISION_THREADS of the service")
-    ap.add_argument("--mode", choices=("process", "thread"), help="DISPATCH_DECISION_MODE of the service (default: the service's default)")
+    ap.add_argument(
+        "--mode",
+        choices=("process", "thread"),
+        help="DISPATCH_DECISION_MODE of the service (default: the service's default)",
+    )
     ap.add_argument("--probe-ms", type=float, default=20.0)
-    ap.add_argument("--client-nice", type=int, default=0, metavar="N", help="the client threads run at nice +N (the service and the prober do not)")
-    ap.add_argument("--profile", action="store_true", help="serve through benchmarks/_profiled_server.py and print where the event loop waited")
+    ap.add_argument(
+        "--client-nice",
+        type=int,
+        default=0,
+        metavar="N",
+        help="the client threads run at nice +N (the service and the prober do not)",
+    )
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="serve through benchmarks/_profiled_server.py and print where the event loop waited",
+    )
     ap.add_argument("--only-crowd", action="store_true", help="skip the one-warehouse reference wave")
-    ap.add_argument("--hogs", type=int, default=0, metavar="N", help="run N CPU-bound processes (nice 0) alongside: a saturated machine")
+    ap.add_argument(
+        "--hogs",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run N CPU-bound processes (nice 0) alongside: a saturated machine",
+    )
     return ap.parse_args()
 
 
@@ -269,27 +304,36 @@ def main() -> None:
 
     print(
         f"policy {args.policy}, scenario {sc.name}, epochs {start}-{start + count - 1} of each day, seed {args.seed}, "
-        f"{os.cpu_count()} cores shared by the service and the client threads, DISPATCH_DECISION_THREADS={args.threads}, "
-        f"DISPATCH_DECISION_MODE={args.mode or '(default)'}, client threads at nice +{args.client_nice}, {args.hogs} CPU-bound processes alongside"
+        f"{os.cpu_count()} cores shared by the service and the client threads, "
+        f"DISPATCH_DECISION_THREADS={args.threads}, "
+        f"DISPATCH_DECISION_MODE={args.mode or '(default)'}, client threads at nice +{args.client_nice}, {args.hogs} "
+        "CPU-bound processes alongside"
     )
     head = (
-        f"{'warehouses':>10} {'epochs':>7} {'wall s':>8} {'epochs/s':>9} {'epoch p50 ms':>13} {'epoch p99 ms':>13} {'healthz p50 ms':>15}"
+        f"{'warehouses':>10} {'epochs':>7} {'wall s':>8} {'epochs/s':>9} {'epoch p50 ms':>13} {'epoch p99 ms':>13} "
+        f"{'healthz p50 ms':>15}"
         f" {'healthz p99 ms':>15} {'probes':>7} {'server cores':>13} {'client cores':>13} {'load avg':>11}"
     )
     print(head)
     for r in waves:
         print(
-            f"{r['warehouses']:>10} {r['epochs']:>7} {r['wall_s']:>8.1f} {r['epochs_per_s']:>9.1f} {r['epoch_p50']:>13.1f} {r['epoch_p99']:>13.1f}"
-            f" {r['health_p50']:>15.1f} {r['health_p99']:>15.1f} {r['health_n']:>7} {r['server_cores']:>13.2f} {r['client_cores']:>13.2f}"
+            f"{r['warehouses']:>10} {r['epochs']:>7} {r['wall_s']:>8.1f} {r['epochs_per_s']:>9.1f} "
+            f"{r['epoch_p50']:>13.1f} {r['epoch_p99']:>13.1f}"
+            f" {r['health_p50']:>15.1f} {r['health_p99']:>15.1f} {r['health_n']:>7} {r['server_cores']:>13.2f} "
+            f"{r['client_cores']:>13.2f}"
             f" {r['load'][0]:>5.1f}-{r['load'][1]:<5.1f}"
         )
     crowd = waves[-1]
     ratios = ""
     if len(waves) == 2:
         alone = waves[0]
-        ratios = f"throughput ratio {crowd['epochs_per_s'] / alone['epochs_per_s']:.2f}x, epoch p99 ratio {crowd['epoch_p99'] / alone['epoch_p99']:.2f}x; "
+        ratios = (
+            f"throughput ratio {crowd['epochs_per_s'] / alone['epochs_per_s']:.2f}x, "
+            f"epoch p99 ratio {crowd['epoch_p99'] / alone['epoch_p99']:.2f}x; "
+        )
     print(
-        f"{ratios}/healthz p99 under load {crowd['health_p99']:.1f} ms (target <= 50 ms: {'met' if crowd['health_p99'] <= 50 else 'NOT met'}); "
+        f"{ratios}/healthz p99 under load {crowd['health_p99']:.1f} ms (target <= 50 ms: "
+        f"{'met' if crowd['health_p99'] <= 50 else 'NOT met'}); "
         f"failed probes {sum(r['health_failures'] for r in waves)}"
     )
     for r in waves:
@@ -297,13 +341,20 @@ def main() -> None:
         if lag is None:
             continue
         print(
-            f"event loop, {r['warehouses']} warehouse(s): lag p50 {lag['lag_p50_ms']:.1f} ms, p99 {lag['lag_p99_ms']:.1f} ms, max {lag['lag_max_ms']:.1f} ms; "
-            f"threads' CPU s {', '.join(f'{k} {v:.1f}' for k, v in sorted(lag['threads_cpu_s'].items()) if v >= 0.05)}; child processes {lag['children_cpu_s']:.1f} s"
+            f"event loop, {r['warehouses']} warehouse(s): lag p50 {lag['lag_p50_ms']:.1f} ms, p99 "
+            f"{lag['lag_p99_ms']:.1f} ms, max {lag['lag_max_ms']:.1f} ms; "
+            "threads' CPU s "
+            f"{', '.join(f'{k} {v:.1f}' for k, v in sorted(lag['threads_cpu_s'].items()) if v >= 0.05)}; child "
+            f"processes {lag['children_cpu_s']:.1f} s"
         )
         for part in ("all", "slow"):
             d = lag[part]
             if d["lag_s"] > 0:
-                label = "every interval" if part == "all" else f"intervals late by > {lag['slow_ms']:.0f} ms ({d['intervals']})"
+                label = (
+                    "every interval"
+                    if part == "all"
+                    else f"intervals late by > {lag['slow_ms']:.0f} ms ({d['intervals']})"
+                )
                 print(
                     f"  {label}: lag {d['lag_s']:.2f} s = loop's own CPU {100 * d['loop_cpu_s'] / d['lag_s']:.0f}%"
                     f" + waiting for a core (OS run queue) {100 * d['runqueue_s'] / d['lag_s']:.0f}%"

@@ -39,7 +39,9 @@ def main() -> None:
         filled, seen = days.play(c, ids)
         n = len(ids)
         cells = " | ".join(f"{c.counts[k] / n:,.1f}" for k in CLASSES)
-        print(f"| {name} (filled {statistics.fmean(filled):,.1f}) | {statistics.fmean(seen):,.1f} | {cells} |", flush=True)
+        print(
+            f"| {name} (filled {statistics.fmean(filled):,.1f}) | {statistics.fmean(seen):,.1f} | {cells} |", flush=True
+        )
 
 
 if __name__ == "__main__":

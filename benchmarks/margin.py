@@ -38,8 +38,14 @@ def file_key(path: Path) -> str:
 
 def play(spec_kw: dict, policy: str, days: int, jobs: int, model: Path | None) -> list[dict]:
     kw = {"neuradp": {"model_path": str(model)}} if model else {}
-    spec = ReplaySpec(scenario=spec_kw["scenario"], policies=[policy], days=days, policy_kwargs=kw,
-                      orders_file=spec_kw.get("orders_file"), fleet_file=spec_kw.get("fleet_file"))
+    spec = ReplaySpec(
+        scenario=spec_kw["scenario"],
+        policies=[policy],
+        days=days,
+        policy_kwargs=kw,
+        orders_file=spec_kw.get("orders_file"),
+        fleet_file=spec_kw.get("fleet_file"),
+    )
     out = [(i, res) for _, i, res in run_replay(spec, jobs=jobs)]
     out.sort(key=lambda t: t[0])
     return [{"filled": r.filled, "seen": r.seen} for _, r in out]
@@ -70,8 +76,11 @@ def main() -> None:
             elif not (RECORDED / "orders.csv").exists():
                 print(f"recorded: no recorded days at {RECORDED}; skipped", file=sys.stderr)
             else:
-                sets[name] = {"scenario": sc, "orders_file": str(RECORDED / "orders.csv"),
-                              "fleet_file": str(RECORDED / "initial_fleet.json")}
+                sets[name] = {
+                    "scenario": sc,
+                    "orders_file": str(RECORDED / "orders.csv"),
+                    "fleet_file": str(RECORDED / "initial_fleet.json"),
+                }
         else:
             sys.exit(f"error: unknown day set {name!r} (generated, recorded)")
     cache: dict = json.loads(args.cache.read_text()) if args.cache.exists() else {}
@@ -85,25 +94,33 @@ def main() -> None:
 
     for set_name, skw in sets.items():
         base = f"{args.scenario}/{set_name}/{args.days}"
-        ref = {p: cached(f"{base}/{p}", lambda p=p, skw=skw: play(skw, p, args.days, args.jobs, None))
-               for p in ("myopic-ilp", "hf-20")}
+        ref = {
+            p: cached(f"{base}/{p}", lambda p=p, skw=skw: play(skw, p, args.days, args.jobs, None))
+            for p in ("myopic-ilp", "hf-20")
+        }
         seen = statistics.fmean(d["seen"] for d in ref["myopic-ilp"])
         fill = {p: statistics.fmean(d["filled"] for d in v) for p, v in ref.items()}
-        print(f"\n{set_name} test days ({args.days}, scenario {args.scenario}): orders seen {seen:,.2f}; "
-              f"Myopic-ILP {fill['myopic-ilp']:,.2f}, HF-20 {fill['hf-20']:,.2f}")
+        print(
+            f"\n{set_name} test days ({args.days}, scenario {args.scenario}): orders seen {seen:,.2f}; "
+            f"Myopic-ILP {fill['myopic-ilp']:,.2f}, HF-20 {fill['hf-20']:,.2f}"
+        )
         print(f"{'model':<40} {'NeurADP filled':>15} {'− Myopic-ILP (pts)':>19} {'− HF-20 (pts)':>14}")
         m_my, m_hf = [], []
         for m in args.models:
-            res = cached(f"{base}/neuradp/{file_key(m)}", lambda m=m, skw=skw: play(skw, "neuradp", args.days, args.jobs, m))
+            res = cached(
+                f"{base}/neuradp/{file_key(m)}", lambda m=m, skw=skw: play(skw, "neuradp", args.days, args.jobs, m)
+            )
             f = statistics.fmean(d["filled"] for d in res)
             a, b = 100 * (f - fill["myopic-ilp"]) / seen, 100 * (f - fill["hf-20"]) / seen
             m_my.append(a)
             m_hf.append(b)
             print(f"{str(m):<40} {f:>15,.2f} {a:>+19.2f} {b:>+14.2f}")
         if len(args.models) > 1:
-            print(f"{'mean ± sd over ' + str(len(args.models)) + ' models':<40} {'':>15} "
-                  f"{statistics.fmean(m_my):>+13.2f} ± {statistics.stdev(m_my):.2f} "
-                  f"{statistics.fmean(m_hf):>+8.2f} ± {statistics.stdev(m_hf):.2f}")
+            print(
+                f"{'mean ± sd over ' + str(len(args.models)) + ' models':<40} {'':>15} "
+                f"{statistics.fmean(m_my):>+13.2f} ± {statistics.stdev(m_my):.2f} "
+                f"{statistics.fmean(m_hf):>+8.2f} ± {statistics.stdev(m_hf):.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -80,8 +80,12 @@ def main() -> None:
         gc.freeze()
     for d in range(a.first_day, a.first_day + a.days):
         simulate_day(wh, timed, gen.day(d), generate_fleet(wh, a.seed, d), day=d)
-    res: dict[str, object] = {"gc_freeze": not a.no_gc_freeze, "epochs": len(timed.rows), "max_candidates": max(timed.rows),
-                              "mean_candidates": statistics.fmean(timed.rows)}
+    res: dict[str, object] = {
+        "gc_freeze": not a.no_gc_freeze,
+        "epochs": len(timed.rows),
+        "max_candidates": max(timed.rows),
+        "mean_candidates": statistics.fmean(timed.rows),
+    }
     for name, xs in timed.ms.items():
         res[name] = {"median_ms": statistics.median(xs), "p99_ms": percentile(xs, 0.99), "max_ms": max(xs)}
     for k, xs in timed.parts.items():
@@ -92,7 +96,10 @@ def main() -> None:
     if a.json:
         print(json.dumps(res, indent=2))
         return
-    print(f"{res['epochs']} epochs (gc.freeze after start-up: {res['gc_freeze']}), candidates per epoch mean {res['mean_candidates']:.0f}, max {res['max_candidates']}")
+    print(
+        f"{res['epochs']} epochs (gc.freeze after start-up: {res['gc_freeze']}), candidates per epoch mean "
+        f"{res['mean_candidates']:.0f}, max {res['max_candidates']}"
+    )
     for name in ("neuradp", "myopic-ilp"):
         r = res[name]
         print(f"{name:11s} median {r['median_ms']:7.2f} ms  p99 {r['p99_ms']:7.2f} ms  max {r['max_ms']:7.2f} ms")  # type: ignore[index]

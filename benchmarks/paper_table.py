@@ -28,7 +28,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scenarios", default="baseline", help="comma list, or 'sensitivity' for every paper row")
     ap.add_argument("--policies", default=",".join(BENCHMARK_POLICIES))
-    ap.add_argument("--semantics", default="project", choices=tuple(SEMANTICS), help="how the floor is played (app/domain/semantics.py)")
+    ap.add_argument(
+        "--semantics",
+        default="project",
+        choices=tuple(SEMANTICS),
+        help="how the floor is played (app/domain/semantics.py)",
+    )
     args = ap.parse_args()
     names = list(PAPER_ROWS) if args.scenarios == "sensitivity" else args.scenarios.split(",")
     policies = args.policies.split(",")
@@ -42,11 +47,19 @@ def main() -> None:
             res[pol].append(r)
         sums = {p: summarise(p, sorted(res[p], key=lambda r: r.day)) for p in policies}
         ref = "neuradp" if "neuradp" in sums else policies[0]
-        print(f"\n### {sc_name}: {args.days} test days (seed {args.seed}), {args.semantics} semantics, {time.perf_counter() - t0:.0f} s\n")
-        print(f"| policy | seen | filled (mean ± sd) | % seen | delivery min | AGV battery % | % incr. {ref} | paper filled |")
+        print(
+            f"\n### {sc_name}: {args.days} test days (seed {args.seed}), {args.semantics} semantics, "
+            f"{time.perf_counter() - t0:.0f} s\n"
+        )
+        print(
+            f"| policy | seen | filled (mean ± sd) | % seen | delivery min | AGV battery % | % incr. {ref} | paper "
+            "filled |"
+        )
         print("|---|---|---|---|---|---|---|---|")
-        paper = PAPER_BASELINE if sc_name == "baseline" else dict(
-            zip(("neuradp", "myopic-ilp", "hf-20"), PAPER_ROWS.get(sc_name, (None, None, None)), strict=True)
+        paper = (
+            PAPER_BASELINE
+            if sc_name == "baseline"
+            else dict(zip(("neuradp", "myopic-ilp", "hf-20"), PAPER_ROWS.get(sc_name, (None, None, None)), strict=True))
         )
         for p, s in sums.items():
             inc = "-" if p == ref else f"{pct_increase(sums[ref], s):+.2f}"

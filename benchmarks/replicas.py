@@ -1,4 +1,4 @@
-"""Benchmark: what replicas cost. One warehouse-day through one replica, two sticky, two alternating; 20 warehouses over two.
+"""Benchmark: what replicas cost. One warehouse-day on one replica, two sticky, two alternating; 20 warehouses on two.
 
 Starts a PostgreSQL server of its own (the distribution's binaries, ``tests/pg_helpers.py``) unless
 ``--db`` names a database, and two ``uvicorn app.main:app`` replicas A and B on it (each with its
@@ -13,8 +13,8 @@ the client side, as a load balancer in front of the replicas would route it:
   each, warehouse i on replica i % 2, or alternating), ``--window`` of the day each.
 
 For each setup: the round trip's median and p99, the server's mean epoch (decision to commit) and
-policy times (``dispatch_epoch_seconds``, ``dispatch_solve_seconds``), and the *reload's share*: the seconds the replicas
-spent catching up with state the other replica committed (``dispatch_state_reload_seconds_total``
+policy times (``dispatch_epoch_seconds``, ``dispatch_solve_seconds``), and the *reload's share*: the seconds the
+replicas spent catching up with state the other replica committed (``dispatch_state_reload_seconds_total``
 on both replicas' ``/metrics``, by kind: ``full`` or ``delta`` database reads, ``worker`` bringing the
 decision process up to date; a replica's or a worker's first copy of a warehouse, ``load`` and
 ``worker-load``, is listed but not counted) over the client's summed round trips. Where subscribers run: how many
@@ -130,7 +130,9 @@ def server_figures(replicas: list[ServerProcess], warehouse_ids: set[str]) -> tu
                     continue
                 if fam.name == "dispatch_state_reload_seconds":
                     reload[s.labels["kind"]] = reload.get(s.labels["kind"], 0.0) + s.value
-                elif fam.name in ("dispatch_epoch_seconds", "dispatch_solve_seconds") and s.name.endswith(("_sum", "_count")):
+                elif fam.name in ("dispatch_epoch_seconds", "dispatch_solve_seconds") and s.name.endswith(
+                    ("_sum", "_count")
+                ):
                     key = fam.name.split("_")[1] + s.name[s.name.rindex("_") :]
                     server[key] = server.get(key, 0.0) + s.value
     return reload, server
@@ -139,10 +141,15 @@ def server_figures(replicas: list[ServerProcess], warehouse_ids: set[str]) -> tu
 def window(day: list, start: int, count: int, dt: float) -> list:
     """Epochs ``start .. start + count - 1`` of a day, shifted to begin at minute 0."""
     shift = start * dt
-    return [[replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch] for epoch in day[start : start + count]]
+    return [
+        [replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch]
+        for epoch in day[start : start + count]
+    ]
 
 
-def play(urls: list[str], alternate: bool, policy: str, epochs: list, fleet: list, day: int, wid_prefix: str) -> tuple[ServiceDispatcher, list[float]]:
+def play(
+    urls: list[str], alternate: bool, policy: str, epochs: list, fleet: list, day: int, wid_prefix: str
+) -> tuple[ServiceDispatcher, list[float]]:
     wh = Warehouse.from_scenario(BASELINE)
     disp = ServiceDispatcher(Routed(urls, alternate), policy, warehouse_prefix=wid_prefix)  # type: ignore[arg-type]
     try:
@@ -164,7 +171,16 @@ def warm_up(replicas: list[ServerProcess], policy: str) -> None:
             disp.close()
 
 
-def one_day(name: str, replicas: list[ServerProcess], urls: list[str], alternate: bool, subscribe: bool, policy: str, epochs: int, seed: int) -> dict[str, Any]:
+def one_day(
+    name: str,
+    replicas: list[ServerProcess],
+    urls: list[str],
+    alternate: bool,
+    subscribe: bool,
+    policy: str,
+    epochs: int,
+    seed: int,
+) -> dict[str, Any]:
     wh = Warehouse.from_scenario(BASELINE)
     day = OrderGenerator(BASELINE, seed).day(0)[:epochs]
     fleet = generate_fleet(wh, seed, 0)
@@ -199,11 +215,25 @@ def one_day(name: str, replicas: list[ServerProcess], urls: list[str], alternate
         s.stop.set()
         s.join(10)
     want = list(range(len(day)))
-    stream = [("ok" if s.epochs == want else f"{len(set(s.epochs))}/{len(want)}" + (f" {s.error}" if s.error else "")) for s in subs]
-    return {"setup": name, "epochs": len(lat), "accepted": res.accepted, "lat": lat, "wall_s": wall, "reload": reload, "server": server, "stream": stream}
+    stream = [
+        ("ok" if s.epochs == want else f"{len(set(s.epochs))}/{len(want)}" + (f" {s.error}" if s.error else ""))
+        for s in subs
+    ]
+    return {
+        "setup": name,
+        "epochs": len(lat),
+        "accepted": res.accepted,
+        "lat": lat,
+        "wall_s": wall,
+        "reload": reload,
+        "server": server,
+        "stream": stream,
+    }
 
 
-def crowd(name: str, replicas: list[ServerProcess], alternate: bool, policy: str, n: int, start: int, count: int, seed: int) -> dict[str, Any]:
+def crowd(
+    name: str, replicas: list[ServerProcess], alternate: bool, policy: str, n: int, start: int, count: int, seed: int
+) -> dict[str, Any]:
     wh = Warehouse.from_scenario(BASELINE)
     gen = OrderGenerator(BASELINE, seed)
     days = [(window(gen.day(i), start, count, BASELINE.epoch_minutes), generate_fleet(wh, seed, i)) for i in range(n)]
@@ -235,7 +265,16 @@ def crowd(name: str, replicas: list[ServerProcess], alternate: bool, policy: str
     lat = [x for r in results if r for x in r[1]]
     wids = {w for r in results if r for w in r[0].warehouse_ids}
     reload, server = server_figures(replicas, wids)
-    return {"setup": name, "epochs": len(lat), "accepted": None, "lat": lat, "wall_s": wall, "reload": reload, "server": server, "stream": []}
+    return {
+        "setup": name,
+        "epochs": len(lat),
+        "accepted": None,
+        "lat": lat,
+        "wall_s": wall,
+        "reload": reload,
+        "server": server,
+        "stream": [],
+    }
 
 
 def row(r: dict[str, Any]) -> str:
@@ -247,9 +286,12 @@ def row(r: dict[str, Any]) -> str:
     share = 100 * sum(v for k, v in rel.items() if not k.endswith("load")) / total_s if total_s else 0.0
     stream = " / ".join(r["stream"]) if r["stream"] else "-"
     sv = r["server"]
-    server = " / ".join(f"{1000 * sv[f'{k}_sum'] / sv[f'{k}_count']:.1f}" if sv.get(f"{k}_count") else "-" for k in ("epoch", "solve"))
+    server = " / ".join(
+        f"{1000 * sv[f'{k}_sum'] / sv[f'{k}_count']:.1f}" if sv.get(f"{k}_count") else "-" for k in ("epoch", "solve")
+    )
     return (
-        f"| {r['setup']} | {r['epochs']} | {statistics.median(lat):.1f} | {percentile(lat, 0.99):.1f} | {statistics.fmean(lat):.1f} "
+        f"| {r['setup']} | {r['epochs']} | {statistics.median(lat):.1f} | {percentile(lat, 0.99):.1f} | "
+        f"{statistics.fmean(lat):.1f} "
         f"| {server} | {share:.1f}% ({kinds}) | {r['wall_s']:.1f} | {stream} |"
     )
 
@@ -259,7 +301,11 @@ def main() -> None:
     ap.add_argument("--policy", default="neuradp")
     ap.add_argument("--epochs", type=int, default=288, help="epochs of the one-warehouse day (default: the whole day)")
     ap.add_argument("--warehouses", type=int, default=20, help="warehouses of the crowd setups (0: skip them)")
-    ap.add_argument("--window", default="150:48", help="START:N: the epochs each crowd warehouse plays (default 150:48, the busy part)")
+    ap.add_argument(
+        "--window",
+        default="150:48",
+        help="START:N: the epochs each crowd warehouse plays (default 150:48, the busy part)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--db", help="a PostgreSQL SQLAlchemy URL to use (default: a server of this benchmark's own)")
     ap.add_argument("--setups", default="one,sticky,alternating", help="one-warehouse setups to run (comma-separated)")
@@ -287,9 +333,13 @@ def main() -> None:
             if name == "one":
                 out.append(one_day("one", replicas, [a.url], False, False, args.policy, args.epochs, args.seed))
             elif name == "sticky":
-                out.append(one_day("sticky", replicas, [a.url, b.url], False, True, args.policy, args.epochs, args.seed))
+                out.append(
+                    one_day("sticky", replicas, [a.url, b.url], False, True, args.policy, args.epochs, args.seed)
+                )
             elif name == "alternating":
-                out.append(one_day("alternating", replicas, [a.url, b.url], True, True, args.policy, args.epochs, args.seed))
+                out.append(
+                    one_day("alternating", replicas, [a.url, b.url], True, True, args.policy, args.epochs, args.seed)
+                )
             else:
                 raise SystemExit(f"error: unknown setup {name!r} (one, sticky, alternating)")
             print(row(out[-1]), flush=True)
@@ -307,9 +357,14 @@ def main() -> None:
         if server is not None:
             server.stop()
     print()
-    print(f"{args.policy}, seed {args.seed}, {os.cpu_count()} cores shared by the client, both replicas and PostgreSQL; "
-          f"load average {os.getloadavg()[0]:.1f}")
-    print("| setup | epochs | p50 ms | p99 ms | mean ms | server mean ms (epoch / solve) | reload share (by kind) | wall s | stream (subscriber on A / on B) |")
+    print(
+        f"{args.policy}, seed {args.seed}, {os.cpu_count()} cores shared by the client, both replicas and PostgreSQL; "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
+    print(
+        "| setup | epochs | p50 ms | p99 ms | mean ms | server mean ms (epoch / solve) | reload share (by kind) | "
+        "wall s | stream (subscriber on A / on B) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in out:
         print(row(r))

@@ -62,14 +62,20 @@ def without_timing(answer: dict[str, Any]) -> dict[str, Any]:
     return {**answer, "warehouse_id": None, "solve": {k: v for k, v in answer["solve"].items() if k != "solve_ms"}}
 
 
-def run(policy: str, reproducible: bool, time_limit: float, day: int, seed: int, epochs: int) -> tuple[int, list[dict[str, Any]], float]:
+def run(
+    policy: str, reproducible: bool, time_limit: float, day: int, seed: int, epochs: int
+) -> tuple[int, list[dict[str, Any]], float]:
     wh = Warehouse.from_scenario(BASELINE)
-    disp: ServiceDispatcher = make_dispatcher(policy, "embedded", policy_options={"time_limit_s": time_limit}, settings={"reproducible": reproducible})
+    disp: ServiceDispatcher = make_dispatcher(
+        policy, "embedded", policy_options={"time_limit_s": time_limit}, settings={"reproducible": reproducible}
+    )
     rec = Recording(disp.client)
     disp.client = rec  # type: ignore[assignment]
     t0 = time.perf_counter()
     try:
-        res = simulate_day(wh, disp, OrderGenerator(BASELINE, seed).day(day)[:epochs], generate_fleet(wh, seed, day), day=day)
+        res = simulate_day(
+            wh, disp, OrderGenerator(BASELINE, seed).day(day)[:epochs], generate_fleet(wh, seed, day), day=day
+        )
     finally:
         disp.client = rec.inner
         disp.close()
@@ -109,7 +115,12 @@ class Paired:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--policy", default="neuradp")
-    ap.add_argument("--time-limit", type=float, default=1.0, help="the warehouse's time_limit_s (default 1.0, the service's default)")
+    ap.add_argument(
+        "--time-limit",
+        type=float,
+        default=1.0,
+        help="the warehouse's time_limit_s (default 1.0, the service's default)",
+    )
     ap.add_argument("--day", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=288)
@@ -117,7 +128,9 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for reproducible in (True, False):
-        results = [run(args.policy, reproducible, args.time_limit, args.day, args.seed, args.epochs) for _ in range(args.runs)]
+        results = [
+            run(args.policy, reproducible, args.time_limit, args.day, args.seed, args.epochs) for _ in range(args.runs)
+        ]
         first = [without_timing(a) for a in results[0][1]]
         diffs = []
         for _, answers, _ in results[1:]:
@@ -128,34 +141,52 @@ def main() -> None:
             diffs.append("identical" if at is None else f"differs from epoch {at}")
         ms = [float(a["solve"]["solve_ms"]) for _, answers, _ in results for a in answers]
         cut = sum(1 for _, answers, _ in results for a in answers if not a["solve"]["optimal"])
-        rows.append((
-            "true (default)" if reproducible else "false",
-            " / ".join(str(r[0]) for r in results),
-            "; ".join(diffs),
-            f"{cut} of {sum(len(r[1]) for r in results)}",
-            f"{statistics.median(ms):.1f}",
-            f"{percentile(ms, 0.99):.1f}",
-            f"{statistics.fmean(ms):.1f}",
-            f"{sum(r[2] for r in results):.1f}",
-        ))
+        rows.append(
+            (
+                "true (default)" if reproducible else "false",
+                " / ".join(str(r[0]) for r in results),
+                "; ".join(diffs),
+                f"{cut} of {sum(len(r[1]) for r in results)}",
+                f"{statistics.median(ms):.1f}",
+                f"{percentile(ms, 0.99):.1f}",
+                f"{statistics.fmean(ms):.1f}",
+                f"{sum(r[2] for r in results):.1f}",
+            )
+        )
         print(rows[-1], flush=True)
     paired = Paired(args.policy, args.time_limit)
     wh = Warehouse.from_scenario(BASELINE)
-    simulate_day(wh, paired, OrderGenerator(BASELINE, args.seed).day(args.day)[: args.epochs], generate_fleet(wh, args.seed, args.day), day=args.day)
+    simulate_day(
+        wh,
+        paired,
+        OrderGenerator(BASELINE, args.seed).day(args.day)[: args.epochs],
+        generate_fleet(wh, args.seed, args.day),
+        day=args.day,
+    )
     ratio = statistics.median(r / w for r, w in zip(paired.ms[True], paired.ms[False], strict=True) if w > 0)
     print()
-    print(f"{args.policy}, day {args.day} seed {args.seed}, {args.epochs} epochs, time limit {args.time_limit} s, "
-          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
-    print("| DISPATCH_REPRODUCIBLE | accepted (each run) | answers vs the first run | searches stopped early | decision p50 ms | p99 ms | mean ms | wall s |")
+    print(
+        f"{args.policy}, day {args.day} seed {args.seed}, {args.epochs} epochs, time limit {args.time_limit} s, "
+        f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}"
+    )
+    print(
+        "| DISPATCH_REPRODUCIBLE | accepted (each run) | answers vs the first run | searches stopped early | decision "
+        "p50 ms | p99 ms | mean ms | wall s |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print("| " + " | ".join(r) + " |")
     print()
-    print(f"Paired (the policy called directly; each epoch's state decided under both settings, in turn): the same actions at "
-          f"{paired.same} of {len(paired.ms[True])} epochs; decision ms p50 / p99 / mean, true "
-          f"{statistics.median(paired.ms[True]):.1f} / {percentile(paired.ms[True], 0.99):.1f} / {statistics.fmean(paired.ms[True]):.1f}, false "
-          f"{statistics.median(paired.ms[False]):.1f} / {percentile(paired.ms[False], 0.99):.1f} / {statistics.fmean(paired.ms[False]):.1f}; "
-          f"median per-epoch ratio true/false {ratio:.3f}")
+    print(
+        "Paired (the policy called directly; each epoch's state decided under both settings, in turn): the same "
+        "actions at "
+        f"{paired.same} of {len(paired.ms[True])} epochs; decision ms p50 / p99 / mean, true "
+        f"{statistics.median(paired.ms[True]):.1f} / {percentile(paired.ms[True], 0.99):.1f} / "
+        f"{statistics.fmean(paired.ms[True]):.1f}, false "
+        f"{statistics.median(paired.ms[False]):.1f} / {percentile(paired.ms[False], 0.99):.1f} / "
+        f"{statistics.fmean(paired.ms[False]):.1f}; "
+        f"median per-epoch ratio true/false {ratio:.3f}"
+    )
 
 
 if __name__ == "__main__":

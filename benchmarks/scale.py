@@ -145,16 +145,25 @@ def parse_args() -> argparse.Namespace:
     ap.add_argument("--epochs", type=int, default=30, help="measured epochs")
     ap.add_argument("--warmup", type=int, default=4, help="epochs decided (Myopic-ILP) before the window, not measured")
     ap.add_argument("--limit", type=float, default=1.0, help="decision time limit, seconds")
-    ap.add_argument("--clock", action="store_true", help="bound each decision by the wall clock (DISPATCH_REPRODUCIBLE=false), not by the search's work")
+    ap.add_argument(
+        "--clock",
+        action="store_true",
+        help="bound each decision by the wall clock (DISPATCH_REPRODUCIBLE=false), not by the search's work",
+    )
     ap.add_argument("--policies", default="myopic-ilp,neuradp", help="the floor follows the first")
-    ap.add_argument("--model", default=None, help="a NeurADP model trained for the preset (default: untrained, see above)")
-    ap.add_argument("--reference", type=int, default=2, help="busiest epochs solved without pruning for a reference bound")
+    ap.add_argument(
+        "--model", default=None, help="a NeurADP model trained for the preset (default: untrained, see above)"
+    )
+    ap.add_argument(
+        "--reference", type=int, default=2, help="busiest epochs solved without pruning for a reference bound"
+    )
     ap.add_argument("--json", action="store_true")
     return ap.parse_args()
 
 
 def reference_epochs(timed: Timed, n: int) -> list[dict[str, object]]:
-    """The ``n`` busiest measured epochs solved again without pruning: how far Myopic-ILP's answer is below that bound."""
+    """The ``n`` busiest measured epochs solved again without pruning: how far Myopic-ILP's answer is below that
+    bound."""
     myo = timed.rows["myopic-ilp"]
     busiest = sorted(range(len(myo)), key=lambda i: (-myo[i]["orders"], i))[:n]
     refs: list[dict[str, object]] = []
@@ -187,7 +196,9 @@ def run_scenario(name: str, a: argparse.Namespace) -> tuple[dict[str, object], T
     pols: dict[str, Policy] = {}
     for p in [x.strip() for x in a.policies.split(",") if x.strip()]:
         pols[p] = (
-            MyopicILP(time_limit_s=a.limit, reproducible=not a.clock) if p == "myopic-ilp" else neuradp_for(wh, a.model, a.limit, not a.clock)
+            MyopicILP(time_limit_s=a.limit, reproducible=not a.clock)
+            if p == "myopic-ilp"
+            else neuradp_for(wh, a.model, a.limit, not a.clock)
         )
     timed = Timed(pols, a.first_epoch)
     day = OrderGenerator(sc, a.seed).day(a.day)
@@ -218,9 +229,11 @@ def run_scenario(name: str, a: argparse.Namespace) -> tuple[dict[str, object], T
 
 def print_scenario(name: str, out: dict[str, object], timed: Timed, a: argparse.Namespace) -> None:
     print(
-        f"{name}: {out['workers']} workers on {out['layout']}, orders per epoch median {out['orders_per_epoch_median']:.0f} "
+        f"{name}: {out['workers']} workers on {out['layout']}, orders per epoch median "
+        f"{out['orders_per_epoch_median']:.0f} "
         f"max {out['orders_per_epoch_max']}, epochs {a.first_epoch}..{a.first_epoch + a.epochs - 1} "
-        f"(warm-up {a.warmup}), limit {a.limit} s ({'clock' if a.clock else 'work'}), layout tables {out['layout_tables_s']:.2f} s, "
+        f"(warm-up {a.warmup}), limit {a.limit} s ({'clock' if a.clock else 'work'}), layout tables "
+        f"{out['layout_tables_s']:.2f} s, "
         f"run {out['wall_s']:.0f} s",
         flush=True,
     )
@@ -228,7 +241,8 @@ def print_scenario(name: str, out: dict[str, object], timed: Timed, a: argparse.
         r = out[p]
         print(
             f"  {p:11s} decision median {r['median_ms']:6.0f} ms  p99 {r['p99_ms']:6.0f}  max {r['max_ms']:6.0f}  "  # type: ignore[index]
-            f"gap median {r['gap_median']:.2%}  p99 {r['gap_p99']:.2%} (solved epochs)  not optimal {r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
+            f"gap median {r['gap_median']:.2%}  p99 {r['gap_p99']:.2%} (solved epochs)  not optimal "
+            f"{r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
             f"fallbacks {r['fallbacks']}  greedy better {r['greedy_better']}"  # type: ignore[index]
             + (f"  scored rows median {r['candidates_median']:.0f}" if "candidates_median" in r else ""),  # type: ignore[operator,index]
             flush=True,
@@ -236,8 +250,13 @@ def print_scenario(name: str, out: dict[str, object], timed: Timed, a: argparse.
         wst = r["worst_epoch"]  # type: ignore[index]
         rest = wst["ms"] - wst["ilp_ms"] - wst["features_ms"] - wst["forward_ms"]
         print(
-            f"    slowest epoch {wst['epoch']:.0f} ({wst['orders']:.0f} orders): {wst['ms']:.0f} ms = ILP build+search {wst['ilp_ms']:.0f}"
-            + (f" + post-decision features {wst['features_ms']:.0f} + forward {wst['forward_ms']:.0f}" if wst["features_ms"] else "")
+            f"    slowest epoch {wst['epoch']:.0f} ({wst['orders']:.0f} orders): {wst['ms']:.0f} ms = ILP "
+            f"build+search {wst['ilp_ms']:.0f}"
+            + (
+                f" + post-decision features {wst['features_ms']:.0f} + forward {wst['forward_ms']:.0f}"
+                if wst["features_ms"]
+                else ""
+            )
             + f" + enumeration and the rest {rest:.0f}",
             flush=True,
         )

@@ -65,7 +65,9 @@ def main() -> None:
         import ray
 
         t0 = time.perf_counter()
-        ray.init(address="local", num_cpus=args.jobs, include_dashboard=False, logging_level="WARNING", log_to_driver=False)
+        ray.init(
+            address="local", num_cpus=args.jobs, include_dashboard=False, logging_level="WARNING", log_to_driver=False
+        )
         start = time.perf_counter() - t0
         try:
             rt = RayTrainer(wh, cfg, Path(tmp) / "ray", jobs=args.jobs)

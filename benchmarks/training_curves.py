@@ -76,17 +76,26 @@ def main(paths: list[str], by_variant: bool = False, plot_path: str | None = Non
         my = meta.get("myopic_eval_filled_mean") or hist[0]["myopic_mean"]
         seen = seen_mean(meta)
         days = meta.get("eval_day_indices") or []
-        print(f"{p}: {meta.get('trainer', 'old trainer (app/policies/neuradp/training.py)')}, "
-              f"{meta['training_days']} training days, eval days {days[0] if days else '?'}..{days[-1] if days else '?'} "
-              f"({len(days)}), Myopic-ILP {my:.1f}, train wall {meta['train_wall_s']:.0f} s")
+        print(
+            f"{p}: {meta.get('trainer', 'old trainer (app/policies/neuradp/training.py)')}, "
+            f"{meta['training_days']} training days, eval days {days[0] if days else '?'}..{days[-1] if days else '?'} "
+            f"({len(days)}), Myopic-ILP {my:.1f}, train wall {meta['train_wall_s']:.0f} s"
+        )
         for h in hist:
             pts = 100.0 * (h["eval_filled_mean"] - my) / seen
-            print(f"  day {h['training_day']:3d}: {h['eval_filled_mean']:8.1f}  {pts:+6.2f} points{'  best' if h['best'] else ''}")
+            print(
+                f"  day {h['training_day']:3d}: {h['eval_filled_mean']:8.1f}  {pts:+6.2f} "
+                f"points{'  best' if h['best'] else ''}"
+            )
         fills = [h["eval_filled_mean"] for h in hist]
-        print(f"  best {max(fills):.1f} (day {hist[fills.index(max(fills))]['training_day']}), last {fills[-1]:.1f}, "
-              f"last - best {100.0 * (fills[-1] - max(fills)) / seen:+.2f} points; orders seen {seen:.1f}")
+        print(
+            f"  best {max(fills):.1f} (day {hist[fills.index(max(fills))]['training_day']}), last {fills[-1]:.1f}, "
+            f"last - best {100.0 * (fills[-1] - max(fills)) / seen:+.2f} points; orders seen {seen:.1f}"
+        )
         curve = {h["training_day"]: 100.0 * (h["eval_filled_mean"] - my) / seen for h in hist}
-        groups[re.sub(r"-s\d+$", "", Path(p).stem)].append((curve, max(curve.values()), curve[hist[-1]["training_day"]]))
+        groups[re.sub(r"-s\d+$", "", Path(p).stem)].append(
+            (curve, max(curve.values()), curve[hist[-1]["training_day"]])
+        )
     if plot_path:
         plot(groups, plot_path)
     if not by_variant:

@@ -40,7 +40,11 @@ def parse_args() -> argparse.Namespace:
     ap.add_argument("--days", type=int, default=2)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--batch", type=int, default=32)
-    ap.add_argument("--checkpoint", type=Path, help="a baseline training checkpoint (<out>.ckpt.pt) to take the buffer and networks from")
+    ap.add_argument(
+        "--checkpoint",
+        type=Path,
+        help="a baseline training checkpoint (<out>.ckpt.pt) to take the buffer and networks from",
+    )
     ap.add_argument("--modes", default="ilp,batched,fast-each,fast,cached")
     return ap.parse_args()
 
@@ -58,7 +62,10 @@ def trainer_with_buffer(wh: Warehouse, args: argparse.Namespace) -> Trainer:
         shutil.copy(args.checkpoint, tmp.with_name("bench.ckpt.pt"))
         tr = Trainer(wh, TrainConfig(**ck["cfg"]), tmp)
         tr.load_checkpoint()
-        print(f"buffer: {len(tr.buffer)} experiences from checkpoint {args.checkpoint} ({tr.state.days_done} days trained)")
+        print(
+            f"buffer: {len(tr.buffer)} experiences from checkpoint {args.checkpoint} ({tr.state.days_done} days "
+            "trained)"
+        )
     else:
         tr = Trainer(wh, TrainConfig(days=args.days, learn_start=10**9, explore_start=0.2), "/tmp/bench-targets")
         t0 = time.perf_counter()
@@ -100,8 +107,15 @@ def main() -> None:
             wcs = worker_choices(e.cands, v, tr.cfg.gamma)
             n_orders = 1 + max((o for wc in wcs for b in wc.batches for o in b), default=-1)
             for wc in wcs:
-                workers.append(WorkerChoices([tuple(o + off for o in b) for b in wc.batches], wc.batch_scores,
-                                             wc.hold_score, wc.charge_score, wc.hold_allowed))
+                workers.append(
+                    WorkerChoices(
+                        [tuple(o + off for o in b) for b in wc.batches],
+                        wc.batch_scores,
+                        wc.hold_score,
+                        wc.charge_score,
+                        wc.hold_allowed,
+                    )
+                )
             spans.append(len(wcs))
             off += n_orders
         solve_assignment(workers, time_limit_s=1.0)

@@ -24,7 +24,8 @@ PG_BIN_ENV = "DISPATCH_TEST_PG_BIN"  # read by the tests only: a folder holding 
 
 
 def find_bindir() -> tuple[Path | None, str]:
-    """The folder with ``initdb`` and ``pg_ctl`` (``$DISPATCH_TEST_PG_BIN``, PATH, /usr/lib/postgresql/*/bin), or a reason."""
+    """The folder with ``initdb`` and ``pg_ctl`` (``$DISPATCH_TEST_PG_BIN``, PATH, /usr/lib/postgresql/*/bin), or a
+    reason."""
     candidates: list[Path] = []
     if os.environ.get(PG_BIN_ENV):
         candidates.append(Path(os.environ[PG_BIN_ENV]))
@@ -86,13 +87,18 @@ class PgServer:
                 raise RuntimeError("running as root and runuser is missing")
             self._user = "postgres"
             os.chown(self.root, pw.pw_uid, pw.pw_gid)
-        r = self._run(self.bindir / "initdb", "-D", str(self.data), "-U", "postgres", "--auth=trust", "-E", "UTF8", "--no-sync")
+        r = self._run(
+            self.bindir / "initdb", "-D", str(self.data), "-U", "postgres", "--auth=trust", "-E", "UTF8", "--no-sync"
+        )
         if r.returncode != 0:
             raise RuntimeError(f"initdb failed: {(r.stderr or r.stdout).strip().splitlines()[-1:]}")
-        opts = f"-c listen_addresses=127.0.0.1 -p {self.port} -c unix_socket_directories={self.root} -c fsync=off -c max_connections=200"
+        opts = f"-c listen_addresses=127.0.0.1 -p {self.port} -c unix_socket_directories={self.root}"
+        opts += " -c fsync=off -c max_connections=200"
         # a throw-away cluster: no durability, little WAL (each test creates a database)
         opts += " -c synchronous_commit=off -c full_page_writes=off -c wal_level=minimal -c max_wal_senders=0"
-        r = self._run(self.bindir / "pg_ctl", "-D", str(self.data), "-l", str(self.log), "-o", opts, "-w", "-t", "60", "start")
+        r = self._run(
+            self.bindir / "pg_ctl", "-D", str(self.data), "-l", str(self.log), "-o", opts, "-w", "-t", "60", "start"
+        )
         if r.returncode != 0:
             tail = self.log.read_text().strip().splitlines()[-3:] if self.log.exists() else []
             raise RuntimeError(f"pg_ctl start failed: {r.stderr.strip() or r.stdout.strip()} {tail}")
@@ -135,6 +141,11 @@ class PgServer:
             except ProcessLookupError:
                 pass
         if shutil.which("rm"):
-            subprocess.Popen(["rm", "-rf", str(self.root)], start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            subprocess.Popen(
+                ["rm", "-rf", str(self.root)],
+                start_new_session=True,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
         else:
             shutil.rmtree(self.root, ignore_errors=True)

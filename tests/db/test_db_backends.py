@@ -20,7 +20,15 @@ from app.db.service_models import ServiceEpoch, ServiceWarehouse
 from app.db.session import alembic_config, dispose_engines, make_engine
 
 ROOT = Path(__file__).resolve().parents[2]
-ALL_TABLES = {"runs", "day_results", "training_evals", "service_warehouses", "service_epochs", "service_orders", "service_workers"}
+ALL_TABLES = {
+    "runs",
+    "day_results",
+    "training_evals",
+    "service_warehouses",
+    "service_epochs",
+    "service_orders",
+    "service_workers",
+}
 
 
 def _revision(engine) -> set[str]:  # type: ignore[no-untyped-def]
@@ -51,7 +59,14 @@ def test_downgrade_to_base_and_upgrade_again(db_url: str) -> None:
 def test_alembic_command_line_migrates_the_configured_database(db_url: str) -> None:
     """`alembic upgrade head` with DISPATCH_DATABASE_URL set creates the schema in that database."""
     env = {**os.environ, "DISPATCH_DATABASE_URL": db_url}
-    done = subprocess.run([sys.executable, "-m", "alembic", "upgrade", "head"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "alembic", "upgrade", "head"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     engine = make_engine(db_url)
     assert _revision(engine) == set(ScriptDirectory.from_config(alembic_config(db_url)).get_heads())
@@ -68,18 +83,38 @@ def test_epochs_are_bigints_times_are_aware_and_json_round_trips(db_url: str) ->
     with engine.begin() as conn:
         conn.execute(
             insert(ServiceWarehouse.__table__),
-            {"id": "w", "name": "w", "config": {"k": [1, 2]}, "policy": "greedy", "last_epoch": big, "created_at": stamp, "updated_at": stamp},
+            {
+                "id": "w",
+                "name": "w",
+                "config": {"k": [1, 2]},
+                "policy": "greedy",
+                "last_epoch": big,
+                "created_at": stamp,
+                "updated_at": stamp,
+            },
         )
         conn.execute(
             insert(ServiceEpoch.__table__),
             {
-                "warehouse_id": "w", "epoch": big, "time": 5.0, "request_hash": "h", "request": {}, "response": doc,
-                "new_orders": 0, "assigned_orders": 0, "agvs_charging": 0, "agv_battery_mean": None, "solve_ms": 1.0,
-                "fallback": False, "created_at": stamp,
+                "warehouse_id": "w",
+                "epoch": big,
+                "time": 5.0,
+                "request_hash": "h",
+                "request": {},
+                "response": doc,
+                "new_orders": 0,
+                "assigned_orders": 0,
+                "agvs_charging": 0,
+                "agv_battery_mean": None,
+                "solve_ms": 1.0,
+                "fallback": False,
+                "created_at": stamp,
             },
         )
     with engine.connect() as conn:
-        epoch, response, created = conn.execute(select(ServiceEpoch.epoch, ServiceEpoch.response, ServiceEpoch.created_at)).one()
+        epoch, response, created = conn.execute(
+            select(ServiceEpoch.epoch, ServiceEpoch.response, ServiceEpoch.created_at)
+        ).one()
         last = conn.execute(text("SELECT last_epoch FROM service_warehouses")).scalar_one()
     assert epoch == big and last == big and response == doc
     assert created == stamp and created.tzinfo == UTC and created.hour == 7

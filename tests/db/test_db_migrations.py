@@ -55,7 +55,8 @@ def test_migrations_are_idempotent_and_keep_data(tmp_path: Path) -> None:
     with engine.begin() as conn:
         conn.execute(
             text(
-                "INSERT INTO runs (kind, policy, scenario_name, scenario, days, code_version, params, status, started_at)"
+                "INSERT INTO runs (kind, policy, scenario_name, scenario, days, code_version, params, status, "
+                "started_at)"
                 " VALUES ('replay', 'hf-20', 'baseline', '{}', '[0]', 'v', '{}', 'running', '2026-01-01 00:00:00')"
             )
         )
@@ -121,7 +122,8 @@ def test_check_constraints_refuse_unknown_kind(tmp_path: Path) -> None:
     with pytest.raises(IntegrityError), engine.begin() as conn:
         conn.execute(
             text(
-                "INSERT INTO runs (kind, policy, scenario_name, scenario, days, code_version, params, status, started_at)"
+                "INSERT INTO runs (kind, policy, scenario_name, scenario, days, code_version, params, status, "
+                "started_at)"
                 " VALUES ('bogus', 'p', 's', '{}', '[]', 'v', '{}', 'running', '2026-01-01 00:00:00')"
             )
         )

@@ -67,7 +67,8 @@ def busy_workers(draw):
     battery = float(draw(st.integers(40, 100))) if kind is WorkerKind.AGV else 100.0
     w = Worker("w", kind, cap, node, battery=battery, next_node=nxt, to_next=rem)
     orders = [
-        _order(f"o{i}", draw(st.sampled_from(wh.layout.shelf_nodes)), now, delay=40.0) for i in range(draw(st.integers(1, cap)))
+        _order(f"o{i}", draw(st.sampled_from(wh.layout.shelf_nodes)), now, delay=40.0)
+        for i in range(draw(st.integers(1, cap)))
     ]
     return wh, w, orders, now
 
@@ -75,7 +76,8 @@ def busy_workers(draw):
 @settings(max_examples=80, deadline=None)
 @given(busy_workers(), st.sampled_from([5.0, 1.0, 0.3, 2.5]))
 def test_following_a_plan_delivers_at_the_planned_minute(case, dt) -> None:
-    """A worker that follows its batch picks every order (in route order unless it picks orders at nodes it passes) and drops all at exactly now + route_minutes, at the drop-off nearest its last pick-up."""
+    """A worker that follows its batch picks every order (in route order unless it picks orders at nodes it passes) and
+    drops all at exactly now + route_minutes, at the drop-off nearest its last pick-up."""
     wh, w, orders, now = case
     planned, batch = _assign(wh, w, orders, now)
     end, picked, delivered, batteries = _run_until_idle(wh, planned, now, dt)
@@ -86,7 +88,9 @@ def test_following_a_plan_delivers_at_the_planned_minute(case, dt) -> None:
     assert sorted(o.id for o, _ in delivered) == sorted(o.id for o in orders)
     for _, at in delivered:
         assert at == pytest.approx(now + batch.route_minutes, abs=1e-6)
-    assert end.node == wh.dropoff_for(batch.route[-1].node) and end.to_next == 0.0  # the drop-off nearest the last pick-up
+    assert (
+        end.node == wh.dropoff_for(batch.route[-1].node) and end.to_next == 0.0
+    )  # the drop-off nearest the last pick-up
     if w.kind is WorkerKind.AGV:
         assert all(b >= 0.0 and math.isfinite(b) for b in batteries)
     else:
@@ -257,11 +261,16 @@ def test_tiny_to_next_is_planned_and_moved_alike() -> None:
 
 
 def test_worker_with_equals_dataclasses_replace_and_refuses_unknown_fields() -> None:
-    """``Worker.with_`` gives what ``dataclasses.replace`` gives (equal, same hash) for any changed fields, and an unknown field is a TypeError."""
+    """``Worker.with_`` gives what ``dataclasses.replace`` gives (equal, same hash) for any changed fields, and an
+    unknown field is a TypeError."""
     import dataclasses
 
     w = Worker("a1", WorkerKind.AGV, 2, 5, 80.0, 6, 0.25, (_order("o1", 7),), (_order("o2", 8),), False)
-    for changes in ({}, {"node": 6, "next_node": -1, "to_next": 0.0}, {"pending": (), "onboard": (), "charging": True, "battery": 12.5}):
+    for changes in (
+        {},
+        {"node": 6, "next_node": -1, "to_next": 0.0},
+        {"pending": (), "onboard": (), "charging": True, "battery": 12.5},
+    ):
         a, b = w.with_(**changes), dataclasses.replace(w, **changes)  # type: ignore[arg-type]
         assert a == b and hash(a) == hash(b) and repr(a) == repr(b)
     assert w.with_(node=1) is not w and w.node == 5

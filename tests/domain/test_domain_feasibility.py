@@ -120,7 +120,9 @@ def oracle(wh: Warehouse, worker: Worker, new: tuple[Order, ...], now: float) ->
     if worker.kind is WorkerKind.AGV:
         dt = wh.scenario.epoch_minutes
         wait = math.ceil(best[0] / dt - 1e-9) * dt - best[0]  # idle at the drop-off until the next epoch
-        need = wh.scenario.battery_drain * (best[0] + wait + wh.layout.to_charger[best_drop] * wh.edge_minutes[WorkerKind.AGV])
+        need = wh.scenario.battery_drain * (
+            best[0] + wait + wh.layout.to_charger[best_drop] * wh.edge_minutes[WorkerKind.AGV]
+        )
         if need > worker.battery + 1e-6:
             return None
     return best
@@ -221,7 +223,8 @@ def test_capacity_limits_batch_size() -> None:
 
 
 def test_agv_battery_must_cover_route_wait_and_trip_to_charger() -> None:
-    """An AGV needs battery for the route, the wait at the drop-off until the next epoch and drop-off -> nearest charger."""
+    """An AGV needs battery for the route, the wait at the drop-off until the next epoch and drop-off -> nearest
+    charger."""
     order = _order("o", 11)  # from node 1: 1->11 (1 hop), 11->1->0 (2 hops): 3 hops = 1.5 min
     eo = EpochOrders.of([order])
     route_minutes = 1.5
@@ -308,7 +311,8 @@ def test_enumeration_arrays_are_consistent() -> None:
 
 # ---------------------------------------------------------------- the battery rule: hold
 def test_idle_agv_may_hold_only_if_it_can_reach_a_charger_after_one_more_epoch() -> None:
-    """Hold needs battery for one epoch standing plus the trip to the nearest charger: just enough passes, less fails."""
+    """Hold needs battery for one epoch standing plus the trip to the nearest charger: just enough passes, less
+    fails."""
     node = 26  # 5 hops (2.5 min) from charger 9
     need = 0.5 * (5.0 + 2.5)
     assert hold_allowed(WH, Worker("a", WorkerKind.AGV, 2, node, battery=need))

@@ -72,7 +72,8 @@ def test_next_edge_at_boundary_commits_the_worker_to_the_next_edge() -> None:
 
 
 def test_dropoff_before_day_end_refuses_batches_past_minute_1441() -> None:
-    """Rule 3: at the last epoch a batch dropping off at minute 1,441 or later is infeasible; off, deadlines alone decide."""
+    """Rule 3: at the last epoch a batch dropping off at minute 1,441 or later is infeasible; off, deadlines alone
+    decide."""
     now = 1435.0
     w = Worker("h", WorkerKind.HUMAN, 2, 0)
     fits, late = _order("fits", 41, now), _order("late", 51, now)  # round trips of 5 and 6 minutes
@@ -85,7 +86,8 @@ def test_dropoff_before_day_end_refuses_batches_past_minute_1441() -> None:
 
 
 def test_battery_rule_adds_the_wait_until_the_next_epoch() -> None:
-    """Rule 4: with the rule an AGV's batch needs battery for the wait at the drop-off too (4.75 % here, 3 % without)."""
+    """Rule 4: with the rule an AGV's batch needs battery for the wait at the drop-off too (4.75 % here, 3 %
+    without)."""
     agv = Worker("a", WorkerKind.AGV, 2, 1, battery=4.0)
     eo = EpochOrders.of([_order("o", 11)])  # route 1.5 min, wait 3.5 min, drop-off -> charger 4.5 min
     assert len(enumerate_batches(wh_with(battery_rule=True), agv, eo, 0.0)) == 0
@@ -117,7 +119,8 @@ def test_pick_all_at_node_picks_orders_waiting_at_a_passed_node() -> None:
 
 
 def test_node_set_route_tie_takes_the_first_permutation_of_the_node_set() -> None:
-    """Rule 7: between equal-time routes the authors' first permutation of the set of nodes wins; off, the order list's."""
+    """Rule 7: between equal-time routes the authors' first permutation of the set of nodes wins; off, the order
+    list's."""
     w = Worker("h", WorkerKind.HUMAN, 2, 0)
     orders = (_order("a", 15), _order("b", 17))  # both visiting orders take 9 minutes from the drop-off
     assert list({15, 17}) == [17, 15]  # Python's set order: 17 first
@@ -139,7 +142,8 @@ def test_idle_tie_decides_myopic_ilp_idle_agv(tie: str, kind: ActionKind) -> Non
 
 
 def test_presets_and_overrides() -> None:
-    """The project preset keeps artefacts off and adopts rules 1, 4, 6; authors turns all seven on; bad input names the problem."""
+    """The project preset keeps artefacts off and adopts rules 1, 4, 6; authors turns all seven on; bad input names the
+    problem."""
     assert Semantics() == PROJECT and PROJECT.charge_at_charger and PROJECT.battery_rule and PROJECT.pick_all_at_node
     assert not (PROJECT.doubled_delay or PROJECT.next_edge_at_boundary or PROJECT.node_set_route_tie)
     assert all(v for k, v in AUTHORS.to_dict().items() if k not in ("name", "idle_tie"))
@@ -170,13 +174,18 @@ def test_scenario_files_and_round_trip(tmp_path: Path) -> None:
 
 
 def test_warehouse_definition_carries_semantics() -> None:
-    """The service's warehouse parameters accept semantics by name or table, and reject an unknown one naming the field."""
+    """The service's warehouse parameters accept semantics by name or table, and reject an unknown one naming the
+    field."""
     fleet = [{"id": "h", "kind": "human", "node": 11}]
     cfg = build_config({"id": "w", "fleet": fleet, "parameters": {"semantics": "authors"}, "policy": {"name": "hf-20"}})
     assert cfg.warehouse.scenario.semantics == AUTHORS
-    cfg = build_config({"id": "w", "fleet": fleet, "parameters": {"semantics": {"doubled_delay": True}}, "policy": {"name": "hf-20"}})
+    cfg = build_config(
+        {"id": "w", "fleet": fleet, "parameters": {"semantics": {"doubled_delay": True}}, "policy": {"name": "hf-20"}}
+    )
     assert cfg.warehouse.scenario.semantics == PROJECT.replace(name="custom", doubled_delay=True)
-    assert build_config({"id": "w", "fleet": fleet, "policy": {"name": "hf-20"}}).warehouse.scenario.semantics == PROJECT
+    assert (
+        build_config({"id": "w", "fleet": fleet, "policy": {"name": "hf-20"}}).warehouse.scenario.semantics == PROJECT
+    )
     with pytest.raises(InputError) as exc:
         build_config({"id": "w", "fleet": fleet, "parameters": {"semantics": "x"}, "policy": {"name": "hf-20"}})
     assert "semantics" in str(exc.value.errors)

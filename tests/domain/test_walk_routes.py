@@ -78,20 +78,39 @@ def as_walk(res, r: int, length: int) -> tuple:
     picked.sort(key=lambda x: (x[1], x[0]))
     d = float(res.delivered_at[r])
     return (
-        int(res.node[r]), int(res.next_node[r]), float(res.to_next[r]), float(res.battery[r]), bool(res.charging[r]), picked,
-        [j for j in range(length) if not res.picked[r, j]], None if np.isnan(d) else d, float(res.charge_minutes[r]),
+        int(res.node[r]),
+        int(res.next_node[r]),
+        float(res.to_next[r]),
+        float(res.battery[r]),
+        bool(res.charging[r]),
+        picked,
+        [j for j in range(length) if not res.picked[r, j]],
+        None if np.isnan(d) else d,
+        float(res.charge_minutes[r]),
         float(res.travel_minutes[r]),
     )
 
 
 def of_walk(w: Walk) -> tuple:
-    return (w.node, w.next_node, w.to_next, w.battery, w.charging, w.picked, w.left, w.delivered_at, w.charge_minutes, w.travel_minutes)
+    return (
+        w.node,
+        w.next_node,
+        w.to_next,
+        w.battery,
+        w.charging,
+        w.picked,
+        w.left,
+        w.delivered_at,
+        w.charge_minutes,
+        w.travel_minutes,
+    )
 
 
 @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cases())
 def test_walk_routes_equals_walk_row_by_row(case) -> None:
-    """Every row's position, edge, minutes, battery, charging, picks (with their minutes and order), drop-off, charge minutes and travel equal walk's, bit for bit."""
+    """Every row's position, edge, minutes, battery, charging, picks (with their minutes and order), drop-off, charge
+    minutes and travel equal walk's, bit for bit."""
     wh, rows = case
     dt = wh.scenario.epoch_minutes
     width = max(1, max(len(r[4]) for r in rows))
@@ -116,7 +135,9 @@ def test_walk_routes_equals_walk_row_by_row(case) -> None:
 
 
 def test_walk_routes_covers_the_rules() -> None:
-    """On hand-made rows the rules' cases occur and match walk: a pick on the way before the head, a drop-off within the step, a node reached exactly at the step's end (rule 2: on the next edge), a step ending mid-edge, an AGV's drain, a charge at the charger."""
+    """On hand-made rows the rules' cases occur and match walk: a pick on the way before the head, a drop-off within the
+    step, a node reached exactly at the step's end (rule 2: on the next edge), a step ending mid-edge, an AGV's drain, a
+    charge at the charger."""
     wh = warehouse(True, True, 0.7, "grid-10x10")
     dt = wh.scenario.epoch_minutes
     drop = wh.dropoff
@@ -130,12 +151,18 @@ def test_walk_routes_covers_the_rules() -> None:
     charging = np.array([False, False, False, False, True])
     battery = np.array([100.0, 100.0, 100.0, 50.0, 40.0])
     start = np.array([drop, drop, drop, drop, charger])
-    res = walk_routes(wh, is_agv, start, np.full(5, -1), np.zeros(5), routes, np.zeros(5, dtype=bool), charging, battery, dt)
+    res = walk_routes(
+        wh, is_agv, start, np.full(5, -1), np.zeros(5), routes, np.zeros(5, dtype=bool), charging, battery, dt
+    )
     assert res.delivered_at[0] == 2 * wh.edge_minutes[WorkerKind.HUMAN]  # one hop out and back
     assert res.next_node[1] >= 0 and res.to_next[1] == wh.edge_minutes[WorkerKind.HUMAN]  # rule 2
     assert res.picked[2].all() and res.pick_minute[2, 1] < res.pick_minute[2, 0]  # picked on the way, before the head
     assert 0 < res.to_next[3] < 0.7 and res.battery[3] == 50.0 - wh.scenario.battery_drain * dt
-    assert res.charge_minutes[4] == dt and res.charging[4] and res.battery[4] == min(100.0, 40.0 + wh.scenario.charge_rate * dt)
+    assert (
+        res.charge_minutes[4] == dt
+        and res.charging[4]
+        and res.battery[4] == min(100.0, 40.0 + wh.scenario.charge_rate * dt)
+    )
     for i in range(5):
         route = [int(x) for x in routes[i] if x >= 0]
         kind = WorkerKind.AGV if is_agv[i] else WorkerKind.HUMAN

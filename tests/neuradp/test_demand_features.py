@@ -50,7 +50,8 @@ def test_demand_map_is_the_mean_count_per_epoch_and_node(baseline: Warehouse) ->
 
 
 def test_demand_context_hand_computed() -> None:
-    """Each demand value is the map's next epoch around the row's node, the map at its free epoch around its free node, and the floor's next-epoch total; AGVs count only the share they may take."""
+    """Each demand value is the map's next epoch around the row's node, the map at its free epoch around its free node,
+    and the floor's next-epoch total; AGVs count only the share they may take."""
     wh = Warehouse.from_scenario(BASELINE.replace(human_only_share=0.25))
     dt = wh.scenario.epoch_minutes
     st = EpochState(wh, 0, 0.0, (), ())
@@ -72,7 +73,11 @@ def test_demand_context_hand_computed() -> None:
     near0 = (2.0 * kern(H, 0, 1) + kern(H, 0, 55)) / 5.0
     want = [
         [near0, near0, 3.0 / 20.0],
-        [0.75 * (2.0 * kern(A, 23, 1) + kern(A, 23, 55)) / 5.0, 0.75 * (2.0 * kern(A, 23, 1) + kern(A, 23, 55)) / 5.0, 0.75 * 3.0 / 20.0],
+        [
+            0.75 * (2.0 * kern(A, 23, 1) + kern(A, 23, 55)) / 5.0,
+            0.75 * (2.0 * kern(A, 23, 1) + kern(A, 23, 55)) / 5.0,
+            0.75 * 3.0 / 20.0,
+        ],
         [(2.0 * kern(H, 99, 1) + kern(H, 99, 55)) / 5.0, 4.0 * kern(H, 0, 2) / 5.0, 3.0 / 20.0],
     ]
     np.testing.assert_allclose(got, want, atol=1e-6)
@@ -82,7 +87,8 @@ def test_demand_context_hand_computed() -> None:
 
 
 def test_pds_v3_rows_extend_pds_v2_rows(baseline: Warehouse, epochs_of_a_day) -> None:
-    """On simulated epochs pds-v3 rows are the pds-v2 rows plus the demand context of each row's post-decision worker (where and when its route ends)."""
+    """On simulated epochs pds-v3 rows are the pds-v2 rows plus the demand context of each row's post-decision worker
+    (where and when its route ends)."""
     wh = baseline
     gen = OrderGenerator(wh.scenario, 0)
     short = Warehouse.from_scenario(wh.scenario.replace(horizon_minutes=120.0))
@@ -98,11 +104,18 @@ def test_pds_v3_rows_extend_pds_v2_rows(baseline: Warehouse, epochs_of_a_day) ->
         assert np.array_equal(v3.floats[:, :k], v2.floats) and np.array_equal(v3.nodes, v2.nodes)
         assert v2.post is not None
         rest = np.array([remaining_route_minutes(st.warehouse, p) for p in v2.post])
-        free = np.array([
-            p.next_node if p.to_next > 0 else p.node if not (p.pending or p.onboard)
-            else st.warehouse.dropoff_for(p.pending[-1].node if p.pending else (p.next_node if p.to_next > 0 else p.node))
-            for p in v2.post
-        ])
+        free = np.array(
+            [
+                p.next_node
+                if p.to_next > 0
+                else p.node
+                if not (p.pending or p.onboard)
+                else st.warehouse.dropoff_for(
+                    p.pending[-1].node if p.pending else (p.next_node if p.to_next > 0 else p.node)
+                )
+                for p in v2.post
+            ]
+        )
         is_agv = np.array([p.kind is WorkerKind.AGV for p in v2.post])
         want = demand_context(st, dem, v2.nodes[:, 0].astype(np.int64), free, rest, is_agv)
         np.testing.assert_allclose(v3.floats[:, k:], want, atol=1e-5)
@@ -111,7 +124,8 @@ def test_pds_v3_rows_extend_pds_v2_rows(baseline: Warehouse, epochs_of_a_day) ->
 
 
 def test_pds_v3_needs_a_demand_map(baseline: Warehouse) -> None:
-    """Building pds-v3 features without a demand map, or with one of another shape, is refused with a message naming the shape."""
+    """Building pds-v3 features without a demand map, or with one of another shape, is refused with a message naming the
+    shape."""
     st = EpochState(baseline, 0, 0.0, (Worker("h", WorkerKind.HUMAN, 2, 0),), (Order("o", 12, 0.0, 15.0),))
     with pytest.raises(ValueError, match=r"pds-v3 need a demand map of shape \(288, 100\), got none"):
         build_candidates(st, baseline.scenario.beta, features="pds-v3")
@@ -122,7 +136,8 @@ def test_pds_v3_needs_a_demand_map(baseline: Warehouse) -> None:
 
 
 def test_pds_v3_model_carries_its_map_through_the_file_and_plays_a_day(tiny: Warehouse, tmp_path) -> None:
-    """A pds-v3 network saves its demand map in the model file, loads it back, and the policy read from the file plays a (one-hour) day."""
+    """A pds-v3 network saves its demand map in the model file, loads it back, and the policy read from the file plays a
+    (one-hour) day."""
     wh = tiny
     torch.manual_seed(0)
     net = ValueNet(ModelConfig.for_warehouse(wh, features="pds-v3"))
@@ -141,7 +156,8 @@ def test_pds_v3_model_carries_its_map_through_the_file_and_plays_a_day(tiny: War
 
 
 def test_trainer_estimates_the_map_from_its_training_days_only(tiny: Warehouse, tmp_path) -> None:
-    """A pds-v3 training run's map (online and target network alike) is the mean of its training days' orders, not of the held-out days."""
+    """A pds-v3 training run's map (online and target network alike) is the mean of its training days' orders, not of
+    the held-out days."""
     cfg = TrainConfig(days=3, eval_days=2, features="pds-v3")
     tr = Trainer(tiny, cfg, tmp_path / "t")
     days = TrainingDays(tiny, seed=0, eval_days=2)
@@ -150,7 +166,9 @@ def test_trainer_estimates_the_map_from_its_training_days_only(tiny: Warehouse, 
     np.testing.assert_array_equal(tr.target.demand_map(), want)
     held_out = demand_map([days.get(i)[1] for i in days.eval_ids()], tiny)
     assert not np.array_equal(want, held_out)
-    assert math.isclose(float(want.sum()) * 3, sum(len(e) for i in days.train_ids(3) for e in days.get(i)[1]), rel_tol=1e-5)
+    assert math.isclose(
+        float(want.sum()) * 3, sum(len(e) for i in days.train_ids(3) for e in days.get(i)[1]), rel_tol=1e-5
+    )
     tr.train_day(0)  # the learning policy builds pds-v3 candidates from the map
     assert tr.buffer.items and tr.buffer.items[0].cands is not None
     assert tr.buffer.items[0].cands.floats.shape[1] == n_float(tiny, "pds-v3")

@@ -46,7 +46,9 @@ def warehouse(
     """A floor with the movement switches given, or the authors' semantics (every switch theirs)."""
     sem = AUTHORS if authors else Semantics(pick_all_at_node=pick_all, next_edge_at_boundary=next_edge)
     return Warehouse.from_scenario(
-        BASELINE.replace(semantics=sem, agv_edge_minutes=agv_edge, human_capacity=capacity, agv_capacity=capacity, layout=layout)
+        BASELINE.replace(
+            semantics=sem, agv_edge_minutes=agv_edge, human_capacity=capacity, agv_capacity=capacity, layout=layout
+        )
     )
 
 
@@ -82,7 +84,9 @@ def states(draw: st.DrawFn) -> EpochState:
         draw(st.booleans()),
         draw(st.sampled_from([1.0, 0.5, 1.5])),
         draw(st.sampled_from([2, 3, 4])),
-        draw(st.sampled_from(["grid-10x10", "grid-20x20", "grid-30x30"])),  # one drop-off, three (scale-50x100), five (scale-100x200)
+        draw(
+            st.sampled_from(["grid-10x10", "grid-20x20", "grid-30x30"])
+        ),  # one drop-off, three (scale-50x100), five (scale-100x200)
         draw(st.booleans()),  # the authors' semantics
     )
     n = wh.layout.n
@@ -133,7 +137,8 @@ def states(draw: st.DrawFn) -> EpochState:
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(states())
 def test_fast_post_states_equal_apply_action_advance(state: EpochState) -> None:
-    """On random states under every movement switch or the authors' semantics (capacity 2-4; one, three or five drop-offs), each candidate's post-decision worker and features equal the reference."""
+    """On random states under every movement switch or the authors' semantics (capacity 2-4; one, three or five
+    drop-offs), each candidate's post-decision worker and features equal the reference."""
     c = build_candidates(state, state.warehouse.scenario.beta, keep_post=True)
     posts, nodes, floats = reference_features(state, c)
     assert c.post == posts
@@ -150,7 +155,9 @@ class Recorder:
 
     def decide(self, state: EpochState) -> Decision:
         d = self.policy.decide(state)
-        self.log.extend((state.epoch, wid, a.kind.value, tuple(o.id for o in a.orders)) for wid, a in sorted(d.actions.items()))
+        self.log.extend(
+            (state.epoch, wid, a.kind.value, tuple(o.id for o in a.orders)) for wid, a in sorted(d.actions.items())
+        )
         return d
 
 
@@ -164,7 +171,8 @@ class Recorder:
     ids=["baseline", "authors", "grid-20x20-capacity-3"],
 )
 def test_day_identical_actions_with_reference_features(baseline: Warehouse, random_net, monkeypatch, changes) -> None:
-    """A simulated morning (baseline, authors' semantics, three drop-offs at capacity 3) gives identical NeurADP actions with the fast features and with apply_action + advance per candidate."""
+    """A simulated morning (baseline, authors' semantics, three drop-offs at capacity 3) gives identical NeurADP actions
+    with the fast features and with apply_action + advance per candidate."""
     wh = Warehouse.from_scenario(baseline.scenario.replace(horizon_minutes=150.0, **changes))
     net = random_net(wh, 5)
     gen = OrderGenerator(wh.scenario, 0)
@@ -172,7 +180,9 @@ def test_day_identical_actions_with_reference_features(baseline: Warehouse, rand
     def run() -> tuple[list, dict]:
         rec = Recorder(NeurADPPolicy(net))
         r = simulate_day(wh, rec, gen.day(2), generate_fleet(wh, 0, 2), day=2)  # type: ignore[arg-type]
-        return rec.log, {k: v for k, v in r.to_dict().items() if k not in {"decide_ms_median", "decide_ms_p99", "wall_s"}}
+        return rec.log, {
+            k: v for k, v in r.to_dict().items() if k not in {"decide_ms_median", "decide_ms_p99", "wall_s"}
+        }
 
     fast_log, fast_day = run()
 
@@ -188,7 +198,8 @@ def test_day_identical_actions_with_reference_features(baseline: Warehouse, rand
 
 
 def test_late_stop_picked_on_the_way_walks_the_whole_route() -> None:
-    """A batch whose first unreachable stop is picked on the way (pick-all) still gets the post-decision state of its whole route."""
+    """A batch whose first unreachable stop is picked on the way (pick-all) still gets the post-decision state of its
+    whole route."""
     wh = warehouse(True, False, 0.5, 4)
     w = Worker("h", WorkerKind.HUMAN, 4, 64)
     orders = tuple(Order(f"o{i}", node, 0.0, 60.0) for i, node in enumerate([61, 91, 84, 50]))

@@ -51,8 +51,10 @@ def test_shipped_model_decides_an_epoch_for_a_fleet_within_the_range(humans: int
 def test_shipped_model_is_refused_beyond_the_range(humans: int, agvs: int) -> None:
     """A fleet one worker past the range is refused, naming the model's fleet, the warehouse's and the range."""
     wh = _baseline_with(humans, agvs)
-    msg = (f"fleet beyond the model's range (model trained on 5 humans + 5 AGVs, warehouse {humans} humans + {agvs} "
-           "AGVs; range: ±2 workers of each kind, humans 3-7, AGVs 3-7: benchmarks/fleet_range.py)")
+    msg = (
+        f"fleet beyond the model's range (model trained on 5 humans + 5 AGVs, warehouse {humans} humans + {agvs} "
+        "AGVs; range: ±2 workers of each kind, humans 3-7, AGVs 3-7: benchmarks/fleet_range.py)"
+    )
     with pytest.raises(ValueError, match=re.escape(msg)):
         load_model(DEFAULT_MODEL, wh)
     with pytest.raises(ValueError, match="trained for another setting: fleet beyond the model's range"):

@@ -20,7 +20,8 @@ from sim_client.training.config import TrainConfig, TrainConfigError
 
 
 def _state(wh: Warehouse) -> EpochState:
-    """A hand-made epoch: a human at node 0, an AGV at node 22 (half-way to 23 on an edge), a loaded human at 99; three orders."""
+    """A hand-made epoch: a human at node 0, an AGV at node 22 (half-way to 23 on an edge), a loaded human at 99; three
+    orders."""
     h = Worker("h", WorkerKind.HUMAN, 2, 0)
     a = Worker("a", WorkerKind.AGV, 2, 22, 80.0, 23, 0.2)
     busy = Worker("h2", WorkerKind.HUMAN, 2, 99, pending=(Order("p", 98, 0.0, 30.0),))
@@ -29,7 +30,8 @@ def _state(wh: Warehouse) -> EpochState:
 
 
 def test_local_context_hand_computed(baseline: Warehouse) -> None:
-    """Each local value is the kernel max(0, 1 - minutes/epoch) summed over the orders the row's kind may take, their count, and the other workers' spare capacity at their next node."""
+    """Each local value is the kernel max(0, 1 - minutes/epoch) summed over the orders the row's kind may take, their
+    count, and the other workers' spare capacity at their next node."""
     wh = baseline
     st = _state(wh)
     dt = wh.scenario.epoch_minutes
@@ -77,7 +79,8 @@ def test_pds_v2_rows_extend_pds_v1_rows(baseline: Warehouse, epochs_of_a_day) ->
 
 
 def test_pds_v2_model_round_trip_and_decides(baseline: Warehouse, tmp_path) -> None:
-    """A pds-v2 network saves with its feature version, loads, passes the check and decides an epoch; a checkpoint without the field reads as pds-v1."""
+    """A pds-v2 network saves with its feature version, loads, passes the check and decides an epoch; a checkpoint
+    without the field reads as pds-v1."""
     wh = baseline
     torch.manual_seed(0)
     net = ValueNet(ModelConfig.for_warehouse(wh, features="pds-v2"))
@@ -101,7 +104,8 @@ def test_pds_v2_model_round_trip_and_decides(baseline: Warehouse, tmp_path) -> N
 
 
 def test_feature_version_mismatch_refused(baseline: Warehouse, tmp_path) -> None:
-    """A model whose metadata names other features than its network reads, or an unknown feature version, is refused with a message naming it."""
+    """A model whose metadata names other features than its network reads, or an unknown feature version, is refused
+    with a message naming it."""
     wh = baseline
     net = ValueNet(ModelConfig.for_warehouse(wh, features="pds-v2"))
     p, _ = save_model(net, tmp_path / "m", wh, {"name": "m"})

@@ -16,8 +16,12 @@ from app.settings import Settings
 def _model(folder: Path, scenario: str, semantics: str = "project") -> Path:
     sc = PRESETS[scenario].replace(semantics=semantics)
     wh = Warehouse.from_scenario(sc)
-    p, _ = save_model(ValueNet(ModelConfig.for_warehouse(wh)), folder / scenario_model_name(scenario, semantics), wh,
-                      {"name": scenario})
+    p, _ = save_model(
+        ValueNet(ModelConfig.for_warehouse(wh)),
+        folder / scenario_model_name(scenario, semantics),
+        wh,
+        {"name": scenario},
+    )
     return p
 
 
@@ -45,7 +49,8 @@ def test_policy_without_a_model_loads_the_shipped_model_of_its_scenario() -> Non
 
 
 def test_service_gives_a_warehouse_the_model_of_its_name_or_preset(tmp_path: Path) -> None:
-    """The service's NeurADP for a warehouse naming no model is neuradp-<name>.pt, else neuradp-<preset>.pt, else the baseline."""
+    """The service's NeurADP for a warehouse naming no model is neuradp-<name>.pt, else neuradp-<preset>.pt, else the
+    baseline."""
     _model(tmp_path, "delay-10")
     provider = PolicyProvider(Settings(model_path=str(tmp_path), api_key="k" * 16))
     fleet = [{"id": "h", "kind": "human", "node": 11}, {"id": "a", "kind": "agv", "node": 12, "battery": 80}]
@@ -56,13 +61,20 @@ def test_service_gives_a_warehouse_the_model_of_its_name_or_preset(tmp_path: Pat
     assert provider.model_for(cfg(name="delay-10", parameters={"preset": "delay-10"})) == "neuradp-delay-10.pt"
     assert provider.model_for(cfg(name="dock-3", parameters={"preset": "delay-10"})) == "neuradp-delay-10.pt"
     assert provider.model_for(cfg(name="dock-3", parameters={"preset": "delay-20"})) is None
-    named = build_config({"id": "w1", "fleet": fleet, "policy": {"name": "neuradp", "model": "x.pt"},
-                          "parameters": {"preset": "delay-10"}})
+    named = build_config(
+        {
+            "id": "w1",
+            "fleet": fleet,
+            "policy": {"name": "neuradp", "model": "x.pt"},
+            "parameters": {"preset": "delay-10"},
+        }
+    )
     assert provider.model_for(named) == "x.pt"
 
 
 def test_a_model_name_with_a_dot_keeps_it(tmp_path: Path) -> None:
-    """Model paths like models/neuradp-speed-h1-a0.5 are written and read as neuradp-speed-h1-a0.5.pt, not neuradp-speed-h1-a0.pt."""
+    """Model paths like models/neuradp-speed-h1-a0.5 are written and read as neuradp-speed-h1-a0.5.pt, not
+    neuradp-speed-h1-a0.pt."""
     from app.policies.neuradp.model import read_model
     from sim_client.training import TrainConfig, Trainer
 
@@ -75,7 +87,8 @@ def test_a_model_name_with_a_dot_keeps_it(tmp_path: Path) -> None:
 
 
 def test_a_model_is_played_with_the_discount_it_was_trained_with(tmp_path: Path) -> None:
-    """A model whose training config says gamma = 0.8 is played with 0.8 (an explicit gamma still wins); a model without one, with 0.9."""
+    """A model whose training config says gamma = 0.8 is played with 0.8 (an explicit gamma still wins); a model without
+    one, with 0.9."""
     wh = Warehouse.from_scenario(PRESETS["baseline"])
     net = ValueNet(ModelConfig.for_warehouse(wh))
     p08, _ = save_model(net, tmp_path / "g08", wh, {"train_config": {"gamma": 0.8}})

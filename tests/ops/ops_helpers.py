@@ -43,7 +43,10 @@ def epoch_bodies(n: int, seed: int) -> list[dict[str, Any]]:
         {
             "epoch": e,
             "time": e * BASELINE.epoch_minutes,
-            "orders": [{"id": o.id, "node": o.node, "arrival": o.arrival, "deadline": o.deadline, "human_only": o.human_only} for o in batch],
+            "orders": [
+                {"id": o.id, "node": o.node, "arrival": o.arrival, "deadline": o.deadline, "human_only": o.human_only}
+                for o in batch
+            ],
         }
         for e, batch in enumerate(day)
     ]

@@ -16,8 +16,17 @@ def _env_reads(path: Path) -> list[str]:
     tree = ast.parse(path.read_text(), filename=str(path))
     hits = []
     for node in ast.walk(tree):
-        environ = isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "os" and node.attr in ("environ", "getenv", "environb")
-        imported = isinstance(node, ast.ImportFrom) and node.module == "os" and any(a.name in ("environ", "getenv") for a in node.names)
+        environ = (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id == "os"
+            and node.attr in ("environ", "getenv", "environb")
+        )
+        imported = (
+            isinstance(node, ast.ImportFrom)
+            and node.module == "os"
+            and any(a.name in ("environ", "getenv") for a in node.names)
+        )
         envvar = isinstance(node, ast.keyword) and node.arg == "envvar"
         if environ or imported or envvar:
             hits.append(f"{path.relative_to(ROOT)}:{getattr(node, 'lineno', 0)}")

@@ -9,8 +9,14 @@ import pytest
 from fastapi import FastAPI
 from ops_helpers import warehouse_body
 
-ORDERS = [{"id": f"o{i}", "node": n} for i, n in enumerate((88, 78, 68, 57, 47, 36, 12, 13, 14, 15, 16, 17, 18, 19, 23, 24))]
-IMPOSSIBLE = {"id": "late", "node": 89, "deadline": 0.5}  # no worker can reach node 89 and the drop-off in half a minute
+ORDERS = [
+    {"id": f"o{i}", "node": n} for i, n in enumerate((88, 78, 68, 57, 47, 36, 12, 13, 14, 15, 16, 17, 18, 19, 23, 24))
+]
+IMPOSSIBLE = {
+    "id": "late",
+    "node": 89,
+    "deadline": 0.5,
+}  # no worker can reach node 89 and the drop-off in half a minute
 
 
 def _full_fleet_body(wid: str, policy: str) -> dict[str, Any]:
@@ -20,7 +26,9 @@ def _full_fleet_body(wid: str, policy: str) -> dict[str, Any]:
 async def _explained(client: httpx.AsyncClient, policy: str, small: bool = False) -> dict[str, Any]:
     body = warehouse_body("w", policy) if small else _full_fleet_body("w", policy)
     assert (await client.post("/v1/warehouses", json=body)).status_code == 201
-    r = await client.post("/v1/warehouses/w/epoch?explain=true", json={"epoch": 0, "time": 0.0, "orders": [*ORDERS, IMPOSSIBLE]})
+    r = await client.post(
+        "/v1/warehouses/w/epoch?explain=true", json={"epoch": 0, "time": 0.0, "orders": [*ORDERS, IMPOSSIBLE]}
+    )
     assert r.status_code == 200, r.text
     return r.json()
 
@@ -52,7 +60,8 @@ async def test_explanation_reproduces_the_policys_scores(client: httpx.AsyncClie
 
 
 async def test_unassigned_orders_say_why(client: httpx.AsyncClient) -> None:
-    """An order no worker can deliver in time is 'no_feasible_worker'; a feasible one left over names its best worker."""
+    """An order no worker can deliver in time is 'no_feasible_worker'; a feasible one left over names its best
+    worker."""
     answer = await _explained(client, "myopic-ilp", small=True)
     reasons = {u["order_id"]: u for u in answer["explanation"]["unassigned"]}
     assert set(reasons) == set(answer["unassigned_order_ids"])
@@ -64,7 +73,9 @@ async def test_unassigned_orders_say_why(client: httpx.AsyncClient) -> None:
         assert u["best_worker"] in ids and u["best_score"] is not None and u["best_worker"] in u["detail"]
 
 
-async def test_explain_is_off_by_default_changes_no_decision_and_reaches_the_stream(client: httpx.AsyncClient, app: FastAPI) -> None:
+async def test_explain_is_off_by_default_changes_no_decision_and_reaches_the_stream(
+    client: httpx.AsyncClient, app: FastAPI
+) -> None:
     """Without the flag there is no explanation; with it the decisions are the same and the stream carries it."""
     for wid in ("plain", "told"):
         assert (await client.post("/v1/warehouses", json=_full_fleet_body(wid, "myopic-ilp"))).status_code == 201
@@ -76,6 +87,10 @@ async def test_explain_is_off_by_default_changes_no_decision_and_reaches_the_str
     assert plain["decisions"] == told["decisions"] and plain["unassigned_order_ids"] == told["unassigned_order_ids"]
     msg = sub.queue.get_nowait()
     assert msg is not None and msg["explanation"] == told["explanation"]
-    again = await client.post("/v1/warehouses/told/epoch", json=body)  # a retry gets the stored answer, explanation included
+    again = await client.post(
+        "/v1/warehouses/told/epoch", json=body
+    )  # a retry gets the stored answer, explanation included
     assert again.headers["Idempotent-Replayed"] == "true" and again.json()["explanation"] == told["explanation"]
-    assert (await client.post("/v1/warehouses/plain/epoch?explain=maybe", json={**body, "epoch": 1, "time": 5.0})).status_code == 422
+    assert (
+        await client.post("/v1/warehouses/plain/epoch?explain=maybe", json={**body, "epoch": 1, "time": 5.0})
+    ).status_code == 422

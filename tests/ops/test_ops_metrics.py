@@ -57,7 +57,9 @@ async def test_metrics_count_epochs_decisions_and_orders_per_warehouse(client: h
     assert outcome["received"] == stored["orders_seen"] == 4
     assert outcome["rejected"] == stored["orders_rejected"] == sum(len(a["unassigned_order_ids"]) for a in answers)
     assert outcome["assigned"] == stored["orders_assigned"]
-    assert outcome["delivered_on_time"] == stored["orders_on_time"] and outcome["delivered_late"] == stored["orders_late"]
+    assert (
+        outcome["delivered_on_time"] == stored["orders_on_time"] and outcome["delivered_late"] == stored["orders_late"]
+    )
     assert outcome["delivered_on_time"] + outcome["delivered_late"] == stored["orders_delivered"] > 0
     assert got[("dispatch_last_epoch", (w,))] == 2
     assert got[("dispatch_orders_open", (w,))] == stored["orders_open"]
@@ -89,7 +91,10 @@ async def test_metrics_need_the_key_unless_configured_open(client: httpx.AsyncCl
         return  # the setting does not depend on the backend: checked once
     application = create_app(settings(db_url, metrics_require_key=False))
     transport = httpx.ASGITransport(app=application)
-    async with application.router.lifespan_context(application), httpx.AsyncClient(transport=transport, base_url="http://t") as anon:
+    async with (
+        application.router.lifespan_context(application),
+        httpx.AsyncClient(transport=transport, base_url="http://t") as anon,
+    ):
         r = await anon.get("/metrics")
     assert r.status_code == 200 and "dispatch_epochs" in r.text
 
@@ -103,7 +108,12 @@ async def test_one_json_log_line_per_epoch(client: httpx.AsyncClient, caplog: py
     lines = [json.loads(JsonFormatter().format(r)) for r in records]
     assert [x["epoch"] for x in lines] == [0, 1, 2]
     first = lines[0]
-    assert first["event"] == "epoch" and first["warehouse"] == "w1" and first["policy"] == "myopic-ilp" and first["level"] == "info"
+    assert (
+        first["event"] == "epoch"
+        and first["warehouse"] == "w1"
+        and first["policy"] == "myopic-ilp"
+        and first["level"] == "info"
+    )
     assert first["ms"] > 0 and first["orders"]["received"] == 3
     assert first["orders"]["assigned"] + first["orders"]["rejected"] == 3
     assert sum(first["decisions"].values()) == len(answers[0]["decisions"]) == 4
@@ -116,7 +126,12 @@ def test_log_format_json_or_text_by_setting_and_terminal() -> None:
         def isatty(self) -> bool:
             return True
 
-    assert use_json("auto", io.StringIO()) and not use_json("auto", Tty()) and use_json("json", Tty()) and not use_json("text", io.StringIO())
+    assert (
+        use_json("auto", io.StringIO())
+        and not use_json("auto", Tty())
+        and use_json("json", Tty())
+        and not use_json("text", io.StringIO())
+    )
     pipe, tty = io.StringIO(), Tty()
     logger = logging.getLogger("dispatch.test")
     root = logging.getLogger()

@@ -28,7 +28,13 @@ def _reloads(client: httpx.Client, warehouse_id: str) -> dict[str, float]:
     out = {}
     for fam in text_string_to_metric_families(client.get("/metrics").text):
         if fam.name == "dispatch_state_reloads":
-            out.update({s.labels["kind"]: s.value for s in fam.samples if s.labels.get("warehouse") == warehouse_id and s.name.endswith("_total")})
+            out.update(
+                {
+                    s.labels["kind"]: s.value
+                    for s in fam.samples
+                    if s.labels.get("warehouse") == warehouse_id and s.name.endswith("_total")
+                }
+            )
     return out
 
 
@@ -38,13 +44,17 @@ def _conninfo(url: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def replicas(pg_server: PgServer, tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Replica, Replica, Replica, str]]:
+def replicas(
+    pg_server: PgServer, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[tuple[Replica, Replica, Replica, str]]:
     """Replicas A and B on one database, and R, a single process on another database (the reference).
 
     Shared by this module's tests (each uses its own warehouse); the kill test comes last."""
     tmp_path = tmp_path_factory.mktemp("replicas")
     shared, reference = pg_server.url("replicas"), pg_server.url("single")
-    started = [Replica(url, log=tmp_path / f"{name}.log") for name, url in (("a", shared), ("b", shared), ("r", reference))]
+    started = [
+        Replica(url, log=tmp_path / f"{name}.log") for name, url in (("a", shared), ("b", shared), ("r", reference))
+    ]
     try:
         for r in started:
             r.launch()
@@ -59,7 +69,8 @@ def replicas(pg_server: PgServer, tmp_path_factory: pytest.TempPathFactory) -> I
 
 
 def test_two_replicas_alternately_answer_as_one_process(replicas: tuple[Replica, Replica, Replica, str]) -> None:
-    """Epochs alternated between two replicas give one process's answers; retries, races and deletes agree across them."""
+    """Epochs alternated between two replicas give one process's answers; retries, races and deletes agree across
+    them."""
     a, b, r, _ = replicas
     bodies = epoch_bodies(EPOCHS, 5)
     with a.client() as ca, b.client() as cb, r.client() as cr:
@@ -77,8 +88,13 @@ def test_two_replicas_alternately_answer_as_one_process(replicas: tuple[Replica,
         # each replica caught up with the other's epochs by reading only what changed (its decision worker too)
         for c in (ca, cb):
             reloads = _reloads(c, "dc")
-            assert reloads.get("delta", 0) >= (EPOCHS - 1) // 2 - 1 and reloads.get("worker-delta", 0) >= (EPOCHS - 1) // 2 - 1, reloads
-            assert reloads.get("full", 0) <= 1 and reloads.get("worker", 0) <= 1, reloads  # B's copy of epoch None: whole
+            assert (
+                reloads.get("delta", 0) >= (EPOCHS - 1) // 2 - 1
+                and reloads.get("worker-delta", 0) >= (EPOCHS - 1) // 2 - 1
+            ), reloads
+            assert reloads.get("full", 0) <= 1 and reloads.get("worker", 0) <= 1, (
+                reloads
+            )  # B's copy of epoch None: whole
         last = bodies[-2]
         for c in (ca, cb):  # a retry of the last epoch on either replica gets the stored answer
             again = c.post("/v1/warehouses/dc/epoch", json=last)
@@ -86,7 +102,12 @@ def test_two_replicas_alternately_answer_as_one_process(replicas: tuple[Replica,
         assert cb.post("/v1/warehouses/dc/epoch", json={**last, "orders": []}).status_code == 409
         # the same new epoch sent to both replicas at once: one decides, the other replays its answer
         results: dict[str, httpx.Response] = {}
-        threads = [threading.Thread(target=lambda n=n, c=c: results.update({n: c.post("/v1/warehouses/dc/epoch", json=bodies[-1])})) for n, c in (("a", ca), ("b", cb))]
+        threads = [
+            threading.Thread(
+                target=lambda n=n, c=c: results.update({n: c.post("/v1/warehouses/dc/epoch", json=bodies[-1])})
+            )
+            for n, c in (("a", ca), ("b", cb))
+        ]
         for t in threads:
             t.start()
         for t in threads:
@@ -100,17 +121,25 @@ def test_two_replicas_alternately_answer_as_one_process(replicas: tuple[Replica,
         assert [x["epoch"] for x in epochs["items"]] == list(range(EPOCHS))
         assert cb.delete("/v1/warehouses/dc").status_code == 204
         assert ca.get("/v1/warehouses/dc/state").status_code == 404
-        assert ca.post("/v1/warehouses/dc/epoch", json={**bodies[-1], "epoch": EPOCHS, "time": 999.0}).status_code == 404
+        assert (
+            ca.post("/v1/warehouses/dc/epoch", json={**bodies[-1], "epoch": EPOCHS, "time": 999.0}).status_code == 404
+        )
 
 
-def test_a_replica_killed_mid_epoch_leaves_nothing_and_the_other_answers(replicas: tuple[Replica, Replica, Replica, str]) -> None:
-    """SIGKILL of a replica inside its epoch's transaction writes nothing; the other replica answers it as one process would."""
+def test_a_replica_killed_mid_epoch_leaves_nothing_and_the_other_answers(
+    replicas: tuple[Replica, Replica, Replica, str],
+) -> None:
+    """SIGKILL of a replica inside its epoch's transaction writes nothing; the other replica answers it as one process
+    would."""
     a, b, r, shared = replicas
     bodies = epoch_bodies(8, 5)
     k = 5
     with a.client() as ca, b.client() as cb, r.client() as cr:
         body = warehouse_body("k", "myopic-ilp", humans=5, agvs=5)
-        assert ca.post("/v1/warehouses", json=body).status_code == 201 and cr.post("/v1/warehouses", json=body).status_code == 201
+        assert (
+            ca.post("/v1/warehouses", json=body).status_code == 201
+            and cr.post("/v1/warehouses", json=body).status_code == 201
+        )
         for e in range(k):
             assert (ca, cb)[e % 2].post("/v1/warehouses/k/epoch", json=bodies[e]).status_code == 200
             assert cr.post("/v1/warehouses/k/epoch", json=bodies[e]).status_code == 200
@@ -151,14 +180,20 @@ def test_a_replica_killed_mid_epoch_leaves_nothing_and_the_other_answers(replica
         assert isinstance(outcome["a"], httpx.HTTPError)  # A died without answering
         with psycopg.connect(_conninfo(shared), autocommit=True) as check:
             for _ in range(100):  # A's backend notices its dead client and rolls back
-                held = check.execute("SELECT count(*) FROM pg_stat_activity WHERE datname = current_database() AND state LIKE 'idle in transaction%%'").fetchone()
+                held = check.execute(
+                    "SELECT count(*) FROM pg_stat_activity WHERE datname = current_database() AND state LIKE 'idle in "
+                    "transaction%%'"
+                ).fetchone()
                 if held and held[0] == 0:
                     break
                 time.sleep(0.1)
             assert check.execute("SELECT count(*) FROM service_epochs WHERE warehouse_id = 'k'").fetchone() == (k,)
             assert check.execute("SELECT last_epoch FROM service_warehouses WHERE id = 'k'").fetchone() == (k - 1,)
         for e in range(k, len(bodies)):  # B takes over: the retry of epoch k and the rest of the day
-            got, want = cb.post("/v1/warehouses/k/epoch", json=bodies[e]), cr.post("/v1/warehouses/k/epoch", json=bodies[e])
+            got, want = (
+                cb.post("/v1/warehouses/k/epoch", json=bodies[e]),
+                cr.post("/v1/warehouses/k/epoch", json=bodies[e]),
+            )
             assert got.status_code == 200 and got.headers["Idempotent-Replayed"] == "false", got.text
             assert _same(got.json()) == _same(want.json()), f"epoch {e} differs from the single process"
         assert cb.get("/v1/warehouses/k/state").json() == cr.get("/v1/warehouses/k/state").json()

@@ -49,7 +49,9 @@ def _play(replica: Replica) -> Recording:
     shift = START * BASELINE.epoch_minutes
     day = OrderGenerator(BASELINE, 0).day(0)[START : START + EPOCHS]
     epochs = [[replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in batch] for batch in day]
-    disp = make_dispatcher("neuradp", "http", replica.url, api_key=API_KEY, policy_options={"time_limit_s": TIME_LIMIT_S}, timeout_s=120.0)
+    disp = make_dispatcher(
+        "neuradp", "http", replica.url, api_key=API_KEY, policy_options={"time_limit_s": TIME_LIMIT_S}, timeout_s=120.0
+    )
     rec = Recording(disp.client)
     disp.client = rec  # type: ignore[assignment]
     try:
@@ -67,7 +69,8 @@ def _same(answer: dict[str, Any]) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def two_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Replica, Replica]]:
-    """Two uvicorn processes on SQLite files of their own, with different hash seeds (Python's set and dict order of strings)."""
+    """Two uvicorn processes on SQLite files of their own, with different hash seeds (Python's set and dict order of
+    strings)."""
     tmp: Path = tmp_path_factory.mktemp("reproducible")
     started = [Replica(f"sqlite:///{tmp / f'{n}.db'}", log=tmp / f"{n}.log", PYTHONHASHSEED=str(n)) for n in (1, 2)]
     try:
@@ -82,11 +85,14 @@ def two_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Re
 
 
 def test_the_same_day_twice_to_fresh_warehouses_gets_identical_answers(two_processes: tuple[Replica, Replica]) -> None:
-    """A NeurADP window posted to two fresh warehouses of one process and to a third in another process gets the same answer at every epoch."""
+    """A NeurADP window posted to two fresh warehouses of one process and to a third in another process gets the same
+    answer at every epoch."""
     one, other = two_processes
     first, again, elsewhere = _play(one), _play(one), _play(other)
     assert len(first.answers) == EPOCHS
-    assert any(not a["solve"]["optimal"] for a in first.answers), "no search stopped early: the limit does not test what it should"
+    assert any(not a["solve"]["optimal"] for a in first.answers), (
+        "no search stopped early: the limit does not test what it should"
+    )
     for run in (again, elsewhere):
         for e, (want, got) in enumerate(zip(first.answers, run.answers, strict=True)):
             assert _same(got) == _same(want), f"epoch {e} answered differently"

@@ -1,4 +1,5 @@
-"""One stream across replicas: a subscriber on any replica gets every epoch once, in order, and resumes with ``from_epoch``."""
+"""One stream across replicas: a subscriber on any replica gets every epoch once, in order, and resumes with
+``from_epoch``."""
 
 from __future__ import annotations
 
@@ -18,10 +19,14 @@ from websockets.sync.client import ClientConnection, connect
 from app.engine import limits as L
 
 
-def _open(stack: ExitStack, replica: Replica, wid: str, from_epoch: int | str | None = None) -> tuple[ClientConnection, dict[str, Any]]:
+def _open(
+    stack: ExitStack, replica: Replica, wid: str, from_epoch: int | str | None = None
+) -> tuple[ClientConnection, dict[str, Any]]:
     """A WebSocket client on the replica's stream of ``wid`` (closed with ``stack``) and the hello it got."""
     query = f"api_key={API_KEY}" + ("" if from_epoch is None else f"&from_epoch={from_epoch}")
-    ws = stack.enter_context(connect(f"ws://127.0.0.1:{replica.port}/v1/warehouses/{wid}/stream?{query}", open_timeout=30))
+    ws = stack.enter_context(
+        connect(f"ws://127.0.0.1:{replica.port}/v1/warehouses/{wid}/stream?{query}", open_timeout=30)
+    )
     hello = json.loads(ws.recv(timeout=30))
     assert hello["type"] == "hello", hello
     return ws, hello
@@ -74,8 +79,11 @@ def sqlite_replica(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Replica
         r.stop()
 
 
-def test_a_subscriber_on_one_replica_gets_the_other_replicas_epochs_and_resumes_without_gaps(pg_replicas: tuple[Replica, Replica]) -> None:
-    """Epochs alternated between replicas A and B reach subscribers on both, in order, once; a reconnect with from_epoch gets the rest, no gap, no repeat."""
+def test_a_subscriber_on_one_replica_gets_the_other_replicas_epochs_and_resumes_without_gaps(
+    pg_replicas: tuple[Replica, Replica],
+) -> None:
+    """Epochs alternated between replicas A and B reach subscribers on both, in order, once; a reconnect with from_epoch
+    gets the rest, no gap, no repeat."""
     a, b = pg_replicas
     bodies = epoch_bodies(18, 7)
     with a.client() as ca, b.client() as cb, ExitStack() as stack:
@@ -123,7 +131,8 @@ def test_a_subscriber_on_one_replica_gets_the_other_replicas_epochs_and_resumes_
 
 
 def test_resume_from_an_epoch_index_on_sqlite(sqlite_replica: Replica) -> None:
-    """One process on SQLite: a subscriber that reconnects with from_epoch gets the stored epochs it missed, then the live ones, each once."""
+    """One process on SQLite: a subscriber that reconnects with from_epoch gets the stored epochs it missed, then the
+    live ones, each once."""
     bodies = epoch_bodies(9, 8)
     with sqlite_replica.client() as c, ExitStack() as stack:
         assert c.post("/v1/warehouses", json=warehouse_body("one", "myopic-ilp")).status_code == 201
@@ -143,7 +152,9 @@ def test_resume_from_an_epoch_index_on_sqlite(sqlite_replica: Replica) -> None:
         assert [m["epoch"] for m in got] == [4, 5, 6, 7, 8]
         assert [_answer(m) for m in got] == answers[4:]
         _quiet(ws)
-        beyond, _ = _open(stack, sqlite_replica, "one", from_epoch=50)  # an index not reached yet: only epochs from there on
+        beyond, _ = _open(
+            stack, sqlite_replica, "one", from_epoch=50
+        )  # an index not reached yet: only epochs from there on
         _quiet(beyond, 0.5)
 
 
@@ -182,8 +193,11 @@ def test_the_stream_log_survives_a_restart(sqlite_replica: Replica, tmp_path: Pa
         r.stop()
 
 
-def test_a_fleet_change_on_one_replica_reaches_the_other_replicas_stream_and_epochs(pg_replicas: tuple[Replica, Replica]) -> None:
-    """A worker added on replica A reaches a subscriber on B as the same fleet message as on A, in order with the epochs, and B decides with it."""
+def test_a_fleet_change_on_one_replica_reaches_the_other_replicas_stream_and_epochs(
+    pg_replicas: tuple[Replica, Replica],
+) -> None:
+    """A worker added on replica A reaches a subscriber on B as the same fleet message as on A, in order with the
+    epochs, and B decides with it."""
     a, b = pg_replicas
     bodies = epoch_bodies(4, 12)
     with a.client() as ca, b.client() as cb, ExitStack() as stack:
@@ -201,5 +215,7 @@ def test_a_fleet_change_on_one_replica_reaches_the_other_replicas_stream_and_epo
         assert [m["epoch"] for m in got if m["type"] == "epoch"] == [0, 1, 2, 3]
         assert got[2]["worker_id"] == "a9" and "a9" in {w["id"] for w in got[2]["fleet"]}
         assert [_answer(m) for m in got[3:]] == answers
-        assert [json.loads(on_a.recv(timeout=30)) for _ in range(5)] == got  # the change sent live on A, read back on B: the same
+        assert [
+            json.loads(on_a.recv(timeout=30)) for _ in range(5)
+        ] == got  # the change sent live on A, read back on B: the same
         _quiet(on_b, 0.5)

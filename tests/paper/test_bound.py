@@ -84,9 +84,7 @@ def best_fill(wh: Warehouse, epochs: list[list[Order]], fleet: list[Worker]) -> 
 
 
 def _orders(e: int, nodes: list[int], delay: float, human_only: tuple[int, ...] = ()) -> list[Order]:
-    return [
-        Order(f"{e}-{j}", n, 5.0 * e, 5.0 * e + delay, human_only=j in human_only) for j, n in enumerate(nodes)
-    ]
+    return [Order(f"{e}-{j}", n, 5.0 * e, 5.0 * e + delay, human_only=j in human_only) for j, n in enumerate(nodes)]
 
 
 def _fleet(rng: np.random.Generator, shelves: list[int], cap_h: int, battery: tuple[int, int]) -> list[Worker]:
@@ -189,7 +187,8 @@ def test_trip_shares_of_capacity_3_never_exceed_a_tour_of_three() -> None:
 
 
 def test_bound_holds_for_the_benchmark_policies_on_a_generated_day() -> None:
-    """On the first six hours of a generated baseline day the bound lies between what HF-20 fills and the orders seen."""
+    """On the first six hours of a generated baseline day the bound lies between what HF-20 fills and the orders
+    seen."""
     sc = PRESETS["baseline"].replace(horizon_minutes=360.0)  # the bound holds over any horizon; a whole day costs 4x
     wh = Warehouse.from_scenario(sc)
     epochs = OrderGenerator(sc, 0).day(3)
@@ -221,7 +220,8 @@ def _random_day2(seed: int) -> tuple[Warehouse, list[list[Order]], list[Worker]]
 
 @pytest.mark.parametrize("seed", range(6))
 def test_bound_is_at_least_the_exhaustive_optimum_when_charging_and_triples_matter(seed: int) -> None:
-    """On tiny days where the AGV must charge and the human may carry three orders, no valid play fills more than the bound."""
+    """On tiny days where the AGV must charge and the human may carry three orders, no valid play fills more than the
+    bound."""
     wh, epochs, fleet = _random_day2(seed)
     opt = best_fill(wh, epochs, fleet)
     b = day_bound(wh, epochs, fleet)
@@ -229,7 +229,8 @@ def test_bound_is_at_least_the_exhaustive_optimum_when_charging_and_triples_matt
 
 
 def test_bound_counts_whole_epochs_per_trip() -> None:
-    """A human busy for two epochs with a far order cannot take the next epoch's: the bound says so, the share LP does not."""
+    """A human busy for two epochs with a far order cannot take the next epoch's: the bound says so, the share LP does
+    not."""
     wh = _wh(3, humans=1, agvs=0, human_capacity=1, human_edge_minutes=1.0)
     # node 4 is 1 hop from the drop-off; node 11 (row 2, col 3) 5 hops: a 10-minute trip; node 7 4 hops
     epochs = [_orders(0, [4], 15.0), _orders(1, [11], 15.0), _orders(2, [7], 15.0)]
@@ -261,7 +262,8 @@ def _peak(name: str, day: int, start: int = 170, n: int = 36) -> tuple[Warehouse
 
 
 def test_column_generation_reaches_the_lp_over_every_trip() -> None:
-    """At the baseline's peak, pricing trips in gives the LP optimum of the model that holds every trip from the start."""
+    """At the baseline's peak, pricing trips in gives the LP optimum of the model that holds every trip from the
+    start."""
     wh, epochs, fleet = _peak("baseline", 1, n=24)
     gen = day_bound(wh, epochs, fleet, batch=300)
     full = day_bound(wh, epochs, fleet, generate=False)
@@ -271,7 +273,8 @@ def test_column_generation_reaches_the_lp_over_every_trip() -> None:
 
 
 def test_bound_holds_every_policy_at_the_peak_and_is_tighter_than_the_share_bound() -> None:
-    """Three peak hours of a baseline day: HF-20, Myopic-ILP and NeurADP fill at most the bound, which lies below the old one."""
+    """Three peak hours of a baseline day: HF-20, Myopic-ILP and NeurADP fill at most the bound, which lies below the
+    old one."""
     wh, epochs, fleet = _peak("baseline", 2)
     b = day_bound(wh, epochs, fleet)
     old = share_bound(wh, epochs, fleet)
@@ -285,7 +288,8 @@ def test_bound_holds_every_policy_at_the_peak_and_is_tighter_than_the_share_boun
 
 @pytest.mark.parametrize("name", ["capacity-a2-h3", "speed-h0.5-a1", "baseline@authors"])
 def test_bound_holds_the_heuristic_on_peaks_of_sensitivity_rows(name: str) -> None:
-    """Three peak hours with humans of capacity 3 (triples), slow AGVs (two idle levels) or the authors' rules: HF-20 fills at most the bound."""
+    """Three peak hours with humans of capacity 3 (triples), slow AGVs (two idle levels) or the authors' rules: HF-20
+    fills at most the bound."""
     wh, epochs, fleet = _peak(name, 0)
     b = day_bound(wh, epochs, fleet)
     res = simulate_day(wh, make_policy("hf-20"), epochs, fleet)

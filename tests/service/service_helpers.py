@@ -16,7 +16,16 @@ from app.settings import Settings
 
 API_KEY = "test-key"
 
-__all__ = ["API_KEY", "ROOT", "Server", "free_port", "make_settings", "thread_mode_client", "wait_ready", "warehouse_body"]
+__all__ = [
+    "API_KEY",
+    "ROOT",
+    "Server",
+    "free_port",
+    "make_settings",
+    "thread_mode_client",
+    "wait_ready",
+    "warehouse_body",
+]
 
 
 def warehouse_body(wid: str = "w1", policy: str = "myopic-ilp", **extra: Any) -> dict[str, Any]:

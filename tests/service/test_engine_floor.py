@@ -55,7 +55,8 @@ def _assigned(eng: WarehouseEngine) -> dict:
 
 
 def test_a_worker_slower_than_nominal_is_accepted_and_flagged_delayed() -> None:
-    """A to_next longer than the nominal edge is planned from, and the worker is flagged delayed (its drop-off is later)."""
+    """A to_next longer than the nominal edge is planned from, and the worker is flagged delayed (its drop-off is
+    later)."""
     eng = _engine()
     answer = _assigned(eng)
     busy = next(d for d in answer["decisions"] if d["route"])
@@ -72,7 +73,8 @@ def test_a_worker_slower_than_nominal_is_accepted_and_flagged_delayed() -> None:
 
 
 def test_a_pick_by_another_worker_moves_the_order_to_the_picker() -> None:
-    """An order given to one worker and picked by another goes on board the picker; the other's route loses it and is flagged."""
+    """An order given to one worker and picked by another goes on board the picker; the other's route loses it and is
+    flagged."""
     eng = _engine()
     _assigned(eng)
     oid, (owner, _) = next((o.id, _holder(eng, o.id)) for w in eng.state.workers for o in w.pending)
@@ -91,14 +93,20 @@ def test_a_delivery_without_its_pick_implies_the_pick() -> None:
     _assigned(eng)
     w = next(x for x in eng.state.workers if x.pending)
     oid = w.pending[0].id
-    _step(eng, EpochInput(1, 5.0, (), (Telemetry(w.id, 0, battery=w.battery if w.is_agv else None, delivered=(Delivery(oid, 4.0),)),)))
+    _step(
+        eng,
+        EpochInput(
+            1, 5.0, (), (Telemetry(w.id, 0, battery=w.battery if w.is_agv else None, delivered=(Delivery(oid, 4.0),)),)
+        ),
+    )
     rec = eng.state.orders[oid]
     assert rec.status == "delivered" and rec.delivered_at == 4.0 and rec.picked_at is not None
     assert _holder(eng, oid) is None
 
 
 def test_what_cannot_happen_is_refused_naming_the_field() -> None:
-    """An unknown order, one on board another worker, one claimed by two workers and a non-adjacent next node are 422s."""
+    """An unknown order, one on board another worker, one claimed by two workers and a non-adjacent next node are
+    422s."""
     eng = _engine()
     _assigned(eng)
     w = next(x for x in eng.state.workers if x.pending)
@@ -128,7 +136,9 @@ def test_an_offline_worker_gets_no_order_and_its_unpicked_orders_are_replanned_o
     agv = next(w for w in eng.state.workers if w.kind is WorkerKind.AGV)
     had = [o.id for o in agv.pending]
     assert had, "the AGV should have been given orders at epoch 0"
-    inp = EpochInput(1, 1.0, (OrderIn("n1", 44),), (Telemetry(agv.id, agv.node, battery=agv.battery, status=WorkerStatus.OFFLINE),))
+    inp = EpochInput(
+        1, 1.0, (OrderIn("n1", 44),), (Telemetry(agv.id, agv.node, battery=agv.battery, status=WorkerStatus.OFFLINE),)
+    )
     answer = _step(eng, inp, explain=True)
     d = _decision(answer, agv.id)
     assert d["action"] == "hold" and d["new_order_ids"] == [] and d["route"] == [] and d["status"] == "offline"
@@ -148,7 +158,8 @@ def test_an_offline_worker_gets_no_order_and_its_unpicked_orders_are_replanned_o
 
 def test_a_cancelled_order_leaves_its_route_and_one_on_board_is_named_and_not_counted_as_delivered() -> None:
     """Cancelling an unpicked order takes it off its worker's route; cancelling a picked one lists it in
-    cancelled_on_board, keeps it on board to the drop-off and records it as cancelled, not delivered; a delivered one is a 422."""
+    cancelled_on_board, keeps it on board to the drop-off and records it as cancelled, not delivered; a delivered
+    one is a 422."""
     eng = _engine()
     _assigned(eng)
     w = next(x for x in eng.state.workers if len(x.pending) >= 1)
@@ -159,7 +170,9 @@ def test_a_cancelled_order_leaves_its_route_and_one_on_board_is_named_and_not_co
     # a picked order cancelled: on board to the drop-off, not counted as delivered
     x = next(v for v in eng.state.workers if v.pending)
     oid = x.pending[0].id
-    answer = _step(eng, EpochInput(2, 6.0, (), (Telemetry(x.id, x.pending[0].node, picked=(oid,), battery=x.battery),), (oid,)))
+    answer = _step(
+        eng, EpochInput(2, 6.0, (), (Telemetry(x.id, x.pending[0].node, picked=(oid,), battery=x.battery),), (oid,))
+    )
     assert answer["cancelled_on_board"] == [oid] and _holder(eng, oid) == (x.id, "onboard")
     assert oid not in answer["at_risk_order_ids"]
     y = next(v for v in eng.state.workers if v.id == x.id)
@@ -195,7 +208,9 @@ def test_fleet_changes_release_unpicked_orders_and_refuse_what_cannot_be_done() 
     assert set(released) <= given | set(answer["unassigned_order_ids"])
     assert "h9" in {d["worker_id"] for d in answer["decisions"]}
     x = next(v for v in eng.state.workers if v.pending)
-    _step(eng, EpochInput(2, 2.0, (), (Telemetry(x.id, x.pending[0].node, picked=(x.pending[0].id,), battery=x.battery),)))
+    _step(
+        eng, EpochInput(2, 2.0, (), (Telemetry(x.id, x.pending[0].node, picked=(x.pending[0].id,), battery=x.battery),))
+    )
     with pytest.raises(FleetConflict, match="carries order"):
         eng.change_fleet(x.id, None)
     with pytest.raises(FleetConflict, match="its kind cannot change"):
@@ -252,10 +267,18 @@ def test_statuses_fleet_changes_and_released_orders_survive_a_restart(tmp_path: 
     url = f"sqlite:///{tmp_path / 'w.db'}"
     c, _ = embedded_client(database_url=url, api_key="k" * 24)
     try:
-        assert c.post("/v1/warehouses", json={"id": "w", "fleet": FLEET, "policy": {"name": "myopic-ilp"}}).status_code == 201
-        first = c.post("/v1/warehouses/w/epoch", json={"epoch": 0, "time": 0, "orders": [{"id": "o1", "node": 33}]}).json()
+        assert (
+            c.post("/v1/warehouses", json={"id": "w", "fleet": FLEET, "policy": {"name": "myopic-ilp"}}).status_code
+            == 201
+        )
+        first = c.post(
+            "/v1/warehouses/w/epoch", json={"epoch": 0, "time": 0, "orders": [{"id": "o1", "node": 33}]}
+        ).json()
         owner = next(d["worker_id"] for d in first["decisions"] if d["new_order_ids"])
-        r = c.post("/v1/warehouses/w/epoch", json={"epoch": 1, "time": 1, "workers": [{"id": "a1", "node": 25, "status": "break"}]})
+        r = c.post(
+            "/v1/warehouses/w/epoch",
+            json={"epoch": 1, "time": 1, "workers": [{"id": "a1", "node": 25, "status": "break"}]},
+        )
         assert r.status_code == 200
         if owner == "a1":
             owner = next(d["worker_id"] for d in r.json()["decisions"] if d["new_order_ids"])
@@ -271,20 +294,33 @@ def test_statuses_fleet_changes_and_released_orders_survive_a_restart(tmp_path: 
         assert [e["action"] for e in events["items"]] == ["added", "removed"]
         assert events["items"][1]["released_order_ids"] == ["o1"]
         answer = c.post("/v1/warehouses/w/epoch", json={"epoch": 2, "time": 2}).json()
-        assert "o1" in {o for d in answer["decisions"] for o in d["new_order_ids"]} | set(answer["unassigned_order_ids"])
+        assert "o1" in {o for d in answer["decisions"] for o in d["new_order_ids"]} | set(
+            answer["unassigned_order_ids"]
+        )
         assert next(d for d in answer["decisions"] if d["worker_id"] == "a1")["status"] == "break"
     finally:
         c.close()
 
 
 def test_an_order_cancelled_in_the_epoch_it_arrives_is_recorded_and_never_offered(tmp_path: Path) -> None:
-    """An order that arrives and is cancelled in the same request is stored as cancelled (a new row), offered to no worker."""
+    """An order that arrives and is cancelled in the same request is stored as cancelled (a new row), offered to no
+    worker."""
     c, _ = embedded_client(database_url=f"sqlite:///{tmp_path / 'c.db'}", api_key="k" * 24)
     try:
-        assert c.post("/v1/warehouses", json={"id": "w", "fleet": FLEET, "policy": {"name": "myopic-ilp"}}).status_code == 201
-        body = {"epoch": 0, "time": 0, "orders": [{"id": "o1", "node": 33}, {"id": "o2", "node": 47}], "cancelled": ["o2"]}
+        assert (
+            c.post("/v1/warehouses", json={"id": "w", "fleet": FLEET, "policy": {"name": "myopic-ilp"}}).status_code
+            == 201
+        )
+        body = {
+            "epoch": 0,
+            "time": 0,
+            "orders": [{"id": "o1", "node": 33}, {"id": "o2", "node": 47}],
+            "cancelled": ["o2"],
+        }
         answer = c.post("/v1/warehouses/w/epoch", json=body).json()
-        assert "o2" not in {o for d in answer["decisions"] for o in d["new_order_ids"]} | set(answer["unassigned_order_ids"])
+        assert "o2" not in {o for d in answer["decisions"] for o in d["new_order_ids"]} | set(
+            answer["unassigned_order_ids"]
+        )
         m = c.get("/v1/warehouses/w/metrics").json()
         assert m["orders_seen"] == 2 and m["orders_cancelled"] == 1
     finally:

@@ -14,7 +14,8 @@ from app.stats import percentile
 
 
 def test_a_server_that_exits_before_ready_raises_with_its_output(tmp_path: Path) -> None:
-    """Without DISPATCH_API_KEY the server exits 2; start() raises LaunchError naming the exit code and quoting its stderr."""
+    """Without DISPATCH_API_KEY the server exits 2; start() raises LaunchError naming the exit code and quoting its
+    stderr."""
     env = {k: v for k, v in os.environ.items() if k != "DISPATCH_API_KEY"}
     env["DISPATCH_DATABASE_URL"] = f"sqlite:///{tmp_path / 'nokey.db'}"
     srv = ServerProcess(env, cwd=ROOT, log=tmp_path / "server.log")
@@ -25,7 +26,8 @@ def test_a_server_that_exits_before_ready_raises_with_its_output(tmp_path: Path)
 
 
 def test_a_server_that_never_answers_times_out_with_its_output(tmp_path: Path) -> None:
-    """A process that never serves /readyz is stopped after the timeout; the error says so and quotes what it printed."""
+    """A process that never serves /readyz is stopped after the timeout; the error says so and quotes what it
+    printed."""
     argv = [sys.executable, "-c", "import time; print('still starting', flush=True); time.sleep(60)"]
     srv = ServerProcess(argv=argv, log=tmp_path / "server.log")
     with pytest.raises(LaunchError, match=r"did not become ready .* in 2 s: still starting"):

@@ -1,4 +1,5 @@
-"""A replica whose copy is stale catches up by reading only what changed since its epoch, to exactly the committed state."""
+"""A replica whose copy is stale catches up by reading only what changed since its epoch, to exactly the committed
+state."""
 
 from __future__ import annotations
 
@@ -36,16 +37,26 @@ def _committed(service: DispatchService, wid: str) -> tuple[Any, dict[str, Any]]
         row = repo.get_warehouse(s, warehouse_id=wid)
         assert row is not None
         state = restore_state(
-            eng.config.fleet, repo.load_workers(s, warehouse_id=wid), [_record(o) for o in repo.load_orders(s, warehouse_id=wid)], row.last_epoch, row.last_time
+            eng.config.fleet,
+            repo.load_workers(s, warehouse_id=wid),
+            [_record(o) for o in repo.load_orders(s, warehouse_id=wid)],
+            row.last_epoch,
+            row.last_time,
         )
     return state.workers, dict(state.orders)
 
 
 async def test_epochs_alternated_between_two_apps_catch_up_by_delta_to_the_committed_state(settings: Settings) -> None:
-    """Two apps on one database answer epochs in turn; each catch-up reads only the rows changed since its copy and equals a full reload."""
+    """Two apps on one database answer epochs in turn; each catch-up reads only the rows changed since its copy and
+    equals a full reload."""
     apps = [create_app(settings), create_app(settings)]
     async with apps[0].router.lifespan_context(apps[0]), apps[1].router.lifespan_context(apps[1]):
-        clients = [httpx.AsyncClient(transport=httpx.ASGITransport(app=a), base_url="http://test", headers={"X-API-Key": API_KEY}) for a in apps]
+        clients = [
+            httpx.AsyncClient(
+                transport=httpx.ASGITransport(app=a), base_url="http://test", headers={"X-API-Key": API_KEY}
+            )
+            for a in apps
+        ]
         try:
             assert (await clients[0].post("/v1/warehouses", json=warehouse_body("cu", "myopic-ilp"))).status_code == 201
             for e, body in enumerate(_bodies(12)):

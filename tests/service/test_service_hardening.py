@@ -1,4 +1,5 @@
-"""Bad, huge, concurrent and sneaky requests (issue 9's findings): each is a clear 4xx or a refused start, never a 500."""
+"""Bad, huge, concurrent and sneaky requests (issue 9's findings): each is a clear 4xx or a refused start, never a
+500."""
 
 from __future__ import annotations
 
@@ -35,12 +36,16 @@ def default_wh(settings):
 
 @pytest.mark.parametrize("epoch", [2**63, 10**30, limits.MAX_EPOCH + 1])
 async def test_huge_epoch_indices_are_422_on_both_epoch_routes(default_wh, epoch: int) -> None:
-    """An epoch index of 2**63, 10**30 or just above the limit is a 422 naming body.epoch on both epoch routes, and nothing is stored."""
+    """An epoch index of 2**63, 10**30 or just above the limit is a 422 naming body.epoch on both epoch routes, and
+    nothing is stored."""
     from app.main import create_app
 
     application = create_app(default_wh)
     transport = httpx.ASGITransport(app=application)
-    async with application.router.lifespan_context(application), httpx.AsyncClient(transport=transport, base_url="http://t", headers={"X-API-Key": API_KEY}) as c:
+    async with (
+        application.router.lifespan_context(application),
+        httpx.AsyncClient(transport=transport, base_url="http://t", headers={"X-API-Key": API_KEY}) as c,
+    ):
         for path in EPOCH_ROUTES:
             r = await c.post(path, json={"epoch": epoch, "time": 0})
             assert r.status_code == 422, (path, r.text)
@@ -49,7 +54,8 @@ async def test_huge_epoch_indices_are_422_on_both_epoch_routes(default_wh, epoch
 
 
 async def test_the_largest_allowed_epoch_is_answered(client: httpx.AsyncClient) -> None:
-    """The limits are real limits, not refusals of big numbers: epoch MAX_EPOCH at time MAX_MINUTES is answered and read back."""
+    """The limits are real limits, not refusals of big numbers: epoch MAX_EPOCH at time MAX_MINUTES is answered and read
+    back."""
     await _create(client)
     r = await client.post("/v1/warehouses/w1/epoch", json={"epoch": limits.MAX_EPOCH, "time": limits.MAX_MINUTES})
     assert r.status_code == 200, r.text
@@ -78,14 +84,24 @@ async def test_huge_offsets_and_epoch_path_parameters_are_422(client: httpx.Asyn
     [
         ({"epoch": 0, "time": 1e300}, ["body", "time"]),
         ({"epoch": 0, "time": limits.MAX_MINUTES * 1.01}, ["body", "time"]),
-        ({"epoch": 0, "time": 0, "orders": [{"id": "o", "node": 33, "deadline": 1e300}]}, ["body", "orders", 0, "deadline"]),
+        (
+            {"epoch": 0, "time": 0, "orders": [{"id": "o", "node": 33, "deadline": 1e300}]},
+            ["body", "orders", 0, "deadline"],
+        ),
         ({"epoch": 0, "time": 0, "orders": [{"id": "o", "node": 10**12}]}, ["body", "orders", 0, "node"]),
-        ({"epoch": 0, "time": 0, "workers": [{"id": "a0", "node": 21, "next_node": 22, "to_next": 1e300}]}, ["body", "workers", 0, "to_next"]),
-        ({"epoch": 0, "time": 0, "workers": [{"id": "a0", "node": 21, "delivered": [{"id": "x", "at": 1e300}]}]}, ["body", "workers", 0, "delivered"]),
+        (
+            {"epoch": 0, "time": 0, "workers": [{"id": "a0", "node": 21, "next_node": 22, "to_next": 1e300}]},
+            ["body", "workers", 0, "to_next"],
+        ),
+        (
+            {"epoch": 0, "time": 0, "workers": [{"id": "a0", "node": 21, "delivered": [{"id": "x", "at": 1e300}]}]},
+            ["body", "workers", 0, "delivered"],
+        ),
     ],
 )
 async def test_absurd_times_and_nodes_are_422(client: httpx.AsyncClient, req: dict, loc: list) -> None:
-    """Times of 1e300 minutes, deadlines, edge offsets and node ids past the limits are a 422 naming the field, not an answer."""
+    """Times of 1e300 minutes, deadlines, edge offsets and node ids past the limits are a 422 naming the field, not an
+    answer."""
     await _create(client)
     r = await client.post("/v1/warehouses/w1/epoch", json=req)
     assert r.status_code == 422, r.text
@@ -94,7 +110,8 @@ async def test_absurd_times_and_nodes_are_422(client: httpx.AsyncClient, req: di
 
 @pytest.mark.parametrize("wid", [".", "..", "a/b", "-x", "x" * 65])
 async def test_unsafe_warehouse_ids_are_refused_in_the_body_and_the_path(client: httpx.AsyncClient, wid: str) -> None:
-    """Warehouse ids must match the safe pattern: '.', '..', slashes, a leading '-' or 65 characters are a 422, never stored."""
+    """Warehouse ids must match the safe pattern: '.', '..', slashes, a leading '-' or 65 characters are a 422, never
+    stored."""
     r = await client.post("/v1/warehouses", json=warehouse_body(wid))
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "id"], r.text
     assert (await client.get("/v1/warehouses")).json()["total"] == 0
@@ -111,24 +128,41 @@ def _grid(rows: int, cols: int) -> dict:
 
 
 async def test_layout_size_is_limited_in_the_schema(client: httpx.AsyncClient) -> None:
-    """An inline layout over MAX_LAYOUT_NODES nodes or MAX_LAYOUT_EDGES edges is a 422 naming it, and the OpenAPI document states both limits."""
+    """An inline layout over MAX_LAYOUT_NODES nodes or MAX_LAYOUT_EDGES edges is a 422 naming it, and the OpenAPI
+    document states both limits."""
     fleet = [{"id": "h", "kind": "human", "node": 1}]
     big = _grid(1, limits.MAX_LAYOUT_NODES + 1)
     r = await client.post("/v1/warehouses", json={"id": "big", "layout": big, "fleet": fleet})
-    assert r.status_code == 422 and any(e["loc"][:4] == ["body", "layout", "LayoutSpec", "nodes"] for e in r.json()["detail"]), r.text
+    assert r.status_code == 422 and any(
+        e["loc"][:4] == ["body", "layout", "LayoutSpec", "nodes"] for e in r.json()["detail"]
+    ), r.text
     dense = _grid(2, 10)
     dense["edges"] = dense["edges"] * (limits.MAX_LAYOUT_EDGES // len(dense["edges"]) + 1)
     r = await client.post("/v1/warehouses", json={"id": "dense", "layout": dense, "fleet": fleet})
-    assert r.status_code == 422 and any(e["loc"][:4] == ["body", "layout", "LayoutSpec", "edges"] for e in r.json()["detail"]), r.text
+    assert r.status_code == 422 and any(
+        e["loc"][:4] == ["body", "layout", "LayoutSpec", "edges"] for e in r.json()["detail"]
+    ), r.text
     spec = (await client.get("/openapi.json")).json()["components"]["schemas"]["LayoutSpec"]["properties"]
     assert spec["nodes"]["maxItems"] == limits.MAX_LAYOUT_NODES and spec["edges"]["maxItems"] == limits.MAX_LAYOUT_EDGES
 
 
 async def test_every_number_in_the_request_schemas_is_bounded(client: httpx.AsyncClient) -> None:
-    """Every integer and number property of every request schema in the OpenAPI document has a maximum (so the document says what is enforced)."""
+    """Every integer and number property of every request schema in the OpenAPI document has a maximum (so the document
+    says what is enforced)."""
     doc = (await client.get("/openapi.json")).json()
     schemas = doc["components"]["schemas"]
-    request_models = ("WarehouseCreate", "WorkerSpec", "ParametersSpec", "PolicySpec", "LayoutSpec", "NodeSpec", "EpochRequest", "OrderSpec", "DeliverySpec", "TelemetrySpec")
+    request_models = (
+        "WarehouseCreate",
+        "WorkerSpec",
+        "ParametersSpec",
+        "PolicySpec",
+        "LayoutSpec",
+        "NodeSpec",
+        "EpochRequest",
+        "OrderSpec",
+        "DeliverySpec",
+        "TelemetrySpec",
+    )
     unbounded = []
 
     def walk(where: str, node: object) -> None:
@@ -152,7 +186,9 @@ async def test_every_number_in_the_request_schemas_is_bounded(client: httpx.Asyn
 
 def test_a_chunked_body_over_the_limit_is_413(tmp_path) -> None:
     """A 5 MB body sent chunked (no Content-Length) through uvicorn is refused with 413, as documented, not 400."""
-    srv = Server(tmp_path / "chunked.db", DISPATCH_DECISION_MODE="thread").start()  # the limit is the app's, not a worker's
+    srv = Server(
+        tmp_path / "chunked.db", DISPATCH_DECISION_MODE="thread"
+    ).start()  # the limit is the app's, not a worker's
     try:
         chunk = b" " * 65536
 
@@ -183,7 +219,8 @@ def _start_uvicorn(env: dict[str, str], port: int) -> subprocess.Popen[bytes]:
 
 @pytest.mark.parametrize("key", [None, "", "   "])
 def test_the_service_refuses_to_start_without_a_key(tmp_path, key: str | None) -> None:
-    """Without DISPATCH_API_KEY, or with an empty or blank one, uvicorn app.main:app exits with code 2 and one line naming the variable."""
+    """Without DISPATCH_API_KEY, or with an empty or blank one, uvicorn app.main:app exits with code 2 and one line
+    naming the variable."""
     env = {k: v for k, v in os.environ.items() if k != "DISPATCH_API_KEY"}
     env["DISPATCH_DATABASE_URL"] = f"sqlite:///{tmp_path / 'nokey.db'}"
     if key is not None:
@@ -206,7 +243,8 @@ def test_the_service_refuses_to_start_without_a_key(tmp_path, key: str | None) -
     ],
 )
 def test_a_bad_default_warehouse_is_one_line_and_exit_2(tmp_path, definition: str, message: str) -> None:
-    """An unreadable, malformed or unbuildable DISPATCH_DEFAULT_WAREHOUSE stops uvicorn app.main:app with exit 2 and one line naming it, before any database is made."""
+    """An unreadable, malformed or unbuildable DISPATCH_DEFAULT_WAREHOUSE stops uvicorn app.main:app with exit 2 and one
+    line naming it, before any database is made."""
     env = dict(os.environ, DISPATCH_API_KEY="k", DISPATCH_DATABASE_URL=f"sqlite:///{tmp_path / 'default.db'}")
     if definition == "[1, 2]":
         (tmp_path / "list.json").write_text(definition)
@@ -221,16 +259,25 @@ def test_a_bad_default_warehouse_is_one_line_and_exit_2(tmp_path, definition: st
 
 
 def test_sim_client_serve_needs_a_key_or_dev(tmp_path) -> None:
-    """`sim_client serve` without a key exits 2 with one line; with --dev it prints a random key once and serves with it."""
+    """`sim_client serve` without a key exits 2 with one line; with --dev it prints a random key once and serves with
+    it."""
     env = {k: v for k, v in os.environ.items() if k != "DISPATCH_API_KEY"}
     env["DISPATCH_DATABASE_URL"] = f"sqlite:///{tmp_path / 'serve.db'}"
     env["DISPATCH_LOG_LEVEL"] = "warning"
-    env["DISPATCH_DECISION_MODE"] = "thread"  # the key is checked by the serving process (starts sooner without workers)
-    exe = [sys.executable, "-m", "sim_client.cli"] if not (ROOT / ".venv/bin/sim_client").exists() else [str(ROOT / ".venv/bin/sim_client")]
+    env["DISPATCH_DECISION_MODE"] = (
+        "thread"  # the key is checked by the serving process (starts sooner without workers)
+    )
+    exe = (
+        [sys.executable, "-m", "sim_client.cli"]
+        if not (ROOT / ".venv/bin/sim_client").exists()
+        else [str(ROOT / ".venv/bin/sim_client")]
+    )
     r = subprocess.run([*exe, "serve"], cwd=ROOT, env=env, capture_output=True, timeout=60)
     assert r.returncode == 2 and r.stderr.decode().strip().count("\n") == 0 and "DISPATCH_API_KEY" in r.stderr.decode()
     port = free_port()
-    proc = subprocess.Popen([*exe, "serve", "--dev", "--port", str(port)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [*exe, "serve", "--dev", "--port", str(port)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
     try:
         assert proc.stdout is not None
         first = proc.stdout.readline().decode()
@@ -247,10 +294,18 @@ def test_sim_client_serve_needs_a_key_or_dev(tmp_path) -> None:
 
 
 def test_keys_never_reach_the_logs(tmp_path) -> None:
-    """With info-level access logs, a WebSocket key in the query and a REST key in the query are masked in everything uvicorn prints."""
+    """With info-level access logs, a WebSocket key in the query and a REST key in the query are masked in everything
+    uvicorn prints."""
     port = free_port()
-    env = {**os.environ, "DISPATCH_API_KEY": API_KEY, "DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 'logs.db'}", "DISPATCH_LOG_LEVEL": "info"}
-    env["DISPATCH_DECISION_MODE"] = "thread"  # requests are logged by the serving process (starts sooner without workers)
+    env = {
+        **os.environ,
+        "DISPATCH_API_KEY": API_KEY,
+        "DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 'logs.db'}",
+        "DISPATCH_LOG_LEVEL": "info",
+    }
+    env["DISPATCH_DECISION_MODE"] = (
+        "thread"  # requests are logged by the serving process (starts sooner without workers)
+    )
     proc = _start_uvicorn(env, port)
     try:
         url = f"http://127.0.0.1:{port}"
@@ -275,10 +330,13 @@ def test_keys_never_reach_the_logs(tmp_path) -> None:
 
 
 def test_unknown_warehouse_on_the_stream_closes_with_4404(server: Server) -> None:
-    """A stream for an unknown warehouse, with a valid key, is closed with code 4404 (not refused as if the key were wrong)."""
+    """A stream for an unknown warehouse, with a valid key, is closed with code 4404 (not refused as if the key were
+    wrong)."""
 
     async def go() -> int | None:
-        async with websockets.connect(f"ws://127.0.0.1:{server.port}/v1/warehouses/nope/stream", additional_headers={"X-API-Key": API_KEY}) as ws:
+        async with websockets.connect(
+            f"ws://127.0.0.1:{server.port}/v1/warehouses/nope/stream", additional_headers={"X-API-Key": API_KEY}
+        ) as ws:
             with pytest.raises(websockets.ConnectionClosed):
                 await ws.recv()
             return ws.close_code
@@ -301,14 +359,19 @@ class _Gate:
         return self.inner.decide(state)
 
 
-async def test_a_solving_warehouse_blocks_neither_health_nor_other_warehouses_and_keeps_its_order(client: httpx.AsyncClient, app) -> None:
-    """While warehouse A's epoch is being decided, /healthz, reads and warehouse B's epoch are answered; A's next epoch waits for the first and follows it."""
+async def test_a_solving_warehouse_blocks_neither_health_nor_other_warehouses_and_keeps_its_order(
+    client: httpx.AsyncClient, app
+) -> None:
+    """While warehouse A's epoch is being decided, /healthz, reads and warehouse B's epoch are answered; A's next epoch
+    waits for the first and follows it."""
     await _create(client, wid="a", policy="greedy")
     await _create(client, wid="b", policy="greedy")
     eng = app.state.service.engines["a"]
     gate = _Gate(eng.policy.policy)
     eng.policy = PolicyBox(gate)  # type: ignore[arg-type]
-    first = asyncio.create_task(client.post("/v1/warehouses/a/epoch", json={"epoch": 0, "time": 0, "orders": [{"id": "o1", "node": 33}]}))
+    first = asyncio.create_task(
+        client.post("/v1/warehouses/a/epoch", json={"epoch": 0, "time": 0, "orders": [{"id": "o1", "node": 33}]})
+    )
     assert await asyncio.to_thread(gate.entered.wait, 30)
     second = asyncio.create_task(client.post("/v1/warehouses/a/epoch", json={"epoch": 1, "time": 5}))
     assert (await client.get("/healthz")).status_code == 200
@@ -324,12 +387,21 @@ async def test_a_solving_warehouse_blocks_neither_health_nor_other_warehouses_an
 
 
 async def test_building_a_large_layout_does_not_block_the_loop(client: httpx.AsyncClient) -> None:
-    """While a warehouse on the largest allowed layout is being built, /healthz is answered before the create returns."""
+    """While a warehouse on the largest allowed layout is being built, /healthz is answered before the create
+    returns."""
     layout = _grid(20, limits.MAX_LAYOUT_NODES // 20)
     order: list[str] = []
 
     async def create() -> None:
-        r = await client.post("/v1/warehouses", json={"id": "big", "layout": layout, "fleet": [{"id": "h", "kind": "human", "node": 5}], "policy": {"name": "greedy"}})
+        r = await client.post(
+            "/v1/warehouses",
+            json={
+                "id": "big",
+                "layout": layout,
+                "fleet": [{"id": "h", "kind": "human", "node": 5}],
+                "policy": {"name": "greedy"},
+            },
+        )
         assert r.status_code == 201, r.text
         order.append("create")
 

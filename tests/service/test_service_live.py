@@ -33,7 +33,9 @@ TIMING = ("wall_s", "decide_ms_median", "decide_ms_p99")
 
 def day_figures(policy, day: int = 0, seed: int = 3) -> dict:
     wh = Warehouse.from_scenario(SHORT)
-    res = simulate_day(wh, policy, OrderGenerator(SHORT, seed).day(day), generate_fleet(wh, seed, day), day=day).to_dict()
+    res = simulate_day(
+        wh, policy, OrderGenerator(SHORT, seed).day(day), generate_fleet(wh, seed, day), day=day
+    ).to_dict()
     return {k: v for k, v in res.items() if k not in TIMING}
 
 
@@ -52,7 +54,11 @@ def test_uvicorn_serves_http_and_the_websocket_stream(server: Server) -> None:
             async with websockets.connect(f"{uri}?api_key={API_KEY}") as ws:
                 got.append(json.loads(await ws.recv()))
                 for e in range(3):
-                    await asyncio.to_thread(c.post, "/v1/warehouses/w1/epoch", json={"epoch": e, "time": 5.0 * e, "orders": [{"id": f"o{e}", "node": 33}]})
+                    await asyncio.to_thread(
+                        c.post,
+                        "/v1/warehouses/w1/epoch",
+                        json={"epoch": e, "time": 5.0 * e, "orders": [{"id": f"o{e}", "node": 33}]},
+                    )
                     got.append(json.loads(await asyncio.wait_for(ws.recv(), 10)))
             return got
 
@@ -70,7 +76,9 @@ def test_watch_prints_the_stream(server: Server) -> None:
         c.post("/v1/warehouses", json=warehouse_body("watched", policy="greedy"))
         result = {}
         url = f"{server.url}/v1/warehouses/watched/stream"
-        t = threading.Thread(target=lambda: result.update(r=CliRunner().invoke(cli, [url, "--api-key", API_KEY, "--count", "1"])))
+        t = threading.Thread(
+            target=lambda: result.update(r=CliRunner().invoke(cli, [url, "--api-key", API_KEY, "--count", "1"]))
+        )
         t.start()
         time.sleep(1.0)
         c.post("/v1/warehouses/watched/epoch", json={"epoch": 0, "time": 0, "orders": [{"id": "o", "node": 33}]})
@@ -131,7 +139,8 @@ class KillAt:
 
 
 def test_sigkill_between_epochs_then_restart_continues_the_day(tmp_path) -> None:
-    """SIGKILL between two epochs, restart on the same database: the day goes on with the same figures, no order lost or assigned twice."""
+    """SIGKILL between two epochs, restart on the same database: the day goes on with the same figures, no order lost or
+    assigned twice."""
     direct = day_figures(make_policy("hf-20"))
     srv = Server(tmp_path / "restart.db").start()
     try:

@@ -58,7 +58,8 @@ def _borrow_while_deciding(box: PolicyBox) -> _Tracked:
 
 
 def test_a_full_pool_lends_its_instance_to_one_thread_at_a_time() -> None:
-    """With one instance, a decision waits while the instance is borrowed (the explanation's recomputation) and then runs on it alone."""
+    """With one instance, a decision waits while the instance is borrowed (the explanation's recomputation) and then
+    runs on it alone."""
     built: list[_Tracked] = []
 
     def factory() -> _Tracked:

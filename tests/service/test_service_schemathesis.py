@@ -34,7 +34,9 @@ responses = false
 """
 
 
-def _st(server: Server, workdir: Path, *extra: str, phases: str = "examples,coverage,fuzzing", parameters: str = "") -> tuple[int, str]:
+def _st(
+    server: Server, workdir: Path, *extra: str, phases: str = "examples,coverage,fuzzing", parameters: str = ""
+) -> tuple[int, str]:
     _clear(server)
     config = workdir / "schemathesis.toml"
     config.write_text(CONFIG + parameters)
@@ -68,7 +70,11 @@ def live(tmp_path_factory: pytest.TempPathFactory):
     """uvicorn with a default warehouse ``w1`` (so the epoch routes have something to answer), shared by the
     module's runs (each run first deletes every other warehouse)."""
     definition = {"layout": "grid-10x10", "fleet": fleet(2, 2), "policy": {"name": "greedy"}}
-    srv = Server(tmp_path_factory.mktemp("st") / "st.db", DISPATCH_DEFAULT_WAREHOUSE=json.dumps(definition), DISPATCH_DEFAULT_WAREHOUSE_ID="w1").start()
+    srv = Server(
+        tmp_path_factory.mktemp("st") / "st.db",
+        DISPATCH_DEFAULT_WAREHOUSE=json.dumps(definition),
+        DISPATCH_DEFAULT_WAREHOUSE_ID="w1",
+    ).start()
     try:
         yield srv
     finally:
@@ -83,8 +89,15 @@ def _cases(out: str) -> int:
 @pytest.mark.skipif(ST is None, reason="schemathesis (a dev dependency) is not installed")
 @pytest.mark.parametrize("phases", ["examples,coverage", "fuzzing"])
 def test_schemathesis_finds_no_server_error_and_no_schema_mismatch(live: Server, tmp_path: Path, phases: str) -> None:
-    """Every operation, positive and negative data: no 5xx, every answer matches its response schema, every schema-violating request is refused, and no "schema validation mismatch" warning."""
-    rc, out = _st(live, tmp_path, "--checks", "not_a_server_error,response_schema_conformance,negative_data_rejection", phases=phases)
+    """Every operation, positive and negative data: no 5xx, every answer matches its response schema, every
+    schema-violating request is refused, and no "schema validation mismatch" warning."""
+    rc, out = _st(
+        live,
+        tmp_path,
+        "--checks",
+        "not_a_server_error,response_schema_conformance,negative_data_rejection",
+        phases=phases,
+    )
     assert rc == 0, out
     assert _cases(out) > 200, out
     assert "Schema validation mismatch" not in out, out
@@ -92,9 +105,18 @@ def test_schemathesis_finds_no_server_error_and_no_schema_mismatch(live: Server,
 
 @pytest.mark.skipif(ST is None, reason="schemathesis (a dev dependency) is not installed")
 def test_schemathesis_on_an_existing_warehouse(live: Server, tmp_path: Path) -> None:
-    """With the path pointing at the live warehouse (so epochs are really decided): no 5xx, answers match their schemas, no validation-mismatch warning."""
+    """With the path pointing at the live warehouse (so epochs are really decided): no 5xx, answers match their schemas,
+    no validation-mismatch warning."""
     parameters = '[parameters]\nwarehouse_id = "w1"\n'
-    rc, out = _st(live, tmp_path, "--checks", "not_a_server_error,response_schema_conformance", "--mode", "positive", parameters=parameters)
+    rc, out = _st(
+        live,
+        tmp_path,
+        "--checks",
+        "not_a_server_error,response_schema_conformance",
+        "--mode",
+        "positive",
+        parameters=parameters,
+    )
     assert rc == 0, out
     assert _cases(out) > 100, out
     assert "Schema validation mismatch" not in out, out

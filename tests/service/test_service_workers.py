@@ -77,9 +77,12 @@ def proc_server(tmp_path: Path) -> Any:
         srv.stop()
 
 
-def test_healthz_answers_while_a_decision_is_stopped_in_its_worker_and_epochs_stay_in_order(proc_server: Server) -> None:
-    """With the only decision worker stopped (SIGSTOP) mid-epoch, /healthz and reads answer, the warehouse's next epoch waits
-    its turn, after SIGCONT both epochs are answered in order, and the worker ends with the service (SIGTERM)."""
+def test_healthz_answers_while_a_decision_is_stopped_in_its_worker_and_epochs_stay_in_order(
+    proc_server: Server,
+) -> None:
+    """With the only decision worker stopped (SIGSTOP) mid-epoch, /healthz and reads answer, the warehouse's next
+    epoch waits its turn, after SIGCONT both epochs are answered in order, and the worker ends with the service
+    (SIGTERM)."""
     assert proc_server.proc is not None
     with httpx.Client(base_url=proc_server.url, headers={"X-API-Key": API_KEY}, timeout=60) as c:
         assert c.post("/v1/warehouses", json=warehouse_body(policy="greedy")).status_code == 201
@@ -114,8 +117,8 @@ def test_healthz_answers_while_a_decision_is_stopped_in_its_worker_and_epochs_st
 
 
 def test_a_killed_worker_loses_no_epoch_and_answers_as_threads_do(proc_server: Server, tmp_path: Path) -> None:
-    """A worker SIGKILLed while it decides an epoch loses nothing: the epoch is redone in a fresh worker and every answer
-    (before and after the crash) equals the threaded service's, with no fallback."""
+    """A worker SIGKILLed while it decides an epoch loses nothing: the epoch is redone in a fresh worker and every
+    answer (before and after the crash) equals the threaded service's, with no fallback."""
     assert proc_server.proc is not None
     reference = Server(tmp_path / "threads.db", DISPATCH_DECISION_MODE="thread").start()
     try:
@@ -175,7 +178,8 @@ def _start_worker_then_wait(service: int) -> None:
 
 
 def test_a_worker_starting_after_the_service_died_exits_at_once() -> None:
-    """A worker whose service is already gone when it starts (killed during start-up, before any watch) exits instead of lingering."""
+    """A worker whose service is already gone when it starts (killed during start-up, before any watch) exits instead of
+    lingering."""
     import multiprocessing
 
     ctx = multiprocessing.get_context("fork")

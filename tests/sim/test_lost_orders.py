@@ -34,7 +34,9 @@ def test_each_order_gets_the_class_of_what_the_workers_could_do_with_it() -> Non
         Order("beyond", 55, 0.0, float(D[55]) - 0.5),  # not even from node 55
     )
     state = EpochState(WH, 0, 0.0, (h0, h1), orders)
-    able = [{tuple(sorted(orders[i].id for i in s)) for s in opts.order_sets() if len(s) == 1} for opts in state.options]
+    able = [
+        {tuple(sorted(orders[i].id for i in s)) for s in opts.order_sets() if len(s) == 1} for opts in state.options
+    ]
     assert able == [{("take",), ("cont",)}, {("take",), ("pass",)}]  # the premise, on the real travel times
     decision = Decision({"h0": _assign(state, 0, {"take"}), "h1": HOLD})
     assert classify(state, decision) == {TAKEN: 1, CONTENDED: 1, PASSED: 1, REACHABLE: 1, BEYOND: 1}

@@ -26,7 +26,8 @@ FLEET = (Worker("h0", WorkerKind.HUMAN, 2, 11), LOW, Worker("a1", WorkerKind.AGV
 
 
 def test_ilp_with_hold_not_allowed_picks_a_batch_or_charges() -> None:
-    """A worker that may not hold takes its best batch or charges, even when charge scores below hold or a batch scores 0."""
+    """A worker that may not hold takes its best batch or charges, even when charge scores below hold or a batch scores
+    0."""
     # charge below hold: with hold allowed the worker holds, without it it charges
     wc = WorkerChoices([], np.zeros(0), hold_score=0.0, charge_score=-1.0, hold_allowed=True)
     assert solve_assignment([wc]).choices == [("hold", -1)]
@@ -70,7 +71,8 @@ def test_validate_decision_rejects_an_infeasible_hold() -> None:
 
 @pytest.mark.parametrize("policy", ["hf-20", "rf-40", "greedy", "myopic-ilp"])
 def test_days_starting_at_the_least_charge_never_run_flat(policy: str) -> None:
-    """Every AGV starting with just enough charge to reach a charger: no battery below 0, and every charge is a decision."""
+    """Every AGV starting with just enough charge to reach a charger: no battery below 0, and every charge is a
+    decision."""
     epochs = OrderGenerator(SC, 3).day(0)
     fleet = [
         w.with_(battery=WH.battery_to_charger(w.node)) if w.kind is WorkerKind.AGV else w

@@ -25,9 +25,16 @@ TIMING = {"wall_s", "decide_ms_median", "decide_ms_p99"}
 NEW_FIELDS = {"cancelled", "cancelled_on_board", "agvs_below_zero", "released", "pauses", "agv_faults", "human_breaks"}
 #: a short day on which every kind of disruption happens
 BUSY = Disruptions(
-    human_edge_sigma=0.25, agv_edge_sigma=0.06, human_pause_probability=0.2, agv_pause_probability=0.1,
-    pause_minutes=(1.0, 4.0), agv_faults_per_day=2, agv_fault_minutes=20.0, breaks_per_human=1,
-    human_break_minutes=15.0, cancel_share=0.2,
+    human_edge_sigma=0.25,
+    agv_edge_sigma=0.06,
+    human_pause_probability=0.2,
+    agv_pause_probability=0.1,
+    pause_minutes=(1.0, 4.0),
+    agv_faults_per_day=2,
+    agv_fault_minutes=20.0,
+    breaks_per_human=1,
+    human_break_minutes=15.0,
+    cancel_share=0.2,
 )
 SHORT = BASELINE.replace(name="short-disrupted", horizon_minutes=180.0, disruptions=BUSY)
 SHORT_WH = Warehouse.from_scenario(SHORT)
@@ -89,19 +96,52 @@ def test_same_seed_same_disrupted_day_and_another_seed_another_floor() -> None:
 #: figures of these days on the nominal floor, recorded with the simulator before the disrupted floor existed
 NOMINAL = {
     ("hf-20", "project"): {
-        "day": 1, "seen": 429, "accepted": 333, "filled": 333, "filled_humans": 213, "filled_agvs": 120, "late": 0,
-        "on_board_at_end": 7, "mean_delivery_minutes": 9.52102102102102, "mean_agv_battery": 45.11354166666667,
-        "min_agv_battery": 7.75, "mean_agvs_charging": 0.6875, "charge_decisions": 33, "fallbacks": 0,
+        "day": 1,
+        "seen": 429,
+        "accepted": 333,
+        "filled": 333,
+        "filled_humans": 213,
+        "filled_agvs": 120,
+        "late": 0,
+        "on_board_at_end": 7,
+        "mean_delivery_minutes": 9.52102102102102,
+        "mean_agv_battery": 45.11354166666667,
+        "min_agv_battery": 7.75,
+        "mean_agvs_charging": 0.6875,
+        "charge_decisions": 33,
+        "fallbacks": 0,
     },
     ("myopic-ilp", "project"): {
-        "day": 1, "seen": 429, "accepted": 343, "filled": 343, "filled_humans": 192, "filled_agvs": 151, "late": 0,
-        "on_board_at_end": 8, "mean_delivery_minutes": 9.603498542274053, "mean_agv_battery": 44.47604166666667,
-        "min_agv_battery": 3.0, "mean_agvs_charging": 1.0416666666666667, "charge_decisions": 50, "fallbacks": 0,
+        "day": 1,
+        "seen": 429,
+        "accepted": 343,
+        "filled": 343,
+        "filled_humans": 192,
+        "filled_agvs": 151,
+        "late": 0,
+        "on_board_at_end": 8,
+        "mean_delivery_minutes": 9.603498542274053,
+        "mean_agv_battery": 44.47604166666667,
+        "min_agv_battery": 3.0,
+        "mean_agvs_charging": 1.0416666666666667,
+        "charge_decisions": 50,
+        "fallbacks": 0,
     },
     ("myopic-ilp", "authors"): {
-        "day": 1, "seen": 429, "accepted": 328, "filled": 328, "filled_humans": 182, "filled_agvs": 146, "late": 0,
-        "on_board_at_end": 0, "mean_delivery_minutes": 9.577743902439025, "mean_agv_battery": 28.939583333333335,
-        "min_agv_battery": 1.5, "mean_agvs_charging": 0.5208333333333334, "charge_decisions": 25, "fallbacks": 0,
+        "day": 1,
+        "seen": 429,
+        "accepted": 328,
+        "filled": 328,
+        "filled_humans": 182,
+        "filled_agvs": 146,
+        "late": 0,
+        "on_board_at_end": 0,
+        "mean_delivery_minutes": 9.577743902439025,
+        "mean_agv_battery": 28.939583333333335,
+        "min_agv_battery": 1.5,
+        "mean_agvs_charging": 0.5208333333333334,
+        "charge_decisions": 25,
+        "fallbacks": 0,
     },
 }
 
@@ -207,7 +247,11 @@ def test_a_faulted_agv_stands_still_for_its_minutes_and_its_orders_are_offered_a
     for e in (s, s + 1, s + 2):  # 15 minutes: three epochs offline, standing where the fault caught it
         assert agv[e].status is WorkerStatus.OFFLINE
         assert (agv[e].node, agv[e].next_node, agv[e].to_next, agv[e].battery) == (
-            agv[s].node, agv[s].next_node, agv[s].to_next, agv[s].battery)
+            agv[s].node,
+            agv[s].next_node,
+            agv[s].to_next,
+            agv[s].battery,
+        )
         assert agv[e].pending == ()
     assert agv[s + 3].status is WorkerStatus.AVAILABLE
     assert (agv[s].node, agv[s].to_next) != (11, 0.0)  # it had moved towards x before the fault
@@ -283,8 +327,10 @@ def test_the_floor_follows_the_answers_route_as_listed_and_refuses_another_set()
 def test_disruptions_table_loads_and_bad_values_are_refused(tmp_path) -> None:
     """A [disruptions] table loads (over a preset's) and round-trips; bad or unknown keys are refused by name."""
     p = tmp_path / "noisy.toml"
-    p.write_text('preset = "baseline-disrupted"\nname = "noisy"\n[disruptions]\nhuman_edge_sigma = 0.4\n'
-                 'pause_minutes = [2, 3]\ncancel_share = 0.05\n')
+    p.write_text(
+        'preset = "baseline-disrupted"\nname = "noisy"\n[disruptions]\nhuman_edge_sigma = 0.4\n'
+        "pause_minutes = [2, 3]\ncancel_share = 0.05\n"
+    )
     sc = Scenario.from_file(p)
     base = PRESETS["baseline-disrupted"].disruptions
     assert base is not None
@@ -321,7 +367,9 @@ def test_the_preset_is_listed_and_kept_out_of_the_service_and_the_model_key() ->
     from sim_client.transports import warehouse_definition
 
     sc = PRESETS["baseline-disrupted"]
-    assert sc.battery_reserve == DEFAULT_BATTERY_RESERVE  # the service's default reserve (docs/results.md, "The real floor")
+    assert (
+        sc.battery_reserve == DEFAULT_BATTERY_RESERVE
+    )  # the service's default reserve (docs/results.md, "The real floor")
     assert sc.replace(disruptions=None, name="baseline", description="", battery_reserve=0.0) == BASELINE
     assert sc.disruptions == Disruptions(0.25, 0.06, 0.05, 0.0, (1.0, 4.0), 1, 60.0, 1, 30.0, 0.01)
     res = CliRunner().invoke(app, ["scenarios"], env={"COLUMNS": "400"})

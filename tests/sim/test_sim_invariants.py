@@ -161,7 +161,8 @@ def test_myopic_ilp_days_keep_the_invariants(case) -> None:
 @settings(max_examples=20, deadline=None)
 @given(days(policies=["greedy", "hf-20", "rf-20"]))
 def test_stepping_through_advance_by_hand(case) -> None:
-    """Replaying a day step by step: batteries stay >= 0 even inside an epoch, AGVs keep their reserve, drops are on time."""
+    """Replaying a day step by step: batteries stay >= 0 even inside an epoch, AGVs keep their reserve, drops are on
+    time."""
     wh, name, epochs, fleet = case
     sc = wh.scenario
     dt = sc.epoch_minutes

@@ -1,4 +1,5 @@
-"""How replays run: one embedded service per process shared by every policy, and the same figures whatever runs the days."""
+"""How replays run: one embedded service per process shared by every policy, and the same figures whatever runs the
+days."""
 
 from __future__ import annotations
 
@@ -34,7 +35,8 @@ def _figures(spec: ReplaySpec, **kw: object) -> dict[tuple[str, int], dict]:
 
 
 def test_one_embedded_service_serves_every_policy_with_the_direct_figures() -> None:
-    """Two policies over two days on one shared embedded service give the direct transport's figures, one warehouse live at a time per policy."""
+    """Two policies over two days on one shared embedded service give the direct transport's figures, one warehouse live
+    at a time per policy."""
     import sim_client.replay as replay
 
     spec = ReplaySpec(scenario=SHORT, policies=["hf-20", "myopic-ilp"], days=2, seed=4, transport="embedded")
@@ -66,15 +68,31 @@ def _short_file(tmp_path: Path) -> Path:
 
 
 def _per_day(payload: dict) -> dict[str, list[dict]]:
-    return {p: [{k: v for k, v in d.items() if k not in TIMING} for d in s["per_day"]] for p, s in payload["policies"].items()}
+    return {
+        p: [{k: v for k, v in d.items() if k not in TIMING} for d in s["per_day"]]
+        for p, s in payload["policies"].items()
+    }
 
 
 def test_replay_on_a_local_ray_runtime_gives_the_serial_figures(tmp_path: Path) -> None:
-    """`replay --ray` (a local Ray runtime, two day workers, embedded service) gives the serial replay's figures and records the runs."""
+    """`replay --ray` (a local Ray runtime, two day workers, embedded service) gives the serial replay's figures and
+    records the runs."""
     import ray
 
     url = f"sqlite:///{tmp_path / 'results.db'}"
-    args = ["replay", "--days", "2", "--policy", "hf-20,myopic-ilp", "--scenario", str(_short_file(tmp_path)), "--format", "json", "--seed", "2"]
+    args = [
+        "replay",
+        "--days",
+        "2",
+        "--policy",
+        "hf-20,myopic-ilp",
+        "--scenario",
+        str(_short_file(tmp_path)),
+        "--format",
+        "json",
+        "--seed",
+        "2",
+    ]
     serial = runner.invoke(app, [*args, "--no-db"])
     assert serial.exit_code == 0, serial.output
     on_ray = runner.invoke(app, [*args, "--ray", "--jobs", "2", "--db", url])
@@ -87,7 +105,9 @@ def test_replay_on_a_local_ray_runtime_gives_the_serial_figures(tmp_path: Path) 
     assert len(runs) == 2 and all(r["status"] == "finished" for r in runs)
     stored = ResultsStore(url).get_run(b["run_ids"]["hf-20"])
     assert stored is not None and stored["params"]["ray"] == "local"
-    assert sorted(d["filled"] for d in stored["day_results"]) == sorted(d["filled"] for d in b["policies"]["hf-20"]["per_day"])
+    assert sorted(d["filled"] for d in stored["day_results"]) == sorted(
+        d["filled"] for d in b["policies"]["hf-20"]["per_day"]
+    )
 
 
 @pytest.mark.parametrize(
@@ -109,7 +129,8 @@ def test_bad_ray_options_are_one_line_errors_and_record_nothing(tmp_path: Path, 
 
 
 def test_every_epoch_stores_its_stream_message_and_only_a_subscriber_gets_it_queued() -> None:
-    """Each epoch stores its stream summary whether anyone listens or not; a subscriber's queue gets the epoch's message, equal to the stored one."""
+    """Each epoch stores its stream summary whether anyone listens or not; a subscriber's queue gets the epoch's
+    message, equal to the stored one."""
     with EmbeddedService() as svc:
         disp = svc.dispatcher("greedy")
         state = svc.client.app.state
@@ -131,7 +152,8 @@ def test_every_epoch_stores_its_stream_message_and_only_a_subscriber_gets_it_que
 
 
 def test_replay_command_collects_garbage_less_often_with_the_same_figures(monkeypatch: pytest.MonkeyPatch) -> None:
-    """``sim_client replay`` runs the days with the replay's garbage-collector thresholds, and the figures equal a replay under Python's defaults."""
+    """``sim_client replay`` runs the days with the replay's garbage-collector thresholds, and the figures equal a
+    replay under Python's defaults."""
     import gc
 
     import sim_client.replay as replay
@@ -149,7 +171,23 @@ def test_replay_command_collects_garbage_less_often_with_the_same_figures(monkey
     try:
         gc.set_threshold(700, 10, 10)
         default = _figures(spec)
-        res = runner.invoke(app, ["replay", "--days", "1", "--seed", "4", "--policy", "hf-20", "--no-db", "--format", "json", "--transport", "direct"])
+        res = runner.invoke(
+            app,
+            [
+                "replay",
+                "--days",
+                "1",
+                "--seed",
+                "4",
+                "--policy",
+                "hf-20",
+                "--no-db",
+                "--format",
+                "json",
+                "--transport",
+                "direct",
+            ],
+        )
         assert res.exit_code == 0, res.output
         assert seen == [replay.REPLAY_GC_THRESHOLDS] and gc.get_threshold() == replay.REPLAY_GC_THRESHOLDS
         assert _figures(spec) == default

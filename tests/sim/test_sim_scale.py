@@ -38,7 +38,8 @@ def _two_drops() -> dict:
 
 
 def test_every_dropoff_node_is_a_dropoff_and_routes_end_at_the_nearest() -> None:
-    """Without a dropoff key every node of kind dropoff is one; each node's nearest drop-off and distance to it are right."""
+    """Without a dropoff key every node of kind dropoff is one; each node's nearest drop-off and distance to it are
+    right."""
     lay = Layout.from_dict(_two_drops())
     assert lay.dropoffs == (0, 4) and lay.dropoff == 0
     assert list(lay.nearest_dropoff) == [0, 0, 0, 4, 4]  # node 2: a tie, the first listed
@@ -50,7 +51,8 @@ def test_every_dropoff_node_is_a_dropoff_and_routes_end_at_the_nearest() -> None
 
 
 def test_dropoffs_json_round_trip_and_one_dropoff_layouts_keep_their_dict() -> None:
-    """A layout with several drop-offs survives JSON; a one-drop-off layout's dict (and model fingerprint) has no dropoffs key."""
+    """A layout with several drop-offs survives JSON; a one-drop-off layout's dict (and model fingerprint) has no
+    dropoffs key."""
     lay = load_layout("grid-20x20")
     back = Layout.from_dict(json.loads(json.dumps(lay.to_dict())))
     assert back == lay and back.dropoffs == lay.dropoffs and len(lay.dropoffs) == 3
@@ -72,14 +74,18 @@ def test_dropoffs_json_round_trip_and_one_dropoff_layouts_keep_their_dict() -> N
     ],
 )
 def test_bad_dropoffs_are_rejected(change: dict, needle: str) -> None:
-    """Drop-off lists naming a non-drop-off, an unknown node, nothing, a wrong first or a node twice are refused by name."""
+    """Drop-off lists naming a non-drop-off, an unknown node, nothing, a wrong first or a node twice are refused by
+    name."""
     with pytest.raises(LayoutError, match=needle):
         Layout.from_dict({**_two_drops(), **change})
 
 
-@pytest.mark.parametrize(("name", "workers", "nodes", "drops"), [("scale-50x100", 50, 400, 3), ("scale-100x200", 100, 900, 5)])
+@pytest.mark.parametrize(
+    ("name", "workers", "nodes", "drops"), [("scale-50x100", 50, 400, 3), ("scale-100x200", 100, 900, 5)]
+)
 def test_scale_presets_build(name: str, workers: int, nodes: int, drops: int) -> None:
-    """The scale presets build a warehouse of the stated size whose generated days average about 2 orders per worker and epoch."""
+    """The scale presets build a warehouse of the stated size whose generated days average about 2 orders per worker and
+    epoch."""
     sc = scenario(name)
     wh = Warehouse.from_scenario(sc)
     assert sc.workers == workers and wh.layout.n == nodes and len(wh.layout.dropoffs) == drops
@@ -97,7 +103,8 @@ def _epoch(name: str, epoch: int = 168) -> EpochState:
 
 
 def test_allotment_spreads_orders_over_workers_standing_together() -> None:
-    """Workers on one node get different orders from the allotment, each at most per_worker, each order at most m workers."""
+    """Workers on one node get different orders from the allotment, each at most per_worker, each order at most m
+    workers."""
     wh = Warehouse.from_scenario(scenario("scale-50x100"))
     workers = [Worker(f"h{i}", WorkerKind.HUMAN, 2, 0) for i in range(6)]
     orders = [Order(f"o{k}", int(n), 0.0, 15.0) for k, n in enumerate(wh.layout.shelf_nodes[:40])]
@@ -120,7 +127,9 @@ def test_options_for_is_exact_at_the_paper_size() -> None:
 def test_column_cap_only_bites_above_the_limit() -> None:
     """max_columns leaves a model under the limit exact and caps each worker's batches above it."""
     rng = np.random.default_rng(0)
-    ws = [WorkerChoices([(int(a),) for a in rng.choice(30, 12, replace=False)], rng.uniform(1, 10, 12)) for _ in range(10)]
+    ws = [
+        WorkerChoices([(int(a),) for a in rng.choice(30, 12, replace=False)], rng.uniform(1, 10, 12)) for _ in range(10)
+    ]
     exact = solve_assignment(ws)
     assert solve_assignment(ws, max_columns=120).choices == exact.choices
     capped = solve_assignment(ws, max_columns=80)  # 80 // 10 = 8 per worker
@@ -131,7 +140,8 @@ def test_column_cap_only_bites_above_the_limit() -> None:
 
 @pytest.mark.parametrize("name", ["scale-50x100", "scale-100x200"])
 def test_a_peak_decision_at_scale_is_feasible(name: str) -> None:
-    """Myopic-ILP and NeurADP answer a peak epoch of the scale preset with a valid decision that assigns orders, within the solver's bound."""
+    """Myopic-ILP and NeurADP answer a peak epoch of the scale preset with a valid decision that assigns orders, within
+    the solver's bound."""
     st = _epoch(name)
     wh = st.warehouse
     torch.manual_seed(0)
@@ -141,11 +151,16 @@ def test_a_peak_decision_at_scale_is_feasible(name: str) -> None:
         fresh = EpochState(wh, st.epoch, st.now, st.workers, st.orders)
         d = pol.decide(fresh)
         actions = validate_decision(wh, fresh, d)
-        assert sum(len(a.orders) for a in actions.values()) >= scenario(name).workers // 2  # at least one order per two workers
+        assert (
+            sum(len(a.orders) for a in actions.values()) >= scenario(name).workers // 2
+        )  # at least one order per two workers
         if not d.fallback:  # (whether the search finds a solution in time depends on the machine)
             # CP-SAT scales float coefficients to integers: its bound and the objective agree to ~1e-9 relative
-            assert d.bound is not None and d.objective is not None and d.bound >= d.objective - 1e-6 * max(1.0, abs(d.objective))
-
+            assert (
+                d.bound is not None
+                and d.objective is not None
+                and d.bound >= d.objective - 1e-6 * max(1.0, abs(d.objective))
+            )
 
 
 def _greedy_reference(workers: list[WorkerChoices]) -> list[tuple[str, int]]:
@@ -172,7 +187,8 @@ def _greedy_reference(workers: list[WorkerChoices]) -> list[tuple[str, int]]:
 
 @pytest.mark.parametrize("seed", range(5))
 def test_greedy_assignment_follows_the_rule(seed: int) -> None:
-    """The vectorised greedy answer equals the rule spelled out, on random workers with ties, charges and no-hold AGVs."""
+    """The vectorised greedy answer equals the rule spelled out, on random workers with ties, charges and no-hold
+    AGVs."""
     from app.policies.ilp import greedy_assignment
 
     rng = np.random.default_rng(seed)
@@ -192,7 +208,8 @@ def test_greedy_assignment_follows_the_rule(seed: int) -> None:
 
 
 def test_explain_names_orders_left_out_by_the_pruning() -> None:
-    """With more than NEAREST_ORDERS orders, an order feasible for a worker but in no worker's candidates is explained as pruned."""
+    """With more than NEAREST_ORDERS orders, an order feasible for a worker but in no worker's candidates is explained
+    as pruned."""
     from app.engine.explain import explain_epoch
 
     wh = Warehouse.from_scenario(BASELINE)

@@ -32,7 +32,8 @@ def _comparable(r: DayResult) -> dict:
 
 
 class Scripted:
-    """A policy that answers epoch 0 with the given actions built from the state, then holds (or charges where hold is not allowed)."""
+    """A policy that answers epoch 0 with the given actions built from the state, then holds (or charges where hold is
+    not allowed)."""
 
     name = "scripted"
 
@@ -98,7 +99,8 @@ def test_greedy_day_fills_what_it_accepts() -> None:
     ],
 )
 def test_invalid_decisions_raise(build, needle: str) -> None:
-    """An infeasible batch, a doubly assigned order, an order not offered, a human charging or an unknown worker raise."""
+    """An infeasible batch, a doubly assigned order, an order not offered, a human charging or an unknown worker
+    raise."""
     with pytest.raises(InvalidDecision, match=needle):
         simulate_day(WH, Scripted(build), EPOCHS, FLEET)
 
@@ -130,7 +132,8 @@ def test_validate_decision_replans_the_route() -> None:
 
 
 def test_charge_is_valid_for_an_idle_agv() -> None:
-    """An idle AGV may charge; once it stands at the charger it keeps charging (no hold there), each a counted decision."""
+    """An idle AGV may charge; once it stands at the charger it keeps charging (no hold there), each a counted
+    decision."""
     r = simulate_day(WH, Scripted(lambda s: {"a0": CHARGE}), EPOCHS, FLEET)
     assert r.mean_agvs_charging == pytest.approx(1.0)  # charging in every epoch: told at epoch 0, at the charger after
     assert r.charge_decisions == 3

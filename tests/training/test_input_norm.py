@@ -1,4 +1,5 @@
-"""Learned input standardisation (``input_norm``): the network's arithmetic, how the trainer sets it, and the model file."""
+"""Learned input standardisation (``input_norm``): the network's arithmetic, how the trainer sets it, and the model
+file."""
 
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ def _rows(net: ValueNet, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]
 
 
 def test_standardised_network_is_the_plain_network_on_standardised_rows(tiny: Warehouse) -> None:
-    """With input_norm the network's value of a row is the same weights' value of (row - mean) / sd, with each feature's mean and sd over the rows it was set from, and a constant feature keeps sd 1."""
+    """With input_norm the network's value of a row is the same weights' value of (row - mean) / sd, with each feature's
+    mean and sd over the rows it was set from, and a constant feature keeps sd 1."""
     torch.manual_seed(0)
     normed = ValueNet(ModelConfig.for_warehouse(tiny, input_norm=True))
     with torch.no_grad():
@@ -43,7 +45,8 @@ def test_standardised_network_is_the_plain_network_on_standardised_rows(tiny: Wa
 
 
 def test_input_norm_refused_without_the_buffers_or_with_the_wrong_rows(tiny: Warehouse) -> None:
-    """A network built without input_norm refuses to be given one; rows of the wrong width or a single row are refused."""
+    """A network built without input_norm refuses to be given one; rows of the wrong width or a single row are
+    refused."""
     with pytest.raises(ValueError, match="without input_norm"):
         ValueNet(ModelConfig.for_warehouse(tiny)).set_input_norm(np.zeros((4, 3)))
     net = ValueNet(ModelConfig.for_warehouse(tiny, input_norm=True))
@@ -53,9 +56,14 @@ def test_input_norm_refused_without_the_buffers_or_with_the_wrong_rows(tiny: War
         net.set_input_norm(np.zeros((1, net.cfg.n_float)))
 
 
-def test_trainer_sets_the_norm_from_the_buffer_before_its_first_step_and_keeps_it(tiny: Warehouse, tmp_path: Path) -> None:
-    """The trainer standardises by the candidate rows in the buffer at its first gradient step (online, target alike), keeps that mean and sd through later steps, target copies and a resume, and writes them into the model file."""
-    cfg = TrainConfig(days=2, eval_days=1, eval_every=1, learn_start=4, batch_experiences=2, input_norm=True, target_sync=3)
+def test_trainer_sets_the_norm_from_the_buffer_before_its_first_step_and_keeps_it(
+    tiny: Warehouse, tmp_path: Path
+) -> None:
+    """The trainer standardises by the candidate rows in the buffer at its first gradient step (online, target alike),
+    keeps that mean and sd through later steps, target copies and a resume, and writes them into the model file."""
+    cfg = TrainConfig(
+        days=2, eval_days=1, eval_every=1, learn_start=4, batch_experiences=2, input_norm=True, target_sync=3
+    )
     tr = Trainer(tiny, cfg, tmp_path / "n")
     tr.train_day(0)
     assert tr.state.updates > 3  # several steps and a target copy since the norm was set
@@ -90,7 +98,8 @@ def test_without_input_norm_the_network_has_no_standardisation(tiny: Warehouse, 
 
 
 def test_a_resume_keeps_the_network_its_checkpoint_was_trained_with(tiny: Warehouse, tmp_path: Path) -> None:
-    """Resuming a run with input_norm under a config without it rebuilds the run's own network (with its standardisation) instead of failing to load the weights."""
+    """Resuming a run with input_norm under a config without it rebuilds the run's own network (with its
+    standardisation) instead of failing to load the weights."""
     cfg = TrainConfig(days=2, eval_days=1, eval_every=1, learn_start=4, batch_experiences=2, input_norm=True)
     tr = Trainer(tiny, cfg, tmp_path / "r")
     tr.train_day(0)

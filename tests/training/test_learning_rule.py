@@ -43,7 +43,9 @@ def _constant(net: torch.nn.Module, value: float) -> None:
         net.mlp[-1].bias.fill_(value / net.cfg.value_scale)
 
 
-def _constant_trainer(wh: Warehouse, cfg: TrainConfig, out: Path, target_v: float, online_v: float, *, terminal: bool = False) -> Trainer:
+def _constant_trainer(
+    wh: Warehouse, cfg: TrainConfig, out: Path, target_v: float, online_v: float, *, terminal: bool = False
+) -> Trainer:
     """A trainer whose target and online networks output constants, with one experience on :func:`_cands` in its buffer
     (and a terminal one after it when ``terminal``)."""
     tr = Trainer(wh, cfg, out)
@@ -77,7 +79,8 @@ def test_td_target_hand_computed_with_gamma() -> None:
 
 
 def test_target_noise_changes_the_chosen_action_not_the_scored_values(tiny: Warehouse) -> None:
-    """With target-policy smoothing the noise enters only the choice of a*: y is the noise-free r + gamma * V of the rows the noisy coefficients pick."""
+    """With target-policy smoothing the noise enters only the choice of a*: y is the noise-free r + gamma * V of the
+    rows the noisy coefficients pick."""
     from sim_client.training.targets import joint_best_rows_many
 
     c = _cands(tiny)
@@ -91,7 +94,8 @@ def test_target_noise_changes_the_chosen_action_not_the_scored_values(tiny: Ware
 
 
 def test_trainer_target_noise_never_raises_a_target_above_the_exact_one(tiny: Warehouse, tmp_path: Path) -> None:
-    """On the same buffer and target network, a trainer with target_noise gives targets whose sum is at most the exact ones' (some lower), and at zero noise the same ones."""
+    """On the same buffer and target network, a trainer with target_noise gives targets whose sum is at most the exact
+    ones' (some lower), and at zero noise the same ones."""
     cfg = TrainConfig(days=1, learn_start=10_000, eval_days=1, eval_every=1, target_noise=0.0)
     exact = Trainer(tiny, cfg, tmp_path / "a")
     exact.train_day(0)
@@ -117,7 +121,8 @@ def test_terminal_experience_has_target_zero() -> None:
 
 
 def test_separable_choice_skips_the_solver_and_matches_it(tiny: Warehouse) -> None:
-    """When no two workers' best batches share an order the per-worker maxima are taken, and they equal the ILP's answer."""
+    """When no two workers' best batches share an order the per-worker maxima are taken, and they equal the ILP's
+    answer."""
     c = _cands(tiny)
     v = np.array([0.0, -60.0, 0.0, 0.0, 0.0, 0.0])  # w0's {0,1} now loses to {0}: no clash left
     rows, solved = joint_best_rows(c, v, 1.0)
@@ -166,8 +171,11 @@ def test_priorities_new_max_and_update() -> None:
 
 
 def test_update_weights_the_loss_and_sets_priorities(tiny: Warehouse, tmp_path: Path, monkeypatch) -> None:
-    """A gradient step's loss is the importance-weighted mean of the experiences' losses; priorities become their |TD errors|."""
-    tr = Trainer(tiny, TrainConfig(days=1, gamma=0.5, eval_days=1, loss="mse", lr=1e-12, lr_final=1e-12), tmp_path / "w")
+    """A gradient step's loss is the importance-weighted mean of the experiences' losses; priorities become their |TD
+    errors|."""
+    tr = Trainer(
+        tiny, TrainConfig(days=1, gamma=0.5, eval_days=1, loss="mse", lr=1e-12, lr_final=1e-12), tmp_path / "w"
+    )
     _constant(tr.target, 10.0)
     _constant(tr.net, 0.0)
     c = _cands(tiny)
@@ -175,7 +183,9 @@ def test_update_weights_the_loss_and_sets_priorities(tiny: Warehouse, tmp_path: 
     tr.buffer.add(Experience(prev_n, prev_f, c))  # targets [34, 33]; prediction 0
     tr.buffer.add(Experience(prev_n, prev_f, None))  # targets [0, 0]
     _constant(tr.net, 20.0)  # prediction 20 everywhere: errors (in value_scale units) -0.14, -0.13 and 0.2, 0.2
-    monkeypatch.setattr(tr.buffer, "sample", lambda n, beta, rng: (np.array([0, 1]), np.array([0.25, 1.0], dtype=np.float32)))
+    monkeypatch.setattr(
+        tr.buffer, "sample", lambda n, beta, rng: (np.array([0, 1]), np.array([0.25, 1.0], dtype=np.float32))
+    )
     loss = tr.update()
     l0 = (0.14**2 + 0.13**2) / 2
     l1 = 0.2**2
@@ -187,7 +197,9 @@ def test_huber_loss_caps_the_gradient_of_large_errors(tiny: Warehouse, tmp_path:
     """With the Huber loss an error beyond delta contributes delta * (|e| - delta / 2), not e^2 / 2."""
     tr = Trainer(tiny, TrainConfig(days=1, eval_days=1, loss="huber", huber_delta=0.1), tmp_path / "h")
     _constant(tr.net, 50.0)  # error 0.5 in value_scale units on a terminal experience
-    e = Experience(np.zeros((1, tr.net.cfg.slots), dtype=np.int32), np.zeros((1, tr.net.cfg.n_float), dtype=np.float32), None)
+    e = Experience(
+        np.zeros((1, tr.net.cfg.slots), dtype=np.int32), np.zeros((1, tr.net.cfg.n_float), dtype=np.float32), None
+    )
     _, per_row, _ = tr.loss_terms([e], [np.zeros(1, dtype=np.float32)])
     assert float(per_row[0].detach()) == pytest.approx(0.1 * (0.5 - 0.05), rel=1e-5)
 
@@ -221,7 +233,8 @@ def test_soft_update_is_the_tau_mixture(tiny: Warehouse, tmp_path: Path) -> None
 
 
 def test_clipped_target_takes_the_smaller_of_target_and_online_values(tiny: Warehouse, tmp_path: Path) -> None:
-    """With clipped_target the target network's a* is scored by min(V_target, V_online): the online value where it is lower, the target's where it is higher, and a cached pick follows the online network as it moves."""
+    """With clipped_target the target network's a* is scored by min(V_target, V_online): the online value where it is
+    lower, the target's where it is higher, and a cached pick follows the online network as it moves."""
     cfg = TrainConfig(days=1, gamma=0.5, eval_days=1, target_noise=0.0, clipped_target=True)
     tr = _constant_trainer(tiny, cfg, tmp_path / "t", 10.0, -40.0, terminal=True)
     y = tr.targets([0, 1])
@@ -268,7 +281,8 @@ def test_joint_choice_never_holds_a_worker_that_may_not_hold(tiny: Warehouse) ->
 
 
 def test_many_epochs_each_get_the_brute_force_optimum(tiny: Warehouse) -> None:
-    """Every epoch of a gradient step gets rows whose joint objective is the brute-force optimum over all feasible joint actions (batches -1 padded, as enumerated)."""
+    """Every epoch of a gradient step gets rows whose joint objective is the brute-force optimum over all feasible joint
+    actions (batches -1 padded, as enumerated)."""
     from itertools import product
 
     from sim_client.training.targets import joint_best_rows_many
@@ -285,13 +299,16 @@ def test_many_epochs_each_get_the_brute_force_optimum(tiny: Warehouse) -> None:
     for (cc, v), (rows, _) in zip(items, many, strict=True):
         coef = cc.immediate + 0.5 * v
         best = max(
-            coef[a] + coef[b] for a, b in product([0, 1, 2], [3, 4, 5]) if not set(members.get(a, ())) & set(members.get(b, ()))
+            coef[a] + coef[b]
+            for a, b in product([0, 1, 2], [3, 4, 5])
+            if not set(members.get(a, ())) & set(members.get(b, ()))
         )
         assert coef[rows].sum() == pytest.approx(best)
 
 
 def test_weight_average_follows_each_step_and_is_what_is_played_and_resumed(tiny: Warehouse, tmp_path: Path) -> None:
-    """With ema = d every gradient step moves the average to d * average + (1 - d) * online; the greedy policy plays the average, and a checkpoint restores it."""
+    """With ema = d every gradient step moves the average to d * average + (1 - d) * online; the greedy policy plays the
+    average, and a checkpoint restores it."""
     cfg = TrainConfig(days=1, eval_days=1, batch_experiences=2, lr=1e-2, ema=0.75)
     tr = Trainer(tiny, cfg, tmp_path / "ema")
     assert tr.ema_net is not None and tr.played_net is tr.ema_net
@@ -312,17 +329,25 @@ def test_weight_average_follows_each_step_and_is_what_is_played_and_resumed(tiny
 
 
 def test_n_step_target_adds_the_taken_scores_then_bootstraps(tiny: Warehouse, tmp_path: Path) -> None:
-    """With n_step = 2 an experience's target is its taken scores + gamma * the next experience's one-step target; a terminal successor adds 0, the newest experience keeps its one-step target, and n_step = 3 chains twice."""
+    """With n_step = 2 an experience's target is its taken scores + gamma * the next experience's one-step target; a
+    terminal successor adds 0, the newest experience keeps its one-step target, and n_step = 3 chains twice."""
     cfg = TrainConfig(days=1, gamma=0.5, eval_days=1, target_noise=0.0, n_step=2)
     tr = Trainer(tiny, cfg, tmp_path / "n")
     _constant(tr.target, 10.0)
     c = _cands(tiny)
     prev_n, prev_f = c.nodes[[0, 3]].copy(), c.floats[[0, 3]].copy()
     taken = np.array([29.0, 28.0], dtype=np.float32)
-    for e in (Experience(prev_n, prev_f, c, taken), Experience(prev_n, prev_f, c, taken + 1.0),
-              Experience(prev_n, prev_f, None), Experience(prev_n, prev_f, c, taken + 2.0)):
+    for e in (
+        Experience(prev_n, prev_f, c, taken),
+        Experience(prev_n, prev_f, c, taken + 1.0),
+        Experience(prev_n, prev_f, None),
+        Experience(prev_n, prev_f, c, taken + 2.0),
+    ):
         tr.buffer.add(e)
-    one = [34.0, 33.0]  # one-step: w0 {0} + w1 {1} with 0.5 * V_target = 5 each (test_trainer_targets_use_the_target_network)
+    one = [
+        34.0,
+        33.0,
+    ]  # one-step: w0 {0} + w1 {1} with 0.5 * V_target = 5 each (test_trainer_targets_use_the_target_network)
     y = tr.targets([0, 1, 2, 3])
     np.testing.assert_allclose(y[0], [29.0 + 0.5 * 34.0, 28.0 + 0.5 * 33.0], rtol=1e-6)
     np.testing.assert_allclose(y[1], [30.0, 29.0], rtol=1e-6)  # the day ended after it: taken + gamma * 0
@@ -331,7 +356,9 @@ def test_n_step_target_adds_the_taken_scores_then_bootstraps(tiny: Warehouse, tm
     tr3 = Trainer(tiny, cfg.replace(n_step=3), tmp_path / "n3")
     _constant(tr3.target, 10.0)
     tr3.buffer = tr.buffer
-    np.testing.assert_allclose(tr3.targets([0])[0], [29.0 + 0.5 * (30.0 + 0.5 * 0.0), 28.0 + 0.5 * (29.0 + 0.5 * 0.0)], rtol=1e-6)
+    np.testing.assert_allclose(
+        tr3.targets([0])[0], [29.0 + 0.5 * (30.0 + 0.5 * 0.0), 28.0 + 0.5 * (29.0 + 0.5 * 0.0)], rtol=1e-6
+    )
     tr1 = Trainer(tiny, cfg.replace(n_step=1), tmp_path / "n1")
     _constant(tr1.target, 10.0)
     tr1.buffer = tr.buffer
@@ -352,7 +379,8 @@ def test_ring_buffer_successor_is_the_next_experience_added() -> None:
 
 
 def test_trainer_records_the_scores_of_the_actions_it_took(tiny: Warehouse, tmp_path: Path) -> None:
-    """Every stored experience's taken scores are the immediate scores of the rows whose post-decision states the next experience starts from."""
+    """Every stored experience's taken scores are the immediate scores of the rows whose post-decision states the next
+    experience starts from."""
     tr = Trainer(tiny, TrainConfig(days=1, eval_days=1, learn_start=10_000), tmp_path / "r")
     tr.train_day(0)
     items = tr.buffer.items
@@ -361,8 +389,11 @@ def test_trainer_records_the_scores_of_the_actions_it_took(tiny: Warehouse, tmp_
         e, nxt = items[i], items[i + 1]
         assert e.cands is not None and e.taken is not None
         for w in range(len(e.taken)):
-            rows = np.flatnonzero((e.cands.worker == w) & (e.cands.nodes == nxt.prev_nodes[w]).all(axis=1)
-                                  & np.isclose(e.cands.floats, nxt.prev_floats[w]).all(axis=1))
+            rows = np.flatnonzero(
+                (e.cands.worker == w)
+                & (e.cands.nodes == nxt.prev_nodes[w]).all(axis=1)
+                & np.isclose(e.cands.floats, nxt.prev_floats[w]).all(axis=1)
+            )
             assert len(rows) >= 1
             assert np.isclose(e.cands.immediate[rows], e.taken[w]).any()
             checked += 1

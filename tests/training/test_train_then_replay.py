@@ -22,24 +22,56 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     d = tmp_path_factory.mktemp("user")
     sc = d / "tiny.toml"
     layout = ROOT / "docs" / "examples" / "my-warehouse-layout.json"
-    sc.write_text(f'preset = "baseline"\nname = "tiny"\nlayout = "{layout}"\nhumans = 2\nagvs = 1\nhorizon_minutes = 90.0\n')
-    res = runner.invoke(app, ["train", "--scenario", str(sc), "--days", "1", "--eval-days", "1", "--out",
-                              str(d / "out" / "tiny-model"), "--no-db"])
+    sc.write_text(
+        f'preset = "baseline"\nname = "tiny"\nlayout = "{layout}"\nhumans = 2\nagvs = 1\nhorizon_minutes = 90.0\n'
+    )
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            "--scenario",
+            str(sc),
+            "--days",
+            "1",
+            "--eval-days",
+            "1",
+            "--out",
+            str(d / "out" / "tiny-model"),
+            "--no-db",
+        ],
+    )
     assert res.exit_code == 0, res.output
     return sc, d / "out" / "tiny-model.pt"
 
 
 def _replay(sc: Path, model: Path, *extra: str) -> dict:
-    res = runner.invoke(app, ["replay", "--scenario", str(sc), "--policy", "neuradp", "--days", "1", "--model", str(model),
-                              "--no-db", "--format", "json", *extra])
+    res = runner.invoke(
+        app,
+        [
+            "replay",
+            "--scenario",
+            str(sc),
+            "--policy",
+            "neuradp",
+            "--days",
+            "1",
+            "--model",
+            str(model),
+            "--no-db",
+            "--format",
+            "json",
+            *extra,
+        ],
+    )
     assert res.exit_code == 0, res.output
-    payload = json.loads(res.stdout[res.stdout.index("{"):])
+    payload = json.loads(res.stdout[res.stdout.index("{") :])
     assert payload["status"] == "finished"
     return payload["policies"]["neuradp"]
 
 
 def test_replay_embedded_and_direct_use_a_model_path_outside_models(trained: tuple[Path, Path]) -> None:
-    """`replay --model PATH` works with the default embedded transport (the layout sent inline) and direct, with identical days."""
+    """`replay --model PATH` works with the default embedded transport (the layout sent inline) and direct, with
+    identical days."""
     sc, model = trained
     embedded = _replay(sc, model)
     direct = _replay(sc, model, "--transport", "direct")
@@ -47,11 +79,18 @@ def test_replay_embedded_and_direct_use_a_model_path_outside_models(trained: tup
     assert embedded["filled_mean"] == direct["filled_mean"]
 
 
-def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_replay_http_uses_the_model_from_the_servers_model_folder(
+    trained: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Over HTTP `--model PATH` names the file in the server's model folder, and the day equals the direct one."""
     sc, model = trained
-    env = {**os.environ, "DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 's.db'}", "DISPATCH_API_KEY": "k",
-           "DISPATCH_LOG_LEVEL": "warning", "DISPATCH_MODEL_PATH": str(model.parent)}
+    env = {
+        **os.environ,
+        "DISPATCH_DATABASE_URL": f"sqlite:///{tmp_path / 's.db'}",
+        "DISPATCH_API_KEY": "k",
+        "DISPATCH_LOG_LEVEL": "warning",
+        "DISPATCH_MODEL_PATH": str(model.parent),
+    }
     with ServerProcess(env, cwd=ROOT) as srv:
         monkeypatch.setenv("DISPATCH_API_KEY", "k")  # restored afterwards, whatever it was
         over_http = _replay(sc, model, "--url", srv.url)
@@ -59,7 +98,8 @@ def test_replay_http_uses_the_model_from_the_servers_model_folder(trained: tuple
 
 
 def test_two_replays_in_one_process_use_their_own_model_files(trained: tuple[Path, Path], tmp_path: Path) -> None:
-    """Two direct replays in one process with different --model files each decide with their own model, not the first one loaded."""
+    """Two direct replays in one process with different --model files each decide with their own model, not the first
+    one loaded."""
     import shutil
 
     from app.domain.params import Scenario

@@ -22,7 +22,9 @@ def test_app_never_imports_sim_client() -> None:
     """No module under app/ imports sim_client (top-level or inside a function)."""
     files = sorted(APP.rglob("*.py"))
     assert len(files) > 20
-    offenders = {str(p.relative_to(APP.parent)): sorted(n for n in _imports(p) if n.split(".")[0] == "sim_client") for p in files}
+    offenders = {
+        str(p.relative_to(APP.parent)): sorted(n for n in _imports(p) if n.split(".")[0] == "sim_client") for p in files
+    }
     assert {k: v for k, v in offenders.items() if v} == {}
 
 

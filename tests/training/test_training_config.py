@@ -96,8 +96,23 @@ def test_cli_config_file_and_flags_reach_the_trainer(tmp_path: Path) -> None:
     cfg = tmp_path / "train.toml"
     cfg.write_text("days = 5\neval_days = 3\nbatch_experiences = 4\nlearn_start = 4\nhidden = 16\ntarget_sync = 7\n")
     out = tmp_path / "m"
-    res = runner.invoke(app, ["train", "--scenario", str(sc), "--config", str(cfg), "--days", "1", "--eval-days", "1",
-                              "--out", str(out), "--no-db"])
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            "--scenario",
+            str(sc),
+            "--config",
+            str(cfg),
+            "--days",
+            "1",
+            "--eval-days",
+            "1",
+            "--out",
+            str(out),
+            "--no-db",
+        ],
+    )
     assert res.exit_code == 0, res.output
     meta = json.loads((tmp_path / "m.json").read_text())
     tc = meta["train_config"]
@@ -111,10 +126,27 @@ def test_recorded_history_trains_and_holds_out_the_last_days(tmp_path: Path) -> 
     sc = tmp_path / "tiny.toml"
     sc.write_text('preset = "baseline"\nname = "tiny"\nhumans = 1\nagvs = 1\nhorizon_minutes = 60.0\n')
     history = tmp_path / "history.csv"
-    res = runner.invoke(app, ["orders", "--scenario", str(sc), "--days", "4", "--first-day", "20", "--out", str(history)])
+    res = runner.invoke(
+        app, ["orders", "--scenario", str(sc), "--days", "4", "--first-day", "20", "--out", str(history)]
+    )
     assert res.exit_code == 0, res.output
-    res = runner.invoke(app, ["train", "--scenario", str(sc), "--orders", str(history), "--days", "3", "--eval-days", "2",
-                              "--out", str(tmp_path / "m"), "--no-db"])
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            "--scenario",
+            str(sc),
+            "--orders",
+            str(history),
+            "--days",
+            "3",
+            "--eval-days",
+            "2",
+            "--out",
+            str(tmp_path / "m"),
+            "--no-db",
+        ],
+    )
     assert res.exit_code == 0, res.output
     meta = json.loads((tmp_path / "m.json").read_text())
     assert meta["days_source"].startswith("recorded:")
@@ -131,23 +163,51 @@ def test_recorded_history_too_short_is_refused(tmp_path: Path) -> None:
     """A history with no day left for training once the evaluation days are held out is a one-line error, exit 2."""
     history = tmp_path / "history.csv"
     history.write_text("day,epoch,order_id,pickup_node\n0,3,a,11\n1,4,b,12\n")
-    res = runner.invoke(app, ["train", "--orders", str(history), "--eval-days", "2", "--out", str(tmp_path / "m"), "--no-db"])
+    res = runner.invoke(
+        app, ["train", "--orders", str(history), "--eval-days", "2", "--out", str(tmp_path / "m"), "--no-db"]
+    )
     assert res.exit_code == 2
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "held out for evaluation" in lines[0], res.output
 
 
 def test_orders_days_selects_a_range_of_the_history_and_keeps_each_days_fleet(tmp_path: Path) -> None:
-    """`train --orders-days A-B` trains and evaluates only on the file's days numbered A to B, each day keeping the fleet of its position in the whole file."""
+    """`train --orders-days A-B` trains and evaluates only on the file's days numbered A to B, each day keeping the
+    fleet of its position in the whole file."""
     sc = tmp_path / "tiny.toml"
     sc.write_text('preset = "baseline"\nname = "tiny"\nhumans = 1\nagvs = 1\nhorizon_minutes = 60.0\n')
     history = tmp_path / "history.csv"
-    res = runner.invoke(app, ["orders", "--scenario", str(sc), "--days", "6", "--first-day", "10", "--out", str(history)])
+    res = runner.invoke(
+        app, ["orders", "--scenario", str(sc), "--days", "6", "--first-day", "10", "--out", str(history)]
+    )
     assert res.exit_code == 0, res.output
     fleet = tmp_path / "fleet.json"
-    fleet.write_text(json.dumps({"days": [{"workers": [{"id": "h", "kind": "human", "node": 11 + i, "capacity": 2}]} for i in range(6)]}))
-    res = runner.invoke(app, ["train", "--scenario", str(sc), "--orders", str(history), "--orders-days", "12-14", "--fleet", str(fleet),
-                              "--days", "2", "--eval-days", "1", "--out", str(tmp_path / "m"), "--no-db"])
+    fleet.write_text(
+        json.dumps(
+            {"days": [{"workers": [{"id": "h", "kind": "human", "node": 11 + i, "capacity": 2}]} for i in range(6)]}
+        )
+    )
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            "--scenario",
+            str(sc),
+            "--orders",
+            str(history),
+            "--orders-days",
+            "12-14",
+            "--fleet",
+            str(fleet),
+            "--days",
+            "2",
+            "--eval-days",
+            "1",
+            "--out",
+            str(tmp_path / "m"),
+            "--no-db",
+        ],
+    )
     assert res.exit_code == 0, res.output
     meta = json.loads((tmp_path / "m.json").read_text())
     assert meta["training_day_indices"] == [12, 13] and meta["eval_day_indices"] == [14]
@@ -155,9 +215,19 @@ def test_orders_days_selects_a_range_of_the_history_and_keeps_each_days_fleet(tm
     from app.domain.warehouse import Warehouse
     from sim_client.training import TrainingDays
 
-    days = TrainingDays(Warehouse.from_scenario(scenario(str(sc))), seed=0, eval_days=1, orders_file=str(history),
-                        fleet_file=str(fleet), day_range=(12, 14))
-    assert [days.get(d)[2][0].node for d in (12, 13, 14)] == [13, 14, 15]  # day 12 is the file's third day: fleet entry 2
+    days = TrainingDays(
+        Warehouse.from_scenario(scenario(str(sc))),
+        seed=0,
+        eval_days=1,
+        orders_file=str(history),
+        fleet_file=str(fleet),
+        day_range=(12, 14),
+    )
+    assert [days.get(d)[2][0].node for d in (12, 13, 14)] == [
+        13,
+        14,
+        15,
+    ]  # day 12 is the file's third day: fleet entry 2
 
 
 @pytest.mark.parametrize(
@@ -170,7 +240,8 @@ def test_orders_days_selects_a_range_of_the_history_and_keeps_each_days_fleet(tm
     ],
 )
 def test_orders_days_misused_is_a_one_line_error(tmp_path: Path, extra: list[str], message: str) -> None:
-    """A day range without a history, a reversed or malformed range, or one that selects no day is a one-line error, exit 2, and writes nothing."""
+    """A day range without a history, a reversed or malformed range, or one that selects no day is a one-line error,
+    exit 2, and writes nothing."""
     history = tmp_path / "history.csv"
     history.write_text("day,epoch,order_id,pickup_node\n0,3,a,11\n1,4,b,12\n2,4,c,13\n")
     args = [str(history) if a == "H" else a for a in extra]
@@ -182,6 +253,7 @@ def test_orders_days_misused_is_a_one_line_error(tmp_path: Path, extra: list[str
 
 
 def test_the_shipped_input_norm_config_is_the_default_with_input_norm_on() -> None:
-    """docs/examples/train-input-norm.toml, the config two shipped models were trained with, loads and differs from the default only in input_norm."""
+    """docs/examples/train-input-norm.toml, the config two shipped models were trained with, loads and differs from the
+    default only in input_norm."""
     cfg = load_config(Path(__file__).resolve().parents[2] / "docs" / "examples" / "train-input-norm.toml")
     assert cfg == TrainConfig().replace(input_norm=True)

@@ -25,13 +25,32 @@ def _files(tmp_path: Path) -> tuple[Path, Path]:
 
 
 def _train(sc: Path, cfg: Path, out: Path, *extra: str) -> None:
-    res = runner.invoke(app, ["train", "--scenario", str(sc), "--config", str(cfg), "--days", "3", "--eval-every", "3",
-                              "--eval-days", "1", "--out", str(out), "--no-db", *extra])
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            "--scenario",
+            str(sc),
+            "--config",
+            str(cfg),
+            "--days",
+            "3",
+            "--eval-every",
+            "3",
+            "--eval-days",
+            "1",
+            "--out",
+            str(out),
+            "--no-db",
+            *extra,
+        ],
+    )
     assert res.exit_code == 0, res.output
 
 
 def test_train_on_a_local_ray_runtime_learns_and_is_deterministic(tmp_path: Path) -> None:
-    """Two `train --ray --jobs 2` runs with the same seeds on a local Ray runtime write the same weights, learnt from collected days."""
+    """Two `train --ray --jobs 2` runs with the same seeds on a local Ray runtime write the same weights, learnt from
+    collected days."""
     ray = pytest.importorskip("ray")
     sc, cfg = _files(tmp_path)
     ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING", log_to_driver=False)
@@ -60,11 +79,16 @@ def test_train_on_a_local_ray_runtime_learns_and_is_deterministic(tmp_path: Path
         (["--ray", "--ray-address", "127.0.0.1:1"], "cannot reach Ray at 127.0.0.1:1"),
     ],
 )
-def test_train_ray_options_misused_or_unreachable_are_one_line_errors(tmp_path: Path, extra: list[str], message: str) -> None:
-    """A Ray option without --ray, or an unreachable cluster, is a one-line error with exit code 2 and writes nothing."""
+def test_train_ray_options_misused_or_unreachable_are_one_line_errors(
+    tmp_path: Path, extra: list[str], message: str
+) -> None:
+    """A Ray option without --ray, or an unreachable cluster, is a one-line error with exit code 2 and writes
+    nothing."""
     sc, cfg = _files(tmp_path)
     out = tmp_path / "out" / "m"
-    res = runner.invoke(app, ["train", "--scenario", str(sc), "--config", str(cfg), "--days", "1", "--out", str(out), "--no-db", *extra])
+    res = runner.invoke(
+        app, ["train", "--scenario", str(sc), "--config", str(cfg), "--days", "1", "--out", str(out), "--no-db", *extra]
+    )
     assert res.exit_code == 2, res.output
     assert message in res.output and "Traceback" not in res.output
     assert not out.parent.exists()
