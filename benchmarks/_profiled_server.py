@@ -25,14 +25,14 @@ import argparse
 import asyncio
 import json
 import os
-import sys
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
+from app.stats import percentile
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 PERIOD_S = 0.005
 TICK = os.sysconf("SC_CLK_TCK")
@@ -114,17 +114,20 @@ class LagProbe:
             lag = sum(r[0] for r in rows)
             cpu = sum(min(r[1], r[0]) for r in rows)
             runq = sum(min(r[2], max(0.0, r[0] - min(r[1], r[0]))) for r in rows)
-            return {"intervals": len(rows), "lag_s": lag, "loop_cpu_s": cpu, "runqueue_s": runq, "blocked_s": max(0.0, lag - cpu - runq)}
+            return {
+                "intervals": len(rows),
+                "lag_s": lag,
+                "loop_cpu_s": cpu,
+                "runqueue_s": runq,
+                "blocked_s": max(0.0, lag - cpu - runq),
+            }
 
         lags = sorted(r[0] * 1000.0 for r in self.rows)
 
-        def pct(q: float) -> float:
-            return lags[min(len(lags) - 1, int(round(q * (len(lags) - 1))))] if lags else float("nan")
-
         return {
             "period_ms": PERIOD_S * 1000.0,
-            "lag_p50_ms": pct(0.5),
-            "lag_p99_ms": pct(0.99),
+            "lag_p50_ms": percentile(lags, 0.5),
+            "lag_p99_ms": percentile(lags, 0.99),
             "lag_max_ms": lags[-1] if lags else float("nan"),
             "all": split(self.rows),
             "slow": split([r for r in self.rows if r[0] > self.slow_s]),
@@ -163,7 +166,9 @@ def main() -> None:
                 body = b"{}"
             else:
                 body = json.dumps(probe.summary()).encode()
-            await send({"type": "http.response.start", "status": 200, "headers": [(b"content-type", b"application/json")]})
+            await send(
+                {"type": "http.response.start", "status": 200, "headers": [(b"content-type", b"application/json")]}
+            )
             await send({"type": "http.response.body", "body": body})
             return
         await wrapped(scope, receive, send)

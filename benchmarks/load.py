@@ -22,8 +22,6 @@ import argparse
 import multiprocessing
 import os
 import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -34,32 +32,22 @@ from typing import Any
 
 import httpx
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from app.domain.params import scenario
+from app.domain.warehouse import Warehouse
+from app.launch import LaunchError, ServerProcess, free_port
+from app.stats import percentile
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
+from sim_client.transports import make_dispatcher
 
-from app.domain.params import scenario  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from sim_client.arrivals import OrderGenerator  # noqa: E402
-from sim_client.fleet import generate_fleet  # noqa: E402
-from sim_client.simulator import simulate_day  # noqa: E402
-from sim_client.transports import make_dispatcher  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 KEY = "load-bench-key"
 
 
-def pct(xs: list[float], q: float) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))] if s else float("nan")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def start_server(db: Path, threads: int, mode: str | None, profile: bool) -> tuple[subprocess.Popen[bytes], str]:
-    port = free_port()
+def start_server(db: Path, threads: int, mode: str | None, profile: bool) -> ServerProcess:
+    """The service on a fresh SQLite file (``profile``: with the event-loop lag probe), ready to answer."""
     env = {
         **os.environ,
         "DISPATCH_API_KEY": KEY,
@@ -69,27 +57,14 @@ def start_server(db: Path, threads: int, mode: str | None, profile: bool) -> tup
     }
     if mode is not None:
         env["DISPATCH_DECISION_MODE"] = mode
+    port = free_port()
+    argv = None
     if profile:  # the same app, with the event-loop lag probe (benchmarks/_profiled_server.py)
-        cmd = [sys.executable, str(ROOT / "benchmarks" / "_profiled_server.py"), "--port", str(port)]
-    else:
-        cmd = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]
-    proc = subprocess.Popen(
-        cmd,
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(600):
-        try:
-            if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                return proc, url
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.1)
-    proc.kill()
-    raise SystemExit("error: uvicorn did not become ready")
+        argv = [sys.executable, str(ROOT / "benchmarks" / "_profiled_server.py"), "--port", str(port)]
+    try:
+        return ServerProcess(env, port=port, cwd=ROOT, argv=argv).start()
+    except LaunchError as exc:
+        raise SystemExit(f"error: {exc}") from None
 
 
 def _probe(url: str, every_s: float, go: Any, stop: Any, out: Any) -> None:
@@ -164,7 +139,10 @@ class Hogs:
 def window(day: list, start: int, count: int, dt: float) -> list:
     """Epochs ``start .. start + count - 1`` of a day, shifted to begin at minute 0."""
     shift = start * dt
-    return [[replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch] for epoch in day[start : start + count]]
+    return [
+        [replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch]
+        for epoch in day[start : start + count]
+    ]
 
 
 def tree_cpu(pid: int) -> float:
@@ -192,7 +170,17 @@ def tree_cpu(pid: int) -> float:
 
 
 def run_wave(
-    url: str, policy: str, sc, n: int, seed: int, probe_s: float, start: int, count: int, server_pid: int, client_nice: int, profile: bool
+    url: str,
+    policy: str,
+    sc,
+    n: int,
+    seed: int,
+    probe_s: float,
+    start: int,
+    count: int,
+    server_pid: int,
+    client_nice: int,
+    profile: bool,
 ) -> dict:
     """``n`` warehouses each run the seeded day's window (day ``i`` for warehouse ``i``) at once.
 
@@ -243,11 +231,11 @@ def run_wave(
         "epochs": len(flat),
         "wall_s": wall,
         "epochs_per_s": len(flat) / wall,
-        "epoch_p50": pct(flat, 0.5),
-        "epoch_p99": pct(flat, 0.99),
+        "epoch_p50": percentile(flat, 0.5),
+        "epoch_p99": percentile(flat, 0.99),
         "health_n": len(prober.latencies_ms),
-        "health_p50": pct(prober.latencies_ms, 0.5),
-        "health_p99": pct(prober.latencies_ms, 0.99),
+        "health_p50": percentile(prober.latencies_ms, 0.5),
+        "health_p99": percentile(prober.latencies_ms, 0.99),
         "health_failures": prober.failures,
         "client_cores": client_cpu / wall,
         "server_cores": server_cpu / wall,
@@ -256,60 +244,96 @@ def run_wave(
     }
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--warehouses", type=int, default=20)
     ap.add_argument("--policy", default="myopic-ilp")
     ap.add_argument("--scenario", default="baseline")
-    ap.add_argument("--window", default="150:48", help="START:N: the day's epochs played (default 150:48, the busy part)")
+    ap.add_argument(
+        "--window", default="150:48", help="START:N: the day's epochs played (default 150:48, the busy part)"
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=4, help="DISPATCH_DECISION_THREADS of the service")
-    ap.add_argument("--mode", choices=("process", "thread"), help="DISPATCH_DECISION_MODE of the service (default: the service's default)")
+    ap.add_argument(
+        "--mode",
+        choices=("process", "thread"),
+        help="DISPATCH_DECISION_MODE of the service (default: the service's default)",
+    )
     ap.add_argument("--probe-ms", type=float, default=20.0)
-    ap.add_argument("--client-nice", type=int, default=0, metavar="N", help="the client threads run at nice +N (the service and the prober do not)")
-    ap.add_argument("--profile", action="store_true", help="serve through benchmarks/_profiled_server.py and print where the event loop waited")
+    ap.add_argument(
+        "--client-nice",
+        type=int,
+        default=0,
+        metavar="N",
+        help="the client threads run at nice +N (the service and the prober do not)",
+    )
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="serve through benchmarks/_profiled_server.py and print where the event loop waited",
+    )
     ap.add_argument("--only-crowd", action="store_true", help="skip the one-warehouse reference wave")
-    ap.add_argument("--hogs", type=int, default=0, metavar="N", help="run N CPU-bound processes (nice 0) alongside: a saturated machine")
-    args = ap.parse_args()
+    ap.add_argument(
+        "--hogs",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run N CPU-bound processes (nice 0) alongside: a saturated machine",
+    )
+    return ap.parse_args()
+
+
+def main() -> None:
+    args = parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # a terminated run still stops its server and hogs
     sc = scenario(args.scenario)
     start, count = (int(x) for x in args.window.split(":"))
 
     with tempfile.TemporaryDirectory(prefix="load-bench-") as tmp:
-        proc, url = start_server(Path(tmp) / "load.db", args.threads, args.mode, args.profile)
+        server = start_server(Path(tmp) / "load.db", args.threads, args.mode, args.profile)
+        url = server.url
+        assert server.proc is not None
         hogs = Hogs(args.hogs)
         try:
-            common = (args.seed, args.probe_ms / 1000.0, start, count, proc.pid, args.client_nice, args.profile)
+            common = (args.seed, args.probe_ms / 1000.0, start, count, server.proc.pid, args.client_nice, args.profile)
             waves = [] if args.only_crowd else [run_wave(url, args.policy, sc, 1, *common)]
             waves.append(run_wave(url, args.policy, sc, args.warehouses, *common))
         finally:
             hogs.close()
-            proc.terminate()
-            proc.wait(20)
+            server.stop()
 
     print(
         f"policy {args.policy}, scenario {sc.name}, epochs {start}-{start + count - 1} of each day, seed {args.seed}, "
-        f"{os.cpu_count()} cores shared by the service and the client threads, DISPATCH_DECISION_THREADS={args.threads}, "
-        f"DISPATCH_DECISION_MODE={args.mode or '(default)'}, client threads at nice +{args.client_nice}, {args.hogs} CPU-bound processes alongside"
+        f"{os.cpu_count()} cores shared by the service and the client threads, "
+        f"DISPATCH_DECISION_THREADS={args.threads}, "
+        f"DISPATCH_DECISION_MODE={args.mode or '(default)'}, client threads at nice +{args.client_nice}, {args.hogs} "
+        "CPU-bound processes alongside"
     )
     head = (
-        f"{'warehouses':>10} {'epochs':>7} {'wall s':>8} {'epochs/s':>9} {'epoch p50 ms':>13} {'epoch p99 ms':>13} {'healthz p50 ms':>15}"
+        f"{'warehouses':>10} {'epochs':>7} {'wall s':>8} {'epochs/s':>9} {'epoch p50 ms':>13} {'epoch p99 ms':>13} "
+        f"{'healthz p50 ms':>15}"
         f" {'healthz p99 ms':>15} {'probes':>7} {'server cores':>13} {'client cores':>13} {'load avg':>11}"
     )
     print(head)
     for r in waves:
         print(
-            f"{r['warehouses']:>10} {r['epochs']:>7} {r['wall_s']:>8.1f} {r['epochs_per_s']:>9.1f} {r['epoch_p50']:>13.1f} {r['epoch_p99']:>13.1f}"
-            f" {r['health_p50']:>15.1f} {r['health_p99']:>15.1f} {r['health_n']:>7} {r['server_cores']:>13.2f} {r['client_cores']:>13.2f}"
+            f"{r['warehouses']:>10} {r['epochs']:>7} {r['wall_s']:>8.1f} {r['epochs_per_s']:>9.1f} "
+            f"{r['epoch_p50']:>13.1f} {r['epoch_p99']:>13.1f}"
+            f" {r['health_p50']:>15.1f} {r['health_p99']:>15.1f} {r['health_n']:>7} {r['server_cores']:>13.2f} "
+            f"{r['client_cores']:>13.2f}"
             f" {r['load'][0]:>5.1f}-{r['load'][1]:<5.1f}"
         )
     crowd = waves[-1]
     ratios = ""
     if len(waves) == 2:
         alone = waves[0]
-        ratios = f"throughput ratio {crowd['epochs_per_s'] / alone['epochs_per_s']:.2f}x, epoch p99 ratio {crowd['epoch_p99'] / alone['epoch_p99']:.2f}x; "
+        ratios = (
+            f"throughput ratio {crowd['epochs_per_s'] / alone['epochs_per_s']:.2f}x, "
+            f"epoch p99 ratio {crowd['epoch_p99'] / alone['epoch_p99']:.2f}x; "
+        )
     print(
-        f"{ratios}/healthz p99 under load {crowd['health_p99']:.1f} ms (target <= 50 ms: {'met' if crowd['health_p99'] <= 50 else 'NOT met'}); "
+        f"{ratios}/healthz p99 under load {crowd['health_p99']:.1f} ms (target <= 50 ms: "
+        f"{'met' if crowd['health_p99'] <= 50 else 'NOT met'}); "
         f"failed probes {sum(r['health_failures'] for r in waves)}"
     )
     for r in waves:
@@ -317,13 +341,20 @@ def main() -> None:
         if lag is None:
             continue
         print(
-            f"event loop, {r['warehouses']} warehouse(s): lag p50 {lag['lag_p50_ms']:.1f} ms, p99 {lag['lag_p99_ms']:.1f} ms, max {lag['lag_max_ms']:.1f} ms; "
-            f"threads' CPU s {', '.join(f'{k} {v:.1f}' for k, v in sorted(lag['threads_cpu_s'].items()) if v >= 0.05)}; child processes {lag['children_cpu_s']:.1f} s"
+            f"event loop, {r['warehouses']} warehouse(s): lag p50 {lag['lag_p50_ms']:.1f} ms, p99 "
+            f"{lag['lag_p99_ms']:.1f} ms, max {lag['lag_max_ms']:.1f} ms; "
+            "threads' CPU s "
+            f"{', '.join(f'{k} {v:.1f}' for k, v in sorted(lag['threads_cpu_s'].items()) if v >= 0.05)}; child "
+            f"processes {lag['children_cpu_s']:.1f} s"
         )
         for part in ("all", "slow"):
             d = lag[part]
             if d["lag_s"] > 0:
-                label = "every interval" if part == "all" else f"intervals late by > {lag['slow_ms']:.0f} ms ({d['intervals']})"
+                label = (
+                    "every interval"
+                    if part == "all"
+                    else f"intervals late by > {lag['slow_ms']:.0f} ms ({d['intervals']})"
+                )
                 print(
                     f"  {label}: lag {d['lag_s']:.2f} s = loop's own CPU {100 * d['loop_cpu_s'] / d['lag_s']:.0f}%"
                     f" + waiting for a core (OS run queue) {100 * d['runqueue_s'] / d['lag_s']:.0f}%"

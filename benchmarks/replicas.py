@@ -1,4 +1,4 @@
-"""Benchmark: what replicas cost. One warehouse-day through one replica, two sticky, two alternating; 20 warehouses over two.
+"""Benchmark: what replicas cost. One warehouse-day on one replica, two sticky, two alternating; 20 warehouses on two.
 
 Starts a PostgreSQL server of its own (the distribution's binaries, ``tests/pg_helpers.py``) unless
 ``--db`` names a database, and two ``uvicorn app.main:app`` replicas A and B on it (each with its
@@ -13,8 +13,8 @@ the client side, as a load balancer in front of the replicas would route it:
   each, warehouse i on replica i % 2, or alternating), ``--window`` of the day each.
 
 For each setup: the round trip's median and p99, the server's mean epoch (decision to commit) and
-policy times (``dispatch_epoch_seconds``, ``dispatch_solve_seconds``), and the *reload's share*: the seconds the replicas
-spent catching up with state the other replica committed (``dispatch_state_reload_seconds_total``
+policy times (``dispatch_epoch_seconds``, ``dispatch_solve_seconds``), and the *reload's share*: the seconds the
+replicas spent catching up with state the other replica committed (``dispatch_state_reload_seconds_total``
 on both replicas' ``/metrics``, by kind: ``full`` or ``delta`` database reads, ``worker`` bringing the
 decision process up to date; a replica's or a worker's first copy of a warehouse, ``load`` and
 ``worker-load``, is listed but not counted) over the client's summed round trips. Where subscribers run: how many
@@ -33,7 +33,6 @@ import argparse
 import json
 import os
 import statistics
-import sys
 import threading
 import time
 import uuid
@@ -42,25 +41,21 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from _common import tests_helper
+from prometheus_client.parser import text_string_to_metric_families
+
+from app.domain.params import BASELINE
+from app.domain.warehouse import Warehouse
+from app.launch import ServerProcess
+from app.stats import percentile
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
+from sim_client.transports import ServiceDispatcher
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "ops")]
-
-from ops_helpers import API_KEY, Replica  # noqa: E402
-from pg_helpers import PgServer, find_bindir  # noqa: E402
-from prometheus_client.parser import text_string_to_metric_families  # noqa: E402
-
-from app.domain.params import BASELINE  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from sim_client.arrivals import OrderGenerator  # noqa: E402
-from sim_client.fleet import generate_fleet  # noqa: E402
-from sim_client.simulator import simulate_day  # noqa: E402
-from sim_client.transports import ServiceDispatcher  # noqa: E402
-
-
-def pct(xs: list[float], q: float) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))] if s else float("nan")
+API_KEY = "replicas-bench-key"
+pg_helpers = tests_helper("pg_helpers")  # the tests' throw-away PostgreSQL server
 
 
 class Routed:
@@ -95,7 +90,7 @@ class Routed:
 class Subscriber(threading.Thread):
     """A stream client on one replica: records the epoch index of every message it receives."""
 
-    def __init__(self, replica: Replica, warehouse_id: str) -> None:
+    def __init__(self, replica: ServerProcess, warehouse_id: str) -> None:
         super().__init__(daemon=True)
         self.uri = f"ws://127.0.0.1:{replica.port}/v1/warehouses/{warehouse_id}/stream?api_key={API_KEY}"
         self.epochs: list[int] = []
@@ -122,7 +117,7 @@ class Subscriber(threading.Thread):
             self.ready.set()
 
 
-def server_figures(replicas: list[Replica], warehouse_ids: set[str]) -> tuple[dict[str, float], dict[str, float]]:
+def server_figures(replicas: list[ServerProcess], warehouse_ids: set[str]) -> tuple[dict[str, float], dict[str, float]]:
     """From every replica's /metrics, summed over ``warehouse_ids``: seconds of catch-up per kind, and the
     epochs' server-side seconds (``epoch``: decision to commit; ``solve``: the policy) with their count."""
     reload: dict[str, float] = {}
@@ -135,7 +130,9 @@ def server_figures(replicas: list[Replica], warehouse_ids: set[str]) -> tuple[di
                     continue
                 if fam.name == "dispatch_state_reload_seconds":
                     reload[s.labels["kind"]] = reload.get(s.labels["kind"], 0.0) + s.value
-                elif fam.name in ("dispatch_epoch_seconds", "dispatch_solve_seconds") and s.name.endswith(("_sum", "_count")):
+                elif fam.name in ("dispatch_epoch_seconds", "dispatch_solve_seconds") and s.name.endswith(
+                    ("_sum", "_count")
+                ):
                     key = fam.name.split("_")[1] + s.name[s.name.rindex("_") :]
                     server[key] = server.get(key, 0.0) + s.value
     return reload, server
@@ -144,10 +141,15 @@ def server_figures(replicas: list[Replica], warehouse_ids: set[str]) -> tuple[di
 def window(day: list, start: int, count: int, dt: float) -> list:
     """Epochs ``start .. start + count - 1`` of a day, shifted to begin at minute 0."""
     shift = start * dt
-    return [[replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch] for epoch in day[start : start + count]]
+    return [
+        [replace(o, arrival=o.arrival - shift, deadline=o.deadline - shift) for o in epoch]
+        for epoch in day[start : start + count]
+    ]
 
 
-def play(urls: list[str], alternate: bool, policy: str, epochs: list, fleet: list, day: int, wid_prefix: str) -> tuple[ServiceDispatcher, list[float]]:
+def play(
+    urls: list[str], alternate: bool, policy: str, epochs: list, fleet: list, day: int, wid_prefix: str
+) -> tuple[ServiceDispatcher, list[float]]:
     wh = Warehouse.from_scenario(BASELINE)
     disp = ServiceDispatcher(Routed(urls, alternate), policy, warehouse_prefix=wid_prefix)  # type: ignore[arg-type]
     try:
@@ -157,7 +159,7 @@ def play(urls: list[str], alternate: bool, policy: str, epochs: list, fleet: lis
     return disp, list(disp.latencies_ms)
 
 
-def warm_up(replicas: list[Replica], policy: str) -> None:
+def warm_up(replicas: list[ServerProcess], policy: str) -> None:
     """Two throw-away warehouses per replica, a few epochs each: every decision worker loads the policy."""
     wh = Warehouse.from_scenario(BASELINE)
     days = window(OrderGenerator(BASELINE, 99).day(0), 140, 3, BASELINE.epoch_minutes)
@@ -169,7 +171,16 @@ def warm_up(replicas: list[Replica], policy: str) -> None:
             disp.close()
 
 
-def one_day(name: str, replicas: list[Replica], urls: list[str], alternate: bool, subscribe: bool, policy: str, epochs: int, seed: int) -> dict[str, Any]:
+def one_day(
+    name: str,
+    replicas: list[ServerProcess],
+    urls: list[str],
+    alternate: bool,
+    subscribe: bool,
+    policy: str,
+    epochs: int,
+    seed: int,
+) -> dict[str, Any]:
     wh = Warehouse.from_scenario(BASELINE)
     day = OrderGenerator(BASELINE, seed).day(0)[:epochs]
     fleet = generate_fleet(wh, seed, 0)
@@ -204,11 +215,25 @@ def one_day(name: str, replicas: list[Replica], urls: list[str], alternate: bool
         s.stop.set()
         s.join(10)
     want = list(range(len(day)))
-    stream = [("ok" if s.epochs == want else f"{len(set(s.epochs))}/{len(want)}" + (f" {s.error}" if s.error else "")) for s in subs]
-    return {"setup": name, "epochs": len(lat), "accepted": res.accepted, "lat": lat, "wall_s": wall, "reload": reload, "server": server, "stream": stream}
+    stream = [
+        ("ok" if s.epochs == want else f"{len(set(s.epochs))}/{len(want)}" + (f" {s.error}" if s.error else ""))
+        for s in subs
+    ]
+    return {
+        "setup": name,
+        "epochs": len(lat),
+        "accepted": res.accepted,
+        "lat": lat,
+        "wall_s": wall,
+        "reload": reload,
+        "server": server,
+        "stream": stream,
+    }
 
 
-def crowd(name: str, replicas: list[Replica], alternate: bool, policy: str, n: int, start: int, count: int, seed: int) -> dict[str, Any]:
+def crowd(
+    name: str, replicas: list[ServerProcess], alternate: bool, policy: str, n: int, start: int, count: int, seed: int
+) -> dict[str, Any]:
     wh = Warehouse.from_scenario(BASELINE)
     gen = OrderGenerator(BASELINE, seed)
     days = [(window(gen.day(i), start, count, BASELINE.epoch_minutes), generate_fleet(wh, seed, i)) for i in range(n)]
@@ -240,7 +265,16 @@ def crowd(name: str, replicas: list[Replica], alternate: bool, policy: str, n: i
     lat = [x for r in results if r for x in r[1]]
     wids = {w for r in results if r for w in r[0].warehouse_ids}
     reload, server = server_figures(replicas, wids)
-    return {"setup": name, "epochs": len(lat), "accepted": None, "lat": lat, "wall_s": wall, "reload": reload, "server": server, "stream": []}
+    return {
+        "setup": name,
+        "epochs": len(lat),
+        "accepted": None,
+        "lat": lat,
+        "wall_s": wall,
+        "reload": reload,
+        "server": server,
+        "stream": [],
+    }
 
 
 def row(r: dict[str, Any]) -> str:
@@ -252,9 +286,12 @@ def row(r: dict[str, Any]) -> str:
     share = 100 * sum(v for k, v in rel.items() if not k.endswith("load")) / total_s if total_s else 0.0
     stream = " / ".join(r["stream"]) if r["stream"] else "-"
     sv = r["server"]
-    server = " / ".join(f"{1000 * sv[f'{k}_sum'] / sv[f'{k}_count']:.1f}" if sv.get(f"{k}_count") else "-" for k in ("epoch", "solve"))
+    server = " / ".join(
+        f"{1000 * sv[f'{k}_sum'] / sv[f'{k}_count']:.1f}" if sv.get(f"{k}_count") else "-" for k in ("epoch", "solve")
+    )
     return (
-        f"| {r['setup']} | {r['epochs']} | {statistics.median(lat):.1f} | {pct(lat, 0.99):.1f} | {statistics.fmean(lat):.1f} "
+        f"| {r['setup']} | {r['epochs']} | {statistics.median(lat):.1f} | {percentile(lat, 0.99):.1f} | "
+        f"{statistics.fmean(lat):.1f} "
         f"| {server} | {share:.1f}% ({kinds}) | {r['wall_s']:.1f} | {stream} |"
     )
 
@@ -264,7 +301,11 @@ def main() -> None:
     ap.add_argument("--policy", default="neuradp")
     ap.add_argument("--epochs", type=int, default=288, help="epochs of the one-warehouse day (default: the whole day)")
     ap.add_argument("--warehouses", type=int, default=20, help="warehouses of the crowd setups (0: skip them)")
-    ap.add_argument("--window", default="150:48", help="START:N: the epochs each crowd warehouse plays (default 150:48, the busy part)")
+    ap.add_argument(
+        "--window",
+        default="150:48",
+        help="START:N: the epochs each crowd warehouse plays (default 150:48, the busy part)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--db", help="a PostgreSQL SQLAlchemy URL to use (default: a server of this benchmark's own)")
     ap.add_argument("--setups", default="one,sticky,alternating", help="one-warehouse setups to run (comma-separated)")
@@ -272,13 +313,14 @@ def main() -> None:
     server = None
     url = args.db
     if url is None:
-        bindir, reason = find_bindir()
+        bindir, reason = pg_helpers.find_bindir()
         if bindir is None:
             raise SystemExit(f"error: {reason} (or pass --db)")
-        server = PgServer(bindir).start()
+        server = pg_helpers.PgServer(bindir).start()
         url = server.url("replicas_bench")
     tmp = Path(os.environ.get("TMPDIR", "/tmp"))
-    replicas = [Replica(url, log=tmp / f"replicas-bench-{n}.log") for n in ("a", "b")]
+    env = {**os.environ, "DISPATCH_DATABASE_URL": url, "DISPATCH_API_KEY": API_KEY, "DISPATCH_LOG_LEVEL": "warning"}
+    replicas = [ServerProcess(env, cwd=ROOT, log=tmp / f"replicas-bench-{n}.log") for n in ("a", "b")]
     out: list[dict[str, Any]] = []
     try:
         for r in replicas:
@@ -291,9 +333,13 @@ def main() -> None:
             if name == "one":
                 out.append(one_day("one", replicas, [a.url], False, False, args.policy, args.epochs, args.seed))
             elif name == "sticky":
-                out.append(one_day("sticky", replicas, [a.url, b.url], False, True, args.policy, args.epochs, args.seed))
+                out.append(
+                    one_day("sticky", replicas, [a.url, b.url], False, True, args.policy, args.epochs, args.seed)
+                )
             elif name == "alternating":
-                out.append(one_day("alternating", replicas, [a.url, b.url], True, True, args.policy, args.epochs, args.seed))
+                out.append(
+                    one_day("alternating", replicas, [a.url, b.url], True, True, args.policy, args.epochs, args.seed)
+                )
             else:
                 raise SystemExit(f"error: unknown setup {name!r} (one, sticky, alternating)")
             print(row(out[-1]), flush=True)
@@ -311,9 +357,14 @@ def main() -> None:
         if server is not None:
             server.stop()
     print()
-    print(f"{args.policy}, seed {args.seed}, {os.cpu_count()} cores shared by the client, both replicas and PostgreSQL; "
-          f"load average {os.getloadavg()[0]:.1f}")
-    print("| setup | epochs | p50 ms | p99 ms | mean ms | server mean ms (epoch / solve) | reload share (by kind) | wall s | stream (subscriber on A / on B) |")
+    print(
+        f"{args.policy}, seed {args.seed}, {os.cpu_count()} cores shared by the client, both replicas and PostgreSQL; "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
+    print(
+        "| setup | epochs | p50 ms | p99 ms | mean ms | server mean ms (epoch / solve) | reload share (by kind) | "
+        "wall s | stream (subscriber on A / on B) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in out:
         print(row(r))

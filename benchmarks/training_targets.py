@@ -22,31 +22,35 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from app.domain.params import BASELINE  # noqa: E402
-from app.domain.warehouse import Warehouse  # noqa: E402
-from app.policies.ilp import solve_assignment  # noqa: E402
-from app.policies.neuradp.model import value_of  # noqa: E402
-from app.policies.neuradp.policy import chosen_rows, worker_choices  # noqa: E402
-from sim_client.training import TrainConfig, Trainer  # noqa: E402
+from app.domain.params import BASELINE
+from app.domain.warehouse import Warehouse
+from app.policies.ilp import solve_assignment
+from app.policies.neuradp.model import value_of
+from app.policies.neuradp.policy import chosen_rows, worker_choices
+from sim_client.training import TrainConfig, Trainer
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--days", type=int, default=2)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--batch", type=int, default=32)
-    ap.add_argument("--checkpoint", type=Path, help="a baseline training checkpoint (<out>.ckpt.pt) to take the buffer and networks from")
+    ap.add_argument(
+        "--checkpoint",
+        type=Path,
+        help="a baseline training checkpoint (<out>.ckpt.pt) to take the buffer and networks from",
+    )
     ap.add_argument("--modes", default="ilp,batched,fast-each,fast,cached")
-    args = ap.parse_args()
-    wh = Warehouse.from_scenario(BASELINE)
+    return ap.parse_args()
+
+
+def trainer_with_buffer(wh: Warehouse, args: argparse.Namespace) -> Trainer:
+    """A trainer whose replay buffer holds experiences: from ``--checkpoint``, or from ``--days`` days played."""
     if args.checkpoint is not None:
         import shutil
         import tempfile
@@ -58,13 +62,23 @@ def main() -> None:
         shutil.copy(args.checkpoint, tmp.with_name("bench.ckpt.pt"))
         tr = Trainer(wh, TrainConfig(**ck["cfg"]), tmp)
         tr.load_checkpoint()
-        print(f"buffer: {len(tr.buffer)} experiences from checkpoint {args.checkpoint} ({tr.state.days_done} days trained)")
+        print(
+            f"buffer: {len(tr.buffer)} experiences from checkpoint {args.checkpoint} ({tr.state.days_done} days "
+            "trained)"
+        )
     else:
         tr = Trainer(wh, TrainConfig(days=args.days, learn_start=10**9, explore_start=0.2), "/tmp/bench-targets")
         t0 = time.perf_counter()
         for d in range(args.days):
             tr.train_day(d)
         print(f"buffer: {len(tr.buffer)} experiences from {args.days} day(s) in {time.perf_counter() - t0:.1f} s")
+    return tr
+
+
+def main() -> None:
+    args = parse_args()
+    wh = Warehouse.from_scenario(BASELINE)
+    tr = trainer_with_buffer(wh, args)
     torch_net = tr.target
     rng = np.random.default_rng(0)
     batches = [rng.integers(0, len(tr.buffer), size=args.batch) for _ in range(args.steps)]
@@ -93,8 +107,15 @@ def main() -> None:
             wcs = worker_choices(e.cands, v, tr.cfg.gamma)
             n_orders = 1 + max((o for wc in wcs for b in wc.batches for o in b), default=-1)
             for wc in wcs:
-                workers.append(WorkerChoices([tuple(o + off for o in b) for b in wc.batches], wc.batch_scores,
-                                             wc.hold_score, wc.charge_score, wc.hold_allowed))
+                workers.append(
+                    WorkerChoices(
+                        [tuple(o + off for o in b) for b in wc.batches],
+                        wc.batch_scores,
+                        wc.hold_score,
+                        wc.charge_score,
+                        wc.hold_allowed,
+                    )
+                )
             spans.append(len(wcs))
             off += n_orders
         solve_assignment(workers, time_limit_s=1.0)
