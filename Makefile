@@ -25,6 +25,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check app sim_client tests benchmarks
+	$(BIN)/ruff format --check app sim_client tests benchmarks
 	$(BIN)/mypy
 
 ## Benchmarks (not part of the tests): figures printed on stdout.

@@ -35,6 +35,7 @@ from app.domain.floor import cancel_orders, release_unavailable
 from app.domain.model import Action, ActionKind, Order, Worker, WorkerKind, WorkerStatus
 from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, Policy, validate_decision
+from app.stats import percentile
 from sim_client.floor import Floor, FloorState
 
 __all__ = ["DayResult", "InvalidDecision", "simulate_day", "validate_decision"]
@@ -80,13 +81,6 @@ class DayResult:
 
     def to_dict(self) -> dict[str, float | int]:
         return asdict(self)
-
-
-def _p99(xs: Sequence[float]) -> float:
-    if not xs:
-        return 0.0
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(0.99 * (len(s) - 1))))]
 
 
 def _literal(planned: Worker, route: Sequence[Order] | None, epoch: int) -> Worker:
@@ -283,7 +277,7 @@ class _Day:
             mean_agvs_charging=self.charging_sum / n_epochs if n_epochs else 0.0,
             charge_decisions=self.charges,
             decide_ms_median=statistics.median(self.decide_ms) if self.decide_ms else 0.0,
-            decide_ms_p99=_p99(self.decide_ms),
+            decide_ms_p99=percentile(self.decide_ms, 0.99, 0.0),
             fallbacks=self.fallbacks,
             wall_s=wall_s,
             cancelled=len(self.cancelled),

@@ -13,13 +13,7 @@ from sqlalchemy.orm import Session
 
 from app.db.base import utcnow
 from app.db.service_models import ServiceEpoch, ServiceFleetEvent, ServiceOrder, ServiceWarehouse, ServiceWorker
-
-
-def _p99(xs: Sequence[float]) -> float | None:
-    if not xs:
-        return None
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(round(0.99 * (len(s) - 1))))]
+from app.stats import percentile
 
 
 # ---------------------------------------------------------------------- warehouses
@@ -591,6 +585,6 @@ def metrics(session: Session, *, warehouse_id: str) -> dict[str, Any]:
         "agv_battery_mean": statistics.fmean(batteries) if batteries else None,
         "agvs_charging_mean": statistics.fmean(c for _, c, _, _ in ep) if ep else None,
         "solve_ms_median": statistics.median(solve) if solve else None,
-        "solve_ms_p99": _p99(solve),
+        "solve_ms_p99": percentile(solve, 0.99, None),
         "fallbacks": sum(1 for *_, f in ep if f),
     }
