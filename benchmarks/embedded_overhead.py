@@ -26,7 +26,8 @@ import app.engine.core as core
 import app.engine.service as svc
 import sim_client.transports as tr
 from app.domain.params import scenario
-from sim_client.replay import ReplaySpec, close_dispatchers, dispatcher, run_replay
+from sim_client.replay import close_dispatchers, dispatcher, run_replay
+from sim_client.spec import ReplaySpec
 
 spent: dict[str, float] = collections.defaultdict(float)
 spent_cpu: dict[str, float] = collections.defaultdict(float)

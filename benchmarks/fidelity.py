@@ -31,8 +31,9 @@ from typing import Any
 
 from app.domain.params import PRESETS, Scenario
 from app.domain.semantics import SEMANTICS, Semantics
-from sim_client.replay import ReplaySpec, run_replay
+from sim_client.replay import run_replay
 from sim_client.simulator import DayResult
+from sim_client.spec import ReplaySpec
 
 #: the first ``shared/data`` beside the checkout or above it (../shared from the repository root)
 SHARED = next(

@@ -34,7 +34,8 @@ from pathlib import Path
 from app.domain.params import PRESETS, Scenario
 from app.domain.warehouse import Warehouse
 from app.policies.neuradp.model import check_model, read_model
-from sim_client.replay import ReplaySpec, run_replay
+from sim_client.replay import run_replay
+from sim_client.spec import ReplaySpec
 
 POLICIES = ("myopic-ilp", "neuradp")
 

@@ -27,7 +27,8 @@ import sys
 from pathlib import Path
 
 from app.domain.params import PRESETS
-from sim_client.replay import ReplaySpec, run_replay
+from sim_client.replay import run_replay
+from sim_client.spec import ReplaySpec
 
 RECORDED = Path(__file__).resolve().parents[2] / "shared" / "data" / "authors-baseline"
 

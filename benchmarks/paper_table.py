@@ -18,7 +18,8 @@ from app.domain.params import PRESETS
 from app.domain.semantics import SEMANTICS
 from app.policies.registry import BENCHMARK_POLICIES
 from sim_client.paper import PAPER_BASELINE, PAPER_ROWS
-from sim_client.replay import ReplaySpec, pct_increase, run_replay, summarise
+from sim_client.replay import pct_increase, run_replay, summarise
+from sim_client.spec import ReplaySpec
 
 
 def main() -> None:

@@ -1,7 +1,7 @@
 """The decision maker of a replayed day, built from the replay's spec, and the per-process context that keeps them.
 
 A :class:`PolicyContext` holds what a process builds once and reuses for every day it simulates: the parsed
-inputs of a replay (:class:`~sim_client.replay.DaySource`), one decision maker per (policy, transport,
+inputs of a replay (:class:`~sim_client.spec.DaySource`), one decision maker per (policy, transport,
 options) (a policy object, or a dispatcher of the service) and the embedded service they share. Each
 day then gets a fresh policy state or a fresh warehouse on the service. The CLI process and the pool
 workers forked from it use :func:`process_context` (a forked worker inherits its parent's); a Ray actor
@@ -10,15 +10,13 @@ holds one of its own. ``close()`` stops the embedded service and the HTTP client
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from app.domain.params import Scenario
 from app.policies.base import Policy
 from app.policies.registry import make_policy
+from sim_client.spec import DaySource, ReplaySpec
 from sim_client.transports import EmbeddedService, Transport, replay_dispatcher
-
-if TYPE_CHECKING:
-    from sim_client.replay import DaySource, ReplaySpec
 
 #: the cache key of a decision maker: (policy, transport, url, its options)
 DispatcherKey = tuple[str, str, str | None, str]
@@ -60,8 +58,6 @@ class PolicyContext:
     # ------------------------------------------------------------------ inputs
     def source(self, spec: ReplaySpec) -> DaySource:
         """The inputs of ``spec``, parsed once per context."""
-        from sim_client.replay import DaySource
-
         key = _source_key(spec)
         if self._source is None or key != self._source_key:
             self._source = DaySource(spec)
@@ -75,8 +71,6 @@ class PolicyContext:
 
     def scenario_source(self, sc: Scenario, seed: int, days: int) -> DaySource:
         """The generated days ``0 .. days-1`` of scenario ``sc`` and order seed ``seed`` (kept per scenario)."""
-        from sim_client.replay import DaySource, ReplaySpec
-
         key = (repr(sc), seed)
         if key not in self._scenario_sources or self._scenario_sources[key].spec.days < days:
             self._scenario_sources[key] = DaySource(ReplaySpec(scenario=sc, policies=[], days=days, seed=seed))

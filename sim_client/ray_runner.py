@@ -1,6 +1,6 @@
 """Replay days as Ray tasks: on a local Ray runtime (``ray.init()``) or on a cluster (an address).
 
-The driver parses the replay's inputs once (:class:`~sim_client.replay.DaySource`: the
+The driver parses the replay's inputs once (:class:`~sim_client.spec.DaySource`: the
 generated or recorded orders and the starting fleets) and puts them in Ray's object store,
 so the cluster's nodes need the project installed but not the input files. It starts one
 actor per CPU it may use (``--jobs`` caps them); each actor is a long-lived worker process
@@ -21,8 +21,9 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from sim_client.policies import PolicyContext
-from sim_client.replay import DaySource, ReplaySpec, day_source, run_one
+from sim_client.replay import day_source, run_one
 from sim_client.simulator import DayResult
+from sim_client.spec import DaySource, ReplaySpec
 
 
 class RayUnavailable(RuntimeError):

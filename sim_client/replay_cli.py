@@ -30,8 +30,9 @@ from sim_client.transports import Transport
 if TYPE_CHECKING:
     from app.db.results import ResultsStore
     from app.policies.base import Policy
-    from sim_client.replay import DaySource, PolicySummary, ReplaySpec
+    from sim_client.replay import PolicySummary
     from sim_client.simulator import DayResult
+    from sim_client.spec import DaySource, ReplaySpec
 
 #: what a bad input raises while the replay is set up: a one-line error, exit code 2
 USER_ERRORS = (ScenarioError, LayoutError, OrdersFileError, FleetError, ValueError, KeyError, OSError)
@@ -90,7 +91,7 @@ class ReplayOptions:
         **flags: Any,
     ) -> ReplayOptions:
         """The options of the command's flags; a flag that cannot be used is a one-line error (exit code 2)."""
-        from sim_client.replay import TEST_DAY_LIMIT
+        from sim_client.spec import TEST_DAY_LIMIT
 
         sc = load_scenario(scenario_name)
         if semantics is not None:
@@ -139,7 +140,7 @@ class ReplayOptions:
 
     def spec(self) -> ReplaySpec:
         """The replay these options define."""
-        from sim_client.replay import ReplaySpec
+        from sim_client.spec import ReplaySpec
 
         return ReplaySpec(
             scenario=self.scenario,

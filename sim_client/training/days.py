@@ -23,8 +23,8 @@ from app.domain.warehouse import Warehouse
 from sim_client.arrivals import OrderGenerator
 from sim_client.fleet import generate_fleet, load_fleets
 from sim_client.orders_io import read_orders
-from sim_client.replay import EVAL_DAY_BASE, TRAIN_DAY_BASE
 from sim_client.simulator import simulate_day
+from sim_client.spec import EVAL_DAY_BASE, TRAIN_DAY_BASE
 
 Day = tuple[int, list[list[Order]], list[Worker]]
 

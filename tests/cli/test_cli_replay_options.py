@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 from app.domain.params import BASELINE
 from sim_client.cli import app
 from sim_client.policies import PolicyContext
-from sim_client.replay import ReplaySpec
+from sim_client.spec import ReplaySpec
 from sim_client.transports import Transport
 
 runner = CliRunner()

@@ -18,7 +18,8 @@ from app.policies.base import EpochState
 from sim_client.arrivals import OrderGenerator
 from sim_client.cli import app
 from sim_client.fleet import generate_fleet
-from sim_client.replay import ReplaySpec, close_dispatchers, run_replay
+from sim_client.replay import close_dispatchers, run_replay
+from sim_client.spec import ReplaySpec
 from sim_client.transports import EmbeddedService
 
 SHORT = BASELINE.replace(name="short", horizon_minutes=60.0)

@@ -103,7 +103,8 @@ def test_two_replays_in_one_process_use_their_own_model_files(trained: tuple[Pat
     import shutil
 
     from app.domain.params import Scenario
-    from sim_client.replay import ReplaySpec, dispatcher, run_replay
+    from sim_client.replay import dispatcher, run_replay
+    from sim_client.spec import ReplaySpec
 
     sc_file, model = trained
     other = tmp_path / "other-model.pt"
