@@ -1,6 +1,6 @@
 """Feasible-batch enumeration for a peak epoch: 10 workers, 25 orders, capacity 2 and 3.
 
-Target (issue 2): median <= 5 ms at capacity 2 on the 2-core dev machine.
+Target: median <= 5 ms at capacity 2 on the 2-core dev machine.
 Run: .venv/bin/python benchmarks/enumeration.py
 """
 

@@ -1,6 +1,6 @@
 """One simulated baseline day with the greedy test policy (and the HF-20 heuristic).
 
-Target (issue 2): a greedy day <= 2 s on the 2-core dev machine.
+Target: a greedy day <= 2 s on the 2-core dev machine.
 Run: .venv/bin/python benchmarks/greedy_day.py
 """
 

@@ -7,7 +7,7 @@ experiences sampled from it:
 
 * ``ilp``: the old trainer's rule, one CP-SAT solve per sampled experience per step;
 * ``batched``: the same ILPs as one CP-SAT model per step, order indices offset per epoch, as
-  the trainer did until round 5; like it, it offsets the ``-1`` padding of one-order batches
+  an earlier trainer did (docs/history.md); like it, it offsets the ``-1`` padding of one-order batches
   too, which couples each epoch to the previous one (docs/training.md);
 * ``fast-each``: the separable fast path, the other epochs' ILPs solved one by one;
 * ``fast``: the joint choice from the per-worker maxima when no two workers' best batches

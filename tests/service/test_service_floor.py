@@ -1,4 +1,4 @@
-"""Issue 26 (item 7): what a real floor does, posted as docs/api.md allows, and the answer docs/api.md promises.
+"""What a real floor does, posted as docs/api.md allows, and the answer docs/api.md promises.
 
 One test per finding of the issue. Each posts what workers on a real floor report ("When the floor differs
 from the plan", "Fleet changes") and checks the documented answer; the positions and ETAs come from the

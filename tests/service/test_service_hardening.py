@@ -1,4 +1,4 @@
-"""Bad, huge, concurrent and sneaky requests (issue 9's findings): each is a clear 4xx or a refused start, never a
+"""Bad, huge, concurrent and sneaky requests: each is a clear 4xx or a refused start, never a
 500."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 26 (item 7): a WMS that knows only docs/api.md follows every answer literally, over real HTTP.
+"""A WMS that knows only docs/api.md follows every answer literally, over real HTTP.
 
 The client (literal_wms.py) has its own shortest paths, order generator and battery books; nothing of the
 service's code. A nominal day is posted with and without telemetry; a disrupted day (its own disruptions:

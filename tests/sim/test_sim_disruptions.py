@@ -1,4 +1,4 @@
-"""The disrupted floor (issue 26): noisy edges, pauses, AGV faults, breaks, cancellations; literal answers."""
+"""The disrupted floor: noisy edges, pauses, AGV faults, breaks, cancellations; literal answers."""
 
 from __future__ import annotations
 
