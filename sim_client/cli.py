@@ -85,3 +85,7 @@ app.command("replay")(replay_cmd)
 
 def main() -> None:  # pragma: no cover - console entry point
     app()
+
+
+if __name__ == "__main__":
+    main()
