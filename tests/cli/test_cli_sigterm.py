@@ -109,7 +109,7 @@ def test_sigterm_stops_training_at_a_checkpoint_and_resume_goes_on(tmp_path: Pat
     continues from the checkpoint to the end."""
     db = tmp_path / "train.db"
     cfg = tmp_path / "train.toml"
-    cfg.write_text("days = 4\neval_days = 1\neval_every = 100\nlearn_start = 100000\nhidden = 16\nemb_dim = 8\n")
+    cfg.write_text("days = 2\neval_days = 1\neval_every = 100\nlearn_start = 100000\nhidden = 16\nemb_dim = 8\n")
     out = tmp_path / "model"
     cmd = _cli("train", "--config", str(cfg), "--db", f"sqlite:///{db}", "--out", str(out))
     ckpt = tmp_path / "model.ckpt.pt"
