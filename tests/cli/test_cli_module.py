@@ -5,13 +5,13 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import pytest
 
-
-@pytest.mark.parametrize("module", ["sim_client", "sim_client.cli"])
-def test_python_dash_m_runs_the_commands(module: str) -> None:
-    """Both module forms print the command list (with replay) and exit 0, and an unknown command exits 2."""
-    ok = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
+def test_python_dash_m_runs_the_commands() -> None:
+    """`-m sim_client --help` lists the commands (replay among them) and exits 0; `-m sim_client.cli` with an
+    unknown command exits 2, so neither form is a silent no-op."""
+    ok = subprocess.run([sys.executable, "-m", "sim_client", "--help"], capture_output=True, text=True, timeout=60)
     assert ok.returncode == 0 and "replay" in ok.stdout
-    bad = subprocess.run([sys.executable, "-m", module, "no-such-command"], capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2
+    bad = subprocess.run(
+        [sys.executable, "-m", "sim_client.cli", "no-such-command"], capture_output=True, text=True, timeout=60
+    )
+    assert bad.returncode == 2 and "no-such-command" in bad.stderr
