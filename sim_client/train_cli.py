@@ -39,11 +39,21 @@ _SeedFlag = Annotated[int | None, typer.Option(help="order-generator seed (deman
 _TrainSeedFlag = Annotated[
     int | None, typer.Option(help="seed of weights, exploration and replay sampling (config: train_seed)")
 ]
+
+
+def default_models_dir() -> Path:
+    """Where ``train`` writes a model by default: the project's ``models/`` folder (found from the package, where
+    the service and ``replay`` look), or ``./models`` when the package is installed without one."""
+    shipped = shipped_models_dir()
+    return shipped if shipped.is_dir() else Path("models")
+
+
 _OutFlag = Annotated[
     Path | None,
     typer.Option(
-        help="model path (.pt + .json written); default the shipped models/neuradp-SCENARIO "
-        "(models/neuradp-SCENARIO-SEMANTICS outside the project semantics)"
+        help="model path (.pt + .json written); default neuradp-SCENARIO (neuradp-SCENARIO-SEMANTICS outside the "
+        "project semantics) in the project's models/ folder, where the service finds it (./models when the package "
+        "is installed without one)"
     ),
 ]
 _ResumeFlag = Annotated[bool, typer.Option("--resume", help="continue from the last checkpoint of --out")]
@@ -118,7 +128,7 @@ def train(
     sc, cfg, source = _training_inputs(scenario_name, semantics, config, flags, orders, orders_days, columns, fleet)
     if not ray and (ray_address is not None or jobs is not None):
         fail(f"{'--ray-address' if ray_address is not None else '--jobs'} needs --ray")
-    path = out if out is not None else shipped_models_dir() / scenario_model_name(sc.name, sc.semantics.name)
+    path = out if out is not None else default_models_dir() / scenario_model_name(sc.name, sc.semantics.name)
     ray_started = _connect_ray(ray_address) if ray else False
     trainer = _make_trainer(source, cfg, path, ray, ray_address, jobs)
     try:
