@@ -5,7 +5,7 @@ Share = (NeurADP − Myopic-ILP) / (bound − Myopic-ILP) on the test days that 
 ``sim_client paper`` results database (``--db``, the same URL) and simulates only what is not
 in it (same scenario, policy, seed, time limit and model). Prints a Markdown table. Usage::
 
-    .venv/bin/python benchmarks/gap_share.py --db sqlite:////work/paperdb/paper.db --days 10
+    python benchmarks/gap_share.py --db sqlite:///paper.db --days 10
 """
 
 from __future__ import annotations
