@@ -56,14 +56,26 @@ def browser() -> Iterator[Any]:
             b.close()
 
 
-@pytest.fixture
-def replica(tmp_path: Path) -> Iterator[Replica]:
-    """A fresh service for the page (deciding in threads: the page is under test, not the decision processes)."""
-    srv = Replica(f"sqlite:///{tmp_path / 'map.db'}", DISPATCH_DECISION_MODE="thread").start()
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Replica]:
+    """One service for the module's pages (deciding in threads: the page is under test, not the decision processes)."""
+    db = tmp_path_factory.mktemp("map") / "map.db"
+    srv = Replica(f"sqlite:///{db}", DISPATCH_DECISION_MODE="thread").start()
     try:
         yield srv
     finally:
         srv.stop()
+
+
+@pytest.fixture
+def replica(served: Replica) -> Iterator[Replica]:
+    """The module's service with no warehouse, as a fresh one starts (each test's warehouses are deleted after it)."""
+    with served.client() as c:
+        assert c.get("/v1/warehouses").json()["items"] == [], "a previous test left warehouses behind"
+    yield served
+    with served.client() as c:
+        for wh in c.get("/v1/warehouses").json()["items"]:
+            assert c.delete(f"/v1/warehouses/{wh['id']}").status_code == 204
 
 
 def _positions(page: Any) -> dict[str, tuple[str, str]]:
