@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -106,7 +107,7 @@ class Policy(Protocol):
     def decide(self, state: EpochState) -> Decision: ...
 
 
-class PolicyBase:
+class PolicyBase(ABC):
     """A :class:`Policy` with the abilities the service reads, each with a neutral default: a policy
     offering one overrides it (NeurADP: its model's version, fleet fit, check and value model)."""
 
@@ -126,13 +127,15 @@ class PolicyBase:
 
     def check(self, wh: Warehouse) -> None:
         """Refuse a warehouse the policy cannot decide for (ValueError); by default every one is accepted."""
+        return None
 
     def fleet_fit(self, humans: int, agvs: int) -> dict[str, object] | None:
         """How a fleet compares with the one a learned model was trained on (None: nothing learned)."""
         return None
 
+    @abstractmethod
     def decide(self, state: EpochState) -> Decision:
-        raise NotImplementedError
+        """Every worker's action this epoch (the one thing each policy must say)."""
 
 
 class HoldPolicy(PolicyBase):
