@@ -138,6 +138,18 @@ class EpochOutcome:
 
 
 # ---------------------------------------------------------------------- helpers
+def worker_position(w: Worker) -> dict[str, Any]:
+    """The fields every view of a worker opens with: who it is and where it stands."""
+    return {
+        "id": w.id,
+        "kind": w.kind.value,
+        "capacity": w.capacity,
+        "node": w.node,
+        "next_node": None if w.next_node < 0 else w.next_node,
+        "to_next": w.to_next,
+    }
+
+
 def route_etas(wh: Warehouse, w: Worker, now: float) -> tuple[list[dict[str, Any]], float | None]:
     """Each pending pick-up with its ETA (absolute minutes) and the drop-off ETA (None when idle)."""
     if w.idle:
@@ -810,12 +822,7 @@ class WarehouseEngine:
             stops, drop = route_etas(self.wh, w, now)
             workers.append(
                 {
-                    "id": w.id,
-                    "kind": w.kind.value,
-                    "capacity": w.capacity,
-                    "node": w.node,
-                    "next_node": None if w.next_node < 0 else w.next_node,
-                    "to_next": w.to_next,
+                    **worker_position(w),
                     "battery": w.battery,
                     "charging": w.charging,
                     "status": w.status.value,

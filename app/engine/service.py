@@ -47,7 +47,15 @@ from app.db import service_repo as repo
 from app.db.service_models import ServiceOrder, ServiceWarehouse
 from app.domain.model import Order, Worker
 from app.engine.config import WarehouseConfig, build_config, with_fleet
-from app.engine.core import EngineState, EpochInput, EpochOutcome, OrderRecord, WarehouseEngine, restore_state
+from app.engine.core import (
+    EngineState,
+    EpochInput,
+    EpochOutcome,
+    OrderRecord,
+    WarehouseEngine,
+    restore_state,
+    worker_position,
+)
 from app.engine.errors import EpochConflict, InputError, UnknownWarehouse, WarehouseExists
 from app.engine.provider import PolicyProvider
 from app.engine.sync import Delta, ReloadStats, delta_applies, delta_state
@@ -533,23 +541,11 @@ class DispatchService:
     @staticmethod
     def worker_view(eng: WarehouseEngine, worker_id: str) -> dict[str, Any]:
         """One worker as ``GET .../workers`` lists it."""
-        w = next(x for x in eng.state.workers if x.id == worker_id)
-        return {
-            "id": w.id,
-            "kind": w.kind.value,
-            "capacity": w.capacity,
-            "node": w.node,
-            "next_node": None if w.next_node < 0 else w.next_node,
-            "to_next": w.to_next,
-            "battery": w.battery if w.kind.value == "agv" else None,
-            "status": w.status.value,
-            "onboard": [o.id for o in w.onboard],
-            "pending": [o.id for o in w.pending],
-        }
+        return _fleet_entry(next(x for x in eng.state.workers if x.id == worker_id))
 
     def fleet_view(self, eng: WarehouseEngine) -> list[dict[str, Any]]:
         """The fleet now (``GET .../workers``)."""
-        return [self.worker_view(eng, w.id) for w in eng.state.workers]
+        return [_fleet_entry(w) for w in eng.state.workers]
 
     # ------------------------------------------------------------------ reads
     def _read(self, fn: Callable[[Session], Any]) -> Any:
@@ -558,3 +554,14 @@ class DispatchService:
 
     async def read(self, fn: Callable[[Session], Any]) -> Any:
         return await asyncio.to_thread(self._read, fn)
+
+
+def _fleet_entry(w: Worker) -> dict[str, Any]:
+    """A worker as ``GET .../workers`` lists it: where it stands, its battery (AGVs), status and orders."""
+    return {
+        **worker_position(w),
+        "battery": w.battery if w.kind.value == "agv" else None,
+        "status": w.status.value,
+        "onboard": [o.id for o in w.onboard],
+        "pending": [o.id for o in w.pending],
+    }
