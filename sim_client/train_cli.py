@@ -13,6 +13,7 @@ evaluation.
 from __future__ import annotations
 
 import statistics
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -132,7 +133,8 @@ def train(
     ray_started = _connect_ray(ray_address) if ray else False
     trainer = _make_trainer(source, cfg, path, ray, ray_address, jobs)
     try:
-        _run(trainer, sc, cfg, orders, fleet, resume, db, no_db, ray, ray_address)
+        ray_at = (ray_address or "local") if ray else None
+        _run(trainer, sc, cfg, _RunRecord(db, orders, fleet, resume, ray_at), no_db)
     finally:
         if ray_started:
             from sim_client.ray_runner import shutdown
@@ -216,21 +218,22 @@ def parse_day_range(spec: str) -> tuple[int, int]:
     return lo, hi
 
 
-def _run(
-    trainer: Any,
-    sc: Any,
-    cfg: Any,
-    orders: Path | None,
-    fleet: Path | None,
-    resume: bool,
-    db: str | None,
-    no_db: bool,
-    ray: bool,
-    ray_address: str | None,
-) -> None:
-    """Resume or start afresh, record the run, train with a progress bar, print the outcome."""
-    _resume_or_restart(trainer, resume)
-    recorded = None if no_db else _start_run(trainer, sc, cfg, orders, fleet, resume, db, ray, ray_address)
+@dataclass(frozen=True)
+class _RunRecord:
+    """What a training run is recorded with beside its config: where, from which inputs, how it runs."""
+
+    db: str | None
+    orders: Path | None
+    fleet: Path | None
+    resume: bool
+    #: the Ray cluster trained on ("local": a local runtime); None without Ray
+    ray: str | None
+
+
+def _run(trainer: Any, sc: Any, cfg: Any, rec: _RunRecord, no_db: bool) -> None:
+    """Resume or start afresh, record the run (unless ``no_db``), train with a progress bar, print the outcome."""
+    _resume_or_restart(trainer, rec.resume)
+    recorded = None if no_db else _start_run(trainer, sc, cfg, rec)
     store, run_id = recorded if recorded is not None else (None, None)
     state = _train_with_progress(trainer, store, run_id)
     if store is not None and run_id is not None:
@@ -253,23 +256,13 @@ def _resume_or_restart(trainer: Any, resume: bool) -> None:
         console.print(f"[yellow]note:[/yellow] overwriting the checkpoint {trainer.ckpt} (use --resume to continue it)")
 
 
-def _start_run(
-    trainer: Any,
-    sc: Any,
-    cfg: Any,
-    orders: Path | None,
-    fleet: Path | None,
-    resume: bool,
-    db: str | None,
-    ray: bool,
-    ray_address: str | None,
-) -> tuple[Any, int] | None:
+def _start_run(trainer: Any, sc: Any, cfg: Any, rec: _RunRecord) -> tuple[Any, int] | None:
     """Start the recorded training run: (store, run id), or None with a note when it cannot be recorded."""
     try:
         from app.db.results import ResultsStore
         from app.version import code_version
 
-        store = ResultsStore(database_url_or_default(db))
+        store = ResultsStore(database_url_or_default(rec.db))
         run_id = store.start_run(
             kind="train",
             policy="neuradp",
@@ -279,13 +272,13 @@ def _start_run(
             days=[],
             model_version=trainer.out.stem,
             code_version=code_version(),
-            orders_source=str(orders.resolve()) if orders else None,  # None: generated days
-            fleet_source=str(fleet.resolve()) if fleet else None,
+            orders_source=str(rec.orders.resolve()) if rec.orders else None,  # None: generated days
+            fleet_source=str(rec.fleet.resolve()) if rec.fleet else None,
             params={
                 "train_config": _plain(cfg),
                 "out": str(trainer.out),
-                "resumed": resume,
-                "ray": (ray_address or "local") if ray else None,
+                "resumed": rec.resume,
+                "ray": rec.ray,
                 "jobs": getattr(trainer, "jobs", None),
             },
         )
