@@ -33,9 +33,12 @@ import argparse
 import json
 import statistics
 import time
+from collections.abc import Callable
+from typing import Any
 
 from _common import p99
 
+import app.policies.ilp as ilp_mod
 from app.domain.params import scenario
 from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState, Policy
@@ -92,15 +95,16 @@ class Timed:
         out: Decision | None = None
         for name in order:
             st = EpochState(state.warehouse, state.epoch, state.now, state.workers, state.orders)
-            t = time.perf_counter()
+            c, t = time.process_time(), time.perf_counter()
             d = self.policies[name].decide(st)
-            ms = (time.perf_counter() - t) * 1e3
+            ms, cpu_ms = (time.perf_counter() - t) * 1e3, (time.process_time() - c) * 1e3
             cands = d.info.get("candidates")
             self.rows[name].append(
                 {
                     "epoch": state.epoch,
                     "orders": len(state.orders),
                     "ms": ms,
+                    "cpu_ms": cpu_ms,  # the process's CPU time: the wall time of a machine with a free core
                     "gap": gap(d),
                     "optimal": float(d.optimal),
                     "fallback": float(d.fallback),
@@ -118,8 +122,9 @@ class Timed:
         return out
 
 
-def summary(rows: list[dict[str, float]]) -> dict[str, float]:
+def summary(rows: list[dict[str, float]]) -> dict[str, Any]:
     ms = [r["ms"] for r in rows]
+    cpu = [r["cpu_ms"] for r in rows]
     gaps = [r["gap"] for r in rows if r["gap"] == r["gap"]]  # a fallback has no bound: counted apart
     worst = max(rows, key=lambda r: r["ms"])
     return {
@@ -128,6 +133,8 @@ def summary(rows: list[dict[str, float]]) -> dict[str, float]:
         "median_ms": statistics.median(ms),
         "p99_ms": p99(ms),
         "max_ms": max(ms),
+        "cpu_median_ms": statistics.median(cpu),
+        "cpu_p99_ms": p99(cpu),
         "gap_median": statistics.median(gaps) if gaps else float("nan"),
         "gap_p99": p99(gaps) if gaps else float("nan"),
         "not_optimal": sum(1 for r in rows if not r["optimal"]),
@@ -136,8 +143,9 @@ def summary(rows: list[dict[str, float]]) -> dict[str, float]:
     }
 
 
-def parse_args() -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def parser(description: str = __doc__.split("\n")[0]) -> argparse.ArgumentParser:
+    """The benchmark's options (shared with benchmarks/scale_stages.py)."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--scenario", default="scale-50x100,scale-100x200", help="comma-separated presets")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--day", type=int, default=0)
@@ -157,8 +165,21 @@ def parse_args() -> argparse.Namespace:
     ap.add_argument(
         "--reference", type=int, default=2, help="busiest epochs solved without pruning for a reference bound"
     )
+    for opt, what in (
+        ("--nearest", "orders each worker's batches are built from above that many (NEAREST_ORDERS)"),
+        ("--max-columns", "the ILP's batch columns (MAX_COLUMNS)"),
+        ("--max-rows", "NeurADP's rows scored by V (MAX_ROWS)"),
+    ):
+        ap.add_argument(opt, type=cap_arg, default="default", help=f"scale pruning: {what}; a count, none or default")
+    ap.add_argument(
+        "--work-per-second", type=float, default=None, help="CP-SAT work per second of the limit (WORK_PER_SECOND)"
+    )
     ap.add_argument("--json", action="store_true")
-    return ap.parse_args()
+    return ap
+
+
+def parse_args() -> argparse.Namespace:
+    return parser().parse_args()
 
 
 def reference_epochs(timed: Timed, n: int) -> list[dict[str, object]]:
@@ -187,27 +208,52 @@ def reference_epochs(timed: Timed, n: int) -> list[dict[str, object]]:
     return refs
 
 
-def run_scenario(name: str, a: argparse.Namespace) -> tuple[dict[str, object], Timed]:
-    """Plays the preset's window with every policy timed (the floor follows the first); its figures and timings."""
+def make_policies(wh: Warehouse, a: argparse.Namespace) -> dict[str, Policy]:
+    """The policies named by ``--policies`` (Myopic-ILP, NeurADP) with the run's limit, bound and pruning
+    (``--nearest``, ``--max-columns``, ``--max-rows``: the policies' defaults unless given; ``--work-per-second``
+    sets :data:`app.policies.ilp.WORK_PER_SECOND` for the rest of the process)."""
+    if a.work_per_second is not None:
+        ilp_mod.WORK_PER_SECOND = a.work_per_second
+    prune = {k: getattr(a, k) for k in ("nearest", "max_columns") if getattr(a, k) != "default"}
+    pols: dict[str, Policy] = {}
+    for p in [x.strip() for x in a.policies.split(",") if x.strip()]:
+        if p == "myopic-ilp":
+            pols[p] = MyopicILP(time_limit_s=a.limit, reproducible=not a.clock, **prune)
+            continue
+        pol = neuradp_for(wh, a.model, a.limit, not a.clock)
+        for k, v in {**prune, "max_rows": a.max_rows}.items():
+            if v != "default":
+                setattr(pol, k, v)
+        pols[p] = pol
+    return pols
+
+
+def cap_arg(text: str) -> int | None | str:
+    """A pruning option's value: a count, ``none`` (no pruning) or ``default`` (the policy's own)."""
+    return text if text == "default" else None if text == "none" else int(text)
+
+
+def run_scenario(
+    name: str, a: argparse.Namespace, wrap: Callable[[str, Policy], Policy] | None = None
+) -> tuple[dict[str, Any], Timed]:
+    """Plays the preset's window with every policy timed (the floor follows the first); its figures and timings.
+
+    ``wrap(name, policy)``: what decides for each policy (e.g. a wrapper recording each decision's stages)."""
     sc = scenario(name)
     t = time.perf_counter()
     wh = Warehouse.from_scenario(sc)
     layout_s = time.perf_counter() - t
-    pols: dict[str, Policy] = {}
-    for p in [x.strip() for x in a.policies.split(",") if x.strip()]:
-        pols[p] = (
-            MyopicILP(time_limit_s=a.limit, reproducible=not a.clock)
-            if p == "myopic-ilp"
-            else neuradp_for(wh, a.model, a.limit, not a.clock)
-        )
+    pols = make_policies(wh, a)
+    if wrap is not None:
+        pols = {p: wrap(p, pol) for p, pol in pols.items()}
     timed = Timed(pols, a.first_epoch)
     day = OrderGenerator(sc, a.seed).day(a.day)
     start = max(0, a.first_epoch - a.warmup)
-    window = [[] for _ in range(start)] + [list(e) for e in day[start : a.first_epoch + a.epochs]]
+    window: list[list[Any]] = [[] for _ in range(start)] + [list(e) for e in day[start : a.first_epoch + a.epochs]]
     t = time.perf_counter()
     res = simulate_day(wh, timed, window, generate_fleet(wh, a.seed, a.day), day=a.day)
     wall = time.perf_counter() - t
-    out: dict[str, object] = {
+    out: dict[str, Any] = {
         "workers": sc.workers,
         "layout": sc.layout,
         "layout_tables_s": layout_s,
@@ -227,7 +273,7 @@ def run_scenario(name: str, a: argparse.Namespace) -> tuple[dict[str, object], T
     return out, timed
 
 
-def print_scenario(name: str, out: dict[str, object], timed: Timed, a: argparse.Namespace) -> None:
+def print_scenario(name: str, out: dict[str, Any], timed: Timed, a: argparse.Namespace) -> None:
     print(
         f"{name}: {out['workers']} workers on {out['layout']}, orders per epoch median "
         f"{out['orders_per_epoch_median']:.0f} "
@@ -240,14 +286,15 @@ def print_scenario(name: str, out: dict[str, object], timed: Timed, a: argparse.
     for p in timed.rows:
         r = out[p]
         print(
-            f"  {p:11s} decision median {r['median_ms']:6.0f} ms  p99 {r['p99_ms']:6.0f}  max {r['max_ms']:6.0f}  "  # type: ignore[index]
+            f"  {p:11s} decision median {r['median_ms']:6.0f} ms  p99 {r['p99_ms']:6.0f}  max {r['max_ms']:6.0f}  "
+            f"(CPU median {r['cpu_median_ms']:.0f}  p99 {r['cpu_p99_ms']:.0f})  "
             f"gap median {r['gap_median']:.2%}  p99 {r['gap_p99']:.2%} (solved epochs)  not optimal "
-            f"{r['not_optimal']}/{r['epochs']}  "  # type: ignore[index]
-            f"fallbacks {r['fallbacks']}  greedy better {r['greedy_better']}"  # type: ignore[index]
-            + (f"  scored rows median {r['candidates_median']:.0f}" if "candidates_median" in r else ""),  # type: ignore[operator,index]
+            f"{r['not_optimal']}/{r['epochs']}  "
+            f"fallbacks {r['fallbacks']}  greedy better {r['greedy_better']}"
+            + (f"  scored rows median {r['candidates_median']:.0f}" if "candidates_median" in r else ""),
             flush=True,
         )
-        wst = r["worst_epoch"]  # type: ignore[index]
+        wst = r["worst_epoch"]
         rest = wst["ms"] - wst["ilp_ms"] - wst["features_ms"] - wst["forward_ms"]
         print(
             f"    slowest epoch {wst['epoch']:.0f} ({wst['orders']:.0f} orders): {wst['ms']:.0f} ms = ILP "
@@ -260,7 +307,7 @@ def print_scenario(name: str, out: dict[str, object], timed: Timed, a: argparse.
             + f" + enumeration and the rest {rest:.0f}",
             flush=True,
         )
-    for ref in out.get("reference", []):  # type: ignore[attr-defined]
+    for ref in out.get("reference", []):
         loss = ref["loss_vs_unpruned_bound"]
         what = f"Myopic-ILP's answer {loss:.2%} below its bound" if loss == loss else "no bound found"
         print(
