@@ -2,6 +2,7 @@
 
 Run: .venv/bin/python benchmarks/pruning_cost.py [--scenario scale-50x100] [--busiest 2] [--long 20]
      [--configs shipped,pruned,allotted,unpruned] [--json]  (window options: benchmarks/scale.py's)
+     .venv/bin/python benchmarks/pruning_cost.py --headroom 2  (the paper's size: how far from the knobs)
 
 For each preset (``--scenario``; ``baseline`` gives the paper's size for reference), the window of
 benchmarks/scale.py (day 0, seed 0, epochs 150-179 from an empty morning) is played with the floor following
@@ -30,18 +31,25 @@ from __future__ import annotations
 import json
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import scale
+from ortools.sat.python import cp_model
+from scale import orders_assigned
 from scale_stages import StageClock, installed
 
 import app.policies.ilp as ilp_mod
-from app.domain.model import ActionKind
+from app.domain.params import scenario
+from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState, Policy
 from app.policies.myopic import MAX_COLUMNS, NEAREST_ORDERS, MyopicILP
 from app.policies.neuradp.model import default_model_for
 from app.policies.neuradp.policy import MAX_ROWS, NeurADPPolicy
+from sim_client.arrivals import OrderGenerator
+from sim_client.fleet import generate_fleet
+from sim_client.simulator import simulate_day
 
 DEFAULT_CONFIGS = "shipped,pruned,allotted,unpruned"
 
@@ -96,10 +104,6 @@ def configure(pol: Policy, cfg: Config) -> Policy:
     if isinstance(pol, NeurADPPolicy):
         pol.max_rows = cfg.max_rows
     return pol
-
-
-def orders_assigned(d: Decision) -> int:
-    return sum(len(a.batch.orders) for a in d.actions.values() if a.kind is ActionKind.ASSIGN and a.batch)
 
 
 def decide_once(pol: Policy, cfg: Config, st: EpochState, clock: StageClock) -> dict[str, Any]:
@@ -178,8 +182,12 @@ def mean_by_config(results: list[dict[str, Any]]) -> dict[str, dict[str, dict[st
                     acc.setdefault(k, []).append(float(r[k]))
     out: dict[str, dict[str, dict[str, float]]] = {}
     for (pol, cfg), acc in samples.items():
-        out.setdefault(pol, {})[cfg] = {k: statistics.fmean(v) for k, v in acc.items()}
+        out.setdefault(pol, {})[cfg] = {k: _mean([x for x in v if x == x]) for k, v in acc.items()}  # NaN: none
     return out
+
+
+def _mean(xs: list[float]) -> float:
+    return statistics.fmean(xs) if xs else float("nan")
 
 
 def run_preset(name: str, a: Any, configs: list[Config]) -> list[dict[str, Any]]:
@@ -213,13 +221,98 @@ def run_preset(name: str, a: Any, configs: list[Config]) -> list[dict[str, Any]]
     return results
 
 
+#: the scenarios of the reference outputs (``NAME@SEMANTICS`` for another semantics) and the paper's largest ILPs
+HEADROOM_SCENARIOS = "baseline,baseline-disrupted,delay-10,baseline@authors,capacity-a2-h3,capacity-a3-h2"
+
+
+def headroom(specs: str, days: int) -> dict[str, dict[str, float]]:
+    """At the paper's size, how far every decision stays from the scale knobs: over ``days`` test days of each
+    scenario (order seed 0, generated fleets; the floor following each policy, NeurADP with the scenario's
+    shipped model), the most orders offered in an epoch (against ``NEAREST_ORDERS``), the most batch columns an
+    ILP had before any cap (``MAX_COLUMNS``), the most rows NeurADP scored (``MAX_ROWS``) and the most CP-SAT
+    work a search did (against ``WORK_PER_SECOND`` x the 1 s limit) and how many searches were cut."""
+    seen: dict[str, float] = {}
+
+    def note(key: str, value: float) -> None:
+        seen[key] = max(seen.get(key, 0.0), value)
+
+    real_cap, real_solve = ilp_mod._column_cap, cp_model.CpSolver.solve
+
+    def column_cap(kept: list[tuple[Any, Any]], *args: Any) -> int | None:
+        note("columns", float(sum(k.size for _, k in kept)))
+        return real_cap(kept, *args)
+
+    def solve(solver: cp_model.CpSolver, model: cp_model.CpModel, *args: Any, **kw: Any) -> Any:
+        status = real_solve(solver, model, *args, **kw)
+        note("work", float(solver.response_proto.deterministic_time))
+        seen["cut"] = seen.get("cut", 0.0) + float(status not in (cp_model.OPTIMAL, cp_model.INFEASIBLE))
+        seen["searches"] = seen.get("searches", 0.0) + 1.0
+        return status
+
+    out: dict[str, dict[str, float]] = {}
+    setattr(ilp_mod, "_column_cap", column_cap)  # noqa: B010 (a function replaced for the run)
+    setattr(cp_model.CpSolver, "solve", solve)  # noqa: B010 (a method replaced for the run)
+    try:
+        for spec in [x.strip() for x in specs.split(",") if x.strip()]:
+            name, _, sem = spec.partition("@")
+            sc = scenario(name) if not sem else scenario(name).replace(semantics=sem)
+            wh = Warehouse.from_scenario(sc)
+            for pol in (MyopicILP(), NeurADPPolicy.from_model(warehouse=wh)):
+                seen = {}
+                for day in range(days):
+                    orders = OrderGenerator(sc, 0).day(day)
+                    note("orders", float(max(len(e) for e in orders)))
+                    simulate_day(wh, Rows(pol, note), orders, generate_fleet(wh, 0, day), day=day)
+                out[f"{spec} {pol.name}"] = dict(seen)
+    finally:
+        setattr(ilp_mod, "_column_cap", real_cap)  # noqa: B010
+        setattr(cp_model.CpSolver, "solve", real_solve)  # noqa: B010
+    return out
+
+
+class Rows:
+    """A policy whose decisions note the orders offered and the candidate rows scored (NeurADP)."""
+
+    def __init__(self, inner: Policy, note: Callable[[str, float], None]) -> None:
+        self.inner, self.name, self.note = inner, inner.name, note
+
+    def decide(self, state: EpochState) -> Decision:
+        self.note("orders", float(len(state.orders)))
+        d = self.inner.decide(state)
+        cands = d.info.get("candidates")
+        if isinstance(cands, int):
+            self.note("rows", float(cands))
+        return d
+
+
+def print_headroom(out: dict[str, dict[str, float]], days: int) -> None:
+    limit = ilp_mod.WORK_PER_SECOND * 1.0
+    print(
+        f"headroom at the paper's size ({days} test days each): the scale knobs are NEAREST_ORDERS {NEAREST_ORDERS}, "
+        f"MAX_COLUMNS {MAX_COLUMNS:,}, MAX_ROWS {MAX_ROWS:,}, search work {limit:.3f} units (WORK_PER_SECOND x 1 s)"
+    )
+    for key, m in out.items():
+        rows = f"  rows {m['rows']:6,.0f}" if "rows" in m else " " * 14
+        print(
+            f"  {key:36s} orders/epoch max {m['orders']:3.0f}  columns max {m['columns']:6,.0f}{rows}  "
+            f"work max {m['work']:.4f}  searches cut {m['cut']:.0f}/{m['searches']:,.0f}",
+            flush=True,
+        )
+
+
 def main() -> None:
     ap = scale.parser(__doc__.split("\n")[0])
     ap.add_argument("--busiest", type=int, default=2, help="busiest epochs of the window decided every way")
     ap.add_argument("--long", type=float, default=20.0, help="the generous limit (s, on the clock)")
     ap.add_argument("--configs", default=DEFAULT_CONFIGS, help="comma-separated; see the module's docstring")
+    ap.add_argument("--headroom", type=int, default=0, help="only the paper-size headroom over this many test days")
+    ap.add_argument("--headroom-scenarios", default=HEADROOM_SCENARIOS)
     ap.set_defaults(scenario="scale-50x100,scale-100x200,baseline")
     a = ap.parse_args()
+    if a.headroom:
+        room = headroom(a.headroom_scenarios, a.headroom)
+        print(json.dumps(room, indent=2)) if a.json else print_headroom(room, a.headroom)
+        return
     specs = [s for s in a.configs.split(";" if ";" in a.configs else ",") if s]
     configs = [parse_config(s, a.long) for s in specs]
     report: dict[str, Any] = {}

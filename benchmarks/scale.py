@@ -39,6 +39,7 @@ from typing import Any
 from _common import p99
 
 import app.policies.ilp as ilp_mod
+from app.domain.model import ActionKind
 from app.domain.params import scenario
 from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState, Policy
@@ -63,6 +64,11 @@ def neuradp_for(wh: Warehouse, model: str | None, limit: float, reproducible: bo
     assert isinstance(head, torch.nn.Linear)
     torch.nn.init.normal_(head.weight, std=0.05)
     return NeurADPPolicy(net, time_limit_s=limit, reproducible=reproducible)
+
+
+def orders_assigned(d: Decision) -> int:
+    """The new orders a decision hands out."""
+    return sum(len(a.batch.orders) for a in d.actions.values() if a.kind is ActionKind.ASSIGN and a.batch)
 
 
 def gap(d: Decision) -> float:
@@ -110,6 +116,7 @@ class Timed:
                     "fallback": float(d.fallback),
                     "greedy_better": float(d.info.get("status") == GREEDY_BETTER),
                     "objective": float(d.objective or 0.0),
+                    "assigned": float(orders_assigned(d)),
                     "candidates": float(cands) if isinstance(cands, int) else float("nan"),
                     "ilp_ms": float(d.solve_ms),  # model building + search
                     "features_ms": float(d.info.get("features_ms", 0.0)),  # type: ignore[arg-type]
@@ -234,18 +241,17 @@ def cap_arg(text: str) -> int | None | str:
 
 
 def run_scenario(
-    name: str, a: argparse.Namespace, wrap: Callable[[str, Policy], Policy] | None = None
+    name: str, a: argparse.Namespace, policies: Callable[[Warehouse], dict[str, Policy]] | None = None
 ) -> tuple[dict[str, Any], Timed]:
     """Plays the preset's window with every policy timed (the floor follows the first); its figures and timings.
 
-    ``wrap(name, policy)``: what decides for each policy (e.g. a wrapper recording each decision's stages)."""
+    ``policies(warehouse)``: the policies deciding, by name (default: :func:`make_policies`; e.g. wrappers that
+    record each decision's stages)."""
     sc = scenario(name)
     t = time.perf_counter()
     wh = Warehouse.from_scenario(sc)
     layout_s = time.perf_counter() - t
-    pols = make_policies(wh, a)
-    if wrap is not None:
-        pols = {p: wrap(p, pol) for p, pol in pols.items()}
+    pols = make_policies(wh, a) if policies is None else policies(wh)
     timed = Timed(pols, a.first_epoch)
     day = OrderGenerator(sc, a.seed).day(a.day)
     start = max(0, a.first_epoch - a.warmup)

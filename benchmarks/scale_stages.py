@@ -47,9 +47,11 @@ from _common import p99
 from ortools.sat.python import cp_model
 
 import app.policies.base as base_mod
+import app.policies.ilp as ilp_mod
 import app.policies.myopic as myopic_mod
 import app.policies.neuradp.features as features_mod
 import app.policies.neuradp.policy as neuradp_mod
+from app.domain.warehouse import Warehouse
 from app.policies.base import Decision, EpochState, Policy
 
 STAGES = ("enumeration", "allotment", "scoring", "features", "movement", "forward", "ilp_build", "search", "read", "gc")
@@ -186,18 +188,26 @@ def installed(clock: StageClock) -> Iterator[StageClock]:
 
 
 class Staged:
-    """A policy whose every decision from epoch ``first`` on leaves its stages in ``rows``."""
+    """A policy whose every decision from epoch ``first`` on leaves its stages in ``rows``; with ``work``,
+    :data:`app.policies.ilp.WORK_PER_SECOND` is that while it decides."""
 
-    def __init__(self, inner: Policy, clock: StageClock, first: int) -> None:
+    def __init__(self, inner: Policy, clock: StageClock, first: int, work: float | None = None) -> None:
         self.inner = inner
         self.name = inner.name
         self.clock = clock
         self.first = first
+        self.work = work
         self.rows: list[dict[str, Any]] = []
 
     def decide(self, state: EpochState) -> Decision:
+        saved = ilp_mod.WORK_PER_SECOND
+        if self.work is not None:
+            ilp_mod.WORK_PER_SECOND = self.work
         self.clock.take()
-        d = self.inner.decide(state)
+        try:
+            d = self.inner.decide(state)
+        finally:
+            ilp_mod.WORK_PER_SECOND = saved
         stages = self.clock.take()
         if state.epoch >= self.first:
             self.rows.append(stages)
@@ -275,22 +285,74 @@ def print_policy(name: str, rows: list[dict[str, Any]], summ: dict[str, Any], sl
         print("    slowest " + slowest_line(r))
 
 
+def parse_variant(spec: str) -> tuple[str, str, dict[str, Any]]:
+    """``LABEL=BASE:key=value,...`` (BASE ``myopic-ilp`` or ``neuradp``; keys ``nearest``, ``max_columns``,
+    ``max_rows``: a count or ``none``; ``work``: WORK_PER_SECOND) as (label, base, settings)."""
+    label, _, rest = spec.partition("=")
+    base, _, kvs = rest.partition(":")
+    if base not in ("myopic-ilp", "neuradp") or not label:
+        raise SystemExit(f"--variant {spec!r}: LABEL=myopic-ilp:key=value,... or LABEL=neuradp:...")
+    kw: dict[str, Any] = {}
+    for item in [x for x in kvs.split(",") if x]:
+        key, _, value = item.partition("=")
+        if key == "work":
+            kw[key] = float(value)
+        elif key in ("nearest", "max_columns", "max_rows"):
+            kw[key] = None if value == "none" else int(value)
+        else:
+            raise SystemExit(f"--variant {spec!r}: unknown key {key!r}")
+    return label, base, kw
+
+
+def staged_policies(
+    wh: Warehouse, a: Any, clock: StageClock, variants: list[tuple[str, str, dict[str, Any]]]
+) -> dict[str, Staged]:
+    """benchmarks/scale.py's policies, then each variant (its base policy with other settings), all staged."""
+    out = {p: Staged(pol, clock, a.first_epoch) for p, pol in scale.make_policies(wh, a).items()}
+    for label, base, kw in variants:
+        pol = scale.make_policies(wh, type(a)(**{**vars(a), "policies": base}))[base]
+        for k, v in kw.items():
+            if k != "work":
+                setattr(pol, k, v)
+        out[label] = Staged(pol, clock, a.first_epoch, kw.get("work"))
+    return out
+
+
+def print_variant(label: str, base: str, rows: list[dict[str, Any]], ref: list[dict[str, Any]]) -> None:
+    """A variant's answers against its base policy's on the same states (objective, orders handed out)."""
+    rel = [(r["objective"] - b["objective"]) / max(1e-9, abs(b["objective"])) for r, b in zip(rows, ref, strict=True)]
+    worse = sum(1 for x in rel if x < -1e-12)
+    better = sum(1 for x in rel if x > 1e-12)
+    assigned = sum(r["assigned"] - b["assigned"] for r, b in zip(rows, ref, strict=True))
+    print(
+        f"    {label} against {base} on the same states: objective mean {statistics.fmean(rel):+.3%}, worst "
+        f"{min(rel):+.3%} ({worse} epochs worse, {better} better); orders handed out {assigned:+.0f} over the window"
+    )
+
+
 def main() -> None:
     ap = scale.parser(__doc__.split("\n")[0])
     ap.add_argument("--slowest", type=int, default=3, help="slowest epochs shown stage by stage")
+    ap.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        help="LABEL=BASE:key=value,... also decides the same states (e.g. myopic-w0.1=myopic-ilp:work=0.1)",
+    )
     ap.set_defaults(reference=0)
     a = ap.parse_args()
+    variants = [parse_variant(v) for v in a.variant]
     report: dict[str, Any] = {}
     for name in [s.strip() for s in a.scenario.split(",") if s.strip()]:
         clock = StageClock()
         staged: dict[str, Staged] = {}
 
-        def wrap(p: str, pol: Policy, clock: StageClock = clock, staged: dict[str, Staged] = staged) -> Policy:
-            staged[p] = Staged(pol, clock, a.first_epoch)
-            return staged[p]
+        def policies(wh: Warehouse, clock: StageClock = clock, staged: dict[str, Staged] = staged) -> dict[str, Policy]:
+            staged.update(staged_policies(wh, a, clock, variants))
+            return dict(staged)
 
         with installed(clock):
-            out, timed = scale.run_scenario(name, a, wrap)
+            out, timed = scale.run_scenario(name, a, policies)
         report[name] = {"workers": out["workers"], "orders_per_epoch_max": out["orders_per_epoch_max"]}
         if not a.json:
             print(
@@ -305,6 +367,9 @@ def main() -> None:
             report[name][p] = {"stages": summ, "epochs": rows}
             if not a.json:
                 print_policy(p, rows, summ, a.slowest)
+        for label, base, _ in variants:
+            if base in timed.rows and not a.json:
+                print_variant(label, base, timed.rows[label], timed.rows[base])
     if a.json:
         print(json.dumps(report, indent=2, default=float))
 
