@@ -187,16 +187,48 @@ def installed(clock: StageClock) -> Iterator[StageClock]:
             setattr(owner, attr, fn)
 
 
+@contextlib.contextmanager
+def capped_work(work: float) -> Iterator[None]:
+    """While the block runs, a reproducible search whose model the column cap (``max_columns``) pruned gets ``work``
+    units of CP-SAT work per second of its limit instead of ``WORK_PER_SECOND`` (a change proposed for the scale
+    presets, emulated here by wrapping ``app.policies.ilp``'s ``_column_cap`` and ``_solver``; a model the cap
+    leaves alone, as at the paper's size, is searched as before)."""
+    real_cap, real_solver = ilp_mod._column_cap, ilp_mod._solver
+    pruned = [False]
+
+    def column_cap(kept: Any, max_batches: int | None, max_columns: int | None) -> int | None:
+        pruned[0] = max_columns is not None and sum(k.size for _, k in kept) > max_columns
+        return real_cap(kept, max_batches, max_columns)
+
+    def solver(time_limit_s: float, deadline: float | None, reproducible: bool) -> cp_model.CpSolver:
+        out = real_solver(time_limit_s, deadline, reproducible)
+        if reproducible and pruned[0]:
+            out.parameters.max_deterministic_time = max(1e-4, work * float(time_limit_s))
+        return out
+
+    setattr(ilp_mod, "_column_cap", column_cap)  # noqa: B010 (replaced for the block)
+    setattr(ilp_mod, "_solver", solver)  # noqa: B010
+    try:
+        yield
+    finally:
+        setattr(ilp_mod, "_column_cap", real_cap)  # noqa: B010
+        setattr(ilp_mod, "_solver", real_solver)  # noqa: B010
+
+
 class Staged:
     """A policy whose every decision from epoch ``first`` on leaves its stages in ``rows``; with ``work``,
-    :data:`app.policies.ilp.WORK_PER_SECOND` is that while it decides."""
+    :data:`app.policies.ilp.WORK_PER_SECOND` is that while it decides; with ``capped``, the search of a model the
+    column cap pruned gets that work per second (:func:`capped_work`)."""
 
-    def __init__(self, inner: Policy, clock: StageClock, first: int, work: float | None = None) -> None:
+    def __init__(
+        self, inner: Policy, clock: StageClock, first: int, work: float | None = None, capped: float | None = None
+    ) -> None:
         self.inner = inner
         self.name = inner.name
         self.clock = clock
         self.first = first
         self.work = work
+        self.capped = capped
         self.rows: list[dict[str, Any]] = []
 
     def decide(self, state: EpochState) -> Decision:
@@ -205,7 +237,8 @@ class Staged:
             ilp_mod.WORK_PER_SECOND = self.work
         self.clock.take()
         try:
-            d = self.inner.decide(state)
+            with capped_work(self.capped) if self.capped is not None else contextlib.nullcontext():
+                d = self.inner.decide(state)
         finally:
             ilp_mod.WORK_PER_SECOND = saved
         stages = self.clock.take()
@@ -287,7 +320,8 @@ def print_policy(name: str, rows: list[dict[str, Any]], summ: dict[str, Any], sl
 
 def parse_variant(spec: str) -> tuple[str, str, dict[str, Any]]:
     """``LABEL=BASE:key=value,...`` (BASE ``myopic-ilp`` or ``neuradp``; keys ``nearest``, ``max_columns``,
-    ``max_rows``: a count or ``none``; ``work``: WORK_PER_SECOND) as (label, base, settings)."""
+    ``max_rows``: a count or ``none``; ``work``: WORK_PER_SECOND; ``capped_work``: the work per second of a search
+    whose model the column cap pruned, :func:`capped_work`) as (label, base, settings)."""
     label, _, rest = spec.partition("=")
     base, _, kvs = rest.partition(":")
     if base not in ("myopic-ilp", "neuradp") or not label:
@@ -295,7 +329,7 @@ def parse_variant(spec: str) -> tuple[str, str, dict[str, Any]]:
     kw: dict[str, Any] = {}
     for item in [x for x in kvs.split(",") if x]:
         key, _, value = item.partition("=")
-        if key == "work":
+        if key in ("work", "capped_work"):
             kw[key] = float(value)
         elif key in ("nearest", "max_columns", "max_rows"):
             kw[key] = None if value == "none" else int(value)
@@ -312,9 +346,9 @@ def staged_policies(
     for label, base, kw in variants:
         pol = scale.make_policies(wh, type(a)(**{**vars(a), "policies": base}))[base]
         for k, v in kw.items():
-            if k != "work":
+            if k not in ("work", "capped_work"):
                 setattr(pol, k, v)
-        out[label] = Staged(pol, clock, a.first_epoch, kw.get("work"))
+        out[label] = Staged(pol, clock, a.first_epoch, kw.get("work"), kw.get("capped_work"))
     return out
 
 
