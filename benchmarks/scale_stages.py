@@ -126,16 +126,18 @@ class StageClock:
         @functools.wraps(fn)
         def timed(solver: cp_model.CpSolver, model: cp_model.CpModel, *args: Any, **kw: Any) -> Any:
             self._stack.append(0.0)
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             try:
                 return fn(solver, model, *args, **kw)
             finally:
+                cpu = time.process_time() - c0
                 elapsed, child, end = self._close(t0)
                 self.acc["search"] += elapsed - child
                 resp = solver.response_proto
                 self.searches.append(
                     {
                         "ms": elapsed * 1e3,
+                        "cpu_ms": cpu * 1e3,
                         "status": solver.status_name(resp.status),
                         "deterministic_time": float(resp.deterministic_time),
                         "columns": len(model.proto.variables),
@@ -274,6 +276,9 @@ def stage_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     searches = [s for r in rows for s in r["searches"]]
     work = sum(s["deterministic_time"] for s in searches)
     out["search_ms_per_work_unit"] = sum(s["ms"] for s in searches) / work if work > 0 else float("nan")
+    out["search_cpu_ms_per_work_unit"] = sum(s["cpu_ms"] for s in searches) / work if work > 0 else float("nan")
+    out["fallbacks"] = sum(1 for r in rows if r["fallback"])
+    out["not_optimal"] = sum(1 for r in rows if not r["optimal"])
     over = [r for r in rows if r["ms"] > BUDGET_MS]
     out["over_budget"] = {
         "epochs": len(over),
@@ -309,7 +314,8 @@ def print_policy(name: str, rows: list[dict[str, Any]], summ: dict[str, Any], sl
     ob = summ["over_budget"]
     print(
         f"    sum of the stages / decision time: median {cov['median']:.1%}, min {cov['min']:.1%}; search "
-        f"{summ['search_ms_per_work_unit']:.0f} ms per unit of CP-SAT work (window); "
+        f"{summ['search_ms_per_work_unit']:.0f} ms ({summ['search_cpu_ms_per_work_unit']:.0f} CPU) per unit of CP-SAT "
+        f"work (window); not optimal {summ['not_optimal']}, fallbacks {summ['fallbacks']}; "
         f"over {BUDGET_MS:.0f} ms: {ob['epochs']} epochs ({ob['epochs_cpu']} in CPU time; "
         f"search {ob['search_share']:.0%} of their time, "
         f"{ob['not_optimal']} stopped by the limit)"
