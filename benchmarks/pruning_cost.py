@@ -14,8 +14,10 @@ untrained network of the preset's shape, unless ``--model``) decide the same sta
 - ``pruned``: the same model solved on the clock with ``--long`` seconds (to optimality where it gets there);
 - ``allotted``: the allotment alone (no row/column cap), ``--long`` seconds;
 - ``unpruned``: every feasible batch of every worker, no cap, ``--long`` seconds;
-- ``NAME=key:value,...`` (extra): any of ``nearest``, ``max_columns``, ``max_rows`` (a count or ``none``),
-  ``limit`` (seconds), ``clock`` (0/1), ``work`` (``WORK_PER_SECOND`` for that configuration).
+- ``NAME=key:value,...`` (extra, on top of ``shipped``): any of ``nearest``, ``max_columns``, ``max_rows`` (a
+  count or ``none``), ``limit`` (seconds), ``clock`` (0/1), ``work`` (``WORK_PER_SECOND`` for that
+  configuration); with one in the list, separate the configurations by ``;``
+  (``--configs "shipped;unpruned;c2000=max_columns:2000"``).
 
 A batch's score is the same in every configuration (Myopic-ILP: its immediate reward; NeurADP: immediate +
 gamma * V of its post-decision state, a row's features depend on its state and batch only), so every answer

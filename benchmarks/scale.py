@@ -2,6 +2,7 @@
 
 Run: .venv/bin/python benchmarks/scale.py [--scenario scale-50x100,scale-100x200] [--first-epoch 150]
      [--epochs 30] [--warmup 4] [--limit 1.0] [--clock] [--reference 2] [--model PATH] [--json]
+     [--nearest N|none] [--max-columns N|none] [--max-rows N|none] [--work-per-second X]
 
 For each preset, one generated day (``--seed``, ``--day``) is played from an empty morning:
 the epochs before ``--first-epoch - --warmup`` offer no orders (the fleet idles and charges),
@@ -9,7 +10,8 @@ the ``--warmup`` epochs before the window are decided but not counted, then ``--
 epochs of the day's real orders are measured. The floor follows the first policy's decisions (Myopic-ILP);
 NeurADP decides the very same states (a fresh ``EpochState`` each, so enumeration is timed
 for both), alternating which goes first. Per policy: the whole decision time per epoch
-(enumeration, scoring, ILP model building and search; median, p99, max), the optimality gap
+(enumeration, scoring, ILP model building and search; median, p99, max; and its CPU time, what
+it takes on a free core: median, p99), the optimality gap
 of each answer against the CP-SAT bound of the model it solved (median, p99), how many
 epochs were not proven optimal, how many fell back to the greedy answer (no solution
 within the limit; no bound then, so the gap figures are over the other epochs) and how many
@@ -25,6 +27,9 @@ NeurADP: the shipped baseline model cannot be used here (its node embedding is s
 100-node baseline layout), so without ``--model`` it runs a value network of the preset's
 shape, seeded (``torch.manual_seed(0)``) with a non-zero output layer: untrained, so its
 choices mean nothing, but every step costs what a trained model's does.
+
+``--nearest``, ``--max-columns``, ``--max-rows`` (a count, ``none`` or ``default``) and ``--work-per-second`` decide
+with other scale pruning or search work than the policies' defaults. Stage by stage: benchmarks/scale_stages.py.
 """
 
 from __future__ import annotations

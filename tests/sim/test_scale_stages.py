@@ -40,7 +40,9 @@ def _busy_epoch(name: str, epoch: int = 168) -> EpochState:
 def _policies(wh: Warehouse) -> list[Policy]:
     torch.manual_seed(0)
     net = ValueNet(ModelConfig.for_warehouse(wh))
-    torch.nn.init.normal_(net.mlp[-1].weight, std=0.05)
+    head = net.mlp[-1]
+    assert isinstance(head, torch.nn.Linear)
+    torch.nn.init.normal_(head.weight, std=0.05)
     return [MyopicILP(), NeurADPPolicy(net)]
 
 
