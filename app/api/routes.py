@@ -235,10 +235,11 @@ async def _epoch(warehouse_id: str, body: EpochRequest, service: ServiceDep, exp
 
 @api.post("/warehouses/{warehouse_id}/epoch", response_model=EpochResponse, tags=["epochs"])
 async def post_epoch(
-    warehouse_id: WarehouseId, body: EpochRequest, service: ServiceDep, explain: bool = Explain
+    warehouse_id: WarehouseId, body: EpochRequest, request: Request, explain: bool = Explain
 ) -> Response:
     """Answer one decision epoch: new orders + worker telemetry in, one decision per worker out."""
-    return await _epoch(warehouse_id, body, service, explain)
+    # the service read from the app's state (what ServiceDep gives) without a dependency to solve per epoch
+    return await _epoch(warehouse_id, body, request.app.state.service, explain)
 
 
 @default_epoch.post("/epoch", response_model=EpochResponse)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import statistics
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from operator import itemgetter
 from typing import Any, NamedTuple, cast
 
 from sqlalchemy import Connection, Table, bindparam, func, insert, or_, select, text, update
@@ -60,9 +61,10 @@ def lock_warehouse(session: Session, *, warehouse_id: str) -> WarehouseHead | No
     """The warehouse's progress, its row locked until the transaction ends (``SELECT ... FOR NO KEY UPDATE``
     on PostgreSQL: one epoch per warehouse at a time across processes; SQLite ignores it: one process only).
 
-    A Core select of four columns (one statement built once): this runs on every epoch; the
-    configuration is read with :func:`warehouse_config` only when an engine must be rebuilt."""
-    row = session.connection().execute(_LOCK_WAREHOUSE, {"warehouse_id": warehouse_id}).first()
+    A Core select of five columns (one statement built once, run on SQLite's cursor by :func:`_first`):
+    this runs on every epoch; the configuration is read with :func:`warehouse_config` only when an
+    engine must be rebuilt."""
+    row = _first(session.connection(), ("lock_warehouse",), _LOCK_WAREHOUSE, {"warehouse_id": warehouse_id})
     return None if row is None else WarehouseHead(row[0], row[1], row[2], row[3], int(row[4] or 0))
 
 
@@ -263,29 +265,32 @@ def worker_rows(session: Session, *, warehouse_id: str) -> list[dict[str, Any]]:
 _STATEMENTS: dict[tuple[Any, ...], Any] = {}
 
 
-def _update_by_key(
-    table: Any, keys: tuple[str, ...], rows: Sequence[Mapping[str, Any]]
-) -> tuple[Any, list[dict[str, Any]]]:
-    """A Core UPDATE of ``rows`` (executemany) matched on the primary-key columns ``keys``."""
-    cols = tuple(c for c in rows[0] if c not in keys)
+def _update_by_key(table: Any, keys: tuple[str, ...], row: Mapping[str, Any]) -> tuple[Any, dict[str, str]]:
+    """A Core UPDATE of rows shaped like ``row`` matched on the primary-key columns ``keys``: the statement (built
+    once) and its parameters' names -> the rows' keys (``k_<key>``, ``v_<column>``: a bound parameter may not
+    carry a column's own name)."""
+    cols = tuple(c for c in row if c not in keys)
     key = ("update", table.name, keys, cols)
-    stmt = _STATEMENTS.get(key)
-    if stmt is None:
-        stmt = _STATEMENTS[key] = (
+    cached = _STATEMENTS.get(key)
+    if cached is None:
+        stmt = (
             update(table)
             .where(*(table.c[k] == bindparam(f"k_{k}") for k in keys))
             .values({c: bindparam(f"v_{c}") for c in cols})
         )
-    params = [{**{f"k_{k}": r[k] for k in keys}, **{f"v_{c}": r[c] for c in cols}} for r in rows]
-    return stmt, params
+        names = {f"k_{k}": k for k in keys} | {f"v_{c}": c for c in cols}
+        cached = _STATEMENTS[key] = (stmt, names)
+    return cached
 
 
 class _Prepared(NamedTuple):
-    """A statement compiled once for a dialect: its SQL, its parameters in order and their type processors."""
+    """A statement compiled once for a dialect: its SQL, a getter of a row's values in the statement's parameter
+    order, and the positions whose values go through their column's bind processor (JSON, timestamps, booleans,
+    floats) with that processor."""
 
     sql: str
-    names: tuple[str, ...]
-    procs: tuple[Callable[[Any], Any] | None, ...]
+    values: Callable[[Mapping[str, Any]], Sequence[Any]]
+    processed: tuple[tuple[int, Callable[[Any], Any]], ...]
 
 
 _PREPARED: dict[tuple[Any, ...], _Prepared] = {}
@@ -293,8 +298,31 @@ _PREPARED: dict[tuple[Any, ...], _Prepared] = {}
 SQLITE_FAST_PATH = True
 
 
-def _execute(conn: Connection, key: tuple[Any, ...], stmt: Any, rows: Sequence[Mapping[str, Any]]) -> None:
-    """Execute ``stmt`` (built once, cached under ``key``) for ``rows`` (one execute or an executemany).
+def _prepare(dialect: Any, stmt: Any, params: Sequence[str], rename: Mapping[str, str] | None) -> _Prepared:
+    """``stmt`` compiled for ``dialect`` with the parameters ``params``, read from rows keyed by ``rename``."""
+    compiled = stmt.compile(dialect=dialect, column_keys=list(params))
+    names = tuple(compiled.positiontup or ())
+    procs = [compiled.binds[n].type.dialect_impl(dialect).bind_processor(dialect) for n in names]
+    keys = [rename[n] if rename is not None else n for n in names]
+    values: Callable[[Mapping[str, Any]], Sequence[Any]]
+    if len(keys) == 1:
+        only = keys[0]
+        values = lambda r: (r[only],)  # noqa: E731  (itemgetter of one key gives the value, not a tuple)
+    else:
+        values = itemgetter(*keys) if keys else lambda r: ()
+    processed = tuple((i, f) for i, f in enumerate(procs) if f is not None)
+    return _Prepared(compiled.string, values, processed)
+
+
+def _execute(
+    conn: Connection,
+    key: tuple[Any, ...],
+    stmt: Any,
+    rows: Sequence[Mapping[str, Any]],
+    rename: Mapping[str, str] | None = None,
+) -> None:
+    """Execute ``stmt`` (built once, cached under ``key``) for ``rows`` (one execute or an executemany);
+    ``rename``: the statement's parameter names -> the rows' keys (None: the same names).
 
     On SQLite the statement is compiled once and each row's values go through the columns' own
     bind processors (SQLAlchemy's: JSON, timestamps, booleans) straight to the driver's cursor,
@@ -304,17 +332,21 @@ def _execute(conn: Connection, key: tuple[Any, ...], stmt: Any, rows: Sequence[M
     databases get ``conn.execute``."""
     dialect = conn.dialect
     if not SQLITE_FAST_PATH or dialect.name != "sqlite" or not dialect.positional:
+        if rename is not None:
+            rows = [{p: r[k] for p, k in rename.items()} for r in rows]
         conn.execute(stmt, list(rows) if len(rows) != 1 else rows[0])
         return
     pkey = (*key, tuple(rows[0]), id(dialect))
     prep = _PREPARED.get(pkey)
     if prep is None:
-        compiled = stmt.compile(dialect=dialect, column_keys=list(rows[0]))
-        names = tuple(compiled.positiontup or ())
-        procs = tuple(compiled.binds[n].type.dialect_impl(dialect).bind_processor(dialect) for n in names)
-        prep = _PREPARED[pkey] = _Prepared(compiled.string, names, procs)
-    pairs = tuple(zip(prep.names, prep.procs, strict=True))
-    params = [tuple(r[n] if f is None else f(r[n]) for n, f in pairs) for r in rows]
+        prep = _PREPARED[pkey] = _prepare(dialect, stmt, list(rename) if rename is not None else list(rows[0]), rename)
+    values, processed = prep.values, prep.processed
+    params: list[Sequence[Any]] = []
+    for r in rows:
+        v = list(values(r))
+        for i, f in processed:
+            v[i] = f(v[i])
+        params.append(v)
     cursor = conn.connection.driver_connection.cursor()  # type: ignore[union-attr]
     try:
         if len(params) == 1:
@@ -325,6 +357,52 @@ def _execute(conn: Connection, key: tuple[Any, ...], stmt: Any, rows: Sequence[M
         raise DBAPIError.instance(prep.sql, params, exc, dialect.loaded_dbapi.Error) from exc
     finally:
         cursor.close()
+
+
+class _Query(NamedTuple):
+    """A select compiled once for a dialect: its SQL, its parameter names in order and its columns' result
+    processors."""
+
+    sql: str
+    names: tuple[str, ...]
+    binds: tuple[Callable[[Any], Any] | None, ...]
+    results: tuple[Callable[[Any], Any] | None, ...]
+
+
+_QUERIES: dict[tuple[Any, ...], _Query] = {}
+
+
+def _first(conn: Connection, key: tuple[Any, ...], stmt: Any, params: Mapping[str, Any]) -> Sequence[Any] | None:
+    """The first row of the select ``stmt`` (built once, cached under ``key``) for ``params``, or None.
+
+    On SQLite (as :func:`_execute`) the statement is compiled once and run on the driver's cursor,
+    each column read back through its type's result processor (timestamps: aware UTC): the values
+    ``conn.execute(stmt, params).first()`` gives (``tests/db`` compares them). Other databases get
+    ``conn.execute``."""
+    dialect = conn.dialect
+    if not SQLITE_FAST_PATH or dialect.name != "sqlite" or not dialect.positional:
+        return conn.execute(stmt, dict(params)).first()
+    qkey = (*key, tuple(params), id(dialect))
+    q = _QUERIES.get(qkey)
+    if q is None:
+        compiled = stmt.compile(dialect=dialect, column_keys=list(params))
+        names = tuple(compiled.positiontup or ())
+        binds = tuple(compiled.binds[n].type.dialect_impl(dialect).bind_processor(dialect) for n in names)
+        results = tuple(c[3]._cached_result_processor(dialect, None) for c in compiled._result_columns)
+        q = _QUERIES[qkey] = _Query(compiled.string, names, binds, results)
+    args = tuple(params[n] if f is None else f(params[n]) for n, f in zip(q.names, q.binds, strict=True))
+    cursor = conn.connection.driver_connection.cursor()  # type: ignore[union-attr]
+    try:
+        try:
+            cursor.execute(q.sql, args)
+        except dialect.loaded_dbapi.Error as exc:
+            raise DBAPIError.instance(q.sql, args, exc, dialect.loaded_dbapi.Error) from exc
+        row = cursor.fetchone()
+    finally:
+        cursor.close()
+    if row is None:
+        return None
+    return tuple(v if f is None else f(v) for v, f in zip(row, q.results, strict=True))
 
 
 def _insert(table: Any) -> Any:
@@ -424,14 +502,13 @@ def _write_rows(
         _execute(conn, ("insert", orders.name), _insert(orders), rows)
     if changed_orders:
         rows = [{"warehouse_id": warehouse_id, **o, "updated_epoch": epoch} for o in changed_orders]
-        stmt, params = _update_by_key(orders, ("warehouse_id", "order_id"), rows)
-        _execute(conn, ("update", orders.name), stmt, params)
+        stmt, names = _update_by_key(orders, ("warehouse_id", "order_id"), rows[0])
+        _execute(conn, ("update", orders.name), stmt, rows, names)
     if workers:
         wt = cast(Table, ServiceWorker.__table__)
-        stmt, params = _update_by_key(
-            wt, ("warehouse_id", "worker_id"), [{"warehouse_id": warehouse_id, **w} for w in workers]
-        )
-        _execute(conn, ("update", wt.name), stmt, params)
+        rows = [{"warehouse_id": warehouse_id, **w} for w in workers]
+        stmt, names = _update_by_key(wt, ("warehouse_id", "worker_id"), rows[0])
+        _execute(conn, ("update", wt.name), stmt, rows, names)
 
 
 # ---------------------------------------------------------------------- the stream's log

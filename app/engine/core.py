@@ -103,6 +103,21 @@ class OrderRecord:
     def live(self) -> bool:
         return self.status in ("assigned", "picked")
 
+    def with_(self, **changes: Any) -> OrderRecord:
+        """A copy with ``changes`` (what ``dataclasses.replace`` gives, without its per-call field lookup: the
+        engine moves a few records on every epoch)."""
+        values: dict[str, Any] = {
+            "order": self.order,
+            "status": self.status,
+            "epoch": self.epoch,
+            "worker_id": self.worker_id,
+            "picked_at": self.picked_at,
+            "delivered_at": self.delivered_at,
+            "at_risk": self.at_risk,
+        }
+        values.update(changes)
+        return OrderRecord(**values)
+
 
 @dataclass(frozen=True)
 class EngineState:
@@ -359,6 +374,9 @@ class WarehouseEngine:
         errors: list[tuple[tuple[str | int, ...], str]] = []
         out: list[Worker] = []
         rec = Reconciled()
+        claimed: dict[str, dict[str, tuple[bool, float | None]]] = {}  # worker id -> its claims
+        for oid, (wid, dlv, at) in claims.items():
+            claimed.setdefault(wid, {})[oid] = (dlv, at)
         for w in st.workers:
             predicted, picked_t, delivered_t = w, dict[str, float](), dict[str, float]()
             if st.last_time is not None:
@@ -374,7 +392,8 @@ class WarehouseEngine:
                 pos = self._position(w, i, t, errors)
                 if pos is None:
                     continue
-                nw, picked, delivered = self._reported(w, predicted, t, pos, now, claims, orders, picked_t)
+                mine = dict(claimed.get(w.id, {}))
+                nw, picked, delivered = self._reported(w, predicted, t, pos, now, mine, claims, orders, picked_t)
             taken = [o.id for o in w.pending if o.id in claims and claims[o.id][0] != w.id]
             if taken:
                 rec.rerouted.add(w.id)
@@ -393,13 +412,13 @@ class WarehouseEngine:
             for oid, at in picked:
                 r = orders[oid]
                 status = "cancelled" if r.status == "cancelled" else "picked"
-                orders[oid] = changed[oid] = replace(r, status=status, worker_id=w.id, picked_at=at)
+                orders[oid] = changed[oid] = r.with_(status=status, worker_id=w.id, picked_at=at)
             for oid, at in delivered:
                 r = orders[oid]
                 picked_at = r.picked_at if r.picked_at is not None else picked_t.get(oid, at)
                 status = "cancelled" if r.status == "cancelled" else "delivered"
-                orders[oid] = changed[oid] = replace(
-                    r, status=status, worker_id=w.id, delivered_at=float(at), picked_at=picked_at, at_risk=False
+                orders[oid] = changed[oid] = r.with_(
+                    status=status, worker_id=w.id, delivered_at=float(at), picked_at=picked_at, at_risk=False
                 )
             out.append(nw)
         if errors:
@@ -436,12 +455,13 @@ class WarehouseEngine:
         t: Telemetry,
         pos: tuple[int, float],
         now: float,
+        mine: dict[str, tuple[bool, float | None]],
         claims: Mapping[str, tuple[str, bool, float | None]],
         orders: Mapping[str, OrderRecord],
         picked_t: Mapping[str, float],
     ) -> tuple[Worker, list[tuple[str, float]], list[tuple[str, float]]]:
-        """A reported worker: where it is, its status, what it carries now (its own picks and those it took)."""
-        mine = {oid: (dlv, at) for oid, (wid, dlv, at) in claims.items() if wid == w.id}
+        """A reported worker: where it is, its status, what it carries now (its own picks and those it took:
+        ``mine``, order id -> (delivered, minute), a copy this call may extend)."""
         if pos[1] <= EPS and self.wh.is_dropoff[int(t.node)]:
             # standing on a drop-off: the cancelled orders it carried are handed back there (reported or not)
             for o in w.onboard:
@@ -462,8 +482,10 @@ class WarehouseEngine:
             pending=pending,
             onboard=onboard,
             status=t.status,
+            charging=bool(charging),
         )
-        nw = nw.with_(charging=bool(charging) and nw.can_charge)
+        if nw.charging and not nw.can_charge:  # a charge flag holds only for a worker that may charge now
+            nw = nw.with_(charging=False)
         picked = [(oid, picked_t.get(oid, now)) for oid, (dlv, _) in mine.items() if not dlv]
         delivered = [(oid, at if at is not None else now) for oid, (dlv, at) in mine.items() if dlv]
         return nw, picked, delivered
@@ -760,7 +782,7 @@ class WarehouseEngine:
                 if risky:
                     at_risk.append(held.id)
                 if rec.at_risk != risky or held.id in changed:
-                    orders[held.id] = changed[held.id] = replace(rec, at_risk=risky)
+                    orders[held.id] = changed[held.id] = rec.with_(at_risk=risky)
         return at_risk
 
     # ------------------------------------------------------------------ fleet changes

@@ -181,3 +181,23 @@ def test_a_refused_write_is_an_sqlalchemy_error_and_nothing_is_kept(tmp_path: Pa
         )
     with sessions() as s:
         assert {o.order_id for o in repo.load_orders(s, warehouse_id="wh")} == {"o1", "o2", "o3", "o4"}
+
+
+def test_lock_warehouse_reads_on_the_cursor_what_sqlalchemy_reads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The SQLite cursor path of ``lock_warehouse`` gives the row SQLAlchemy's execute gives (an aware created_at
+    equal to the ORM's, so the service's version check matches), and None for an unknown warehouse."""
+    url = f"sqlite:///{tmp_path / 'fast.db'}"
+    _write(url)
+    sessions = session_factory(make_engine(url))
+    with sessions() as s, s.begin():
+        fast = repo.lock_warehouse(s, warehouse_id="wh")
+        missing = repo.lock_warehouse(s, warehouse_id="nope")
+        orm = repo.get_warehouse(s, warehouse_id="wh")
+    monkeypatch.setattr(repo, "SQLITE_FAST_PATH", False)
+    with sessions() as s, s.begin():
+        generic = repo.lock_warehouse(s, warehouse_id="wh")
+    assert fast == generic and missing is None and orm is not None
+    assert fast is not None and fast.created_at == orm.created_at and fast.created_at.tzinfo is not None
+    assert (fast.last_epoch, fast.last_time, fast.fleet_version) == (1, 5.0, 0)
