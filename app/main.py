@@ -167,21 +167,38 @@ def install_redaction() -> None:
 
 
 def _sqlite_pragmas(dbapi_connection, _record) -> None:  # type: ignore[no-untyped-def]
+    _set_pragmas(dbapi_connection, "NORMAL")
+
+
+def _scratch_sqlite_pragmas(dbapi_connection, _record) -> None:  # type: ignore[no-untyped-def]
+    _set_pragmas(dbapi_connection, "OFF")
+
+
+def _set_pragmas(dbapi_connection: Any, synchronous: str) -> None:
     cursor = dbapi_connection.cursor()
     try:
         cursor.execute("PRAGMA journal_mode=WAL")
-        cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.execute(f"PRAGMA synchronous={synchronous}")
     finally:
         cursor.close()
 
 
-def tune_sqlite(engine: Engine) -> None:
+def tune_sqlite(engine: Engine, *, scratch: bool = False) -> None:
     """WAL journal + ``synchronous=NORMAL`` on a SQLite file: a commit stays durable across a
-    process crash (SIGKILL) and costs about a millisecond instead of two fsyncs."""
+    process crash (SIGKILL) and costs about a millisecond instead of two fsyncs.
+
+    ``scratch``: the file is thrown away when the app stops (the embedded service's temporary
+    database): ``synchronous=OFF``, no commit or checkpoint waits for the disk (the same rows; a
+    process crash still loses nothing committed, only an operating-system crash could)."""
     if engine.dialect.name != "sqlite" or sqlite_file_path(engine.url) is None:
         return
-    if not event.contains(engine, "connect", _sqlite_pragmas):
-        event.listen(engine, "connect", _sqlite_pragmas)
+    wanted, other = (
+        (_scratch_sqlite_pragmas, _sqlite_pragmas) if scratch else (_sqlite_pragmas, _scratch_sqlite_pragmas)
+    )
+    if not event.contains(engine, "connect", wanted):
+        if event.contains(engine, "connect", other):
+            event.remove(engine, "connect", other)
+        event.listen(engine, "connect", wanted)
         engine.dispose()  # pooled connections were opened before the listener: reopen them tuned
 
 
@@ -189,7 +206,13 @@ def _errors(errors: list[tuple[tuple[str | int, ...], str]]) -> list[dict[str, A
     return [{"loc": list(loc), "msg": msg, "type": "value_error"} for loc, msg in errors]
 
 
-def create_app(settings: Settings | None = None, served: bool = False, *, decide_inline: bool = False) -> FastAPI:
+def create_app(
+    settings: Settings | None = None,
+    served: bool = False,
+    *,
+    decide_inline: bool = False,
+    scratch_database: bool = False,
+) -> FastAPI:
     """Build the application; the settings default to the ``DISPATCH_*`` environment, read at start-up.
 
     ``served``: the app is served over HTTP (``uvicorn app.main:app``): ``DISPATCH_DECISION_MODE=auto``
@@ -200,11 +223,14 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
     pool, for an app with a single caller that waits for every answer (the simulator's
     embedded service, ``sim_client.transports.EmbeddedClient``): the same work, without two
     thread hand-offs per request. A server never sets it (one slow epoch would stall every
-    other request)."""
+    other request).
+
+    ``scratch_database``: the database is a temporary SQLite file removed after the app stops (the
+    embedded service's own): its commits do not wait for the disk (``tune_sqlite(scratch=True)``)."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        service, hub = await _start(app, settings or load_settings(), served, decide_inline)
+        service, hub = await _start(app, settings or load_settings(), served, decide_inline, scratch_database)
         try:
             yield
         finally:
@@ -231,7 +257,7 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
 
 
 async def _start(
-    app: FastAPI, cfg: Settings, served: bool, inline: bool
+    app: FastAPI, cfg: Settings, served: bool, inline: bool, scratch: bool = False
 ) -> tuple[DispatchService, StreamHub | PgStreamHub]:
     """The start-up: logging, the database (migrated to head), the stream hub, the service with every stored
     warehouse and the default one, the metrics; what it built is put on ``app.state`` and frozen out of the
@@ -243,7 +269,7 @@ async def _start(
     sys.setswitchinterval(cfg.switch_interval_ms / 1000.0)
     url = cfg.resolved_database_url()
     engine = make_engine(url)  # applies the Alembic migrations to head
-    tune_sqlite(engine)
+    tune_sqlite(engine, scratch=scratch)
     sessions = session_factory(engine)
     # one stream across replicas on PostgreSQL (LISTEN/NOTIFY, the stored epochs as the log); one process on SQLite
     hub = (

@@ -236,7 +236,9 @@ def embedded_client(
 
     The in-process service gets its own random key unless ``api_key`` is given (no environment
     needed); it decides on the client's thread (``create_app(..., decide_inline=True)``): one
-    client, one request at a time, so there is nothing to hand off to a thread pool."""
+    client, one request at a time, so there is nothing to hand off to a thread pool. Its temporary
+    database (none named) is a scratch file: commits do not wait for the disk
+    (``create_app(..., scratch_database=True)``)."""
     api_key = api_key or secrets.token_urlsafe(24)
     from app.main import create_app
     from app.settings import Settings
@@ -247,7 +249,8 @@ def embedded_client(
         database_url = f"sqlite:///{Path(tmp) / 'dispatch.db'}"
     cfg = Settings(database_url=database_url, api_key=api_key, log_level="warning", **dict(settings or {}))
     try:
-        client = EmbeddedClient(create_app(cfg, decide_inline=True), headers={"X-API-Key": api_key})
+        app = create_app(cfg, decide_inline=True, scratch_database=tmp is not None)
+        client = EmbeddedClient(app, headers={"X-API-Key": api_key})
     except BaseException:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
