@@ -287,11 +287,14 @@ class EpochRequest(Strict):
     )
 
     def to_input(self) -> EpochInput:
-        return EpochInput(
-            epoch=self.epoch,
-            time=self.time,
-            orders=tuple(OrderIn(o.id, o.node, o.human_only, o.deadline, o.arrival) for o in self.orders),
-            workers=tuple(
+        workers = []
+        for t in self.workers:  # a plain loop: this runs on every epoch, for every worker
+            delivered = (
+                tuple(Delivery(d) if isinstance(d, str) else Delivery(d.id, d.at) for d in t.delivered)
+                if t.delivered
+                else ()
+            )
+            workers.append(
                 Telemetry(
                     t.id,
                     t.node,
@@ -300,13 +303,21 @@ class EpochRequest(Strict):
                     t.battery,
                     t.charging,
                     tuple(t.picked),
-                    tuple(Delivery(d) if isinstance(d, str) else Delivery(d.id, d.at) for d in t.delivered),
-                    WorkerStatus(t.status),
+                    delivered,
+                    _STATUS[t.status],
                 )
-                for t in self.workers
-            ),
+            )
+        return EpochInput(
+            epoch=self.epoch,
+            time=self.time,
+            orders=tuple([OrderIn(o.id, o.node, o.human_only, o.deadline, o.arrival) for o in self.orders]),
+            workers=tuple(workers),
             cancelled=tuple(self.cancelled),
         )
+
+
+#: a telemetry status (as validated) -> the domain's status
+_STATUS = {s.value: s for s in WorkerStatus}
 
 
 class Stop(BaseModel):
