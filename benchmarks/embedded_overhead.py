@@ -7,10 +7,11 @@ prints the wall and CPU time (``time.process_time``: every thread of the process
 replay, and the wall time and the calling thread's CPU time (``time.thread_time``; the
 embedded service runs on the caller's thread) spent in each layer of the embedded path: the simulator's call of
 the service (``ServiceDispatcher._post``: everything from request to answer), the service's
-decision-and-commit (``DispatchService._epoch_transaction``), inside it
-the engine's step and the epoch's database writes, and the stream message. Run it with
-``--transport direct`` for the policy alone. The layers are timed by wrapping the methods;
-the wrappers add well under a microsecond per call.
+decision-and-commit (``DispatchService._epoch_transaction``), inside it the warehouse row's
+lock, the engine's step (and in it the policy's checked decision, ``WarehouseEngine._decide``),
+the epoch's database writes, the stream message and the commit (the driver's, whose wall time
+is what a commit waits for the disk). Run it with ``--transport direct`` for the policy alone.
+The layers are timed by wrapping the methods; the wrappers add well under a microsecond per call.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import collections
 import time
 from collections.abc import Callable
 from typing import Any
+
+import sqlalchemy.engine.default as sa_default
 
 import app.db.service_repo as repo
 import app.engine.core as core
@@ -34,6 +37,8 @@ spent_cpu: dict[str, float] = collections.defaultdict(float)
 
 
 def _timed(fn: Callable[..., Any], label: str) -> Callable[..., Any]:
+    spent[label] = spent_cpu[label] = 0.0  # printed in the order the layers are wrapped
+
     def wrapper(*a: Any, **k: Any) -> Any:
         t, c = time.perf_counter(), time.thread_time()
         try:
@@ -56,11 +61,14 @@ def main() -> None:
     svc.DispatchService._epoch_transaction = _timed(
         svc.DispatchService._epoch_transaction, "  decide + commit (the epoch transaction)"
     )  # type: ignore[method-assign]
+    repo.lock_warehouse = _timed(repo.lock_warehouse, "    warehouse row lock (lock_warehouse)")
     core.WarehouseEngine.step = _timed(core.WarehouseEngine.step, "    engine step (policy included)")  # type: ignore[method-assign]
+    core.WarehouseEngine._decide = _timed(core.WarehouseEngine._decide, "      policy decision, checked (_decide)")  # type: ignore[method-assign]
     repo.record_epoch = _timed(repo.record_epoch, "    epoch database writes (record_epoch)")
     svc.DispatchService.stream_summary = staticmethod(
         _timed(svc.DispatchService.stream_summary, "    stream summary (stored with the epoch)")
     )  # type: ignore[method-assign]
+    sa_default.DefaultDialect.do_commit = _timed(sa_default.DefaultDialect.do_commit, "    commit (the driver's)")  # type: ignore[method-assign]
 
     spec = ReplaySpec(
         scenario=scenario("baseline"),
