@@ -41,9 +41,11 @@ from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_f
 from app.engine.config import build_config
 from app.engine.errors import EpochConflict, FleetConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
+from app.engine.warmup import warm_provider
 from app.logging_setup import configure as configure_logging
 from app.observability import EpochObserver, ReloadCollector, epoch_hook, fleet_hook
 from app.settings import Settings, SettingsError, load_settings
+from app.wal_checkpoint import start_checkpointer
 
 log = logging.getLogger("dispatch")
 
@@ -210,6 +212,8 @@ def create_app(settings: Settings | None = None, served: bool = False, *, decide
         finally:
             await hub.stop()
             service.close()
+            if app.state.wal is not None:
+                app.state.wal.stop()
 
     app = FastAPI(
         title="Mixed human/AGV dispatch service",
@@ -244,6 +248,7 @@ async def _start(
     url = cfg.resolved_database_url()
     engine = make_engine(url)  # applies the Alembic migrations to head
     tune_sqlite(engine)
+    app.state.wal = start_checkpointer(engine)  # SQLite's WAL checkpoints off the epochs' commits
     sessions = session_factory(engine)
     # one stream across replicas on PostgreSQL (LISTEN/NOTIFY, the stored epochs as the log); one process on SQLite
     hub = (
@@ -257,7 +262,9 @@ async def _start(
     n = service.load_all()
     await hub.start()
     service.ensure_default()
-    service.start_workers()  # process mode: the decision workers start in the background
+    service.start_workers()  # process mode: the decision workers start (and warm up) in the background
+    if served and service.workers is None:  # deciding in threads: this process's first epoch is warmed up here
+        warm_provider(service.policies)
     observer = EpochObserver()
     observer.registry.register(ReloadCollector(service.reloads))
     service.epoch_hooks.append(epoch_hook(observer))

@@ -32,6 +32,7 @@ engine once, and are shut down with the service (:meth:`DecisionWorkers.close`).
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import multiprocessing
 import os
@@ -48,6 +49,7 @@ from app.engine.config import build_config
 from app.engine.core import EngineState, EpochInput, EpochOutcome, OrderRecord, PolicyBox, WarehouseEngine
 from app.engine.provider import PolicyProvider
 from app.engine.sync import Delta
+from app.engine.warmup import warm_provider
 from app.engine.wire import encode
 from app.policies.base import Decision, EpochState
 
@@ -135,8 +137,9 @@ def _orphan_watch(service: int, started: str | None) -> None:
 
 
 def _init(settings: Any, nice: int, service: int) -> None:
-    """The worker's start: its priority, its own policy provider (one instance per policy), and
-    its exit with the service (Ctrl-C is the service's to handle; a dead service ends the worker)."""
+    """The worker's start: its priority, its own policy provider (one instance per policy, warmed up and then
+    frozen out of the cyclic collector), and its exit with the service (Ctrl-C is the service's to handle; a
+    dead service ends the worker)."""
     global _PROVIDER
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     started = _started(service)
@@ -150,6 +153,9 @@ def _init(settings: Any, nice: int, service: int) -> None:
         with contextlib.suppress(OSError):  # lowering one's own priority is always allowed on Linux
             os.nice(nice)
     _PROVIDER = PolicyProvider(settings)
+    warm_provider(_PROVIDER)  # its first epoch costs what any other does (app.engine.warmup)
+    gc.collect()
+    gc.freeze()  # what it built (model, engines, imports) lives as long as it: out of the collector's scans
 
 
 def _provider() -> PolicyProvider:
