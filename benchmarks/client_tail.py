@@ -118,19 +118,23 @@ def grid_shelves(client: httpx.Client) -> list[int]:
     return sorted(int(n["id"]) for n in layout["nodes"] if n["kind"] == "shelf")
 
 
-def run_day(client: httpx.Client, url: str, tag: str, day: int, seed: int, policies: list[str]) -> list[Day]:
-    """One day of every policy in turn, epoch by epoch, on fresh warehouses with the same fleet and orders."""
+def run_day(
+    client: httpx.Client, url: str, tag: str, day: int, seed: int, policies: list[str], listen: bool = True
+) -> list[Day]:
+    """One day of every policy in turn, epoch by epoch, on fresh warehouses with the same fleet and orders (and a
+    stream listener on each when ``listen``)."""
     fleet = random_fleet(seed + day, grid_shelves(client))
     wmss: list[TimedWMS] = []
     streams: list[OrderStream] = []
-    listeners: list[Listener] = []
+    listeners: list[Listener | None] = []
     for policy in policies:
         wid = f"tail-{tag}-d{day}-{policy}"
         create_warehouse(client, wid, fleet, policy)
         wmss.append(TimedWMS(client, wid))
         streams.append(OrderStream(wmss[-1].floor, seed + day, EPOCHS))
-        listeners.append(Listener(url, wid))
-        listeners[-1].start()
+        listeners.append(Listener(url, wid) if listen else None)
+        if listen:
+            listeners[-1].start()  # type: ignore[union-attr]
     solves: list[list[float]] = [[] for _ in policies]
     for e in range(EPOCHS):
         now = e * wmss[0].floor.epoch_minutes
@@ -141,7 +145,10 @@ def run_day(client: httpx.Client, url: str, tag: str, day: int, seed: int, polic
             answer = wmss[i].step(e, now, streams[i].epoch(e, now, wmss[i].max_delay))
             solves[i].append(float(answer["solve"]["solve_ms"]) if answer else float("nan"))
     time.sleep(0.2)  # the last stream messages
-    days = [Day(p, w.wid, w.ms, s, lst.close()) for p, w, s, lst in zip(policies, wmss, solves, listeners, strict=True)]
+    days = [
+        Day(p, w.wid, w.ms, s, lst.close() if lst is not None else 0)
+        for p, w, s, lst in zip(policies, wmss, solves, listeners, strict=True)
+    ]
     for d in days:
         client.delete(f"/v1/warehouses/{d.warehouse}")
     return days
@@ -233,6 +240,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="the fleet's and the orders' seed (day d: seed + d)")
     ap.add_argument("--policies", default=",".join(POLICIES), help="comma-separated (default: neuradp,myopic-ilp)")
     ap.add_argument("--repeats", type=int, default=1, help="passes over the same days on the same warm service")
+    ap.add_argument("--no-stream", action="store_true", help="no WebSocket listener (what the stream costs)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     a = ap.parse_args()
     policies = [p.strip() for p in a.policies.split(",") if p.strip()]
@@ -251,7 +259,11 @@ def main() -> None:
         httpx.Client(base_url=server.url, headers={"X-API-Key": KEY}, timeout=120) as client,
     ):
         for r in range(a.repeats):
-            days = [d for day in range(a.days) for d in run_day(client, server.url, f"r{r}", day, a.seed, policies)]
+            days = [
+                d
+                for day in range(a.days)
+                for d in run_day(client, server.url, f"r{r}", day, a.seed, policies, not a.no_stream)
+            ]
             log = epoch_log(server.log_text())
             for d in days:
                 d.log = {e: rec for (w, e), rec in log.items() if w == d.warehouse}
@@ -262,7 +274,7 @@ def main() -> None:
         return
     print(
         f"{a.days} day(s) x {EPOCHS} epochs per policy and repeat, seed {a.seed}, grid-10x10, 5 humans + 5 AGVs, "
-        f"telemetry, a stream listener per warehouse; {out['wall_s']:.0f} s"
+        f"telemetry, {'no stream listener' if a.no_stream else 'a stream listener per warehouse'}; {out['wall_s']:.0f} s"
     )
     for r, res in enumerate(out["repeats"]):
         show(r, res, policies)

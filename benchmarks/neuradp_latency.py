@@ -6,7 +6,8 @@ decisions and Myopic-ILP is timed on the very same states, so both see identical
 Torch runs on one thread. After start-up (model loaded, warehouse built) the objects alive are
 frozen out of the cyclic garbage collector (``gc.freeze()``, what a long-running service would
 do after start-up; ``--no-gc-freeze`` leaves the collector as it is). Prints median / p99 / max
-per policy and the NeurADP/Myopic ratios.
+per policy and the NeurADP/Myopic ratios, and, over the busiest 5 % of the epochs, where each decision
+spends its time (NeurADP: features, forward pass, ILP; Myopic-ILP: its ILP).
 
     .venv/bin/python benchmarks/neuradp_latency.py --days 2 [--model models/neuradp-baseline.pt]
 """
@@ -38,7 +39,9 @@ class Timed:
         self.neuradp, self.myopic = neuradp, myopic
         self.ms: dict[str, list[float]] = {"neuradp": [], "myopic-ilp": []}
         self.rows: list[int] = []
+        self.offered: list[int] = []
         self.parts: dict[str, list[float]] = {"features_ms": [], "forward_ms": []}
+        self.ilp_ms: dict[str, list[float]] = {"neuradp": [], "myopic-ilp": []}
         self.flip = False
 
     def decide(self, state: EpochState) -> Decision:
@@ -47,11 +50,13 @@ class Timed:
         if self.flip:
             order.reverse()
         self.flip = not self.flip
+        self.offered.append(len(state.orders))
         out: Decision | None = None
         for name, pol, st in order:
             t = time.perf_counter()
             d = pol.decide(st)
             self.ms[name].append((time.perf_counter() - t) * 1e3)
+            self.ilp_ms[name].append(d.solve_ms)
             if name == "neuradp":
                 out = d
                 self.rows.append(int(d.info["candidates"]))  # type: ignore[arg-type]
@@ -59,6 +64,25 @@ class Timed:
                     self.parts[k].append(float(d.info[k]))  # type: ignore[arg-type]
         assert out is not None
         return out
+
+
+def peak(timed: Timed, share: float = 0.05) -> dict[str, float]:
+    """Medians over the busiest ``share`` of the epochs (most orders offered): each policy's decision and ILP ms,
+    NeurADP's features, forward pass and candidates."""
+    n = max(1, int(round(share * len(timed.offered))))
+    idx = sorted(range(len(timed.offered)), key=lambda i: (-timed.offered[i], i))[:n]
+
+    def med(xs: list[float] | list[int]) -> float:
+        return statistics.median(float(xs[i]) for i in idx)
+
+    out: dict[str, float] = {"epochs": n, "min_offered": min(timed.offered[i] for i in idx)}
+    for name in ("neuradp", "myopic-ilp"):
+        out[f"{name}_ms"] = med(timed.ms[name])
+        out[f"{name}_ilp_ms"] = med(timed.ilp_ms[name])
+    out["neuradp_features_ms"] = med(timed.parts["features_ms"])
+    out["neuradp_forward_ms"] = med(timed.parts["forward_ms"])
+    out["neuradp_candidates"] = med(timed.rows)
+    return out
 
 
 def main() -> None:
@@ -90,6 +114,7 @@ def main() -> None:
         res[name] = {"median_ms": statistics.median(xs), "p99_ms": percentile(xs, 0.99), "max_ms": max(xs)}
     for k, xs in timed.parts.items():
         res[f"neuradp_{k}"] = {"median": statistics.median(xs), "p99": percentile(xs, 0.99)}
+    res["peak"] = peak(timed)
     n, m = res["neuradp"], res["myopic-ilp"]
     res["ratio_median"] = n["median_ms"] / m["median_ms"]  # type: ignore[index]
     res["ratio_p99"] = n["p99_ms"] / m["p99_ms"]  # type: ignore[index]
@@ -107,6 +132,13 @@ def main() -> None:
         r = res[f"neuradp_{k}"]
         print(f"  neuradp {k:12s} median {r['median']:6.2f}  p99 {r['p99']:6.2f}")  # type: ignore[index]
     print(f"ratio NeurADP / Myopic-ILP: median {res['ratio_median']:.2f}, p99 {res['ratio_p99']:.2f}")
+    pk = res["peak"]
+    print(
+        f"the busiest {pk['epochs']} epochs ({pk['min_offered']}+ orders offered), medians: NeurADP "
+        f"{pk['neuradp_ms']:.2f} ms (features {pk['neuradp_features_ms']:.2f}, forward {pk['neuradp_forward_ms']:.2f}, "
+        f"ILP {pk['neuradp_ilp_ms']:.2f}; {pk['neuradp_candidates']:.0f} candidates), "
+        f"Myopic-ILP {pk['myopic-ilp_ms']:.2f} ms (ILP {pk['myopic-ilp_ilp_ms']:.2f})"
+    )
 
 
 if __name__ == "__main__":
