@@ -1,9 +1,11 @@
 """The FastAPI application: ``create_app()`` builds it from settings; ``app`` is what uvicorn serves.
 
 Start-up (lifespan): read the settings, open the database and apply the Alembic migrations
-to head, build the service, load every stored warehouse (their policies and value models
-built once), create the configured default warehouse if it is missing, then freeze what it
-built out of the cyclic garbage collector (``gc.freeze()``). Run with
+to head (on a SQLite file, start the thread that checkpoints its WAL, app.wal_checkpoint), build
+the service, load every stored warehouse (their policies and value models built once), create
+the configured default warehouse if it is missing, start the decision workers (each warms up
+before its first epoch, app.engine.warmup), then freeze what it built out of the cyclic garbage
+collector (``gc.freeze()``). Run with
 ``uvicorn app.main:app`` (the ``app`` object builds itself from ``DISPATCH_*`` variables
 on start-up) or ``sim_client serve``.
 
@@ -263,8 +265,8 @@ async def _start(
     await hub.start()
     service.ensure_default()
     service.start_workers()  # process mode: the decision workers start (and warm up) in the background
-    if served and service.workers is None:  # deciding in threads: this process's first epoch is warmed up here
-        warm_provider(service.policies)
+    if served and service.workers is None:  # deciding in threads: the policies of the stored warehouses warm up here
+        warm_provider(service.policies, tuple(sorted({e.config.policy for e in service.engines.values()})))
     observer = EpochObserver()
     observer.registry.register(ReloadCollector(service.reloads))
     service.epoch_hooks.append(epoch_hook(observer))

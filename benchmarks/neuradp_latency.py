@@ -59,7 +59,7 @@ class Timed:
             self.ilp_ms[name].append(d.solve_ms)
             if name == "neuradp":
                 out = d
-                self.rows.append(int(d.info["candidates"]))  # type: ignore[arg-type]
+                self.rows.append(int(d.info["candidates"]))  # type: ignore[call-overload]
                 for k in self.parts:
                     self.parts[k].append(float(d.info[k]))  # type: ignore[arg-type]
         assert out is not None
@@ -114,7 +114,8 @@ def main() -> None:
         res[name] = {"median_ms": statistics.median(xs), "p99_ms": percentile(xs, 0.99), "max_ms": max(xs)}
     for k, xs in timed.parts.items():
         res[f"neuradp_{k}"] = {"median": statistics.median(xs), "p99": percentile(xs, 0.99)}
-    res["peak"] = peak(timed)
+    pk = peak(timed)
+    res["peak"] = pk
     n, m = res["neuradp"], res["myopic-ilp"]
     res["ratio_median"] = n["median_ms"] / m["median_ms"]  # type: ignore[index]
     res["ratio_p99"] = n["p99_ms"] / m["p99_ms"]  # type: ignore[index]
@@ -132,7 +133,6 @@ def main() -> None:
         r = res[f"neuradp_{k}"]
         print(f"  neuradp {k:12s} median {r['median']:6.2f}  p99 {r['p99']:6.2f}")  # type: ignore[index]
     print(f"ratio NeurADP / Myopic-ILP: median {res['ratio_median']:.2f}, p99 {res['ratio_p99']:.2f}")
-    pk = res["peak"]
     print(
         f"the busiest {pk['epochs']} epochs ({pk['min_offered']}+ orders offered), medians: NeurADP "
         f"{pk['neuradp_ms']:.2f} ms (features {pk['neuradp_features_ms']:.2f}, forward {pk['neuradp_forward_ms']:.2f}, "

@@ -18,8 +18,10 @@ warm-up. The warm-up's warehouse stays referenced, so the object id a policy rem
 here (no model file in the model folder, a model for another floor) is skipped: its first
 warehouse reports the problem as before.
 
-The decision worker processes call it when they start (app.engine.workers), before they answer
-their first call; a service deciding in threads calls it at start-up when served.
+The decision worker processes call it for both ILP policies when they start (app.engine.workers),
+before they answer their first call (``/readyz`` says ``starting`` until then; torch is already
+imported by their forkserver). A served service deciding in threads warms up at start-up the ILP
+policies of the warehouses it restored (a fresh one imports no torch for a warehouse it may never get).
 """
 
 from __future__ import annotations
@@ -60,10 +62,10 @@ def warm_epoch() -> EpochInput:
 
 
 def warm_provider(provider: Any, policies: tuple[str, ...] = POLICIES) -> dict[str, float]:
-    """Build each of ``policies`` in ``provider`` (an :class:`~app.engine.provider.PolicyProvider`) as a
+    """Build each ILP policy of ``policies`` in ``provider`` (an :class:`~app.engine.provider.PolicyProvider`) as a
     ``grid-10x10`` warehouse gets it and answer one synthetic epoch with it; returns the ms each took."""
     took: dict[str, float] = {}
-    for name in policies:
+    for name in (p for p in policies if p in POLICIES):
         t0 = time.perf_counter()
         try:
             cfg = warm_config(name)
