@@ -7,6 +7,7 @@ decision worker process (app.engine.workers) hold one :class:`PolicyProvider`.
 
 from __future__ import annotations
 
+import gc
 import re
 import threading
 from collections.abc import Callable
@@ -139,4 +140,7 @@ class PolicyProvider:
             except (ImportError, OSError, ValueError, KeyError, RuntimeError) as exc:
                 raise InputError.at(("body", "policy"), f"policy {name!r} cannot be loaded: {exc}") from None
             self._boxes[key] = box
+            # what the box built (the model, torch's modules when first imported) lives as long as the process:
+            # out of the cyclic collector's scans, so a later full collection stays short (app.engine.warmup)
+            gc.freeze()
             return box

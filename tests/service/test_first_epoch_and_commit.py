@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import gc
 import time
 from pathlib import Path
 from typing import Any
@@ -91,3 +92,14 @@ def test_the_checkpointer_empties_the_wal_in_the_background(tmp_path: Path) -> N
 def test_no_checkpointer_for_an_in_memory_database() -> None:
     """Only a SQLite file has a WAL to checkpoint: an in-memory database gets no thread."""
     assert start_checkpointer(make_engine("sqlite://")) is None
+
+
+def test_what_a_policy_box_builds_is_frozen_out_of_the_collector(tmp_path: Path) -> None:
+    """Building a policy (its model, torch's modules) moves what is alive into the collector's permanent
+    generation, so a later full collection does not scan it."""
+    provider = _provider(tmp_path)
+    cfg = warm_config("neuradp")
+    gc.collect()
+    before = gc.get_freeze_count()
+    provider.get(cfg.policy, provider.model_for(cfg), 0.75)  # a time limit no other test's box has
+    assert gc.get_freeze_count() > before
