@@ -335,6 +335,8 @@ class DispatchService:
         eng = WarehouseEngine(cfg, box, EngineState(cfg.fleet, {}))
         self.engines[cfg.id] = eng
         self._versions[cfg.id] = (created, None, 0)
+        if self.workers is not None:  # its worker takes it now, not at its first epoch
+            self.workers.adopt(eng, (created, None))
         return eng
 
     async def create(self, definition: Mapping[str, Any]) -> WarehouseEngine:

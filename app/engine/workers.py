@@ -354,6 +354,15 @@ class DecisionWorkers:
         result = WarehouseEngine(eng.config, _Crashed(eng.policy, reason), eng.state).step(inp, explain=explain)
         return result, encode(result.response)
 
+    def adopt(self, eng: WarehouseEngine, version: Version) -> None:
+        """Send a new warehouse (its configuration and committed state of ``version``) to its worker now, without
+        waiting, so its first epoch is stepped at once instead of after a round trip asking for it (best effort:
+        a worker that did not take it asks at that epoch, as always)."""
+        wid = eng.config.id
+        i = self.home(wid)
+        with contextlib.suppress(BrokenProcessPool, RuntimeError, OSError):
+            self._pool(i).submit(_install, wid, version, eng.config.definition, eng.state)
+
     def forget(self, warehouse_id: str) -> None:
         """Drop a deleted warehouse from its worker (best effort)."""
         with self._lock:
