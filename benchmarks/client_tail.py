@@ -11,7 +11,8 @@ is timed on the client (request sent to answer read).
 Prints, per repeat (``--repeats 2``: a second pass over the same days on the same warm service), p50 / p99 /
 max per policy and the NeurADP / Myopic-ILP ratios, and for the slowest epochs where the time went: the
 service's epoch log (``ms``: decision and commit, ``solve_ms``: the policy's decision, ``open_orders``), the
-rest of the round trip (HTTP, parsing, the hand-offs) and the first epoch of each warehouse.
+rest of the round trip (HTTP, parsing, the hand-offs) and the first epoch of each warehouse; and the CPU seconds
+of the server's processes (the HTTP process, its decision workers), a figure a busy machine does not blur.
 
     .venv/bin/python benchmarks/client_tail.py [--days 1] [--seed 0] [--repeats 2] [--json]
 """
@@ -96,6 +97,33 @@ class Day:
     solve_ms: list[float]
     streamed: int
     log: dict[int, dict[str, Any]] = field(default_factory=dict)
+
+
+def process_cpu(root: int) -> dict[str, float]:
+    """CPU seconds (user + system) so far of the server process ``root`` and of its descendants (the forkserver
+    and the decision workers), from /proc (Linux; empty elsewhere)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    parent: dict[int, int] = {}
+    cpu: dict[int, float] = {}
+    for name in os.listdir("/proc") if os.path.isdir("/proc") else []:
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parent[int(name)] = int(fields[1])
+        cpu[int(name)] = (int(fields[11]) + int(fields[12])) / tick
+    if root not in cpu:
+        return {}
+
+    def under(pid: int) -> bool:
+        while pid in parent and pid != root:
+            pid = parent[pid]
+        return pid == root
+
+    return {"http_s": cpu[root], "others_s": sum(c for pid, c in cpu.items() if pid != root and under(pid))}
 
 
 def epoch_log(text: str) -> dict[tuple[str, int], dict[str, Any]]:
@@ -268,16 +296,26 @@ def main() -> None:
             for d in days:
                 d.log = {e: rec for (w, e), rec in log.items() if w == d.warehouse}
             out["repeats"].append(summarise(days, policies))
+        assert server.proc is not None
+        out["server_cpu_s"] = process_cpu(server.proc.pid)
     out["wall_s"] = time.perf_counter() - t0
     if a.json:
         print(json.dumps(out, indent=2))
         return
     print(
         f"{a.days} day(s) x {EPOCHS} epochs per policy and repeat, seed {a.seed}, grid-10x10, 5 humans + 5 AGVs, "
-        f"telemetry, {'no stream listener' if a.no_stream else 'a stream listener per warehouse'}; {out['wall_s']:.0f} s"
+        f"telemetry, {'no stream listener' if a.no_stream else 'a stream listener per warehouse'}; "
+        f"{out['wall_s']:.0f} s"
     )
     for r, res in enumerate(out["repeats"]):
         show(r, res, policies)
+    cpu, epochs = out["server_cpu_s"], a.repeats * a.days * EPOCHS * len(policies)
+    if cpu:
+        print(
+            f"server CPU: HTTP process {cpu['http_s']:.2f} s ({cpu['http_s'] / epochs * 1e3:.2f} ms per epoch), "
+            f"decision workers {cpu['others_s']:.2f} s ({cpu['others_s'] / epochs * 1e3:.2f} ms per epoch), "
+            "start-up included"
+        )
 
 
 if __name__ == "__main__":
