@@ -16,7 +16,8 @@ transaction (row lock, idempotency, writes, commit) and the order of epochs.
   version's state says so, is sent it (``_install``) and steps (a new or restarted worker, a
   state another replica committed, a step whose commit failed). When the parent caught up with
   another replica's epochs by a delta (app.engine.sync), the delta goes with the step and a
-  worker holding the epoch it starts from applies it instead.
+  worker holding the epoch it starts from applies it instead. A warehouse created here is sent to
+  its worker at once (``adopt``), so its first epoch needs no such exchange.
 * **Nothing lost on a crash**: the worker computes, the parent commits. A worker that dies
   mid-step (killed, out of memory) loses only a computation: the step is redone in a fresh
   worker from the parent's state; should that one die too, the epoch is answered by the
@@ -26,7 +27,9 @@ transaction (row lock, idempotency, writes, commit) and the order of epochs.
 
 Workers are started in the background when the service starts (``warm``; a worker that died
 is started again by the next epoch it gets), from a ``forkserver`` that has imported the
-engine once, and are shut down with the service (:meth:`DecisionWorkers.close`).
+engine once; each warms up its ILP policies and freezes what it built out of the cyclic collector
+before its first call (app.engine.warmup), and they are shut down with the service
+(:meth:`DecisionWorkers.close`).
 """
 
 from __future__ import annotations
