@@ -3,8 +3,8 @@
 A process that decides pays once for things no later epoch pays again: loading the value model
 (``torch.load``), torch's first forward pass, CP-SAT's first model and search, the first use of
 the engine's code paths (numpy dispatch, lazily built tables). Measured from a WMS client
-(``benchmarks/client_tail.py``), a fresh service's first NeurADP epoch took 65-88 ms where the
-day's median is 15 ms, its first Myopic-ILP epoch 40-43 ms against 12.
+(``benchmarks/client_tail.py``), a fresh service's first NeurADP epoch took 65-101 ms where the
+day's median is 15-18 ms, its first Myopic-ILP epoch 40-53 ms against 12-15 (load 0.4-3).
 
 :func:`warm_provider` pays those costs up front: for each ILP policy it builds the policy the
 way a ``grid-10x10`` warehouse that names no model gets it (``PolicyProvider.get`` with
@@ -76,6 +76,9 @@ def warm_provider(provider: Any, policies: tuple[str, ...] = POLICIES) -> dict[s
             encode(eng.step(warm_epoch()).response)
         except (InputError, ValueError, OSError) as exc:  # no model here, or one for another floor
             log.info("warm-up of %s skipped: %s", name, exc)
+            continue
+        except Exception:  # a warm-up never stops a process from deciding: its first epoch just pays as before
+            log.warning("warm-up of %s failed", name, exc_info=True)
             continue
         _KEPT.append(eng)
         took[name] = (time.perf_counter() - t0) * 1e3
