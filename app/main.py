@@ -1,9 +1,11 @@
 """The FastAPI application: ``create_app()`` builds it from settings; ``app`` is what uvicorn serves.
 
 Start-up (lifespan): read the settings, open the database and apply the Alembic migrations
-to head, build the service, load every stored warehouse (their policies and value models
-built once), create the configured default warehouse if it is missing, then freeze what it
-built out of the cyclic garbage collector (``gc.freeze()``). Run with
+to head (on a SQLite file, start the thread that checkpoints its WAL, app.wal_checkpoint), build
+the service, load every stored warehouse (their policies and value models built once), create
+the configured default warehouse if it is missing, start the decision workers (each warms up
+before its first epoch, app.engine.warmup), then freeze what it built out of the cyclic garbage
+collector (``gc.freeze()``). Run with
 ``uvicorn app.main:app`` (the ``app`` object builds itself from ``DISPATCH_*`` variables
 on start-up) or ``sim_client serve``.
 
@@ -41,9 +43,11 @@ from app.db.session import DatabaseUnavailable, make_engine, safe_url, session_f
 from app.engine.config import build_config
 from app.engine.errors import EpochConflict, FleetConflict, InputError, NotFound, WarehouseExists
 from app.engine.service import DispatchService
+from app.engine.warmup import warm_provider
 from app.logging_setup import configure as configure_logging
 from app.observability import EpochObserver, ReloadCollector, epoch_hook, fleet_hook
 from app.settings import Settings, SettingsError, load_settings
+from app.wal_checkpoint import start_checkpointer
 
 log = logging.getLogger("dispatch")
 
@@ -236,6 +240,8 @@ def create_app(
         finally:
             await hub.stop()
             service.close()
+            if app.state.wal is not None:
+                app.state.wal.stop()
 
     app = FastAPI(
         title="Mixed human/AGV dispatch service",
@@ -270,6 +276,8 @@ async def _start(
     url = cfg.resolved_database_url()
     engine = make_engine(url)  # applies the Alembic migrations to head
     tune_sqlite(engine, scratch=scratch)
+    # SQLite's WAL checkpoints off the epochs' commits (a scratch file's commits do not wait for the disk anyway)
+    app.state.wal = None if scratch else start_checkpointer(engine)
     sessions = session_factory(engine)
     # one stream across replicas on PostgreSQL (LISTEN/NOTIFY, the stored epochs as the log); one process on SQLite
     hub = (
@@ -283,7 +291,9 @@ async def _start(
     n = service.load_all()
     await hub.start()
     service.ensure_default()
-    service.start_workers()  # process mode: the decision workers start in the background
+    service.start_workers()  # process mode: the decision workers start (and warm up) in the background
+    if served and service.workers is None:  # deciding in threads: the policies of the stored warehouses warm up here
+        warm_provider(service.policies, tuple(sorted({e.config.policy for e in service.engines.values()})))
     observer = EpochObserver()
     observer.registry.register(ReloadCollector(service.reloads))
     service.epoch_hooks.append(epoch_hook(observer))

@@ -16,7 +16,8 @@ transaction (row lock, idempotency, writes, commit) and the order of epochs.
   version's state says so, is sent it (``_install``) and steps (a new or restarted worker, a
   state another replica committed, a step whose commit failed). When the parent caught up with
   another replica's epochs by a delta (app.engine.sync), the delta goes with the step and a
-  worker holding the epoch it starts from applies it instead.
+  worker holding the epoch it starts from applies it instead. A warehouse created here is sent to
+  its worker at once (``adopt``), so its first epoch needs no such exchange.
 * **Nothing lost on a crash**: the worker computes, the parent commits. A worker that dies
   mid-step (killed, out of memory) loses only a computation: the step is redone in a fresh
   worker from the parent's state; should that one die too, the epoch is answered by the
@@ -26,12 +27,15 @@ transaction (row lock, idempotency, writes, commit) and the order of epochs.
 
 Workers are started in the background when the service starts (``warm``; a worker that died
 is started again by the next epoch it gets), from a ``forkserver`` that has imported the
-engine once, and are shut down with the service (:meth:`DecisionWorkers.close`).
+engine once; each warms up its ILP policies and freezes what it built out of the cyclic collector
+before its first call (app.engine.warmup), and they are shut down with the service
+(:meth:`DecisionWorkers.close`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import multiprocessing
 import os
@@ -48,6 +52,7 @@ from app.engine.config import build_config
 from app.engine.core import EngineState, EpochInput, EpochOutcome, OrderRecord, PolicyBox, WarehouseEngine
 from app.engine.provider import PolicyProvider
 from app.engine.sync import Delta
+from app.engine.warmup import warm_provider
 from app.engine.wire import encode
 from app.policies.base import Decision, EpochState
 
@@ -135,8 +140,9 @@ def _orphan_watch(service: int, started: str | None) -> None:
 
 
 def _init(settings: Any, nice: int, service: int) -> None:
-    """The worker's start: its priority, its own policy provider (one instance per policy), and
-    its exit with the service (Ctrl-C is the service's to handle; a dead service ends the worker)."""
+    """The worker's start: its priority, its own policy provider (one instance per policy, warmed up and then
+    frozen out of the cyclic collector), and its exit with the service (Ctrl-C is the service's to handle; a
+    dead service ends the worker)."""
     global _PROVIDER
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     started = _started(service)
@@ -150,6 +156,9 @@ def _init(settings: Any, nice: int, service: int) -> None:
         with contextlib.suppress(OSError):  # lowering one's own priority is always allowed on Linux
             os.nice(nice)
     _PROVIDER = PolicyProvider(settings)
+    warm_provider(_PROVIDER)  # its first epoch costs what any other does (app.engine.warmup)
+    gc.collect()
+    gc.freeze()  # what it built (model, engines, imports) lives as long as it: out of the collector's scans
 
 
 def _provider() -> PolicyProvider:
@@ -347,6 +356,15 @@ class DecisionWorkers:
             reason = f"the decision worker process died twice while deciding this epoch ({crashes[-1]})"
         result = WarehouseEngine(eng.config, _Crashed(eng.policy, reason), eng.state).step(inp, explain=explain)
         return result, encode(result.response)
+
+    def adopt(self, eng: WarehouseEngine, version: Version) -> None:
+        """Send a new warehouse (its configuration and committed state of ``version``) to its worker now, without
+        waiting, so its first epoch is stepped at once instead of after a round trip asking for it (best effort:
+        a worker that did not take it asks at that epoch, as always)."""
+        wid = eng.config.id
+        i = self.home(wid)
+        with contextlib.suppress(BrokenProcessPool, RuntimeError, OSError):
+            self._pool(i).submit(_install, wid, version, eng.config.definition, eng.state)
 
     def forget(self, warehouse_id: str) -> None:
         """Drop a deleted warehouse from its worker (best effort)."""
