@@ -14,7 +14,7 @@ from app.domain.feasibility import (
     EpochOrders,
     allot_orders,
     battery_short,
-    enumerate_batches,
+    enumerate_fleet,
     hold_allowed,
     plan_route,
 )
@@ -39,7 +39,7 @@ class EpochState:
     @cached_property
     def options(self) -> tuple[BatchOptions, ...]:
         """Each worker's feasible batches (same order as ``workers``), computed once."""
-        return tuple(enumerate_batches(self.warehouse, w, self.epoch_orders, self.now) for w in self.workers)
+        return enumerate_fleet(self.warehouse, self.workers, self.epoch_orders, self.now)
 
     @cached_property
     def _options_near(self) -> dict[int, tuple[BatchOptions, ...]]:
@@ -57,9 +57,8 @@ class EpochState:
         hit = self._options_near.get(nearest)
         if hit is None:
             wh, eo, now = self.warehouse, self.epoch_orders, self.now
-            singles = [enumerate_batches(wh, w, eo, now, max_size=1) for w in self.workers]
-            allotted = allot_orders(singles, len(self.orders), nearest)
-            hit = tuple(enumerate_batches(wh, w, eo, now, only=a) for w, a in zip(self.workers, allotted, strict=True))
+            singles = enumerate_fleet(wh, self.workers, eo, now, max_size=1)
+            hit = enumerate_fleet(wh, self.workers, eo, now, only=allot_orders(singles, len(self.orders), nearest))
             self._options_near[nearest] = hit
         return hit
 

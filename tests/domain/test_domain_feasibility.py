@@ -17,6 +17,7 @@ from app.domain.feasibility import (
     batch_battery_need,
     battery_short,
     enumerate_batches,
+    enumerate_fleet,
     hold_allowed,
     plan_route,
     remaining_route_minutes,
@@ -39,18 +40,15 @@ SHELVES = WH.layout.shelf_nodes
 
 
 # ---------------------------------------------------------------- strategies
-@st.composite
-def cases(draw):
-    """A warehouse, a worker (maybe mid-edge, with pending/on-board orders), the epoch's orders and now."""
-    wh = warehouse(
-        draw(st.sampled_from([0.5, 1.0, 0.25])),
-        draw(st.sampled_from([0.5, 1.0, 0.75])),
-        draw(st.sampled_from([0.5, 0.5, 2.0, 0.0])),
-        draw(st.sampled_from(["grid-10x10", "grid-10x10", "grid-20x20"])),  # one drop-off, and three
-    )
+@cache
+def authors_warehouse(layout: str) -> Warehouse:
+    return Warehouse.from_scenario(BASELINE.replace(layout=layout, semantics="authors"))
+
+
+def draw_worker(draw, wh: Warehouse, now: float, wid: str = "w") -> Worker:
+    """A worker of ``wh`` at minute ``now`` (maybe mid-edge, with pending/on-board orders)."""
     lay = wh.layout
     shelves = lay.shelf_nodes
-    now = draw(st.integers(0, 287)) * 5.0
     kind = draw(st.sampled_from([WorkerKind.HUMAN, WorkerKind.AGV]))
     cap = draw(st.integers(1, 3))
     node = draw(st.integers(0, lay.n - 1))
@@ -63,13 +61,13 @@ def cases(draw):
     n_old = draw(st.integers(0, cap))
     n_pending = draw(st.integers(0, n_old))
     old = [
-        Order(f"old{i}", draw(st.sampled_from(shelves)), now - 5.0, now + draw(st.integers(0, 40)) * 0.5)
+        Order(f"{wid}-old{i}", draw(st.sampled_from(shelves)), now - 5.0, now + draw(st.integers(0, 40)) * 0.5)
         for i in range(n_old)
     ]
     pending, onboard = tuple(old[:n_pending]), tuple(old[n_pending:])
     battery = float(draw(st.sampled_from([0.0, 100.0]) | st.integers(0, 100)))
-    worker = Worker(
-        "w",
+    return Worker(
+        wid,
         kind,
         cap,
         node,
@@ -79,18 +77,34 @@ def cases(draw):
         pending=pending,
         onboard=onboard,
     )
-    n_new = draw(st.integers(0, 12))
-    new = [
+
+
+def draw_orders(draw, wh: Warehouse, now: float, most: int = 12) -> list[Order]:
+    """The epoch's new orders (some human-only, deadlines from 2.5 to 20 minutes ahead)."""
+    return [
         Order(
             f"n{i}",
-            draw(st.sampled_from(shelves)),
+            draw(st.sampled_from(wh.layout.shelf_nodes)),
             now,
             now + draw(st.sampled_from([15.0, 10.0, 20.0, 5.0, 2.5])),
             draw(st.booleans()) if draw(st.booleans()) else False,
         )
-        for i in range(n_new)
+        for i in range(draw(st.integers(0, most)))
     ]
-    return wh, worker, new, now
+
+
+@st.composite
+def cases(draw):
+    """A warehouse, a worker (maybe mid-edge, with pending/on-board orders), the epoch's orders and now."""
+    wh = warehouse(
+        draw(st.sampled_from([0.5, 1.0, 0.25])),
+        draw(st.sampled_from([0.5, 1.0, 0.75])),
+        draw(st.sampled_from([0.5, 0.5, 2.0, 0.0])),
+        draw(st.sampled_from(["grid-10x10", "grid-10x10", "grid-20x20"])),  # one drop-off, and three
+    )
+    now = draw(st.integers(0, 287)) * 5.0
+    worker = draw_worker(draw, wh, now)
+    return wh, worker, draw_orders(draw, wh, now), now
 
 
 def oracle(wh: Warehouse, worker: Worker, new: tuple[Order, ...], now: float) -> tuple[float, tuple[str, ...]] | None:
@@ -188,6 +202,44 @@ def test_every_offered_batch_respects_the_rules(case) -> None:
         # the route's own length equals the advertised minutes
         planned_worker = apply_action(wh, worker, Action(ActionKind.ASSIGN, b))
         assert remaining_route_minutes(wh, planned_worker) == pytest.approx(b.route_minutes, abs=1e-9)
+
+
+@st.composite
+def fleets(draw):
+    """A warehouse (project or authors semantics), several workers of all kinds and states, the epoch's orders."""
+    if draw(st.booleans()):
+        wh = warehouse(
+            draw(st.sampled_from([0.5, 1.0])),
+            draw(st.sampled_from([0.5, 0.75])),
+            draw(st.sampled_from([0.5, 2.0, 0.0])),
+            draw(st.sampled_from(["grid-10x10", "grid-20x20"])),
+        )
+    else:
+        wh = authors_warehouse(draw(st.sampled_from(["grid-10x10", "grid-20x20"])))
+    now = draw(st.integers(0, 287)) * 5.0
+    workers = [draw_worker(draw, wh, now, f"w{i}") for i in range(draw(st.integers(1, 6)))]
+    return wh, workers, draw_orders(draw, wh, now, 14), now
+
+
+def _same_options(a, b) -> None:
+    assert a.worker is b.worker and a.epoch_orders is b.epoch_orders
+    for f in ("members", "sizes", "minutes", "routes"):
+        x, y = getattr(a, f), getattr(b, f)
+        assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), f
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(fleets(), st.sampled_from([None, 1, 2]), st.booleans())
+def test_enumerate_fleet_is_enumerate_batches_worker_by_worker(fleet, max_size, pruned) -> None:
+    """enumerate_fleet gives every worker the arrays enumerate_batches gives it, bit for bit (pruning too)."""
+    wh, workers, new, now = fleet
+    eo = EpochOrders.of(new)
+    only = [np.arange(i % 3, len(new), 2, dtype=np.int64) for i in range(len(workers))] if pruned else None
+    got = enumerate_fleet(wh, workers, eo, now, only=only, max_size=max_size)
+    assert len(got) == len(workers)
+    for i, (w, opts) in enumerate(zip(workers, got, strict=True)):
+        ref = enumerate_batches(wh, w, eo, now, only=None if only is None else only[i], max_size=max_size)
+        _same_options(ref, opts)
 
 
 # ---------------------------------------------------------------- examples
