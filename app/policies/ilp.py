@@ -28,13 +28,14 @@ is always feasible, so an answer always exists.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from ortools.sat.python import cp_model
+from ortools.sat.python import cp_model, cp_model_helper
 
 SCALE = 1e6
 #: status of an answer where the search stopped on a solution worse than the greedy one (which is returned)
@@ -135,12 +136,16 @@ def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str,
     order = np.lexsort((j_all, w_all, -g_all))
     done: set[int] = set()
     used: set[int] = set()
-    left = len({int(w) for w in w_all})
+    rows: dict[int, list[list[int]]] = {}  # a worker's batches as lists, made when the worker is first reached
+    left = sum(1 for g in gains if g.size)  # the workers with a gain
     for wi, j in zip(w_all[order].tolist(), j_all[order].tolist(), strict=True):
         if wi in done:
             continue
         if j >= 0:
-            orders = [int(o) for o in workers[wi].batches[j] if o >= 0]
+            batches = rows.get(wi)
+            if batches is None:
+                batches = rows[wi] = _as_lists(workers[wi].batches)
+            orders = [o for o in batches[j] if o >= 0]
             if any(o in used for o in orders):
                 continue
             used.update(orders)
@@ -150,6 +155,14 @@ def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str,
         if left == 0:
             break
     return choices, objective_of(workers, choices)
+
+
+def _as_lists(batches: Sequence[Sequence[int]] | np.ndarray) -> list[list[int]]:
+    """Batches (a sequence of order-index sequences, or an int array's rows) as lists of ints."""
+    if isinstance(batches, np.ndarray):
+        out: list[list[int]] = batches.reshape(batches.shape[0], -1).tolist()
+        return out
+    return [[int(o) for o in b] for b in batches]
 
 
 def _defaults(workers: Sequence[WorkerChoices]) -> list[tuple[str, int]]:
@@ -208,7 +221,7 @@ def solve_assignment(
     instant) ends it sooner when that comes first.
     """
     t0 = time.perf_counter()
-    model = cp_model.CpModel()
+    model = _empty_model()
     kept = [_gains(wc, scale) for wc in workers]
     cap = _column_cap(kept, max_batches_per_worker, max_columns)
     cols = _add_columns(model.proto, workers, kept, cap, scale)
@@ -237,6 +250,27 @@ def solve_assignment(
         return Assignment(choices, obj, status == cp_model.OPTIMAL, False, ms, name, bound)
     obj = objective_of(workers, greedy)
     return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name, None)
+
+
+_THREAD = threading.local()
+#: a 0/1 variable, copied into each model (one ``extend``, not one ``add`` per variable)
+_BOOL = cp_model_helper.IntegerVariableProto()
+_BOOL.domain.extend((0, 1))
+
+
+def _empty_model() -> cp_model.CpModel:
+    """This thread's CP-SAT model, emptied: the same proto a new ``CpModel()`` starts with, without the
+    constructor's cost (it sets up its whole API on every instance; more than writing a small model)."""
+    model: cp_model.CpModel | None = getattr(_THREAD, "model", None)
+    if model is None:
+        model = _THREAD.model = cp_model.CpModel()
+        return model
+    proto = model.proto
+    proto.variables.clear()
+    proto.constraints.clear()
+    proto.clear_objective()
+    proto.clear_solution_hint()
+    return model
 
 
 def _gains(wc: WorkerChoices, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -324,8 +358,7 @@ def _add_columns(
 def _add_orders_and_objective(proto: Any, cols: _Columns) -> None:
     """The 0/1 variables, every order in at most one chosen batch, and the objective (the gains)."""
     n = cols.n
-    for _ in range(n):
-        proto.variables.add().domain.extend((0, 1))
+    proto.variables.extend([_BOOL] * n)
     if cols.order_members:
         om = np.concatenate(cols.order_members)
         ov = np.concatenate(cols.order_vars)
@@ -345,7 +378,7 @@ def _add_orders_and_objective(proto: Any, cols: _Columns) -> None:
 
 def _add_hint(proto: Any, cols: _Columns, greedy: list[tuple[str, int]]) -> None:
     """The greedy answer as the search's starting hint."""
-    lookup = {(int(w), int(j)): v for v, (w, j) in enumerate(zip(cols.worker_of, cols.j_of, strict=True))}
+    lookup = {wj: v for v, wj in enumerate(zip(cols.worker_of.tolist(), cols.j_of.tolist(), strict=True))}
     hinted = (lookup.get((wi, j if k == "assign" else -2)) for wi, (k, j) in enumerate(greedy) if k != "hold")
     hint = [h for h in hinted if h is not None]
     proto.solution_hint.vars.extend(hint)

@@ -1,0 +1,54 @@
+"""The assignment ILP's model building: a reused model is the model a new CpModel gives, and so is its answer."""
+
+from __future__ import annotations
+
+import numpy as np
+from ortools.sat.python import cp_model
+
+from app.policies import ilp
+from app.policies.ilp import WorkerChoices, greedy_assignment, solve_assignment
+
+
+def _choices(seed: int, workers: int = 6, orders: int = 9) -> list[WorkerChoices]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for w in range(workers):
+        m = int(rng.integers(0, 12))
+        batches = np.full((m, 2), -1, dtype=np.int64)
+        for j in range(m):
+            size = int(rng.integers(1, 3))
+            batches[j, :size] = rng.choice(orders, size=size, replace=False)
+        scores = rng.normal(1.0, 1.0, size=m).round(2)  # rounded: ties between batches and workers
+        charge = float(rng.normal(0.0, 0.5)) if w % 2 else None
+        out.append(WorkerChoices(batches, scores, 0.0, charge, charge is None or bool(rng.integers(0, 2))))
+    return out
+
+
+def _fresh_proto(workers: list[WorkerChoices]) -> str:
+    """The model of ``workers`` written into a new CpModel (what the solver read before models were reused)."""
+    model = cp_model.CpModel()
+    kept = [ilp._gains(wc, ilp.SCALE) for wc in workers]
+    cols = ilp._add_columns(model.proto, workers, kept, None, ilp.SCALE)
+    if cols.n:
+        ilp._add_orders_and_objective(model.proto, cols)
+        ilp._add_hint(model.proto, cols, greedy_assignment(workers)[0])
+    return str(model.proto)
+
+
+def test_reused_model_is_the_fresh_model_and_gives_the_same_answer() -> None:
+    """After any earlier solve, the reused model holds exactly the fresh model's proto, and answers repeat."""
+    cases = [_choices(seed) for seed in range(12)]
+    first = [solve_assignment(c) for c in cases]
+    for c in cases:
+        solve_assignment(c)  # leaves its model in this thread's reused CpModel
+        model = ilp._empty_model()
+        assert str(model.proto) == str(cp_model.CpModel().proto)
+        kept = [ilp._gains(wc, ilp.SCALE) for wc in c]
+        cols = ilp._add_columns(model.proto, c, kept, None, ilp.SCALE)
+        if cols.n:
+            ilp._add_orders_and_objective(model.proto, cols)
+            ilp._add_hint(model.proto, cols, greedy_assignment(c)[0])
+        assert str(model.proto) == _fresh_proto(c)
+    again = [solve_assignment(c) for c in reversed(cases)][::-1]
+    for a, b in zip(first, again, strict=True):
+        assert (a.choices, a.objective, a.bound, a.status) == (b.choices, b.objective, b.bound, b.status)
