@@ -49,24 +49,33 @@ def pick_order(wh: Warehouse, worker: Worker) -> tuple[Order, ...]:
     route = worker.pending
     if len(route) < 2 or not wh.scenario.semantics.pick_all_at_node:
         return route
+    start = worker.next_node if worker.to_next > EPS else worker.node
     for _ in range(len(route)):
-        w = walk(
-            wh,
-            worker.kind,
-            worker.node,
-            worker.next_node,
-            worker.to_next,
-            [o.node for o in route],
-            bool(worker.onboard),
-            False,
-            worker.battery,
-            float("inf"),
-        )
-        picked = tuple(route[i] for i, _ in w.picked) + tuple(route[i] for i in w.left)
+        picked = tuple(route[i] for i in _pick_positions(wh, start, [o.node for o in route]))
         if picked == route:
             break
         route = picked
     return route
+
+
+def _pick_positions(wh: Warehouse, start: int, nodes: list[int]) -> list[int]:
+    """The route positions in the order a worker picks them under ``pick_all_at_node``, walking from
+    ``start`` (the node it stands on or reaches first) with no time limit: what :func:`walk` picks then.
+
+    Only the nodes visited matter: at each node reached (``start``, then every node of the next-hop path
+    to the first position still to pick) every position waiting there is picked, in route order.
+    """
+    nh = wh.next_hop_list
+    left = list(range(len(nodes)))
+    order: list[int] = []
+    node = start
+    while True:
+        if any(nodes[i] == node for i in left):
+            order.extend(i for i in left if nodes[i] == node)
+            left = [i for i in left if nodes[i] != node]
+        if not left:
+            return order
+        node = nh[node][nodes[left[0]]]
 
 
 def apply_action(wh: Warehouse, worker: Worker, action: Action) -> Worker:
@@ -545,6 +554,15 @@ def advance(
     if not worker.available:
         return StepResult(worker.with_(charging=False) if worker.charging else worker)
     pend = worker.pending
+    if not pend and not worker.onboard and not worker.charging and worker.to_next <= EPS:
+        # standing idle: what walk gives (no edge entered, nothing picked or dropped), an AGV drains
+        sc = wh.scenario
+        battery = _battery_after(sc, worker.battery, dt, 0.0) if worker.kind is WorkerKind.AGV else worker.battery
+        res = StepResult(worker, [], [], 0.0, 0.0, [worker.node])
+        res.worker = worker.with_(
+            node=worker.node, next_node=-1, to_next=0.0, pending=(), onboard=(), battery=battery, charging=False
+        )
+        return res
     w = walk(
         wh,
         worker.kind,

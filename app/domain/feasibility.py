@@ -380,16 +380,18 @@ def _best_routes(
 class _Seeker:
     """One worker's batches being enumerated by :func:`enumerate_fleet` (the state of
     :func:`enumerate_batches`' loop over sizes): ``cand`` the orders that may still join a batch,
-    ``budget0`` an AGV's battery minutes (reserve kept; None: no battery limit), ``found[s - 1]``
+    ``kind`` 0 for a human, 1 for an AGV, ``budget0`` an AGV's battery minutes (reserve kept; inf: no
+    battery limit), ``found[s - 1]``
     its feasible batches of size s (order indices, minutes to the drop-off, routes)."""
 
     worker: Worker
+    kind: int
     free: int
     old_nodes: np.ndarray
     start: int
     offset: float
     limit_base: float
-    budget0: float | None
+    budget0: float
     cand: np.ndarray
     found: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
 
@@ -405,45 +407,44 @@ def enumerate_fleet(
 ) -> tuple[BatchOptions, ...]:
     """:func:`enumerate_batches` of every worker of an epoch (the same arrays, worker by worker).
 
-    The candidate batches of one size are routed together, in one :func:`_fleet_routes` per worker
-    kind and number of pending orders, instead of one :func:`_best_routes` per worker; every value
+    The candidate batches of one size are routed together, in one :func:`_fleet_routes` per number
+    of pending orders, instead of one :func:`_best_routes` per worker; every value
     is computed by the same operations on the same numbers, row by row. ``only[w]`` /
     ``max_size``: the scale pruning of :func:`enumerate_batches` (``only[w]``: worker w's).
     """
-    out: list[BatchOptions] = []
-    seekers: list[_Seeker] = []
+    out: list[BatchOptions | _Seeker] = []  # a worker's options, or its seeker until they are found
     sc = wh.scenario
     cand_of = {WorkerKind.AGV: np.flatnonzero(~eo.human_only), WorkerKind.HUMAN: np.arange(len(eo))}
     for i, w in enumerate(workers):
         free = w.free if max_size is None else min(w.free, max_size)
+        if free <= 0 or len(eo) == 0 or not w.available:
+            out.append(_empty(w, eo, free))
+            continue
         cand = cand_of[w.kind] if only is None else np.intersect1d(cand_of[w.kind], only[i])
-        budget0 = None
-        if w.kind is WorkerKind.AGV and sc.battery_drain > 0:
-            budget0 = (w.battery - sc.battery_reserve) / sc.battery_drain
+        agv = w.kind is WorkerKind.AGV
+        budget0 = (w.battery - sc.battery_reserve) / sc.battery_drain if agv and sc.battery_drain > 0 else np.inf
         start, offset = w.start
         dl0 = min((o.deadline for o in w.pending + w.onboard), default=np.inf)
         old_nodes = np.array([o.node for o in w.pending], dtype=np.int64)
-        seekers.append(_Seeker(w, free, old_nodes, start, offset, dl0 - now, budget0, cand, []))
-    active = [sk for sk in seekers if sk.free > 0 and len(eo) > 0 and sk.worker.available]
+        out.append(_Seeker(w, int(agv), free, old_nodes, start, offset, dl0 - now, budget0, cand, []))
+    active = [sk for sk in out if isinstance(sk, _Seeker)]
     day_end = day_end_limit(wh) - now
     s = 1
     while active:
-        groups: dict[tuple[WorkerKind, int], list[_Seeker]] = {}
+        groups: dict[int, list[_Seeker]] = {}
         for sk in active:
             if sk.free >= s and sk.cand.size >= s:
-                groups.setdefault((sk.worker.kind, sk.old_nodes.size), []).append(sk)
+                groups.setdefault(sk.old_nodes.size, []).append(sk)
         active = []
-        for (kind, _), group in groups.items():
-            for sk, f in zip(group, _fleet_routes(wh, kind, group, eo, now, s, day_end), strict=True):
+        for group in groups.values():
+            for sk, f in zip(group, _fleet_routes(wh, group, eo, now, s, day_end), strict=True):
                 if f is not None:  # none feasible: monotone, no larger batch can be feasible
                     sk.found.append(f)
                     if s == 1:
                         sk.cand = f[0][:, 0]  # only orders feasible alone can join larger batches
                     active.append(sk)
         s += 1
-    for sk in seekers:
-        out.append(_collected(sk, eo))
-    return tuple(out)
+    return tuple(_collected(o, eo) if isinstance(o, _Seeker) else o for o in out)
 
 
 def _collected(sk: _Seeker, eo: EpochOrders) -> BatchOptions:
@@ -468,34 +469,35 @@ def _collected(sk: _Seeker, eo: EpochOrders) -> BatchOptions:
 
 def _fleet_routes(
     wh: Warehouse,
-    kind: WorkerKind,
     group: list[_Seeker],
     eo: EpochOrders,
     now: float,
     s: int,
     day_end: float,
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
-    """:func:`_best_routes` of the size-``s`` batches of several workers of one kind with the same number
-    of pending orders, row by row: per worker its feasible batches (order indices, minutes, routes), or
-    None when it has none."""
-    T = wh.minutes[kind]
-    D = wh.to_dropoff_minutes[kind]
+    """:func:`_best_routes` of the size-``s`` batches of several workers (of either kind) with the same number
+    of pending orders, row by row, each with its kind's travel times: per worker its feasible batches (order
+    indices, minutes, routes), or None when it has none."""
     sem = wh.scenario.semantics
     parts = [sk.cand[_combos(int(sk.cand.size), s)] for sk in group]
     counts = np.array([p.shape[0] for p in parts], dtype=np.int64)
     combos = np.concatenate(parts)
     of = np.repeat(np.arange(len(group)), counts)  # row -> worker of the group
+    params = np.array([(sk.kind, sk.start, sk.offset, sk.limit_base, sk.budget0) for sk in group], dtype=np.float64)
+    kind = params[:, 0].astype(np.int64)[of]  # 0: human, 1: AGV (the first index of ``minutes_by_kind``)
+    start = params[:, 1].astype(np.int64)[of]
+    offset = params[of, 2]
     k = group[0].old_nodes.size
     length = k + s
-    start = np.array([sk.start for sk in group], dtype=np.int64)[of]
-    offset = np.array([sk.offset for sk in group], dtype=np.float64)[of]
     new_nodes = eo.nodes[combos]
     nodes = np.concatenate([np.stack([sk.old_nodes for sk in group])[of], new_nodes], axis=1) if k else new_nodes
+    T, D = wh.minutes_by_kind, wh.to_dropoff_by_kind
     perms = _perms(length)
     mp = nodes[:, perms]  # (m, P, L)
-    cost = T[start[:, None], mp[:, :, 0]] + D[mp[:, :, -1]]
+    kk = kind[:, None]
+    cost = T[kk, start[:, None], mp[:, :, 0]] + D[kk, mp[:, :, -1]]
     if length > 1:
-        cost = cost + T[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2)
+        cost = cost + T[kk[:, :, None], mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2)
     best = np.argmin(cost, axis=1)
     minutes = offset + cost[np.arange(cost.shape[0]), best]
     route_rows = perms[best]
@@ -504,24 +506,26 @@ def _fleet_routes(
         if ties.size:
             route_rows = route_rows.copy()
             for r in ties:
-                order, _ = node_set_route(T, int(start[r]), [int(x) for x in nodes[r]], D)
+                kr = int(kind[r])
+                order, _ = node_set_route(T[kr], int(start[r]), [int(x) for x in nodes[r]], D[kr])
                 route_rows[r] = order
-    limit_base = np.array([sk.limit_base for sk in group], dtype=np.float64)[of]
-    ok = minutes <= np.minimum(limit_base, eo.deadlines[combos].min(axis=1) - now) + EPS
+    ok = minutes <= np.minimum(params[of, 3], eo.deadlines[combos].min(axis=1) - now) + EPS
     if day_end < np.inf:
         ok &= minutes < day_end - EPS
-    if kind is WorkerKind.AGV and group[0].budget0 is not None:
-        budget0 = np.array([sk.budget0 for sk in group], dtype=np.float64)[of]
+    budget0 = params[of, 4]  # inf: no battery limit (a human, or no drain)
+    if np.isfinite(budget0).any():
         last_node = nodes[np.arange(nodes.shape[0]), route_rows[:, length - 1]]
         budget = budget0 - wh.drop_to_charger_minutes[last_node]
         wait = _wait(minutes, wh.scenario.epoch_minutes) if sem.battery_rule else 0.0
         ok &= minutes + wait <= budget + EPS
     keep = np.flatnonzero(ok)
-    cuts = np.searchsorted(keep, np.cumsum(counts)[:-1])
-    kc, km, kr = combos[keep], minutes[keep], route_rows[keep]
+    cuts = np.searchsorted(keep, np.cumsum(counts)).tolist()
+    kc, km, kr_ = combos[keep], minutes[keep], route_rows[keep]
     out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
-    for lo, hi in zip(np.concatenate([[0], cuts]).tolist(), np.concatenate([cuts, [keep.size]]).tolist(), strict=True):
-        out.append((kc[lo:hi], km[lo:hi], kr[lo:hi]) if hi > lo else None)
+    lo = 0
+    for hi in cuts:
+        out.append((kc[lo:hi], km[lo:hi], kr_[lo:hi]) if hi > lo else None)
+        lo = hi
     return out
 
 

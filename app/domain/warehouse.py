@@ -32,6 +32,10 @@ class Warehouse:
     dropoff_of: list[int] = field(init=False, repr=False)
     next_hop_list: list[list[int]] = field(init=False, repr=False)
     edge_length: dict[tuple[int, int], float] = field(init=False, repr=False)
+    #: ``minutes`` and ``to_dropoff_minutes`` stacked by kind (index 0: human, 1: AGV; the dicts' arrays are
+    #: views of these), for computations over workers of both kinds at once
+    minutes_by_kind: np.ndarray = field(init=False, repr=False)
+    to_dropoff_by_kind: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         sc, lay = self.scenario, self.layout
@@ -39,9 +43,14 @@ class Warehouse:
             raise LayoutError(f"layout {lay.name!r}: the fleet has AGVs but the layout has no charger")
         em = {WorkerKind.HUMAN: float(sc.human_edge_minutes), WorkerKind.AGV: float(sc.agv_edge_minutes)}
         object.__setattr__(self, "edge_minutes", em)
-        object.__setattr__(self, "minutes", {k: lay.distance * v for k, v in em.items()})
+        kinds = (WorkerKind.HUMAN, WorkerKind.AGV)
+        by_kind = np.stack([lay.distance * em[k] for k in kinds])
+        drop_by_kind = np.stack([lay.to_dropoff * em[k] for k in kinds])
+        object.__setattr__(self, "minutes_by_kind", by_kind)
+        object.__setattr__(self, "to_dropoff_by_kind", drop_by_kind)
+        object.__setattr__(self, "minutes", {k: by_kind[i] for i, k in enumerate(kinds)})
         object.__setattr__(self, "to_charger_minutes", {k: lay.to_charger * v for k, v in em.items()})
-        object.__setattr__(self, "to_dropoff_minutes", {k: lay.to_dropoff * v for k, v in em.items()})
+        object.__setattr__(self, "to_dropoff_minutes", {k: drop_by_kind[i] for i, k in enumerate(kinds)})
         object.__setattr__(self, "drop_to_charger_minutes", lay.to_charger[lay.nearest_dropoff] * em[WorkerKind.AGV])
         drops = set(lay.dropoffs)
         object.__setattr__(self, "is_dropoff", [i in drops for i in range(lay.n)])

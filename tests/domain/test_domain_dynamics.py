@@ -8,7 +8,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from app.domain.dynamics import InvalidDecision, advance, apply_action
+from app.domain.dynamics import InvalidDecision, advance, apply_action, pick_order, walk
 from app.domain.feasibility import EpochOrders, enumerate_batches, hold_allowed, remaining_route_minutes
 from app.domain.model import CHARGE, HOLD, Action, ActionKind, Batch, Order, Worker, WorkerKind
 from app.domain.params import BASELINE
@@ -18,6 +18,10 @@ WH = Warehouse.from_scenario(BASELINE)
 WH_SLOW_AGV = Warehouse.from_scenario(BASELINE.replace(agv_edge_minutes=1.0))
 WH_DROPS = Warehouse.from_scenario(BASELINE.replace(layout="grid-20x20"))  # three drop-offs
 SHELVES = WH.layout.shelf_nodes
+#: the same warehouses under the authors' semantics (pick_all_at_node, next_edge_at_boundary)
+AUTHORS_OF = {
+    id(w): Warehouse.from_scenario(w.scenario.replace(semantics="authors")) for w in (WH, WH_SLOW_AGV, WH_DROPS)
+}
 
 
 def _order(oid: str, node: int, now: float = 0.0, delay: float = 15.0) -> Order:
@@ -276,3 +280,54 @@ def test_worker_with_equals_dataclasses_replace_and_refuses_unknown_fields() -> 
     assert w.with_(node=1) is not w and w.node == 5
     with pytest.raises(TypeError, match="no field 'nod'"):
         w.with_(nod=1)
+
+
+# ---------------------------------------------------------------- shortcuts against walk
+def _walk_pick_order(wh: Warehouse, worker: Worker) -> tuple[Order, ...]:
+    """pick_order's reference: walk the route with no time limit until the listed order is the pick order."""
+    route = worker.pending
+    if len(route) < 2 or not wh.scenario.semantics.pick_all_at_node:
+        return route
+    for _ in range(len(route)):
+        args = (worker.kind, worker.node, worker.next_node, worker.to_next, [o.node for o in route])
+        w = walk(wh, *args, bool(worker.onboard), False, worker.battery, float("inf"))
+        picked = tuple(route[i] for i, _ in w.picked) + tuple(route[i] for i in w.left)
+        if picked == route:
+            break
+        route = picked
+    return route
+
+
+@settings(max_examples=150, deadline=None)
+@given(busy_workers(), st.lists(st.integers(0, 10**6), min_size=1, max_size=3))
+def test_pick_order_is_the_order_walk_picks(case, picks) -> None:
+    """pick_order (the nodes visited, no walk) lists the orders exactly as walk picks them, repeated stops too."""
+    wh, w, _, now = case
+    wh = AUTHORS_OF[id(wh)]  # pick_all_at_node is an authors' switch
+    shelves = wh.layout.shelf_nodes
+    nodes = [shelves[p % len(shelves)] for p in picks]
+    nodes += nodes[: len(picks) - 1]  # stops listed twice: picked together at the first visit
+    route = tuple(_order(f"p{i}", n, now, 40.0) for i, n in enumerate(nodes))
+    planned = w.with_(pending=route, capacity=len(route))
+    assert pick_order(wh, planned) == _walk_pick_order(wh, planned)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.sampled_from([WH, WH_SLOW_AGV, WH_DROPS, *AUTHORS_OF.values()]),
+    st.sampled_from([WorkerKind.HUMAN, WorkerKind.AGV]),
+    st.integers(0, 399),
+    st.floats(0.0, 100.0),
+    st.sampled_from([0.0, 1e-10]),
+    st.sampled_from([5.0, 1.0, 0.3]),
+)
+def test_advance_of_an_idle_worker_is_walks_step(wh, kind, node, battery, to_next, dt) -> None:
+    """An idle worker standing still steps as walk moves it: same place, battery, visited node, nothing picked."""
+    node %= wh.layout.n
+    w = Worker("w", kind, 2, node, battery=battery, next_node=-1 if to_next == 0 else node, to_next=to_next)
+    step = advance(wh, w, 100.0, dt)
+    ref = walk(wh, kind, w.node, w.next_node, w.to_next, [], False, False, w.battery, dt)
+    assert (step.picked, step.delivered, step.visited) == ([], [], ref.visited)
+    assert (step.charge_minutes, step.travel_minutes) == (ref.charge_minutes, ref.travel_minutes)
+    expected = w.with_(node=ref.node, next_node=ref.next_node, to_next=ref.to_next, battery=ref.battery)
+    assert step.worker == expected.with_(charging=ref.charging)
