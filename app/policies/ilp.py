@@ -115,29 +115,32 @@ class Assignment:
 
 def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str, int]], float]:
     """A feasible answer without a solver: the best (action, score) gains first (ties: worker, then batch index)."""
-    gains: list[np.ndarray] = []
-    wis: list[np.ndarray] = []
-    js: list[np.ndarray] = []
-    for wi, wc in enumerate(workers):
-        base_kind, base = wc.default
-        g = np.asarray(wc.batch_scores, dtype=np.float64) - base
-        j = np.arange(g.size, dtype=np.int64)
-        if wc.charge_score is not None and base_kind == "hold":
-            g = np.append(g, wc.charge_score - base)
-            j = np.append(j, -1)  # -1: the charge action
-        keep = g > 0
-        gains.append(g[keep])
-        wis.append(np.full(int(keep.sum()), wi, dtype=np.int64))
-        js.append(j[keep])
     choices: list[tuple[str, int]] = _defaults(workers)
     if not workers:
         return choices, 0.0
-    g_all, w_all, j_all = np.concatenate(gains), np.concatenate(wis), np.concatenate(js)
-    order = np.lexsort((j_all, w_all, -g_all))
+    defaults = [wc.default for wc in workers]
+    scores = [np.asarray(wc.batch_scores, dtype=np.float64) for wc in workers]
+    counts = np.array([sc.size for sc in scores], dtype=np.int64)
+    bases = np.array([base for _, base in defaults], dtype=np.float64)
+    chargers: list[int] = []
+    charge_gains: list[float] = []
+    for wi, wc in enumerate(workers):
+        if wc.charge_score is not None and defaults[wi][0] == "hold":
+            chargers.append(wi)
+            charge_gains.append(wc.charge_score - defaults[wi][1])
+    # every batch's gain over its worker's default, then every charge action's (-1: the charge action)
+    g_all = np.concatenate([np.concatenate(scores) - np.repeat(bases, counts), np.array(charge_gains)])
+    w_all = np.concatenate([np.repeat(np.arange(len(workers)), counts), np.array(chargers, dtype=np.int64)])
+    starts = np.cumsum(counts) - counts
+    j_batch = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(starts, counts)
+    j_all = np.concatenate([j_batch, np.full(len(chargers), -1, dtype=np.int64)])
+    keep = g_all > 0
+    g_all, w_all, j_all = g_all[keep], w_all[keep], j_all[keep]
+    order = np.lexsort((j_all, w_all, -g_all))  # (worker, action) pairs are unique: a total order
     done: set[int] = set()
     used: set[int] = set()
     rows: dict[int, list[list[int]]] = {}  # a worker's batches as lists, made when the worker is first reached
-    left = sum(1 for g in gains if g.size)  # the workers with a gain
+    left = int(np.unique(w_all).size)  # the workers with a gain
     for wi, j in zip(w_all[order].tolist(), j_all[order].tolist(), strict=True):
         if wi in done:
             continue

@@ -52,3 +52,34 @@ def test_reused_model_is_the_fresh_model_and_gives_the_same_answer() -> None:
     again = [solve_assignment(c) for c in reversed(cases)][::-1]
     for a, b in zip(first, again, strict=True):
         assert (a.choices, a.objective, a.bound, a.status) == (b.choices, b.objective, b.bound, b.status)
+
+
+def _greedy_reference(workers: list[WorkerChoices]) -> list[tuple[str, int]]:
+    """The greedy answer worker by worker: all positive gains, best first (ties: worker, then batch; charge -1)."""
+    gains = []
+    for wi, wc in enumerate(workers):
+        kind, base = wc.default
+        gains += [(float(s) - base, wi, j) for j, s in enumerate(wc.batch_scores)]
+        if wc.charge_score is not None and kind == "hold":
+            gains.append((wc.charge_score - base, wi, -1))
+    choices = [(wc.default[0], -1) for wc in workers]
+    done, used = set(), set()
+    for _, wi, j in sorted((-g, wi, j) for g, wi, j in gains if g > 0):
+        if wi in done:
+            continue
+        orders = {int(o) for o in workers[wi].batches[j] if o >= 0} if j >= 0 else set()
+        if orders & used:
+            continue
+        used |= orders
+        choices[wi] = ("assign", j) if j >= 0 else ("charge", -1)
+        done.add(wi)
+    return choices
+
+
+def test_greedy_assignment_is_the_reference_greedy() -> None:
+    """greedy_assignment takes the same actions as the plain worker-by-worker greedy, ties and charges included."""
+    for seed in range(40):
+        c = _choices(seed, workers=1 + seed % 8)
+        choices, obj = greedy_assignment(c)
+        assert choices == _greedy_reference(c)
+        assert obj == ilp.objective_of(c, choices)
