@@ -376,6 +376,11 @@ def _best_routes(
     return minutes, route_rows, ok
 
 
+#: a size's candidate batches of workers of both kinds are routed per kind above this many (each kind's
+#: own tables are faster to read than both kinds' for large arrays; below it, one pass costs less)
+SPLIT_ROWS = 1000
+
+
 @dataclass
 class _Seeker:
     """One worker's batches being enumerated by :func:`enumerate_fleet` (the state of
@@ -481,6 +486,14 @@ def _fleet_routes(
     sem = wh.scenario.semantics
     parts = [sk.cand[_combos(int(sk.cand.size), s)] for sk in group]
     counts = np.array([p.shape[0] for p in parts], dtype=np.int64)
+    kinds = {sk.kind for sk in group}
+    if len(kinds) > 1 and int(counts.sum()) > SPLIT_ROWS:  # large: each kind's own tables are faster to read
+        out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * len(group)
+        for kd in sorted(kinds):
+            at = [i for i, sk in enumerate(group) if sk.kind == kd]
+            for i, f in zip(at, _fleet_routes(wh, [group[i] for i in at], eo, now, s, day_end), strict=True):
+                out[i] = f
+        return out
     combos = np.concatenate(parts)
     of = np.repeat(np.arange(len(group)), counts)  # row -> worker of the group
     params = np.array([(sk.kind, sk.start, sk.offset, sk.limit_base, sk.budget0) for sk in group], dtype=np.float64)
@@ -494,10 +507,7 @@ def _fleet_routes(
     T, D = wh.minutes_by_kind, wh.to_dropoff_by_kind
     perms = _perms(length)
     mp = nodes[:, perms]  # (m, P, L)
-    kk = kind[:, None]
-    cost = T[kk, start[:, None], mp[:, :, 0]] + D[kk, mp[:, :, -1]]
-    if length > 1:
-        cost = cost + T[kk[:, :, None], mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2)
+    cost = _route_costs(T, D, kind, start, mp)
     best = np.argmin(cost, axis=1)
     minutes = offset + cost[np.arange(cost.shape[0]), best]
     route_rows = perms[best]
@@ -521,12 +531,29 @@ def _fleet_routes(
     keep = np.flatnonzero(ok)
     cuts = np.searchsorted(keep, np.cumsum(counts)).tolist()
     kc, km, kr_ = combos[keep], minutes[keep], route_rows[keep]
-    out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
+    out = []
     lo = 0
     for hi in cuts:
         out.append((kc[lo:hi], km[lo:hi], kr_[lo:hi]) if hi > lo else None)
         lo = hi
     return out
+
+
+def _route_costs(T: np.ndarray, D: np.ndarray, kind: np.ndarray, start: np.ndarray, mp: np.ndarray) -> np.ndarray:
+    """Minutes of every candidate route ``mp[r, p]`` (pick-up nodes in visiting order) of row r: from
+    ``start[r]`` via each pick-up to the drop-off, with the tables of the row's ``kind[r]`` (``T``/``D``:
+    ``minutes_by_kind`` / ``to_dropoff_by_kind``); summed as :func:`_best_routes` sums them."""
+    if (kind == kind[0]).all():  # one kind: its own tables, as _best_routes reads them
+        t, d = T[int(kind[0])], D[int(kind[0])]
+        cost = t[start[:, None], mp[:, :, 0]] + d[mp[:, :, -1]]
+        return cost + t[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2) if mp.shape[2] > 1 else cost
+    n = T.shape[1]
+    t_flat, d_flat = T.reshape(-1), D.reshape(-1)  # T[kind, a, b] = t_flat[(kind * n + a) * n + b]
+    kn = (kind * n)[:, None]
+    cost = t_flat.take((kn + start[:, None]) * n + mp[:, :, 0]) + d_flat.take(kn + mp[:, :, -1])
+    if mp.shape[2] > 1:
+        cost = cost + t_flat.take((kn[:, :, None] + mp[:, :, :-1]) * n + mp[:, :, 1:]).sum(axis=2)
+    return cost
 
 
 def allot_orders(singles: Sequence[BatchOptions], n_orders: int, per_worker: int) -> list[np.ndarray]:

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from app.domain import feasibility
 from app.domain.dynamics import apply_action
 from app.domain.feasibility import (
     EpochOrders,
@@ -228,14 +229,20 @@ def _same_options(a, b) -> None:
         assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), f
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.parametrize("split_rows", [feasibility.SPLIT_ROWS, 0])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(fleets(), st.sampled_from([None, 1, 2]), st.booleans())
-def test_enumerate_fleet_is_enumerate_batches_worker_by_worker(fleet, max_size, pruned) -> None:
-    """enumerate_fleet gives every worker the arrays enumerate_batches gives it, bit for bit (pruning too)."""
+def test_enumerate_fleet_is_enumerate_batches_worker_by_worker(split_rows, fleet, max_size, pruned) -> None:
+    """enumerate_fleet gives every worker the arrays enumerate_batches gives it, bit for bit (pruning too), with
+    both kinds routed together and (split_rows 0) each kind apart."""
     wh, workers, new, now = fleet
     eo = EpochOrders.of(new)
     only = [np.arange(i % 3, len(new), 2, dtype=np.int64) for i in range(len(workers))] if pruned else None
-    got = enumerate_fleet(wh, workers, eo, now, only=only, max_size=max_size)
+    default, feasibility.SPLIT_ROWS = feasibility.SPLIT_ROWS, split_rows
+    try:
+        got = enumerate_fleet(wh, workers, eo, now, only=only, max_size=max_size)
+    finally:
+        feasibility.SPLIT_ROWS = default
     assert len(got) == len(workers)
     for i, (w, opts) in enumerate(zip(workers, got, strict=True)):
         ref = enumerate_batches(wh, w, eo, now, only=None if only is None else only[i], max_size=max_size)
