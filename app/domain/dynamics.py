@@ -84,7 +84,8 @@ def apply_action(wh: Warehouse, worker: Worker, action: Action) -> Worker:
         if action.batch is None or not action.batch.orders:
             raise InvalidDecision(f"worker {worker.id}: assign without orders")
         planned = worker.with_(pending=action.batch.route, charging=False)
-        return planned.with_(pending=pick_order(wh, planned))
+        route = pick_order(wh, planned)
+        return planned if route is planned.pending else planned.with_(pending=route)
     if action.kind is ActionKind.CHARGE:
         if worker.kind is not WorkerKind.AGV:
             raise InvalidDecision(f"worker {worker.id}: only AGVs charge")
