@@ -225,7 +225,7 @@ def solve_assignment(
     """
     t0 = time.perf_counter()
     model = _empty_model()
-    kept = [_gains(wc, scale) for wc in workers]
+    kept = _all_gains(workers, scale)
     cap = _column_cap(kept, max_batches_per_worker, max_columns)
     cols = _add_columns(model.proto, workers, kept, cap, scale)
     if cols.n == 0:
@@ -278,9 +278,24 @@ def _empty_model() -> cp_model.CpModel:
 
 def _gains(wc: WorkerChoices, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """A worker's scaled gains over its default per batch, and the batches with a gain > 0."""
-    scores = np.asarray(wc.batch_scores, dtype=np.float64)
-    gains = np.rint((scores - wc.default[1]) * scale).astype(np.int64)
-    return gains, np.flatnonzero(gains > 0)  # never better than the default: never strictly improves an answer
+    return _all_gains([wc], scale)[0]
+
+
+def _all_gains(workers: Sequence[WorkerChoices], scale: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`_gains` of every worker, computed over all workers' batches at once (the same numbers)."""
+    if not workers:
+        return []
+    scores = [np.asarray(wc.batch_scores, dtype=np.float64) for wc in workers]
+    counts = [sc.size for sc in scores]
+    bases = np.array([wc.default[1] for wc in workers], dtype=np.float64)
+    gains = np.rint((np.concatenate(scores) - np.repeat(bases, counts)) * scale).astype(np.int64)
+    positive = np.flatnonzero(gains > 0)  # never better than the default: never strictly improves an answer
+    bounds = np.cumsum([0, *counts]).tolist()
+    cuts = np.searchsorted(positive, bounds).tolist()
+    return [
+        (gains[lo:hi], positive[cuts[i] : cuts[i + 1]] - lo)
+        for i, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
+    ]
 
 
 def _column_cap(

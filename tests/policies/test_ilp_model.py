@@ -83,3 +83,13 @@ def test_greedy_assignment_is_the_reference_greedy() -> None:
         choices, obj = greedy_assignment(c)
         assert choices == _greedy_reference(c)
         assert obj == ilp.objective_of(c, choices)
+
+
+def test_all_gains_are_each_workers_own() -> None:
+    """The gains computed over all workers at once are each worker's own, and so are its positive batches."""
+    for seed in range(20):
+        c = _choices(seed)
+        for wc, (gains, keep) in zip(c, ilp._all_gains(c, ilp.SCALE), strict=True):
+            own = np.rint((np.asarray(wc.batch_scores, dtype=np.float64) - wc.default[1]) * ilp.SCALE).astype(np.int64)
+            assert gains.dtype == own.dtype and gains.tobytes() == own.tobytes()
+            assert keep.dtype == np.int64 and keep.tolist() == np.flatnonzero(own > 0).tolist()
