@@ -234,15 +234,21 @@ class BatchOptions:
 
 
 def _empty(worker: Worker, eo: EpochOrders, width: int) -> BatchOptions:
-    w = max(width, 1)
-    return BatchOptions(
-        worker,
-        eo,
-        np.zeros((0, w), dtype=np.int64),
+    return BatchOptions(worker, eo, *_no_batches(max(width, 1), len(worker.pending)))
+
+
+@lru_cache(maxsize=64)
+def _no_batches(width: int, pending: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays of no batch (members, sizes, minutes, routes): empty, read-only, shared."""
+    arrays = (
+        np.zeros((0, width), dtype=np.int64),
         np.zeros(0, dtype=np.int64),
         np.zeros(0, dtype=np.float64),
-        np.zeros((0, w + len(worker.pending)), dtype=np.int64),
+        np.zeros((0, width + pending), dtype=np.int64),
     )
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
 
 
 def enumerate_batches(
