@@ -299,11 +299,13 @@ def _walk_pick_order(wh: Warehouse, worker: Worker) -> tuple[Order, ...]:
 
 
 @settings(max_examples=150, deadline=None)
-@given(busy_workers(), st.lists(st.integers(0, 10**6), min_size=1, max_size=3))
-def test_pick_order_is_the_order_walk_picks(case, picks) -> None:
-    """pick_order (the nodes visited, no walk) lists the orders exactly as walk picks them, repeated stops too."""
+@given(busy_workers(), st.lists(st.integers(0, 10**6), min_size=1, max_size=3), st.booleans())
+def test_pick_order_is_the_order_walk_picks(case, picks, authors) -> None:
+    """pick_order (the nodes visited, no walk) lists the orders exactly as walk picks them, repeated stops too,
+    under the project's and the authors' semantics."""
     wh, w, _, now = case
-    wh = AUTHORS_OF[id(wh)]  # pick_all_at_node is an authors' switch
+    if authors:
+        wh = AUTHORS_OF[id(wh)]
     shelves = wh.layout.shelf_nodes
     nodes = [shelves[p % len(shelves)] for p in picks]
     nodes += nodes[: len(picks) - 1]  # stops listed twice: picked together at the first visit
