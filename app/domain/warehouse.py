@@ -62,6 +62,11 @@ class Warehouse:
             lengths[(b, a)] = length
         object.__setattr__(self, "edge_length", lengths)
 
+    def __reduce__(self) -> tuple[type[Warehouse], tuple[Layout, Scenario]]:
+        """Pickled as its layout and scenario: every table is built again from them (the same numbers), so
+        a pickle does not carry the tables twice (the per-kind dicts are views of the stacked arrays)."""
+        return (Warehouse, (self.layout, self.scenario))
+
     @cached_property
     def dropoff_mask(self) -> np.ndarray:
         """Per node, whether it is a drop-off (``is_dropoff`` as a numpy array)."""

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+import pickle
 
 import numpy as np
 import pytest
 
 from app.domain.layout import Layout, LayoutError, Node, NodeKind, load_layout
 from app.domain.model import WorkerKind
-from app.domain.params import Scenario
+from app.domain.params import BASELINE, Scenario
 from app.domain.warehouse import Warehouse
 
 # sha256 of the authors' reference next-hop table (int64, C order) from
@@ -246,3 +247,22 @@ def test_bad_files_and_names(tmp_path) -> None:
     bad.write_text("{not json")
     with pytest.raises(LayoutError, match="not valid JSON"):
         Layout.from_file(bad)
+
+
+def test_a_pickled_warehouse_has_the_same_tables() -> None:
+    """A warehouse through pickle has every table of the original, bit for bit, the per-kind ones views again."""
+    wh = Warehouse.from_scenario(BASELINE.replace(layout="grid-20x20", agv_edge_minutes=0.75))
+    back = pickle.loads(pickle.dumps(wh))
+    assert back.scenario == wh.scenario
+    for name, value in vars(wh).items():
+        other = vars(back)[name]
+        if isinstance(value, dict):
+            assert value.keys() == other.keys()
+            for k in value:
+                assert np.asarray(value[k]).tobytes() == np.asarray(other[k]).tobytes(), (name, k)
+        elif isinstance(value, np.ndarray):
+            assert value.dtype == other.dtype and value.tobytes() == other.tobytes(), name
+        elif name != "layout":
+            assert value == other, name
+    assert back.layout.distance.tobytes() == wh.layout.distance.tobytes()
+    assert np.shares_memory(back.minutes[WorkerKind.AGV], back.minutes_by_kind)
