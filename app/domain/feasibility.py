@@ -234,15 +234,21 @@ class BatchOptions:
 
 
 def _empty(worker: Worker, eo: EpochOrders, width: int) -> BatchOptions:
-    w = max(width, 1)
-    return BatchOptions(
-        worker,
-        eo,
-        np.zeros((0, w), dtype=np.int64),
+    return BatchOptions(worker, eo, *_no_batches(max(width, 1), len(worker.pending)))
+
+
+@lru_cache(maxsize=64)
+def _no_batches(width: int, pending: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays of no batch (members, sizes, minutes, routes): empty, read-only, shared."""
+    arrays = (
+        np.zeros((0, width), dtype=np.int64),
         np.zeros(0, dtype=np.int64),
         np.zeros(0, dtype=np.float64),
-        np.zeros((0, w + len(worker.pending)), dtype=np.int64),
+        np.zeros((0, width + pending), dtype=np.int64),
     )
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
 
 
 def enumerate_batches(
@@ -374,6 +380,186 @@ def _best_routes(
             <= budget_at[last_node] + EPS
         )
     return minutes, route_rows, ok
+
+
+#: a size's candidate batches of workers of both kinds are routed per kind above this many (each kind's
+#: own tables are faster to read than both kinds' for large arrays; below it, one pass costs less)
+SPLIT_ROWS = 1000
+
+
+@dataclass
+class _Seeker:
+    """One worker's batches being enumerated by :func:`enumerate_fleet` (the state of
+    :func:`enumerate_batches`' loop over sizes): ``cand`` the orders that may still join a batch,
+    ``kind`` 0 for a human, 1 for an AGV, ``budget0`` an AGV's battery minutes (reserve kept; inf: no
+    battery limit), ``found[s - 1]``
+    its feasible batches of size s (order indices, minutes to the drop-off, routes)."""
+
+    worker: Worker
+    kind: int
+    free: int
+    old_nodes: np.ndarray
+    start: int
+    offset: float
+    limit_base: float
+    budget0: float
+    cand: np.ndarray
+    found: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def enumerate_fleet(
+    wh: Warehouse,
+    workers: Sequence[Worker],
+    eo: EpochOrders,
+    now: float,
+    *,
+    only: Sequence[np.ndarray] | None = None,
+    max_size: int | None = None,
+) -> tuple[BatchOptions, ...]:
+    """:func:`enumerate_batches` of every worker of an epoch (the same arrays, worker by worker).
+
+    The candidate batches of one size are routed together, in one :func:`_fleet_routes` per number
+    of pending orders, instead of one :func:`_best_routes` per worker; every value
+    is computed by the same operations on the same numbers, row by row. ``only[w]`` /
+    ``max_size``: the scale pruning of :func:`enumerate_batches` (``only[w]``: worker w's).
+    """
+    out: list[BatchOptions | _Seeker] = []  # a worker's options, or its seeker until they are found
+    sc = wh.scenario
+    cand_of = {WorkerKind.AGV: np.flatnonzero(~eo.human_only), WorkerKind.HUMAN: np.arange(len(eo))}
+    for i, w in enumerate(workers):
+        free = w.free if max_size is None else min(w.free, max_size)
+        if free <= 0 or len(eo) == 0 or not w.available:
+            out.append(_empty(w, eo, free))
+            continue
+        cand = cand_of[w.kind] if only is None else np.intersect1d(cand_of[w.kind], only[i])
+        agv = w.kind is WorkerKind.AGV
+        budget0 = (w.battery - sc.battery_reserve) / sc.battery_drain if agv and sc.battery_drain > 0 else np.inf
+        start, offset = w.start
+        dl0 = min((o.deadline for o in w.pending + w.onboard), default=np.inf)
+        old_nodes = np.array([o.node for o in w.pending], dtype=np.int64)
+        out.append(_Seeker(w, int(agv), free, old_nodes, start, offset, dl0 - now, budget0, cand, []))
+    active = [sk for sk in out if isinstance(sk, _Seeker)]
+    day_end = day_end_limit(wh) - now
+    s = 1
+    while active:
+        groups: dict[int, list[_Seeker]] = {}
+        for sk in active:
+            if sk.free >= s and sk.cand.size >= s:
+                groups.setdefault(sk.old_nodes.size, []).append(sk)
+        active = []
+        for group in groups.values():
+            for sk, f in zip(group, _fleet_routes(wh, group, eo, now, s, day_end), strict=True):
+                if f is not None:  # none feasible: monotone, no larger batch can be feasible
+                    sk.found.append(f)
+                    if s == 1:
+                        sk.cand = f[0][:, 0]  # only orders feasible alone can join larger batches
+                    active.append(sk)
+        s += 1
+    return tuple(_collected(o, eo) if isinstance(o, _Seeker) else o for o in out)
+
+
+def _collected(sk: _Seeker, eo: EpochOrders) -> BatchOptions:
+    """The :class:`BatchOptions` of a worker's batches found by :func:`enumerate_fleet`."""
+    if not sk.found:
+        return _empty(sk.worker, eo, sk.free)
+    width, k = sk.free, sk.old_nodes.size
+    n = sum(f[0].shape[0] for f in sk.found)
+    members = np.full((n, width), -1, dtype=np.int64)
+    routes = np.full((n, width + k), -1, dtype=np.int64)
+    sizes = np.empty(n, dtype=np.int64)
+    r = 0
+    for s, (combos, _, route_rows) in enumerate(sk.found, start=1):
+        m = combos.shape[0]
+        members[r : r + m, :s] = combos
+        routes[r : r + m, : k + s] = route_rows
+        sizes[r : r + m] = s
+        r += m
+    minutes = np.concatenate([f[1] for f in sk.found])
+    return BatchOptions(sk.worker, eo, members, sizes, minutes, routes)
+
+
+def _fleet_routes(
+    wh: Warehouse,
+    group: list[_Seeker],
+    eo: EpochOrders,
+    now: float,
+    s: int,
+    day_end: float,
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """:func:`_best_routes` of the size-``s`` batches of several workers (of either kind) with the same number
+    of pending orders, row by row, each with its kind's travel times: per worker its feasible batches (order
+    indices, minutes, routes), or None when it has none."""
+    sem = wh.scenario.semantics
+    parts = [sk.cand[_combos(int(sk.cand.size), s)] for sk in group]
+    counts = np.array([p.shape[0] for p in parts], dtype=np.int64)
+    kinds = {sk.kind for sk in group}
+    if len(kinds) > 1 and int(counts.sum()) > SPLIT_ROWS:  # large: each kind's own tables are faster to read
+        out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * len(group)
+        for kd in sorted(kinds):
+            at = [i for i, sk in enumerate(group) if sk.kind == kd]
+            for i, f in zip(at, _fleet_routes(wh, [group[i] for i in at], eo, now, s, day_end), strict=True):
+                out[i] = f
+        return out
+    combos = np.concatenate(parts)
+    of = np.repeat(np.arange(len(group)), counts)  # row -> worker of the group
+    params = np.array([(sk.kind, sk.start, sk.offset, sk.limit_base, sk.budget0) for sk in group], dtype=np.float64)
+    kind = params[:, 0].astype(np.int64)[of]  # 0: human, 1: AGV (the first index of ``minutes_by_kind``)
+    start = params[:, 1].astype(np.int64)[of]
+    offset = params[of, 2]
+    k = group[0].old_nodes.size
+    length = k + s
+    new_nodes = eo.nodes[combos]
+    nodes = np.concatenate([np.stack([sk.old_nodes for sk in group])[of], new_nodes], axis=1) if k else new_nodes
+    T, D = wh.minutes_by_kind, wh.to_dropoff_by_kind
+    perms = _perms(length)
+    mp = nodes[:, perms]  # (m, P, L)
+    cost = _route_costs(T, D, kind, start, mp)
+    best = np.argmin(cost, axis=1)
+    minutes = offset + cost[np.arange(cost.shape[0]), best]
+    route_rows = perms[best]
+    if sem.node_set_route_tie and length > 1:
+        ties = np.flatnonzero((cost <= (minutes - offset)[:, None] + EPS).sum(axis=1) > 1)
+        if ties.size:
+            route_rows = route_rows.copy()
+            for r in ties:
+                kr = int(kind[r])
+                order, _ = node_set_route(T[kr], int(start[r]), [int(x) for x in nodes[r]], D[kr])
+                route_rows[r] = order
+    ok = minutes <= np.minimum(params[of, 3], eo.deadlines[combos].min(axis=1) - now) + EPS
+    if day_end < np.inf:
+        ok &= minutes < day_end - EPS
+    budget0 = params[of, 4]  # inf: no battery limit (a human, or no drain)
+    if np.isfinite(budget0).any():
+        last_node = nodes[np.arange(nodes.shape[0]), route_rows[:, length - 1]]
+        budget = budget0 - wh.drop_to_charger_minutes[last_node]
+        wait = _wait(minutes, wh.scenario.epoch_minutes) if sem.battery_rule else 0.0
+        ok &= minutes + wait <= budget + EPS
+    keep = np.flatnonzero(ok)
+    cuts = np.searchsorted(keep, np.cumsum(counts)).tolist()
+    kc, km, kr_ = combos[keep], minutes[keep], route_rows[keep]
+    out = []
+    lo = 0
+    for hi in cuts:
+        out.append((kc[lo:hi], km[lo:hi], kr_[lo:hi]) if hi > lo else None)
+        lo = hi
+    return out
+
+
+def _route_costs(T: np.ndarray, D: np.ndarray, kind: np.ndarray, start: np.ndarray, mp: np.ndarray) -> np.ndarray:
+    """Minutes of every candidate route ``mp[r, p]`` (pick-up nodes in visiting order) of row r: from
+    ``start[r]`` via each pick-up to the drop-off, with the tables of the row's ``kind[r]`` (``T``/``D``:
+    ``minutes_by_kind`` / ``to_dropoff_by_kind``); summed as :func:`_best_routes` sums them."""
+    if (kind == kind[0]).all():  # one kind: its own tables, as _best_routes reads them
+        t, d = T[int(kind[0])], D[int(kind[0])]
+        cost = t[start[:, None], mp[:, :, 0]] + d[mp[:, :, -1]]
+        return cost + t[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2) if mp.shape[2] > 1 else cost
+    n = T.shape[1]
+    t_flat, d_flat = T.reshape(-1), D.reshape(-1)  # T[kind, a, b] = t_flat[(kind * n + a) * n + b]
+    kn = (kind * n)[:, None]
+    cost = t_flat.take((kn + start[:, None]) * n + mp[:, :, 0]) + d_flat.take(kn + mp[:, :, -1])
+    if mp.shape[2] > 1:
+        cost = cost + t_flat.take((kn[:, :, None] + mp[:, :, :-1]) * n + mp[:, :, 1:]).sum(axis=2)
+    return cost
 
 
 def allot_orders(singles: Sequence[BatchOptions], n_orders: int, per_worker: int) -> list[np.ndarray]:

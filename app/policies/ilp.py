@@ -28,13 +28,14 @@ is always feasible, so an answer always exists.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from ortools.sat.python import cp_model
+from ortools.sat.python import cp_model, cp_model_helper
 
 SCALE = 1e6
 #: status of an answer where the search stopped on a solution worse than the greedy one (which is returned)
@@ -114,33 +115,40 @@ class Assignment:
 
 def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str, int]], float]:
     """A feasible answer without a solver: the best (action, score) gains first (ties: worker, then batch index)."""
-    gains: list[np.ndarray] = []
-    wis: list[np.ndarray] = []
-    js: list[np.ndarray] = []
-    for wi, wc in enumerate(workers):
-        base_kind, base = wc.default
-        g = np.asarray(wc.batch_scores, dtype=np.float64) - base
-        j = np.arange(g.size, dtype=np.int64)
-        if wc.charge_score is not None and base_kind == "hold":
-            g = np.append(g, wc.charge_score - base)
-            j = np.append(j, -1)  # -1: the charge action
-        keep = g > 0
-        gains.append(g[keep])
-        wis.append(np.full(int(keep.sum()), wi, dtype=np.int64))
-        js.append(j[keep])
     choices: list[tuple[str, int]] = _defaults(workers)
     if not workers:
         return choices, 0.0
-    g_all, w_all, j_all = np.concatenate(gains), np.concatenate(wis), np.concatenate(js)
-    order = np.lexsort((j_all, w_all, -g_all))
+    defaults = [wc.default for wc in workers]
+    scores = [np.asarray(wc.batch_scores, dtype=np.float64) for wc in workers]
+    counts = np.array([sc.size for sc in scores], dtype=np.int64)
+    bases = np.array([base for _, base in defaults], dtype=np.float64)
+    chargers: list[int] = []
+    charge_gains: list[float] = []
+    for wi, wc in enumerate(workers):
+        if wc.charge_score is not None and defaults[wi][0] == "hold":
+            chargers.append(wi)
+            charge_gains.append(wc.charge_score - defaults[wi][1])
+    # every batch's gain over its worker's default, then every charge action's (-1: the charge action)
+    g_all = np.concatenate([np.concatenate(scores) - np.repeat(bases, counts), np.array(charge_gains)])
+    w_all = np.concatenate([np.repeat(np.arange(len(workers)), counts), np.array(chargers, dtype=np.int64)])
+    starts = np.cumsum(counts) - counts
+    j_batch = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(starts, counts)
+    j_all = np.concatenate([j_batch, np.full(len(chargers), -1, dtype=np.int64)])
+    keep = g_all > 0
+    g_all, w_all, j_all = g_all[keep], w_all[keep], j_all[keep]
+    order = np.lexsort((j_all, w_all, -g_all))  # (worker, action) pairs are unique: a total order
     done: set[int] = set()
     used: set[int] = set()
-    left = len({int(w) for w in w_all})
+    rows: dict[int, list[list[int]]] = {}  # a worker's batches as lists, made when the worker is first reached
+    left = int(np.unique(w_all).size)  # the workers with a gain
     for wi, j in zip(w_all[order].tolist(), j_all[order].tolist(), strict=True):
         if wi in done:
             continue
         if j >= 0:
-            orders = [int(o) for o in workers[wi].batches[j] if o >= 0]
+            batches = rows.get(wi)
+            if batches is None:
+                batches = rows[wi] = _as_lists(workers[wi].batches)
+            orders = [o for o in batches[j] if o >= 0]
             if any(o in used for o in orders):
                 continue
             used.update(orders)
@@ -150,6 +158,14 @@ def greedy_assignment(workers: Sequence[WorkerChoices]) -> tuple[list[tuple[str,
         if left == 0:
             break
     return choices, objective_of(workers, choices)
+
+
+def _as_lists(batches: Sequence[Sequence[int]] | np.ndarray) -> list[list[int]]:
+    """Batches (a sequence of order-index sequences, or an int array's rows) as lists of ints."""
+    if isinstance(batches, np.ndarray):
+        out: list[list[int]] = batches.reshape(batches.shape[0], -1).tolist()
+        return out
+    return [[int(o) for o in b] for b in batches]
 
 
 def _defaults(workers: Sequence[WorkerChoices]) -> list[tuple[str, int]]:
@@ -208,8 +224,8 @@ def solve_assignment(
     instant) ends it sooner when that comes first.
     """
     t0 = time.perf_counter()
-    model = cp_model.CpModel()
-    kept = [_gains(wc, scale) for wc in workers]
+    model = _empty_model()
+    kept = _all_gains(workers, scale)
     cap = _column_cap(kept, max_batches_per_worker, max_columns)
     cols = _add_columns(model.proto, workers, kept, cap, scale)
     if cols.n == 0:
@@ -239,11 +255,47 @@ def solve_assignment(
     return Assignment(greedy, obj, False, True, (time.perf_counter() - t0) * 1e3, name, None)
 
 
+_THREAD = threading.local()
+#: a 0/1 variable, copied into each model (one ``extend``, not one ``add`` per variable)
+_BOOL = cp_model_helper.IntegerVariableProto()
+_BOOL.domain.extend((0, 1))
+
+
+def _empty_model() -> cp_model.CpModel:
+    """This thread's CP-SAT model, emptied: the same proto a new ``CpModel()`` starts with, without the
+    constructor's cost (it sets up its whole API on every instance; more than writing a small model)."""
+    model: cp_model.CpModel | None = getattr(_THREAD, "model", None)
+    if model is None:
+        model = _THREAD.model = cp_model.CpModel()
+        return model
+    proto = model.proto
+    proto.variables.clear()
+    proto.constraints.clear()
+    proto.clear_objective()
+    proto.clear_solution_hint()
+    return model
+
+
 def _gains(wc: WorkerChoices, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """A worker's scaled gains over its default per batch, and the batches with a gain > 0."""
-    scores = np.asarray(wc.batch_scores, dtype=np.float64)
-    gains = np.rint((scores - wc.default[1]) * scale).astype(np.int64)
-    return gains, np.flatnonzero(gains > 0)  # never better than the default: never strictly improves an answer
+    return _all_gains([wc], scale)[0]
+
+
+def _all_gains(workers: Sequence[WorkerChoices], scale: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`_gains` of every worker, computed over all workers' batches at once (the same numbers)."""
+    if not workers:
+        return []
+    scores = [np.asarray(wc.batch_scores, dtype=np.float64) for wc in workers]
+    counts = [sc.size for sc in scores]
+    bases = np.array([wc.default[1] for wc in workers], dtype=np.float64)
+    gains = np.rint((np.concatenate(scores) - np.repeat(bases, counts)) * scale).astype(np.int64)
+    positive = np.flatnonzero(gains > 0)  # never better than the default: never strictly improves an answer
+    bounds = np.cumsum([0, *counts]).tolist()
+    cuts = np.searchsorted(positive, bounds).tolist()
+    return [
+        (gains[lo:hi], positive[cuts[i] : cuts[i + 1]] - lo)
+        for i, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
+    ]
 
 
 def _column_cap(
@@ -324,8 +376,7 @@ def _add_columns(
 def _add_orders_and_objective(proto: Any, cols: _Columns) -> None:
     """The 0/1 variables, every order in at most one chosen batch, and the objective (the gains)."""
     n = cols.n
-    for _ in range(n):
-        proto.variables.add().domain.extend((0, 1))
+    proto.variables.extend([_BOOL] * n)
     if cols.order_members:
         om = np.concatenate(cols.order_members)
         ov = np.concatenate(cols.order_vars)
@@ -345,7 +396,7 @@ def _add_orders_and_objective(proto: Any, cols: _Columns) -> None:
 
 def _add_hint(proto: Any, cols: _Columns, greedy: list[tuple[str, int]]) -> None:
     """The greedy answer as the search's starting hint."""
-    lookup = {(int(w), int(j)): v for v, (w, j) in enumerate(zip(cols.worker_of, cols.j_of, strict=True))}
+    lookup = {wj: v for v, wj in enumerate(zip(cols.worker_of.tolist(), cols.j_of.tolist(), strict=True))}
     hinted = (lookup.get((wi, j if k == "assign" else -2)) for wi, (k, j) in enumerate(greedy) if k != "hold")
     hint = [h for h in hinted if h is not None]
     proto.solution_hint.vars.extend(hint)
