@@ -192,9 +192,9 @@ def installed(clock: StageClock) -> Iterator[StageClock]:
 @contextlib.contextmanager
 def capped_work(work: float) -> Iterator[None]:
     """While the block runs, a reproducible search whose model the column cap (``max_columns``) pruned gets ``work``
-    units of CP-SAT work per second of its limit instead of ``WORK_PER_SECOND`` (a change proposed for the scale
-    presets, emulated here by wrapping ``app.policies.ilp``'s ``_column_cap`` and ``_solver``; a model the cap
-    leaves alone, as at the paper's size, is searched as before)."""
+    units of CP-SAT work per second of its limit instead of ``PRUNED_WORK_PER_SECOND`` (set here by wrapping
+    ``app.policies.ilp``'s ``_column_cap`` and ``_solver``; a model the cap leaves alone, as at the paper's size,
+    is searched as before)."""
     real_cap, real_solver = ilp_mod._column_cap, ilp_mod._solver
     pruned = [False]
 
@@ -202,8 +202,8 @@ def capped_work(work: float) -> Iterator[None]:
         pruned[0] = max_columns is not None and sum(k.size for _, k in kept) > max_columns
         return real_cap(kept, max_batches, max_columns)
 
-    def solver(time_limit_s: float, deadline: float | None, reproducible: bool) -> cp_model.CpSolver:
-        out = real_solver(time_limit_s, deadline, reproducible)
+    def solver(time_limit_s: float, deadline: float | None, reproducible: bool, *rest: float) -> cp_model.CpSolver:
+        out = real_solver(time_limit_s, deadline, reproducible, *rest)
         if reproducible and pruned[0]:
             out.parameters.max_deterministic_time = max(1e-4, work * float(time_limit_s))
         return out

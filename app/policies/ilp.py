@@ -14,7 +14,8 @@ same way (gains relative to the charge score), so the worker takes exactly one o
 batches or charges. The solver runs single-threaded with a fixed seed and, by default
 (``reproducible=True``), its search is bounded by CP-SAT's *deterministic time* (a count of
 the work done, not the clock): ``WORK_PER_SECOND`` units per second of the time limit. The same
-model then gets the same answer however busy the machine is. ``reproducible=False`` bounds the
+model then gets the same answer however busy the machine is (a model the column cap pruned, at the
+scale presets only, gets ``PRUNED_WORK_PER_SECOND``). ``reproducible=False`` bounds the
 search by the wall clock instead (the time limit, or what a decision's ``deadline`` leaves): a
 decision never overruns its limit, but a search the clock cuts short may stop at another
 solution when the machine is busier (measured: benchmarks/reproducibility.py). When the
@@ -50,6 +51,11 @@ DEADLINE_MARGIN = 0.1
 #: 0.2 per second keeps a 1 s limit's decisions within it there (p99 0.6-0.75 s; 0.1: 0.3-0.55 s with
 #: more searches cut, 0.3: up to 1.8 s)
 WORK_PER_SECOND = 0.2
+#: the work per second of a reproducible search whose model the column cap (``max_columns``) pruned: only at the
+#: scale presets (the paper's sizes stay under the cap, so their searches keep ``WORK_PER_SECOND``). Measured with
+#: benchmarks/scale_stages.py (``--variant ...:capped_work=0.1``) on epochs 150-180 of scale-100x200: CPU p99 of a
+#: decision 580-625 -> 370-405 ms for Myopic-ILP at -0.02 % of its objective; at 0.15 NeurADP's p99 stays ~555 ms
+PRUNED_WORK_PER_SECOND = 0.1
 
 
 def decision_deadline(started: float, time_limit_s: float) -> float:
@@ -227,6 +233,7 @@ def solve_assignment(
     model = _empty_model()
     kept = _all_gains(workers, scale)
     cap = _column_cap(kept, max_batches_per_worker, max_columns)
+    pruned = max_columns is not None and sum(k.size for _, k in kept) > max_columns  # the column cap bites
     cols = _add_columns(model.proto, workers, kept, cap, scale)
     if cols.n == 0:
         choices: list[tuple[str, int]] = _defaults(workers)
@@ -235,7 +242,7 @@ def solve_assignment(
     _add_orders_and_objective(model.proto, cols)
     greedy, greedy_obj = greedy_assignment(workers)
     _add_hint(model.proto, cols, greedy)
-    solver = _solver(time_limit_s, deadline, reproducible)
+    solver = _solver(time_limit_s, deadline, reproducible, PRUNED_WORK_PER_SECOND if pruned else WORK_PER_SECOND)
     status = solver.solve(model)
     name = solver.status_name(status)
     if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
@@ -403,8 +410,11 @@ def _add_hint(proto: Any, cols: _Columns, greedy: list[tuple[str, int]]) -> None
     proto.solution_hint.values.extend([1] * len(hint))
 
 
-def _solver(time_limit_s: float, deadline: float | None, reproducible: bool) -> cp_model.CpSolver:
-    """CP-SAT single-threaded with a fixed seed, its search bounded by work or by the clock."""
+def _solver(
+    time_limit_s: float, deadline: float | None, reproducible: bool, work_per_second: float = WORK_PER_SECOND
+) -> cp_model.CpSolver:
+    """CP-SAT single-threaded with a fixed seed, its search bounded by work (``work_per_second`` x the limit) or by
+    the clock."""
     solver = cp_model.CpSolver()
     solver.parameters.num_workers = 1
     solver.parameters.random_seed = 0
@@ -416,7 +426,7 @@ def _solver(time_limit_s: float, deadline: float | None, reproducible: bool) -> 
     solver.parameters.cp_model_probing_level = 0
     solver.parameters.linearization_level = 2
     if reproducible:  # bounded by work, not by the clock: the answer does not depend on the machine's load
-        solver.parameters.max_deterministic_time = max(1e-4, WORK_PER_SECOND * float(time_limit_s))
+        solver.parameters.max_deterministic_time = max(1e-4, work_per_second * float(time_limit_s))
     else:
         limit = float(time_limit_s) if deadline is None else min(float(time_limit_s), deadline - time.perf_counter())
         solver.parameters.max_time_in_seconds = max(0.001, limit)

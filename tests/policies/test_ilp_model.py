@@ -93,3 +93,23 @@ def test_all_gains_are_each_workers_own() -> None:
             own = np.rint((np.asarray(wc.batch_scores, dtype=np.float64) - wc.default[1]) * ilp.SCALE).astype(np.int64)
             assert gains.dtype == own.dtype and gains.tobytes() == own.tobytes()
             assert keep.dtype == np.int64 and keep.tolist() == np.flatnonzero(own > 0).tolist()
+
+
+def test_a_model_the_column_cap_prunes_gets_the_pruned_work_budget(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A search whose model the column cap pruned gets PRUNED_WORK_PER_SECOND, an unpruned one WORK_PER_SECOND."""
+    seen: list[float] = []
+    real = ilp._solver
+
+    def solver(time_limit_s: float, deadline: float | None, reproducible: bool, work: float) -> cp_model.CpSolver:
+        seen.append(work)
+        return real(time_limit_s, deadline, reproducible, work)
+
+    monkeypatch.setattr(ilp, "_solver", solver)
+    workers = _choices(3, workers=8, orders=12)
+    columns = sum(k.size for _, k in ilp._all_gains(workers, ilp.SCALE))
+    assert columns > 4
+    solve_assignment(workers)  # no cap
+    solve_assignment(workers, max_columns=10_000)  # a cap the model stays under
+    solve_assignment(workers, max_columns=4)  # a cap that prunes
+    assert seen == [ilp.WORK_PER_SECOND, ilp.WORK_PER_SECOND, ilp.PRUNED_WORK_PER_SECOND]
+    assert ilp.PRUNED_WORK_PER_SECOND < ilp.WORK_PER_SECOND
