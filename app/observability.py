@@ -103,6 +103,8 @@ class EpochObserver:
             registry=r,
         )
         self._models: dict[str, tuple[str, str]] = {}
+        #: each warehouse's labelled series, looked up once (a warehouse's epochs all use the same ones)
+        self._series: dict[str, _Series] = {}
 
     # ------------------------------------------------------------------ warehouses
     def warehouse(self, warehouse_id: str, policy: str, model_version: str | None) -> None:
@@ -135,6 +137,15 @@ class EpochObserver:
             for labels in [k for k in list(metric._metrics) if k and k[0] == warehouse_id]:  # noqa: SLF001 (no public listing)
                 metric.remove(*labels)
         self._models.pop(warehouse_id, None)
+        self._series.pop(warehouse_id, None)
+
+    def _series_of(self, warehouse_id: str, policy: str) -> _Series:
+        """The labelled series of ``warehouse_id`` answered by ``policy`` (built on its first epoch, again when the
+        policy changes)."""
+        series = self._series.get(warehouse_id)
+        if series is None or series.policy != policy:
+            series = self._series[warehouse_id] = _Series(self, warehouse_id, policy)
+        return series
 
     # ------------------------------------------------------------------ epochs
     def epoch(
@@ -150,30 +161,51 @@ class EpochObserver:
         solve = response.get("solve", {})
         policy = str(solve.get("policy"))
         self.warehouse(warehouse_id, policy, solve.get("model_version"))
-        self.epoch_seconds.labels(warehouse_id, policy).observe(seconds)
-        self.solve_seconds.labels(warehouse_id, policy).observe(float(solve.get("solve_ms", 0.0)) / 1000.0)
-        self.epochs.labels(warehouse_id, policy).inc()
-        fallback = bool(solve.get("fallback"))
-        if fallback:
-            self.fallbacks.labels(warehouse_id, policy).inc()
-        else:
-            self.fallbacks.labels(warehouse_id, policy).inc(0)  # the series exists from the first epoch
+        series = self._series_of(warehouse_id, policy)
+        series.epoch_seconds.observe(seconds)
+        series.solve_seconds.observe(float(solve.get("solve_ms", 0.0)) / 1000.0)
+        series.epochs.inc()
+        series.fallbacks.inc(1 if solve.get("fallback") else 0)  # the series exists from the first epoch
         actions: dict[str, int] = {"assign": 0, "charge": 0, "hold": 0}
         for d in response.get("decisions", ()):
             actions[d["action"]] = actions.get(d["action"], 0) + 1
         for action, n in actions.items():
-            self.decisions.labels(warehouse_id, action).inc(n)
+            series.child(self.decisions, action).inc(n)
         counts = order_counts(response, summary, changed_orders)
         for outcome, n in counts.items():
-            self.orders.labels(warehouse_id, outcome).inc(n)
+            series.child(self.orders, outcome).inc(n)
         floor = summary.get("floor") or {}
         for event in FLOOR_EVENTS:
-            self.floor.labels(warehouse_id, event).inc(int(floor.get(event, 0)))
+            series.child(self.floor, event).inc(int(floor.get(event, 0)))
         at_risk = len(response.get("at_risk_order_ids", ()))
-        self.open_orders.labels(warehouse_id).set(open_orders)
-        self.at_risk.labels(warehouse_id).set(at_risk)
-        self.last_epoch.labels(warehouse_id).set(int(response["epoch"]))
+        series.open_orders.set(open_orders)
+        series.at_risk.set(at_risk)
+        series.last_epoch.set(int(response["epoch"]))
         _log_epoch(warehouse_id, response, counts, actions, open_orders, at_risk, seconds)
+
+
+class _Series:
+    """One warehouse's labelled series of an :class:`EpochObserver` (``labels`` resolved once, not per epoch)."""
+
+    def __init__(self, observer: EpochObserver, warehouse_id: str, policy: str) -> None:
+        self.warehouse_id = warehouse_id
+        self.policy = policy
+        self.epoch_seconds = observer.epoch_seconds.labels(warehouse_id, policy)
+        self.solve_seconds = observer.solve_seconds.labels(warehouse_id, policy)
+        self.epochs = observer.epochs.labels(warehouse_id, policy)
+        self.fallbacks = observer.fallbacks.labels(warehouse_id, policy)
+        self.open_orders = observer.open_orders.labels(warehouse_id)
+        self.at_risk = observer.at_risk.labels(warehouse_id)
+        self.last_epoch = observer.last_epoch.labels(warehouse_id)
+        self._children: dict[tuple[int, str], Any] = {}
+
+    def child(self, metric: Any, value: str) -> Any:
+        """``metric``'s series for (this warehouse, ``value``)."""
+        key = (id(metric), value)
+        out = self._children.get(key)
+        if out is None:
+            out = self._children[key] = metric.labels(self.warehouse_id, value)
+        return out
 
 
 def order_counts(response: dict[str, Any], summary: dict[str, Any], changed_orders: list[Any]) -> dict[str, int]:

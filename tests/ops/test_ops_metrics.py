@@ -81,6 +81,23 @@ async def test_a_deleted_warehouse_leaves_no_series_and_bearer_keys_work(client:
     assert not any(("warehouse", "w1") in labels for _, labels in samples(r.text))
 
 
+async def test_a_warehouse_created_again_under_its_id_is_counted_from_zero(client: httpx.AsyncClient) -> None:
+    """A warehouse deleted and created again under the same id has its epochs counted afresh in /metrics."""
+    await _day(client)
+    assert (await client.delete("/v1/warehouses/w1")).status_code == 204
+    answers = await _day(client)
+    got = samples((await client.get("/metrics")).text)
+    w, p = ("warehouse", "w1"), ("policy", "myopic-ilp")
+    assert got[("dispatch_epochs_total", (p, w))] == 3
+    assert got[("dispatch_epoch_seconds_count", (p, w))] == 3
+    assert got[("dispatch_last_epoch", (w,))] == 2
+    for action in ("assign", "charge", "hold"):
+        want = sum(1 for a in answers for d in a["decisions"] if d["action"] == action)
+        assert got[("dispatch_decisions_total", (("action", action), w))] == want
+    outcome = {k[1][0][1]: v for k, v in got.items() if k[0] == "dispatch_orders_total"}
+    assert outcome["received"] == 4
+
+
 async def test_metrics_need_the_key_unless_configured_open(client: httpx.AsyncClient, db_url: str) -> None:
     """Without the key /metrics is 401, with a wrong one 403; DISPATCH_METRICS_REQUIRE_KEY=false opens it."""
     assert (await client.get("/metrics", headers={"X-API-Key": ""})).status_code == 403
