@@ -1,7 +1,8 @@
 """Feasible-batch enumeration for a peak epoch: 10 workers, 25 orders, capacity 2 and 3.
 
-Times the epoch's enumeration both ways: worker by worker (``enumerate_batches``) and for the whole
-fleet at once (``enumerate_fleet``, what ``EpochState.options`` runs; the same arrays, checked here).
+Times the epoch's enumeration both ways: worker by worker (``enumerate_batches``, one fleet pass per worker)
+and for the whole fleet at once (``enumerate_fleet``, what ``EpochState.options`` runs; the same arrays,
+checked here).
 Target: median <= 5 ms at capacity 2 on the 2-core dev machine.
 Run: .venv/bin/python benchmarks/enumeration.py
 """

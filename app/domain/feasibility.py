@@ -260,126 +260,13 @@ def enumerate_batches(
     only: np.ndarray | None = None,
     max_size: int | None = None,
 ) -> BatchOptions:
-    """Every feasible batch of the epoch's orders for ``worker`` at minute ``now``.
+    """Every feasible batch of the epoch's orders for ``worker`` at minute ``now``: :func:`enumerate_fleet` of
+    that one worker.
 
     Scale pruning (None: exact): ``only`` limits the batches to those order indices (see
     :func:`allot_orders`), ``max_size`` the batch size.
     """
-    free = worker.free if max_size is None else min(worker.free, max_size)
-    if free <= 0 or len(eo) == 0 or not worker.available:
-        return _empty(worker, eo, free)
-    old = worker.pending
-    k = len(old)
-    old_nodes = np.array([o.node for o in old], dtype=np.int64)
-    dl0 = min((o.deadline for o in old + worker.onboard), default=np.inf)
-    cand, budget_at = _candidate_orders(wh, worker, eo, only)
-    day_end = day_end_limit(wh) - now  # minutes left before the day's end (rule 3; inf when off)
-    limit_base = dl0 - now  # minutes available, before the new orders' own deadlines
-
-    members_out: list[np.ndarray] = []
-    sizes_out: list[np.ndarray] = []
-    minutes_out: list[np.ndarray] = []
-    routes_out: list[np.ndarray] = []
-    width = free
-    for s in range(1, free + 1):
-        if cand.size < s:
-            break
-        combos = cand[_combos(int(cand.size), s)]  # (m, s) order indices
-        minutes, route_rows, ok = _best_routes(wh, worker, eo, now, combos, old_nodes, limit_base, day_end, budget_at)
-        if not ok.any():
-            break  # monotone: no larger batch can be feasible
-        idx = np.flatnonzero(ok)
-        pad = np.full((idx.size, width), -1, dtype=np.int64)
-        pad[:, :s] = combos[idx]
-        rpad = np.full((idx.size, width + k), -1, dtype=np.int64)
-        rpad[:, : k + s] = route_rows[idx]
-        members_out.append(pad)
-        sizes_out.append(np.full(idx.size, s, dtype=np.int64))
-        minutes_out.append(minutes[idx])
-        routes_out.append(rpad)
-        if s == 1:
-            cand = combos[idx, 0]  # only orders feasible alone can join larger batches
-    if not sizes_out:
-        return _empty(worker, eo, free)
-    return BatchOptions(
-        worker,
-        eo,
-        np.concatenate(members_out),
-        np.concatenate(sizes_out),
-        np.concatenate(minutes_out),
-        np.concatenate(routes_out),
-    )
-
-
-def _candidate_orders(
-    wh: Warehouse, worker: Worker, eo: EpochOrders, only: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """The orders ``worker`` may take (AGVs: no human-only ones; within ``only``) and, for an AGV, its
-    battery budget in minutes per last pick-up node (None: no battery limit)."""
-    sc = wh.scenario
-    if worker.kind is WorkerKind.AGV:
-        # battery minutes left once the trip from the route's drop-off to a charger is reserved, per last node
-        usable = worker.battery - sc.battery_reserve
-        budget_at = usable / sc.battery_drain - wh.drop_to_charger_minutes if sc.battery_drain > 0 else None
-        cand = np.flatnonzero(~eo.human_only)
-    else:
-        budget_at = None
-        cand = np.arange(len(eo))
-    if only is not None:
-        cand = np.intersect1d(cand, only)
-    return cand, budget_at
-
-
-def _best_routes(
-    wh: Warehouse,
-    worker: Worker,
-    eo: EpochOrders,
-    now: float,
-    combos: np.ndarray,
-    old_nodes: np.ndarray,
-    limit_base: float,
-    day_end: float,
-    budget_at: np.ndarray | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For the batches ``combos`` (rows of order indices) added to the worker's pending orders: the
-    minutes to the drop-off of each one's best route, that route (positions in ``old pending + new``),
-    and whether it is feasible (deadlines, the day's end, the battery rule)."""
-    T = wh.minutes[worker.kind]
-    D = wh.to_dropoff_minutes[worker.kind]
-    start, offset = worker.start
-    sem = wh.scenario.semantics
-    k = old_nodes.size
-    length = k + combos.shape[1]
-    if k:
-        nodes = np.concatenate([np.broadcast_to(old_nodes, (combos.shape[0], k)), eo.nodes[combos]], axis=1)
-    else:
-        nodes = eo.nodes[combos]
-    perms = _perms(length)
-    mp = nodes[:, perms]  # (m, P, L)
-    cost = T[start, mp[:, :, 0]] + D[mp[:, :, -1]]
-    if length > 1:
-        cost = cost + T[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2)
-    best = np.argmin(cost, axis=1)
-    minutes = offset + cost[np.arange(cost.shape[0]), best]
-    route_rows = perms[best]
-    if sem.node_set_route_tie and length > 1:
-        ties = np.flatnonzero((cost <= (minutes - offset)[:, None] + EPS).sum(axis=1) > 1)
-        if ties.size:
-            route_rows = route_rows.copy()
-            for r in ties:
-                order, _ = node_set_route(T, start, [int(x) for x in nodes[r]], D)
-                route_rows[r] = order
-    limit = np.minimum(limit_base, eo.deadlines[combos].min(axis=1) - now)
-    ok = minutes <= limit + EPS
-    if day_end < np.inf:
-        ok &= minutes < day_end - EPS
-    if budget_at is not None:
-        last_node = nodes[np.arange(nodes.shape[0]), route_rows[:, length - 1]]
-        ok &= (
-            minutes + (_wait(minutes, wh.scenario.epoch_minutes) if sem.battery_rule else 0.0)
-            <= budget_at[last_node] + EPS
-        )
-    return minutes, route_rows, ok
+    return enumerate_fleet(wh, [worker], eo, now, only=None if only is None else [only], max_size=max_size)[0]
 
 
 #: a size's candidate batches of workers of both kinds are routed per kind above this many (each kind's
@@ -416,12 +303,14 @@ def enumerate_fleet(
     only: Sequence[np.ndarray] | None = None,
     max_size: int | None = None,
 ) -> tuple[BatchOptions, ...]:
-    """:func:`enumerate_batches` of every worker of an epoch (the same arrays, worker by worker).
+    """Every feasible batch of the epoch's orders for each of ``workers`` at minute ``now`` (one
+    :class:`BatchOptions` per worker, in order; a worker's arrays do not depend on the other workers).
 
-    The candidate batches of one size are routed together, in one :func:`_fleet_routes` per number
-    of pending orders, instead of one :func:`_best_routes` per worker; every value
-    is computed by the same operations on the same numbers, row by row. ``only[w]`` /
-    ``max_size``: the scale pruning of :func:`enumerate_batches` (``only[w]``: worker w's).
+    A worker takes the orders of its kind (AGVs: no human-only ones); batches grow one order at a time
+    from those feasible alone, and stop at the first size with none feasible (monotone). The candidate
+    batches of one size are routed together, in one :func:`_fleet_routes` per number of pending orders,
+    not worker by worker. ``only[w]`` / ``max_size``: scale pruning (None: exact): worker w's batches use
+    only those order indices (see :func:`allot_orders`), batches have at most that size.
     """
     out: list[BatchOptions | _Seeker] = []  # a worker's options, or its seeker until they are found
     sc = wh.scenario
@@ -486,8 +375,10 @@ def _fleet_routes(
     s: int,
     day_end: float,
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
-    """:func:`_best_routes` of the size-``s`` batches of several workers (of either kind) with the same number
-    of pending orders, row by row, each with its kind's travel times: per worker its feasible batches (order
+    """The size-``s`` batches of several workers (of either kind) with the same number of pending orders, each
+    added to its worker's pending orders and routed with its kind's travel times: the best route's minutes to the
+    drop-off (cheapest visiting order; ties by the semantics) and route (positions in ``old pending + new``),
+    kept when feasible (deadlines, the day's end, the battery rule). Per worker its feasible batches (order
     indices, minutes, routes), or None when it has none."""
     sem = wh.scenario.semantics
     parts = [sk.cand[_combos(int(sk.cand.size), s)] for sk in group]
@@ -548,8 +439,8 @@ def _fleet_routes(
 def _route_costs(T: np.ndarray, D: np.ndarray, kind: np.ndarray, start: np.ndarray, mp: np.ndarray) -> np.ndarray:
     """Minutes of every candidate route ``mp[r, p]`` (pick-up nodes in visiting order) of row r: from
     ``start[r]`` via each pick-up to the drop-off, with the tables of the row's ``kind[r]`` (``T``/``D``:
-    ``minutes_by_kind`` / ``to_dropoff_by_kind``); summed as :func:`_best_routes` sums them."""
-    if (kind == kind[0]).all():  # one kind: its own tables, as _best_routes reads them
+    ``minutes_by_kind`` / ``to_dropoff_by_kind``), summed in visiting order."""
+    if (kind == kind[0]).all():  # one kind: its own tables (faster than indexing both)
         t, d = T[int(kind[0])], D[int(kind[0])]
         cost = t[start[:, None], mp[:, :, 0]] + d[mp[:, :, -1]]
         return cost + t[mp[:, :, :-1], mp[:, :, 1:]].sum(axis=2) if mp.shape[2] > 1 else cost

@@ -233,8 +233,8 @@ def _same_options(a, b) -> None:
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(fleets(), st.sampled_from([None, 1, 2]), st.booleans())
 def test_enumerate_fleet_is_enumerate_batches_worker_by_worker(split_rows, fleet, max_size, pruned) -> None:
-    """enumerate_fleet gives every worker the arrays enumerate_batches gives it, bit for bit (pruning too), with
-    both kinds routed together and (split_rows 0) each kind apart."""
+    """enumerate_fleet gives every worker the arrays it gets enumerated alone (enumerate_batches), bit for bit
+    (pruning too), with both kinds routed together and (split_rows 0) each kind apart."""
     wh, workers, new, now = fleet
     eo = EpochOrders.of(new)
     only = [np.arange(i % 3, len(new), 2, dtype=np.int64) for i in range(len(workers))] if pruned else None
