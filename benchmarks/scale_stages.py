@@ -192,29 +192,14 @@ def installed(clock: StageClock) -> Iterator[StageClock]:
 @contextlib.contextmanager
 def capped_work(work: float) -> Iterator[None]:
     """While the block runs, a reproducible search whose model the column cap (``max_columns``) pruned gets ``work``
-    units of CP-SAT work per second of its limit instead of ``PRUNED_WORK_PER_SECOND`` (set here by wrapping
-    ``app.policies.ilp``'s ``_column_cap`` and ``_solver``; a model the cap leaves alone, as at the paper's size,
-    is searched as before)."""
-    real_cap, real_solver = ilp_mod._column_cap, ilp_mod._solver
-    pruned = [False]
-
-    def column_cap(kept: Any, max_batches: int | None, max_columns: int | None) -> int | None:
-        pruned[0] = max_columns is not None and sum(k.size for _, k in kept) > max_columns
-        return real_cap(kept, max_batches, max_columns)
-
-    def solver(time_limit_s: float, deadline: float | None, reproducible: bool, *rest: float) -> cp_model.CpSolver:
-        out = real_solver(time_limit_s, deadline, reproducible, *rest)
-        if reproducible and pruned[0]:
-            out.parameters.max_deterministic_time = max(1e-4, work * float(time_limit_s))
-        return out
-
-    setattr(ilp_mod, "_column_cap", column_cap)  # noqa: B010 (replaced for the block)
-    setattr(ilp_mod, "_solver", solver)  # noqa: B010
+    units of CP-SAT work per second of its limit (:data:`app.policies.ilp.PRUNED_WORK_PER_SECOND`, set for the
+    block); a model the cap leaves alone, as at the paper's size, is searched as before."""
+    saved = ilp_mod.PRUNED_WORK_PER_SECOND
+    ilp_mod.PRUNED_WORK_PER_SECOND = work
     try:
         yield
     finally:
-        setattr(ilp_mod, "_column_cap", real_cap)  # noqa: B010
-        setattr(ilp_mod, "_solver", real_solver)  # noqa: B010
+        ilp_mod.PRUNED_WORK_PER_SECOND = saved
 
 
 class Staged:
