@@ -11,12 +11,12 @@ way a ``grid-10x10`` warehouse that names no model gets it (``PolicyProvider.get
 ``model_for``: the same pooled instance, so its model is loaded once) and answers one synthetic
 epoch with it through a :class:`~app.engine.core.WarehouseEngine` (enumeration, the value
 network, the ILP, the answer's encoding). Nothing of that epoch is kept but the policy: the
-policies hold no state between decisions (CP-SAT builds a fresh model with a fixed seed each
-time, the network is evaluated in eval mode), so every later answer is the same as without the
-warm-up. The warm-up's warehouse stays referenced, so the object id a policy remembers as checked
-(``NeurADPPolicy.check``) is never reused by another warehouse. A policy that cannot be built
-here (no model file in the model folder, a model for another floor) is skipped: its first
-warehouse reports the problem as before.
+policies hold no state between decisions (each search empties its thread's CP-SAT model, writes the
+epoch's model and runs with a fixed seed; the network is evaluated in eval mode), so every later
+answer is the same as without the warm-up. The warm-up's warehouse stays referenced, so the object
+id a policy remembers as checked (``NeurADPPolicy.check``) is never reused by another warehouse.
+A policy that cannot be built here (no model file in the model folder, a model for another floor)
+is skipped: its first warehouse reports the problem as before.
 
 The decision worker processes call it for both ILP policies when they start (app.engine.workers),
 before they answer their first call (``/readyz`` says ``starting`` until then; torch is already
